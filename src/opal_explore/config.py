@@ -1,0 +1,243 @@
+"""One typed configuration for a mission: every setting lives here once, with its unit in its name.
+
+Profiles (DESIGN.md): ``falcon-sim`` (default; FALCON's simulation settings) and
+``falcon-real`` (FALCON's real-robot settings). Both limit depth to 5 m as the paper does.
+Override from a YAML file (nested mapping, same names) and from ``--set section.key=value``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, get_type_hints
+
+import yaml
+
+from opal_explore.errors import OpalInputError
+
+
+@dataclass
+class VehicleConfig:
+    v_max_mps: float = 2.0
+    a_max_mps2: float = 3.0
+    yaw_rate_max_dps: float = 90.0
+    yaw_acc_max_dps2: float = 90.0
+    body_radius_m: float = 0.1  # sphere checked against the ground truth for collisions
+
+
+@dataclass
+class CameraConfig:
+    hfov_deg: float = 90.0
+    vfov_deg: float = 73.7
+    width_px: int = 160  # effective depth rays across
+    height_px: int = 120  # effective depth rays down
+    min_range_m: float = 0.1
+    max_range_m: float = 5.0
+    rate_hz: float = 10.0
+    rgb_width_px: int = 160  # RGB camera on the same mount (language-model variants)
+    rgb_height_px: int = 120
+
+
+@dataclass
+class MapConfig:
+    resolution_m: float = 0.1
+    p_hit: float = 0.65  # FUEL's sensor model
+    p_miss: float = 0.35
+    p_min: float = 0.12
+    p_max: float = 0.90
+    p_occ: float = 0.80
+    clearance_m: float = 0.3  # planning clearance from occupied and unknown; flight band = box shrunk by it
+    start_free_radius_m: float = 0.5  # the space the drone stands in at take-off is known free
+
+
+@dataclass
+class FrontierConfig:
+    min_cluster_cells: int = 100  # smaller clusters are kept as "tiny": never targets
+    split_radius_m: float = 2.0  # split a cluster whose downsampled cells lie farther in xy
+    downsample: int = 3  # cells per axis merged for split and coverage tests
+    viewpoint_ring_min_m: float = 1.5
+    viewpoint_ring_max_m: float = 2.5
+    viewpoint_rings: int = 4
+    viewpoint_angle_step_deg: float = 15.0
+    min_viewpoint_coverage: int = 15  # keep candidates covering more than this many cells
+    max_viewpoints: int = 15  # ranked viewpoints kept per cluster
+    covered_fraction: float = 0.2  # a target is covered when this share of its cells left the frontier
+    update_margin_m: float = 1.0  # the changed box grows by this before the rescan
+
+
+@dataclass
+class PlannerConfig:
+    w_dir: float = 1.5  # FUEL's weight of the heading change in the planner cost
+    replan_period_s: float = 3.0  # FALCON re-plans the path to the same target this often
+    corner_deviation_m: float = 0.08  # largest distance a blended corner may cut from the grid path
+    traj_dt_s: float = 0.05  # sampling step of executed trajectories
+
+
+@dataclass
+class OpalConfig:
+    pan_match_max_deg: float = 45.0  # frontier-view match threshold (Sec. III-C)
+    pan_rgb_step_deg: float = 30.0  # RGB frames are sampled every this many degrees of a pan
+    vicinity_path_factor: float = 3.0  # q_t(f)=1 needs a path no longer than factor * (r_v + ring max)
+    max_target_attempts: int = 2  # a frontier reached this often without being covered is given up
+    slab_size_m: float = 12.0  # side of the top-down map slab
+
+
+@dataclass
+class SimConfig:
+    frontier_period_s: float = 0.5  # frontier refresh and target checks while moving
+    max_time_s: float = 3600.0  # simulated elapsed-time limit
+    max_distance_m: float = 3000.0
+    max_decisions: int = 5000
+
+
+@dataclass
+class Config:
+    profile: str = "falcon-sim"
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    map: MapConfig = field(default_factory=MapConfig)
+    frontier: FrontierConfig = field(default_factory=FrontierConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    opal: OpalConfig = field(default_factory=OpalConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def validate(self) -> None:
+        """Reject settings no mission can run with, naming the setting."""
+        positive = {
+            "vehicle.v_max_mps": self.vehicle.v_max_mps,
+            "vehicle.a_max_mps2": self.vehicle.a_max_mps2,
+            "vehicle.yaw_rate_max_dps": self.vehicle.yaw_rate_max_dps,
+            "vehicle.yaw_acc_max_dps2": self.vehicle.yaw_acc_max_dps2,
+            "camera.max_range_m": self.camera.max_range_m,
+            "camera.rate_hz": self.camera.rate_hz,
+            "camera.width_px": self.camera.width_px,
+            "camera.height_px": self.camera.height_px,
+            "map.resolution_m": self.map.resolution_m,
+            "sim.frontier_period_s": self.sim.frontier_period_s,
+            "planner.traj_dt_s": self.planner.traj_dt_s,
+        }
+        for name, value in positive.items():
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise OpalInputError(f"setting {name} must be a positive number, got {value!r}")
+        if not 0 < self.camera.hfov_deg < 180 or not 0 < self.camera.vfov_deg < 180:
+            raise OpalInputError("settings camera.hfov_deg and camera.vfov_deg must lie in (0, 180)")
+        if self.camera.min_range_m >= self.camera.max_range_m:
+            raise OpalInputError("setting camera.min_range_m must be below camera.max_range_m")
+        for name in ("p_hit", "p_miss", "p_min", "p_max", "p_occ"):
+            p = getattr(self.map, name)
+            if not 0 < p < 1:
+                raise OpalInputError(f"setting map.{name} must lie in (0, 1), got {p!r}")
+        if not self.map.p_miss < 0.5 < self.map.p_hit:
+            raise OpalInputError("settings need map.p_miss < 0.5 < map.p_hit")
+        if self.map.clearance_m < 0:
+            raise OpalInputError("setting map.clearance_m must not be negative")
+        if not 0 < self.frontier.covered_fraction <= 1:
+            raise OpalInputError("setting frontier.covered_fraction must lie in (0, 1]")
+
+
+PROFILES: dict[str, dict[str, dict[str, Any]]] = {
+    "falcon-sim": {},
+    "falcon-real": {
+        "vehicle": {"v_max_mps": 1.0, "a_max_mps2": 1.0, "yaw_rate_max_dps": 60.0, "yaw_acc_max_dps2": 60.0},
+        "camera": {"hfov_deg": 87.0, "vfov_deg": 58.0},
+    },
+}
+
+
+def _sections() -> dict[str, type]:
+    hints = get_type_hints(Config)
+    return {f.name: hints[f.name] for f in dataclasses.fields(Config) if f.name != "profile"}
+
+
+def _coerce(value: Any, typ: Any, name: str) -> Any:
+    """Convert a YAML or command-line value to the field's type, or say which setting is wrong."""
+    if isinstance(value, str) and typ is not str:
+        try:
+            value = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise OpalInputError(f"setting {name}: cannot read value {value!r}") from exc
+    if typ is bool:
+        if isinstance(value, bool):
+            return value
+    elif typ is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif typ is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif typ is str:
+        if isinstance(value, str):
+            return value
+    else:
+        return value
+    raise OpalInputError(f"setting {name} must be {typ.__name__}, got {value!r}")
+
+
+def apply_overrides(cfg: Config, overrides: dict[str, Any], where: str = "override") -> Config:
+    """Apply a nested mapping ``{section: {key: value}}`` (as a YAML file holds it) in place."""
+    sections = _sections()
+    if not isinstance(overrides, dict):
+        raise OpalInputError(f"{where}: expected a mapping of sections, got {type(overrides).__name__}")
+    for sec_name, values in overrides.items():
+        if sec_name == "profile":
+            continue
+        if sec_name not in sections:
+            raise OpalInputError(f"{where}: unknown config section {sec_name!r} (known: {', '.join(sections)})")
+        if not isinstance(values, dict):
+            raise OpalInputError(f"{where}: section {sec_name!r} must be a mapping")
+        section = getattr(cfg, sec_name)
+        hints = get_type_hints(type(section))
+        for key, value in values.items():
+            if key not in hints:
+                known = ", ".join(hints)
+                raise OpalInputError(f"{where}: unknown setting {sec_name}.{key} (known: {known})")
+            setattr(section, key, _coerce(value, hints[key], f"{sec_name}.{key}"))
+    return cfg
+
+
+def parse_set(items: list[str] | None) -> dict[str, dict[str, Any]]:
+    """``["camera.max_range_m=4", ...]`` -> nested mapping for :func:`apply_overrides`."""
+    out: dict[str, dict[str, Any]] = {}
+    for item in items or []:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise OpalInputError(f"--set {item!r}: expected section.key=value, e.g. vehicle.v_max_mps=1.5")
+        key, value = item.split("=", 1)
+        sec, name = key.strip().split(".", 1)
+        out.setdefault(sec, {})[name] = value.strip()
+    return out
+
+
+def make_config(profile: str = "falcon-sim", yaml_path: str | Path | None = None,
+                sets: list[str] | None = None) -> Config:
+    """Profile, then YAML file, then ``--set`` items; validated."""
+    cfg = Config()
+    data: dict[str, Any] = {}
+    if yaml_path is not None:
+        path = Path(yaml_path)
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except OSError as exc:
+            raise OpalInputError(f"config file {path}: {exc.strerror or exc}") from exc
+        except yaml.YAMLError as exc:
+            raise OpalInputError(f"config file {path}: not valid YAML ({str(exc).splitlines()[0]})") from exc
+        if not isinstance(data, dict):
+            raise OpalInputError(f"config file {path}: expected a mapping of sections")
+        profile = data.get("profile", profile)
+    if profile not in PROFILES:
+        raise OpalInputError(f"unknown profile {profile!r} (known: {', '.join(PROFILES)})")
+    cfg.profile = profile
+    apply_overrides(cfg, PROFILES[profile], where=f"profile {profile}")
+    if data:
+        apply_overrides(cfg, data, where=f"config file {yaml_path}")
+    apply_overrides(cfg, parse_set(sets), where="--set")
+    cfg.validate()
+    return cfg
+
+
+def dump_yaml(cfg: Config) -> str:
+    return yaml.safe_dump(cfg.to_dict(), sort_keys=False)
