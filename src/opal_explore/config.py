@@ -73,6 +73,8 @@ class PlannerConfig:
     replan_period_s: float = 3.0  # FALCON re-plans the path to the same target this often
     corner_deviation_m: float = 0.08  # largest distance a blended corner may cut from the grid path
     traj_dt_s: float = 0.05  # sampling step of executed trajectories
+    escape_radius_m: float = 0.6  # FREE voxels this close to the start may be crossed to leave the clearance margin
+    corner_normal_acc_share: float = 0.7  # k: centripetal share of a_max on blended corners (v <= sqrt(k a_max r))
 
 
 @dataclass

@@ -1,0 +1,190 @@
+"""The ``opal`` command: explore a scene, list or generate scenes.
+
+Bad input never ends in a traceback: one line naming the problem on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from opal_explore.errors import OpalInputError
+
+EXAMPLES = """examples:
+  opal explore --scene office-small --method opal-nfp@10 --start 0 --seed 0 --out runs/demo
+  opal explore --scene ../shared/scenes/complex_office.yaml --method opal-nf@global --out runs/co
+  opal scenes list
+  opal scenes generate --kind building --seed 3 --out scenes/b3
+"""
+
+METHODS_TEXT = """methods:
+  opal-nfp@R   OPAL: lowest planner cost in the reachable vicinity V after a 360-degree pan at
+               branch points (|V| > 1); R = vicinity radius r_v in metres, or 'global'
+  opal-nf@R    the same rule without the pan
+  nearest      nearest frontier anywhere (= opal-nf@global)
+"""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="opal", description="OPAL aerial exploration in simulation: explore scenes with OPAL "
+        "and baselines in one shared geometric stack.",
+        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    e = sub.add_parser(
+        "explore", help="fly one exploration mission and write its run folder",
+        description="Fly one mission: a simulated drone with a 5 m depth camera explores an unknown "
+        "scene with the chosen method. Writes OUT/metrics.json, curve.csv, trajectory.csv, "
+        "decisions.jsonl, map.npz, topdown.png and config.yaml (atomically).",
+        epilog=METHODS_TEXT, formatter_class=argparse.RawDescriptionHelpFormatter)
+    e.add_argument("--scene", required=True,
+                   help="built-in scene name (see 'opal scenes list'), a scene YAML, or a mesh/point-cloud file")
+    e.add_argument("--method", default="opal-nfp@10", help="exploration method (default: %(default)s)")
+    g = e.add_mutually_exclusive_group()
+    g.add_argument("--start", type=int, default=0,
+                   help="start index: the scene's listed starts first, then seeded samples (default: 0)")
+    g.add_argument("--start-xyz", help="explicit start position 'x,y,z' in metres")
+    e.add_argument("--seed", type=int, default=0, help="mission seed (initial heading) (default: 0)")
+    e.add_argument("--out", default=None, help="run folder to write (default: runs/<scene>-<method>-s<start>)")
+    e.add_argument("--profile", default="falcon-sim", help="settings profile: falcon-sim, falcon-real")
+    e.add_argument("--config", default=None, help="YAML file with settings overrides")
+    e.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one setting, e.g. --set vehicle.v_max_mps=1.5 (repeatable)")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    s = sub.add_parser("scenes", help="list built-in scenes or generate a procedural building")
+    ssub = s.add_subparsers(dest="scenes_command", metavar="SUBCOMMAND")
+    ssub.required = True
+    ssub.add_parser("list", help="the built-in scenes")
+    gen = ssub.add_parser("generate", help="write a seeded procedural building (mesh + scene YAML)")
+    gen.add_argument("--kind", default="building", choices=["building"], help="generator (default: building)")
+    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--size", default="20x16", help="footprint WxD in metres (default: %(default)s)")
+    gen.add_argument("--storeys", type=int, default=1, choices=[1, 2])
+    gen.add_argument("--connector", default="stairwell", choices=["stairwell", "atrium"],
+                     help="how two storeys are joined (default: %(default)s)")
+    gen.add_argument("--format", default="ply", choices=["ply", "glb"], help="mesh format (default: %(default)s)")
+    gen.add_argument("--out", required=True, help="folder to write the mesh and scene YAML into")
+    return p
+
+
+def _parse_xyz(text: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.replace(" ", "").split(",")]
+    except ValueError as exc:
+        raise OpalInputError(f"--start-xyz {text!r}: expected three numbers 'x,y,z'") from exc
+    if len(vals) != 3:
+        raise OpalInputError(f"--start-xyz {text!r}: expected three numbers 'x,y,z'")
+    return vals
+
+
+def cmd_explore(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from opal_explore.config import make_config
+    from opal_explore.io import check_writable
+    from opal_explore.sim.mission import Mission
+    from opal_explore.sim.recorder import write_run
+    from opal_explore.strategies.registry import canonical_method, make_strategy
+    from opal_explore.world import load_scene
+    from opal_explore.world.starts import scene_starts, validate_start
+
+    cfg = make_config(args.profile, args.config, args.set)
+    strategy = make_strategy(args.method)  # before the scene: a typo fails at once
+    method = strategy.name
+    scene = load_scene(args.scene, resolution_m=cfg.map.resolution_m)
+    if args.start_xyz:
+        start = np.asarray(_parse_xyz(args.start_xyz))
+        start_index = None
+    else:
+        if args.start < 0:
+            raise OpalInputError(f"--start {args.start}: must be 0 or more")
+        starts = scene_starts(scene, n=max(25, args.start + 1), seed=0)
+        start = np.asarray(starts[args.start], dtype=float)
+        start_index = args.start
+    validate_start(scene, start, clearance_m=cfg.map.start_free_radius_m)
+    out = Path(args.out or f"runs/{scene.name}-{canonical_method(args.method).replace('@', '_')}-s{args.start}")
+    check_writable(out)
+
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=100.0, unit="%", desc=f"{scene.name} {method}", mininterval=0.5, leave=True,
+                   bar_format="{desc}: {percentage:5.1f}% coverage |{bar}| {postfix} [{elapsed}]")
+
+    def progress(cov: float, dist: float, t: float) -> None:
+        if bar is not None:
+            bar.n = round(cov, 1)
+            bar.set_postfix_str(f"{dist:6.1f} m, {t:6.1f} s sim", refresh=False)
+            bar.update(0)
+
+    mission = Mission(scene=scene, cfg=cfg, strategy=strategy, start_xyz=start, seed=args.seed,
+                      start_index=start_index, method=method, progress=progress)
+    result = mission.run()
+    if bar is not None:
+        bar.n = round(result.metrics["coverage_pct"], 1)
+        bar.refresh()
+        bar.close()
+    write_run(out, result, scene, cfg)
+    m = result.metrics
+    print(f"{m['scene']} · {m['method']} · start {m['start_index']} {np.round(start, 2).tolist()} · seed {m['seed']}")
+    print(f"  coverage   {m['coverage_pct']:.1f}% of {m['observable_voxels']} observable voxels")
+    print(f"  distance   {m['distance_m']:.1f} m")
+    print(f"  time       {m['time_elapsed_s']:.1f} s elapsed = {m['time_exec_s']:.1f} exec + "
+          f"{m['time_pan_s']:.1f} pan + {m['time_compute_s']:.2f} compute (onboard {m['time_onboard_s']:.1f} s)")
+    print(f"  decisions  {m['decisions']} · branch points {m['branch_points']} · pans {m['pans']} · "
+          f"recoveries {m['recoveries']} · collisions {m['collisions']}")
+    print(f"  finished   {m['finished_reason']} · wall {m['wall_s']:.1f} s")
+    print(f"  run folder {out}")
+    return 0
+
+
+def cmd_scenes_list(args: argparse.Namespace) -> int:
+    from opal_explore.world.builtin import describe_builtin
+
+    for row in describe_builtin():
+        print(row)
+    return 0
+
+
+def cmd_scenes_generate(args: argparse.Namespace) -> int:
+    from opal_explore.world.procedural import generate_building, write_scene
+
+    try:
+        w, d = (float(v) for v in args.size.lower().split("x"))
+    except ValueError as exc:
+        raise OpalInputError(f"--size {args.size!r}: expected WxD in metres, e.g. 20x16") from exc
+    if not (w >= 6 and d >= 6):
+        raise OpalInputError(f"--size {args.size!r}: each side must be at least 6 m")
+    t0 = time.perf_counter()
+    spec = generate_building(seed=args.seed, size_m=(w, d), storeys=args.storeys, connector=args.connector)
+    path = write_scene(spec, Path(args.out), fmt=args.format)
+    print(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "explore":
+            return cmd_explore(args)
+        if args.command == "scenes":
+            return {"list": cmd_scenes_list, "generate": cmd_scenes_generate}[args.scenes_command](args)
+    except OpalInputError as exc:
+        print(f"opal: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("opal: interrupted", file=sys.stderr)
+        return 130
+    parser.error("unknown command")
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

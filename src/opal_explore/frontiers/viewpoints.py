@@ -1,0 +1,104 @@
+"""Viewpoints of a frontier cluster (FUEL's sampling): rings around the cluster, ranked by coverage.
+
+Candidates lie on ``viewpoint_rings`` circles (radii ``viewpoint_ring_min_m`` ..
+``viewpoint_ring_max_m``) around the cluster average ``a_f``, every ``viewpoint_angle_step_deg``,
+at the cluster's mean height clamped into the flight band, so that floor- and ceiling-level
+clusters still get viewpoints; where that height is not traversable (a ring right above the
+floor, through a table) the first traversable height within a few voxels is taken. A candidate
+must be inside the box and traversable in the map (FREE, no unknown or occupied voxel within
+the clearance, in the band). Its coverage is the
+number of the cluster's downsampled cells inside the level camera frustum whose ray passes no
+occupied voxel.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from opal_explore.config import CameraConfig, FrontierConfig
+from opal_explore.frontiers.kernels import evaluate_viewpoints
+from opal_explore.grid import GridSpec
+
+
+@dataclass
+class Viewpoint:
+    pos: np.ndarray  # (3,) world xyz, m
+    yaw: float  # rad, faces the cluster
+    coverage: int  # downsampled cluster cells seen from here
+
+
+class ViewpointSampler:
+    """Ring candidates and their coverage test for one grid, frontier and camera setting."""
+
+    def __init__(self, grid: GridSpec, frontier_cfg: FrontierConfig, camera_cfg: CameraConfig,
+                 nudge_vox: int = 0):
+        self.grid = grid
+        self.nudge_vox = max(0, int(nudge_vox))
+        self.cfg = frontier_cfg
+        self.camera = camera_cfg
+        n_rings = frontier_cfg.viewpoint_rings
+        radii = np.linspace(frontier_cfg.viewpoint_ring_min_m, frontier_cfg.viewpoint_ring_max_m, n_rings)
+        n_angles = max(1, int(round(360.0 / frontier_cfg.viewpoint_angle_step_deg)))
+        phi = -math.pi + np.arange(n_angles) * math.radians(frontier_cfg.viewpoint_angle_step_deg)
+        phi = phi[phi < math.pi - 1e-9]
+        rr, pp = np.meshgrid(radii, phi, indexing="ij")
+        # (M, 3) offsets from the ring centre, ring by ring, angle from -pi counter-clockwise
+        self.offsets = np.stack([rr.ravel() * np.cos(pp.ravel()), rr.ravel() * np.sin(pp.ravel()),
+                                 np.zeros(rr.size)], axis=1)
+        self.tan_h = math.tan(math.radians(camera_cfg.hfov_deg) / 2.0)
+        self.tan_v = math.tan(math.radians(camera_cfg.vfov_deg) / 2.0)
+
+    def ring_height(self, omap, z: float) -> float | None:
+        """The cluster's mean height clamped into the flight band (voxel centres); None if the band is empty."""
+        lo = int(np.asarray(omap.band_lo)[2])
+        hi = int(np.asarray(omap.band_hi)[2])
+        if lo > hi:
+            return None
+        oz, res = self.grid.origin[2], self.grid.resolution
+        return float(min(max(z, oz + (lo + 0.5) * res), oz + (hi + 0.5) * res))
+
+    def candidates(self, omap, average: np.ndarray) -> np.ndarray:
+        """Ring positions (M, 3) around ``average`` that are in the box and traversable.
+
+        Each ring position takes the first traversable height among the ring height and the
+        heights up to ``nudge_vox`` voxels above and below it (order 0, +1, -1, +2, ...): a ring
+        clamped to the bottom of the band right above a floor, or passing a table top, still
+        finds the free space beside it.
+        """
+        z = self.ring_height(omap, float(average[2]))
+        if z is None:
+            return np.zeros((0, 3))
+        res = self.grid.resolution
+        steps = np.zeros(2 * self.nudge_vox + 1)
+        steps[1::2] = np.arange(1, self.nudge_vox + 1)
+        steps[2::2] = -np.arange(1, self.nudge_vox + 1)
+        m, s = len(self.offsets), len(steps)
+        pos = np.repeat(self.offsets + np.array([average[0], average[1], z]), s, axis=0)
+        pos[:, 2] += np.tile(steps * res, m)
+        idx = self.grid.index_of(pos)
+        ok = self.grid.in_range(idx)
+        ok[ok] = np.asarray(omap.traversable_flat(self.grid.flat(idx[ok])), dtype=bool)
+        ok = ok.reshape(m, s)
+        has = ok.any(axis=1)
+        first = np.argmax(ok, axis=1)
+        return pos.reshape(m, s, 3)[np.flatnonzero(has), first[has]]
+
+    def viewpoints(self, omap, average: np.ndarray, targets_flat: np.ndarray) -> list[Viewpoint]:
+        """Ranked viewpoints (best first) of a cluster with average ``average`` and downsampled
+        cells ``targets_flat``: coverage > min_viewpoint_coverage, at most max_viewpoints."""
+        cand = self.candidates(omap, average)
+        if len(cand) == 0 or len(targets_flat) == 0:
+            return []
+        t_idx = self.grid.unflat(targets_flat)
+        t_pos = self.grid.center_of(t_idx)
+        nx, ny, nz = self.grid.shape
+        yaws, cover = evaluate_viewpoints(
+            omap.state, nx, ny, nz, self.grid.origin_array, self.grid.resolution,
+            np.ascontiguousarray(cand), t_pos, t_idx,
+            self.camera.min_range_m, self.camera.max_range_m, self.tan_h, self.tan_v)
+        keep = np.flatnonzero(cover > self.cfg.min_viewpoint_coverage)
+        keep = keep[np.argsort(-cover[keep], kind="stable")][: self.cfg.max_viewpoints]
+        return [Viewpoint(cand[c].copy(), float(yaws[c]), int(cover[c])) for c in keep]

@@ -1,0 +1,231 @@
+"""Compiled inner loops of the occupancy map: ray integration, log-odds updates, blocked counts.
+
+All arrays are flat over the grid (index ``(i * ny + j) * nz + k``). The log-odds model is
+FUEL's (``plan_env/sdf_map``): a voxel seen for the first time starts at ``logit(p_occ)``,
+then takes ``logit(p_hit)`` or ``logit(p_miss)``, clamped to ``[logit(p_min), logit(p_max)]``;
+it is occupied when above ``logit(p_occ)``, else free.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from opal_explore.sensing.raycast import ray_setup
+
+UNKNOWN = 0
+FREE = 1
+OCCUPIED = 2
+
+
+@njit(cache=True, nogil=True)
+def ball_shift(blocked, v, delta, off_i, off_j, off_k, off_flat, radius, nx, ny, nz):
+    """Add ``delta`` (±1) to ``blocked`` over the clearance ball around voxel ``v`` (box-clipped)."""
+    nyz = ny * nz
+    i = v // nyz
+    rem = v - i * nyz
+    j = rem // nz
+    k = rem - j * nz
+    if (radius <= i < nx - radius and radius <= j < ny - radius and radius <= k < nz - radius):
+        for o in range(off_flat.shape[0]):
+            w = v + off_flat[o]
+            blocked[w] = blocked[w] + delta
+    else:
+        for o in range(off_flat.shape[0]):
+            ii = i + off_i[o]
+            jj = j + off_j[o]
+            kk = k + off_k[o]
+            if 0 <= ii < nx and 0 <= jj < ny and 0 <= kk < nz:
+                w = v + off_flat[o]
+                blocked[w] = blocked[w] + delta
+
+
+@njit(cache=True, nogil=True)
+def set_voxel(v, new_logodds, new_state, logodds, state, blocked, off_i, off_j, off_k, off_flat,
+              radius, nx, ny, nz, box):
+    """Write one voxel's log-odds and state, keep ``blocked`` consistent, grow ``box``.
+
+    Returns +1 if the voxel became known, -1 if it became unknown, else 0.
+    """
+    old = state[v]
+    logodds[v] = new_logodds
+    state[v] = new_state
+    if new_state == FREE and old != FREE:
+        ball_shift(blocked, v, -1, off_i, off_j, off_k, off_flat, radius, nx, ny, nz)
+    elif old == FREE and new_state != FREE:
+        ball_shift(blocked, v, 1, off_i, off_j, off_k, off_flat, radius, nx, ny, nz)
+    nyz = ny * nz
+    i = v // nyz
+    rem = v - i * nyz
+    j = rem // nz
+    k = rem - j * nz
+    box[0] = min(box[0], i)
+    box[1] = min(box[1], j)
+    box[2] = min(box[2], k)
+    box[3] = max(box[3], i)
+    box[4] = max(box[4], j)
+    box[5] = max(box[5], k)
+    if old == UNKNOWN and new_state != UNKNOWN:
+        return 1
+    if old != UNKNOWN and new_state == UNKNOWN:
+        return -1
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def update_voxel(v, hit, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
+                 off_i, off_j, off_k, off_flat, radius, nx, ny, nz, box):
+    """One FUEL log-odds update of voxel ``v``; returns +1 if it was unknown, else 0."""
+    if state[v] == UNKNOWN:
+        lo = l_occ
+    else:
+        lo = float(logodds[v])
+    lo += l_hit if hit else l_miss
+    lo = min(max(lo, l_min), l_max)
+    new_state = OCCUPIED if lo > l_occ else FREE
+    return set_voxel(v, lo, new_state, logodds, state, blocked, off_i, off_j, off_k, off_flat,
+                     radius, nx, ny, nz, box)
+
+
+@njit(cache=True, nogil=True)
+def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, inv_res,
+                    s_max, s_hit_max, nx, ny, nz, stamp, base, touched,
+                    l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
+                    off_i, off_j, off_k, off_flat, radius, newly, box):
+    """Integrate one depth frame; returns ``(n_touched, n_newly_known)``.
+
+    Per ray: misses in every voxel the DDA enters before the end point, a hit in the voxel that
+    holds it (depth > 0, ray length up to ``s_hit_max``); without a return, misses up to
+    ``s_max``. Each voxel is updated once: the first touch this frame sets ``stamp`` to
+    ``base`` (miss) or ``base + 1`` (hit) and records it in ``touched``; a later hit upgrades a
+    miss. The updates are then applied in touch order, ``newly`` receiving the voxels that were
+    unknown.
+    """
+    cap = touched.shape[0]
+    hit_stamp = base + 1
+    n_t = 0
+    for r in range(unit_dirs.shape[0]):
+        bx, by, bz = unit_dirs[r, 0], unit_dirs[r, 1], unit_dirs[r, 2]
+        dx = cos_yaw * bx - sin_yaw * by
+        dy = sin_yaw * bx + cos_yaw * by
+        dz = bz
+        d = depth[r]
+        hit = False
+        s_end = s_max
+        if d > 0.0:
+            s_len = d * ray_norms[r] * inv_res
+            if s_len <= s_hit_max:
+                hit = True
+                s_end = s_len
+        (ok, s_in, flat, tmx, tmy, tmz, tdx, tdy, tdz,
+         fsx, fsy, fsz, rx, ry, rz) = ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz)
+        if not ok or s_in >= s_end:
+            continue
+        while True:
+            s_exit = min(tmx, min(tmy, tmz))
+            st = stamp[flat]
+            if hit and s_exit > s_end:
+                if st < base:
+                    if n_t < cap:
+                        stamp[flat] = hit_stamp
+                        touched[n_t] = flat
+                        n_t += 1
+                elif st == base:
+                    stamp[flat] = hit_stamp
+                break
+            if st < base and n_t < cap:
+                stamp[flat] = base
+                touched[n_t] = flat
+                n_t += 1
+            if s_exit >= s_end:
+                break
+            if tmx < tmy:
+                if tmx < tmz:
+                    tmx += tdx
+                    flat += fsx
+                    rx -= 1
+                    if rx < 0:
+                        break
+                else:
+                    tmz += tdz
+                    flat += fsz
+                    rz -= 1
+                    if rz < 0:
+                        break
+            elif tmy < tmz:
+                tmy += tdy
+                flat += fsy
+                ry -= 1
+                if ry < 0:
+                    break
+            else:
+                tmz += tdz
+                flat += fsz
+                rz -= 1
+                if rz < 0:
+                    break
+    n_new = 0
+    for t in range(n_t):
+        v = touched[t]
+        if update_voxel(v, stamp[v] == hit_stamp, l_hit, l_miss, l_min, l_max, l_occ, logodds,
+                        state, blocked, off_i, off_j, off_k, off_flat, radius, nx, ny, nz, box) > 0:
+            newly[n_new] = v
+            n_new += 1
+    return n_t, n_new
+
+
+@njit(cache=True, nogil=True)
+def miss_voxels(flat, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
+                off_i, off_j, off_k, off_flat, radius, nx, ny, nz, newly, box):
+    """A miss update of each (distinct) voxel, forced free if it stays above ``l_occ``."""
+    n_new = 0
+    for t in range(flat.shape[0]):
+        v = flat[t]
+        was_unknown = state[v] == UNKNOWN
+        lo = l_occ if was_unknown else float(logodds[v])
+        lo = min(max(lo + l_miss, l_min), l_max)
+        if lo > l_occ:
+            lo = min(max(l_occ + l_miss, l_min), l_max)
+        set_voxel(v, lo, FREE, logodds, state, blocked, off_i, off_j, off_k, off_flat,
+                  radius, nx, ny, nz, box)
+        if was_unknown:
+            newly[n_new] = v
+            n_new += 1
+    return n_new
+
+
+@njit(cache=True, nogil=True)
+def force_states(flat, states, l_free, l_occupied, logodds, state, blocked,
+                 off_i, off_j, off_k, off_flat, radius, nx, ny, nz, newly, box):
+    """Set each voxel's state (log-odds 0, ``l_free`` or ``l_occupied``); returns
+    ``(n_newly, n_known_delta)``."""
+    n_new = 0
+    delta = 0
+    for t in range(flat.shape[0]):
+        v = flat[t]
+        s = states[t]
+        lo = 0.0 if s == UNKNOWN else (l_free if s == FREE else l_occupied)
+        change = set_voxel(v, lo, s, logodds, state, blocked, off_i, off_j, off_k, off_flat,
+                           radius, nx, ny, nz, box)
+        delta += change
+        if change > 0:
+            newly[n_new] = v
+            n_new += 1
+    return n_new, delta
+
+
+@njit(cache=True, nogil=True)
+def recount_blocked(state, off_i, off_j, off_k, nx, ny, nz, out):
+    """Brute-force ``blocked`` from scratch (tests; the map keeps it incrementally)."""
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                c = 0
+                for o in range(off_i.shape[0]):
+                    ii = i + off_i[o]
+                    jj = j + off_j[o]
+                    kk = k + off_k[o]
+                    if not (0 <= ii < nx and 0 <= jj < ny and 0 <= kk < nz):
+                        c += 1
+                    elif state[(ii * ny + jj) * nz + kk] != FREE:
+                        c += 1
+                out[(i * ny + j) * nz + k] = c

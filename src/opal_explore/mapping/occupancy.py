@@ -1,0 +1,248 @@
+"""The robot's belief: a log-odds occupancy voxel map with incremental clearance counts.
+
+``state`` is UNKNOWN until a voxel is first updated, then FREE or OCCUPIED by FUEL's log-odds
+model (see ``kernels.py``). ``blocked`` counts, for every voxel, the voxels of its clearance ball
+(``map.clearance_m``, Euclidean between centres) that are not FREE, voxels outside the box
+included; it changes by ±1 over a ball whenever a voxel enters or leaves FREE, so planners read
+clearance without inflating the map. A voxel is traversable when FREE, ``blocked == 0`` and in
+the flight band (the box shrunk by the clearance).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from opal_explore.config import MapConfig
+from opal_explore.errors import OpalInputError
+from opal_explore.geometry import Pose
+from opal_explore.grid import GridSpec
+from opal_explore.mapping import kernels
+from opal_explore.mapping.kernels import FREE, OCCUPIED, UNKNOWN
+from opal_explore.sensing.camera import CameraModel
+from opal_explore.sensing.raycast import HIT_INSET_VOX
+
+__all__ = ["FREE", "OCCUPIED", "UNKNOWN", "OccupancyMap", "Update", "clearance_ball", "logit"]
+
+
+def logit(p: float) -> float:
+    return math.log(p / (1.0 - p))
+
+
+@dataclass
+class Update:
+    """What one map change touched: the frontier finder and the recorder read it."""
+
+    box_lo: np.ndarray | None  # (3,) int64 inclusive voxel index box of every voxel updated
+    box_hi: np.ndarray | None
+    newly_known: np.ndarray  # int64 flat indices that went from unknown to known
+    n_known: int  # known voxels in the map after the change
+
+
+def clearance_ball(clearance_m: float, resolution_m: float) -> np.ndarray:
+    """Integer offsets (M, 3) of the voxels whose centres lie within ``clearance_m`` of a centre."""
+    r = int(math.floor(clearance_m / resolution_m + 1e-9))
+    ax = np.arange(-r, r + 1)
+    o = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
+    d2 = (o.astype(np.float64) ** 2).sum(axis=1) * resolution_m**2
+    return o[d2 <= clearance_m**2 + 1e-9 * resolution_m**2].astype(np.int64)
+
+
+class OccupancyMap:
+    """Log-odds voxel map over ``grid`` with FUEL's sensor model from ``map_cfg``."""
+
+    def __init__(self, grid: GridSpec, map_cfg: MapConfig):
+        for name in ("p_hit", "p_miss", "p_min", "p_max", "p_occ"):
+            p = getattr(map_cfg, name)
+            if not 0.0 < p < 1.0:
+                raise OpalInputError(f"setting map.{name} must lie in (0, 1), got {p!r}")
+        if not map_cfg.p_miss < 0.5 < map_cfg.p_hit:
+            raise OpalInputError("settings need map.p_miss < 0.5 < map.p_hit")
+        if not map_cfg.p_min < map_cfg.p_occ < map_cfg.p_max:
+            raise OpalInputError("settings need map.p_min < map.p_occ < map.p_max")
+        if not map_cfg.clearance_m >= 0.0:
+            raise OpalInputError(f"setting map.clearance_m must not be negative, got {map_cfg.clearance_m!r}")
+        self.grid = grid
+        self.cfg = map_cfg
+        self.shape = tuple(int(n) for n in grid.shape)
+        size = grid.size
+        self.l_hit = logit(map_cfg.p_hit)
+        self.l_miss = logit(map_cfg.p_miss)
+        self.l_min = logit(map_cfg.p_min)
+        self.l_max = logit(map_cfg.p_max)
+        self.l_occ = logit(map_cfg.p_occ)
+
+        self.logodds = np.zeros(size, dtype=np.float32)
+        self.state = np.zeros(size, dtype=np.uint8)
+        self.n_known = 0
+
+        ball = clearance_ball(map_cfg.clearance_m, grid.resolution)
+        nx, ny, nz = self.shape
+        self.ball_offsets = ball  # (M, 3) int64
+        self._off_i = np.ascontiguousarray(ball[:, 0])
+        self._off_j = np.ascontiguousarray(ball[:, 1])
+        self._off_k = np.ascontiguousarray(ball[:, 2])
+        self._off_flat = (ball[:, 0] * ny + ball[:, 1]) * nz + ball[:, 2]
+        self._radius = int(np.abs(ball).max()) if len(ball) else 0
+        self.ball_size = len(ball)
+        # the contract's uint8 holds balls up to 255 voxels (clearance < 4 voxels); wider balls
+        # need uint16 so that a count never wraps
+        self.blocked = np.full(size, len(ball), dtype=np.uint8 if len(ball) <= 255 else np.uint16)
+
+        c = map_cfg.clearance_m / grid.resolution
+        n = np.asarray(self.shape, dtype=np.int64)
+        self.band_lo = np.full(3, math.ceil(c - 0.5 - 1e-9), dtype=np.int64)
+        self.band_hi = n - 1 - self.band_lo  # centres inside [origin + c, upper - c]
+
+        self._stamp = np.zeros(size, dtype=np.int32)
+        self._frame = 0
+        self._buffers: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
+
+    # ------------------------------------------------------------------ queries
+
+    def traversable_flat(self, flat):
+        """Whether voxels (flat index or int array) are FREE, clear (``blocked == 0``) and in
+        the flight band; a scalar gives a bool."""
+        f = np.asarray(flat, dtype=np.int64)
+        _, ny, nz = self.shape
+        i = f // (ny * nz)
+        j = (f // nz) % ny
+        k = f % nz
+        lo, hi = self.band_lo, self.band_hi
+        ok = ((self.state[f] == FREE) & (self.blocked[f] == 0)
+              & (i >= lo[0]) & (i <= hi[0]) & (j >= lo[1]) & (j <= hi[1]) & (k >= lo[2]) & (k <= hi[2]))
+        return bool(ok) if ok.ndim == 0 else ok
+
+    def traversable_mask(self) -> np.ndarray:
+        """bool ``grid.shape``: every traversable voxel."""
+        m = ((self.state == FREE) & (self.blocked == 0)).reshape(self.shape)
+        band = np.zeros(self.shape, dtype=bool)
+        lo, hi = self.band_lo, self.band_hi
+        band[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] = True
+        return m & band
+
+    def known_mask(self) -> np.ndarray:
+        """bool ``grid.shape``: voxels that are free or occupied."""
+        return (self.state != UNKNOWN).reshape(self.shape)
+
+    def state_at(self, xyz) -> np.ndarray:
+        """States (N,) of world points; outside the box counts as UNKNOWN."""
+        idx = self.grid.index_of(xyz)
+        inside = self.grid.in_range(idx)
+        out = np.full(len(idx), UNKNOWN, dtype=np.uint8)
+        out[inside] = self.state[self.grid.flat(idx[inside])]
+        return out
+
+    # ------------------------------------------------------------------ updates
+
+    def _kernel_args(self) -> tuple:
+        nx, ny, nz = self.shape
+        return (self.logodds, self.state, self.blocked, self._off_i, self._off_j, self._off_k,
+                self._off_flat, self._radius, nx, ny, nz)
+
+    def _update(self, box: np.ndarray, newly: np.ndarray) -> Update:
+        if box[0] > box[3]:
+            return Update(None, None, newly, self.n_known)
+        return Update(box[:3].copy(), box[3:].copy(), newly, self.n_known)
+
+    @staticmethod
+    def _empty_box() -> np.ndarray:
+        big = np.iinfo(np.int64).max
+        return np.array([big, big, big, -1, -1, -1], dtype=np.int64)
+
+    def integrate(self, camera: CameraModel, pose: Pose, depth: np.ndarray) -> Update:
+        """Fuse one depth frame taken from ``pose`` (camera at the body origin).
+
+        Misses along each ray, a hit in the end voxel; a ray without return (0) clears up to
+        ``max_range_m``; a depth whose ray is longer than the range (beyond the inset a rendered
+        depth carries) also counts as no return. Rays stop at the box boundary.
+        """
+        d = np.asarray(depth)
+        if d.size != camera.n_rays:
+            raise OpalInputError(f"depth frame has {d.size} pixels, camera expects "
+                                 f"{camera.height_px}x{camera.width_px}")
+        d = np.ascontiguousarray(d.reshape(-1), dtype=np.float32)
+        res = self.grid.resolution
+        s_max = camera.max_range_m / res
+        key = (camera.n_rays, s_max)
+        bufs = self._buffers.get(key)
+        if bufs is None:
+            per_ray = 5 + int(math.ceil(math.sqrt(3.0) * (s_max + 1.0)))
+            cap = min(self.grid.size, camera.n_rays * per_ray)
+            bufs = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64))
+            self._buffers = {key: bufs}
+        touched, newly = bufs
+        self._frame += 1
+        base = 2 * self._frame
+        g = (np.array([pose.x, pose.y, pose.z], dtype=np.float64) - self.grid.origin_array) / res
+        box = self._empty_box()
+        nx, ny, nz = self.shape
+        _, n_new = kernels.integrate_frame(
+            g[0], g[1], g[2], math.cos(pose.yaw), math.sin(pose.yaw), camera.unit_dirs,
+            camera.ray_norms, d, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4, nx, ny, nz,
+            self._stamp, base, touched, self.l_hit, self.l_miss, self.l_min, self.l_max,
+            self.l_occ, self.logodds, self.state, self.blocked, self._off_i, self._off_j,
+            self._off_k, self._off_flat, self._radius, newly, box)
+        self.n_known += int(n_new)
+        return self._update(box, newly[:n_new].copy())
+
+    def mark_free_sphere(self, center, radius_m: float) -> Update:
+        """Take-off bubble: a miss update of every voxel whose centre lies within ``radius_m`` of
+        ``center``, forced FREE (the drone stands there)."""
+        flat = self.sphere_voxels(center, radius_m)
+        box = self._empty_box()
+        newly = np.empty(len(flat), dtype=np.int64)
+        n_new = kernels.miss_voxels(flat, self.l_miss, self.l_min, self.l_max, self.l_occ,
+                                    *self._kernel_args(), newly, box)
+        self.n_known += int(n_new)
+        return self._update(box, newly[:n_new].copy())
+
+    def set_states(self, flat, states) -> Update:
+        """Force voxel states (tests and tools), keeping ``blocked`` and the known count right.
+
+        ``states`` is one value or one per voxel, each UNKNOWN, FREE or OCCUPIED; log-odds are
+        set to 0, ``logit(p_min)`` or ``logit(p_max)``.
+        """
+        f = np.asarray(flat, dtype=np.int64).reshape(-1)
+        s = np.broadcast_to(np.asarray(states), f.shape) if np.ndim(states) == 0 else np.asarray(states).reshape(-1)
+        if s.shape != f.shape:
+            raise OpalInputError(f"set_states: {f.size} voxels but {s.size} states")
+        if f.size and (f.min() < 0 or f.max() >= self.grid.size):
+            raise OpalInputError(f"set_states: flat index out of the grid (size {self.grid.size})")
+        if not np.isin(s, (UNKNOWN, FREE, OCCUPIED)).all():
+            raise OpalInputError("set_states: states must be UNKNOWN (0), FREE (1) or OCCUPIED (2)")
+        box = self._empty_box()
+        newly = np.empty(len(f), dtype=np.int64)
+        n_new, delta = kernels.force_states(f, np.ascontiguousarray(s, dtype=np.uint8), self.l_min,
+                                            self.l_max, *self._kernel_args(), newly, box)
+        self.n_known += int(delta)
+        known_now = newly[:n_new]
+        known_now = np.unique(known_now[self.state[known_now] != UNKNOWN])
+        return self._update(box, known_now)
+
+    # ------------------------------------------------------------------ helpers
+
+    def sphere_voxels(self, center, radius_m: float) -> np.ndarray:
+        """Flat indices (sorted) of in-box voxels whose centres lie within ``radius_m``."""
+        c = np.asarray(center, dtype=np.float64).reshape(3)
+        if not (np.all(np.isfinite(c)) and math.isfinite(radius_m) and radius_m >= 0.0):
+            raise OpalInputError(f"free sphere: bad centre {c.tolist()} or radius {radius_m!r}")
+        res = self.grid.resolution
+        lo = np.maximum(self.grid.index_of(c - radius_m)[0], 0)
+        hi = np.minimum(self.grid.index_of(c + radius_m)[0], np.asarray(self.shape) - 1)
+        if np.any(hi < lo):
+            return np.zeros(0, dtype=np.int64)
+        axes = [np.arange(lo[a], hi[a] + 1) for a in range(3)]
+        idx = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        centres = self.grid.origin_array + (idx + 0.5) * res
+        idx = idx[((centres - c) ** 2).sum(axis=1) <= radius_m**2 + 1e-12]
+        return np.sort(self.grid.flat(idx)) if len(idx) else np.zeros(0, dtype=np.int64)
+
+    def recount_blocked(self) -> np.ndarray:
+        """``blocked`` recomputed from scratch (tests; equal to ``blocked`` at all times)."""
+        out = np.zeros_like(self.blocked)
+        nx, ny, nz = self.shape
+        kernels.recount_blocked(self.state, self._off_i, self._off_j, self._off_k, nx, ny, nz, out)
+        return out

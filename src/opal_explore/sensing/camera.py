@@ -1,0 +1,121 @@
+"""Pinhole camera model of the forward depth camera (and the RGB camera on the same mount).
+
+Body frame: x forward, y left, z up; the camera sits at the body origin and flies level. The ray
+of pixel ``(r, c)`` is ``[1, -u, -v]`` with ``u = tan(hfov/2)·(2(c+0.5)/W − 1)`` and
+``v = tan(vfov/2)·(2(r+0.5)/H − 1)`` (row 0 at the top), so a z-depth ``d`` is the point
+``p + R(yaw)·ray·d``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from opal_explore.config import CameraConfig
+from opal_explore.errors import OpalInputError
+from opal_explore.geometry import Pose
+
+
+def pinhole_rays(width_px: int, height_px: int, hfov_deg: float, vfov_deg: float) -> np.ndarray:
+    """Body-frame rays ``[1, -u, -v]`` (H*W, 3) float64, row-major over the image."""
+    tu = math.tan(math.radians(hfov_deg) / 2.0)
+    tv = math.tan(math.radians(vfov_deg) / 2.0)
+    u = tu * (2.0 * (np.arange(width_px) + 0.5) / width_px - 1.0)
+    v = tv * (2.0 * (np.arange(height_px) + 0.5) / height_px - 1.0)
+    vv, uu = np.meshgrid(v, u, indexing="ij")
+    rays = np.empty((height_px * width_px, 3), dtype=np.float64)
+    rays[:, 0] = 1.0
+    rays[:, 1] = -uu.ravel()
+    rays[:, 2] = -vv.ravel()
+    return rays
+
+
+def yaw_matrix(yaw: float) -> np.ndarray:
+    """Rotation R(yaw) about world z, body to world."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class CameraModel:
+    """Depth camera rays (and RGB camera rays) from a :class:`CameraConfig`.
+
+    ``ray_dirs`` are the contract's un-normalised body rays; ``unit_dirs`` and ``ray_norms``
+    are what the raycaster and the map integration share.
+    """
+
+    def __init__(self, camera_cfg: CameraConfig):
+        c = camera_cfg
+        for name in ("width_px", "height_px", "rgb_width_px", "rgb_height_px"):
+            value = getattr(c, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+                raise OpalInputError(f"setting camera.{name} must be a positive integer, got {value!r}")
+        for name in ("hfov_deg", "vfov_deg"):
+            value = getattr(c, name)
+            if not 0.0 < value < 180.0:
+                raise OpalInputError(f"setting camera.{name} must lie in (0, 180), got {value!r}")
+        if not 0.0 <= c.min_range_m < c.max_range_m or not math.isfinite(c.max_range_m):
+            raise OpalInputError(
+                f"settings need 0 <= camera.min_range_m < camera.max_range_m, got {c.min_range_m!r}, {c.max_range_m!r}")
+        self.cfg = c
+        self.width_px = c.width_px
+        self.height_px = c.height_px
+        self.hfov_deg = c.hfov_deg
+        self.vfov_deg = c.vfov_deg
+        self.min_range_m = c.min_range_m
+        self.max_range_m = c.max_range_m
+        self.rgb_width_px = c.rgb_width_px
+        self.rgb_height_px = c.rgb_height_px
+        self.ray_dirs = pinhole_rays(c.width_px, c.height_px, c.hfov_deg, c.vfov_deg)
+        self.ray_norms = np.linalg.norm(self.ray_dirs, axis=1)
+        self.unit_dirs = np.ascontiguousarray(self.ray_dirs / self.ray_norms[:, None])
+        rgb = pinhole_rays(c.rgb_width_px, c.rgb_height_px, c.hfov_deg, c.vfov_deg)
+        self.rgb_unit_dirs = np.ascontiguousarray(rgb / np.linalg.norm(rgb, axis=1)[:, None])
+        self._tan_half_h = math.tan(math.radians(c.hfov_deg) / 2.0)
+        self._tan_half_v = math.tan(math.radians(c.vfov_deg) / 2.0)
+
+    @property
+    def n_rays(self) -> int:
+        return self.width_px * self.height_px
+
+    def world_rays(self, yaw: float) -> np.ndarray:
+        """(H*W, 3) rays ``R(yaw)·[1, -u, -v]`` in the world frame (not normalised)."""
+        return self.ray_dirs @ yaw_matrix(yaw).T
+
+    def pixel_bearings(self) -> np.ndarray:
+        """(W,) yaw offset (rad, counter-clockwise) of each image column from the optical axis."""
+        u = self._tan_half_h * (2.0 * (np.arange(self.width_px) + 0.5) / self.width_px - 1.0)
+        return -np.arctan(u)
+
+    def points(self, pose: Pose, depth: np.ndarray) -> np.ndarray:
+        """World points (N, 3) of the pixels with a return (depth > 0), row-major order."""
+        d = np.asarray(depth, dtype=np.float64).reshape(-1)
+        if d.size != self.n_rays:
+            raise OpalInputError(f"depth has {d.size} pixels, camera has {self.n_rays}")
+        keep = d > 0.0
+        return pose_xyz(pose) + (self.world_rays(pose.yaw)[keep] * d[keep, None])
+
+    def project(self, pose: Pose, points) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Project world points (N, 3) into the depth image.
+
+        Returns ``(row, col, z_depth, inside)``: float pixel coordinates (centres at ``+0.5``),
+        the z-depth, and whether the point lies in the frustum within the depth range
+        (Euclidean distance in ``[min_range_m, max_range_m]``).
+        """
+        p = np.atleast_2d(np.asarray(points, dtype=np.float64)) - pose_xyz(pose)
+        body = p @ yaw_matrix(pose.yaw)  # world -> body: R^T p, row-wise
+        z = body[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = -body[:, 1] / z
+            v = -body[:, 2] / z
+        col = (u / self._tan_half_h + 1.0) * 0.5 * self.width_px
+        row = (v / self._tan_half_v + 1.0) * 0.5 * self.height_px
+        dist = np.linalg.norm(p, axis=1)
+        inside = ((z > 0.0) & (col >= 0.0) & (col < self.width_px) & (row >= 0.0)
+                  & (row < self.height_px) & (dist >= self.min_range_m) & (dist <= self.max_range_m))
+        return row, col, z, inside
+
+
+def pose_xyz(pose: Pose) -> np.ndarray:
+    """Camera position of a pose (the camera sits at the body origin)."""
+    return np.array([pose.x, pose.y, pose.z], dtype=np.float64)

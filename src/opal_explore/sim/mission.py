@@ -1,0 +1,447 @@
+"""The mission loop: an FSM over a simulated clock that flies a strategy through a scene.
+
+States: ``plan`` (a decision epoch, the drone hovers), ``pan`` (360-degree turn in place),
+``execute`` (flying a trajectory), ``recover`` (a look-around turn when nothing is reachable),
+``finish``. Time accounting follows the paper (Sec. IV-D) and DESIGN.md:
+
+    T_elapsed = T_exec + T_pan + T_compute
+
+``T_exec`` and ``T_pan`` are simulated from the trajectories; ``T_compute`` is the measured wall
+time of the decision epochs. Map integration and frontier updates during motion, and re-plans to
+the same target, are timed apart as ``time_onboard_s``. Depth frames are taken on the *motion*
+clock (every 1/rate s of flight or pan), so no motion ever depends on wall time: a run is
+reproducible from its seed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from opal_explore.config import Config
+from opal_explore.frontiers.finder import FrontierFinder
+from opal_explore.geometry import Pose
+from opal_explore.mapping.occupancy import FREE, OccupancyMap
+from opal_explore.planning.search import GridPlanner, shortcut
+from opal_explore.planning.trajectory import (
+    Trajectory,
+    braking_trajectory,
+    pan_trajectory,
+    time_parametrize,
+)
+from opal_explore.sensing.camera import CameraModel
+from opal_explore.sensing.raycast import render_depth, render_rgb
+from opal_explore.sim.collision import CollisionChecker
+from opal_explore.strategies.base import Belief, PanFrame, Strategy, Target
+from opal_explore.world.observable import observable_set
+from opal_explore.world.scene import Scene
+
+TRACE_LEN = 600  # recent positions kept in the belief (the map slab draws them)
+ESCAPE_RADIUS_M = 0.6  # the planner may leave the drone's position through known-free space this far
+
+
+@dataclass
+class MissionResult:
+    metrics: dict[str, Any]
+    curve: np.ndarray  # (N, 3): distance_m, time_s, coverage_pct, one row per integrated frame
+    trajectory: np.ndarray  # (M, 6): t_s, x, y, z, yaw, state code, one row per frame
+    decisions: list[dict[str, Any]]
+    pan_positions: np.ndarray  # (P, 3)
+    omap: OccupancyMap
+
+
+@dataclass
+class _Clock:
+    exec_s: float = 0.0
+    pan_s: float = 0.0
+    compute_s: float = 0.0
+    onboard_s: float = 0.0
+
+    @property
+    def elapsed_s(self) -> float:
+        return self.exec_s + self.pan_s + self.compute_s
+
+    @property
+    def motion_s(self) -> float:
+        return self.exec_s + self.pan_s
+
+
+STATE_CODES = {"execute": 0, "pan": 1, "recover": 2}
+
+
+@dataclass
+class Mission:
+    scene: Scene
+    cfg: Config
+    strategy: Strategy
+    start_xyz: np.ndarray
+    seed: int = 0
+    start_index: int | None = None
+    method: str = ""
+    progress: Callable[[float, float, float], None] | None = None  # (coverage %, distance m, t s)
+    _curve: list[tuple[float, float, float]] = field(default_factory=list, init=False)
+    _traj: list[tuple[float, ...]] = field(default_factory=list, init=False)
+
+    def __post_init__(self) -> None:
+        cfg = self.cfg
+        grid = self.scene.grid
+        self.camera = CameraModel(cfg.camera)
+        self.omap = OccupancyMap(grid, cfg.map)
+        self.finder = FrontierFinder(grid, cfg.frontier, cfg.camera, cfg.map)
+        self.planner = GridPlanner(grid)
+        self.collision = CollisionChecker(self.scene, cfg.vehicle.body_radius_m)
+        obs = observable_set(self.scene).ravel()
+        self._observable = obs
+        self._observable_total = int(obs.sum())
+        self._observable_known = 0
+        rng = np.random.default_rng(self.seed)
+        self.pose = Pose.from_xyz(np.asarray(self.start_xyz, dtype=float), float(rng.uniform(-math.pi, math.pi)))
+        self.clock = _Clock()
+        self.distance_m = 0.0
+        self._frame_dt = 1.0 / cfg.camera.rate_hz
+        self._next_frame_motion_s = self._frame_dt
+        self._pending_box: tuple[np.ndarray, np.ndarray] | None = None
+        self._last_frontier_motion_s = 0.0
+        self.decisions: list[dict[str, Any]] = []
+        self.pan_positions: list[np.ndarray] = []
+        self.given_up: set[int] = set()
+        self._attempts: dict[int, int] = {}
+        self._look_positions: list[np.ndarray] = []
+        self._trace: list[np.ndarray] = []
+        self._pan_frames: list[PanFrame] = []
+        self.counts = {"pans": 0, "collisions": 0, "frames": 0, "replans": 0, "look_arounds": 0,
+                       "decision_epochs": 0, "validation_fallbacks": 0}
+        self._colliding = False
+
+    # -- sensing ------------------------------------------------------------------------------
+
+    def _absorb(self, upd) -> None:
+        if upd.box_lo is not None:
+            lo, hi = np.asarray(upd.box_lo), np.asarray(upd.box_hi)
+            if self._pending_box is None:
+                self._pending_box = (lo.copy(), hi.copy())
+            else:
+                self._pending_box = (np.minimum(self._pending_box[0], lo), np.maximum(self._pending_box[1], hi))
+        if len(upd.newly_known):
+            self._observable_known += int(self._observable[upd.newly_known].sum())
+
+    @property
+    def coverage_pct(self) -> float:
+        return 100.0 * self._observable_known / max(1, self._observable_total)
+
+    def _frame(self, pose: Pose, state: str) -> None:
+        """Render a depth frame at the pose, integrate it, record curve and trajectory rows."""
+        t0 = time.perf_counter()
+        depth = render_depth(self.scene, self.camera, pose)
+        self._absorb(self.omap.integrate(self.camera, pose, depth))
+        self.clock.onboard_s += time.perf_counter() - t0
+        self.counts["frames"] += 1
+        t = self.clock.elapsed_s
+        self._curve.append((self.distance_m, t, self.coverage_pct))
+        self._traj.append((t, pose.x, pose.y, pose.z, pose.yaw, STATE_CODES[state]))
+        self._trace.append(pose.xyz)
+        if len(self._trace) > TRACE_LEN:
+            del self._trace[: len(self._trace) - TRACE_LEN]
+        if self.progress is not None:
+            self.progress(self.coverage_pct, self.distance_m, t)
+
+    def _refresh_frontiers(self) -> None:
+        if self._pending_box is None:
+            return
+        lo, hi = self._pending_box
+        self._pending_box = None
+        self.finder.update(self.omap, lo, hi)
+
+    # -- motion -------------------------------------------------------------------------------
+
+    def _advance(self, traj: Trajectory, t_from: float, t_to: float, state: str) -> None:
+        """Account motion over [t_from, t_to] of a trajectory: distance, clock, collisions."""
+        if t_to <= t_from:
+            return
+        ts = traj.t
+        inner = ts[(ts > t_from) & (ts < t_to)]
+        pts = np.array([traj.sample(t_from)[0], *(traj.sample(float(t))[0] for t in inner), traj.sample(t_to)[0]])
+        self.distance_m += float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+        hits = self.collision.colliding(self.collision.segment_points(pts))
+        if hits.any() and not self._colliding:
+            self.counts["collisions"] += 1  # one event per entry into an obstacle
+        self._colliding = bool(hits[-1])
+        dt = t_to - t_from
+        if state == "pan":
+            self.clock.pan_s += dt
+        else:
+            self.clock.exec_s += dt
+
+    def _fly(self, traj: Trajectory, state: str, target: Target | None = None) -> str:
+        """Fly a trajectory, taking frames on the motion clock. Returns why it stopped:
+        "arrived", "covered", "invalid", "blocked" (braked; re-plan to the same target), "limit"."""
+        t_local = 0.0
+        m0 = self.clock.motion_s
+        while True:
+            t_frame = self._next_frame_motion_s - m0
+            if t_frame > traj.duration + 1e-9:
+                self._advance(traj, t_local, traj.duration, state)
+                p, yaw = traj.sample(traj.duration)
+                self.pose = Pose.from_xyz(p, yaw)
+                return "arrived"
+            self._advance(traj, t_local, t_frame, state)
+            t_local = t_frame
+            p, yaw = traj.sample(t_local)
+            self.pose = Pose.from_xyz(p, yaw)
+            self._next_frame_motion_s += self._frame_dt
+            self._frame(self.pose, state)
+            if self._limit_reason() is not None:
+                return "limit"
+            if state == "execute" and target is not None:
+                why = self._check_target(traj, t_local, target)
+                if why is not None:
+                    self._brake(traj, t_local)
+                    return why
+
+    def _brake(self, traj: Trajectory, t_local: float) -> None:
+        brake = braking_trajectory(traj, t_local, self.cfg.vehicle, self.cfg.planner.traj_dt_s)
+        if brake.duration > 0:
+            self._fly(brake, "execute", None)
+
+    def _check_target(self, traj: Trajectory, t_local: float, target: Target) -> str | None:
+        """At the frontier period while flying: refresh frontiers, then test the target."""
+        if self.clock.motion_s - self._last_frontier_motion_s + 1e-9 < self.cfg.sim.frontier_period_s:
+            return None
+        self._last_frontier_motion_s = self.clock.motion_s
+        t0 = time.perf_counter()
+        try:
+            self._refresh_frontiers()
+            if target.kind == "frontier" and target.cells is not None:
+                left = self.finder.frontier_fraction_left(target.cells)
+                if left <= 1.0 - self.cfg.frontier.covered_fraction:
+                    return "covered"
+            grid = self.scene.grid
+            if not self.omap.traversable_flat(grid.flat(grid.index_of(target.position)))[0]:
+                return "invalid"
+            if self._path_blocked(traj.pos[traj.t > t_local]):
+                return "blocked"
+            return None
+        finally:
+            self.clock.onboard_s += time.perf_counter() - t0
+
+    def _path_blocked(self, rest: np.ndarray) -> bool:
+        """The path ahead leaves traversable space. Right next to the drone (the planner's escape
+        zone) only known-free is required, so that a drone inside the clearance can still leave."""
+        if not len(rest):
+            return False
+        grid = self.scene.grid
+        flat = grid.flat(grid.index_of(rest))
+        ok = self.omap.traversable_flat(flat)
+        near = np.linalg.norm(rest - self.pose.xyz, axis=1) <= ESCAPE_RADIUS_M
+        ok |= near & (self.omap.state[flat] == FREE)
+        return not bool(ok.all())
+
+    def _execute(self, traj: Trajectory, target: Target) -> str:
+        """Fly to a target; when the path ahead gets blocked, brake and plan again to the same
+        target from rest (a re-plan, not a new decision: timed as onboard work)."""
+        why = self._fly(traj, "execute", target)
+        while why == "blocked":
+            t0 = time.perf_counter()
+            self.counts["replans"] += 1
+            new = self._trajectory_to(target.position, target.yaw, None)
+            self.clock.onboard_s += time.perf_counter() - t0
+            if new is None:
+                return "invalid"
+            why = self._fly(new, "execute", target)
+        return why
+
+    def _trajectory_to(self, goal: np.ndarray, yaw: float, path: np.ndarray | None) -> Trajectory | None:
+        here = self.pose.xyz
+        if path is None:
+            path = self.planner.search(self.omap, here, goal)
+            if path is None:
+                return None
+        path = np.asarray(path, dtype=float).copy()
+        if len(path) == 0:
+            path = here[None, :]
+        path[0] = here
+        path = np.vstack([path, goal[None, :]]) if np.linalg.norm(path[-1] - goal) > 1e-9 else path
+        path = shortcut(self.omap, path)
+        return time_parametrize(path, self.pose.yaw, yaw, self.cfg.vehicle, self.cfg.planner)
+
+    def _validated_trajectory(self, target: Target) -> Trajectory | None:
+        """Target validation (FALCON's): the chosen viewpoint must still be traversable and
+        reachable, else the next ranked one."""
+        grid = self.scene.grid
+        options = [(target.position, target.yaw, target.path)] + [(p, y, None) for p, y in target.alternatives]
+        for i, (pos, yaw, path) in enumerate(options):
+            pos = np.asarray(pos, dtype=float)
+            if target.kind != "relay" and not self.omap.traversable_flat(grid.flat(grid.index_of(pos)))[0]:
+                continue
+            traj = self._trajectory_to(pos, yaw, path)
+            if traj is not None:
+                if i > 0:
+                    self.counts["validation_fallbacks"] += 1
+                    target.position, target.yaw = pos, float(yaw)
+                return traj
+        return None
+
+    # -- the FSM ------------------------------------------------------------------------------
+
+    def _belief(self) -> Belief:
+        return Belief(pose=self.pose, t_s=self.clock.elapsed_s, omap=self.omap, frontiers=self.finder,
+                      planner=self.planner, cfg=self.cfg, given_up=self.given_up,
+                      trace=list(self._trace), pan_frames=self._pan_frames)
+
+    def _limit_reason(self) -> str | None:
+        s = self.cfg.sim
+        if self.clock.elapsed_s >= s.max_time_s:
+            return "time_limit"
+        if self.distance_m >= s.max_distance_m:
+            return "distance_limit"
+        if self.counts["decision_epochs"] >= s.max_decisions:
+            return "decision_limit"
+        return None
+
+    def _turn_in_place(self, state: str) -> None:
+        traj = pan_trajectory(self.pose.xyz, self.pose.yaw, self.cfg.vehicle, self.cfg.planner.traj_dt_s)
+        self._fly(traj, state)
+        if state == "pan" and self.strategy.wants_rgb:
+            self._pan_frames = self._sample_pan_rgb()
+
+    def _sample_pan_rgb(self) -> list[PanFrame]:
+        step = math.radians(self.cfg.opal.pan_rgb_step_deg)
+        n = max(1, int(round(2 * math.pi / step)))
+        frames = []
+        for k in range(n):
+            yaw = self.pose.yaw + k * step
+            pose = Pose(self.pose.x, self.pose.y, self.pose.z, yaw)
+            frames.append(PanFrame(yaw=yaw, image=render_rgb(self.scene, self.camera, pose)))
+        return frames
+
+    def run(self) -> MissionResult:
+        wall0 = time.perf_counter()
+        t0 = time.perf_counter()
+        self._absorb(self.omap.mark_free_sphere(self.pose.xyz, self.cfg.map.start_free_radius_m))
+        self._frame(self.pose, "execute")
+        self.clock.onboard_s += time.perf_counter() - t0
+        trigger = "start"
+        reason = None
+        while reason is None:
+            reason = self._limit_reason()
+            if reason is not None:
+                break
+            self.counts["decision_epochs"] += 1
+            t_epoch = self.clock.elapsed_s
+            pose_epoch = self.pose
+            c0 = time.perf_counter()
+            self._refresh_frontiers()
+            decision = self.strategy.decide(self._belief())
+            if decision.action == "pan":
+                self.clock.compute_s += time.perf_counter() - c0
+                self.counts["pans"] += 1
+                self.pan_positions.append(self.pose.xyz)
+                self._turn_in_place("pan")
+                trigger = "pan"
+                continue
+            traj = None
+            if decision.action == "go":
+                assert decision.target is not None
+                traj = self._validated_trajectory(decision.target)
+                if traj is None and decision.target.frontier_id is not None:
+                    self.given_up.add(decision.target.frontier_id)
+            self.clock.compute_s += time.perf_counter() - c0
+            if decision.record is not None:
+                rec = {"t": round(t_epoch, 4),
+                       "pose": [round(pose_epoch.x, 4), round(pose_epoch.y, 4), round(pose_epoch.z, 4),
+                                round(pose_epoch.yaw, 5)],
+                       "trigger": trigger, **decision.record}
+                if decision.action == "go" and traj is None:
+                    rec["validation"] = "failed"
+                self.decisions.append(rec)
+            if decision.action == "finish":
+                if self._look_around_if_unseen():
+                    trigger = "look_around"
+                    continue
+                reason = decision.reason or "finished"
+                break
+            if traj is None:
+                trigger = "invalid"
+                continue
+            target = decision.target
+            assert target is not None
+            why = self._execute(traj, target)
+            if why == "arrived":
+                self._on_arrival(target)
+            trigger = why
+        self._refresh_frontiers()
+        wall = time.perf_counter() - wall0
+        return self._result(reason, wall)
+
+    def _look_around_if_unseen(self) -> bool:
+        """Before finishing for want of a reachable frontier, turn once in place here (recovery)."""
+        here = self.pose.xyz
+        if any(np.linalg.norm(p - here) < 1.0 for p in self._look_positions):
+            return False
+        if not self.finder.active():
+            return False
+        self._look_positions.append(here)
+        self.counts["look_arounds"] += 1
+        self._turn_in_place("recover")
+        return True
+
+    def _on_arrival(self, target: Target) -> None:
+        self._refresh_frontiers()
+        self.strategy.on_arrival(self._belief(), target)
+        if target.kind == "frontier" and target.cells is not None and target.frontier_id is not None:
+            left = self.finder.frontier_fraction_left(target.cells)
+            if left > 1.0 - self.cfg.frontier.covered_fraction:
+                fid = target.frontier_id
+                self._attempts[fid] = self._attempts.get(fid, 0) + 1
+                if self._attempts[fid] >= self.cfg.opal.max_target_attempts:
+                    self.given_up.add(fid)
+
+    # -- results ------------------------------------------------------------------------------
+
+    def _result(self, reason: str, wall_s: float) -> MissionResult:
+        c = self.clock
+        summary = self.strategy.summary()
+        metrics: dict[str, Any] = {
+            "scene": self.scene.name,
+            "method": self.method or self.strategy.name,
+            "start_index": self.start_index,
+            "start_xyz": [float(v) for v in self.start_xyz],
+            "seed": self.seed,
+            "coverage_pct": round(self.coverage_pct, 4),
+            "observable_voxels": self._observable_total,
+            "known_observable_voxels": self._observable_known,
+            "distance_m": round(self.distance_m, 4),
+            "time_elapsed_s": round(c.elapsed_s, 4),
+            "time_exec_s": round(c.exec_s, 4),
+            "time_pan_s": round(c.pan_s, 4),
+            "time_compute_s": round(c.compute_s, 4),
+            "time_onboard_s": round(c.onboard_s, 4),
+            "pans": self.counts["pans"],
+            "branch_points": summary.get("branch_points", 0),
+            "recoveries": summary.get("recoveries", 0),
+            "collisions": self.counts["collisions"],
+            "finished_reason": reason,
+            "wall_s": round(wall_s, 3),
+            "decisions": len(self.decisions),
+            "decision_epochs": self.counts["decision_epochs"],
+            "frames": self.counts["frames"],
+            "replans": self.counts["replans"],
+            "look_arounds": self.counts["look_arounds"],
+            "validation_fallbacks": self.counts["validation_fallbacks"],
+            "given_up_frontiers": len(self.given_up),
+            "strategy": summary,
+            "profile": self.cfg.profile,
+        }
+        return MissionResult(
+            metrics=metrics,
+            curve=np.asarray(self._curve, dtype=float).reshape(-1, 3),
+            trajectory=np.asarray(self._traj, dtype=float).reshape(-1, 6),
+            decisions=self.decisions,
+            pan_positions=np.asarray(self.pan_positions, dtype=float).reshape(-1, 3),
+            omap=self.omap,
+        )

@@ -1,0 +1,85 @@
+"""The one small interface every exploration policy implements: ``Strategy.decide(belief)``.
+
+A strategy sees the robot's belief only (its map, frontiers, pose, planner, history), never the
+Scene. It answers with a plain-data :class:`Decision`: go to a target, pan in place, or finish.
+The mission loop calls ``decide`` at every decision epoch and once more after a requested pan.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from opal_explore.config import Config
+from opal_explore.frontiers.finder import FrontierFinder
+from opal_explore.geometry import Pose
+from opal_explore.mapping.occupancy import OccupancyMap
+from opal_explore.planning.search import GridPlanner
+
+
+@dataclass
+class PanFrame:
+    """An RGB frame sampled during a 360-degree pan, with the yaw it was taken at."""
+
+    yaw: float
+    image: np.ndarray  # uint8 (H, W, 3)
+
+
+@dataclass
+class Belief:
+    """What the robot knows: everything a strategy may read."""
+
+    pose: Pose
+    t_s: float  # simulated elapsed time
+    omap: OccupancyMap
+    frontiers: FrontierFinder
+    planner: GridPlanner
+    cfg: Config
+    given_up: set[int] = field(default_factory=set)  # frontier ids reached repeatedly without effect
+    trace: list[np.ndarray] = field(default_factory=list)  # recent positions, oldest first
+    pan_frames: list[PanFrame] = field(default_factory=list)  # RGB frames of the last pan
+
+
+@dataclass
+class Target:
+    """Where to fly next: a frontier's viewpoint, or a relay point of the tree memory."""
+
+    kind: str  # "frontier" | "relay" | "look"
+    position: np.ndarray  # (3,) world xyz of the viewpoint / relay point
+    yaw: float
+    frontier_id: int | None = None
+    cells: np.ndarray | None = None  # the target frontier's cells, to tell when it is covered
+    path: np.ndarray | None = None  # (N, 3) grid path from the current pose, when known
+    alternatives: list[tuple[np.ndarray, float]] = field(default_factory=list)  # next ranked viewpoints
+    node: int | None = None  # tree node a relay returns to
+
+
+@dataclass
+class Decision:
+    """A strategy's answer. ``record`` is the evidence written to decisions.jsonl (None for pans)."""
+
+    action: str  # "go" | "pan" | "finish"
+    target: Target | None = None
+    reason: str = ""  # for "finish"
+    record: dict[str, Any] | None = None
+
+
+class Strategy(ABC):
+    """An exploration policy. Settings in the constructor, work in :meth:`decide`."""
+
+    name: str = "strategy"
+    wants_rgb: bool = False  # sample RGB frames during pans (language-model selectors)
+
+    @abstractmethod
+    def decide(self, belief: Belief) -> Decision:
+        """Choose the next action from the belief."""
+
+    def on_arrival(self, belief: Belief, target: Target) -> None:  # noqa: B027 - optional hook
+        """Called when the drone reaches a target (before the next decision)."""
+
+    def summary(self) -> dict[str, Any]:
+        """Strategy-specific counters for metrics.json."""
+        return {}

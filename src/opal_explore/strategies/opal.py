@@ -1,0 +1,195 @@
+"""OPAL's decision layer (paper Sec. III) as one strategy.
+
+At every decision epoch: reachable-vicinity filter (Eq. 1) -> decision gate on |V| ->
+  |V| = 0: recovery through the selection tree memory (DFS backtracking), then the nearest
+           reachable frontier anywhere when the tree is exhausted (our addition: exploration must
+           finish), then finish;
+  |V| = 1: go, continuing the current tree node;
+  |V| > 1: branch point: a 360-degree pan first when the variant pans (NFP, V, OF, L), then the
+           frontiers and V are recomputed and the local selector chooses; the choice becomes a node.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from opal_explore.decision.selectors import LowestCostSelector, Selector
+from opal_explore.decision.tree import SelectionTree
+from opal_explore.decision.vicinity import (
+    FrontierEval,
+    decision_gate,
+    evaluate_frontiers,
+    score_viewpoints,
+    vicinity_set,
+)
+from opal_explore.strategies.base import Belief, Decision, Strategy, Target
+
+
+def frontier_target(e: FrontierEval, field, grid) -> Target:
+    """Target for an admissible frontier: its best viewpoint first, the other reachable ones after."""
+    f = e.frontier
+    assert e.viewpoint_index is not None
+    vp = f.viewpoints[e.viewpoint_index]
+    flat = int(grid.flat(grid.index_of(vp.pos))[0])
+    others = [(np.asarray(v.pos, dtype=float), float(v.yaw)) for i, v in enumerate(f.viewpoints)
+              if i != e.viewpoint_index]
+    return Target(kind="frontier", position=np.asarray(vp.pos, dtype=float), yaw=float(vp.yaw),
+                  frontier_id=f.id, cells=f.cells, path=field.path(flat), alternatives=others)
+
+
+class OpalStrategy(Strategy):
+    """OPAL-NF / OPAL-NFP (and, with a model selector, OPAL-V / OF / L) at vicinity radius r_v."""
+
+    def __init__(self, r_v_m: float | None, pan: bool, selector: Selector | None = None,
+                 name: str | None = None) -> None:
+        if r_v_m is not None and not (math.isfinite(r_v_m) and r_v_m > 0):
+            raise ValueError(f"r_v must be a positive radius or None (global), got {r_v_m!r}")
+        self.r_v_m = r_v_m
+        self.pan = pan
+        self.selector = selector or LowestCostSelector()
+        self.name = name or f"opal-{'nfp' if pan else 'nf'}@{'global' if r_v_m is None else f'{r_v_m:g}'}"
+        self.tree = SelectionTree()
+        self._pending_pan: dict[str, Any] | None = None  # set between a pan request and its selection
+        self._arrived_node: int | None = None  # tree node the robot relayed back to
+        self.counters = {"branch_points": 0, "recoveries": 0, "relays": 0, "fallbacks": 0}
+
+    # -- the decision epoch -------------------------------------------------------------------
+
+    def decide(self, belief: Belief) -> Decision:
+        if self._pending_pan is not None:
+            return self._decide_after_pan(belief)
+        evals, field = evaluate_frontiers(belief, self.r_v_m)
+        v = vicinity_set(evals)
+        gate = decision_gate(len(v))
+        rec = self._record(evals, v, gate)
+        at_node, self._arrived_node = self._arrived_node, None
+        if gate == "go":
+            if at_node is not None:
+                self.tree.current = at_node
+            return self._go(v[0], field, belief, rec)
+        if gate == "branch":
+            self.counters["branch_points"] += 1
+            if self.pan:
+                self._pending_pan = {"before": [e.id for e in v], "node": at_node}
+                return Decision(action="pan")
+            return self._branch(v, field, belief, rec, at_node)
+        if at_node is not None:
+            self.tree.nodes[at_node].exhausted = True  # decided again here and found nothing
+        return self._recover(belief, evals, field, rec)
+
+    def _decide_after_pan(self, belief: Belief) -> Decision:
+        pending, self._pending_pan = self._pending_pan, None
+        assert pending is not None
+        evals, field = evaluate_frontiers(belief, self.r_v_m)
+        v = vicinity_set(evals)
+        rec = self._record(evals, v, "branch")
+        rec["pan"] = True
+        rec["vicinity_ids_before_pan"] = pending["before"]
+        if not v:
+            if pending["node"] is not None:
+                self.tree.nodes[pending["node"]].exhausted = True
+            return self._recover(belief, evals, field, rec)
+        return self._branch(v, field, belief, rec, pending["node"])
+
+    def on_arrival(self, belief: Belief, target: Target) -> None:
+        if target.kind == "relay":
+            self._arrived_node = target.node
+
+    # -- gate outcomes ------------------------------------------------------------------------
+
+    def _go(self, e: FrontierEval, field, belief: Belief, rec: dict) -> Decision:
+        rec["chosen_id"] = e.id
+        self._tree_fields(rec)
+        return Decision(action="go", target=frontier_target(e, field, belief.omap.grid), record=rec)
+
+    def _branch(self, v: list[FrontierEval], field, belief: Belief, rec: dict,
+                at_node: int | None) -> Decision:
+        context = {"belief": belief, "r_v_m": self.r_v_m}
+        sel = self.selector.select(v, context)
+        chosen = next((e for e in v if e.id == sel.chosen_id), None)
+        if chosen is None:  # a selector must answer with an id from V; fall back to the lowest cost
+            rec["selector_fallback"] = f"id {sel.chosen_id} not in V"
+            chosen = v[0]
+        rec["selector"] = self.selector.name
+        rec["selector_info"] = sel.info or None
+        rec["chosen_id"] = chosen.id
+        candidates = {e.id: e.frontier.cells for e in v}
+        if at_node is not None:
+            self.tree.choose_again(at_node, candidates, chosen.id)
+        else:
+            self.tree.add_branch(belief.pose.xyz, candidates, chosen.id)
+        self._tree_fields(rec)
+        return Decision(action="go", target=frontier_target(chosen, field, belief.omap.grid), record=rec)
+
+    def _recover(self, belief: Belief, evals: list[FrontierEval], field, rec: dict) -> Decision:
+        """|V| = 0: relay to the nearest ancestor with unresolved candidates, else nearest anywhere."""
+        self.counters["recoveries"] += 1
+        grid = belief.omap.grid
+        if self.r_v_m is not None:  # the vicinity search was bounded: search the whole belief
+            field = belief.planner.distance_field(belief.omap, belief.pose.xyz, max_length_m=None)
+            evals = [FrontierEval(frontier=e.frontier, distance_m=e.distance_m, in_radius=True)
+                     for e in evals]
+            for e in evals:
+                score_viewpoints(e, field, belief.pose.yaw, belief.cfg.vehicle, belief.cfg.planner.w_dir, grid)
+        open_ids = {e.id for e in evals if e.admissible}
+        finder = belief.frontiers
+
+        def is_open(cells: np.ndarray) -> bool:
+            return bool(finder.overlapping_ids(cells) & open_ids)
+
+        def reachable(p: np.ndarray) -> bool:
+            return math.isfinite(field.length(int(grid.flat(grid.index_of(p))[0])))
+
+        here = belief.pose.xyz
+        while True:
+            nid = self.tree.recovery_node(is_open, reachable)
+            if nid is None:
+                break
+            node = self.tree.nodes[nid]
+            if np.linalg.norm(node.position - here) < 2 * grid.resolution:
+                node.exhausted = True  # standing on it with nothing admissible nearby
+                continue
+            self.counters["relays"] += 1
+            rec["recovery_to"] = {"node": nid}
+            self._tree_fields(rec)
+            flat = int(grid.flat(grid.index_of(node.position))[0])
+            target = Target(kind="relay", position=node.position.copy(), yaw=belief.pose.yaw,
+                            path=field.path(flat), node=nid)
+            return Decision(action="go", target=target, record=rec)
+        reach = sorted((e for e in evals if e.admissible), key=lambda e: (e.cost, e.id))
+        if not reach:
+            self._tree_fields(rec)
+            return Decision(action="finish", reason="no_reachable_frontier", record=rec)
+        self.counters["fallbacks"] += 1
+        best = reach[0]
+        rec["recovery_to"] = {"frontier": best.id}
+        rec["chosen_id"] = best.id
+        self._tree_fields(rec)
+        return Decision(action="go", target=frontier_target(best, field, grid), record=rec)
+
+    # -- records ------------------------------------------------------------------------------
+
+    def _record(self, evals: list[FrontierEval], v: list[FrontierEval], gate: str) -> dict[str, Any]:
+        return {
+            "method": self.name,
+            "r_v": self.r_v_m,
+            "frontiers": [e.record() for e in evals],
+            "vicinity_ids_before_pan": None,
+            "vicinity_ids": [e.id for e in v],
+            "gate": gate,
+            "pan": False,
+            "selector": None,
+            "chosen_id": None,
+            "recovery_to": None,
+        }
+
+    def _tree_fields(self, rec: dict) -> None:
+        cur = self.tree.current
+        rec["tree_node"] = cur
+        rec["parent_node"] = None if cur is None else self.tree.nodes[cur].parent
+
+    def summary(self) -> dict[str, Any]:
+        return {**self.counters, "tree_nodes": len(self.tree.nodes)}

@@ -1,0 +1,291 @@
+"""Frontier finder: frontier cells, stable ids, tiny clusters, splitting, viewpoints."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from opal_explore.config import Config
+from opal_explore.errors import OpalInputError
+from opal_explore.frontiers import FrontierFinder, downsample_cells
+from opal_explore.frontiers.kernels import evaluate_viewpoints
+from opal_explore.geometry import Pose, bearing, wrap_angle
+from opal_explore.grid import GridSpec
+from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN, OccupancyMap
+from opal_explore.world.scene import Scene
+
+
+def make(size_m, cfg: Config | None = None):
+    cfg = cfg or Config()
+    grid = GridSpec.from_bounds((0.0, 0.0, 0.0), size_m, cfg.map.resolution_m)
+    omap = OccupancyMap(grid, cfg.map)
+    return grid, omap, FrontierFinder(grid, cfg.frontier, cfg.camera, cfg.map), cfg
+
+
+def box_flat(grid: GridSpec, lo, hi) -> np.ndarray:
+    """Flat indices of the inclusive voxel box lo..hi."""
+    ax = [np.arange(lo[a], hi[a] + 1) for a in range(3)]
+    return grid.flat(np.stack(np.meshgrid(*ax, indexing="ij"), axis=-1).reshape(-1, 3))
+
+
+def set_box(omap, finder, lo, hi, state):
+    upd = omap.set_states(box_flat(omap.grid, lo, hi), state)
+    return finder.update(omap, upd.box_lo, upd.box_hi)
+
+
+def brute_frontier(state: np.ndarray, shape) -> np.ndarray:
+    """Free voxels with an unknown 6-neighbour inside the box (bool grid.shape)."""
+    s = state.reshape(shape)
+    unk = s == UNKNOWN
+    nb = np.zeros(shape, dtype=bool)
+    nb[1:] |= unk[:-1]
+    nb[:-1] |= unk[1:]
+    nb[:, 1:] |= unk[:, :-1]
+    nb[:, :-1] |= unk[:, 1:]
+    nb[:, :, 1:] |= unk[:, :, :-1]
+    nb[:, :, :-1] |= unk[:, :, 1:]
+    return (s == FREE) & nb
+
+
+def owned_cells(finder) -> np.ndarray:
+    return np.sort(np.concatenate([f.cells for f in finder.all()] or [np.zeros(0, np.int64)]))
+
+
+def test_frontier_cells_are_exactly_free_voxels_with_unknown_neighbour_after_random_updates():
+    grid, omap, finder, cfg = make((4.0, 4.0, 2.0))
+    rng = np.random.default_rng(3)
+    shape = np.asarray(grid.shape)
+    for step in range(30):
+        size = rng.integers(2, 16, size=3)
+        lo = rng.integers(-3, shape - 2)
+        hi = np.minimum(lo + size, shape - 1)
+        lo = np.maximum(lo, 0)
+        state = rng.choice([FREE, OCCUPIED, UNKNOWN], p=[0.7, 0.15, 0.15]) if step > 2 else FREE
+        set_box(omap, finder, lo, hi, state)
+        truth = np.flatnonzero(brute_frontier(omap.state, grid.shape))
+        cells = owned_cells(finder)
+        assert np.array_equal(cells, truth), f"step {step}"
+        assert np.array_equal(np.flatnonzero(finder.owner >= 0), truth)
+        for f in finder.all():
+            assert np.all(finder.owner[f.cells] == f.id)
+            assert np.all(np.diff(f.cells) > 0)
+    assert truth.size > 500
+    # a from-scratch finder on the final map finds the same frontier cells
+    _, _, scratch, _ = make((4.0, 4.0, 2.0))
+    scratch.update(omap, np.zeros(3, np.int64), shape - 1)
+    assert np.array_equal(owned_cells(scratch), cells)
+    assert finder.frontier_fraction_left(truth) == 1.0
+
+
+def two_rooms():
+    """Two free rooms in unknown space, 3 m apart; room A can grow towards +x."""
+    grid, omap, finder, cfg = make((12.0, 6.0, 3.0))
+    set_box(omap, finder, (10, 10, 0), (39, 49, 29), FREE)  # room A: x 1..4 m
+    set_box(omap, finder, (70, 10, 0), (109, 49, 29), FREE)  # room B: x 7..11 m
+    return grid, omap, finder
+
+
+def test_unchanged_frontier_keeps_its_id_when_another_region_updates():
+    grid, omap, finder = two_rooms()
+    room_b = {f.id: f.cells.copy() for f in finder.all() if f.average[0] > 6.0}
+    assert len(room_b) >= 2
+    removed, added = set_box(omap, finder, (40, 10, 0), (49, 49, 29), FREE)  # room A grows
+    assert removed and added
+    assert not set(removed) & set(room_b)
+    for fid, cells in room_b.items():
+        assert finder.get(fid) is not None
+        assert np.array_equal(finder.get(fid).cells, cells)
+
+
+def test_changed_cluster_gets_a_new_id():
+    grid, omap, finder = two_rooms()
+    before = {f.id for f in finder.all()}
+    face = [f for f in finder.active() if f.average[0] > 3.5 and f.average[0] < 4.5]  # A's +x face
+    assert face
+    removed, added = set_box(omap, finder, (40, 10, 0), (49, 49, 29), FREE)
+    assert {f.id for f in face} <= set(removed)
+    assert set(removed) <= before
+    assert min(added) > max(before)
+    for fid in removed:
+        assert finder.get(fid) is None
+
+
+def test_clusters_under_min_cells_are_tiny_and_never_active():
+    grid, omap, finder, cfg = make((3.0, 3.0, 3.0))
+    set_box(omap, finder, (10, 10, 10), (12, 12, 12), FREE)  # 3x3x3 pocket: 26 frontier cells
+    (f,) = finder.all()
+    assert f.tiny and f.n_cells == 26 and f.dormant
+    assert finder.active() == []
+    assert finder.overlapping_ids(f.cells) == set()
+
+
+def test_tiny_cluster_is_absorbed_when_its_frontier_grows():
+    grid, omap, finder, cfg = make((16.0, 3.0, 3.0))
+    set_box(omap, finder, (10, 15, 15), (69, 15, 15), FREE)  # a 60-voxel line: every cell frontier
+    (first,) = finder.all()
+    assert first.tiny
+    removed, added = set_box(omap, finder, (70, 15, 15), (129, 15, 15), FREE)
+    assert removed == [first.id]
+    (f,) = finder.all()
+    assert f.n_cells == 120 and not f.tiny
+
+
+def test_long_frontier_is_split_into_pieces_within_split_radius():
+    grid, omap, finder, cfg = make((12.0, 4.0, 3.0))
+    set_box(omap, finder, (0, 0, 0), (119, 19, 29), FREE)  # a 12 m frontier face at y = 2 m
+    pieces = finder.all()
+    assert len(pieces) >= 3
+    assert all(not f.tiny for f in pieces)
+    r = cfg.frontier.split_radius_m
+    for f in pieces:
+        xy_ds = grid.center_of(grid.unflat(f.downsampled))[:, :2]
+        xy = grid.center_of(grid.unflat(f.cells))[:, :2]
+        mean = xy.mean(axis=0)
+        assert np.linalg.norm(xy_ds - mean, axis=1).max() <= r + 1e-9
+        assert np.linalg.norm(xy - mean, axis=1).max() <= r + cfg.frontier.downsample * grid.resolution
+    assert owned_cells(finder).size == 120 * 30
+
+
+def assert_good_viewpoints(finder, omap, grid, cfg, f):
+    assert f.viewpoints, f"cluster {f.id} is dormant"
+    covs = [vp.coverage for vp in f.viewpoints]
+    assert covs == sorted(covs, reverse=True)
+    assert len(covs) <= cfg.frontier.max_viewpoints
+    z_lo = grid.origin[2] + (omap.band_lo[2] + 0.5) * grid.resolution
+    z_hi = grid.origin[2] + (omap.band_hi[2] + 0.5) * grid.resolution
+    half_h = math.radians(cfg.camera.hfov_deg) / 2
+    for vp in f.viewpoints:
+        assert vp.coverage > cfg.frontier.min_viewpoint_coverage
+        assert omap.traversable_flat(grid.flat(grid.index_of(vp.pos))[0])
+        assert z_lo - 1e-9 <= vp.pos[2] <= z_hi + 1e-9
+        assert abs(wrap_angle(vp.yaw - bearing(vp.pos, f.average))) < half_h
+        r = np.linalg.norm(vp.pos[:2] - f.average[:2])
+        assert cfg.frontier.viewpoint_ring_min_m - 1e-6 <= r <= cfg.frontier.viewpoint_ring_max_m + 1e-6
+
+
+def test_viewpoints_are_traversable_in_band_facing_and_ranked():
+    grid, omap, finder, cfg = make((8.0, 8.0, 3.0))
+    set_box(omap, finder, (0, 0, 0), (49, 79, 29), FREE)  # known half-space x < 5 m
+    active = finder.active()
+    assert len(active) >= 2
+    for f in active:
+        assert_good_viewpoints(finder, omap, grid, cfg, f)
+
+
+def test_floor_level_cluster_gets_viewpoints_clamped_into_band():
+    grid, omap, finder, cfg = make((8.0, 8.0, 3.0))
+    set_box(omap, finder, (0, 0, 0), (79, 79, 0), OCCUPIED)  # floor
+    set_box(omap, finder, (0, 0, 1), (79, 79, 29), FREE)
+    set_box(omap, finder, (30, 30, 0), (49, 49, 0), UNKNOWN)  # a floor patch not seen yet
+    (f,) = finder.active()
+    band_bottom = grid.origin[2] + (omap.band_lo[2] + 0.5) * grid.resolution
+    assert f.average[2] < band_bottom
+    assert_good_viewpoints(finder, omap, grid, cfg, f)
+
+
+def test_dormant_cluster_wakes_up_with_same_id_when_its_surroundings_become_known():
+    grid, omap, finder, cfg = make((10.0, 6.0, 3.0))
+    set_box(omap, finder, (40, 0, 0), (45, 59, 29), FREE)  # a 0.6 m slab: nowhere to stand
+    slab = {f.id for f in finder.active()}
+    assert slab and all(finder.get(i).dormant for i in slab)
+    removed, added = set_box(omap, finder, (0, 0, 0), (34, 59, 29), FREE)  # space at x < 3.5 m
+    assert not set(removed) & slab
+    woke = [i for i in slab if not finder.get(i).dormant]
+    assert woke
+    for i in woke:
+        assert_good_viewpoints(finder, omap, grid, cfg, finder.get(i))
+
+
+def test_coverage_counts_cells_in_frustum_with_unblocked_rays():
+    grid = GridSpec.from_bounds((0, 0, 0), (6, 4, 3), 0.1)
+    nx, ny, nz = grid.shape
+    state = np.full(grid.size, FREE, dtype=np.uint8)
+    # a 5 x 5 patch of target cells at x = 4 m, seen from x = 1 m looking along +x
+    idx = np.array([(40, j, k) for j in range(18, 23) for k in range(13, 18)], dtype=np.int64)
+    pts = grid.center_of(idx)
+    cam = np.array([[1.05, 2.05, 1.55]])
+    behind = np.array([[5.05, 2.05, 1.55]])  # farther than nothing, facing -x
+    args = (grid.origin_array, grid.resolution)
+
+    def cover(st, c):
+        yaw, cov = evaluate_viewpoints(st, nx, ny, nz, *args, c, pts, idx, 0.1, 5.0, 1.0, 0.75)
+        return float(yaw[0]), int(cov[0])
+
+    yaw, cov = cover(state, cam)
+    assert cov == 25 and abs(yaw) < 1e-9
+    yaw, cov = cover(state, behind)
+    assert cov == 25 and abs(wrap_angle(yaw - math.pi)) < 1e-9
+    wall = state.copy()
+    wall[box_flat(grid, (25, 0, 0), (25, ny - 1, nz - 1))] = OCCUPIED
+    assert cover(wall, cam)[1] == 0
+    fog = state.copy()
+    fog[box_flat(grid, (25, 0, 0), (25, ny - 1, nz - 1))] = UNKNOWN
+    assert cover(fog, cam)[1] == 25  # unknown voxels do not block
+    far = np.array([[0.05, 2.05, 1.55]])  # 3.95 m: in range; limit range to 3.5 m
+    assert evaluate_viewpoints(state, nx, ny, nz, *args, far, pts, idx, 0.1, 3.5, 1.0, 0.75)[1][0] == 0
+
+
+def test_downsample_keeps_one_member_cell_per_block():
+    grid = GridSpec.from_bounds((0, 0, 0), (1, 1, 1), 0.1)
+    cells = box_flat(grid, (0, 0, 0), (5, 5, 0))  # 6 x 6 x 1 -> 2 x 2 blocks of 3
+    ds = downsample_cells(grid, cells, 3)
+    assert ds.size == 4 and np.isin(ds, cells).all()
+    assert {tuple(v) for v in grid.unflat(ds)} == {(1, 1, 0), (1, 4, 0), (4, 1, 0), (4, 4, 0)}
+
+
+def test_incremental_frames_match_from_scratch_finder():
+    cfg = Config()
+    cfg.camera.width_px, cfg.camera.height_px = 64, 48
+    grid = GridSpec.from_bounds((0, 0, 0), (8.0, 6.0, 3.0), 0.1)
+    occ = np.zeros(grid.shape, dtype=bool)
+    occ[:, :, 0] = occ[:, :, -1] = True  # floor, ceiling
+    occ[0], occ[-1], occ[:, 0], occ[:, -1] = True, True, True, True  # outer walls
+    occ[40, :35] = True  # inner wall with a door at y > 3.5 m
+    occ[20:23, 20:23, :8] = True  # a box
+    scene = Scene("two-rooms", grid, occ)
+    from opal_explore.sensing.camera import CameraModel
+    from opal_explore.sensing.raycast import render_depth
+
+    camera = CameraModel(cfg.camera)
+    omap = OccupancyMap(grid, cfg.map)
+    finder = FrontierFinder(grid, cfg.frontier, cfg.camera, cfg.map)
+    upd = omap.mark_free_sphere((2.0, 3.0, 1.2), cfg.map.start_free_radius_m)
+    finder.update(omap, upd.box_lo, upd.box_hi)
+    for n in range(24):
+        pose = Pose(2.0 + 0.15 * n, 3.0 + 0.5 * math.sin(n / 3), 1.2, n * math.radians(30))
+        upd = omap.integrate(camera, pose, render_depth(scene, camera, pose))
+        finder.update(omap, upd.box_lo, upd.box_hi)
+    truth = np.flatnonzero(brute_frontier(omap.state, grid.shape))
+    assert truth.size > 1000
+    assert np.array_equal(owned_cells(finder), truth)
+    scratch = FrontierFinder(grid, cfg.frontier, cfg.camera, cfg.map)
+    scratch.update(omap, (0, 0, 0), np.asarray(grid.shape) - 1)
+    assert np.array_equal(owned_cells(scratch), truth)
+    for f in finder.active():
+        for vp in f.viewpoints:
+            assert omap.traversable_flat(grid.flat(grid.index_of(vp.pos))[0])
+
+
+def test_queries_report_frontier_share_and_owners():
+    grid, omap, finder = two_rooms()
+    f = finder.active()[0]
+    assert finder.frontier_fraction_left(f.cells) == 1.0
+    assert finder.overlapping_ids(f.cells) == {f.id}
+    assert finder.frontier_fraction_left(np.zeros(0, np.int64)) == 0.0
+    set_box(omap, finder, grid.unflat(f.cells).min(axis=0), grid.unflat(f.cells).max(axis=0), OCCUPIED)
+    assert finder.frontier_fraction_left(f.cells) == 0.0
+    assert not finder.is_frontier_flat(f.cells).any()
+
+
+def test_bad_settings_and_boxes_raise_input_errors():
+    cfg = Config()
+    cfg.frontier.viewpoint_ring_min_m = 3.0
+    grid = GridSpec.from_bounds((0, 0, 0), (2, 2, 2), 0.1)
+    with pytest.raises(OpalInputError, match="viewpoint_ring_min_m"):
+        FrontierFinder(grid, cfg.frontier, cfg.camera, cfg.map)
+    grid, omap, finder, cfg = make((2.0, 2.0, 2.0))
+    with pytest.raises(OpalInputError, match="3 voxel indices"):
+        finder.update(omap, (0, 0), (1, 1))
+    assert finder.update(omap, None, None) == ([], [])
