@@ -53,6 +53,18 @@ def load(resolution_m: float) -> Scene:
         return synthetic_office(resolution_m)
 
 
+def pick_start(scene: Scene, clearance_m: float) -> np.ndarray:
+    """The scene's first start if it has the planning clearance, else a sampled one."""
+    from opal_explore.errors import OpalInputError
+    from opal_explore.world.starts import sample_starts, validate_start
+    try:
+        return validate_start(scene, scene.starts[0], clearance_m)
+    except (OpalInputError, IndexError) as exc:
+        start = sample_starts(scene, 1, seed=0, clearance_m=clearance_m)[0]
+        print(f"listed start unusable ({exc}); sampled start {np.round(start, 2).tolist()}")
+        return start
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--turns", type=int, default=3)
@@ -60,7 +72,7 @@ def main() -> None:
     cfg = Config()
     scene = load(cfg.map.resolution_m)
     cam = CameraModel(cfg.camera)
-    start = np.asarray(scene.starts[0], dtype=float)
+    start = pick_start(scene, cfg.map.clearance_m)
     step = math.radians(cfg.vehicle.yaw_rate_max_dps) / cfg.camera.rate_hz
     yaws = np.arange(0.0, 2.0 * math.pi, step)
     # compile first
@@ -81,8 +93,9 @@ def main() -> None:
             t_integ.append(t2 - t1)
     r = np.asarray(t_render) * 1e3
     i = np.asarray(t_integ) * 1e3
-    print(f"scene {scene.name} grid {scene.grid.shape}, {cam.width_px}x{cam.height_px} rays, "
-          f"{cam.max_range_m} m, {len(r)} frames, known after a turn {omap.n_known}")
+    print(f"scene {scene.name} grid {scene.grid.shape}, start {np.round(start, 2).tolist()}, "
+          f"{cam.width_px}x{cam.height_px} rays, {cam.max_range_m} m, {len(r)} frames")
+    print(f"known after a turn {omap.n_known}")
     print(f"render    median {np.median(r):.3f} ms  (p90 {np.percentile(r, 90):.3f})")
     print(f"integrate median {np.median(i):.3f} ms  (p90 {np.percentile(i, 90):.3f})")
     print(f"frame     median {np.median(r + i):.3f} ms  (p90 {np.percentile(r + i, 90):.3f})")

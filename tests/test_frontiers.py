@@ -102,10 +102,10 @@ def test_unchanged_frontier_keeps_its_id_when_another_region_updates():
 def test_changed_cluster_gets_a_new_id():
     grid, omap, finder = two_rooms()
     before = {f.id for f in finder.all()}
-    face = [f for f in finder.active() if f.average[0] > 3.5 and f.average[0] < 4.5]  # A's +x face
+    face = finder.overlapping_ids(box_flat(grid, (39, 10, 0), (39, 49, 29)))  # A's +x face
     assert face
     removed, added = set_box(omap, finder, (40, 10, 0), (49, 49, 29), FREE)
-    assert {f.id for f in face} <= set(removed)
+    assert face <= set(removed)
     assert set(removed) <= before
     assert min(added) > max(before)
     for fid in removed:
@@ -122,14 +122,14 @@ def test_clusters_under_min_cells_are_tiny_and_never_active():
 
 
 def test_tiny_cluster_is_absorbed_when_its_frontier_grows():
-    grid, omap, finder, cfg = make((16.0, 3.0, 3.0))
-    set_box(omap, finder, (10, 15, 15), (69, 15, 15), FREE)  # a 60-voxel line: every cell frontier
+    grid, omap, finder, cfg = make((3.0, 3.0, 3.0))
+    set_box(omap, finder, (5, 5, 15), (12, 12, 15), FREE)  # a 64-voxel sheet: every cell frontier
     (first,) = finder.all()
     assert first.tiny
-    removed, added = set_box(omap, finder, (70, 15, 15), (129, 15, 15), FREE)
+    removed, added = set_box(omap, finder, (13, 5, 15), (20, 12, 15), FREE)  # seen further
     assert removed == [first.id]
     (f,) = finder.all()
-    assert f.n_cells == 120 and not f.tiny
+    assert f.n_cells == 128 and not f.tiny
 
 
 def test_long_frontier_is_split_into_pieces_within_split_radius():

@@ -87,35 +87,25 @@ def cmd_explore(args: argparse.Namespace) -> int:
 
     from opal_explore.config import make_config
     from opal_explore.io import check_writable
-    from opal_explore.sim.mission import Mission
-    from opal_explore.sim.recorder import write_run
+    from opal_explore.sim.run import explore
     from opal_explore.strategies.registry import canonical_method, make_strategy
     from opal_explore.world import load_scene
-    from opal_explore.world.starts import scene_starts, validate_start
 
     cfg = make_config(args.profile, args.config, args.set)
-    strategy = make_strategy(args.method)  # before the scene: a typo fails at once
-    method = strategy.name
+    method = make_strategy(args.method).name  # before the scene: a typo fails at once
     scene = load_scene(args.scene, resolution_m=cfg.map.resolution_m)
-    if args.start_xyz:
-        start = np.asarray(_parse_xyz(args.start_xyz))
-        start_index = None
-    else:
-        if args.start < 0:
-            raise OpalInputError(f"--start {args.start}: must be 0 or more")
-        starts = scene_starts(scene, n=max(25, args.start + 1), seed=0)
-        start = np.asarray(starts[args.start], dtype=float)
-        start_index = args.start
-    validate_start(scene, start, clearance_m=cfg.map.start_free_radius_m)
-    out = Path(args.out or f"runs/{scene.name}-{canonical_method(args.method).replace('@', '_')}-s{args.start}")
+    start_xyz = _parse_xyz(args.start_xyz) if args.start_xyz else None
+    start_index = None if start_xyz is not None else args.start
+    tag = f"s{start_index}" if start_index is not None else "sxyz"
+    out = Path(args.out or f"runs/{scene.name}-{canonical_method(args.method).replace('@', '_')}-{tag}")
     check_writable(out)
 
     bar = None
     if not args.quiet:
         from tqdm import tqdm
 
-        bar = tqdm(total=100.0, unit="%", desc=f"{scene.name} {method}", mininterval=0.5, leave=True,
-                   bar_format="{desc}: {percentage:5.1f}% coverage |{bar}| {postfix} [{elapsed}]")
+        bar = tqdm(total=100.0, desc=f"{scene.name} {method}", mininterval=0.5, leave=True,
+                   bar_format="{desc}: {n:5.1f}% coverage |{bar}| {postfix} [{elapsed}]")
 
     def progress(cov: float, dist: float, t: float) -> None:
         if bar is not None:
@@ -123,16 +113,15 @@ def cmd_explore(args: argparse.Namespace) -> int:
             bar.set_postfix_str(f"{dist:6.1f} m, {t:6.1f} s sim", refresh=False)
             bar.update(0)
 
-    mission = Mission(scene=scene, cfg=cfg, strategy=strategy, start_xyz=start, seed=args.seed,
-                      start_index=start_index, method=method, progress=progress)
-    result = mission.run()
+    result = explore(scene, args.method, cfg, start_index=start_index, start_xyz=start_xyz, seed=args.seed,
+                     out=out, progress=progress)
     if bar is not None:
         bar.n = round(result.metrics["coverage_pct"], 1)
         bar.refresh()
         bar.close()
-    write_run(out, result, scene, cfg)
     m = result.metrics
-    print(f"{m['scene']} · {m['method']} · start {m['start_index']} {np.round(start, 2).tolist()} · seed {m['seed']}")
+    print(f"{m['scene']} · {m['method']} · start {start_index} {np.round(m['start_xyz'], 2).tolist()} · "
+          f"seed {m['seed']}")
     print(f"  coverage   {m['coverage_pct']:.1f}% of {m['observable_voxels']} observable voxels")
     print(f"  distance   {m['distance_m']:.1f} m")
     print(f"  time       {m['time_elapsed_s']:.1f} s elapsed = {m['time_exec_s']:.1f} exec + "
@@ -147,8 +136,11 @@ def cmd_explore(args: argparse.Namespace) -> int:
 def cmd_scenes_list(args: argparse.Namespace) -> int:
     from opal_explore.world.builtin import describe_builtin
 
-    for row in describe_builtin():
-        print(row)
+    rows = describe_builtin()
+    print(f"{'name':<22} {'size (m)':<16} {'storeys':<8} description")
+    for r in rows:
+        size = "x".join(f"{v:g}" for v in r["size_m"]) if not isinstance(r["size_m"], str) else r["size_m"]
+        print(f"{r['name']:<22} {size:<16} {r['storeys']:<8} {r['description']}")
     return 0
 
 

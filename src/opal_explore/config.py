@@ -49,7 +49,7 @@ class MapConfig:
     p_max: float = 0.90
     p_occ: float = 0.80
     clearance_m: float = 0.3  # planning clearance from occupied and unknown; flight band = box shrunk by it
-    start_free_radius_m: float = 0.5  # the space the drone stands in at take-off is known free
+    start_free_radius_m: float = 0.1  # the drone's own body space is known free at take-off
 
 
 @dataclass

@@ -8,6 +8,7 @@ it is occupied when above ``logit(p_occ)``, else free.
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 from opal_explore.sensing.raycast import ray_setup
@@ -18,13 +19,28 @@ OCCUPIED = 2
 
 
 @njit(cache=True, nogil=True)
+def unflat(v, ny, nz):
+    """Voxel indices (i, j, k) of flat index ``v``, by float reciprocal plus an exact fix-up
+    (64-bit integer division is the slowest instruction in these loops)."""
+    nyz = ny * nz
+    i = int(v * (1.0 / nyz))
+    if i * nyz > v:
+        i -= 1
+    elif (i + 1) * nyz <= v:
+        i += 1
+    rem = v - i * nyz
+    j = int(rem * (1.0 / nz))
+    if j * nz > rem:
+        j -= 1
+    elif (j + 1) * nz <= rem:
+        j += 1
+    return i, j, rem - j * nz
+
+
+@njit(cache=True, nogil=True)
 def ball_shift(blocked, v, delta, off_i, off_j, off_k, off_flat, radius, nx, ny, nz):
     """Add ``delta`` (±1) to ``blocked`` over the clearance ball around voxel ``v`` (box-clipped)."""
-    nyz = ny * nz
-    i = v // nyz
-    rem = v - i * nyz
-    j = rem // nz
-    k = rem - j * nz
+    i, j, k = unflat(v, ny, nz)
     if (radius <= i < nx - radius and radius <= j < ny - radius and radius <= k < nz - radius):
         for o in range(off_flat.shape[0]):
             w = v + off_flat[o]
@@ -53,11 +69,7 @@ def set_voxel(v, new_logodds, new_state, logodds, state, blocked, off_i, off_j, 
         ball_shift(blocked, v, -1, off_i, off_j, off_k, off_flat, radius, nx, ny, nz)
     elif old == FREE and new_state != FREE:
         ball_shift(blocked, v, 1, off_i, off_j, off_k, off_flat, radius, nx, ny, nz)
-    nyz = ny * nz
-    i = v // nyz
-    rem = v - i * nyz
-    j = rem // nz
-    k = rem - j * nz
+    i, j, k = unflat(v, ny, nz)
     box[0] = min(box[0], i)
     box[1] = min(box[1], j)
     box[2] = min(box[2], k)
@@ -74,13 +86,17 @@ def set_voxel(v, new_logodds, new_state, logodds, state, blocked, off_i, off_j, 
 @njit(cache=True, nogil=True)
 def update_voxel(v, hit, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
                  off_i, off_j, off_k, off_flat, radius, nx, ny, nz, box):
-    """One FUEL log-odds update of voxel ``v``; returns +1 if it was unknown, else 0."""
-    if state[v] == UNKNOWN:
-        lo = l_occ
-    else:
-        lo = float(logodds[v])
+    """One FUEL log-odds update of voxel ``v``; returns +1 if it was unknown, else 0.
+
+    An update that changes nothing (a miss on a voxel clamped at ``l_min``, a hit at ``l_max``)
+    is skipped, so that it does not grow ``box``.
+    """
+    known = state[v] != UNKNOWN
+    lo = float(logodds[v]) if known else l_occ
     lo += l_hit if hit else l_miss
     lo = min(max(lo, l_min), l_max)
+    if known and np.float32(lo) == logodds[v]:
+        return 0
     new_state = OCCUPIED if lo > l_occ else FREE
     return set_voxel(v, lo, new_state, logodds, state, blocked, off_i, off_j, off_k, off_flat,
                      radius, nx, ny, nz, box)
@@ -93,10 +109,10 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, i
                     off_i, off_j, off_k, off_flat, radius, newly, box):
     """Integrate one depth frame; returns ``(n_touched, n_newly_known)``.
 
-    Per ray: misses in every voxel the DDA enters before the end point, a hit in the voxel that
-    holds it (depth > 0, ray length up to ``s_hit_max``); without a return, misses up to
-    ``s_max``. Each voxel is updated once: the first touch this frame sets ``stamp`` to
-    ``base`` (miss) or ``base + 1`` (hit) and records it in ``touched``; a later hit upgrades a
+    Per ray: misses in every voxel the DDA leaves before the end point, a hit in the voxel that
+    holds it (depth > 0, ray length up to ``s_hit_max``); without a return, misses in every
+    voxel entered before ``s_max``. Each voxel is updated once: the first touch this frame sets
+    ``stamp`` to ``base`` (miss) or ``base + 1`` (hit) and records it in ``touched``; a later hit upgrades a
     miss. The updates are then applied in touch order, ``newly`` receiving the voxels that were
     unknown.
     """
@@ -117,52 +133,56 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, i
                 hit = True
                 s_end = s_len
         (ok, s_in, flat, tmx, tmy, tmz, tdx, tdy, tdz,
-         fsx, fsy, fsz, rx, ry, rz) = ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz)
+         fsx, fsy, fsz, rx, ry, rz) = ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, 0.0)
         if not ok or s_in >= s_end:
             continue
-        while True:
-            s_exit = min(tmx, min(tmy, tmz))
-            st = stamp[flat]
-            if hit and s_exit > s_end:
-                if st < base:
-                    if n_t < cap:
-                        stamp[flat] = hit_stamp
-                        touched[n_t] = flat
-                        n_t += 1
-                elif st == base:
-                    stamp[flat] = hit_stamp
+        inside = True
+        while True:  # misses in every voxel left before s_end
+            if min(tmx, min(tmy, tmz)) > s_end:
                 break
-            if st < base and n_t < cap:
+            if stamp[flat] < base and n_t < cap:
                 stamp[flat] = base
                 touched[n_t] = flat
                 n_t += 1
-            if s_exit >= s_end:
-                break
             if tmx < tmy:
                 if tmx < tmz:
                     tmx += tdx
                     flat += fsx
                     rx -= 1
                     if rx < 0:
+                        inside = False
                         break
                 else:
                     tmz += tdz
                     flat += fsz
                     rz -= 1
                     if rz < 0:
+                        inside = False
                         break
             elif tmy < tmz:
                 tmy += tdy
                 flat += fsy
                 ry -= 1
                 if ry < 0:
+                    inside = False
                     break
             else:
                 tmz += tdz
                 flat += fsz
                 rz -= 1
                 if rz < 0:
+                    inside = False
                     break
+        if not inside:
+            continue
+        st = stamp[flat]  # the voxel holding the end point: hit, or the last miss
+        if st < base:
+            if n_t < cap:
+                stamp[flat] = hit_stamp if hit else base
+                touched[n_t] = flat
+                n_t += 1
+        elif hit:
+            stamp[flat] = hit_stamp
     n_new = 0
     for t in range(n_t):
         v = touched[t]

@@ -35,8 +35,8 @@ def logit(p: float) -> float:
 class Update:
     """What one map change touched: the frontier finder and the recorder read it."""
 
-    box_lo: np.ndarray | None  # (3,) int64 inclusive voxel index box of every voxel updated
-    box_hi: np.ndarray | None
+    box_lo: np.ndarray | None  # (3,) int64 inclusive voxel index box of every voxel whose
+    box_hi: np.ndarray | None  # log-odds or state changed; None when nothing changed
     newly_known: np.ndarray  # int64 flat indices that went from unknown to known
     n_known: int  # known voxels in the map after the change
 

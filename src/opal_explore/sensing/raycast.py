@@ -15,7 +15,9 @@ import math
 
 import numpy as np
 from numba import njit
+from scipy import ndimage
 
+from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.sensing.camera import CameraModel
 from opal_explore.world.scene import Scene
@@ -28,22 +30,27 @@ BIG = 1.0e30  # "never" for a DDA axis the ray does not move along
 # of on the shared face, where rounding would pick either voxel.
 HIT_INSET_VOX = 0.01
 
+CODE_OCCUPIED = 255  # ray_code of an occupied voxel
+# Jumping restarts the walk (about as costly as four voxel steps), so it is only worth it for
+# long free runs.
+JUMP_MIN_VOX = 8
+
 BACKGROUND_RGB = (24, 24, 32)  # where an RGB ray hits nothing before leaving the box
 NEUTRAL_RGB = (150, 150, 150)  # voxels without a colour
 FACE_SHADE = (0.78, 0.90, 1.0, 1.0)  # entered across an x, y, z face, or inside the first voxel
 
 
 @njit(cache=True, nogil=True)
-def ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz):
-    """Start a DDA walk of the unit ray ``g + s·d`` through the box ``[0, n)^3`` (grid units).
+def ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, s_start):
+    """Start a DDA walk of the unit ray ``g + s·d`` through the box ``[0, n)^3`` (grid units),
+    at ``s = s_start`` or where the ray enters the box, whichever is later.
 
     Returns ``(ok, s_in, flat, tmx, tmy, tmz, tdx, tdy, tdz, fsx, fsy, fsz, rx, ry, rz)``: ``ok``
-    false when the ray misses the box; ``s_in`` the entry parameter of the first voxel (0 when
-    ``g`` is inside); ``tm*`` the parameters of the next x/y/z boundary; ``td*`` their
+    false when the ray misses the box beyond ``s_start``; ``s_in`` where the walk starts; ``tm*`` the parameters of the next x/y/z boundary; ``td*`` their
     increments; ``fs*`` the flat-index step along each axis; ``r*`` how many steps along each
     axis remain before the ray leaves the box. A surface on the box boundary counts as inside.
     """
-    s_lo = 0.0
+    s_lo = s_start
     s_hi = BIG
     if dx != 0.0:
         t0, t1 = (0.0 - gx) / dx, (nx - gx) / dx
@@ -88,45 +95,75 @@ def ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz):
 
 
 @njit(cache=True, nogil=True)
-def cast_rays(occ, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, s_min, s_max,
+def cast_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, s_min, s_max,
               s_hit_out, flat_out, face_out):
     """First occupied voxel along each body-frame unit ray, yawed and started at ``g``.
 
-    Writes per ray the hit parameter (voxel units, :data:`HIT_INSET_VOX` past the entry face),
-    the hit voxel's flat index and the axis of the face it was entered through (3 = the ray
-    started inside it); ``flat_out = -1`` where nothing is hit with an entry parameter in
-    ``[s_min, s_max]`` before the ray leaves the box.
+    ``code`` is :func:`ray_code` of the scene: the walk jumps over free space it guarantees
+    (from the camera's own voxel, and wherever it promises at least :data:`JUMP_MIN_VOX`),
+    and steps voxel by voxel elsewhere. Writes per ray the hit parameter (voxel units, inset
+    past the entry face, see :data:`HIT_INSET_VOX`), the hit voxel's flat index and the axis
+    of the face it was entered through (3 = the walk started in it); ``flat_out = -1`` where no
+    occupied voxel is entered at a parameter in ``[s_min, s_max]`` before the ray leaves the box.
     """
+    s_free = 0.0
+    if 0.0 <= gx < nx and 0.0 <= gy < ny and 0.0 <= gz < nz:
+        c0 = code[(int(gx) * ny + int(gy)) * nz + int(gz)]
+        if c0 != CODE_OCCUPIED:
+            s_free = float(c0)
     for r in range(unit_dirs.shape[0]):
         bx, by, bz = unit_dirs[r, 0], unit_dirs[r, 1], unit_dirs[r, 2]
         dx = cos_yaw * bx - sin_yaw * by
         dy = sin_yaw * bx + cos_yaw * by
         dz = bz
-        (ok, s_in, flat, tmx, tmy, tmz, tdx, tdy, tdz,
-         fsx, fsy, fsz, rx, ry, rz) = ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz)
         s_hit_out[r] = 0.0
         flat_out[r] = -1
         face_out[r] = 3
-        if not ok or s_in > s_max:
-            continue
-        face = 3
-        while True:
-            if occ[flat]:
-                s_exit = min(tmx, min(tmy, tmz))
-                s_hit = s_in + min(HIT_INSET_VOX, 0.5 * (s_exit - s_in))
-                if s_in >= s_min:
-                    s_hit_out[r] = s_hit
-                    flat_out[r] = flat
-                    face_out[r] = face
+        s_start = s_free
+        while True:  # one walk, restarted after each jump
+            (ok, s_in, flat, tmx, tmy, tmz, tdx, tdy, tdz,
+             fsx, fsy, fsz, rx, ry, rz) = ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, s_start)
+            if not ok or s_in > s_max:
                 break
-            if tmx < tmy:
-                if tmx < tmz:
-                    s_in = tmx
-                    tmx += tdx
-                    flat += fsx
-                    rx -= 1
-                    face = 0
-                    if rx < 0:
+            face = 3
+            jump = False
+            while True:
+                cv = code[flat]
+                if cv == CODE_OCCUPIED:
+                    s_exit = min(tmx, min(tmy, tmz))
+                    if s_in >= s_min:
+                        s_hit_out[r] = s_in + min(HIT_INSET_VOX, 0.5 * (s_exit - s_in))
+                        flat_out[r] = flat
+                        face_out[r] = face
+                    break
+                if cv >= JUMP_MIN_VOX:
+                    s_start = s_in + cv
+                    jump = True
+                    break
+                if tmx < tmy:
+                    if tmx < tmz:
+                        s_in = tmx
+                        tmx += tdx
+                        flat += fsx
+                        rx -= 1
+                        face = 0
+                        if rx < 0:
+                            break
+                    else:
+                        s_in = tmz
+                        tmz += tdz
+                        flat += fsz
+                        rz -= 1
+                        face = 2
+                        if rz < 0:
+                            break
+                elif tmy < tmz:
+                    s_in = tmy
+                    tmy += tdy
+                    flat += fsy
+                    ry -= 1
+                    face = 1
+                    if ry < 0:
                         break
                 else:
                     s_in = tmz
@@ -136,44 +173,44 @@ def cast_rays(occ, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, s_min, s
                     face = 2
                     if rz < 0:
                         break
-            elif tmy < tmz:
-                s_in = tmy
-                tmy += tdy
-                flat += fsy
-                ry -= 1
-                face = 1
-                if ry < 0:
+                if s_in > s_max:
                     break
-            else:
-                s_in = tmz
-                tmz += tdz
-                flat += fsz
-                rz -= 1
-                face = 2
-                if rz < 0:
-                    break
-            if s_in > s_max:
+            if not jump or s_start > s_max:
                 break
 
 
-def occupancy_flat(scene: Scene) -> np.ndarray:
-    """The scene's occupancy as a flat uint8 view, cached on the scene (rebuilt if replaced)."""
-    cached = getattr(scene, "_opal_occ_flat", None)
+def ray_code(scene: Scene) -> np.ndarray:
+    """Flat uint8 ray-walk code of the scene, kept in ``scene.cache`` (rebuilt if ``occupied``
+    is replaced; call ``scene.cache.pop("sensing.ray_code")`` after editing it in place).
+
+    255 marks an occupied voxel; a free voxel holds how far (voxel units) a ray may jump from
+    anywhere in it without entering an occupied voxel: ``floor(c - sqrt(3))`` with ``c`` the
+    chessboard distance to the nearest occupied voxel (a lower bound of the Euclidean distance
+    between centres; ``sqrt(3)`` covers both cubes' half-diagonals).
+    """
+    cache = scene.cache
+    cached = cache.get("sensing.ray_code")
     if cached is not None and cached[0] is scene.occupied:
         return cached[1]
-    occ = np.asarray(scene.occupied)
+    occ = np.asarray(scene.occupied, dtype=bool)
     if occ.shape != tuple(scene.grid.shape):
-        raise ValueError(f"scene {scene.name!r}: occupied has shape {occ.shape}, grid {scene.grid.shape}")
-    occ = np.ascontiguousarray(occ, dtype=np.bool_).view(np.uint8).reshape(-1)
-    scene._opal_occ_flat = (scene.occupied, occ)
-    return occ
+        raise OpalInputError(f"scene {scene.name!r}: occupied has shape {occ.shape}, grid {scene.grid.shape}")
+    if occ.any():
+        cheb = ndimage.distance_transform_cdt(~occ, metric="chessboard")
+        code = np.clip(np.floor(cheb - math.sqrt(3.0)), 0, CODE_OCCUPIED - 1).astype(np.uint8)
+        code[occ] = CODE_OCCUPIED
+    else:
+        code = np.full(occ.shape, CODE_OCCUPIED - 1, dtype=np.uint8)
+    code = np.ascontiguousarray(code).reshape(-1)
+    cache["sensing.ray_code"] = (scene.occupied, code)
+    return code
 
 
 def _cast(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: float,
           max_range_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Run :func:`cast_rays` for one pose; returns (s_hit, flat, face) per ray."""
     grid = scene.grid
-    occ = occupancy_flat(scene)
+    code = ray_code(scene)
     res = grid.resolution
     g = (np.array([pose.x, pose.y, pose.z], dtype=np.float64) - grid.origin_array) / res
     n = unit_dirs.shape[0]
@@ -181,7 +218,7 @@ def _cast(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: float,
     flat = np.empty(n, dtype=np.int64)
     face = np.empty(n, dtype=np.int8)
     nx, ny, nz = grid.shape
-    cast_rays(occ, nx, ny, nz, g[0], g[1], g[2], math.cos(pose.yaw), math.sin(pose.yaw),
+    cast_rays(code, nx, ny, nz, g[0], g[1], g[2], math.cos(pose.yaw), math.sin(pose.yaw),
               unit_dirs, min_range_m / res, max_range_m / res, s_hit, flat, face)
     return s_hit, flat, face
 

@@ -1,0 +1,88 @@
+"""Ground truth of a mission: scenes from built-in buildings, scene YAMLs, meshes and point clouds.
+
+``load_scene(spec)`` is the one entry point; a strategy never reads a Scene.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from opal_explore.config import MapConfig, VehicleConfig
+from opal_explore.errors import OpalInputError
+from opal_explore.world.builtin import BUILTINS, builtin_names, describe_builtin, load_builtin
+from opal_explore.world.loaders import (
+    SUPPORTED_SUFFIXES,
+    YAML_SUFFIXES,
+    check_resolution,
+    load_file_scene,
+    load_yaml_scene,
+)
+from opal_explore.world.observable import observable_set
+from opal_explore.world.procedural import BuildingSpec, generate_building, write_scene
+from opal_explore.world.scene import Scene
+from opal_explore.world.starts import (
+    main_free_region,
+    sample_starts,
+    scene_starts,
+    validate_start,
+)
+
+__all__ = [
+    "BuildingSpec",
+    "Scene",
+    "builtin_names",
+    "describe_builtin",
+    "generate_building",
+    "load_scene",
+    "main_free_region",
+    "observable_set",
+    "sample_starts",
+    "scene_starts",
+    "validate_start",
+    "write_scene",
+]
+
+
+def load_scene(spec: str | Path, resolution_m: float = 0.1) -> Scene:
+    """A Scene from a built-in name (``office-small``, ``builtin:office-small``), a scene YAML,
+    or a mesh / point-cloud file (bounds = its extent, name = its stem).
+
+    Listed starts must lie in the bounds, in the main free region and at least the vehicle's
+    body radius (``vehicle.body_radius_m``) from obstacles: scene files may place them closer
+    than the planning clearance (complex_office's (0, 0, 1) is 0.14 m from a wall). A scene
+    without starts gets one sampled start (seed 0; 0.5 m clearance, less in a scene too small
+    for it), so ``scene.starts`` is never empty.
+    """
+    res = check_resolution(resolution_m)
+    text = str(spec)
+    name = text[len("builtin:"):] if text.startswith("builtin:") else text
+    if isinstance(spec, str) and name in BUILTINS:
+        scene = load_builtin(name, res)
+    elif text.startswith("builtin:"):
+        raise OpalInputError(f"unknown built-in scene {name!r} (built-in: {', '.join(builtin_names())})")
+    else:
+        path = Path(spec).expanduser()
+        if not path.exists() and path.suffix.lower() not in SUPPORTED_SUFFIXES:
+            raise OpalInputError(
+                f"unknown scene {text!r}: neither a built-in ({', '.join(builtin_names())}) nor an "
+                f"existing file ({' '.join(SUPPORTED_SUFFIXES)})")
+        if path.suffix.lower() in YAML_SUFFIXES:
+            scene = load_yaml_scene(path, res)
+        else:
+            scene = load_file_scene(path, res)
+    clearance = VehicleConfig().body_radius_m
+    if len(scene.starts):
+        for i, start in enumerate(scene.starts):
+            try:
+                validate_start(scene, start, clearance_m=clearance)
+            except OpalInputError as exc:
+                raise OpalInputError(f"scene {scene.name}, listed start {i + 1}: {exc}") from exc
+    else:
+        for i, need in enumerate((0.5, MapConfig().clearance_m, clearance)):  # small scenes: relax
+            try:
+                scene.starts = sample_starts(scene, 1, seed=0, clearance_m=need)
+                break
+            except OpalInputError:
+                if i == 2:
+                    raise
+    return scene

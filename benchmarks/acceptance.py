@@ -1,0 +1,73 @@
+"""Acceptance matrix of the core issue: opal-nfp@10 and nearest on every scene.
+
+Each must finish with coverage >= 95 % of the observable set and zero collisions. Prints a table
+(coverage, distance, times, pans, collisions, wall time) and exits 1 if any run misses.
+
+    python benchmarks/acceptance.py [--workers 2] [--methods opal-nfp@10,nearest] [--scenes ...] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+from _common import run_mission, shared_scene
+
+SCENES = [shared_scene("complex_office"), shared_scene("octa_maze"), shared_scene("simple_room"),
+          "office-small", "office-medium", "two-storey"]
+METHODS = ["opal-nfp@10", "nearest"]
+COLUMNS = ["scene", "method", "coverage_pct", "distance_m", "time_elapsed_s", "time_exec_s", "time_pan_s",
+           "time_compute_s", "pans", "recoveries", "collisions", "finished_reason", "wall_s"]
+
+
+def _job(args):
+    scene, method, out = args
+    try:
+        return run_mission(scene, method, out=out)
+    except Exception as exc:  # reported in the table, the matrix goes on
+        return {"scene": scene, "method": method, "error": f"{type(exc).__name__}: {exc}"}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--scenes", default=",".join(SCENES))
+    ap.add_argument("--out", default=None, help="write each run folder under this folder")
+    args = ap.parse_args()
+    jobs = []
+    for scene in args.scenes.split(","):
+        for method in args.methods.split(","):
+            out = None
+            if args.out:
+                name = scene.rsplit("/", 1)[-1].removesuffix(".yaml")
+                out = f"{args.out}/{name}/{method.replace('@', '_')}"
+            jobs.append((scene, method, out))
+    rows = []
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        futs = [pool.submit(_job, j) for j in jobs]
+        for f in as_completed(futs):
+            r = f.result()
+            rows.append(r)
+            status = r.get("error") or f"{r['coverage_pct']:.1f}% {r['distance_m']:.0f} m {r['wall_s']:.0f} s wall"
+            print(f"  done {r.get('scene')} {r.get('method')}: {status}", file=sys.stderr, flush=True)
+    rows.sort(key=lambda r: (str(r.get("scene")), str(r.get("method"))))
+    print("| " + " | ".join(COLUMNS) + " | pass |")
+    print("|" + "---|" * (len(COLUMNS) + 1))
+    failed = 0
+    for r in rows:
+        if "error" in r:
+            failed += 1
+            print(f"| {r['scene']} | {r['method']} | error: {r['error']} |")
+            continue
+        ok = r["coverage_pct"] >= 95.0 and r["collisions"] == 0
+        failed += not ok
+        cells = [f"{r[c]:.2f}" if isinstance(r[c], float) else str(r[c]) for c in COLUMNS]
+        print("| " + " | ".join(cells) + f" | {'yes' if ok else 'NO'} |")
+    print(f"\n{len(rows) - failed}/{len(rows)} runs reach >= 95 % coverage with zero collisions")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,61 @@
+"""One mission from names and numbers: the entry point of ``opal explore`` and of every sweep."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from opal_explore.config import Config
+from opal_explore.errors import OpalInputError
+from opal_explore.sim.mission import Mission, MissionResult
+from opal_explore.strategies.registry import make_strategy
+from opal_explore.world import load_scene
+from opal_explore.world.scene import Scene
+from opal_explore.world.starts import scene_starts, validate_start
+
+N_STARTS = 25  # the paper keeps 25 valid starts a map
+
+
+def resolve_start(scene: Scene, cfg: Config, start_index: int | None = None,
+                  start_xyz=None) -> tuple[np.ndarray, int | None]:
+    """The start position: an explicit xyz, or index ``start_index`` of the scene's start list
+    (listed starts first, then seeded samples), validated against the ground truth."""
+    if start_xyz is not None:
+        start, index = np.asarray(start_xyz, dtype=float), None
+    else:
+        index = 0 if start_index is None else int(start_index)
+        if index < 0:
+            raise OpalInputError(f"start index {index}: must be 0 or more")
+        start = np.asarray(scene_starts(scene, n=max(N_STARTS, index + 1), seed=0)[index], dtype=float)
+    validate_start(scene, start, clearance_m=cfg.vehicle.body_radius_m)
+    return start, index
+
+
+def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index: int | None = None,
+            start_xyz=None, seed: int = 0, out: str | Path | None = None,
+            progress: Callable[[float, float, float], None] | None = None) -> MissionResult:
+    """Fly one mission; write its run folder when ``out`` is given. Bad input: OpalInputError."""
+    strategy = make_strategy(method)  # before the scene: a typo fails at once
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene, resolution_m=cfg.map.resolution_m)
+    start, index = resolve_start(scene, cfg, start_index, start_xyz)
+    if out is not None:
+        from opal_explore.io import check_writable
+
+        check_writable(out)
+    mission = Mission(scene=scene, cfg=cfg, strategy=strategy, start_xyz=start, seed=seed,
+                      start_index=index, method=strategy.name, progress=progress)
+    result = mission.run()
+    if out is not None:
+        from opal_explore.sim.recorder import write_run
+
+        write_run(out, result, scene, cfg)
+    return result
+
+
+def explore_metrics(scene: Scene | str | Path, method: str, cfg: Config, **kwargs: Any) -> dict[str, Any]:
+    """:func:`explore`, returning only the metrics (what a sweep stores)."""
+    return explore(scene, method, cfg, **kwargs).metrics

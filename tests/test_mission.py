@@ -1,0 +1,134 @@
+"""End-to-end missions: the whole stack on office-small and complex_office."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from opal_explore.config import Config
+from opal_explore.sim.mission import Mission
+from opal_explore.sim.recorder import write_run
+from opal_explore.strategies.registry import make_strategy
+from opal_explore.world import load_scene
+from opal_explore.world.starts import scene_starts
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "scenes"
+
+
+@pytest.fixture(scope="module")
+def office_small():
+    return load_scene("office-small")
+
+
+def fly(scene, method: str, seed: int = 0, start_index: int = 0, cfg: Config | None = None):
+    cfg = cfg or Config()
+    start = scene_starts(scene, n=max(25, start_index + 1), seed=0)[start_index]
+    m = Mission(scene=scene, cfg=cfg, strategy=make_strategy(method), start_xyz=np.asarray(start, float),
+                seed=seed, start_index=start_index, method=method)
+    return m, m.run()
+
+
+@pytest.fixture(scope="module")
+def nfp_run(office_small):
+    return fly(office_small, "opal-nfp@10")
+
+
+def test_opal_nfp_explores_office_small(nfp_run):
+    _, r = nfp_run
+    m = r.metrics
+    assert m["coverage_pct"] >= 95.0
+    assert m["collisions"] == 0
+    assert m["finished_reason"] in ("no_reachable_frontier",)
+    assert m["pans"] >= 1 and m["pans"] == sum(d["pan"] for d in r.decisions)
+    assert m["time_pan_s"] == pytest.approx(5.0 * m["pans"], rel=0.02)  # 360 deg at 90 deg/s, 90 deg/s^2
+
+
+def test_time_accounting_adds_up(nfp_run):
+    m = nfp_run[1].metrics
+    assert m["time_elapsed_s"] == pytest.approx(m["time_exec_s"] + m["time_pan_s"] + m["time_compute_s"], abs=1e-3)
+    assert m["time_compute_s"] > 0 and m["time_onboard_s"] > 0
+
+
+def test_curve_is_monotone_and_ends_at_the_final_coverage(nfp_run):
+    _, r = nfp_run
+    c = r.curve
+    assert len(c) == r.metrics["frames"]
+    assert np.all(np.diff(c[:, 0]) >= -1e-9) and np.all(np.diff(c[:, 1]) >= -1e-9)
+    assert np.all(np.diff(c[:, 2]) >= -1e-9)
+    assert c[-1, 2] == pytest.approx(r.metrics["coverage_pct"], abs=1e-3)
+    assert c[-1, 0] == pytest.approx(r.metrics["distance_m"], abs=0.5)
+
+
+def test_executed_motion_respects_the_vehicle_limits(nfp_run):
+    mission, r = nfp_run
+    traj = r.trajectory
+    cfg = Config()
+    dt = np.diff(traj[:, 0])
+    moving = dt > 1e-6
+    speed = np.linalg.norm(np.diff(traj[:, 1:4], axis=0), axis=1)[moving] / dt[moving]
+    # frames are 0.1 s of motion apart; compute time in between only lowers the apparent speed
+    assert speed.max() <= cfg.vehicle.v_max_mps * 1.01
+    yaw_rate = np.abs(np.diff(np.unwrap(traj[:, 4])))[moving] / dt[moving]
+    assert yaw_rate.max() <= math.radians(cfg.vehicle.yaw_rate_max_dps) * 1.01
+
+
+def test_decisions_record_the_evidence(nfp_run):
+    _, r = nfp_run
+    keys = {"t", "pose", "method", "r_v", "frontiers", "vicinity_ids_before_pan", "vicinity_ids", "gate",
+            "pan", "selector", "chosen_id", "tree_node", "parent_node"}
+    for d in r.decisions:
+        assert keys <= d.keys()
+        assert d["r_v"] == 10.0
+        ids = {f["id"] for f in d["frontiers"]}
+        assert set(d["vicinity_ids"]) <= ids
+        for f in d["frontiers"]:
+            if f["id"] in d["vicinity_ids"]:
+                assert f["admissible"] is True and f["cost"] is not None
+                assert math.dist(f["average"], d["pose"][:3]) <= 10.0 + 1e-6
+        if d["gate"] == "branch":
+            assert d["pan"] is True and d["chosen_id"] in d["vicinity_ids"]
+            costs = {f["id"]: f["cost"] for f in d["frontiers"] if f["id"] in d["vicinity_ids"]}
+            assert costs[d["chosen_id"]] == min(costs.values())  # NFP: lowest planner cost in V
+        if d["gate"] == "go":
+            assert d["pan"] is False and len(d["vicinity_ids"]) == 1
+
+
+def test_nf_never_pans_and_the_same_seed_repeats_the_trajectory(office_small):
+    _, a = fly(office_small, "nearest", seed=3, start_index=1)
+    _, b = fly(office_small, "nearest", seed=3, start_index=1)
+    assert a.metrics["pans"] == 0 and a.metrics["time_pan_s"] == 0.0
+    assert all(not d["pan"] for d in a.decisions)
+    assert a.metrics["coverage_pct"] >= 95.0 and a.metrics["collisions"] == 0
+    np.testing.assert_array_equal(a.trajectory[:, 1:], b.trajectory[:, 1:])
+    assert a.metrics["distance_m"] == b.metrics["distance_m"]
+
+
+def test_run_folder_holds_every_file(tmp_path, office_small, nfp_run):
+    mission, r = nfp_run
+    out = write_run(tmp_path / "run", r, office_small, mission.cfg)
+    names = {p.name for p in out.iterdir()}
+    assert {"metrics.json", "curve.csv", "trajectory.csv", "decisions.jsonl", "map.npz", "topdown.png",
+            "config.yaml"} <= names
+    m = json.loads((out / "metrics.json").read_text())
+    for k in ("scene", "method", "start_index", "start_xyz", "seed", "coverage_pct", "observable_voxels",
+              "distance_m", "time_elapsed_s", "time_exec_s", "time_pan_s", "time_compute_s", "time_onboard_s",
+              "pans", "branch_points", "recoveries", "collisions", "finished_reason", "wall_s"):
+        assert k in m
+    header = (out / "curve.csv").read_text().splitlines()[0]
+    assert header == "distance_m,time_s,coverage_pct"
+    lines = (out / "decisions.jsonl").read_text().splitlines()
+    assert len(lines) == len(r.decisions) and json.loads(lines[0])["method"] == "opal-nfp@10"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_opal_nfp_explores_complex_office():
+    scene = load_scene(SHARED / "complex_office.yaml")
+    mission, r = fly(scene, "opal-nfp@10")
+    m = r.metrics
+    assert m["coverage_pct"] >= 95.0
+    assert m["collisions"] == 0
+    assert m["time_elapsed_s"] == pytest.approx(m["time_exec_s"] + m["time_pan_s"] + m["time_compute_s"], abs=1e-3)
