@@ -78,28 +78,30 @@ def main() -> None:
     # compile first
     warm = OccupancyMap(scene.grid, cfg.map)
     warm.integrate(cam, Pose.from_xyz(start), render_depth(scene, cam, Pose.from_xyz(start)))
-    t_render, t_integ = [], []
+    times = {1: ([], []), 2: ([], [])}  # turn -> (render, integrate) seconds per frame
     for _ in range(args.turns):
         omap = OccupancyMap(scene.grid, cfg.map)
         omap.mark_free_sphere(start, cfg.map.start_free_radius_m)
-        for yaw in yaws:
-            pose = Pose.from_xyz(start, float(yaw))
-            t0 = time.perf_counter()
-            depth = render_depth(scene, cam, pose)
-            t1 = time.perf_counter()
-            omap.integrate(cam, pose, depth)
-            t2 = time.perf_counter()
-            t_render.append(t1 - t0)
-            t_integ.append(t2 - t1)
-    r = np.asarray(t_render) * 1e3
-    i = np.asarray(t_integ) * 1e3
+        for turn in (1, 2):
+            for yaw in yaws:
+                pose = Pose.from_xyz(start, float(yaw))
+                t0 = time.perf_counter()
+                depth = render_depth(scene, cam, pose)
+                t1 = time.perf_counter()
+                omap.integrate(cam, pose, depth)
+                t2 = time.perf_counter()
+                times[turn][0].append(t1 - t0)
+                times[turn][1].append(t2 - t1)
     print(f"scene {scene.name} grid {scene.grid.shape}, start {np.round(start, 2).tolist()}, "
-          f"{cam.width_px}x{cam.height_px} rays, {cam.max_range_m} m, {len(r)} frames")
-    print(f"known after a turn {omap.n_known}")
-    print(f"render    median {np.median(r):.3f} ms  (p90 {np.percentile(r, 90):.3f})")
-    print(f"integrate median {np.median(i):.3f} ms  (p90 {np.percentile(i, 90):.3f})")
-    print(f"frame     median {np.median(r + i):.3f} ms  (p90 {np.percentile(r + i, 90):.3f})")
-
+          f"{cam.width_px}x{cam.height_px} rays, {cam.max_range_m} m, {len(yaws)} frames a turn, "
+          f"{args.turns} runs")
+    for turn, label in ((1, "first turn (fresh map)"), (2, "second turn (space seen before)")):
+        r = np.asarray(times[turn][0]) * 1e3
+        i = np.asarray(times[turn][1]) * 1e3
+        print(label)
+        print(f"  render    median {np.median(r):.3f} ms  (p90 {np.percentile(r, 90):.3f})")
+        print(f"  integrate median {np.median(i):.3f} ms  (p90 {np.percentile(i, 90):.3f})")
+        print(f"  frame     median {np.median(r + i):.3f} ms  (p90 {np.percentile(r + i, 90):.3f})")
 
 if __name__ == "__main__":
     main()

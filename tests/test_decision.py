@@ -106,7 +106,7 @@ def test_vicinity_set_keeps_admissible_frontiers_inside_r_v():
     # cost = path length / v_max (hovering, yaw change 0): frontier 1's viewpoint is 0.5 m away
     assert by_id[1].cost == pytest.approx(np.linalg.norm([0.5, 0, 0]) / 2.0, abs=0.06)
     # the search is bounded for a finite radius and unbounded for global
-    assert planner.calls[-1] == pytest.approx(3.0 * (5.0 + 2.5))
+    assert planner.calls[-1] == pytest.approx(2.0 * (5.0 + 2.5))
     evals, _ = evaluate_frontiers(belief(fs, planner), r_v_m=None)
     assert planner.calls[-1] is None
     assert [e.id for e in vicinity_set(evals)] == [1, 2, 3]

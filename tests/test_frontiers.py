@@ -57,13 +57,17 @@ def test_frontier_cells_are_exactly_free_voxels_with_unknown_neighbour_after_ran
     grid, omap, finder, cfg = make((4.0, 4.0, 2.0))
     rng = np.random.default_rng(3)
     shape = np.asarray(grid.shape)
+    last_id = -1
     for step in range(30):
         size = rng.integers(2, 16, size=3)
         lo = rng.integers(-3, shape - 2)
         hi = np.minimum(lo + size, shape - 1)
         lo = np.maximum(lo, 0)
         state = rng.choice([FREE, OCCUPIED, UNKNOWN], p=[0.7, 0.15, 0.15]) if step > 2 else FREE
-        set_box(omap, finder, lo, hi, state)
+        removed, added = set_box(omap, finder, lo, hi, state)
+        if added:  # fresh ids are monotonic, never reused
+            assert min(added) > last_id and added == sorted(added)
+            last_id = max(added)
         truth = np.flatnonzero(brute_frontier(omap.state, grid.shape))
         cells = owned_cells(finder)
         assert np.array_equal(cells, truth), f"step {step}"
@@ -210,7 +214,7 @@ def test_coverage_counts_cells_in_frustum_with_unblocked_rays():
     args = (grid.origin_array, grid.resolution)
 
     def cover(st, c):
-        yaw, cov = evaluate_viewpoints(st, nx, ny, nz, *args, c, pts, idx, 0.1, 5.0, 1.0, 0.75)
+        yaw, cov = evaluate_viewpoints(st, nx, ny, nz, *args, c, pts, idx, 0.1, 5.0, 1.0, 0.75, -1, 10)
         return float(yaw[0]), int(cov[0])
 
     yaw, cov = cover(state, cam)
@@ -224,7 +228,25 @@ def test_coverage_counts_cells_in_frustum_with_unblocked_rays():
     fog[box_flat(grid, (25, 0, 0), (25, ny - 1, nz - 1))] = UNKNOWN
     assert cover(fog, cam)[1] == 25  # unknown voxels do not block
     far = np.array([[0.05, 2.05, 1.55]])  # 3.95 m: in range; limit range to 3.5 m
-    assert evaluate_viewpoints(state, nx, ny, nz, *args, far, pts, idx, 0.1, 3.5, 1.0, 0.75)[1][0] == 0
+    assert evaluate_viewpoints(state, nx, ny, nz, *args, far, pts, idx, 0.1, 3.5, 1.0, 0.75, -1, 10)[1][0] == 0
+
+
+def test_pruned_viewpoint_ranking_equals_full_evaluation():
+    grid = GridSpec.from_bounds((0, 0, 0), (6, 6, 3), 0.1)
+    nx, ny, nz = grid.shape
+    rng = np.random.default_rng(5)
+    state = np.where(rng.random(grid.size) < 0.003, OCCUPIED, FREE).astype(np.uint8)
+    idx = np.stack([rng.integers(5, 55, 150), rng.integers(29, 31, 150), rng.integers(5, 25, 150)], axis=1)
+    pts = grid.center_of(idx)
+    phi = np.linspace(-math.pi, math.pi, 48, endpoint=False)
+    cand = np.stack([3.0 + 2.0 * np.cos(phi), 3.0 + 2.0 * np.sin(phi), np.full(48, 1.5)], axis=1)
+    args = (state, nx, ny, nz, grid.origin_array, grid.resolution, cand, pts, idx, 0.1, 5.0, 1.0, 0.75)
+    _, full = evaluate_viewpoints(*args, -1, 48)
+    _, pruned = evaluate_viewpoints(*args, 15, 5)
+    rank = lambda cov: [c for c in np.argsort(-cov, kind="stable") if cov[c] > 15][:5]  # noqa: E731
+    assert rank(full) == rank(pruned) and len(rank(full)) == 5
+    assert np.array_equal(full[rank(full)], pruned[rank(pruned)])
+    assert np.count_nonzero(pruned < 0) > 0  # some candidates needed no rays
 
 
 def test_downsample_keeps_one_member_cell_per_block():
@@ -277,6 +299,14 @@ def test_queries_report_frontier_share_and_owners():
     set_box(omap, finder, grid.unflat(f.cells).min(axis=0), grid.unflat(f.cells).max(axis=0), OCCUPIED)
     assert finder.frontier_fraction_left(f.cells) == 0.0
     assert not finder.is_frontier_flat(f.cells).any()
+
+
+def test_update_without_state_change_changes_nothing():
+    grid, omap, finder = two_rooms()
+    before = {f.id: [vp.coverage for vp in f.viewpoints] for f in finder.all()}
+    upd = omap.set_states(box_flat(grid, (20, 20, 5), (30, 30, 20)), FREE)  # already free
+    assert finder.update(omap, upd.box_lo, upd.box_hi) == ([], [])
+    assert {f.id: [vp.coverage for vp in f.viewpoints] for f in finder.all()} == before
 
 
 def test_bad_settings_and_boxes_raise_input_errors():

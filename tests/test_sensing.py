@@ -193,3 +193,17 @@ def test_camera_rejects_bad_settings():
         CameraModel(CameraConfig(hfov_deg=180.0))
     with pytest.raises(OpalInputError, match="min_range_m"):
         CameraModel(CameraConfig(min_range_m=6.0))
+
+
+def test_project_inverts_the_depth_points():
+    scene = shell_scene()
+    cam = CameraModel(CameraConfig())
+    pose = Pose(2.0, 1.5, 1.2, -0.6)
+    depth = render_depth(scene, cam, pose)
+    pts = cam.points(pose, depth)
+    row, col, z, inside = cam.project(pose, pts)
+    rr, cc = np.nonzero(depth > 0)
+    assert np.allclose(row, rr + 0.5) and np.allclose(col, cc + 0.5)
+    assert np.allclose(z, depth[depth > 0]) and np.all(inside)
+    _, _, _, behind = cam.project(pose, pose.xyz - [[math.cos(pose.yaw), math.sin(pose.yaw), 0.0]])
+    assert not behind[0]

@@ -1,4 +1,4 @@
-"""The ``opal`` command: explore a scene, list or generate scenes.
+"""The ``opal`` command: explore a scene, list or generate scenes, run sweeps and report on them.
 
 Bad input never ends in a traceback: one line naming the problem on stderr and exit code 2.
 """
@@ -17,6 +17,9 @@ EXAMPLES = """examples:
   opal explore --scene ../shared/scenes/complex_office.yaml --method opal-nf@global --out runs/co
   opal scenes list
   opal scenes generate --kind building --seed 3 --out scenes/b3
+  opal bench --scenes office-small --methods opal-nfp@10,nearest --runs 4 --workers 2 --out results/q
+  opal bench --experiment radius-sweep --skip-missing --out results/rs
+  opal report results/q
 """
 
 METHODS_TEXT = """methods:
@@ -69,6 +72,47 @@ def _parser() -> argparse.ArgumentParser:
                      help="how two storeys are joined (default: %(default)s)")
     gen.add_argument("--format", default="ply", choices=["ply", "glb"], help="mesh format (default: %(default)s)")
     gen.add_argument("--out", required=True, help="folder to write the mesh and scene YAML into")
+
+    from opal_explore.evaluation import BENCH_EPILOG
+
+    b = sub.add_parser(
+        "bench", help="run a sweep (scenes x methods x runs) into a resumable result store",
+        description="Run the paper's evaluation: every method on every scene, run r from the "
+        "scene's start r mod 25 with seed r. Rerunning the same command resumes; adding scenes, "
+        "methods or runs extends the sweep. Writes OUT/sweep.json, OUT/runs/<scene>/<method>/<run>/ "
+        "and OUT/results.csv.",
+        epilog=BENCH_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    b.add_argument("--experiment", help="built-in experiment name or an experiment YAML file")
+    b.add_argument("--scenes", help="comma-separated scenes (built-in names or files); overrides the experiment's")
+    b.add_argument("--methods", help="comma-separated methods; overrides the experiment's")
+    b.add_argument("--runs", type=int, help="runs per scene and method (default: the experiment's, else 1)")
+    b.add_argument("--out", required=True, help="result folder (created, or resumed)")
+    b.add_argument("--workers", type=int, default=None, help="parallel runs (default: the number of cores)")
+    b.add_argument("--backend", default="process", choices=["process", "ray"],
+                   help="local process pool or Ray (default: %(default)s)")
+    b.add_argument("--address", default=None, help="Ray cluster address, e.g. 'auto' (default: a local instance)")
+    b.add_argument("--skip-missing", action="store_true",
+                   help="run the methods that exist and leave out those that do not (yet)")
+    b.add_argument("--retry-failed", action="store_true", help="rerun the runs recorded as failed")
+    b.add_argument("--time-limit-s", type=float, default=3600.0,
+                   help="wall time one run may take before it is stopped and recorded as failed; 0: none "
+                   "(default: %(default)g)")
+    b.add_argument("--reference", default=None, help="reference method of the report (default: the experiment's)")
+    b.add_argument("--profile", default=None, help="settings profile (default: the experiment's, else falcon-sim)")
+    b.add_argument("--config", default=None, help="YAML file with settings overrides")
+    b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one setting for every run (repeatable)")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    r = sub.add_parser(
+        "report", help="tables and figures of a sweep (paper Table I, Figs. 5-6)",
+        description="Write the per-map table (markdown, CSV, LaTeX), a per-map summary and the "
+        "figures (grouped bars relative to the reference, coverage-distance curves per map) of a "
+        "sweep into OUT/report/. Can be run at any time, also while the sweep runs.")
+    r.add_argument("folder", help="the sweep's result folder (opal bench --out)")
+    r.add_argument("--reference", default=None, help="method the gains are against (default: the sweep's)")
+    r.add_argument("--out", default=None, help="report folder (default: FOLDER/report)")
+    r.add_argument("--no-figures", action="store_true", help="tables only")
     return p
 
 
@@ -168,6 +212,14 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_explore(args)
         if args.command == "scenes":
             return {"list": cmd_scenes_list, "generate": cmd_scenes_generate}[args.scenes_command](args)
+        if args.command == "bench":
+            from opal_explore.evaluation.sweep import cmd_bench
+
+            return cmd_bench(args)
+        if args.command == "report":
+            from opal_explore.evaluation.report import cmd_report
+
+            return cmd_report(args)
     except OpalInputError as exc:
         print(f"opal: error: {exc}", file=sys.stderr)
         return 2

@@ -81,7 +81,7 @@ class PlannerConfig:
 class OpalConfig:
     pan_match_max_deg: float = 45.0  # frontier-view match threshold (Sec. III-C)
     pan_rgb_step_deg: float = 30.0  # RGB frames are sampled every this many degrees of a pan
-    vicinity_path_factor: float = 3.0  # q_t(f)=1 needs a path no longer than factor * (r_v + ring max)
+    vicinity_path_factor: float = 2.0  # q_t(f)=1 needs a path no longer than factor * (r_v + ring max)
     max_target_attempts: int = 2  # a frontier reached this often without being covered is given up
     slab_size_m: float = 12.0  # side of the top-down map slab
 

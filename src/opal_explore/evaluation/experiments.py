@@ -31,7 +31,6 @@ import yaml
 
 from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.metrics import DEFAULT_FIGURES, DEFAULT_TABLE, check_metric_keys
-from opal_explore.strategies.registry import canonical_method, make_strategy
 
 # Method names of the study that a version may not provide (yet): baselines, the oracle and
 # the language-model selectors (which also need a model server).
@@ -64,6 +63,26 @@ def _builtin_dir():
 def experiment_names() -> list[str]:
     """Names of the built-in experiments."""
     return sorted(p.name[: -len(".yaml")] for p in _builtin_dir().iterdir() if p.name.endswith(".yaml"))
+
+
+def experiment_summaries() -> list[tuple[str, str]]:
+    """``(name, description · paper place)`` of each built-in experiment (for --help)."""
+    out = []
+    for name in experiment_names():
+        try:
+            data = yaml.safe_load((_builtin_dir() / f"{name}.yaml").read_text()) or {}
+        except (OSError, yaml.YAMLError):
+            data = {}
+        text = str(data.get("description", ""))
+        out.append((name, f"{text} ({data['paper']})" if data.get("paper") else text))
+    return out
+
+
+def canonical_method(name: str) -> str:
+    """The registry's canonical spelling (imported late: the registry pulls in the whole stack)."""
+    from opal_explore.strategies.registry import canonical_method as canon
+
+    return canon(name)
 
 
 def load_experiment(name_or_path: str | Path) -> Experiment:
@@ -108,9 +127,8 @@ def parse_experiment(text: str, where: str, source: str = "", base: Path | None 
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9._-]+", name):
         raise OpalInputError(f"{where}: 'name' must be a word of letters, digits, '.', '_' or '-'")
     scenes = _str_list(data, "scenes", where)
-    if base is not None:
-        scenes = tuple(str((base / s).resolve()) if s.endswith((".yaml", ".yml", ".stl", ".obj", ".ply",
-                                                                 ".glb", ".pcd")) else s for s in scenes)
+    if base is not None:  # scene files are relative to the experiment file
+        scenes = tuple(str((base / s).resolve()) if (base / s).is_file() else s for s in scenes)
     methods = dedupe(canonical_method(m) for m in _str_list(data, "methods", where))
     runs = data.get("runs", 1)
     if not isinstance(runs, int) or isinstance(runs, bool) or runs < 1:
@@ -150,6 +168,8 @@ def check_methods(methods: tuple[str, ...]) -> tuple[tuple[str, ...], dict[str, 
     A name that is neither runnable nor one of the study's planned methods is a typo:
     OpalInputError, whatever ``--skip-missing`` says.
     """
+    from opal_explore.strategies.registry import make_strategy
+
     runnable: list[str] = []
     missing: dict[str, str] = {}
     for m in methods:

@@ -16,6 +16,7 @@ a run is read once (:func:`curve_summary`) and its AUC is then cheap for any d_m
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +36,8 @@ def read_curve(path: str | Path) -> np.ndarray:
     """
     path = Path(path)
     try:
-        with path.open() as f:
+        with path.open() as f, warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "input contained no data": checked below
             header = f.readline().strip()
             data = np.loadtxt(f, delimiter=",", dtype=np.float64, ndmin=2)
     except OSError as exc:

@@ -1,19 +1,22 @@
 """Incremental frontier clusters with stable ids (FUEL / FALCON frontier finder).
 
 A frontier cell is a FREE voxel with an UNKNOWN 6-neighbour inside the box. After each map
-update only the changed box grown by ``update_margin_m`` is looked at, never the whole map:
+update only the changed box is looked at, never the whole map. The finder keeps the map states
+it last saw, so it first finds the voxels of the box whose state really changed (a depth frame
+touches its whole frustum but changes few voxels; no change, no work), then:
 
-1. clusters with a cell in the grown box that is no longer a frontier cell are removed;
-2. frontier cells of the grown box not owned by a kept cluster, plus the surviving frontier
+1. clusters with a cell in the changed voxels' box grown by ``update_margin_m`` that is no
+   longer a frontier cell are removed;
+2. frontier cells of that grown box not owned by a kept cluster, plus the surviving frontier
    cells of the removed clusters, seed 26-connected region growing; tiny clusters met on the
    way are absorbed (so that a frontier seen piece by piece does not stay in tiny fragments);
 3. components under ``min_cluster_cells`` are kept as ``tiny`` (never targets); bigger ones
    whose downsampled cells lie farther than ``split_radius_m`` in xy from their mean are split
    along their first principal axis at the mean, recursively;
-4. new clusters get fresh ids (monotonic, never reused) and viewpoints; kept clusters whose
-   viewpoints could have changed (the changed box within ring max + clearance of them) get
-   new viewpoints under the same id, so a dormant cluster wakes up when its surroundings
-   become known.
+4. new clusters get fresh ids (monotonic, never reused) and viewpoints; kept clusters with a
+   changed voxel within ring max + height nudge + clearance of their box (nothing farther can
+   change their ring candidates or the rays from them) get new viewpoints under the same id,
+   so a dormant cluster wakes up when its surroundings become known.
 
 Invariant after every update: each frontier cell of the map is owned by exactly one cluster
 (``owner``), so the cluster cells are exactly the frontier cells.
@@ -56,23 +59,16 @@ class Frontier:
 def downsample_cells(grid: GridSpec, cells: np.ndarray, factor: int) -> np.ndarray:
     """One cell per ``factor``³ block of the grid: the member nearest the block's centroid
     (a real frontier cell, so that rays to it end in free space). Sorted flat indices."""
+    cells = np.ascontiguousarray(cells, dtype=np.int64)
     if factor <= 1 or cells.size == 0:
         return np.sort(cells)
-    idx = grid.unflat(cells)
-    block = idx // factor
-    _, inv = np.unique(block, axis=0, return_inverse=True)
-    inv = inv.ravel()
-    counts = np.bincount(inv).astype(np.float64)
-    centroid = np.stack([np.bincount(inv, weights=idx[:, a]) for a in range(3)], axis=1) / counts[:, None]
-    d2 = np.sum((idx - centroid[inv]) ** 2, axis=1)
-    order = np.lexsort((cells, d2, inv))  # by block, then nearest, then lowest index
-    first = np.ones(order.size, dtype=bool)
-    first[1:] = inv[order[1:]] != inv[order[:-1]]
-    return np.sort(cells[order[first]])
+    nx, ny, nz = grid.shape
+    return kernels.downsample_flat(cells, nx, ny, nz, int(factor))
 
 
 def _overlap(lo_a, hi_a, lo_b, hi_b) -> bool:
-    return bool(np.all(lo_a <= hi_b) and np.all(lo_b <= hi_a))
+    """Whether two inclusive voxel boxes intersect."""
+    return all(lo_a[a] <= hi_b[a] and lo_b[a] <= hi_a[a] for a in range(3))
 
 
 class FrontierFinder:
@@ -93,6 +89,7 @@ class FrontierFinder:
             + 2 * nudge_vox
         self.owner = np.full(grid.size, -1, dtype=np.int32)
         self._mark = np.full(grid.size, -1, dtype=np.int32)  # scratch of the region growing
+        self._seen = np.zeros(grid.size, dtype=np.uint8)  # map states as of the last update
         self._tiny_flag = np.zeros(1024, dtype=np.uint8)  # by id: 1 = tiny cluster (absorbable)
         self._clusters: dict[int, Frontier] = {}  # insertion order = id order
         self._next_id = 0
@@ -138,10 +135,14 @@ class FrontierFinder:
             return [], []
         lo, hi = box
         nx, ny, nz = self.grid.shape
-        shape_hi = np.asarray(self.grid.shape, dtype=np.int64) - 1
-        g_lo = np.maximum(lo - self.margin_vox, 0)
-        g_hi = np.minimum(hi + self.margin_vox, shape_hi)
         state = omap.state
+        changed = kernels.sync_changes(state, self._seen, nx, ny, nz, lo, hi)
+        if changed.size == 0:
+            return [], []  # voxels were touched but none changed state: nothing can have changed
+        changed_idx = self.grid.unflat(changed)
+        shape_hi = np.asarray(self.grid.shape, dtype=np.int64) - 1
+        g_lo = np.maximum(changed_idx.min(axis=0) - self.margin_vox, 0)
+        g_hi = np.minimum(changed_idx.max(axis=0) + self.margin_vox, shape_hi)
 
         removed: list[int] = []
         reseed: list[np.ndarray] = []
@@ -164,7 +165,8 @@ class FrontierFinder:
         for f in self._clusters.values():
             if f.tiny or f.id in fresh:
                 continue
-            if _overlap(f.bbox[0] - self.refresh_vox, f.bbox[1] + self.refresh_vox, lo, hi):
+            near_lo, near_hi = f.bbox[0] - self.refresh_vox, f.bbox[1] + self.refresh_vox
+            if _overlap(near_lo, near_hi, g_lo, g_hi) and kernels.any_in_box(changed_idx, near_lo, near_hi):
                 f.viewpoints = self.sampler.viewpoints(omap, f.average, f.downsampled)
         return removed, added
 

@@ -51,6 +51,35 @@ def is_frontier_flat(state, nx, ny, nz, flat):
 
 
 @njit(cache=True, nogil=True)
+def sync_changes(state, snapshot, nx, ny, nz, lo, hi):
+    """Flat indices (ascending) of the voxels in the inclusive box ``lo..hi`` whose state differs
+    from ``snapshot``; the snapshot takes the new states."""
+    vol = (hi[0] - lo[0] + 1) * (hi[1] - lo[1] + 1) * (hi[2] - lo[2] + 1)
+    buf = np.empty(max(vol, 0), dtype=np.int64)
+    n = 0
+    for i in range(lo[0], hi[0] + 1):
+        for j in range(lo[1], hi[1] + 1):
+            base = (i * ny + j) * nz
+            for k in range(lo[2], hi[2] + 1):
+                f = base + k
+                if state[f] != snapshot[f]:
+                    snapshot[f] = state[f]
+                    buf[n] = f
+                    n += 1
+    return buf[:n].copy()
+
+
+@njit(cache=True, nogil=True)
+def any_in_box(idx, lo, hi):
+    """Whether any voxel index row of ``idx`` (N, 3) lies in the inclusive box ``lo..hi``."""
+    for n in range(idx.shape[0]):
+        if (lo[0] <= idx[n, 0] <= hi[0] and lo[1] <= idx[n, 1] <= hi[1]
+                and lo[2] <= idx[n, 2] <= hi[2]):
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
 def unowned_frontier_cells_in_box(state, owner, nx, ny, nz, lo, hi):
     """Flat indices (ascending) of frontier cells in the inclusive box ``lo..hi`` with owner -1."""
     vol = (hi[0] - lo[0] + 1) * (hi[1] - lo[1] + 1) * (hi[2] - lo[2] + 1)
@@ -145,121 +174,181 @@ def grow_components(state, owner, absorbable, nx, ny, nz, seeds, mark, first_lab
 
 
 @njit(cache=True, nogil=True)
+def _axis_setup(p, o, res, cur, d):
+    """Step, first crossing and crossing spacing (ray parameter in [0, 1]) along one axis."""
+    if d > 0.0:
+        return 1, (o + (cur + 1) * res - p) / d, res / d
+    if d < 0.0:
+        return -1, (o + cur * res - p) / d, -res / d
+    return 0, np.inf, np.inf
+
+
+@njit(cache=True, nogil=True)
 def _ray_blocked(state, nx, ny, nz, origin, res, p, target):
     """True when the segment from world point ``p`` to the centre of voxel ``target`` passes an
     OCCUPIED voxel (the start and end voxels excluded; unknown voxels do not block)."""
-    cur = np.empty(3, dtype=np.int64)
-    step = np.empty(3, dtype=np.int64)
-    t_max = np.empty(3)
-    t_delta = np.empty(3)
-    for a in range(3):
-        q = origin[a] + (target[a] + 0.5) * res
-        d = q - p[a]
-        cur[a] = int(math.floor((p[a] - origin[a]) / res))
-        if d > 0.0:
-            step[a] = 1
-            t_max[a] = (origin[a] + (cur[a] + 1) * res - p[a]) / d
-            t_delta[a] = res / d
-        elif d < 0.0:
-            step[a] = -1
-            t_max[a] = (origin[a] + cur[a] * res - p[a]) / d
-            t_delta[a] = -res / d
-        else:
-            step[a] = 0
-            t_max[a] = np.inf
-            t_delta[a] = np.inf
+    ti, tj, tk = target[0], target[1], target[2]
+    ci = int(math.floor((p[0] - origin[0]) / res))
+    cj = int(math.floor((p[1] - origin[1]) / res))
+    ck = int(math.floor((p[2] - origin[2]) / res))
+    si, mi, di = _axis_setup(p[0], origin[0], res, ci, origin[0] + (ti + 0.5) * res - p[0])
+    sj, mj, dj = _axis_setup(p[1], origin[1], res, cj, origin[1] + (tj + 0.5) * res - p[1])
+    sk, mk, dk = _axis_setup(p[2], origin[2], res, ck, origin[2] + (tk + 0.5) * res - p[2])
     while True:
-        a = 0
-        if t_max[1] < t_max[a]:
-            a = 1
-        if t_max[2] < t_max[a]:
-            a = 2
-        if t_max[a] > 1.0:
+        if mi <= mj and mi <= mk:
+            if mi > 1.0:
+                return False
+            ci += si
+            mi += di
+        elif mj <= mk:
+            if mj > 1.0:
+                return False
+            cj += sj
+            mj += dj
+        else:
+            if mk > 1.0:
+                return False
+            ck += sk
+            mk += dk
+        if ci == ti and cj == tj and ck == tk:
             return False
-        cur[a] += step[a]
-        t_max[a] += t_delta[a]
-        if cur[0] == target[0] and cur[1] == target[1] and cur[2] == target[2]:
+        if ci < 0 or ci >= nx or cj < 0 or cj >= ny or ck < 0 or ck >= nz:
             return False
-        if cur[0] < 0 or cur[0] >= nx or cur[1] < 0 or cur[1] >= ny or cur[2] < 0 or cur[2] >= nz:
-            return False
-        if state[(cur[0] * ny + cur[1]) * nz + cur[2]] == OCCUPIED:
+        if state[(ci * ny + cj) * nz + ck] == OCCUPIED:
             return True
 
 
 @njit(cache=True, nogil=True)
-def _count_in_frustum(p, yaw, pts, visible, tan_h, tan_v, want_bearing):
-    """Visible points inside a level pinhole frustum at ``yaw``; optionally their mean bearing."""
-    c = math.cos(yaw)
-    s = math.sin(yaw)
-    count = 0
-    sx = 0.0
-    sy = 0.0
-    for n in range(pts.shape[0]):
-        if not visible[n]:
-            continue
-        dx = pts[n, 0] - p[0]
-        dy = pts[n, 1] - p[1]
-        dz = pts[n, 2] - p[2]
-        fwd = dx * c + dy * s
-        if fwd <= 0.0:
-            continue
-        lat = -dx * s + dy * c
-        if abs(lat) > tan_h * fwd or abs(dz) > tan_v * fwd:
-            continue
-        count += 1
-        if want_bearing:
-            h = math.sqrt(dx * dx + dy * dy)
-            sx += dx / h
-            sy += dy / h
-    return count, math.atan2(sy, sx)
+def _in_frustum(p, cy, sn, q, min_range, max_range, tan_h, tan_v):
+    """Whether world point ``q`` lies in the level pinhole frustum at ``p`` with yaw (cos, sin)."""
+    dx = q[0] - p[0]
+    dy = q[1] - p[1]
+    dz = q[2] - p[2]
+    fwd = dx * cy + dy * sn
+    if fwd <= 0.0:
+        return False
+    if abs(-dx * sn + dy * cy) > tan_h * fwd or abs(dz) > tan_v * fwd:
+        return False
+    r = math.sqrt(dx * dx + dy * dy + dz * dz)
+    return min_range <= r <= max_range
 
 
 @njit(cache=True, nogil=True)
 def evaluate_viewpoints(state, nx, ny, nz, origin, res, cand, pts, pts_idx,
-                        min_range, max_range, tan_h, tan_v):
+                        min_range, max_range, tan_h, tan_v, min_coverage, max_keep):
     """Yaw and coverage of each candidate position ``cand`` (M, 3) for target cells ``pts`` (N, 3)
     (world centres, voxel indices ``pts_idx``).
 
-    A cell is visible from a candidate when it lies within range, could fit the vertical field of
-    view, and its ray passes no OCCUPIED voxel. The yaw is the mean bearing of the visible cells,
-    refined once to the mean bearing of those inside the frustum; the coverage is the number of
-    visible cells inside the level frustum at that yaw.
+    The yaw is the mean bearing of the cells within range (FUEL: the camera faces the cluster);
+    the coverage is the number of cells inside the level pinhole frustum at that yaw (and within
+    ``min_range..max_range``) whose ray from the candidate passes no OCCUPIED voxel.
+
+    Only the ranking matters, so rays are cast best-bound first: the frustum count (no rays) bounds
+    the coverage; once ``max_keep`` candidates have an exact coverage above every remaining bound,
+    the rest are skipped, and so are candidates whose bound is not above ``min_coverage``.
+    Skipped candidates get coverage -1; the top ``max_keep`` (by coverage, then index) are exact.
     """
     m = cand.shape[0]
     yaws = np.zeros(m)
-    cover = np.zeros(m, dtype=np.int64)
-    visible = np.zeros(pts.shape[0], dtype=np.bool_)
+    bound = np.zeros(m, dtype=np.int64)
+    cover = np.full(m, -1, dtype=np.int64)
     for c in range(m):
         p = cand[c]
         sx = 0.0
         sy = 0.0
-        n_vis = 0
         for n in range(pts.shape[0]):
-            visible[n] = False
             dx = pts[n, 0] - p[0]
             dy = pts[n, 1] - p[1]
             dz = pts[n, 2] - p[2]
             h = math.sqrt(dx * dx + dy * dy)
             r = math.sqrt(h * h + dz * dz)
-            if r < min_range or r > max_range or h <= 0.0 or abs(dz) > tan_v * h:
+            if r < min_range or r > max_range or h <= 0.0:
                 continue
-            if _ray_blocked(state, nx, ny, nz, origin, res, p, pts_idx[n]):
-                continue
-            visible[n] = True
-            n_vis += 1
             sx += dx / h
             sy += dy / h
-        if n_vis == 0:
+        if sx == 0.0 and sy == 0.0:
             continue
-        yaw0 = math.atan2(sy, sx)
-        cov0, yaw1 = _count_in_frustum(p, yaw0, pts, visible, tan_h, tan_v, True)
-        if cov0 == 0:
-            continue
-        cov1, _ = _count_in_frustum(p, yaw1, pts, visible, tan_h, tan_v, False)
-        if cov1 > cov0:
-            yaws[c] = yaw1
-            cover[c] = cov1
-        else:
-            yaws[c] = yaw0
-            cover[c] = cov0
+        yaws[c] = math.atan2(sy, sx)
+        cy = math.cos(yaws[c])
+        sn = math.sin(yaws[c])
+        for n in range(pts.shape[0]):
+            if _in_frustum(p, cy, sn, pts[n], min_range, max_range, tan_h, tan_v):
+                bound[c] += 1
+    order = np.argsort(-bound, kind="mergesort")
+    best = np.zeros(max(max_keep, 1), dtype=np.int64)  # exact coverages kept, descending
+    n_best = 0
+    for o in range(m):
+        c = order[o]
+        if bound[c] <= min_coverage:
+            break
+        if n_best >= max_keep and bound[c] < best[max_keep - 1]:
+            break
+        p = cand[c]
+        cy = math.cos(yaws[c])
+        sn = math.sin(yaws[c])
+        count = 0
+        for n in range(pts.shape[0]):
+            if _in_frustum(p, cy, sn, pts[n], min_range, max_range, tan_h, tan_v) and \
+                    not _ray_blocked(state, nx, ny, nz, origin, res, p, pts_idx[n]):
+                count += 1
+        cover[c] = count
+        # insert into the descending list of the best exact coverages
+        pos = min(n_best, max_keep)
+        while pos > 0 and best[pos - 1] < count:
+            if pos < max_keep:
+                best[pos] = best[pos - 1]
+            pos -= 1
+        if pos < max_keep:
+            best[pos] = count
+        n_best = min(n_best + 1, max_keep)
     return yaws, cover
+
+
+@njit(cache=True, nogil=True)
+def downsample_flat(cells, nx, ny, nz, factor):
+    """One cell per ``factor``^3 block of the grid: the member nearest the block's centroid
+    (lowest flat index on ties). Returns the picks, sorted."""
+    n = cells.size
+    nby = (ny + factor - 1) // factor
+    nbz = (nz + factor - 1) // factor
+    ii = np.empty(n, dtype=np.int64)
+    jj = np.empty(n, dtype=np.int64)
+    kk = np.empty(n, dtype=np.int64)
+    key = np.empty(n, dtype=np.int64)
+    for a in range(n):
+        f = cells[a]
+        kk[a] = f % nz
+        jj[a] = (f // nz) % ny
+        ii[a] = f // (ny * nz)
+        key[a] = ((ii[a] // factor) * nby + jj[a] // factor) * nbz + kk[a] // factor
+    order = np.argsort(key, kind="mergesort")
+    picks = np.empty(n, dtype=np.int64)
+    n_picks = 0
+    start = 0
+    while start < n:
+        stop = start
+        while stop < n and key[order[stop]] == key[order[start]]:
+            stop += 1
+        ci = 0.0
+        cj = 0.0
+        ck = 0.0
+        for a in range(start, stop):
+            ci += ii[order[a]]
+            cj += jj[order[a]]
+            ck += kk[order[a]]
+        cnt = stop - start
+        ci /= cnt
+        cj /= cnt
+        ck /= cnt
+        best = -1
+        best_d = np.inf
+        for a in range(start, stop):
+            o = order[a]
+            d = (ii[o] - ci) ** 2 + (jj[o] - cj) ** 2 + (kk[o] - ck) ** 2
+            if d < best_d - 1e-12 or (abs(d - best_d) <= 1e-12 and cells[o] < cells[best]):
+                best_d = d
+                best = o
+        picks[n_picks] = cells[best]
+        n_picks += 1
+        start = stop
+    return np.sort(picks[:n_picks])

@@ -5,10 +5,11 @@ Candidates lie on ``viewpoint_rings`` circles (radii ``viewpoint_ring_min_m`` ..
 at the cluster's mean height clamped into the flight band, so that floor- and ceiling-level
 clusters still get viewpoints; where that height is not traversable (a ring right above the
 floor, through a table) the first traversable height within a few voxels is taken. A candidate
-must be inside the box and traversable in the map (FREE, no unknown or occupied voxel within
-the clearance, in the band). Its coverage is the
-number of the cluster's downsampled cells inside the level camera frustum whose ray passes no
-occupied voxel.
+must be inside the box and traversable in the map (FREE, no unknown or occupied voxel within the
+clearance, in the band). Its yaw is the mean bearing of the cluster's downsampled cells within
+camera range; its coverage is the number of those cells inside the level camera frustum at that
+yaw whose ray passes no occupied voxel (unknown voxels do not block). Candidates covering more
+than ``min_viewpoint_coverage`` cells are kept, best first, at most ``max_viewpoints``.
 """
 
 from __future__ import annotations
@@ -98,7 +99,8 @@ class ViewpointSampler:
         yaws, cover = evaluate_viewpoints(
             omap.state, nx, ny, nz, self.grid.origin_array, self.grid.resolution,
             np.ascontiguousarray(cand), t_pos, t_idx,
-            self.camera.min_range_m, self.camera.max_range_m, self.tan_h, self.tan_v)
+            self.camera.min_range_m, self.camera.max_range_m, self.tan_h, self.tan_v,
+            self.cfg.min_viewpoint_coverage, self.cfg.max_viewpoints)
         keep = np.flatnonzero(cover > self.cfg.min_viewpoint_coverage)
         keep = keep[np.argsort(-cover[keep], kind="stable")][: self.cfg.max_viewpoints]
         return [Viewpoint(cand[c].copy(), float(yaws[c]), int(cover[c])) for c in keep]

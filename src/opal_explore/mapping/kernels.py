@@ -4,6 +4,9 @@ All arrays are flat over the grid (index ``(i * ny + j) * nz + k``). The log-odd
 FUEL's (``plan_env/sdf_map``): a voxel seen for the first time starts at ``logit(p_occ)``,
 then takes ``logit(p_hit)`` or ``logit(p_miss)``, clamped to ``[logit(p_min), logit(p_max)]``;
 it is occupied when above ``logit(p_occ)``, else free.
+
+The ray walk's start (``ray_setup``) is inlined from ``sensing/raycast.py``: numba's cache does
+not notice edits there, so delete ``mapping/__pycache__`` after changing it.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ FREE = 1
 OCCUPIED = 2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def unflat(v, ny, nz):
     """Voxel indices (i, j, k) of flat index ``v``, by float reciprocal plus an exact fix-up
     (64-bit integer division is the slowest instruction in these loops)."""
@@ -37,26 +40,31 @@ def unflat(v, ny, nz):
     return i, j, rem - j * nz
 
 
-@njit(cache=True, nogil=True)
-def ball_shift(blocked, v, delta, off_i, off_j, off_k, off_flat, radius, nx, ny, nz):
-    """Add ``delta`` (±1) to ``blocked`` over the clearance ball around voxel ``v`` (box-clipped)."""
+@njit(cache=True, nogil=True, inline="always")
+def ball_shift(blocked, v, delta, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz):
+    """Add ``delta`` (±1) to ``blocked`` over the clearance ball around voxel ``v``, clipped to
+    the box. The ball is stored as z-runs (``k - h .. k + h`` at offset ``(di, dj)``), which are
+    contiguous in memory."""
     i, j, k = unflat(v, ny, nz)
-    if (radius <= i < nx - radius and radius <= j < ny - radius and radius <= k < nz - radius):
-        for o in range(off_flat.shape[0]):
-            w = v + off_flat[o]
-            blocked[w] = blocked[w] + delta
-    else:
-        for o in range(off_flat.shape[0]):
-            ii = i + off_i[o]
-            jj = j + off_j[o]
-            kk = k + off_k[o]
-            if 0 <= ii < nx and 0 <= jj < ny and 0 <= kk < nz:
-                w = v + off_flat[o]
+    if radius <= i < nx - radius and radius <= j < ny - radius and radius <= k < nz - radius:
+        for r in range(run_flat.shape[0]):
+            h = run_h[r]
+            base = v + run_flat[r]
+            for w in range(base - h, base + h + 1):
                 blocked[w] = blocked[w] + delta
+    else:
+        for r in range(run_flat.shape[0]):
+            ii = i + run_di[r]
+            jj = j + run_dj[r]
+            if 0 <= ii < nx and 0 <= jj < ny:
+                h = run_h[r]
+                base = (ii * ny + jj) * nz
+                for w in range(base + max(k - h, 0), base + min(k + h, nz - 1) + 1):
+                    blocked[w] = blocked[w] + delta
 
 
-@njit(cache=True, nogil=True)
-def set_voxel(v, new_logodds, new_state, logodds, state, blocked, off_i, off_j, off_k, off_flat,
+@njit(cache=True, nogil=True, inline="always")
+def set_voxel(v, new_logodds, new_state, logodds, state, blocked, run_di, run_dj, run_h, run_flat,
               radius, nx, ny, nz, box):
     """Write one voxel's log-odds and state, keep ``blocked`` consistent, grow ``box``.
 
@@ -66,9 +74,9 @@ def set_voxel(v, new_logodds, new_state, logodds, state, blocked, off_i, off_j, 
     logodds[v] = new_logodds
     state[v] = new_state
     if new_state == FREE and old != FREE:
-        ball_shift(blocked, v, -1, off_i, off_j, off_k, off_flat, radius, nx, ny, nz)
+        ball_shift(blocked, v, -1, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz)
     elif old == FREE and new_state != FREE:
-        ball_shift(blocked, v, 1, off_i, off_j, off_k, off_flat, radius, nx, ny, nz)
+        ball_shift(blocked, v, 1, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz)
     i, j, k = unflat(v, ny, nz)
     box[0] = min(box[0], i)
     box[1] = min(box[1], j)
@@ -84,37 +92,28 @@ def set_voxel(v, new_logodds, new_state, logodds, state, blocked, off_i, off_j, 
 
 
 @njit(cache=True, nogil=True)
-def update_voxel(v, hit, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
-                 off_i, off_j, off_k, off_flat, radius, nx, ny, nz, box):
-    """One FUEL log-odds update of voxel ``v``; returns +1 if it was unknown, else 0.
-
-    An update that changes nothing (a miss on a voxel clamped at ``l_min``, a hit at ``l_max``)
-    is skipped, so that it does not grow ``box``.
-    """
-    known = state[v] != UNKNOWN
-    lo = float(logodds[v]) if known else l_occ
-    lo += l_hit if hit else l_miss
-    lo = min(max(lo, l_min), l_max)
-    if known and np.float32(lo) == logodds[v]:
-        return 0
-    new_state = OCCUPIED if lo > l_occ else FREE
-    return set_voxel(v, lo, new_state, logodds, state, blocked, off_i, off_j, off_k, off_flat,
-                     radius, nx, ny, nz, box)
+def fuel_update(known, lo, hit, l_hit, l_miss, l_min, l_max, l_occ):
+    """FUEL's log-odds update of one voxel: ``(new log-odds, new state)``; a voxel seen for the
+    first time starts at ``l_occ``."""
+    if not known:
+        lo = l_occ
+    lo = min(max(lo + (l_hit if hit else l_miss), l_min), l_max)
+    return lo, (OCCUPIED if lo > l_occ else FREE)
 
 
 @njit(cache=True, nogil=True)
 def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, inv_res,
                     s_max, s_hit_max, nx, ny, nz, stamp, base, touched,
                     l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
-                    off_i, off_j, off_k, off_flat, radius, newly, box):
+                    run_di, run_dj, run_h, run_flat, radius, newly, box):
     """Integrate one depth frame; returns ``(n_touched, n_newly_known)``.
 
     Per ray: misses in every voxel the DDA leaves before the end point, a hit in the voxel that
-    holds it (depth > 0, ray length up to ``s_hit_max``); without a return, misses in every
-    voxel entered before ``s_max``. Each voxel is updated once: the first touch this frame sets
-    ``stamp`` to ``base`` (miss) or ``base + 1`` (hit) and records it in ``touched``; a later hit upgrades a
-    miss. The updates are then applied in touch order, ``newly`` receiving the voxels that were
-    unknown.
+    holds it (depth > 0, ray length up to ``s_hit_max``); without a return (0, negative, NaN),
+    misses in every voxel entered before ``s_max``. Each voxel is updated once: its first touch
+    this frame sets ``stamp`` to ``base`` (miss) or ``base + 1`` (hit) and records it in
+    ``touched``; a later hit upgrades a miss. The updates are then applied in touch order
+    (skipping those that change nothing), ``newly`` receiving the voxels that were unknown.
     """
     cap = touched.shape[0]
     hit_stamp = base + 1
@@ -186,8 +185,14 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, i
     n_new = 0
     for t in range(n_t):
         v = touched[t]
-        if update_voxel(v, stamp[v] == hit_stamp, l_hit, l_miss, l_min, l_max, l_occ, logodds,
-                        state, blocked, off_i, off_j, off_k, off_flat, radius, nx, ny, nz, box) > 0:
+        known = state[v] != UNKNOWN
+        lo, new_state = fuel_update(known, float(logodds[v]), stamp[v] == hit_stamp,
+                                    l_hit, l_miss, l_min, l_max, l_occ)
+        if known and np.float32(lo) == logodds[v]:
+            continue  # a miss at l_min or a hit at l_max changes nothing: keep it out of box
+        set_voxel(v, lo, new_state, logodds, state, blocked, run_di, run_dj, run_h, run_flat,
+                  radius, nx, ny, nz, box)
+        if not known:
             newly[n_new] = v
             n_new += 1
     return n_t, n_new
@@ -195,7 +200,7 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, i
 
 @njit(cache=True, nogil=True)
 def miss_voxels(flat, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
-                off_i, off_j, off_k, off_flat, radius, nx, ny, nz, newly, box):
+                run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, newly, box):
     """A miss update of each (distinct) voxel, forced free if it stays above ``l_occ``."""
     n_new = 0
     for t in range(flat.shape[0]):
@@ -205,7 +210,7 @@ def miss_voxels(flat, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
         lo = min(max(lo + l_miss, l_min), l_max)
         if lo > l_occ:
             lo = min(max(l_occ + l_miss, l_min), l_max)
-        set_voxel(v, lo, FREE, logodds, state, blocked, off_i, off_j, off_k, off_flat,
+        set_voxel(v, lo, FREE, logodds, state, blocked, run_di, run_dj, run_h, run_flat,
                   radius, nx, ny, nz, box)
         if was_unknown:
             newly[n_new] = v
@@ -215,7 +220,7 @@ def miss_voxels(flat, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
 
 @njit(cache=True, nogil=True)
 def force_states(flat, states, l_free, l_occupied, logodds, state, blocked,
-                 off_i, off_j, off_k, off_flat, radius, nx, ny, nz, newly, box):
+                 run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, newly, box):
     """Set each voxel's state (log-odds 0, ``l_free`` or ``l_occupied``); returns
     ``(n_newly, n_known_delta)``."""
     n_new = 0
@@ -224,7 +229,7 @@ def force_states(flat, states, l_free, l_occupied, logodds, state, blocked,
         v = flat[t]
         s = states[t]
         lo = 0.0 if s == UNKNOWN else (l_free if s == FREE else l_occupied)
-        change = set_voxel(v, lo, s, logodds, state, blocked, off_i, off_j, off_k, off_flat,
+        change = set_voxel(v, lo, s, logodds, state, blocked, run_di, run_dj, run_h, run_flat,
                            radius, nx, ny, nz, box)
         delta += change
         if change > 0:

@@ -50,6 +50,18 @@ def clearance_ball(clearance_m: float, resolution_m: float) -> np.ndarray:
     return o[d2 <= clearance_m**2 + 1e-9 * resolution_m**2].astype(np.int64)
 
 
+def ball_runs(ball: np.ndarray) -> np.ndarray:
+    """The ball's offsets as z-runs (R, 3) ``(di, dj, h)``: offsets ``(di, dj, -h..h)``."""
+    pairs, inverse = np.unique(ball[:, :2], axis=0, return_inverse=True)
+    h = np.zeros(len(pairs), dtype=np.int64)
+    np.maximum.at(h, inverse.reshape(-1), np.abs(ball[:, 2]))
+    runs = np.column_stack([pairs, h]).astype(np.int64)
+    n = (2 * runs[:, 2] + 1).sum()
+    if n != len(ball):  # a Euclidean ball is convex along z, so its columns are contiguous runs
+        raise AssertionError("clearance ball is not a union of z-runs")
+    return runs
+
+
 class OccupancyMap:
     """Log-odds voxel map over ``grid`` with FUEL's sensor model from ``map_cfg``."""
 
@@ -84,7 +96,11 @@ class OccupancyMap:
         self._off_i = np.ascontiguousarray(ball[:, 0])
         self._off_j = np.ascontiguousarray(ball[:, 1])
         self._off_k = np.ascontiguousarray(ball[:, 2])
-        self._off_flat = (ball[:, 0] * ny + ball[:, 1]) * nz + ball[:, 2]
+        runs = ball_runs(ball)  # (R, 3): di, dj, half-length h of each z-run
+        self._run_di = np.ascontiguousarray(runs[:, 0])
+        self._run_dj = np.ascontiguousarray(runs[:, 1])
+        self._run_h = np.ascontiguousarray(runs[:, 2])
+        self._run_flat = (runs[:, 0] * ny + runs[:, 1]) * nz
         self._radius = int(np.abs(ball).max()) if len(ball) else 0
         self.ball_size = len(ball)
         # the contract's uint8 holds balls up to 255 voxels (clearance < 4 voxels); wider balls
@@ -139,8 +155,8 @@ class OccupancyMap:
 
     def _kernel_args(self) -> tuple:
         nx, ny, nz = self.shape
-        return (self.logodds, self.state, self.blocked, self._off_i, self._off_j, self._off_k,
-                self._off_flat, self._radius, nx, ny, nz)
+        return (self.logodds, self.state, self.blocked, self._run_di, self._run_dj, self._run_h,
+                self._run_flat, self._radius, nx, ny, nz)
 
     def _update(self, box: np.ndarray, newly: np.ndarray) -> Update:
         if box[0] > box[3]:
@@ -183,8 +199,8 @@ class OccupancyMap:
             g[0], g[1], g[2], math.cos(pose.yaw), math.sin(pose.yaw), camera.unit_dirs,
             camera.ray_norms, d, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4, nx, ny, nz,
             self._stamp, base, touched, self.l_hit, self.l_miss, self.l_min, self.l_max,
-            self.l_occ, self.logodds, self.state, self.blocked, self._off_i, self._off_j,
-            self._off_k, self._off_flat, self._radius, newly, box)
+            self.l_occ, self.logodds, self.state, self.blocked, self._run_di, self._run_dj,
+            self._run_h, self._run_flat, self._radius, newly, box)
         self.n_known += int(n_new)
         return self._update(box, newly[:n_new].copy())
 

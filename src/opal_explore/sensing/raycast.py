@@ -4,6 +4,14 @@ Every ray walks the voxel grid with the Amanatides–Woo DDA ("A fast voxel trav
 for ray tracing", 1987) on flat indices. :func:`ray_setup` is shared with the map integration
 (``mapping/kernels.py``), so that the renderer and the map walk the very same voxels with the
 very same parameters: a depth rendered here ends inside the voxel that the map then marks as hit.
+(numba's cache does not see edits of a function inlined from another file: after changing
+``ray_setup``, delete ``mapping/__pycache__``.)
+
+The renderer skips free space exactly: :func:`ray_code` stores, per free voxel, how far a ray
+may jump from it without entering an occupied voxel (from a chessboard distance transform of
+the scene, computed once per scene), so rays leave the camera's free surroundings and long
+empty runs in one step and walk voxel by voxel only near surfaces. The hit found is the same
+as a plain walk's (``tests/test_sensing.py`` pins this).
 
 Parameters along a ray are in voxel units (``s = t / resolution``, t the Euclidean length in
 metres) and grid coordinates (``g = (p - origin) / resolution``).
@@ -33,14 +41,14 @@ HIT_INSET_VOX = 0.01
 CODE_OCCUPIED = 255  # ray_code of an occupied voxel
 # Jumping restarts the walk (about as costly as four voxel steps), so it is only worth it for
 # long free runs.
-JUMP_MIN_VOX = 8
+JUMP_MIN_VOX = 6
 
 BACKGROUND_RGB = (24, 24, 32)  # where an RGB ray hits nothing before leaving the box
 NEUTRAL_RGB = (150, 150, 150)  # voxels without a colour
 FACE_SHADE = (0.78, 0.90, 1.0, 1.0)  # entered across an x, y, z face, or inside the first voxel
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, s_start):
     """Start a DDA walk of the unit ray ``g + s·d`` through the box ``[0, n)^3`` (grid units),
     at ``s = s_start`` or where the ray enters the box, whichever is later.

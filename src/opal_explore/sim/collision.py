@@ -37,9 +37,8 @@ class CollisionChecker:
             return pos
         step = 0.5 * self.grid.resolution
         seg = np.diff(pos, axis=0)
-        n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / step).astype(int))
-        pts = [pos[:1]]
-        for a, d, k in zip(pos[:-1], seg, n, strict=True):
-            f = (np.arange(1, k + 1) / k)[:, None]
-            pts.append(a + f * d)
-        return np.concatenate(pts)
+        n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / step).astype(np.int64))
+        which = np.repeat(np.arange(len(seg)), n)  # segment of each point
+        k = np.arange(len(which)) - np.repeat(np.cumsum(n) - n, n) + 1  # 1..n within it
+        f = (k / n[which])[:, None]
+        return np.vstack([pos[:1], pos[which] + f * seg[which]])

@@ -163,9 +163,9 @@ class Mission:
         """Account motion over [t_from, t_to] of a trajectory: distance, clock, collisions."""
         if t_to <= t_from:
             return
-        ts = traj.t
-        inner = ts[(ts > t_from) & (ts < t_to)]
-        pts = np.array([traj.sample(t_from)[0], *(traj.sample(float(t))[0] for t in inner), traj.sample(t_to)[0]])
+        i0 = int(np.searchsorted(traj.t, t_from, side="right"))
+        i1 = int(np.searchsorted(traj.t, t_to, side="left"))
+        pts = np.vstack([traj.sample(t_from)[0], traj.pos[i0:max(i0, i1)], traj.sample(t_to)[0]])
         self.distance_m += float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
         hits = self.collision.colliding(self.collision.segment_points(pts))
         if hits.any() and not self._colliding:

@@ -1,0 +1,113 @@
+"""Figures in the style of the paper's Figs. 5 and 6, from a sweep's results.
+
+* ``bars_<metric>.png``: per-map grouped bars, one per method, of the per-map mean relative
+  to the reference method's (the reference is 1.0), with the spread (standard deviation over
+  runs, also relative) as error bars; each map's label carries the reference's absolute mean,
+  as the paper's captions do ("reference values ranging from 138 m to 320 m").
+* ``bars.png``: those panels stacked, (a), (b), ... as in the paper.
+* ``curves_<scene>.png``: coverage against distance per map, mean with a min-max band, every
+  run held at its final value up to the map's d_max (``viz.curves``).
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from opal_explore.evaluation.metrics import METRICS, MetricDef, read_curve
+from opal_explore.io import atomic_write_bytes
+from opal_explore.viz.curves import DPI, METHOD_COLORS, coverage_curve_png
+
+if TYPE_CHECKING:
+    from opal_explore.evaluation.report import Results, Stats
+
+
+def _bar_panel(ax, mdef: MetricDef, stats: dict[tuple[str, str], Stats], scenes: Sequence[str],
+               methods: Sequence[str], reference: str, letter: str = "") -> None:
+    """One panel: groups = maps, bars = methods, height = mean / reference mean."""
+    n = len(methods)
+    width = 0.8 / max(n, 1)
+    x = np.arange(len(scenes), dtype=float)
+    for i, m in enumerate(methods):
+        rel, err = [], []
+        for s in scenes:
+            ref = stats.get((s, reference))
+            st = stats.get((s, m))
+            ok = ref is not None and st is not None and ref.mean != 0
+            rel.append(st.mean / ref.mean if ok else np.nan)
+            err.append(st.std / abs(ref.mean) if ok else 0.0)
+        ax.bar(x - 0.4 + width * (i + 0.5), rel, width * 0.92, yerr=err, capsize=2,
+               color=METHOD_COLORS[i % len(METHOD_COLORS)], label=m, error_kw={"lw": 0.8})
+    ax.axhline(1.0, color="#444444", lw=0.8, ls="--")
+    labels = []
+    for s in scenes:
+        ref = stats.get((s, reference))
+        labels.append(f"{s}\n{ref.mean:.1f} {mdef.unit}" if ref is not None else s)
+    ax.set_xticks(x, labels, fontsize=7)
+    better = "higher is better" if mdef.higher_is_better else "lower is better"
+    ax.set_ylabel(f"relative to {reference}", fontsize=8)
+    title = f"{mdef.label} ({better}); reference values under the maps"
+    ax.set_title(f"({letter}) {title}" if letter else title, fontsize=9, loc="left")
+    ax.grid(True, axis="y", color="#dddddd", lw=0.6)
+    ax.set_axisbelow(True)
+    for side in ("top", "right"):
+        ax.spines[side].set_visible(False)
+    ax.tick_params(axis="y", labelsize=7)
+
+
+def _save(fig: Figure, path: Path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI, facecolor="white")
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def bars_png(path: str | Path, results: Results, reference: str, metrics: Sequence[str]) -> None:
+    """Stacked bar panels (a), (b), ... of ``metrics`` relative to ``reference``."""
+    scenes, methods = results.scenes, results.methods
+    n = len(metrics)
+    fig = Figure(figsize=(max(6.0, 1.3 * len(scenes) * max(1, len(methods)) / 3 + 3), 2.4 * n + 0.5),
+                 dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(n, 1, squeeze=False)[:, 0]
+    for k, (ax, key) in enumerate(zip(axes, metrics, strict=True)):
+        mdef = METRICS[key]
+        letter = "abcdefghijklmnopqrstuvwxyz"[k] if n > 1 else ""
+        _bar_panel(ax, mdef, results.stats(mdef.column), scenes, methods, reference, letter)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside upper center", ncol=min(len(methods), 4), fontsize=8,
+               frameon=False)
+    _save(fig, Path(path))
+
+
+def write_figures(results: Results, reference: str, metrics: Sequence[str], folder: str | Path) -> list[Path]:
+    """Every figure of the report into ``folder``; returns the files written."""
+    folder = Path(folder)
+    files: list[Path] = []
+    if metrics:
+        for key in metrics:
+            files.append(folder / f"bars_{key}.png")
+            bars_png(files[-1], results, reference, [key])
+        if len(metrics) > 1:
+            files.append(folder / "bars.png")
+            bars_png(files[-1], results, reference, metrics)
+    for scene in results.scenes:
+        curves: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        d_max = 0.0
+        for r in results.done:
+            if r["scene"] != scene:
+                continue
+            c = read_curve(results.out / "runs" / scene / r["method"] / r["run"] / "curve.csv")
+            curves.setdefault(r["method"], []).append((c[:, 0], c[:, 2]))
+            d_max = max(d_max, float(r["d_max_m"] or 0.0))
+        ordered = {m: curves[m] for m in results.methods if m in curves}
+        files.append(folder / f"curves_{scene}.png")
+        coverage_curve_png(files[-1], ordered, xlabel="distance (m)",
+                           title=f"{scene}: coverage vs distance (held to d_max = {d_max:.1f} m)",
+                           x_max=d_max or None)
+    return files

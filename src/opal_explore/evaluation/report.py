@@ -1,0 +1,330 @@
+"""``opal report``: the paper's tables and figures from a sweep's result store.
+
+Table I (per-map): for each metric, the per-map mean of every method, then for each method
+but the reference its gain or loss against the reference computed on the per-map means
+(``+9.3%``; elapsed times as a ratio, ``3.7x``), with an average column that is the mean of
+the per-map gains. Written as markdown, CSV and LaTeX, plus a long per-map summary
+(mean, std, min, max, n) of every metric. Figures in the style of Figs. 5 and 6
+(``figures.py``): per-map grouped bars relative to the reference, and coverage-versus-distance
+curves per map. Failed runs take no part.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from opal_explore.errors import OpalInputError
+from opal_explore.evaluation.metrics import (
+    DEFAULT_FIGURES,
+    DEFAULT_TABLE,
+    METRICS,
+    MetricDef,
+    check_metric_keys,
+    gain_pct,
+    ratio,
+)
+from opal_explore.evaluation.store import ResultStore, SweepDefinition, read_results_csv
+from opal_explore.io import atomic_write_text, write_csv
+
+
+@dataclass(frozen=True)
+class Stats:
+    """Per-map statistics of one metric of one method over its finished runs."""
+
+    mean: float
+    std: float  # population standard deviation (0 for one run)
+    min: float
+    max: float
+    n: int
+
+
+@dataclass
+class Results:
+    """A sweep's definition and results.csv rows, checked."""
+
+    out: Path
+    definition: SweepDefinition
+    rows: list[dict[str, str]]
+
+    @property
+    def scenes(self) -> list[str]:
+        """Scenes with at least one finished run, in sweep order."""
+        have = {r["scene"] for r in self.done}
+        return [s for s in self.definition.scenes if s in have]
+
+    @property
+    def methods(self) -> list[str]:
+        have = {r["method"] for r in self.done}
+        return [m for m in self.definition.methods if m in have]
+
+    @property
+    def done(self) -> list[dict[str, str]]:
+        return [r for r in self.rows if r["status"] == "done"]
+
+    def stats(self, column: str) -> dict[tuple[str, str], Stats]:
+        """Per (scene, method): statistics of ``column`` over the finished runs."""
+        values: dict[tuple[str, str], list[float]] = {}
+        for r in self.done:
+            try:
+                v = float(r.get(column, ""))
+            except ValueError:
+                continue
+            if math.isfinite(v):
+                values.setdefault((r["scene"], r["method"]), []).append(v)
+        return {k: Stats(float(np.mean(v)), float(np.std(v)), float(np.min(v)), float(np.max(v)), len(v))
+                for k, v in values.items()}
+
+
+def load_results(out: str | Path) -> Results:
+    """The sweep under ``out``; OpalInputError when it is not one or its files are corrupt."""
+    store = ResultStore(out)
+    if not store.sweep_path.exists():
+        raise OpalInputError(f"{out}: not a sweep folder (no sweep.json): run 'opal bench --out {out}' first")
+    definition = store.read_definition()
+    assert definition is not None
+    if not store.results_path.exists():
+        raise OpalInputError(f"{out}: no results.csv yet: the sweep has not recorded a run")
+    rows = read_results_csv(store.results_path, definition)
+    return Results(out=Path(out), definition=definition, rows=rows)
+
+
+def choose_reference(results: Results, reference: str | None) -> tuple[str, str]:
+    """The reference method and a note ('' when it is the one asked for or stored)."""
+    from opal_explore.strategies.registry import canonical_method
+
+    methods = results.methods
+    if not methods:
+        raise OpalInputError(f"{results.out}: no finished run to report on")
+    if reference is not None:
+        ref = canonical_method(reference)
+        if ref not in results.definition.methods:
+            raise OpalInputError(f"reference {reference!r} is not a method of the sweep "
+                                 f"({', '.join(results.definition.methods)})")
+        if ref not in methods:
+            raise OpalInputError(f"reference {ref} has no finished run in {results.out}")
+        return ref, ""
+    stored = results.definition.reference
+    if stored in methods:
+        return stored, ""
+    note = (f"the sweep's reference {stored} has no finished run: gains are against {methods[0]}"
+            if stored else "")
+    return methods[0], note
+
+
+# ---------------------------------------------------------------- Table I
+
+
+@dataclass
+class TableRow:
+    metric: str  # label on the first row of a block, else ''
+    quantity: str  # method name, or "<method> gain/loss w.r.t. <ref>"
+    method: str
+    kind: str  # "value" | "gain"
+    values: list[float]  # per map (nan: no data)
+    average: float = math.nan  # gain rows: mean of the per-map gains
+    best: list[bool] = field(default_factory=list)  # value rows: best on that map
+
+
+@dataclass
+class Table:
+    scenes: list[str]
+    reference: str
+    blocks: list[tuple[MetricDef, list[TableRow]]]
+    runs: dict[tuple[str, str], int]  # finished runs per (scene, method)
+
+
+def build_table(results: Results, reference: str, metrics: Sequence[str]) -> Table:
+    """The per-map table: per-map means, gains on the means, average of the per-map gains."""
+    scenes, methods = results.scenes, results.methods
+    blocks = []
+    for key in metrics:
+        mdef = METRICS[key]
+        st = results.stats(mdef.column)
+        value_rows = []
+        for m in methods:
+            vals = [st[(s, m)].mean if (s, m) in st else math.nan for s in scenes]
+            value_rows.append(TableRow("", m, m, "value", vals))
+        for j in range(len(scenes)):
+            col = [row.values[j] for row in value_rows]
+            finite = [v for v in col if math.isfinite(v)]
+            best = (max(finite) if mdef.higher_is_better else min(finite)) if finite else math.nan
+            for row in value_rows:
+                row.best.append(len(finite) > 1 and row.values[j] == best)
+        ref_vals = next(r.values for r in value_rows if r.method == reference)
+        gain_rows = []
+        for row in value_rows:
+            if row.method == reference:
+                continue
+            f = ratio if mdef.gain == "ratio" else gain_pct
+            gains = [f(v, r) for v, r in zip(row.values, ref_vals, strict=True)]
+            finite = [g for g in gains if math.isfinite(g)]
+            gain_rows.append(TableRow("", f"{row.method} gain/loss w.r.t. {reference}", row.method, "gain",
+                                      gains, float(np.mean(finite)) if finite else math.nan))
+        rows = value_rows + gain_rows
+        arrow = "↑" if mdef.higher_is_better else "↓"
+        rows[0].metric = f"{mdef.label} ({mdef.unit}) {arrow}"
+        blocks.append((mdef, rows))
+    count = {k: v.n for k, v in results.stats("distance_m").items()}
+    return Table(scenes=scenes, reference=reference, blocks=blocks, runs=count)
+
+
+def _fmt(row: TableRow, mdef: MetricDef, v: float) -> str:
+    if not math.isfinite(v):
+        return "–"
+    if row.kind == "value":
+        return f"{v:.1f}"
+    return f"{v:.1f}x" if mdef.gain == "ratio" else f"{v:+.1f}%"
+
+
+def _cells(table: Table) -> list[tuple[MetricDef, TableRow, list[str], str]]:
+    out = []
+    for mdef, rows in table.blocks:
+        for row in rows:
+            cells = [_fmt(row, mdef, v) for v in row.values]
+            avg = _fmt(row, mdef, row.average) if row.kind == "gain" else ""
+            out.append((mdef, row, cells, avg))
+    return out
+
+
+def render_markdown(table: Table, notes: Sequence[str] = ()) -> str:
+    head = ["Metric", "Quantity", *table.scenes, "Average"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---", "---"] + [":-:"] * (len(head) - 2)) + "|"]
+    for _, row, cells, avg in _cells(table):
+        cells = [f"**{c}**" if row.kind == "value" and row.best[j] else c for j, c in enumerate(cells)]
+        lines.append("| " + " | ".join([row.metric, row.quantity, *cells, avg]) + " |")
+    counts = sorted(set(table.runs.values())) or [0]
+    n = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+    foot = [f"Per-map means over {n} finished runs per map and method; gains against {table.reference} "
+            "computed on the per-map means (times as ratios); Average = mean of the per-map gains; "
+            "best per map in bold."]
+    return "\n".join(lines + [""] + foot + [f"Note: {n}" for n in notes if n]) + "\n"
+
+
+def render_csv(table: Table) -> str:
+    buf = io.StringIO()
+    import csv
+
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["metric", "quantity", *table.scenes, "average"])
+    current = ""
+    for mdef, row, cells, avg in _cells(table):
+        current = mdef.key if row.metric else current
+        w.writerow([current, row.quantity, *cells, avg])
+    return buf.getvalue()
+
+
+def latex_method(name: str) -> str:
+    """The paper's spelling: opal-nfp@10 -> OPAL-NFP$_{10}$, opal-nf@global -> OPAL-NF$_{\\mathrm{global}}$."""
+    import re
+
+    m = re.fullmatch(r"opal-([a-z]+)@(.+)", name)
+    if m:
+        sub = r"\mathrm{global}" if m.group(2) == "global" else m.group(2)
+        return f"OPAL-{m.group(1).upper()}$_{{{sub}}}$"
+    return _latex_escape(name.upper() if name in ("eden", "falcon", "fuel") else name)
+
+
+def _latex_escape(text: str) -> str:
+    for a, b in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"), ("$", r"\$"), ("#", r"\#"),
+                 ("_", r"\_"), ("{", r"\{"), ("}", r"\}"), ("~", r"\textasciitilde{}"), ("^", r"\^{}")):
+        text = text.replace(a, b)
+    return text
+
+
+def render_latex(table: Table, caption: str = "") -> str:
+    n = len(table.scenes)
+    lines = [r"\begin{table}[t]", r"\centering", r"\setlength{\tabcolsep}{3pt}",
+             r"\resizebox{\columnwidth}{!}{%", r"\begin{tabular}{ll" + "c" * (n + 1) + "}", r"\hline",
+             " & ".join(["Metric", "Quantity", *(_latex_escape(s) for s in table.scenes), "Average"]) + r" \\",
+             r"\hline"]
+    ref = latex_method(table.reference)
+    for _, row, cells, avg in _cells(table):
+        if row.metric and lines[-1] != r"\hline":
+            lines.append(r"\hline")
+        metric = row.metric.replace("↑", r"$\uparrow$").replace("↓", r"$\downarrow$").replace("%·m", r"\%$\cdot$m")
+        metric = metric.replace("(%)", r"(\%)")
+        quantity = (latex_method(row.method) if row.kind == "value"
+                    else f"{latex_method(row.method)} gain/loss w.r.t. {ref}")
+        cells = [c.replace("%", r"\%").replace("–", "--") for c in cells]
+        cells = [rf"\textbf{{{c}}}" if row.kind == "value" and row.best[j] else c for j, c in enumerate(cells)]
+        lines.append(" & ".join([metric, quantity, *cells, avg.replace("%", r"\%")]) + r" \\")
+    lines += [r"\hline", r"\end{tabular}%", "}"]
+    if caption:
+        lines.append(rf"\caption{{{_latex_escape(caption)}}}")
+    lines += [r"\end{table}"]
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- the report
+
+
+@dataclass
+class Report:
+    folder: Path
+    files: list[Path]
+    markdown: str
+    notes: list[str]
+    wall_s: float
+
+
+def write_report(out: str | Path, reference: str | None = None, report_dir: str | Path | None = None,
+                 figures: bool = True) -> Report:
+    """Tables (md, csv, tex), the per-map summary and the figures into ``OUT/report/``."""
+    t0 = time.perf_counter()
+    results = load_results(out)
+    ref, note = choose_reference(results, reference)
+    notes = [note] if note else []
+    d = results.definition
+    unused = [m for m in d.methods if m not in results.methods]
+    if unused:
+        notes.append(f"no finished run of {', '.join(unused)}")
+    if d.left_out:
+        notes.append("left out of the sweep (not available): " + ", ".join(d.left_out))
+    failed = sum(1 for r in results.rows if r["status"] == "failed")
+    if failed:
+        notes.append(f"{failed} failed run(s) excluded (see results.csv)")
+    table_keys = check_metric_keys(d.table or DEFAULT_TABLE, "sweep.json")
+    figure_keys = check_metric_keys(d.figures or DEFAULT_FIGURES, "sweep.json")
+    folder = Path(report_dir) if report_dir is not None else Path(out) / "report"
+    folder.mkdir(parents=True, exist_ok=True)
+
+    table = build_table(results, ref, table_keys)
+    name = ", ".join(d.experiments) or "sweep"
+    md = f"# {name}: per-map comparison\n\n" + render_markdown(table, notes)
+    files = [folder / "table.md", folder / "table.csv", folder / "table.tex", folder / "summary.csv"]
+    atomic_write_text(files[0], md)
+    atomic_write_text(files[1], render_csv(table))
+    atomic_write_text(files[2], render_latex(table, caption=f"Per-map comparison against {ref} ({name})"))
+    header = ["scene", "method", "metric", "n", "mean", "std", "min", "max"]
+    summary = []
+    for key, mdef in METRICS.items():
+        st = results.stats(mdef.column)
+        for s in results.scenes:
+            for m in results.methods:
+                if (s, m) in st:
+                    x = st[(s, m)]
+                    summary.append([s, m, key, x.n, round(x.mean, 4), round(x.std, 4), round(x.min, 4),
+                                    round(x.max, 4)])
+    write_csv(files[3], header, summary)
+    if figures:
+        from opal_explore.evaluation.figures import write_figures
+
+        files += write_figures(results, ref, figure_keys, folder)
+    return Report(folder=folder, files=files, markdown=md, notes=notes, wall_s=time.perf_counter() - t0)
+
+
+def cmd_report(args) -> int:
+    """``opal report``: write the report, print the table and the files."""
+    rep = write_report(args.folder, reference=args.reference, report_dir=args.out, figures=not args.no_figures)
+    print(rep.markdown)
+    print(f"wrote {len(rep.files)} files to {rep.folder} ({rep.wall_s:.1f} s):")
+    for f in rep.files:
+        print(f"  {f.name}")
+    return 0

@@ -1,0 +1,307 @@
+"""The sweep harness with an injected fake runner: resumable, extendable, failures recorded.
+
+The fake runner has explore_metrics' signature and writes a small run folder with a synthetic
+curve.csv whose terminal distance depends on the method and the run, so that AUC and d_max
+can be computed by hand. Workers are spawned processes: the runner must live at module level.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from opal_explore.errors import OpalInputError
+from opal_explore.evaluation.store import N_STARTS, read_results_csv
+from opal_explore.evaluation.sweep import SweepRequest, run_sweep
+from opal_explore.io import RunFolder, atomic_write_json, write_csv
+
+SCENE = "office-small"
+METHODS = ("opal-nfp@10", "opal-nf@global")
+
+
+def fake_terminal(method: str, seed: int) -> float:
+    return 10.0 + 2.0 * (seed % 3) + (5.0 if method.startswith("opal-nfp") else 0.0)
+
+
+def fake_curve(method: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Coverage rising linearly from 10 % to 90 % over the run's distance."""
+    d = np.linspace(0.0, fake_terminal(method, seed), 11)
+    return d, 10.0 + 80.0 * d / d[-1]
+
+
+def _log_call(method: str, seed: int, start_xyz) -> None:
+    log = os.environ.get("FAKE_CALLS")
+    if log:
+        with open(log, "a") as f:
+            f.write(json.dumps({"method": method, "seed": seed, "start": [float(v) for v in start_xyz]}) + "\n")
+
+
+def fake_runner(scene, method, cfg, *, start_index=None, start_xyz=None, seed=0, out=None, progress=None):
+    _log_call(method, seed, start_xyz)
+    if os.environ.get("FAKE_SLEEP_S"):
+        time.sleep(float(os.environ["FAKE_SLEEP_S"]))
+    fail = os.environ.get("FAKE_FAIL")  # "method:seed"
+    if fail and fail == f"{method}:{seed}":
+        raise RuntimeError(f"boom in {method} run {seed}")
+    if os.environ.get("FAKE_HANG") == f"{method}:{seed}":
+        time.sleep(60)
+    if os.environ.get("FAKE_DIE") == f"{method}:{seed}":
+        os._exit(3)
+    d, c = fake_curve(method, seed)
+    metrics = {"scene": scene.name, "method": method, "start_index": None,
+               "start_xyz": [float(v) for v in start_xyz], "seed": seed, "coverage_pct": float(c[-1]),
+               "distance_m": float(d[-1]), "time_elapsed_s": 100.0 + seed, "time_exec_s": 60.0 + seed,
+               "time_pan_s": 30.0, "time_compute_s": 10.0, "time_onboard_s": 5.0, "pans": 3,
+               "branch_points": 3, "recoveries": 0, "collisions": 0, "finished_reason": "no_frontier",
+               "wall_s": time.perf_counter() % 1.0, "strategy": {"tree_nodes": 3}}
+    with RunFolder(out) as stage:
+        atomic_write_json(Path(stage) / "metrics.json", metrics)
+        write_csv(Path(stage) / "curve.csv", ["distance_m", "time_s", "coverage_pct"],
+                  [(f"{a:.4f}", f"{a:.4f}", f"{b:.4f}") for a, b in zip(d, c, strict=True)])
+    return metrics
+
+
+def request(out: Path, **kw) -> SweepRequest:
+    base = {"scenes": (SCENE,), "methods": METHODS, "runs": 3, "workers": 2, "progress": False,
+            "time_limit_s": 60.0}
+    base.update(kw)
+    return SweepRequest(out=out, **base)
+
+
+def rows_of(out: Path) -> list[dict[str, str]]:
+    return read_results_csv(out / "results.csv")
+
+
+def calls(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+
+def test_sweep_stores_every_run_with_paper_auc_over_the_scene_d_max(tmp_path):
+    out = tmp_path / "q"
+    summary = run_sweep(request(out), runner=fake_runner, log=lambda s: None)
+    assert (summary.total, summary.done, summary.failed, summary.ran) == (6, 6, 0, 6)
+    rows = rows_of(out)
+    assert [(r["method"], int(r["run"])) for r in rows] == [(m, r) for m in METHODS for r in range(3)]
+    d_max = max(fake_terminal(m, r) for m in METHODS for r in range(3))  # 19 m: nfp, run 2
+    assert d_max == 19.0
+    for r in rows:
+        m, run = r["method"], int(r["run"])
+        d_term = fake_terminal(m, run)
+        # linear 10 -> 90 % up to d_term, then held at 90 %
+        expected = 0.5 * (10.0 + 90.0) * d_term + 90.0 * (d_max - d_term)
+        assert r["status"] == "done" and float(r["d_max_m"]) == pytest.approx(d_max)
+        assert float(r["auc_pct_m"]) == pytest.approx(expected, abs=1e-3)
+        assert int(r["seed"]) == run and int(r["start_index"]) == run % N_STARTS
+        assert float(r["time_elapsed_minus_pan_s"]) == pytest.approx(70.0 + run)
+        assert r["strategy.tree_nodes"] == "3"
+        assert (out / "runs" / SCENE / m / str(run) / "curve.csv").is_file()
+
+
+def test_the_start_list_is_stored_once_and_reused_by_every_method_and_extension(tmp_path, monkeypatch):
+    out = tmp_path / "q"
+    log = tmp_path / "calls.jsonl"
+    monkeypatch.setenv("FAKE_CALLS", str(log))
+    run_sweep(request(out, runs=2), runner=fake_runner, log=lambda s: None)
+    sweep = json.loads((out / "sweep.json").read_text())
+    starts = sweep["scenes"][0]["starts"]
+    assert len(starts) == N_STARTS
+    by_seed = {}
+    for c in calls(log):
+        by_seed.setdefault(c["seed"], set()).add(tuple(c["start"]))
+    assert all(len(v) == 1 for v in by_seed.values())  # the same start for every method
+    assert by_seed[1] == {tuple(starts[1])}
+    # A later extension reads the stored list, whatever the scene would sample now.
+    starts[2] = [starts[2][0] + 0.1, starts[2][1], starts[2][2]]
+    (out / "sweep.json").write_text(json.dumps(sweep))
+    log.unlink()
+    run_sweep(request(out, runs=3), runner=fake_runner, log=lambda s: None)
+    new = calls(log)
+    assert sorted(c["seed"] for c in new) == [2, 2] and all(c["start"] == starts[2] for c in new)
+
+
+def test_rerun_skips_finished_runs_and_extension_adds_methods_and_runs(tmp_path, monkeypatch):
+    out = tmp_path / "q"
+    log = tmp_path / "calls.jsonl"
+    monkeypatch.setenv("FAKE_CALLS", str(log))
+    run_sweep(request(out, methods=METHODS[:1], runs=2), runner=fake_runner, log=lambda s: None)
+    assert len(calls(log)) == 2
+    again = run_sweep(request(out, methods=METHODS[:1], runs=2), runner=fake_runner, log=lambda s: None)
+    assert again.ran == 0 and len(calls(log)) == 2
+    more = run_sweep(request(out, methods=METHODS, runs=3), runner=fake_runner, log=lambda s: None)
+    assert more.ran == 4 and len(calls(log)) == 6
+    seen = [(c["method"], c["seed"]) for c in calls(log)]
+    assert len(set(seen)) == len(seen)  # no run flown twice
+    assert len(rows_of(out)) == 6
+    assert json.loads((out / "sweep.json").read_text())["methods"] == list(METHODS)
+
+
+def test_a_run_that_raises_is_recorded_as_failed_and_the_others_complete(tmp_path, monkeypatch):
+    out = tmp_path / "q"
+    monkeypatch.setenv("FAKE_FAIL", "opal-nf@global:1")
+    summary = run_sweep(request(out), runner=fake_runner, log=lambda s: None)
+    assert (summary.done, summary.failed) == (5, 1)
+    rows = {(r["method"], int(r["run"])): r for r in rows_of(out)}
+    bad = rows[("opal-nf@global", 1)]
+    assert bad["status"] == "failed" and "boom in opal-nf@global run 1" in bad["error"]
+    assert bad["auc_pct_m"] == "" and bad["seed"] == "1"
+    err = json.loads((out / "runs" / SCENE / "opal-nf@global" / "1" / "error.json").read_text())
+    assert err["kind"] == "exception" and "RuntimeError" in err["traceback"]
+    assert all(r["status"] == "done" for k, r in rows.items() if k != ("opal-nf@global", 1))
+    # A plain rerun leaves the failure alone; --retry-failed reruns it.
+    assert run_sweep(request(out), runner=fake_runner, log=lambda s: None).ran == 0
+    monkeypatch.delenv("FAKE_FAIL")
+    retry = run_sweep(request(out, retry_failed=True), runner=fake_runner, log=lambda s: None)
+    assert (retry.ran, retry.done, retry.failed) == (1, 6, 0)
+    assert not (out / "runs" / SCENE / "opal-nf@global" / "1" / "error.json").exists()
+
+
+def test_failed_runs_take_no_part_in_d_max(tmp_path, monkeypatch):
+    out = tmp_path / "q"
+    monkeypatch.setenv("FAKE_FAIL", "opal-nfp@10:2")  # the longest run (19 m)
+    run_sweep(request(out), runner=fake_runner, log=lambda s: None)
+    d_max = {float(r["d_max_m"]) for r in rows_of(out) if r["status"] == "done"}
+    assert d_max == {max(fake_terminal(m, r) for m in METHODS for r in range(3) if (m, r) != ("opal-nfp@10", 2))}
+
+
+def test_a_run_past_its_time_limit_or_whose_worker_dies_is_failed_and_the_sweep_goes_on(tmp_path, monkeypatch):
+    out = tmp_path / "q"
+    monkeypatch.setenv("FAKE_HANG", "opal-nfp@10:0")
+    monkeypatch.setenv("FAKE_DIE", "opal-nf@global:1")
+    summary = run_sweep(request(out, time_limit_s=3.0), runner=fake_runner, log=lambda s: None)
+    assert (summary.done, summary.failed) == (4, 2)
+    rows = {(r["method"], int(r["run"])): r for r in rows_of(out)}
+    assert rows[("opal-nfp@10", 0)]["error"].startswith("time limit")
+    assert "worker process died" in rows[("opal-nf@global", 1)]["error"]
+
+
+def _sweep_script(out: Path) -> str:
+    return (
+        "import sys\n"
+        f"sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+        "from test_evaluation_sweep import fake_runner, request\n"
+        "from opal_explore.evaluation.sweep import run_sweep\n"
+        "from pathlib import Path\n"
+        f"run_sweep(request(Path({str(out)!r}), runs=4, workers=2), runner=fake_runner, log=lambda s: None)\n"
+    )
+
+
+def test_a_sweep_killed_part_way_resumes_with_every_run_once_and_none_recomputed(tmp_path, monkeypatch):
+    out = tmp_path / "q"
+    log = tmp_path / "calls.jsonl"
+    monkeypatch.setenv("FAKE_CALLS", str(log))
+    env = {**os.environ, "FAKE_CALLS": str(log), "FAKE_SLEEP_S": "0.6"}
+    proc = subprocess.Popen([sys.executable, "-c", _sweep_script(out)], env=env, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            done = list((out / "runs").glob("*/*/[0-9]*/metrics.json")) if (out / "runs").exists() else []
+            if len(done) >= 3:
+                break
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its workers, mid-run
+    finally:
+        proc.wait(10)
+    finished_first = {(p.parents[1].name, int(p.parent.name)) for p in (out / "runs").glob("*/*/[0-9]*/metrics.json")}
+    assert 3 <= len(finished_first) < 8
+    n_first = len(calls(log))
+    summary = run_sweep(request(out, runs=4, workers=2), runner=fake_runner, log=lambda s: None)
+    assert summary.done == 8 and summary.failed == 0
+    second = [(c["method"], c["seed"]) for c in calls(log)[n_first:]]
+    assert not set(second) & finished_first  # no finished run recomputed
+    assert len(second) == len(set(second)) == 8 - len(finished_first)
+    rows = rows_of(out)
+    assert sorted((r["method"], int(r["run"])) for r in rows) == sorted((m, r) for m in METHODS for r in range(4))
+    leftovers = [p for p in (out / "runs").rglob(".*")]
+    assert leftovers == []
+
+
+def test_missing_methods_stop_the_sweep_before_it_starts_unless_skipped(tmp_path):
+    out = tmp_path / "q"
+    with pytest.raises(OpalInputError, match=r"eden \(not implemented yet\).*--skip-missing"):
+        run_sweep(request(out, methods=("opal-nfp@10", "eden", "opal-v@3.5")), runner=fake_runner,
+                  log=lambda s: None)
+    assert not out.exists()
+    said: list[str] = []
+    summary = run_sweep(request(out, methods=("opal-nfp@10", "eden"), runs=1, skip_missing=True),
+                        runner=fake_runner, log=said.append)
+    assert summary.left_out == {"eden": "not implemented yet"} and summary.done == 1
+    assert any("left out" in s and "eden" in s for s in said)
+    assert [r["method"] for r in rows_of(out)] == ["opal-nfp@10"]
+
+
+def test_an_unknown_method_is_bad_input_even_with_skip_missing(tmp_path):
+    with pytest.raises(OpalInputError, match="unknown method 'opal-zz@3'"):
+        run_sweep(request(tmp_path / "q", methods=("opal-zz@3",), skip_missing=True), runner=fake_runner)
+
+
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name != ".lock"}
+
+
+@pytest.mark.parametrize("damage", ["settings", "scene", "results_csv", "metrics", "curve", "empty_run",
+                                    "stray_method"])
+def test_a_different_sweep_or_a_corrupt_store_is_refused_and_left_untouched(tmp_path, damage):
+    out = tmp_path / "q"
+    run_sweep(request(out, runs=1), runner=fake_runner, log=lambda s: None)
+    run0 = out / "runs" / SCENE / METHODS[0] / "0"
+    kw: dict = {"runs": 2}
+    needle = ""
+    if damage == "settings":
+        kw["sets"] = ("vehicle.v_max_mps=1.5",)
+        needle = "vehicle.v_max_mps"
+    elif damage == "scene":
+        sweep = json.loads((out / "sweep.json").read_text())
+        sweep["scenes"][0]["digest"] = "0" * 64
+        (out / "sweep.json").write_text(json.dumps(sweep))
+        needle = "ground truth differs"
+    elif damage == "results_csv":
+        with (out / "results.csv").open("a") as f:
+            f.write("office-small,opal-nfp@10\n")
+        needle = "results.csv: line"
+    elif damage == "metrics":
+        (run0 / "metrics.json").write_text("{not json")
+        needle = "metrics.json"
+    elif damage == "curve":
+        (run0 / "curve.csv").write_text("distance_m,time_s,coverage_pct\n1,2\n")
+        needle = "curve.csv"
+    elif damage == "empty_run":
+        (out / "runs" / SCENE / METHODS[0] / "7").mkdir()
+        needle = "neither metrics.json"
+    elif damage == "stray_method":
+        (out / "runs" / SCENE / "fuel").mkdir()
+        needle = "not a method of the sweep"
+    before = _snapshot(out)
+    with pytest.raises(OpalInputError, match=needle) as info:
+        run_sweep(request(out, **kw), runner=fake_runner, log=lambda s: None)
+    assert "\n" not in str(info.value)
+    assert _snapshot(out) == before
+
+
+def test_an_output_folder_of_other_files_is_refused(tmp_path):
+    out = tmp_path / "q"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(OpalInputError, match="no sweep.json"):
+        run_sweep(request(out), runner=fake_runner, log=lambda s: None)
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]
+
+
+def test_results_csv_is_plain_csv_with_one_row_per_run(tmp_path):
+    out = tmp_path / "q"
+    run_sweep(request(out, runs=2, workers=1), runner=fake_runner, log=lambda s: None)
+    with (out / "results.csv").open() as f:
+        table = list(csv.DictReader(f))
+    assert len(table) == 4
+    assert json.loads(table[0]["start_xyz"]) == json.loads((out / "sweep.json").read_text())["scenes"][0]["starts"][0]
+    assert all(math.isfinite(float(r["auc_pct_m"])) for r in table)
