@@ -70,7 +70,6 @@ class FrontierConfig:
 @dataclass
 class PlannerConfig:
     w_dir: float = 1.5  # FUEL's weight of the heading change in the planner cost
-    replan_period_s: float = 3.0  # FALCON re-plans the path to the same target this often
     corner_deviation_m: float = 0.08  # largest distance a blended corner may cut from the grid path
     traj_dt_s: float = 0.05  # sampling step of executed trajectories
     escape_radius_m: float = 0.6  # FREE voxels this close to the start may be crossed to leave the clearance margin

@@ -42,7 +42,6 @@ from opal_explore.world.observable import observable_set
 from opal_explore.world.scene import Scene
 
 TRACE_LEN = 600  # recent positions kept in the belief (the map slab draws them)
-ESCAPE_RADIUS_M = 0.6  # the planner may leave the drone's position through known-free space this far
 
 
 @dataclass
@@ -237,7 +236,7 @@ class Mission:
         grid = self.scene.grid
         flat = grid.flat(grid.index_of(rest))
         ok = self.omap.traversable_flat(flat)
-        near = np.linalg.norm(rest - self.pose.xyz, axis=1) <= ESCAPE_RADIUS_M
+        near = np.linalg.norm(rest - self.pose.xyz, axis=1) <= self.cfg.planner.escape_radius_m
         ok |= near & (self.omap.state[flat] == FREE)
         return not bool(ok.all())
 
@@ -258,7 +257,7 @@ class Mission:
     def _trajectory_to(self, goal: np.ndarray, yaw: float, path: np.ndarray | None) -> Trajectory | None:
         here = self.pose.xyz
         if path is None:
-            path = self.planner.search(self.omap, here, goal)
+            path = self.planner.search(self.omap, here, goal, escape_radius_m=self.cfg.planner.escape_radius_m)
             if path is None:
                 return None
         path = np.asarray(path, dtype=float).copy()
@@ -266,7 +265,7 @@ class Mission:
             path = here[None, :]
         path[0] = here
         path = np.vstack([path, goal[None, :]]) if np.linalg.norm(path[-1] - goal) > 1e-9 else path
-        path = shortcut(self.omap, path)
+        path = shortcut(self.omap, path, escape_radius_m=self.cfg.planner.escape_radius_m)
         return time_parametrize(path, self.pose.yaw, yaw, self.cfg.vehicle, self.cfg.planner)
 
     def _validated_trajectory(self, target: Target) -> Trajectory | None:

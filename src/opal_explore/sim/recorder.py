@@ -15,7 +15,14 @@ import json
 from pathlib import Path
 
 from opal_explore.config import Config, dump_yaml
-from opal_explore.io import RunFolder, atomic_write_json, atomic_write_text, save_map, to_jsonable, write_csv
+from opal_explore.io import (
+    RunFolder,
+    atomic_write_json,
+    atomic_write_text,
+    save_map,
+    to_jsonable,
+    write_csv,
+)
 from opal_explore.sim.mission import MissionResult
 from opal_explore.viz.topdown import topdown_png
 from opal_explore.world.scene import Scene

@@ -1,0 +1,81 @@
+"""``opal bench`` bad input: one line, exit 2, and existing results left as they were.
+Plus the built-in experiments: they load, and list the paper's methods."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from opal_explore.cli import main
+from opal_explore.errors import OpalInputError
+from opal_explore.evaluation.experiments import check_methods, experiment_names, load_experiment
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def bench(args, capsys) -> tuple[int, list[str]]:
+    code = main(["bench", "--quiet", *args])
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if ln]
+    return code, err
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--experiment", "radius-swep"], "unknown experiment 'radius-swep'"),
+    (["--scenes", "office-tiny", "--methods", "opal-nfp@10"], "office-tiny"),
+    (["--scenes", "office-small", "--methods", "opal-nfp@10,opal-zz@3"], "unknown method 'opal-zz@3'"),
+    (["--scenes", "office-small", "--methods", "opal-nfp@10,fuel"], "fuel (not implemented yet)"),
+    (["--scenes", "office-small", "--methods", "opal-nfp@10", "--runs", "0"], "--runs 0"),
+    (["--scenes", "office-small"], "--scenes and --methods"),
+    (["--experiment", "radius-sweep"], "eden (not implemented yet), falcon (not implemented yet)"),
+    (["--scenes", "office-small", "--methods", "opal-nfp@10", "--set", "vehicle.v_max=2"], "vehicle.v_max"),
+])
+def test_bad_bench_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, args, needle):
+    out = tmp_path / "out"
+    code, err = bench([*args, "--out", str(out)], capsys)
+    assert code == 2 and len(err) == 1 and err[0].startswith("opal: error:") and needle in err[0], err
+    assert not out.exists()
+
+
+def test_an_output_folder_of_another_sweep_is_refused_and_left_untouched(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "sweep.json").write_text("{\"format_version\": 1, \"scenes\": 3}")
+    code, err = bench(["--scenes", "office-small", "--methods", "opal-nfp@10", "--out", str(out)], capsys)
+    assert code == 2 and len(err) == 1 and "sweep.json" in err[0]
+    assert [p.name for p in out.iterdir()] == ["sweep.json"]
+    assert (out / "sweep.json").read_text() == "{\"format_version\": 1, \"scenes\": 3}"
+
+
+def test_the_papers_three_experiments_ship_and_name_their_methods():
+    assert experiment_names() == ["eden-vs-nfp10", "lm-vs-geometric", "radius-sweep"]
+    lm = load_experiment("lm-vs-geometric")
+    assert lm.methods == ("opal-nf@global", "opal-nfp@global", "opal-nfp@3.5", "opal-v@3.5", "opal-of@3.5",
+                          "opal-l@3.5")
+    assert lm.reference == "opal-nf@global" and lm.runs == 50
+    rs = load_experiment("radius-sweep")
+    assert rs.methods == ("opal-nfp@3.5", "opal-nfp@5", "opal-nfp@10", "opal-nfp@global", "eden", "falcon")
+    assert rs.reference == "eden" and "compute" in rs.figures
+    t1 = load_experiment("eden-vs-nfp10")
+    assert t1.methods == ("eden", "opal-nfp@10") and t1.table == ("auc", "distance", "compute", "elapsed")
+    # Until the baselines and model selectors exist, the geometric part runs.
+    runnable, missing = check_methods(rs.methods)
+    assert runnable == ("opal-nfp@3.5", "opal-nfp@5", "opal-nfp@10", "opal-nfp@global")
+    assert set(missing) == {"eden", "falcon"}
+    assert check_methods(lm.methods)[0] == ("opal-nf@global", "opal-nfp@global", "opal-nfp@3.5")
+
+
+def test_an_experiment_file_is_checked_and_its_scene_paths_are_relative_to_it(tmp_path):
+    (tmp_path / "room.yaml").write_text("name: room\n")
+    good = tmp_path / "exp.yaml"
+    good.write_text("name: mine\nscenes: [office-small, room.yaml]\nmethods: [nearest, opal-nfp@10]\nruns: 2\n")
+    exp = load_experiment(good)
+    assert exp.scenes == ("office-small", str(tmp_path / "room.yaml"))
+    assert exp.methods == ("opal-nf@global", "opal-nfp@10") and exp.reference == "opal-nf@global"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: mine\nscenes: [office-small]\nmethods: [nearest]\nrunz: 2\n")
+    with pytest.raises(OpalInputError, match="unknown key 'runz'"):
+        load_experiment(bad)
+    bad.write_text("name: mine\nscenes: [office-small]\nmethods: [nearest]\nreference: eden\n")
+    with pytest.raises(OpalInputError, match="reference 'eden' is not one of its methods"):
+        load_experiment(bad)

@@ -1,0 +1,46 @@
+"""The Ray backend gives the same results.csv as the process pool (wall times aside), on a local
+Ray instance started here. Skipped only when Ray is not installed (the dev extra installs it)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from opal_explore.evaluation.store import WALL_COLUMNS, read_results_csv
+from opal_explore.evaluation.sweep import run_sweep
+
+ray = pytest.importorskip("ray")
+
+TESTS = Path(__file__).resolve().parent
+
+
+def _without_wall_times(rows: list[dict[str, str]]) -> list[dict[str, str]]:
+    return [{k: v for k, v in r.items() if k not in WALL_COLUMNS} for r in rows]
+
+
+def test_ray_backend_gives_the_same_results_as_the_process_pool(tmp_path, monkeypatch):
+    from test_evaluation_sweep import fake_runner, request
+
+    monkeypatch.setenv("FAKE_FAIL", "opal-nf@global:1")
+    pool = run_sweep(request(tmp_path / "pool", runs=3), runner=fake_runner, log=lambda s: None)
+    path = os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": path, "FAKE_FAIL": "opal-nf@global:1"}})
+    try:
+        via_ray = run_sweep(request(tmp_path / "ray", runs=3, backend="ray"), runner=fake_runner,
+                            log=lambda s: None)
+    finally:
+        ray.shutdown()
+    assert (via_ray.done, via_ray.failed) == (pool.done, pool.failed) == (5, 1)
+    a = read_results_csv(tmp_path / "pool" / "results.csv")
+    b = read_results_csv(tmp_path / "ray" / "results.csv")
+    assert list(a[0]) == list(b[0])  # same columns
+    assert _without_wall_times(a) == _without_wall_times(b)
+    # The run folders came back from the Ray workers whole.
+    for run in (tmp_path / "pool" / "runs").glob("*/*/*"):
+        twin = tmp_path / "ray" / run.relative_to(tmp_path / "pool")
+        assert sorted(p.name for p in run.iterdir()) == sorted(p.name for p in twin.iterdir())
+        if (run / "curve.csv").exists():
+            assert (run / "curve.csv").read_bytes() == (twin / "curve.csv").read_bytes()
