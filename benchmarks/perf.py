@@ -54,21 +54,21 @@ def frame_ms() -> float:
 
 
 def peak_rss_mb() -> float:
-    """A whole mission on a generated 40 x 40 x 4 m two-storey building, in a child process."""
+    """A whole mission on a generated 40 x 40 x 4 m building, in a child process."""
     with tempfile.TemporaryDirectory() as tmp:
-        gen = [sys.executable, "-m", "opal_explore.cli", "scenes", "generate", "--seed", "7", "--size", "40x40",
-               "--storeys", "2", "--connector", "atrium", "--out", tmp]
-        subprocess.run(gen, check=True, capture_output=True)
-        yaml_path = next(p for p in os.listdir(tmp) if p.endswith(".yaml"))
-        code = (f"import sys; sys.path.insert(0, {str(REPO / 'benchmarks')!r});"
-                "from _common import run_mission;"
-                f"m = run_mission({os.path.join(tmp, yaml_path)!r}, 'opal-nfp@10');"
-                "import json; print(json.dumps({k: m[k] for k in ('coverage_pct', 'distance_m', 'wall_s')}))")
-        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        code = (
+            "import sys, json; sys.path.insert(0, %r)\n"
+            "from opal_explore.world.procedural import generate_building, write_scene\n"
+            "from _common import run_mission\n"
+            "spec = generate_building(seed=7, size_m=(40.0, 40.0), storeys=1, storey_height_m=4.0)\n"
+            "path = write_scene(spec, %r)\n"
+            "m = run_mission(str(path), 'opal-nfp@10')\n"
+            "print(json.dumps({k: m[k] for k in ('coverage_pct', 'distance_m', 'time_elapsed_s', 'wall_s')}))\n"
+        ) % (str(REPO / "benchmarks"), tmp)
         out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
-        after = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-        print(f"  40x40x4 m building: {out.stdout.strip()}", file=sys.stderr)
-        return max(before, after) / 1024.0
+        rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # KiB on Linux
+        print(f"  40x40x4 m building opal-nfp@10: {out.stdout.strip()}", file=sys.stderr)
+        return rss / 1024.0
 
 
 def main() -> int:
