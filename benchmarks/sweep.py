@@ -22,6 +22,29 @@ from opal_explore.evaluation.report import write_report
 from opal_explore.evaluation.sweep import SweepRequest, SweepSummary, run_sweep
 
 
+def _burn(n: int) -> float:
+    t = time.perf_counter()
+    x = 0
+    for i in range(n):
+        x += i * i
+    return time.perf_counter() - t
+
+
+def machine_parallelism() -> float:
+    """How many cores' worth a CPU-bound loop gets in 2 processes against 1, right now (2.0 on an
+    idle 2-core machine): the ceiling of any 2-worker speed-up while other programs run."""
+    import multiprocessing as mp
+
+    n = 8_000_000
+    one = _burn(n)
+    with mp.get_context("spawn").Pool(2) as pool:
+        pool.map(_burn, [1000, 1000])  # start-up outside the timing
+        t = time.perf_counter()
+        pool.map(_burn, [n, n])
+        two = time.perf_counter() - t
+    return 2.0 * one / two
+
+
 def sweep(out: Path, workers: int, args: argparse.Namespace) -> SweepSummary:
     sets = (f"sim.max_distance_m={args.max_distance_m}",) if args.max_distance_m else ()
     req = SweepRequest(out=out, scenes=(args.scene,), methods=tuple(args.methods.split(",")), runs=args.runs,
@@ -41,7 +64,8 @@ def main() -> None:
     args = p.parse_args()
     n = args.runs * len(args.methods.split(","))
     print(f"sweep: {args.scene}, {args.methods}, {args.runs} runs each = {n} runs; "
-          f"{os.cpu_count()} cores; load average before: {os.getloadavg()[0]:.2f}")
+          f"{os.cpu_count()} cores; load average before: {os.getloadavg()[0]:.2f}; "
+          f"2-process parallelism of the machine now: {machine_parallelism():.2f}x")
     with tempfile.TemporaryDirectory(prefix="opal-bench-") as tmp:
         # Warm-up: the scene's voxel cache and numba's compile cache, so that both timed sweeps
         # start equally warm.
@@ -56,7 +80,11 @@ def main() -> None:
                   f"{s.done} runs -> {3600.0 * s.done / s.wall_s:6.1f} runs/hour "
                   f"(missions {s.runner_s:.1f} s summed)")
         ratio = results[1].wall_s / results[2].wall_s
-        print(f"  speed-up 2 vs 1 workers: {ratio:.2f}x (target >= 1.8)")
+        print(f"  speed-up 2 vs 1 workers: {ratio:.2f}x (target >= 1.8; machine parallelism after the "
+              f"sweeps: {machine_parallelism():.2f}x)")
+        slower = (results[2].runner_s / results[2].done) / (results[1].runner_s / results[1].done)
+        print(f"  each mission took {slower:.2f}x as long at 2 workers (cores shared with other processes: "
+              f"load average now {os.getloadavg()[0]:.2f}); speed-up per mission-second: {ratio * slower:.2f}x")
 
         s = results[2]
         t0 = time.perf_counter()

@@ -53,7 +53,7 @@ class FakePlanner:
         for p in points:
             self.reachable.add(int(GRID.flat(GRID.index_of(p))[0]))
 
-    def distance_field(self, omap, start, max_length_m=None, targets=None):
+    def distance_field(self, omap, start, max_length_m=None, targets=None, **group_stop):
         self.calls.append(max_length_m)
         return FakeField(start, self.reachable, max_length_m)
 

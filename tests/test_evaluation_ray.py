@@ -24,7 +24,7 @@ def test_ray_backend_gives_the_same_results_as_the_process_pool(tmp_path, monkey
     from test_evaluation_sweep import fake_runner, request
 
     monkeypatch.setenv("FAKE_FAIL", "opal-nf@global:1")
-    pool = run_sweep(request(tmp_path / "pool", runs=3), runner=fake_runner, log=lambda s: None)
+    pool = run_sweep(request(tmp_path / "pool", runs=3, workers=2), runner=fake_runner, log=lambda s: None)
     path = os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
              runtime_env={"env_vars": {"PYTHONPATH": path, "FAKE_FAIL": "opal-nf@global:1"}})

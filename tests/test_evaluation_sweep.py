@@ -53,10 +53,6 @@ def fake_runner(scene, method, cfg, *, start_index=None, start_xyz=None, seed=0,
     fail = os.environ.get("FAKE_FAIL")  # "method:seed"
     if fail and fail == f"{method}:{seed}":
         raise RuntimeError(f"boom in {method} run {seed}")
-    if os.environ.get("FAKE_HANG") == f"{method}:{seed}":
-        time.sleep(60)
-    if os.environ.get("FAKE_DIE") == f"{method}:{seed}":
-        os._exit(3)
     d, c = fake_curve(method, seed)
     metrics = {"scene": scene.name, "method": method, "start_index": None,
                "start_xyz": [float(v) for v in start_xyz], "seed": seed, "coverage_pct": float(c[-1]),
@@ -66,13 +62,17 @@ def fake_runner(scene, method, cfg, *, start_index=None, start_xyz=None, seed=0,
                "wall_s": time.perf_counter() % 1.0, "strategy": {"tree_nodes": 3}}
     with RunFolder(out) as stage:
         atomic_write_json(Path(stage) / "metrics.json", metrics)
+        if os.environ.get("FAKE_HANG") == f"{method}:{seed}":  # killed mid-write
+            time.sleep(60)
+        if os.environ.get("FAKE_DIE") == f"{method}:{seed}":
+            os._exit(3)
         write_csv(Path(stage) / "curve.csv", ["distance_m", "time_s", "coverage_pct"],
                   [(f"{a:.4f}", f"{a:.4f}", f"{b:.4f}") for a, b in zip(d, c, strict=True)])
     return metrics
 
 
 def request(out: Path, **kw) -> SweepRequest:
-    base = {"scenes": (SCENE,), "methods": METHODS, "runs": 3, "workers": 2, "progress": False,
+    base = {"scenes": (SCENE,), "methods": METHODS, "runs": 3, "workers": 1, "progress": False,
             "time_limit_s": 60.0}
     base.update(kw)
     return SweepRequest(out=out, **base)
@@ -88,7 +88,7 @@ def calls(path: Path) -> list[dict]:
 
 def test_sweep_stores_every_run_with_paper_auc_over_the_scene_d_max(tmp_path):
     out = tmp_path / "q"
-    summary = run_sweep(request(out), runner=fake_runner, log=lambda s: None)
+    summary = run_sweep(request(out, workers=2), runner=fake_runner, log=lambda s: None)
     assert (summary.total, summary.done, summary.failed, summary.ran) == (6, 6, 0, 6)
     rows = rows_of(out)
     assert [(r["method"], int(r["run"])) for r in rows] == [(m, r) for m in METHODS for r in range(3)]
@@ -177,11 +177,12 @@ def test_a_run_past_its_time_limit_or_whose_worker_dies_is_failed_and_the_sweep_
     out = tmp_path / "q"
     monkeypatch.setenv("FAKE_HANG", "opal-nfp@10:0")
     monkeypatch.setenv("FAKE_DIE", "opal-nf@global:1")
-    summary = run_sweep(request(out, time_limit_s=3.0), runner=fake_runner, log=lambda s: None)
+    summary = run_sweep(request(out, time_limit_s=3.0, workers=2), runner=fake_runner, log=lambda s: None)
     assert (summary.done, summary.failed) == (4, 2)
     rows = {(r["method"], int(r["run"])): r for r in rows_of(out)}
     assert rows[("opal-nfp@10", 0)]["error"].startswith("time limit")
     assert "worker process died" in rows[("opal-nf@global", 1)]["error"]
+    assert list((out / "runs").rglob(".*")) == []
 
 
 def _sweep_script(out: Path) -> str:
@@ -237,6 +238,13 @@ def test_missing_methods_stop_the_sweep_before_it_starts_unless_skipped(tmp_path
     assert summary.left_out == {"eden": "not implemented yet"} and summary.done == 1
     assert any("left out" in s and "eden" in s for s in said)
     assert [r["method"] for r in rows_of(out)] == ["opal-nfp@10"]
+
+
+def test_method_aliases_are_stored_under_their_canonical_name(tmp_path):
+    out = tmp_path / "q"
+    run_sweep(request(out, methods=("nearest", "opal-NFP@10.0"), runs=1), runner=fake_runner, log=lambda s: None)
+    assert [r["method"] for r in rows_of(out)] == ["opal-nf@global", "opal-nfp@10"]
+    assert run_sweep(request(out, methods=("opal-nf@global",), runs=1), runner=fake_runner).ran == 0
 
 
 def test_an_unknown_method_is_bad_input_even_with_skip_missing(tmp_path):

@@ -65,14 +65,25 @@ def path_budget_m(r_v_m: float | None, belief: Belief) -> float | None:
 def evaluate_frontiers(belief: Belief, r_v_m: float | None, exclude: set[int] | None = None):
     """Evaluate every active frontier: distance to ``a_f`` for all; q_t(f) and cost inside r_v.
 
+    One grid search from the pose serves every frontier inside r_v. Its viewpoints are the
+    targets, grouped by frontier, each with the yaw part of its planner cost as slack
+    (``v_max * planner_cost(0, ...)``, in metres): the search stops as soon as no frontier's best
+    cost can still drop, which leaves the costs, q_t(f) and the best viewpoints exactly as a
+    full search would (GridPlanner.distance_field, group stop).
+
     Returns ``(evals, field)`` with ``field`` the distance field of the grid search from the pose
-    (valid until the planner's next search).
+    (valid until the planner's next search; exact at every best viewpoint, and complete within
+    the budget when no frontier is admissible).
     """
     exclude = (exclude or set()) | belief.given_up
     x_t = belief.pose.xyz
     grid = belief.omap.grid
+    vcfg = belief.cfg.vehicle
+    w_dir = belief.cfg.planner.w_dir
     evals: list[FrontierEval] = []
     targets: list[int] = []
+    groups: list[int] = []
+    slack_m: list[float] = []
     for f in belief.frontiers.active():
         if f.id in exclude:
             continue
@@ -83,12 +94,18 @@ def evaluate_frontiers(belief: Belief, r_v_m: float | None, exclude: set[int] | 
         if inside and f.viewpoints:
             pts = np.array([vp.pos for vp in f.viewpoints])
             targets.extend(grid.flat(grid.index_of(pts)).tolist())
+            groups.extend([len(evals) - 1] * len(f.viewpoints))
+            # hovering: cost * v_max = max(L, v_max * cost at length 0)
+            slack_m.extend(vcfg.v_max_mps * planner_cost(0.0, belief.pose.yaw, vp.yaw, vcfg, w_dir)
+                           for vp in f.viewpoints)
+    group_stop = {}
+    if targets:
+        group_stop = {"groups": np.asarray(groups, dtype=np.int64),
+                      "target_slack_m": np.asarray(slack_m, dtype=np.float64)}
     field = belief.planner.distance_field(
         belief.omap, x_t, max_length_m=path_budget_m(r_v_m, belief),
-        targets=np.unique(np.asarray(targets, dtype=np.int64)) if targets else None,
+        targets=np.asarray(targets, dtype=np.int64) if targets else None, **group_stop,
     )
-    vcfg = belief.cfg.vehicle
-    w_dir = belief.cfg.planner.w_dir
     for e in evals:
         if not e.in_radius:
             continue

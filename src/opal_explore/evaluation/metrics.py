@@ -162,6 +162,8 @@ METRICS: dict[str, MetricDef] = {m.key: m for m in (
     MetricDef("compute", "time_compute_s", "Computation", "s", False, "pct"),
     MetricDef("elapsed", "time_elapsed_s", "Time", "s", False, "ratio"),
     MetricDef("elapsed_minus_pan", "time_elapsed_minus_pan_s", "Time without pans", "s", False, "ratio"),
+    MetricDef("exec", "time_exec_s", "Flight time", "s", False, "ratio"),
+    MetricDef("pan", "time_pan_s", "Pan time", "s", False, "ratio"),
     MetricDef("coverage", "coverage_pct", "Coverage", "%", True, "pct"),
 )}
 DEFAULT_TABLE = ("auc", "distance", "compute", "elapsed", "elapsed_minus_pan")

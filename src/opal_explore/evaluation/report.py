@@ -97,7 +97,7 @@ def load_results(out: str | Path) -> Results:
 
 def choose_reference(results: Results, reference: str | None) -> tuple[str, str]:
     """The reference method and a note ('' when it is the one asked for or stored)."""
-    from opal_explore.strategies.registry import canonical_method
+    from opal_explore.evaluation.experiments import canonical_method
 
     methods = results.methods
     if not methods:
@@ -293,7 +293,10 @@ def write_report(out: str | Path, reference: str | None = None, report_dir: str 
     table_keys = check_metric_keys(d.table or DEFAULT_TABLE, "sweep.json")
     figure_keys = check_metric_keys(d.figures or DEFAULT_FIGURES, "sweep.json")
     folder = Path(report_dir) if report_dir is not None else Path(out) / "report"
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OpalInputError(f"cannot create the report folder {folder}: {exc.strerror or exc}") from exc
 
     table = build_table(results, ref, table_keys)
     name = ", ".join(d.experiments) or "sweep"

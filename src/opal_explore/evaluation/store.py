@@ -333,7 +333,10 @@ class ResultStore:
         for method_dir in self.runs_dir.glob("*/*"):
             for p in method_dir.glob(".*"):
                 if ".partial-" in p.name or ".old-" in p.name or p.name.endswith(".tmp"):
-                    shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+                    if p.is_dir():
+                        shutil.rmtree(p, ignore_errors=True)
+                    else:
+                        p.unlink(missing_ok=True)
                     n += 1
         for p in self.out.glob(".*.tmp"):
             p.unlink(missing_ok=True)
@@ -356,7 +359,12 @@ class ResultStore:
 
     def write_failure(self, scene: str, method: str, run: int, error: str, kind: str,
                       details: Mapping[str, Any] | None = None) -> RunRecord:
-        """Record a failed run as a folder holding error.json (replacing any earlier attempt)."""
+        """Record a failed run as a folder holding error.json (replacing any earlier attempt);
+        the hidden stage a killed run left behind goes too."""
+        folder = self.run_dir(scene, method, run)
+        for p in folder.parent.glob(f".{run}.*"):
+            if ".partial-" in p.name or ".old-" in p.name:
+                shutil.rmtree(p, ignore_errors=True)
         with RunFolder(self.run_dir(scene, method, run)) as stage:
             atomic_write_json(Path(stage) / ERROR_FILE,
                               {"scene": scene, "method": method, "run": run, "kind": kind, "error": error,

@@ -30,13 +30,14 @@ import numpy as np
 
 from opal_explore.config import Config, make_config
 from opal_explore.errors import OpalInputError
-from opal_explore.evaluation.experiments import Experiment, check_methods, dedupe
+from opal_explore.evaluation.experiments import Experiment, canonical_method, check_methods, dedupe
 from opal_explore.evaluation.store import (
     ResultStore,
     RunRecord,
     SweepDefinition,
     definition_scene,
     iter_pending,
+    merge_definitions,
     run_seed,
     run_start_index,
 )
@@ -295,6 +296,10 @@ class RayBackend:
 
     def __init__(self, address: str | None = None, workers: int | None = None,
                  time_limit_s: float | None = None) -> None:
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
+            raise OpalInputError("--backend ray needs Ray: pip install 'opal-explore[ray]'")
         self.address = address
         self.workers = workers
         self.time_limit_s = time_limit_s
@@ -302,10 +307,8 @@ class RayBackend:
 
     def run(self, tasks: list[RunTask], scenes: Mapping[str, Scene], cfg: Config,
             runner: Runner) -> Iterator[TaskOutcome]:
-        try:
-            import ray
-        except ImportError as exc:
-            raise OpalInputError("--backend ray needs Ray: pip install 'opal-explore[ray]'") from exc
+        import ray
+
         started_here = False
         if not ray.is_initialized():
             t0 = time.perf_counter()
@@ -366,7 +369,7 @@ class SweepRequest:
 
     out: Path
     scenes: tuple[str, ...]
-    methods: tuple[str, ...]  # canonical names
+    methods: tuple[str, ...]  # any spelling; stored canonical (nearest -> opal-nf@global)
     runs: int
     profile: str = "falcon-sim"
     config_path: str | None = None
@@ -442,7 +445,7 @@ def run_sweep(req: SweepRequest, runner: Runner = default_runner,
     say = log or (lambda s: print(s, file=sys.stderr))
     t_start = time.perf_counter()
     cpu_start = time.process_time()
-    runnable, missing = check_methods(dedupe(req.methods))
+    runnable, missing = check_methods(dedupe(canonical_method(m) for m in req.methods))
     if missing and not req.skip_missing:
         names = ", ".join(f"{m} ({why})" for m, why in missing.items())
         raise OpalInputError(f"methods not available: {names}; the sweep did not start "
@@ -451,19 +454,28 @@ def run_sweep(req: SweepRequest, runner: Runner = default_runner,
         raise OpalInputError("none of the methods can run in this version: nothing to do")
     cfg = make_config(req.profile, req.config_path, list(req.sets))
 
+    workers = req.workers or os.cpu_count() or 1
+    limit = req.time_limit_s if req.time_limit_s else None
+    if req.backend == "process":
+        backend: Any = ProcessPoolBackend(workers, time_limit_s=limit)
+    elif req.backend == "ray":
+        backend = RayBackend(req.address, workers=req.workers, time_limit_s=limit)
+    else:
+        raise OpalInputError(f"unknown backend {req.backend!r} (known: process, ray)")
+
     store = ResultStore(req.out)
     stored = store.read_definition()
     if stored is not None:
         store.lock()  # check under the lock: no other sweep writes here meanwhile
     try:
-        return _run_locked(req, runner, say, store, stored, cfg, runnable, missing, t_start, cpu_start)
+        return _run_locked(req, runner, say, store, stored, cfg, runnable, missing, backend, t_start, cpu_start)
     finally:
         store.unlock()
 
 
 def _run_locked(req: SweepRequest, runner: Runner, say: Callable[[str], None], store: ResultStore,
                 stored: SweepDefinition | None, cfg: Config, runnable: tuple[str, ...],
-                missing: dict[str, str], t_start: float, cpu_start: float) -> SweepSummary:
+                missing: dict[str, str], backend: Any, t_start: float, cpu_start: float) -> SweepSummary:
     from opal_explore.io import check_writable
     from opal_explore.world import load_scene
 
@@ -484,8 +496,6 @@ def _run_locked(req: SweepRequest, runner: Runner, say: Callable[[str], None], s
         reference=req.reference or (exp.reference if exp else None),
         table=list(exp.table) if exp else None, figures=list(exp.figures) if exp else None,
         left_out=dict(missing))
-    from opal_explore.evaluation.store import merge_definitions
-
     definition = merge_definitions(stored, new, req.out)
     records = store.scan(definition) if stored is not None else {}
 
@@ -512,23 +522,16 @@ def _run_locked(req: SweepRequest, runner: Runner, say: Callable[[str], None], s
         return d, f
 
     done0, failed0 = counts()
-    workers = req.workers or os.cpu_count() or 1
+    workers = getattr(backend, "workers", None) or 0
     if missing:
         say(f"left out (not available): {', '.join(f'{m} ({why})' for m, why in missing.items())}")
     say(f"sweep {req.out}: {len(scenes)} scenes x {len(runnable)} methods x {req.runs} runs = {total} runs; "
         f"{done0} done, {failed0} failed before; {len(pending)} to run"
-        + (f" on {min(workers, len(pending))} workers" if req.backend == "process" and pending else "")
+        + (f" on {min(workers, len(pending))} workers" if workers and pending else "")
         + (" on Ray" if req.backend == "ray" and pending else ""))
 
     summary = SweepSummary(out=req.out, total=total, done=done0, failed=failed0, ran=0, left_out=dict(missing),
                            setup_s=setup_s)
-    limit = req.time_limit_s if req.time_limit_s else None
-    if req.backend == "process":
-        backend: Any = ProcessPoolBackend(workers, time_limit_s=limit)
-    elif req.backend == "ray":
-        backend = RayBackend(req.address, workers=req.workers, time_limit_s=limit)
-    else:
-        raise OpalInputError(f"unknown backend {req.backend!r} (known: process, ray)")
 
     bar = None
     if req.progress and pending:

@@ -112,9 +112,10 @@ class OccupancyMap:
         self.band_lo = np.full(3, math.ceil(c - 0.5 - 1e-9), dtype=np.int64)
         self.band_hi = n - 1 - self.band_lo  # centres inside [origin + c, upper - c]
 
-        self._stamp = np.zeros(size, dtype=np.int32)
-        self._frame = 0
-        self._buffers: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
+        # kernels.MARK_* bits per voxel: misses change nothing where MARK_SATURATED is set
+        self._mark = np.full(size, kernels.MARK_UNKNOWN, dtype=np.uint8)
+        self._slot = np.zeros(size, dtype=np.int32)  # position in the touched list (this frame)
+        self._buffers: dict[tuple[int, float], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     # ------------------------------------------------------------------ queries
 
@@ -187,18 +188,17 @@ class OccupancyMap:
         if bufs is None:
             per_ray = 5 + int(math.ceil(math.sqrt(3.0) * (s_max + 1.0)))
             cap = min(self.grid.size, camera.n_rays * per_ray)
-            bufs = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64))
+            bufs = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64),
+                    np.empty(cap, dtype=np.int64))
             self._buffers = {key: bufs}
-        touched, newly = bufs
-        self._frame += 1
-        base = 2 * self._frame
+        touched, newly, keys = bufs
         g = (np.array([pose.x, pose.y, pose.z], dtype=np.float64) - self.grid.origin_array) / res
         box = self._empty_box()
         nx, ny, nz = self.shape
         _, n_new = kernels.integrate_frame(
             g[0], g[1], g[2], math.cos(pose.yaw), math.sin(pose.yaw), camera.unit_dirs,
-            camera.ray_norms, d, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4, nx, ny, nz,
-            self._stamp, base, touched, self.l_hit, self.l_miss, self.l_min, self.l_max,
+            camera.ray_norms, d, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4, camera.height_px,
+            camera.width_px, nx, ny, nz, self._mark, self._slot, touched, keys, self.l_hit, self.l_miss, self.l_min, self.l_max,
             self.l_occ, self.logodds, self.state, self.blocked, self._run_di, self._run_dj,
             self._run_h, self._run_flat, self._radius, newly, box)
         self.n_known += int(n_new)
@@ -211,7 +211,7 @@ class OccupancyMap:
         box = self._empty_box()
         newly = np.empty(len(flat), dtype=np.int64)
         n_new = kernels.miss_voxels(flat, self.l_miss, self.l_min, self.l_max, self.l_occ,
-                                    *self._kernel_args(), newly, box)
+                                    *self._kernel_args(), newly, box, self._mark)
         self.n_known += int(n_new)
         return self._update(box, newly[:n_new].copy())
 
@@ -232,7 +232,8 @@ class OccupancyMap:
         box = self._empty_box()
         newly = np.empty(len(f), dtype=np.int64)
         n_new, delta = kernels.force_states(f, np.ascontiguousarray(s, dtype=np.uint8), self.l_min,
-                                            self.l_max, *self._kernel_args(), newly, box)
+                                            self.l_max, *self._kernel_args(), newly, box, self._mark,
+                                            self.l_miss, self.l_min, self.l_max)
         self.n_known += int(delta)
         known_now = newly[:n_new]
         known_now = np.unique(known_now[self.state[known_now] != UNKNOWN])

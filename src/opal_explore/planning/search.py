@@ -28,16 +28,22 @@ from opal_explore.errors import OpalInputError
 from opal_explore.grid import GridSpec
 from opal_explore.mapping.occupancy import FREE
 
-# flag bits of the search buffers
-_OPEN = np.uint8(1)
+# flag bits of the search buffers (what a DistanceField reads); the kernel's own state lives in
+# ``key``: _KEY_FRESH = not seen in this search, _KEY_DONE = settled, beyond the bound or not
+# enterable, else open with that key. One int32 read per neighbour decides "skip or relax".
 _CLOSED = np.uint8(2)
 _TARGET = np.uint8(4)
 _BEYOND = np.uint8(8)  # popped with a float length beyond max_length_m: not settled, not expanded
-_DONE = np.uint8(10)  # CLOSED | BEYOND
 
 _W1, _W2, _W3 = 1000, 1414, 1732  # integer edge weights per voxel step (axis, face diag, cube diag)
 _N_BUCKETS = 4096  # power of two > the largest key step (A*: 2 * _W3)
 _INT_MAX = 2**31 - 1
+_KEY_FRESH = _INT_MAX
+_KEY_DONE = -1
+# a group stops once the search radius exceeds its best cost by this much (float32 sums of edge
+# lengths may fall short of the integer-key bound by ~1e-5 relative): exactness margin, not a knob
+_GROUP_TOL_M = 1e-3
+_GROUP_TOL_REL = 1e-4
 
 
 # ---------------------------------------------------------------------------------------------
@@ -84,25 +90,90 @@ def _neighbour_table(ny, nz, res):
 
 
 @njit(cache=True, nogil=True)
+def _compact(ent_vox, ent_next, head, key, ny, nz, astar, gi, gj, gk):
+    """Drop stale entries from every bucket, keeping the order of the live ones; returns the
+    number of entries left (they fill the pool from 0). Runs only when the pool is full, which
+    takes more queue entries at once than the grid has voxels."""
+    mask = _N_BUCKETS - 1
+    nyz = ny * nz
+    live = np.empty(ent_vox.shape[0], np.int32)
+    firsts = np.zeros(_N_BUCKETS, np.int64)
+    counts = np.zeros(_N_BUCKETS, np.int64)
+    n = 0
+    for b in range(_N_BUCKETS):
+        firsts[b] = n
+        e = head[b]
+        while e >= 0:
+            v = ent_vox[e]
+            kv = key[v]
+            if kv != _KEY_DONE:
+                h = 0
+                if astar:
+                    h = _octile_key(v // nyz - gi, (v // nz) % ny - gj, v % nz - gk)
+                if ((kv + h) & mask) == b:  # the entry of v's current key, not an older one
+                    live[n] = v
+                    n += 1
+            e = ent_next[e]
+        counts[b] = n - firsts[b]
+    for b in range(_N_BUCKETS):
+        head[b] = -1
+        for e in range(firsts[b] + counts[b] - 1, firsts[b] - 1, -1):
+            ent_vox[e] = live[e]
+            ent_next[e] = head[b]
+            head[b] = e
+    return n
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _divmod(a, d, inv_d):
+    """``(a // d, a % d)`` for ``0 <= a < 2**31``, ``d > 0``: a float reciprocal and one
+    correction step instead of an integer division (tens of cycles, two per settled voxel)."""
+    q = np.int64(a * inv_d)
+    r = a - q * d
+    if r < 0:
+        q -= 1
+        r += d
+    elif r >= d:
+        q += 1
+        r -= d
+    return q, r
+
+
+@njit(cache=True, nogil=True)
 def _grid_search(state, blocked, nx, ny, nz, band_lo, band_hi, start, esc_r2, goal,
-                 max_key, max_len, res, flags, key, dist, parent, nxt, prv, head,
-                 touched, n_touched, n_targets):
+                 max_key, max_len, res, flags, key, pdir, dist, parent, ent_vox, ent_next, head,
+                 touched, n_touched, n_targets, t_vox, t_ptr, t_group, t_slack, group_best,
+                 n_groups):
     """Dijkstra (goal < 0) or A* to ``goal`` over traversable voxels; bucket queue.
 
     Returns ``(n_touched, n_settled, goal_reached)``. Settled voxels carry the CLOSED flag,
     their float length in ``dist`` and their predecessor in ``parent``. Dijkstra stops when a
-    popped key exceeds ``max_key`` or after ``n_targets`` TARGET voxels were settled
-    (``n_targets <= 0``: no early stop).
+    popped key exceeds ``max_key``, after ``n_targets`` TARGET voxels were settled
+    (``n_targets <= 0``: no early stop), or once every target group is resolved
+    (``n_groups > 0``; see ``GridPlanner.distance_field``).
+
+    Memory traffic per neighbour is one int32 (``key``: fresh, done or the open key). A fresh
+    voxel's state/blocked/band are read once, and a non-enterable one is marked done. A
+    relaxation writes ``key`` and ``pdir`` (the neighbour index of the parent); ``dist`` and
+    ``parent`` follow when the voxel is settled, summed exactly as if written at relaxation.
+    The queue keeps one pool entry per push (voxel, next entry of its bucket; freed entries are
+    reused LIFO). A decrease-key pushes a new entry and leaves the old one stale: it pops only
+    after its voxel is done and is skipped, so live entries pop in the order an unlink would
+    give, without touching the neighbours in the bucket list.
     """
     off, wi, wf = _neighbour_table(ny, nz, res)
     oi = off[:, 0].copy()
     oj = off[:, 1].copy()
     ok = off[:, 2].copy()
     of = off[:, 3].copy()
+    ofu = of.view(np.uint64)
     nyz = ny * nz
     mask = _N_BUCKETS - 1
     lo0, lo1, lo2 = band_lo[0], band_lo[1], band_lo[2]
     hi0, hi1, hi2 = band_hi[0], band_hi[1], band_hi[2]
+    inv_nyz = 1.0 / nyz
+    inv_nz = 1.0 / nz
+    cand = np.empty(26, np.int64)
     si = start // nyz
     sj = (start // nz) % ny
     sk = start % nz
@@ -114,158 +185,159 @@ def _grid_search(state, blocked, nx, ny, nz, band_lo, band_hi, start, esc_r2, go
         gi = goal // nyz
         gj = (goal // nz) % ny
         gk = goal % nz
+    key_per_m = _W1 / res
+    n_unseen = n_groups  # groups without a settled target yet
 
-    esc_outer = (math.sqrt(esc_r2) + 1.0) ** 2  # beyond this, no neighbour is in the escape zone
     for b in range(_N_BUCKETS):
         head[b] = -1
-    flags[start] |= _OPEN
-    key[start] = 0
-    dist[start] = 0.0
-    parent[start] = -1
     touched[n_touched] = start
     n_touched += 1
+    key[start] = 0
+    pdir[start] = 255
     cur = _octile_key(si - gi, sj - gj, sk - gk) if astar else 0
-    nxt[start] = -1
-    prv[start] = -1
-    head[cur & mask] = start
-    n_open = 1
+    ent_vox[0] = start
+    ent_next[0] = -1
+    head[cur & mask] = 0
+    n_bump = 1  # pool entries ever used (the rest are fresh)
+    free = -1  # head of the free list
+    n_ent = 1  # entries in the buckets, live or stale
     n_settled = 0
     reached = False
 
-    while n_open > 0:
+    while n_ent > 0:
         while head[cur & mask] == -1:
             cur += 1
         if cur > max_key:
             break
         b = cur & mask
-        u = head[b]
-        # pop u (head of its bucket)
-        nu = nxt[u]
-        head[b] = nu
-        if nu >= 0:
-            prv[nu] = -1
-        n_open -= 1
-        if not astar and dist[u] > max_len:
+        e = head[b]
+        head[b] = ent_next[e]
+        ent_next[e] = free
+        free = e
+        n_ent -= 1
+        u = ent_vox[e]
+        ku = key[u]
+        if ku == _KEY_DONE:
+            continue  # stale entry of a decreased key
+        key[u] = _KEY_DONE
+        pd = pdir[u]
+        if pd == 255:
+            p = -1
+            du = np.float32(0.0)
+        else:
+            p = u - of[pd]
+            du = dist[p] + wf[pd]
+        if not astar and du > max_len:
             # integer key within the slack, float length beyond the bound: not settled
-            flags[u] = (flags[u] & ~_OPEN) | _BEYOND
+            flags[u] |= _BEYOND
             continue
-        flags[u] = (flags[u] & ~_OPEN) | _CLOSED
+        fu = flags[u]
+        flags[u] = fu | _CLOSED
+        dist[u] = du
+        parent[u] = p
         n_settled += 1
         if astar:
             if u == goal:
                 reached = True
                 break
-        elif (flags[u] & _TARGET) != 0:
+        elif (fu & _TARGET) != 0:
+            if n_groups > 0:
+                t = np.searchsorted(t_vox, u)
+                for q in range(t_ptr[t], t_ptr[t + 1]):
+                    g = t_group[q]
+                    c = max(np.float64(du), t_slack[q])
+                    if c < group_best[g]:
+                        if group_best[g] == np.inf:
+                            n_unseen -= 1
+                        group_best[g] = c
+                if n_unseen == 0:
+                    bmax = 0.0
+                    for g in range(n_groups):
+                        bmax = max(bmax, group_best[g])
+                    # every unsettled voxel has key >= cur, so float length >= cur / key_per_m
+                    # (less float32 rounding, within the tolerance): once that exceeds bmax, no
+                    # unsettled target can lower any group's best
+                    tol = _GROUP_TOL_M + _GROUP_TOL_REL * bmax
+                    stop = int(math.floor((bmax + tol) * key_per_m)) + 1
+                    if stop - 1 < max_key:
+                        max_key = stop - 1
             n_targets -= 1
             if n_targets == 0:
                 break
-        ui = u // nyz
-        uj = (u // nz) % ny
-        uk = u % nz
-        ku = key[u]
-        du = dist[u]
-        # fast path: u strictly inside the band (so are its neighbours) and clear of the escape
-        # zone; the slow path checks the grid bounds, the band and the escape zone per neighbour
-        ei = ui - si
-        ej = uj - sj
-        ek = uk - sk
-        inner = (lo0 < ui < hi0 and lo1 < uj < hi1 and lo2 < uk < hi2
-                 and ei * ei + ej * ej + ek * ek > esc_outer)
-        if inner:
+        ui, r = _divmod(u, nyz, inv_nyz)
+        uj, uk = _divmod(r, nz, inv_nz)
+        # pass 1, branch-free: the neighbours whose key would drop (one int32 read each; done
+        # voxels hold _KEY_DONE, fresh ones _KEY_FRESH). Unsigned indices (offsets wrap modulo
+        # 2**64) spare numba's negative-index fix-up. A voxel on the grid border (rare: the band
+        # keeps traversable voxels off it unless the clearance is below half a voxel) also
+        # drops the neighbours outside the grid.
+        uu = np.uint64(u)
+        n_cand = 0
+        if 0 < ui < nx - 1 and 0 < uj < ny - 1 and 0 < uk < nz - 1:
             for c in range(26):
-                v = u + of[c]
-                fv = flags[v]
-                if (fv & _DONE) != 0 or state[v] != FREE or blocked[v] != 0:
-                    continue
-                kv = ku + wi[c]
-                hv = 0
-                if astar:
-                    hv = _octile_key(ui + oi[c] - gi, uj + oj[c] - gj, uk + ok[c] - gk)
-                if (fv & _OPEN) != 0 and kv >= key[v]:
-                    continue
-                if (fv & _OPEN) != 0:
-                    # decrease-key: unlink v from its bucket
-                    pv = prv[v]
-                    nv = nxt[v]
-                    if pv >= 0:
-                        nxt[pv] = nv
-                    else:
-                        head[(key[v] + hv) & mask] = nv
-                    if nv >= 0:
-                        prv[nv] = pv
-                else:
-                    if fv == 0:
-                        touched[n_touched] = v
-                        n_touched += 1
-                    flags[v] = fv | _OPEN
-                    n_open += 1
-                key[v] = kv
-                dist[v] = du + wf[c]
-                parent[v] = u
-                bv = (kv + hv) & mask
-                hd = head[bv]
-                nxt[v] = hd
-                prv[v] = -1
-                if hd >= 0:
-                    prv[hd] = v
-                head[bv] = v
+                cand[n_cand] = c
+                n_cand += ku + wi[c] < key[uu + ofu[c]]
         else:
             for c in range(26):
                 vi = ui + oi[c]
                 vj = uj + oj[c]
                 vk = uk + ok[c]
-                if vi < 0 or vi >= nx or vj < 0 or vj >= ny or vk < 0 or vk >= nz:
-                    continue
-                v = u + of[c]
-                fv = flags[v]
-                if (fv & _DONE) != 0 or state[v] != FREE:
-                    continue
-                if blocked[v] != 0 or not (lo0 <= vi <= hi0 and lo1 <= vj <= hi1
-                                           and lo2 <= vk <= hi2):
+                if 0 <= vi < nx and 0 <= vj < ny and 0 <= vk < nz and ku + wi[c] < key[u + of[c]]:
+                    cand[n_cand] = c
+                    n_cand += 1
+        # pass 2: relax them, in neighbour order (each one's test is unaffected by the others)
+        for t in range(n_cand):
+            c = cand[t]
+            v = uu + ofu[c]
+            kv = ku + wi[c]
+            vi = ui + oi[c]
+            vj = uj + oj[c]
+            vk = uk + ok[c]
+            if key[v] == _KEY_FRESH:
+                # first sight: FREE and (traversable or in the escape zone), else done
+                touched[n_touched] = v
+                n_touched += 1
+                enter = state[v] == FREE
+                if enter and not (blocked[v] == 0 and lo0 <= vi <= hi0 and lo1 <= vj <= hi1
+                                  and lo2 <= vk <= hi2):
                     ei = vi - si
                     ej = vj - sj
                     ek = vk - sk
-                    if ei * ei + ej * ej + ek * ek > esc_r2:
-                        continue  # not traversable and not in the escape zone
-                kv = ku + wi[c]
-                hv = 0
-                if astar:
-                    hv = _octile_key(vi - gi, vj - gj, vk - gk)
-                if (fv & _OPEN) != 0 and kv >= key[v]:
+                    enter = ei * ei + ej * ej + ek * ek <= esc_r2
+                if not enter:
+                    key[v] = _KEY_DONE
                     continue
-                if (fv & _OPEN) != 0:
-                    # decrease-key: unlink v from its bucket
-                    pv = prv[v]
-                    nv = nxt[v]
-                    if pv >= 0:
-                        nxt[pv] = nv
-                    else:
-                        head[(key[v] + hv) & mask] = nv
-                    if nv >= 0:
-                        prv[nv] = pv
-                else:
-                    if fv == 0:
-                        touched[n_touched] = v
-                        n_touched += 1
-                    flags[v] = fv | _OPEN
-                    n_open += 1
-                key[v] = kv
-                dist[v] = du + wf[c]
-                parent[v] = u
-                bv = (kv + hv) & mask
-                hd = head[bv]
-                nxt[v] = hd
-                prv[v] = -1
-                if hd >= 0:
-                    prv[hd] = v
-                head[bv] = v
+            key[v] = kv
+            pdir[v] = c
+            if free >= 0:  # a freed entry, else a fresh one (compacting the pool when full)
+                e = free
+                free = ent_next[e]
+            else:
+                if n_bump == ent_vox.shape[0]:
+                    n_bump = _compact(ent_vox, ent_next, head, key, ny, nz, astar, gi, gj, gk)
+                    n_ent = n_bump
+                e = n_bump
+                n_bump += 1
+            bv = kv
+            if astar:
+                bv += _octile_key(vi - gi, vj - gj, vk - gk)
+            bv &= mask
+            ent_vox[e] = v
+            ent_next[e] = head[bv]
+            head[bv] = e
+            n_ent += 1
     return n_touched, n_settled, reached
 
 
 @njit(cache=True, nogil=True)
-def _reset(flags, touched, n_touched):
+def _reset(flags, key, touched, n_touched, targets):
+    """Forget the previous search: keys of the voxels it saw, flags of those and its targets."""
     for t in range(n_touched):
-        flags[touched[t]] = 0
+        v = touched[t]
+        flags[v] = 0
+        key[v] = _KEY_FRESH
+    for t in range(targets.shape[0]):
+        flags[targets[t]] = 0
 
 
 @njit(cache=True, nogil=True)
@@ -420,6 +492,73 @@ def _escape_r2(escape_radius_m: float, res: float) -> float:
     return (escape_radius_m / res) ** 2 + 1e-9
 
 
+def _group_inputs(n: int, groups, target_slack_m) -> tuple[np.ndarray, np.ndarray]:
+    """Validated (group ids int64, slacks float64) for ``n`` targets."""
+    g = np.asarray(groups).reshape(-1)
+    if g.shape != (n,):
+        raise OpalInputError(f"groups must have one id per target ({n}), got {g.shape[0]}")
+    if g.size and (not np.issubdtype(g.dtype, np.integer) or g.min() < 0):
+        raise OpalInputError("groups must be non-negative integers")
+    if target_slack_m is None:
+        y = np.zeros(n)
+    else:
+        y = np.asarray(target_slack_m, dtype=np.float64).reshape(-1)
+        if y.shape != (n,):
+            raise OpalInputError(f"target_slack_m must have one value per target ({n}), "
+                                 f"got {y.shape[0]}")
+        if y.size and not (np.all(np.isfinite(y)) and y.min() >= 0):
+            raise OpalInputError("target_slack_m must be finite and non-negative (metres)")
+    return g.astype(np.int64), y
+
+
+class _Groups:
+    """Kernel inputs of the group stop: the enterable targets sorted by voxel (several may share
+    one), ``ptr`` their CSR ranges per distinct voxel ``vox``, compact group ids and slacks, and
+    ``best`` (per group, filled by the kernel)."""
+
+    def __init__(self, vox, ptr, group, slack, n_groups: int):
+        self.vox, self.ptr, self.group, self.slack = vox, ptr, group, slack
+        self.best = np.full(n_groups, np.inf)
+
+    @classmethod
+    def build(cls, flat_t: np.ndarray, keep: np.ndarray, groups, target_slack_m) -> _Groups:
+        g, y = _group_inputs(flat_t.size, groups, target_slack_m)
+        t, g, y = flat_t[keep], g[keep], y[keep]
+        order = np.argsort(t, kind="stable")
+        t, g, y = t[order], g[order], y[order]
+        _, compact = np.unique(g, return_inverse=True)  # groups without an enterable target drop out
+        vox, first = np.unique(t, return_index=True)
+        ptr = np.append(first, t.size).astype(np.int64)
+        return cls(vox.astype(np.int64), ptr, compact.astype(np.int64).reshape(-1), y,
+                   int(compact.max()) + 1 if compact.size else 0)
+
+
+_NO_GROUPS = _Groups(np.zeros(0, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int64),
+                     np.zeros(0), 0)
+
+
+def best_per_group(field: DistanceField, targets, groups, target_slack_m=None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Per group id g (0..max id): the lowest cost ``max(L_j, Y_j)`` (m) over its targets j
+    with a finite length in ``field``, and the index into ``targets`` of that target (the first
+    one on ties); ``inf`` and -1 for a group with no reached target.
+
+    ``cost_j * v_max`` of the planner cost when hovering, with ``Y_j = v_max * |dyaw_j| /
+    yaw_rate_max``; on a field searched with the same groups and slacks it equals the result on
+    a full search."""
+    t = np.asarray(targets, dtype=np.int64).reshape(-1)
+    g, y = _group_inputs(t.size, groups, target_slack_m)
+    n_groups = int(g.max()) + 1 if g.size else 0
+    cost = np.maximum(field.lengths(t), y)
+    best = np.full(n_groups, np.inf)
+    np.minimum.at(best, g, cost)
+    index = np.full(n_groups, -1, dtype=np.int64)
+    hit = np.flatnonzero(np.isfinite(cost) & (cost == best[g]))
+    ids, first = np.unique(g[hit], return_index=True)  # the first target of each group
+    index[ids] = hit[first]
+    return best, index
+
+
 class DistanceField:
     """Shortest path lengths from one start voxel, as left by ``GridPlanner.distance_field``.
 
@@ -506,22 +645,25 @@ class DistanceField:
 
 class GridPlanner:
     """Dijkstra and A* over an OccupancyMap's traversable voxels, with reusable buffers
-    (~25 bytes per grid voxel). One search at a time: not to be shared between threads."""
+    (~26 bytes per grid voxel). One search at a time: not to be shared between threads."""
 
     def __init__(self, grid: GridSpec):
         self.grid = grid
         n = grid.size
-        if n >= _INT_MAX:
+        if n >= _INT_MAX - 64:
             raise OpalInputError(f"grid of {n} voxels is too large for the planner (int32 indices)")
         self._flags = np.zeros(n, dtype=np.uint8)
-        self._key = np.zeros(n, dtype=np.int32)
+        self._key = np.full(n, _KEY_FRESH, dtype=np.int32)
+        self._pdir = np.zeros(n, dtype=np.uint8)
         self._dist = np.zeros(n, dtype=np.float32)
         self._parent = np.zeros(n, dtype=np.int32)
-        self._nxt = np.zeros(n, dtype=np.int32)
-        self._prv = np.zeros(n, dtype=np.int32)
+        # queue entries: live ones never outnumber the grid, stale ones are compacted away
+        self._ent_vox = np.zeros(n + 32, dtype=np.int32)
+        self._ent_next = np.zeros(n + 32, dtype=np.int32)
         self._head = np.full(_N_BUCKETS, -1, dtype=np.int32)
-        self._touched = np.zeros(n + 1, dtype=np.int32)  # + the start, listed again if a target
+        self._touched = np.zeros(n, dtype=np.int32)  # each voxel at most once per search
         self._n_touched = 0
+        self._targets = np.zeros(0, dtype=np.int64)  # TARGET flags to clear before the next search
         self._generation = 0
 
     def _start_flat(self, start_xyz) -> int:
@@ -536,20 +678,23 @@ class GridPlanner:
     def _begin(self, omap) -> tuple:
         if omap.grid != self.grid:
             raise ValueError("map grid differs from the planner grid")
-        _reset(self._flags, self._touched, self._n_touched)
+        _reset(self._flags, self._key, self._touched, self._n_touched, self._targets)
         self._n_touched = 0
+        self._targets = np.zeros(0, dtype=np.int64)
         self._generation += 1
         return _map_arrays(omap)
 
     def _run(self, omap, start: int, goal: int, max_key: int, max_len: float, esc_r2: float,
-             n_targets: int) -> tuple[int, bool]:
+             n_targets: int, groups: _Groups | None = None) -> tuple[int, bool]:
         grid, state, blocked, band_lo, band_hi = _map_arrays(omap)
         nx, ny, nz = grid.shape
+        g = groups if groups is not None else _NO_GROUPS
         n_t, n_settled, reached = _grid_search(
             state, blocked, nx, ny, nz, band_lo, band_hi, np.int64(start), esc_r2, np.int64(goal),
             np.int64(max_key), max_len, float(grid.resolution), self._flags, self._key,
-            self._dist, self._parent, self._nxt, self._prv, self._head, self._touched,
-            np.int64(self._n_touched), np.int64(n_targets))
+            self._pdir, self._dist, self._parent, self._ent_vox, self._ent_next, self._head,
+            self._touched, np.int64(self._n_touched), np.int64(n_targets), g.vox, g.ptr,
+            g.group, g.slack, g.best, np.int64(g.best.size))
         self._n_touched = int(n_t)
         return int(n_settled), bool(reached)
 
@@ -565,11 +710,21 @@ class GridPlanner:
 
     def distance_field(self, omap, start_xyz, max_length_m: float | None = None,
                        targets=None,
-                       escape_radius_m: float = PlannerConfig.escape_radius_m) -> DistanceField:
+                       escape_radius_m: float = PlannerConfig.escape_radius_m, *,
+                       groups=None, target_slack_m=None) -> DistanceField:
         """Dijkstra from the voxel of ``start_xyz`` over traversable voxels.
 
         Stops once lengths exceed ``max_length_m`` or when every reachable voxel among
         ``targets`` (flat indices) is settled. The field is valid until the next search.
+
+        Group stop (exact): with ``groups`` (an integer id per target) and ``target_slack_m``
+        (per target Y_j >= 0 in metres, default 0), the cost of target j is
+        ``max(L_j, Y_j)`` with L_j its path length, and group g is resolved once the search
+        radius R exceeds ``best_g``, the lowest cost of its settled targets: every unsettled
+        target has ``L_j >= R``. The search stops when every group that has an enterable
+        target is resolved (or at the budget), so ``best_per_group`` on the returned field gives
+        the same per-group minimum and argmin as a full search. Several targets may share a
+        voxel. Lengths of settled voxels are those of a full search.
         """
         self._begin(omap)
         grid = self.grid
@@ -577,20 +732,28 @@ class GridPlanner:
         esc_r2 = _escape_r2(escape_radius_m, grid.resolution)
         max_key, max_len = self._max_key(max_length_m, grid.resolution)
         n_targets = 0
-        if targets is not None:
-            t = np.unique(np.asarray(targets, dtype=np.int64).reshape(-1))
-            t = t[(t >= 0) & (t < grid.size)]
-            t = t[self._allowed(omap, start, t, esc_r2)]  # the others can never be settled
+        spec = None
+        if targets is None:
+            if groups is not None or target_slack_m is not None:
+                raise OpalInputError("groups and target_slack_m need targets")
+        else:
+            flat_t = np.asarray(targets, dtype=np.int64).reshape(-1)
+            keep = (flat_t >= 0) & (flat_t < grid.size)
+            keep[keep] = self._allowed(omap, start, flat_t[keep], esc_r2)  # others never settle
+            t = np.unique(flat_t[keep])
+            if groups is not None:
+                spec = _Groups.build(flat_t, keep, groups, target_slack_m)
+            elif target_slack_m is not None:
+                raise OpalInputError("target_slack_m needs groups")
             if t.size == 0:
                 n_targets = -1  # nothing reachable to wait for: settle only the start
                 max_key, max_len = 0, 0.0
+                spec = None
             else:
-                fresh = t[self._flags[t] == 0]
                 self._flags[t] |= _TARGET
-                self._touched[self._n_touched:self._n_touched + fresh.size] = fresh
-                self._n_touched += fresh.size
+                self._targets = t
                 n_targets = int(t.size)
-        n_settled, _ = self._run(omap, start, -1, max_key, max_len, esc_r2, n_targets)
+        n_settled, _ = self._run(omap, start, -1, max_key, max_len, esc_r2, n_targets, spec)
         return DistanceField(self, grid, start, n_settled, flags=self._flags, dist=self._dist,
                              parent=self._parent)
 

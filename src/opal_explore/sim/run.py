@@ -23,8 +23,8 @@ def resolve_start(scene: Scene, cfg: Config, start_index: int | None = None,
                   start_xyz=None) -> tuple[np.ndarray, int | None]:
     """The start position: an explicit xyz, or index ``start_index`` of the scene's start list
     (listed starts first, then seeded samples), validated against the ground truth."""
-    if start_xyz is not None:
-        start, index = np.asarray(start_xyz, dtype=float), None
+    if start_xyz is not None:  # an index given with it is kept as the start's label (sweeps)
+        start, index = np.asarray(start_xyz, dtype=float), start_index
     else:
         index = 0 if start_index is None else int(start_index)
         if index < 0:
