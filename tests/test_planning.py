@@ -20,7 +20,7 @@ from opal_explore.planning import (
     segment_free,
     shortcut,
 )
-from opal_explore.planning.search import _octile_key
+from opal_explore.planning.search import _compact, _octile_key, best_per_group
 
 RES = 0.1
 SQ2, SQ3 = math.sqrt(2.0), math.sqrt(3.0)
@@ -279,6 +279,137 @@ def test_bad_start_raises_input_error():
         planner.distance_field(omap, [5.0, 0.5, 0.2])
     with pytest.raises(OpalInputError, match="start position"):
         planner.search(omap, [np.nan, 0.0, 0.0], [0.5, 0.5, 0.2])
+
+
+# ------------------------------------------------------------------------------ group stop
+
+
+def test_group_stop_settles_until_no_group_can_improve_and_reads_the_best_per_group():
+    omap = make_map((40, 10, 4))
+    g = omap.grid
+    planner = GridPlanner(g)
+    start = centre(g, (2, 5, 2))
+    a, b, c = flat(g, (12, 5, 2)), flat(g, (32, 5, 2)), flat(g, (22, 5, 2))  # 1, 3 and 2 m away
+    targets = [a, b, c, a]  # a serves both groups (another yaw: another slack)
+    groups = [0, 0, 1, 1]
+    slack = [0.0, 0.0, 2.5, 2.8]
+    field = planner.distance_field(omap, start, targets=targets, groups=groups, target_slack_m=slack)
+    best, index = best_per_group(field, targets, groups, slack)
+    # group 0: a at 1 m; group 1: c costs max(2, 2.5), a costs max(1, 2.8)
+    np.testing.assert_allclose(best, [1.0, 2.5], rtol=1e-6)
+    assert index.tolist() == [0, 2]
+    # the search stopped just past radius 2.5 m: b (3 m) was never needed, nearer voxels are exact
+    assert field.length(b) == math.inf
+    assert field.length(flat(g, (26, 5, 2))) == pytest.approx(2.4, rel=1e-6)
+    assert field.n_settled < planner.distance_field(omap, start, targets=targets).n_settled
+
+
+def test_group_stop_gives_the_per_group_minimum_of_a_full_search_on_cluttered_maps():
+    for seed in range(6):
+        omap = random_map(seed=seed, shape=(30, 26, 8), p_occ=0.1)
+        g = omap.grid
+        rng = np.random.default_rng(seed)
+        start = traversable_start(omap, seed=seed)
+        trav = np.flatnonzero(omap.traversable_mask().reshape(-1))
+        targets = rng.choice(trav, 40)
+        targets[-4:] = targets[:4]  # shared voxels, in other groups with other slacks
+        targets[5] = flat(g, np.argwhere(omap.state.reshape(g.shape) != FREE)[0])  # never enterable
+        groups = rng.integers(0, 6, targets.size)
+        slack = np.where(rng.random(targets.size) < 0.5, 0.0, rng.uniform(0.0, 2.5, targets.size))
+        planner = GridPlanner(g)
+        for budget in (None, 1.2):
+            full = planner.distance_field(omap, start, max_length_m=budget).copy()
+            field = planner.distance_field(omap, start, max_length_m=budget, targets=targets,
+                                           groups=groups, target_slack_m=slack)
+            best, index = best_per_group(field, targets, groups, slack)
+            ref_best, ref_index = best_per_group(full, targets, groups, slack)
+            assert np.array_equal(best, ref_best) and np.array_equal(index, ref_index)
+            assert np.isfinite(best).sum() >= 2
+            # whatever the group search settled carries the full search's length
+            all_flat = np.arange(g.size)
+            got = field.lengths(all_flat)
+            fin = np.isfinite(got)
+            assert np.array_equal(got[fin], full.lengths(all_flat)[fin])
+            assert field.n_settled <= full.n_settled
+    # on a map where every group has a near viewpoint, the stop saves most of the search
+    omap = random_map(seed=1, shape=(40, 40, 8), p_occ=0.05)
+    g = omap.grid
+    planner = GridPlanner(g)
+    start = traversable_start(omap, seed=1)
+    s = g.index_of(start)[0]
+    near = [flat(g, s + d) for d in ((3, 0, 0), (0, 3, 0), (-3, 0, 0), (0, -3, 0))]
+    near = [t for t in near if omap.traversable_flat(t)]
+    field = planner.distance_field(omap, start, targets=near, groups=np.arange(len(near)))
+    assert np.isfinite(best_per_group(field, near, np.arange(len(near)))[0]).all()
+    assert field.n_settled < g.size / 4
+
+
+def test_group_stop_rejects_inconsistent_inputs():
+    omap = make_map((10, 10, 4))
+    planner = GridPlanner(omap.grid)
+    start = centre(omap.grid, (1, 1, 1))
+    with pytest.raises(OpalInputError, match="one id per target"):
+        planner.distance_field(omap, start, targets=[5, 6], groups=[0])
+    with pytest.raises(OpalInputError, match="non-negative integers"):
+        planner.distance_field(omap, start, targets=[5, 6], groups=[0, -1])
+    with pytest.raises(OpalInputError, match="non-negative integers"):
+        planner.distance_field(omap, start, targets=[5, 6], groups=[0.0, 1.0])
+    with pytest.raises(OpalInputError, match="target_slack_m"):
+        planner.distance_field(omap, start, targets=[5, 6], groups=[0, 1], target_slack_m=[0.0, np.nan])
+    with pytest.raises(OpalInputError, match="needs groups"):
+        planner.distance_field(omap, start, targets=[5, 6], target_slack_m=[0.0, 1.0])
+    with pytest.raises(OpalInputError, match="need targets"):
+        planner.distance_field(omap, start, groups=[0, 1])
+
+
+def test_queue_compaction_drops_stale_entries_and_keeps_bucket_order():
+    # bucket 5 lists voxels 0, 1 and bucket 7 voxels 2..5 (entry e holds voxel e); voxel 2 is
+    # done, voxels 1 and 5 have moved to keys of other buckets since: their entries are stale
+    key = np.array([5, 3, -1, 7, 4096 + 7, 9], dtype=np.int32)
+    ent_vox = np.arange(8, dtype=np.int32)
+    ent_next = np.array([1, -1, 3, 4, 5, -1, -1, -1], dtype=np.int32)
+    head = np.full(4096, -1, dtype=np.int32)
+    head[5], head[7] = 0, 2
+    n = _compact(ent_vox, ent_next, head, key, 1, 1, False, 0, 0, 0)
+
+    def bucket(b):
+        out, e = [], head[b]
+        while e >= 0:
+            out.append(int(ent_vox[e]))
+            e = ent_next[e]
+        return out
+
+    assert n == 3 and bucket(5) == [0] and bucket(7) == [3, 4]
+    assert sorted(int(e) for e in head if e >= 0) == [0, 1]  # entries refilled from 0
+
+
+def test_a_tiny_queue_pool_gives_the_results_of_a_full_one():
+    omap = random_map(seed=2, shape=(20, 20, 6), p_occ=0.1)
+    g = omap.grid
+    start = traversable_start(omap, seed=2)
+    all_flat = np.arange(g.size)
+    ref = GridPlanner(g).distance_field(omap, start)
+    ref_lengths, ref_parent = ref.lengths(all_flat), ref._parent.copy()
+
+    def run(cap):
+        planner = GridPlanner(g)
+        planner._ent_vox = np.zeros(cap, dtype=np.int32)
+        planner._ent_next = np.zeros(cap, dtype=np.int32)
+        return planner.distance_field(omap, start)
+
+    lo, hi = 1, g.size + 32  # smallest pool that holds the open voxels: compacts most often
+    while lo < hi:
+        mid = (lo + hi) // 2
+        try:
+            run(mid)
+            hi = mid
+        except RuntimeError:
+            lo = mid + 1
+    assert lo < 300  # far below the grid size: entries are recycled and compacted
+    field = run(lo)
+    fin = np.isfinite(ref_lengths)
+    assert np.array_equal(field.lengths(all_flat), ref_lengths)
+    assert np.array_equal(field._parent[fin], ref_parent[fin])
 
 
 # ------------------------------------------------------------------------------ shortcut

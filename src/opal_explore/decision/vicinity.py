@@ -98,7 +98,7 @@ def evaluate_frontiers(belief: Belief, r_v_m: float | None, exclude: set[int] | 
             # hovering: cost * v_max = max(L, v_max * cost at length 0)
             slack_m.extend(vcfg.v_max_mps * planner_cost(0.0, belief.pose.yaw, vp.yaw, vcfg, w_dir)
                            for vp in f.viewpoints)
-    group_stop = {}
+    group_stop: dict[str, np.ndarray] = {}
     if targets:
         group_stop = {"groups": np.asarray(groups, dtype=np.int64),
                       "target_slack_m": np.asarray(slack_m, dtype=np.float64)}
@@ -114,7 +114,10 @@ def evaluate_frontiers(belief: Belief, r_v_m: float | None, exclude: set[int] | 
 
 
 def score_viewpoints(e: FrontierEval, field, yaw: float, vcfg, w_dir: float, grid) -> None:
-    """Fill ``admissible``, ``cost`` and the best viewpoint of one evaluation from a distance field."""
+    """Fill ``admissible``, ``cost`` and the best viewpoint of one evaluation from a distance field.
+
+    Viewpoints the field did not reach (inf) are skipped; after a group-stopped search those are
+    exactly the ones that could not beat the frontier's best (first index wins ties, as before)."""
     e.admissible = False
     f = e.frontier
     if not f.viewpoints:

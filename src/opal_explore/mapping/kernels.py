@@ -1,6 +1,8 @@
 """Compiled inner loops of the occupancy map: ray integration, log-odds updates, blocked counts.
 
-All arrays are flat over the grid (index ``(i * ny + j) * nz + k``). The log-odds model is
+All arrays are flat over the grid (index ``(i * ny + j) * nz + k``). Helpers that take arrays
+are compiled without numba's reference counting (``_nrt=False``) and called, not inlined: an
+inlined helper's array arguments cost atomic reference-count updates on every call. The log-odds model is
 FUEL's (``plan_env/sdf_map``): a voxel seen for the first time starts at ``logit(p_occ)``,
 then takes ``logit(p_hit)`` or ``logit(p_miss)``, clamped to ``[logit(p_min), logit(p_max)]``;
 it is occupied when above ``logit(p_occ)``, else free.
@@ -125,7 +127,7 @@ def set_voxel(v, new_logodds, new_state, logodds, state, blocked, run_di, run_dj
     return 0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def fuel_update(known, lo, hit, l_hit, l_miss, l_min, l_max, l_occ):
     """FUEL's log-odds update of one voxel: ``(new log-odds, new state)``; a voxel seen for the
     first time starts at ``l_occ``."""
@@ -135,7 +137,7 @@ def fuel_update(known, lo, hit, l_hit, l_miss, l_min, l_max, l_occ):
     return lo, (OCCUPIED if lo > l_occ else FREE)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, _nrt=False)
 def apply_update(v, hit, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
                  run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box, mark):
     """FUEL's update of voxel ``v`` (a hit or a miss), written unless it changes nothing (a miss
@@ -178,7 +180,7 @@ def count_events(t, t_exact, strict, tm0, td, ad):
     return n + 1, certain
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, _nrt=False)
 def touch(v, key, is_hit, mark, slot, touched, tkey, n_t):
     """Record this frame's miss (or hit) of voxel ``v``, touched at ``key``; returns the new
     length of ``touched``. A miss of a MARK_SATURATED voxel is dropped: it changes nothing. The
@@ -204,7 +206,7 @@ def touch(v, key, is_hit, mark, slot, touched, tkey, n_t):
     return n_t
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def walk_ray(gx, gy, gz, dx, dy, dz, s_end, hit, key0, nx, ny, nz, mark, slot, touched, tkey, n_t):
     """The plain walk of one ray (misses up to ``s_end``, the end voxel a hit when ``hit``),
     recording voxels with their first-touch key ``key0 + step``; returns the new ``n_t``."""
@@ -246,7 +248,7 @@ def walk_ray(gx, gy, gz, dx, dy, dz, s_end, hit, key0, nx, ny, nz, mark, slot, t
     return touch(flat, key0 + step, hit, mark, slot, touched, tkey, n_t)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, _nrt=False)
 def cell_k(r, q, tm0, td, ad, k0, sz, c_ax, c_n):
     """The k index of ray ``r`` at an xy event of its column's path, with certainty: right after
     it enters cell ``q`` (``c_ax, c_n`` the entry events) or right before it leaves it (the exit
@@ -260,7 +262,7 @@ def cell_k(r, q, tm0, td, ad, k0, sz, c_ax, c_n):
     return k0 + sz * kc, ok
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def column_rows_lo_first(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n,
                          fallback):
     """Topmost row in ``lo..hi`` (rows spanning cell ``q`` of column ``c``) whose k range in the
@@ -803,7 +805,7 @@ def integrate_frame_plain(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, de
     return n_t, n_new
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def miss_voxels(flat, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
                 run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, newly, box, mark):
     """A miss update of each (distinct) voxel, forced free if it stays above ``l_occ``."""
@@ -823,7 +825,7 @@ def miss_voxels(flat, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
     return n_new
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def force_states(flat, states, l_free, l_occupied, logodds, state, blocked,
                  run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, newly, box, mark,
                  l_miss, l_min, l_max):

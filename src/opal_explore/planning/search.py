@@ -2,15 +2,22 @@
 
 Search runs over *traversable* voxels of an ``OccupancyMap`` (FREE, ``blocked == 0`` and in the
 flight band), 26-connected, with edge lengths ``res * {1, sqrt2, sqrt3}``. Traversability is read
-on the fly from ``state``/``blocked``/the band inside the kernels (no per-search mask). The start
-voxel is always allowed, and so are FREE voxels within ``escape_radius_m`` of it, so that a drone
-that drifted into the clearance margin can leave it.
+from ``state``/``blocked``/the band inside the kernel, once per voxel and search, when the voxel
+is first seen (no per-search mask). The start voxel is always allowed, and so are FREE voxels
+within ``escape_radius_m`` of it, so that a drone that drifted into the clearance margin can
+leave it.
 
 The queue is a Dial bucket queue: integer edge weights ``1000/1414/1732`` (per voxel step) select
 the bucket, so push, decrease-key and pop are O(1); the reported lengths are float sums of the
 exact edge lengths along the chosen parents (the integer rounding changes which of two
 near-equal paths wins by at most 0.02 %, never a reported length). Measured about 6x faster than
 a binary heap with lazy deletion in numba (full Dijkstra over 1.2 M voxels: 120 vs 730 ms).
+
+A decision epoch asks for the best viewpoint of each frontier, not for the whole field: with
+target groups (``distance_field(..., groups=, target_slack_m=)``) the search stops as soon as no
+group's best cost can still drop, and ``best_per_group`` reads the result (exact; about 40 % of
+the voxels of a bounded search on complex_office). The kernel spends ~45 ns per settled voxel
+there (benchmarks/search_speed.py): one int32 read per neighbour decides skip or relax.
 
 ``GridPlanner`` owns the buffers (sized ``grid.size``) and resets only the voxels the previous
 search touched, so a small search on a big grid costs little.
@@ -40,10 +47,12 @@ _N_BUCKETS = 4096  # power of two > the largest key step (A*: 2 * _W3)
 _INT_MAX = 2**31 - 1
 _KEY_FRESH = _INT_MAX
 _KEY_DONE = -1
-# a group stops once the search radius exceeds its best cost by this much (float32 sums of edge
-# lengths may fall short of the integer-key bound by ~1e-5 relative): exactness margin, not a knob
+# The group stop waits until the search radius exceeds a group's best cost by a margin: float32
+# sums of n edge lengths can fall short of the exact length (>= the integer-key bound) by up to
+# n * 2**-24 of it. An exactness margin, not a knob: it costs a few voxels of search radius.
 _GROUP_TOL_M = 1e-3
 _GROUP_TOL_REL = 1e-4
+_F32_REL_PER_STEP = 1.2e-7  # 2 * 2**-24
 
 
 # ---------------------------------------------------------------------------------------------
@@ -255,9 +264,9 @@ def _grid_search(state, blocked, nx, ny, nz, band_lo, band_hi, start, esc_r2, go
                     for g in range(n_groups):
                         bmax = max(bmax, group_best[g])
                     # every unsettled voxel has key >= cur, so float length >= cur / key_per_m
-                    # (less float32 rounding, within the tolerance): once that exceeds bmax, no
-                    # unsettled target can lower any group's best
-                    tol = _GROUP_TOL_M + _GROUP_TOL_REL * bmax
+                    # less float32 rounding (within tol): once that exceeds bmax, no unsettled
+                    # target can lower any group's best
+                    tol = _GROUP_TOL_M + bmax * max(_GROUP_TOL_REL, _F32_REL_PER_STEP * bmax / res)
                     stop = int(math.floor((bmax + tol) * key_per_m)) + 1
                     if stop - 1 < max_key:
                         max_key = stop - 1
@@ -316,6 +325,8 @@ def _grid_search(state, blocked, nx, ny, nz, band_lo, band_hi, start, esc_r2, go
                 if n_bump == ent_vox.shape[0]:
                     n_bump = _compact(ent_vox, ent_next, head, key, ny, nz, astar, gi, gj, gk)
                     n_ent = n_bump
+                    if n_bump == ent_vox.shape[0]:
+                        raise RuntimeError("search queue pool too small for the open voxels")
                 e = n_bump
                 n_bump += 1
             bv = kv
