@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-from opal_explore.sensing.raycast import BIG, ray_setup
+from opal_explore.sensing.raycast import cell_k, column_ok, column_path, column_stops, ray_setup, start_rays
 
 UNKNOWN = 0
 FREE = 1
@@ -34,11 +34,6 @@ MARK_HIT = 4
 MARK_UNKNOWN = 8
 MARK_KEEP = MARK_SATURATED | MARK_UNKNOWN
 
-# A comparison between the walk's event parameters (voxel units) is trusted when they lie
-# farther apart than this; the walk accumulates its parameters (error ~1e-13), the sweep below
-# computes them in closed form.
-EPS_T = 1e-9
-EPS_REL = 1e-9
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -153,33 +148,6 @@ def apply_update(v, hit, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blo
     return not known
 
 
-@njit(cache=True, nogil=True, inline="always")
-def count_events(t, t_exact, strict, tm0, td, ad):
-    """Events of one DDA axis (parameters ``tm0 + n·td``, n >= 0) that the walk processes
-    before parameter ``t``: those ``<= t`` (``< t`` when ``strict``). Returns ``(count,
-    certain)``: ``certain`` is false when an event lies within :data:`EPS_T` of ``t``, where
-    the walk's accumulated parameters may fall on either side. The first event (n = 0) is
-    exact, as ``ray_setup`` computes it, so it is compared exactly against an exact ``t``."""
-    if ad == 0.0:
-        return 0, True
-    if t_exact:
-        first = tm0 < t if strict else tm0 <= t
-        certain = True
-    else:
-        gap = t - tm0
-        first = gap > 0.0 if strict else gap >= 0.0
-        certain = abs(gap) > EPS_T
-    if not first:
-        return 0, certain
-    f = (t - tm0) * ad
-    n = int(f) if f > 0.0 else 0
-    if n >= 1 and (f - n) * td <= EPS_T:
-        certain = False
-    if (n + 1 - f) * td <= EPS_T:
-        certain = False
-    return n + 1, certain
-
-
 @njit(cache=True, nogil=True, _nrt=False)
 def touch(v, key, is_hit, mark, slot, touched, tkey, n_t):
     """Record this frame's miss (or hit) of voxel ``v``, touched at ``key``; returns the new
@@ -249,27 +217,13 @@ def walk_ray(gx, gy, gz, dx, dy, dz, s_end, hit, key0, nx, ny, nz, mark, slot, t
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def cell_k(r, q, tm0, td, ad, k0, sz, c_ax, c_n):
-    """The k index of ray ``r`` at an xy event of its column's path, with certainty: right after
-    it enters cell ``q`` (``c_ax, c_n`` the entry events) or right before it leaves it (the exit
-    events). z events at or before that parameter come first."""
-    ax = c_ax[q]
-    if ax < 0:  # cell 0 has no entry event: the walk starts in the camera voxel
-        return k0, True
-    n = c_n[q]
-    t = tm0[r, ax] + n * td[r, ax]
-    kc, ok = count_events(t, n == 0, False, tm0[r, 2], td[r, 2], ad[r, 2])
-    return k0 + sz * kc, ok
-
-
-@njit(cache=True, nogil=True, _nrt=False)
-def column_rows_lo_first(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n,
-                         fallback):
-    """Topmost row in ``lo..hi`` (rows spanning cell ``q`` of column ``c``) whose k range in the
-    cell holds ``kk``; rows that cannot be decided are handed to the plain walk (``fallback``),
-    which records their own keys. Returns -1 if no decided row holds ``kk``."""
+def column_rows_first(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n,
+                      fallback):
+    """Topmost row in ``lo..hi`` (rows crossing cell ``q`` of image column ``c``) whose k range
+    in the cell holds ``kk`` for certain; undecidable rows go to the plain walk (``fallback``),
+    which records their own keys. -1 if none."""
     a, b = lo, hi
-    while a < b:  # first row whose lowest k is <= kk (lowest k falls with the row)
+    while a < b:  # the first row whose lowest k is <= kk: lowest k falls from row to row
         mid = (a + b) // 2
         r = mid * width + c
         k1, _ = cell_k(r, q, tm0, td, ad, k0, szs[mid], e_ax, e_n)
@@ -279,7 +233,7 @@ def column_rows_lo_first(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_
         else:
             a = mid + 1
     row = a
-    while row <= hi:  # the found row must hold kk for certain
+    while row <= hi:  # it must hold kk for certain
         r = row * width + c
         k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[row], e_ax, e_n)
         k2, ok2 = cell_k(r, q, tm0, td, ad, k0, szs[row], x_ax, x_n)
@@ -291,7 +245,7 @@ def column_rows_lo_first(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_
     if row > hi:
         return -1
     p = row - 1
-    while p >= lo:  # and the rows above must certainly not
+    while p >= lo:  # and the rows above it must certainly not
         r = p * width + c
         k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[p], e_ax, e_n)
         k2, ok2 = cell_k(r, q, tm0, td, ad, k0, szs[p], x_ax, x_n)
@@ -307,30 +261,29 @@ def column_rows_lo_first(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_
 
 
 @njit(cache=True, nogil=True)
-def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, inv_res,
-                    s_max, s_hit_max, height, width, nx, ny, nz, mark, slot, touched, tkey,
-                    l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
+def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, slope_step, depth,
+                    inv_res, s_max, s_hit_max, height, width, nx, ny, nz, mark, slot, touched,
+                    tkey, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
                     run_di, run_dj, run_h, run_flat, radius, newly, box):
     """Integrate one depth frame; returns ``(n_touched, n_newly_known)``.
 
-    Per ray: misses in every voxel the DDA leaves before the end point, a hit in the voxel that
-    holds it (depth > 0, ray length up to ``s_hit_max``); without a return (0, negative, NaN),
-    misses in every voxel entered before ``s_max``. Each voxel is updated once, a hit winning
-    over misses; misses of MARK_SATURATED voxels change nothing and are skipped. ``newly``
-    receives the voxels that were unknown, in the order the plain walk (ray by ray, voxel by
-    voxel) first touches them. The result is that of :func:`integrate_frame_plain` bit for bit
-    (``tests/test_mapping.py`` pins it).
+    Per ray: misses in every voxel the walk leaves before the end point, a hit in the voxel
+    that holds it (depth > 0, ray length up to ``s_hit_max``); without a return (0, negative,
+    NaN), misses in every voxel entered before ``s_max``. Each voxel is updated once, a hit
+    winning over misses; misses of MARK_SATURATED voxels change nothing and are skipped.
+    ``newly`` receives the voxels that were unknown, in the order in which the plain walk (ray
+    by ray, voxel by voxel) first touches them. The result is :func:`integrate_frame_plain`'s
+    bit for bit (``tests/test_mapping.py`` pins it).
 
-    The rays of one image column lie in one vertical plane: they cross the same columns of the
-    grid, in the same order (the column's *path*). The voxels they visit in one grid column form
-    a k range per ray, and for consecutive rows, less than a voxel apart there, the union of
-    their ranges is the span between the top and the bottom row's. So each column of the image
-    is swept along its path once, marking those spans; each ray is handled on its own only
-    where it ends. Every decision is certain (a margin of :data:`EPS_T` from the walk's event
-    parameters) or the ray is handed to the plain walk.
+    Each image column is swept along its path (see the column sweeps in ``raycast.py``): in
+    each grid column the voxels its rows visit are, for consecutive rows that are less than a
+    voxel apart there, the span between the top and the bottom row's k range, marked once;
+    each row is handled on its own only in the cell where it stops. A voxel's first touch is
+    the smallest ``ray * stride + step`` over the rays that visit it (``step`` its Manhattan
+    distance to the camera's voxel).
     """
     n_rays = unit_dirs.shape[0]
-    stride = nx + ny + nz + 4  # a first-touch key is ray * stride + step
+    stride = nx + ny + nz + 4
     n_t = 0
     dirs = np.empty((n_rays, 3))
     tm0 = np.empty((n_rays, 3))
@@ -340,280 +293,129 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, i
     hit = np.zeros(n_rays, dtype=np.bool_)
     fallback = np.zeros(n_rays, dtype=np.bool_)
     for r in range(n_rays):
-        bx, by, bz = unit_dirs[r, 0], unit_dirs[r, 1], unit_dirs[r, 2]
-        dx = cos_yaw * bx - sin_yaw * by
-        dy = sin_yaw * bx + cos_yaw * by
-        dz = bz
-        dirs[r, 0] = dx
-        dirs[r, 1] = dy
-        dirs[r, 2] = dz
-        d = depth[r]
         s_end[r] = s_max
+        d = depth[r]
         if d > 0.0:
             s_len = d * ray_norms[r] * inv_res
             if s_len <= s_hit_max:
                 hit[r] = True
                 s_end[r] = s_len
-    inside = 0.0 < gx < nx and 0.0 < gy < ny and 0.0 < gz < nz
-    if not inside or n_rays != height * width or height < 2:
+    start_rays(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, dirs, tm0, td, ad)
+    if not (0.0 < gx < nx and 0.0 < gy < ny and 0.0 < gz < nz) or n_rays != height * width:
         fallback[:] = True
     else:
         i0 = int(math.floor(gx))
         j0 = int(math.floor(gy))
         k0 = int(math.floor(gz))
-        for r in range(n_rays):
-            (_, _, _, tmx, tmy, tmz, tdx, tdy, tdz,
-             _, _, _, _, _, _) = ray_setup(gx, gy, gz, dirs[r, 0], dirs[r, 1], dirs[r, 2],
-                                           nx, ny, nz, 0.0)
-            tm0[r, 0] = tmx
-            tm0[r, 1] = tmy
-            tm0[r, 2] = tmz
-            td[r, 0] = tdx
-            td[r, 1] = tdy
-            td[r, 2] = tdz
-            ad[r, 0] = abs(dirs[r, 0])
-            ad[r, 1] = abs(dirs[r, 1])
-            ad[r, 2] = abs(dirs[r, 2])
         n_path = nx + ny + 2
         c_i = np.empty(n_path, dtype=np.int64)
         c_j = np.empty(n_path, dtype=np.int64)
-        e_ax = np.empty(n_path, dtype=np.int64)  # entry event of each cell: axis (-1: none), index
+        e_ax = np.empty(n_path, dtype=np.int64)
         e_n = np.empty(n_path, dtype=np.int64)
-        x_ax = np.empty(n_path, dtype=np.int64)  # exit event
+        x_ax = np.empty(n_path, dtype=np.int64)
         x_n = np.empty(n_path, dtype=np.int64)
+        cnt = np.empty(n_path + 1, dtype=np.int64)
         q_dead = np.empty(height, dtype=np.int64)
         k_last = np.empty(height, dtype=np.int64)
-        kind = np.empty(height, dtype=np.int64)  # 0: ends (end voxel), 1: leaves the box
+        kind = np.empty(height, dtype=np.int64)
         szs = np.empty(height, dtype=np.int64)
         order = np.empty(height, dtype=np.int64)
+        rows = np.empty(height, dtype=np.int64)
         kc_q = np.empty(height, dtype=np.int64)
         kc_v = np.empty(height, dtype=np.int64)
-        sorted_rows = np.empty(height, dtype=np.int64)
-        cnt = np.empty(n_path + 1, dtype=np.int64)
-        iv_lo = np.empty(height, dtype=np.int64)
-        iv_hi = np.empty(height, dtype=np.int64)
+        iv_lo = np.empty(height + 1, dtype=np.int64)
+        iv_hi = np.empty(height + 1, dtype=np.int64)
+        nv_lo = np.empty(height + 1, dtype=np.int64)
+        nv_hi = np.empty(height + 1, dtype=np.int64)
         for c in range(width):
-            rep = (height // 2) * width + c
-            sx = (dirs[rep, 0] > 0.0) - (dirs[rep, 0] < 0.0)
-            sy = (dirs[rep, 1] > 0.0) - (dirs[rep, 1] < 0.0)
-            ok_col = True
-            rho_lo = 1e300
-            rho_hi = 0.0
-            dsig = 0.0  # largest slope step between consecutive rows
-            sig_prev = 0.0
-            for row in range(height):
-                r = row * width + c
-                sig = dirs[r, 2] / math.sqrt(dirs[r, 0] ** 2 + dirs[r, 1] ** 2)
-                if row > 0:
-                    if not sig < sig_prev:  # rows must look ever lower (NaN too)
-                        ok_col = False
-                        break
-                    dsig = max(dsig, sig_prev - sig)
-                sig_prev = sig
-                if ((dirs[r, 0] > 0.0) - (dirs[r, 0] < 0.0) != sx
-                        or (dirs[r, 1] > 0.0) - (dirs[r, 1] < 0.0) != sy):
-                    ok_col = False
-                    break
-                if sx != 0 and sy != 0:
-                    rho = ad[r, 0] / ad[r, 1]
-                    rho_lo = min(rho_lo, rho)
-                    rho_hi = max(rho_hi, rho)
-            if ok_col and sx != 0 and sy != 0 and rho_hi - rho_lo > 1e-12 * rho_lo:
-                ok_col = False
-            # rows' end cells (if they do not leave the box first): xy events up to s_end
-            q_need = 0
-            if ok_col:
-                for row in range(height):
-                    r = row * width + c
-                    cx, okx = count_events(s_end[r], True, False, tm0[r, 0], td[r, 0], ad[r, 0])
-                    cy, oky = count_events(s_end[r], True, False, tm0[r, 1], td[r, 1], ad[r, 1])
-                    if not (okx and oky):
-                        fallback[r] = True
-                    q_dead[row] = cx + cy
-                    q_need = max(q_need, cx + cy)
-            # the column's path, from the middle row's event parameters
-            n_cells = 1
-            c_i[0] = i0
-            c_j[0] = j0
-            e_ax[0] = -1
-            e_n[0] = 0
-            ii = i0
-            jj = j0
-            nxe = 0
-            nye = 0
-            rxb = nx - 1 - i0 if sx > 0 else i0
-            ryb = ny - 1 - j0 if sy > 0 else j0
-            exit_ax = -1
-            exit_n = 0
-            while ok_col and n_cells - 1 < q_need:
-                xv = tm0[rep, 0] + nxe * td[rep, 0] if sx != 0 else BIG
-                yv = tm0[rep, 1] + nye * td[rep, 1] if sy != 0 else BIG
-                if xv >= BIG and yv >= BIG:
-                    break
-                take_x = xv < yv
-                if abs(xv - yv) <= EPS_T + EPS_REL * max(abs(xv), abs(yv)):
-                    if nxe != 0 or nye != 0:
-                        ok_col = False
-                        break
-                    for row in range(height):  # both first events: exact, decide per row
-                        r = row * width + c
-                        if (tm0[r, 0] < tm0[r, 1]) != take_x:
-                            ok_col = False
-                    if not ok_col:
-                        break
-                q = n_cells - 1
-                if take_x:
-                    x_ax[q] = 0
-                    x_n[q] = nxe
-                    if nxe == rxb:
-                        exit_ax = 0
-                        exit_n = nxe
-                        break
-                    ii += sx
-                    e_ax[n_cells] = 0
-                    e_n[n_cells] = nxe
-                    nxe += 1
-                else:
-                    x_ax[q] = 1
-                    x_n[q] = nye
-                    if nye == ryb:
-                        exit_ax = 1
-                        exit_n = nye
-                        break
-                    jj += sy
-                    e_ax[n_cells] = 1
-                    e_n[n_cells] = nye
-                    nye += 1
-                c_i[n_cells] = ii
-                c_j[n_cells] = jj
-                n_cells += 1
-            if not ok_col:
+            ok = slope_step[c] >= 0.0 and column_ok(c, width, height, cos_yaw, sin_yaw,
+                                                    unit_dirs, dirs)
+            q_top = -1
+            if ok:
+                ok, q_top = column_stops(c, width, height, i0, j0, k0, nx, ny, nz, dirs, tm0,
+                                         td, ad, s_end, fallback, q_dead, k_last, kind, szs)
+            n_cells = 0
+            if ok and q_top >= 0:
+                n_cells = column_path(c, width, height, i0, j0, nx, ny, dirs, tm0, td, q_top,
+                                      c_i, c_j, e_ax, e_n, x_ax, x_n)
+                ok = n_cells > 0
+            if not ok:
                 for row in range(height):
                     fallback[row * width + c] = True
                 continue
-            # how each row stops: at its end voxel, or leaving the box (through z or the path's end)
-            for row in range(height):
-                r = row * width + c
-                sz = (dirs[r, 2] > 0.0) - (dirs[r, 2] < 0.0)
-                szs[row] = sz
-                if fallback[r]:
-                    continue
-                rzb = nz - 1 - k0 if sz > 0 else k0
-                tzx = tm0[r, 2] + rzb * td[r, 2] if sz != 0 else BIG
-                txy = tm0[r, exit_ax] + exit_n * td[r, exit_ax] if exit_ax >= 0 else BIG
-                se = s_end[r]
-                z_out = tzx <= se
-                okz = rzb == 0 or abs(tzx - se) > EPS_T
-                xy_out = txy <= se
-                okxy = exit_n == 0 or abs(txy - se) > EPS_T
-                if not (okz and okxy):
-                    fallback[r] = True
-                    continue
-                if z_out and xy_out:  # both exits before the end: the first one counts
-                    if abs(tzx - txy) <= EPS_T and not (rzb == 0 and exit_n == 0):
-                        fallback[r] = True
-                        continue
-                    if tzx <= txy:
-                        xy_out = False
-                    else:
-                        z_out = False
-                if z_out:
-                    cx, okx = count_events(tzx, rzb == 0, True, tm0[r, 0], td[r, 0], ad[r, 0])
-                    cy, oky = count_events(tzx, rzb == 0, True, tm0[r, 1], td[r, 1], ad[r, 1])
-                    if not (okx and oky):
-                        fallback[r] = True
-                        continue
-                    q_dead[row] = cx + cy
-                    k_last[row] = nz - 1 if sz > 0 else 0
-                    kind[row] = 1
-                elif xy_out:
-                    cz, okz = count_events(txy, exit_n == 0, False, tm0[r, 2], td[r, 2], ad[r, 2])
-                    if not okz:
-                        fallback[r] = True
-                        continue
-                    q_dead[row] = n_cells - 1
-                    k_last[row] = k0 + sz * cz
-                    kind[row] = 1
-                else:
-                    cz, okz = count_events(se, True, False, tm0[r, 2], td[r, 2], ad[r, 2])
-                    if not okz:
-                        fallback[r] = True
-                        continue
-                    k_last[row] = k0 + sz * cz
-                    kind[row] = 0
-                if q_dead[row] >= n_cells:  # cannot happen with a consistent path: be safe
-                    fallback[r] = True
-            # rows ordered by the cell they stop in; the alive rows as runs of consecutive rows
+            # live rows ordered by the cell they stop in (stable: rows ascending within a cell)
             n_live = 0
             for row in range(height):
-                if not fallback[row * width + c]:
-                    order[n_live] = row
+                r = row * width + c
+                if not fallback[r]:
+                    if q_dead[row] >= n_cells:  # stops beyond the path's exit: inconsistent
+                        fallback[r] = True
+                        continue
+                    rows[n_live] = row
                     n_live += 1
             for q in range(n_cells + 1):
                 cnt[q] = 0
             for a in range(n_live):
-                cnt[q_dead[order[a]] + 1] += 1
+                cnt[q_dead[rows[a]] + 1] += 1
             for q in range(n_cells):
                 cnt[q + 1] += cnt[q]
             for a in range(n_live):
-                row = order[a]
-                sorted_rows[cnt[q_dead[row]]] = row
+                row = rows[a]
+                order[cnt[q_dead[row]]] = row
                 cnt[q_dead[row]] += 1
-            for a in range(n_live):
-                order[a] = sorted_rows[a]
+            # the live rows as runs of consecutive rows
             n_iv = 0
-            row = 0
-            while row < height:
-                if fallback[row * width + c]:
-                    row += 1
-                    continue
-                iv_lo[n_iv] = row
-                while row + 1 < height and not fallback[(row + 1) * width + c]:
-                    row += 1
-                iv_hi[n_iv] = row
+            a = 0
+            while a < n_live:
+                iv_lo[n_iv] = rows[a]
+                while a + 1 < n_live and rows[a + 1] == rows[a] + 1:
+                    a += 1
+                iv_hi[n_iv] = rows[a]
                 n_iv += 1
-                row += 1
+                a += 1
+            rep = (height // 2) * width + c
             lam_rep = math.sqrt(dirs[rep, 0] ** 2 + dirs[rep, 1] ** 2)
-            kc_q[:] = -2  # per row: the cell whose exit k (kc_v) is known
+            for row in range(height):
+                kc_q[row] = -2
             pos = 0
-            q_top = q_dead[order[n_live - 1]] if n_live > 0 else -1
             for q in range(q_top + 1):
                 base = (c_i[q] * ny + c_j[q]) * nz
                 step_ij = abs(c_i[q] - i0) + abs(c_j[q] - j0)
-                # rows stopping in this cell leave the runs; they are handled one by one below
+                # rows that stop in this cell leave the runs (both lists ascending: merge)
                 p0 = pos
                 while pos < n_live and q_dead[order[pos]] == q:
-                    row = order[pos]
                     pos += 1
+                if pos > p0:
+                    n_nv = 0
+                    p = p0
                     for a in range(n_iv):
-                        if iv_lo[a] <= row <= iv_hi[a]:
-                            if iv_lo[a] == iv_hi[a]:
-                                for b in range(a, n_iv - 1):
-                                    iv_lo[b] = iv_lo[b + 1]
-                                    iv_hi[b] = iv_hi[b + 1]
-                                n_iv -= 1
-                            elif row == iv_lo[a]:
-                                iv_lo[a] += 1
-                            elif row == iv_hi[a]:
-                                iv_hi[a] -= 1
-                            else:
-                                for b in range(n_iv, a + 1, -1):
-                                    iv_lo[b] = iv_lo[b - 1]
-                                    iv_hi[b] = iv_hi[b - 1]
-                                iv_lo[a + 1] = row + 1
-                                iv_hi[a + 1] = iv_hi[a]
-                                iv_hi[a] = row - 1
-                                n_iv += 1
-                            break
-                # rows crossing the whole cell: the span of each run
+                        lo, hi = iv_lo[a], iv_hi[a]
+                        while p < pos and order[p] < lo:
+                            p += 1
+                        cur = lo
+                        while p < pos and order[p] <= hi:
+                            if order[p] > cur:
+                                nv_lo[n_nv] = cur
+                                nv_hi[n_nv] = order[p] - 1
+                                n_nv += 1
+                            cur = order[p] + 1
+                            p += 1
+                        if cur <= hi:
+                            nv_lo[n_nv] = cur
+                            nv_hi[n_nv] = hi
+                            n_nv += 1
+                    for a in range(n_nv):
+                        iv_lo[a] = nv_lo[a]
+                        iv_hi[a] = nv_hi[a]
+                    n_iv = n_nv
+                # rows crossing the whole cell: the span of each run, voxel by voxel
                 single = False
                 if n_iv > 0:
                     h_out = (tm0[rep, x_ax[q]] + x_n[q] * td[rep, x_ax[q]]) * lam_rep
-                    single = dsig * h_out >= 1.0 - 1e-6
+                    single = slope_step[c] * h_out >= 1.0 - 1e-6
                 a = 0
                 while a < n_iv:
-                    lo = iv_lo[a]
-                    hi = iv_hi[a]
+                    lo, hi = iv_lo[a], iv_hi[a]
                     r_top = lo * width + c
                     r_bot = hi * width + c
                     if kc_q[lo] == q - 1:  # entering q is leaving q - 1
@@ -621,10 +423,7 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, i
                     else:
                         t1, ok1 = cell_k(r_top, q, tm0, td, ad, k0, szs[lo], e_ax, e_n)
                     t2, ok2 = cell_k(r_top, q, tm0, td, ad, k0, szs[lo], x_ax, x_n)
-                    if ok2:
-                        kc_q[lo] = q
-                        kc_v[lo] = t2
-                    if not (ok1 and ok2):
+                    if not (ok1 and ok2):  # undecidable top row: to the plain walk
                         fallback[r_top] = True
                         if lo == hi:
                             for b in range(a, n_iv - 1):
@@ -632,21 +431,27 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, i
                                 iv_hi[b] = iv_hi[b + 1]
                             n_iv -= 1
                         else:
-                            iv_lo[a] += 1
+                            iv_lo[a] = lo + 1
                         continue
+                    kc_q[lo] = q
+                    kc_v[lo] = t2
                     if kc_q[hi] == q - 1:
                         b1, ok1 = kc_v[hi], True
+                    elif hi == lo:
+                        b1, ok1 = t1, True
                     else:
                         b1, ok1 = cell_k(r_bot, q, tm0, td, ad, k0, szs[hi], e_ax, e_n)
-                    b2, ok2 = cell_k(r_bot, q, tm0, td, ad, k0, szs[hi], x_ax, x_n)
-                    if ok2:
-                        kc_q[hi] = q
-                        kc_v[hi] = b2
+                    if hi == lo:
+                        b2, ok2 = t2, True
+                    else:
+                        b2, ok2 = cell_k(r_bot, q, tm0, td, ad, k0, szs[hi], x_ax, x_n)
                     if not (ok1 and ok2):
                         fallback[r_bot] = True
-                        iv_hi[a] -= 1
+                        iv_hi[a] = hi - 1
                         continue
-                    if single and lo < hi:  # rows too far apart here: each row on its own
+                    kc_q[hi] = q
+                    kc_v[hi] = b2
+                    if single and lo < hi:  # rows more than a voxel apart here: one by one
                         for row in range(lo, hi + 1):
                             r = row * width + c
                             k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[row], e_ax, e_n)
@@ -659,10 +464,8 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, i
                                             mark, slot, touched, tkey, n_t)
                         a += 1
                         continue
-                    k_top = max(t1, t2)
-                    k_bot = min(b1, b2)
                     key_lo = (lo * width + c) * stride + step_ij
-                    for kk in range(k_bot, k_top + 1):
+                    for kk in range(min(b1, b2), max(t1, t2) + 1):
                         v = base + kk
                         m = mark[v]
                         if m & MARK_SATURATED:
@@ -671,36 +474,34 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, i
                             if m & MARK_TOUCHED == 0:
                                 n_t = touch(v, 0, False, mark, slot, touched, tkey, n_t)
                             continue
-                        step = step_ij + abs(kk - k0)
-                        if m & MARK_TOUCHED and tkey[slot[v]] <= key_lo + abs(kk - k0):
-                            continue  # an earlier ray touched it first
-                        row = column_rows_lo_first(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs,
-                                                   e_ax, e_n, x_ax, x_n, fallback)
+                        dk = abs(kk - k0)
+                        if m & MARK_TOUCHED and tkey[slot[v]] <= key_lo + dk:
+                            continue  # touched first by an earlier ray
+                        row = column_rows_first(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs,
+                                                e_ax, e_n, x_ax, x_n, fallback)
                         if row >= 0:
-                            n_t = touch(v, (row * width + c) * stride + step, False, mark, slot,
-                                        touched, tkey, n_t)
+                            n_t = touch(v, (row * width + c) * stride + step_ij + dk, False, mark,
+                                        slot, touched, tkey, n_t)
                     a += 1
-                # rows stopping here: their own range, and the end voxel
+                # rows that stop here: their own range, and the end voxel
                 for p in range(p0, pos):
                     row = order[p]
                     r = row * width + c
                     if fallback[r]:
                         continue
-                    k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[row], e_ax, e_n)
+                    if kc_q[row] == q - 1:
+                        k1, ok1 = kc_v[row], True
+                    else:
+                        k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[row], e_ax, e_n)
                     if not ok1:
                         fallback[r] = True
                         continue
                     k2 = k_last[row]
                     sz = 1 if k2 >= k1 else -1
-                    kk = k1
-                    while True:
-                        last = kk == k2
+                    for kk in range(k1, k2 + sz, sz):
                         n_t = touch(base + kk, r * stride + step_ij + abs(kk - k0),
-                                    last and kind[row] == 0 and hit[r], mark, slot, touched, tkey,
-                                    n_t)
-                        if last:
-                            break
-                        kk += sz
+                                    kk == k2 and kind[row] == 0 and hit[r], mark, slot, touched,
+                                    tkey, n_t)
     for r in range(n_rays):
         if fallback[r]:
             n_t = walk_ray(gx, gy, gz, dirs[r, 0], dirs[r, 1], dirs[r, 2], s_end[r], hit[r],
@@ -712,7 +513,7 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, i
                         state, blocked, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box,
                         mark):
             newly[n_new] = v
-            tkey[n_new] = tkey[t]  # n_new <= t: keys move down in place
+            tkey[n_new] = tkey[t]  # n_new <= t: the keys move down in place
             n_new += 1
     if n_new > 1:
         idx = np.argsort(tkey[:n_new])

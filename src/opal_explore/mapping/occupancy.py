@@ -197,7 +197,7 @@ class OccupancyMap:
         nx, ny, nz = self.shape
         _, n_new = kernels.integrate_frame(
             g[0], g[1], g[2], math.cos(pose.yaw), math.sin(pose.yaw), camera.unit_dirs,
-            camera.ray_norms, d, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4, camera.height_px,
+            camera.ray_norms, camera.column_slope_step, d, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4, camera.height_px,
             camera.width_px, nx, ny, nz, self._mark, self._slot, touched, keys, self.l_hit, self.l_miss, self.l_min, self.l_max,
             self.l_occ, self.logodds, self.state, self.blocked, self._run_di, self._run_dj,
             self._run_h, self._run_flat, self._radius, newly, box)

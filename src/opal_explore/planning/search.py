@@ -15,9 +15,10 @@ a binary heap with lazy deletion in numba (full Dijkstra over 1.2 M voxels: 120 
 
 A decision epoch asks for the best viewpoint of each frontier, not for the whole field: with
 target groups (``distance_field(..., groups=, target_slack_m=)``) the search stops as soon as no
-group's best cost can still drop, and ``best_per_group`` reads the result (exact; about 40 % of
-the voxels of a bounded search on complex_office). The kernel spends ~45 ns per settled voxel
-there (benchmarks/search_speed.py): one int32 read per neighbour decides skip or relax.
+group's best cost can still drop, and ``best_per_group`` reads the result (exact; on
+complex_office the median decision search settles ~35 % fewer voxels). The kernel spends
+~40-45 ns per settled voxel there (benchmarks/search_speed.py; was 70-75): one int32 read per
+neighbour decides skip or relax, and the queue never unlinks.
 
 ``GridPlanner`` owns the buffers (sized ``grid.size``) and resets only the voxels the previous
 search touched, so a small search on a big grid costs little.
@@ -497,9 +498,14 @@ def _map_arrays(omap):
     return grid, omap.state, omap.blocked, band_lo, band_hi
 
 
-def _escape_r2(escape_radius_m: float, res: float) -> float:
+def _escape_r2(escape_radius_m: float, res: float, omap=None, centre_flat: int | None = None) -> float:
+    """Squared escape radius in voxels. The escape zone exists only for a start that is not
+    traversable itself (a drone that drifted inside the clearance): from a traversable start a
+    path must stay in traversable space, or it could cut along a wall through the zone."""
     if not (escape_radius_m >= 0 and math.isfinite(escape_radius_m)):
         raise OpalInputError(f"escape_radius_m must be a non-negative number, got {escape_radius_m!r}")
+    if omap is not None and centre_flat is not None and bool(omap.traversable_flat(int(centre_flat))):
+        return -1.0
     return (escape_radius_m / res) ** 2 + 1e-9
 
 
@@ -740,7 +746,7 @@ class GridPlanner:
         self._begin(omap)
         grid = self.grid
         start = self._start_flat(start_xyz)
-        esc_r2 = _escape_r2(escape_radius_m, grid.resolution)
+        esc_r2 = _escape_r2(escape_radius_m, grid.resolution, omap, start)
         max_key, max_len = self._max_key(max_length_m, grid.resolution)
         n_targets = 0
         spec = None
@@ -788,7 +794,7 @@ class GridPlanner:
         self._begin(omap)
         grid = self.grid
         start = self._start_flat(start_xyz)
-        esc_r2 = _escape_r2(escape_radius_m, grid.resolution)
+        esc_r2 = _escape_r2(escape_radius_m, grid.resolution, omap, start)
         g = np.asarray(goal_xyz, dtype=np.float64).reshape(-1)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise OpalInputError(f"goal position must be 3 finite numbers, got {goal_xyz!r}")
@@ -826,9 +832,10 @@ def segment_free(omap, p0, p1, escape_center=None,
     b = np.asarray(p1, dtype=np.float64).reshape(3)
     c = a if escape_center is None else np.asarray(escape_center, dtype=np.float64).reshape(3)
     s = grid.index_of(c)[0]
+    centre = int(grid.flat(s[None, :])[0]) if grid.in_range(s[None, :])[0] else None
     return bool(_segment_free(state, blocked, nx, ny, nz, band_lo, band_hi, grid.origin_array,
                               float(grid.resolution), a, b, s[0], s[1], s[2],
-                              _escape_r2(escape_radius_m, grid.resolution)))
+                              _escape_r2(escape_radius_m, grid.resolution, omap, centre)))
 
 
 def shortcut(omap, path, escape_radius_m: float = PlannerConfig.escape_radius_m) -> np.ndarray:
@@ -842,6 +849,8 @@ def shortcut(omap, path, escape_radius_m: float = PlannerConfig.escape_radius_m)
         return p.copy()
     grid, state, blocked, band_lo, band_hi = _map_arrays(omap)
     nx, ny, nz = grid.shape
+    s0 = grid.index_of(p[:1])
+    centre = int(grid.flat(s0)[0]) if grid.in_range(s0)[0] else None
     keep = _shortcut(state, blocked, nx, ny, nz, band_lo, band_hi, grid.origin_array,
-                     float(grid.resolution), p, _escape_r2(escape_radius_m, grid.resolution))
+                     float(grid.resolution), p, _escape_r2(escape_radius_m, grid.resolution, omap, centre))
     return p[keep]

@@ -31,6 +31,25 @@ def pinhole_rays(width_px: int, height_px: int, hfov_deg: float, vfov_deg: float
     return rays
 
 
+def column_slope_steps(unit_dirs: np.ndarray, height_px: int, width_px: int) -> np.ndarray:
+    """(W,) per image column: the largest step of elevation slope (z over horizontal length)
+    between consecutive rows, the basis of the column sweeps of ``raycast.py`` and the map
+    integration; -1 where the column's rays do not share one vertical plane or do not look
+    lower from row to row (the sweeps then walk those rays one by one)."""
+    d = np.asarray(unit_dirs, dtype=np.float64).reshape(height_px, width_px, 3)
+    horiz = np.hypot(d[..., 0], d[..., 1])
+    slope = d[..., 2] / np.where(horiz > 0.0, horiz, np.nan)
+    ratio = d[..., 1] / np.where(d[..., 0] != 0.0, d[..., 0], np.nan)
+    same_plane = np.all(np.abs(ratio - ratio[height_px // 2]) <= 1e-12 * (1.0 + np.abs(ratio)), axis=0)
+    same_plane &= np.all(d[..., 0] > 0.0, axis=0)  # every ray looks forward
+    if height_px < 2:
+        return np.full(width_px, -1.0)
+    steps = slope[:-1] - slope[1:]
+    lower = np.all(steps > 1e-12 * (1.0 + np.abs(slope[:-1])), axis=0)
+    out = np.where(same_plane & lower, steps.max(axis=0) * (1.0 + 1e-9), -1.0)
+    return np.ascontiguousarray(np.nan_to_num(out, nan=-1.0))
+
+
 def yaw_matrix(yaw: float) -> np.ndarray:
     """Rotation R(yaw) about world z, body to world."""
     c, s = math.cos(yaw), math.sin(yaw)
@@ -71,6 +90,7 @@ class CameraModel:
         self.unit_dirs = np.ascontiguousarray(self.ray_dirs / self.ray_norms[:, None])
         rgb = pinhole_rays(c.rgb_width_px, c.rgb_height_px, c.hfov_deg, c.vfov_deg)
         self.rgb_unit_dirs = np.ascontiguousarray(rgb / np.linalg.norm(rgb, axis=1)[:, None])
+        self.column_slope_step = column_slope_steps(self.unit_dirs, c.height_px, c.width_px)
         self._tan_half_h = math.tan(math.radians(c.hfov_deg) / 2.0)
         self._tan_half_v = math.tan(math.radians(c.vfov_deg) / 2.0)
 

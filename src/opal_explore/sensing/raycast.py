@@ -102,7 +102,329 @@ def ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, s_start):
     return ok, s_lo, flat, tmx, tmy, tmz, tdx, tdy, tdz, fsx, fsy, fsz, rx, ry, rz
 
 
-@njit(cache=True, nogil=True)
+# ---------------------------------------------------------------------------------------------
+# Column sweeps. A pinhole camera flying level puts the rays of one image column in one vertical
+# plane: their walks cross the same columns of the grid (i, j) in the same order, the column's
+# *path*, and differ only in the k range they cover in each. The renderer and the map
+# integration sweep each image column along its path once instead of walking every ray. Every
+# decision of a sweep is the plain walk's for certain — the event parameters it compares lie
+# more than EPS_T apart (the walk accumulates them, the sweep computes them in closed form:
+# they differ by ~1e-13) — or the ray is handed to the plain walk.
+
+EPS_T = 1e-9  # voxel units
+EPS_REL = 1e-9  # relative margin between the path's x and y events, for all rows of a column
+
+
+@njit(cache=True, nogil=True, inline="always")
+def count_events(t, t_exact, strict, tm0, td, ad):
+    """Events of one walk axis (parameters ``tm0 + n·td``, n >= 0) processed before parameter
+    ``t``: those ``<= t`` (``< t`` when ``strict``). Returns ``(count, certain)``; ``certain``
+    is false when an event lies within :data:`EPS_T` of ``t``. The first event is the walk's
+    own value (:func:`ray_setup`), so it is compared exactly with an exact ``t``."""
+    if ad == 0.0:
+        return 0, True
+    if t_exact:
+        first = tm0 < t if strict else tm0 <= t
+        certain = True
+    else:
+        gap = t - tm0
+        first = gap > 0.0 if strict else gap >= 0.0
+        certain = abs(gap) > EPS_T
+    if not first:
+        return 0, certain
+    f = (t - tm0) * ad
+    n = int(f) if f > 0.0 else 0
+    if n >= 1 and (f - n) * td <= EPS_T:
+        certain = False
+    if (n + 1 - f) * td <= EPS_T:
+        certain = False
+    return n + 1, certain
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def start_rays(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, dirs, tm0, td, ad):
+    """World direction of every ray (yawed body ray) and the start of its walk from inside the
+    box: first event parameter ``tm0``, step ``td`` and ``|d|`` per axis, the values of
+    :func:`ray_setup`."""
+    i0 = int(math.floor(gx))
+    j0 = int(math.floor(gy))
+    k0 = int(math.floor(gz))
+    ux, lx = i0 + 1 - gx, i0 - gx
+    uy, ly = j0 + 1 - gy, j0 - gy
+    uz, lz = k0 + 1 - gz, k0 - gz
+    for r in range(unit_dirs.shape[0]):
+        bx, by, bz = unit_dirs[r, 0], unit_dirs[r, 1], unit_dirs[r, 2]
+        dx = cos_yaw * bx - sin_yaw * by
+        dy = sin_yaw * bx + cos_yaw * by
+        dz = bz
+        dirs[r, 0] = dx
+        dirs[r, 1] = dy
+        dirs[r, 2] = dz
+        if dx > 0.0:
+            tm0[r, 0], td[r, 0] = ux / dx, 1.0 / dx
+        elif dx < 0.0:
+            tm0[r, 0], td[r, 0] = lx / dx, -1.0 / dx
+        else:
+            tm0[r, 0], td[r, 0] = BIG, BIG
+        if dy > 0.0:
+            tm0[r, 1], td[r, 1] = uy / dy, 1.0 / dy
+        elif dy < 0.0:
+            tm0[r, 1], td[r, 1] = ly / dy, -1.0 / dy
+        else:
+            tm0[r, 1], td[r, 1] = BIG, BIG
+        if dz > 0.0:
+            tm0[r, 2], td[r, 2] = uz / dz, 1.0 / dz
+        elif dz < 0.0:
+            tm0[r, 2], td[r, 2] = lz / dz, -1.0 / dz
+        else:
+            tm0[r, 2], td[r, 2] = BIG, BIG
+        ad[r, 0] = abs(dx)
+        ad[r, 1] = abs(dy)
+        ad[r, 2] = abs(dz)
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def column_ok(c, width, height, cos_yaw, sin_yaw, unit_dirs, dirs):
+    """Whether the rows of image column ``c`` share the horizontal direction closely enough
+    (relative rounding of their x/y components far below :data:`EPS_REL`) for one path."""
+    rep = (height // 2) * width + c
+    dx, dy = dirs[rep, 0], dirs[rep, 1]
+    if dx == 0.0 or dy == 0.0:  # on an axis: every row must be, exactly
+        for row in range(height):
+            r = row * width + c
+            if (dirs[r, 0] == 0.0) != (dx == 0.0) or (dirs[r, 1] == 0.0) != (dy == 0.0):
+                return False
+        return True
+    bx, by = unit_dirs[rep, 0], unit_dirs[rep, 1]
+    ex = (abs(cos_yaw * bx) + abs(sin_yaw * by)) / abs(dx)
+    ey = (abs(sin_yaw * bx) + abs(cos_yaw * by)) / abs(dy)
+    return (ex + ey) * 1e-15 < 1e-11
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def column_stops(c, width, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad, s_end, fallback,
+                 q_dead, k_last, kind, szs):
+    """How each row of image column ``c`` stops, were nothing hit on the way: ``q_dead`` the
+    cell of the path it stops in, ``k_last`` the k index of its last voxel, ``kind`` 0 at its
+    end voxel (the voxel holding ``s_end``) or 1 leaving the box. Undecidable rows go to
+    ``fallback``. Returns ``(ok, q_top)``: ok false if the path's own exit is undecidable."""
+    rep = (height // 2) * width + c
+    sx = (dirs[rep, 0] > 0.0) - (dirs[rep, 0] < 0.0)
+    sy = (dirs[rep, 1] > 0.0) - (dirs[rep, 1] < 0.0)
+    rxb = nx - 1 - i0 if sx > 0 else i0  # steps along x that stay in the box
+    ryb = ny - 1 - j0 if sy > 0 else j0
+    xv = tm0[rep, 0] + rxb * td[rep, 0] if sx != 0 else BIG
+    yv = tm0[rep, 1] + ryb * td[rep, 1] if sy != 0 else BIG
+    exit_ax = -1  # the xy event that leaves the box: the earlier of x event rxb and y event ryb
+    exit_n = 0
+    if xv < BIG or yv < BIG:
+        take_x = xv < yv
+        if abs(xv - yv) <= EPS_T + EPS_REL * max(abs(xv), abs(yv)):
+            if rxb != 0 or ryb != 0:
+                return False, 0
+            for row in range(height):
+                r = row * width + c
+                if (tm0[r, 0] < tm0[r, 1]) != take_x:
+                    return False, 0
+        exit_ax = 0 if take_x else 1
+        exit_n = rxb if take_x else ryb
+    q_top = -1
+    for row in range(height):
+        r = row * width + c
+        sz = (dirs[r, 2] > 0.0) - (dirs[r, 2] < 0.0)
+        szs[row] = sz
+        if fallback[r]:
+            continue
+        se = s_end[r]
+        rzb = nz - 1 - k0 if sz > 0 else k0
+        tzx = tm0[r, 2] + rzb * td[r, 2] if sz != 0 else BIG
+        txy = tm0[r, exit_ax] + exit_n * td[r, exit_ax] if exit_ax >= 0 else BIG
+        z_out = tzx <= se
+        xy_out = txy <= se
+        if not ((rzb == 0 or abs(tzx - se) > EPS_T) and (exit_n == 0 or abs(txy - se) > EPS_T)):
+            fallback[r] = True
+            continue
+        if z_out and xy_out:  # the first exit counts (z first on a tie)
+            if abs(tzx - txy) <= EPS_T and not (rzb == 0 and exit_n == 0):
+                fallback[r] = True
+                continue
+            if tzx <= txy:
+                xy_out = False
+            else:
+                z_out = False
+        if z_out:
+            cx, okx = count_events(tzx, rzb == 0, True, tm0[r, 0], td[r, 0], ad[r, 0])
+            cy, oky = count_events(tzx, rzb == 0, True, tm0[r, 1], td[r, 1], ad[r, 1])
+            q = cx + cy
+            kl = nz - 1 if sz > 0 else 0
+            ok = okx and oky
+            kd = 1
+        elif xy_out:
+            cz, ok = count_events(txy, exit_n == 0, False, tm0[r, 2], td[r, 2], ad[r, 2])
+            if exit_ax == 0:
+                co, oko = count_events(txy, exit_n == 0, False, tm0[r, 1], td[r, 1], ad[r, 1])
+                q = rxb + co
+            else:
+                co, oko = count_events(txy, exit_n == 0, True, tm0[r, 0], td[r, 0], ad[r, 0])
+                q = ryb + co
+            ok = ok and oko
+            kl = k0 + sz * cz
+            kd = 1
+        else:
+            cx, okx = count_events(se, True, False, tm0[r, 0], td[r, 0], ad[r, 0])
+            cy, oky = count_events(se, True, False, tm0[r, 1], td[r, 1], ad[r, 1])
+            cz, okz = count_events(se, True, False, tm0[r, 2], td[r, 2], ad[r, 2])
+            q = cx + cy
+            kl = k0 + sz * cz
+            ok = okx and oky and okz
+            kd = 0
+        if not ok:
+            fallback[r] = True
+            continue
+        q_dead[row] = q
+        k_last[row] = kl
+        kind[row] = kd
+        q_top = max(q_top, q)
+    return True, q_top
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def column_path(c, width, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i, c_j, e_ax, e_n,
+                x_ax, x_n):
+    """The path of image column ``c``: grid columns ``(c_i, c_j)`` of cells 0..q_top, each with
+    the xy event that enters it (axis ``e_ax``, -1 for the camera's cell; index ``e_n``) and the
+    one that leaves it (``x_ax``, -1 if none; ``x_n``), in the order of the middle row, with a
+    margin that makes it every row's order. Returns the number of cells (fewer than q_top + 1
+    if the path leaves the box first), or -1 if an order cannot be decided."""
+    rep = (height // 2) * width + c
+    sx = (dirs[rep, 0] > 0.0) - (dirs[rep, 0] < 0.0)
+    sy = (dirs[rep, 1] > 0.0) - (dirs[rep, 1] < 0.0)
+    rxb = nx - 1 - i0 if sx > 0 else i0
+    ryb = ny - 1 - j0 if sy > 0 else j0
+    c_i[0] = i0
+    c_j[0] = j0
+    e_ax[0] = -1
+    e_n[0] = 0
+    n_cells = 1
+    ii, jj = i0, j0
+    nxe, nye = 0, 0
+    while True:
+        q = n_cells - 1
+        xv = tm0[rep, 0] + nxe * td[rep, 0] if sx != 0 else BIG
+        yv = tm0[rep, 1] + nye * td[rep, 1] if sy != 0 else BIG
+        if xv >= BIG and yv >= BIG:
+            x_ax[q] = -1
+            break
+        take_x = xv < yv  # y first on a tie, as the walk does
+        if abs(xv - yv) <= EPS_T + EPS_REL * max(abs(xv), abs(yv)):
+            if nxe != 0 or nye != 0:
+                return -1
+            for row in range(height):  # both first events: exact, so decide per row
+                r = row * width + c
+                if (tm0[r, 0] < tm0[r, 1]) != take_x:
+                    return -1
+        ax = 0 if take_x else 1
+        n = nxe if take_x else nye
+        x_ax[q] = ax
+        x_n[q] = n
+        if q >= q_top:
+            break
+        if take_x:
+            if nxe == rxb:
+                break
+            ii += sx
+            nxe += 1
+        else:
+            if nye == ryb:
+                break
+            jj += sy
+            nye += 1
+        c_i[n_cells] = ii
+        c_j[n_cells] = jj
+        e_ax[n_cells] = ax
+        e_n[n_cells] = n
+        n_cells += 1
+    return n_cells
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def cell_k(r, q, tm0, td, ad, k0, sz, c_ax, c_n):
+    """The k index of ray ``r`` at an xy event of its column's path, and whether it is certain:
+    right after it enters cell ``q`` (``c_ax, c_n`` the entry events) or right before it leaves
+    it (the exit events). z events at or before that parameter come first."""
+    ax = c_ax[q]
+    if ax < 0:  # cell 0 has no entry event: the walk starts in the camera's voxel
+        return k0, True
+    n = c_n[q]
+    t = tm0[r, ax] + n * td[r, ax]
+    kc, ok = count_events(t, n == 0, False, tm0[r, 2], td[r, 2], ad[r, 2])
+    return k0 + sz * kc, ok
+
+
+@njit(cache=True, nogil=True, inline="always")
+def cast_one(code, nx, ny, nz, gx, gy, gz, dx, dy, dz, s_free, s_min, s_max, jumps):
+    """The first occupied voxel along one unit ray (see :func:`cast_rays`), jumping over free
+    space only when ``jumps``: returns ``(s_hit, flat, face)``, ``flat = -1`` without a hit."""
+    s_start = s_free
+    while True:  # one walk, restarted after each jump
+        (ok, s_in, flat, tmx, tmy, tmz, tdx, tdy, tdz,
+         fsx, fsy, fsz, rx, ry, rz) = ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, s_start)
+        if not ok or s_in > s_max:
+            break
+        face = 3
+        jump = False
+        while True:
+            cv = code[flat]
+            if cv == CODE_OCCUPIED:
+                if s_in >= s_min:
+                    s_exit = min(tmx, min(tmy, tmz))
+                    return s_in + min(HIT_INSET_VOX, 0.5 * (s_exit - s_in)), flat, face
+                return 0.0, -1, 3
+            if jumps and cv >= JUMP_MIN_VOX:
+                s_start = s_in + cv
+                jump = True
+                break
+            if tmx < tmy:
+                if tmx < tmz:
+                    s_in = tmx
+                    tmx += tdx
+                    flat += fsx
+                    rx -= 1
+                    face = 0
+                    if rx < 0:
+                        break
+                else:
+                    s_in = tmz
+                    tmz += tdz
+                    flat += fsz
+                    rz -= 1
+                    face = 2
+                    if rz < 0:
+                        break
+            elif tmy < tmz:
+                s_in = tmy
+                tmy += tdy
+                flat += fsy
+                ry -= 1
+                face = 1
+                if ry < 0:
+                    break
+            else:
+                s_in = tmz
+                tmz += tdz
+                flat += fsz
+                rz -= 1
+                face = 2
+                if rz < 0:
+                    break
+            if s_in > s_max:
+                break
+        if not jump or s_start > s_max:
+            break
+    return 0.0, -1, 3
+
+
+@njit(cache=True, nogil=True, _nrt=False)
 def cast_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, s_min, s_max,
               s_hit_out, flat_out, face_out):
     """First occupied voxel along each body-frame unit ray, yawed and started at ``g``.
@@ -123,68 +445,635 @@ def cast_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, s_min, 
         bx, by, bz = unit_dirs[r, 0], unit_dirs[r, 1], unit_dirs[r, 2]
         dx = cos_yaw * bx - sin_yaw * by
         dy = sin_yaw * bx + cos_yaw * by
+        s, f, fc = cast_one(code, nx, ny, nz, gx, gy, gz, dx, dy, bz, s_free, s_min, s_max, True)
+        s_hit_out[r] = s
+        flat_out[r] = f
+        face_out[r] = fc
+
+
+# ---------------------------------------------------------------------------------------------
+# Column sweeps. A level pinhole camera puts the rays of one image column in one vertical plane:
+# their walks cross the same columns (i, j) of the grid in the same order — the column's *path*
+# — and differ only in the k range they cover in each. In a cell of the path, the rows that
+# cross it cover, when consecutive rows lie less than a voxel apart there, exactly the span
+# between the top and the bottom row's range (the ranges fall from row to row). The renderer
+# and the map integration therefore sweep each image column along its path once, looking at
+# a span per run of rows and cell, and at a row on its own only where it hits or stops.
+#
+# Every decision of a sweep is the plain walk's, for certain: the walk accumulates its event
+# parameters, the sweep computes them in closed form (they differ by ~1e-13 voxel), and any
+# comparison closer than EPS_T — or a column whose rows do not share a plane closely enough —
+# hands the ray to the plain walk. ``tests/test_sensing.py`` and ``tests/test_mapping.py``
+# compare sweeps and plain walks over many random frames.
+
+EPS_T = 1e-9  # voxel units
+EPS_REL = 1e-9  # relative margin between a path's x and y events, good for all its rows
+
+
+@njit(cache=True, nogil=True, inline="always")
+def count_events(t, t_exact, strict, tm0, td, ad):
+    """Events of one walk axis (parameters ``tm0 + n·td``, n >= 0) processed before parameter
+    ``t``: those ``<= t`` (``< t`` when ``strict``). Returns ``(count, certain)``; ``certain``
+    is false when an event lies within :data:`EPS_T` of ``t``. The first event is the walk's
+    own value (:func:`ray_setup`), so it is compared exactly with an exact ``t``."""
+    if ad == 0.0:
+        return 0, True
+    if t_exact:
+        first = tm0 < t if strict else tm0 <= t
+        certain = True
+    else:
+        gap = t - tm0
+        first = gap > 0.0 if strict else gap >= 0.0
+        certain = abs(gap) > EPS_T
+    if not first:
+        return 0, certain
+    f = (t - tm0) * ad
+    n = int(f) if f > 0.0 else 0
+    if n >= 1 and (f - n) * td <= EPS_T:
+        certain = False
+    if (n + 1 - f) * td <= EPS_T:
+        certain = False
+    return n + 1, certain
+
+
+@njit(cache=True, nogil=True, inline="always")
+def start_rays(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, dirs, tm0, td, ad):
+    """World direction of every ray (its yawed body ray) and the start of its walk from inside
+    the box: first event parameter ``tm0``, step ``td`` and ``|d|`` per axis — the values of
+    :func:`ray_setup`."""
+    i0 = int(math.floor(gx))
+    j0 = int(math.floor(gy))
+    k0 = int(math.floor(gz))
+    ux, lx = i0 + 1 - gx, i0 - gx
+    uy, ly = j0 + 1 - gy, j0 - gy
+    uz, lz = k0 + 1 - gz, k0 - gz
+    for r in range(unit_dirs.shape[0]):
+        bx, by, bz = unit_dirs[r, 0], unit_dirs[r, 1], unit_dirs[r, 2]
+        dx = cos_yaw * bx - sin_yaw * by
+        dy = sin_yaw * bx + cos_yaw * by
         dz = bz
+        dirs[r, 0] = dx
+        dirs[r, 1] = dy
+        dirs[r, 2] = dz
+        if dx > 0.0:
+            tm0[r, 0], td[r, 0] = ux / dx, 1.0 / dx
+        elif dx < 0.0:
+            tm0[r, 0], td[r, 0] = lx / dx, -1.0 / dx
+        else:
+            tm0[r, 0], td[r, 0] = BIG, BIG
+        if dy > 0.0:
+            tm0[r, 1], td[r, 1] = uy / dy, 1.0 / dy
+        elif dy < 0.0:
+            tm0[r, 1], td[r, 1] = ly / dy, -1.0 / dy
+        else:
+            tm0[r, 1], td[r, 1] = BIG, BIG
+        if dz > 0.0:
+            tm0[r, 2], td[r, 2] = uz / dz, 1.0 / dz
+        elif dz < 0.0:
+            tm0[r, 2], td[r, 2] = lz / dz, -1.0 / dz
+        else:
+            tm0[r, 2], td[r, 2] = BIG, BIG
+        ad[r, 0] = abs(dx)
+        ad[r, 1] = abs(dy)
+        ad[r, 2] = abs(dz)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def column_ok(c, width, height, cos_yaw, sin_yaw, unit_dirs, dirs):
+    """Whether the rows of image column ``c`` share their horizontal direction closely enough
+    (relative rounding of their x and y components far below :data:`EPS_REL`) for one path."""
+    rep = (height // 2) * width + c
+    dx, dy = dirs[rep, 0], dirs[rep, 1]
+    if dx == 0.0 or dy == 0.0:  # along an axis: every row must be, exactly
+        for row in range(height):
+            r = row * width + c
+            if (dirs[r, 0] == 0.0) != (dx == 0.0) or (dirs[r, 1] == 0.0) != (dy == 0.0):
+                return False
+        return True
+    bx, by = unit_dirs[rep, 0], unit_dirs[rep, 1]
+    ex = (abs(cos_yaw * bx) + abs(sin_yaw * by)) / abs(dx)
+    ey = (abs(sin_yaw * bx) + abs(cos_yaw * by)) / abs(dy)
+    return (ex + ey) * 1e-15 < 1e-11
+
+
+@njit(cache=True, nogil=True, inline="always")
+def column_stops(c, width, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad, s_end, fallback,
+                 q_dead, k_last, kind, szs):
+    """How each row of image column ``c`` stops, were nothing hit on the way: ``q_dead`` the
+    cell of the path it stops in, ``k_last`` the k index of its last voxel, ``kind`` 0 at its
+    end voxel (the voxel holding ``s_end``) or 1 leaving the box. Undecidable rows go to
+    ``fallback``. Returns ``(ok, q_top)``: ok false if the path's own exit is undecidable."""
+    rep = (height // 2) * width + c
+    sx = (dirs[rep, 0] > 0.0) - (dirs[rep, 0] < 0.0)
+    sy = (dirs[rep, 1] > 0.0) - (dirs[rep, 1] < 0.0)
+    rxb = nx - 1 - i0 if sx > 0 else i0  # steps along x that stay in the box
+    ryb = ny - 1 - j0 if sy > 0 else j0
+    xv = tm0[rep, 0] + rxb * td[rep, 0] if sx != 0 else BIG
+    yv = tm0[rep, 1] + ryb * td[rep, 1] if sy != 0 else BIG
+    exit_ax = -1  # the xy event that leaves the box: the earlier of x event rxb and y event ryb
+    exit_n = 0
+    if xv < BIG or yv < BIG:
+        take_x = xv < yv
+        if abs(xv - yv) <= EPS_T + EPS_REL * max(abs(xv), abs(yv)):
+            if rxb != 0 or ryb != 0:
+                return False, 0
+            for row in range(height):
+                r = row * width + c
+                if (tm0[r, 0] < tm0[r, 1]) != take_x:
+                    return False, 0
+        exit_ax = 0 if take_x else 1
+        exit_n = rxb if take_x else ryb
+    q_top = -1
+    for row in range(height):
+        r = row * width + c
+        sz = (dirs[r, 2] > 0.0) - (dirs[r, 2] < 0.0)
+        szs[row] = sz
+        if fallback[r]:
+            continue
+        se = s_end[r]
+        rzb = nz - 1 - k0 if sz > 0 else k0
+        tzx = tm0[r, 2] + rzb * td[r, 2] if sz != 0 else BIG
+        txy = tm0[r, exit_ax] + exit_n * td[r, exit_ax] if exit_ax >= 0 else BIG
+        z_out = tzx <= se
+        xy_out = txy <= se
+        if not ((rzb == 0 or abs(tzx - se) > EPS_T) and (exit_n == 0 or abs(txy - se) > EPS_T)):
+            fallback[r] = True
+            continue
+        if z_out and xy_out:  # the first exit counts (z first on a tie)
+            if abs(tzx - txy) <= EPS_T and not (rzb == 0 and exit_n == 0):
+                fallback[r] = True
+                continue
+            if tzx <= txy:
+                xy_out = False
+            else:
+                z_out = False
+        if z_out:
+            cx, okx = count_events(tzx, rzb == 0, True, tm0[r, 0], td[r, 0], ad[r, 0])
+            cy, oky = count_events(tzx, rzb == 0, True, tm0[r, 1], td[r, 1], ad[r, 1])
+            q = cx + cy
+            kl = nz - 1 if sz > 0 else 0
+            ok = okx and oky
+            kd = 1
+        elif xy_out:
+            cz, ok = count_events(txy, exit_n == 0, False, tm0[r, 2], td[r, 2], ad[r, 2])
+            if exit_ax == 0:
+                co, oko = count_events(txy, exit_n == 0, False, tm0[r, 1], td[r, 1], ad[r, 1])
+                q = rxb + co
+            else:
+                co, oko = count_events(txy, exit_n == 0, True, tm0[r, 0], td[r, 0], ad[r, 0])
+                q = ryb + co
+            ok = ok and oko
+            kl = k0 + sz * cz
+            kd = 1
+        else:
+            cx, okx = count_events(se, True, False, tm0[r, 0], td[r, 0], ad[r, 0])
+            cy, oky = count_events(se, True, False, tm0[r, 1], td[r, 1], ad[r, 1])
+            cz, okz = count_events(se, True, False, tm0[r, 2], td[r, 2], ad[r, 2])
+            q = cx + cy
+            kl = k0 + sz * cz
+            ok = okx and oky and okz
+            kd = 0
+        if not ok:
+            fallback[r] = True
+            continue
+        q_dead[row] = q
+        k_last[row] = kl
+        kind[row] = kd
+        q_top = max(q_top, q)
+    return True, q_top
+
+
+@njit(cache=True, nogil=True, inline="always")
+def column_path(c, width, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i, c_j, e_ax, e_n,
+                x_ax, x_n):
+    """The path of image column ``c``: grid columns ``(c_i, c_j)`` of cells 0..q_top, each with
+    the xy event that enters it (axis ``e_ax``, -1 for the camera's cell; index ``e_n``) and the
+    one that leaves it (``x_ax``, -1 if none; ``x_n``), in the order of the middle row, with a
+    margin that makes it every row's order. Returns the number of cells (fewer than q_top + 1
+    if the path leaves the box first), or -1 if an order cannot be decided."""
+    rep = (height // 2) * width + c
+    sx = (dirs[rep, 0] > 0.0) - (dirs[rep, 0] < 0.0)
+    sy = (dirs[rep, 1] > 0.0) - (dirs[rep, 1] < 0.0)
+    rxb = nx - 1 - i0 if sx > 0 else i0
+    ryb = ny - 1 - j0 if sy > 0 else j0
+    c_i[0] = i0
+    c_j[0] = j0
+    e_ax[0] = -1
+    e_n[0] = 0
+    n_cells = 1
+    ii, jj = i0, j0
+    nxe, nye = 0, 0
+    while True:
+        q = n_cells - 1
+        xv = tm0[rep, 0] + nxe * td[rep, 0] if sx != 0 else BIG
+        yv = tm0[rep, 1] + nye * td[rep, 1] if sy != 0 else BIG
+        if xv >= BIG and yv >= BIG:
+            x_ax[q] = -1
+            break
+        take_x = xv < yv  # y first on a tie, as the walk does
+        if abs(xv - yv) <= EPS_T + EPS_REL * max(abs(xv), abs(yv)):
+            if nxe != 0 or nye != 0:
+                return -1
+            for row in range(height):  # both first events: exact, so decide per row
+                r = row * width + c
+                if (tm0[r, 0] < tm0[r, 1]) != take_x:
+                    return -1
+        ax = 0 if take_x else 1
+        n = nxe if take_x else nye
+        x_ax[q] = ax
+        x_n[q] = n
+        if q >= q_top:
+            break
+        if take_x:
+            if nxe == rxb:
+                break
+            ii += sx
+            nxe += 1
+        else:
+            if nye == ryb:
+                break
+            jj += sy
+            nye += 1
+        c_i[n_cells] = ii
+        c_j[n_cells] = jj
+        e_ax[n_cells] = ax
+        e_n[n_cells] = n
+        n_cells += 1
+    return n_cells
+
+
+@njit(cache=True, nogil=True, inline="always")
+def cell_k(r, q, tm0, td, ad, k0, sz, c_ax, c_n):
+    """The k index of ray ``r`` at an xy event of its column's path, and whether it is certain:
+    right after it enters cell ``q`` (``c_ax, c_n`` the entry events) or right before it leaves
+    it (the exit events). z events at or before that parameter come first."""
+    ax = c_ax[q]
+    if ax < 0:  # cell 0 has no entry event: the walk starts in the camera's voxel
+        return k0, True
+    n = c_n[q]
+    t = tm0[r, ax] + n * td[r, ax]
+    kc, ok = count_events(t, n == 0, False, tm0[r, 2], td[r, 2], ad[r, 2])
+    return k0 + sz * kc, ok
+
+
+@njit(cache=True, nogil=True, inline="always")
+def row_range(row, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout, kq):
+    """k range of a row crossing cell ``q`` into ``kin, kout``, and whether it is certain. A
+    certain range is remembered (``kq[row] = q``): leaving cell q - 1 is entering cell q."""
+    if kq[row] == q:
+        return True
+    r = row * width + c
+    if kq[row] == q - 1 and q > 0:
+        k1, ok1 = kout[row], True
+    else:
+        k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[row], e_ax, e_n)
+    k2, ok2 = cell_k(r, q, tm0, td, ad, k0, szs[row], x_ax, x_n)
+    kin[row] = k1
+    kout[row] = k2
+    if ok1 and ok2:
+        kq[row] = q
+        return True
+    kq[row] = -2
+    return False
+
+
+@njit(cache=True, nogil=True, inline="always")
+def hit_in_cell(code, base, r, q, k1, k2, tm0, td, e_ax, e_n, x_ax, x_n, k0, s_min):
+    """The first occupied voxel of ray ``r`` in cell ``q`` of its path, from k index ``k1``
+    (where it enters) to ``k2``: ``(found, certain, s_hit, flat, face)``. Without an occupied
+    voxel ``found`` is false; a hit nearer than ``s_min`` is found with ``flat = -1``."""
+    sz = 1 if k2 >= k1 else -1
+    kk = k1
+    while code[base + kk] != CODE_OCCUPIED:
+        if kk == k2:
+            return False, True, 0.0, -1, 3
+        kk += sz
+    nz_ev = abs(kk - k0)  # z events before the hit voxel's exit
+    if kk == k1:  # entered through the cell's xy face (or the walk starts in it)
+        ax = e_ax[q]
+        if ax < 0:
+            s_in, face, exact = 0.0, 3, True
+        else:
+            s_in, face, exact = tm0[r, ax] + e_n[q] * td[r, ax], ax, e_n[q] == 0
+    else:
+        s_in, face, exact = tm0[r, 2] + (nz_ev - 1) * td[r, 2], 2, nz_ev == 1
+    s_exit = tm0[r, 2] + nz_ev * td[r, 2] if td[r, 2] < BIG else BIG
+    if x_ax[q] >= 0:
+        s_exit = min(s_exit, tm0[r, x_ax[q]] + x_n[q] * td[r, x_ax[q]])
+    if not exact and abs(s_in - s_min) <= EPS_T:
+        return True, False, 0.0, -1, 3
+    if s_in < s_min:
+        return True, True, 0.0, -1, 3
+    return True, True, s_in + min(HIT_INSET_VOX, 0.5 * (s_exit - s_in)), base + kk, face
+
+
+@njit(cache=True, nogil=True, inline="always")
+def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n,
+              s_min, kin, kout, kq, done, fallback, s_hit_out, flat_out, face_out, nv_lo, nv_hi,
+              n_nv, win):
+    """Rows ``lo..hi`` (consecutive, less than a voxel apart, crossing cell ``q`` of image
+    column ``c``): record the rows that hit something in the cell and append the runs of rows
+    that go on to ``nv_lo, nv_hi``; returns the new number of runs. Undecidable rows go to the
+    plain walk (``fallback``).
+
+    Only rows near an occupied voxel of the span are looked at one by one: for each run of
+    occupied voxels, from the first row whose range may reach it to the last, and beyond them
+    to a row that certainly does not (the rows farther out then do not either).
+    """
+    while lo <= hi and not row_range(lo, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
+                                     x_n, kin, kout, kq):
+        fallback[lo * width + c] = True
+        lo += 1
+    while hi > lo and not row_range(hi, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
+                                    x_n, kin, kout, kq):
+        fallback[hi * width + c] = True
+        hi -= 1
+    if lo > hi:
+        return n_nv
+    k_top = max(kin[lo], kout[lo])  # the span of the run's k ranges
+    k_bot = min(kin[hi], kout[hi])
+    n_win = 0  # windows of rows to look at, top to bottom
+    kk = k_top
+    while kk >= k_bot:
+        if code[base + kk] != CODE_OCCUPIED:
+            kk -= 1
+            continue
+        b = kk  # a run of occupied voxels, b down to a
+        while kk >= k_bot and code[base + kk] == CODE_OCCUPIED:
+            kk -= 1
+        a = kk + 1
+        if b == k_top:  # the top row may reach it
+            w0 = lo
+        else:
+            x, y = lo, hi  # the first row whose range reaches down to b
+            while x < y:
+                mid = (x + y) // 2
+                row_range(mid, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout,
+                          kq)
+                if min(kin[mid], kout[mid]) <= b:
+                    y = mid
+                else:
+                    x = mid + 1
+            w0 = x - 1
+            while w0 >= lo:
+                if (row_range(w0, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                              kout, kq) and min(kin[w0], kout[w0]) > b):
+                    break
+                w0 -= 1
+            w0 += 1
+        if a == k_bot:  # the bottom row may reach it
+            w1 = hi
+        else:
+            x, y = max(w0, lo), hi  # the last row whose range reaches up to a
+            while x < y:
+                mid = (x + y + 1) // 2
+                row_range(mid, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout,
+                          kq)
+                if max(kin[mid], kout[mid]) >= a:
+                    x = mid
+                else:
+                    y = mid - 1
+            w1 = max(x, w0) + 1
+            while w1 <= hi:
+                if (row_range(w1, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                              kout, kq) and max(kin[w1], kout[w1]) < a):
+                    break
+                w1 += 1
+            w1 -= 1
+        if n_win > 0 and w0 <= win[n_win - 1, 1] + 1:  # overlaps the window before
+            win[n_win - 1, 1] = max(win[n_win - 1, 1], w1)
+        elif w0 <= w1:
+            win[n_win, 0] = w0
+            win[n_win, 1] = w1
+            n_win += 1
+    start = lo  # first row of the current run of rows that go on
+    for w in range(n_win):
+        for row in range(max(win[w, 0], start), win[w, 1] + 1):
+            r = row * width + c
+            if not row_range(row, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                             kout, kq):
+                fallback[r] = True
+                stop = True
+            else:
+                found, certain, s, f, fc = hit_in_cell(code, base, r, q, kin[row], kout[row],
+                                                       tm0, td, e_ax, e_n, x_ax, x_n, k0, s_min)
+                stop = found or not certain
+                if not certain:
+                    fallback[r] = True
+                elif found:
+                    s_hit_out[r] = s
+                    flat_out[r] = f
+                    face_out[r] = fc
+                    done[row] = True
+            if stop:
+                if row > start:
+                    nv_lo[n_nv] = start
+                    nv_hi[n_nv] = row - 1
+                    n_nv += 1
+                start = row + 1
+    if start <= hi:
+        nv_lo[n_nv] = start
+        nv_hi[n_nv] = hi
+        n_nv += 1
+    return n_nv
+
+
+@njit(cache=True, nogil=True, inline="always")
+def order_rows(c, width, height, n_cells, fallback, q_dead, rows, order, cnt, iv_lo, iv_hi):
+    """The live rows of image column ``c`` (``rows``, ascending), the same ordered by the cell
+    they stop in (``order``; ascending within a cell), and as runs of consecutive rows
+    (``iv_lo, iv_hi``). Rows stopping beyond the path go to ``fallback``. Returns
+    ``(n_live, n_runs)``."""
+    n_live = 0
+    for row in range(height):
+        r = row * width + c
+        if not fallback[r]:
+            if q_dead[row] >= n_cells:  # stops beyond the path's exit: inconsistent
+                fallback[r] = True
+                continue
+            rows[n_live] = row
+            n_live += 1
+    for q in range(n_cells + 1):
+        cnt[q] = 0
+    for a in range(n_live):
+        cnt[q_dead[rows[a]] + 1] += 1
+    for q in range(n_cells):
+        cnt[q + 1] += cnt[q]
+    for a in range(n_live):
+        row = rows[a]
+        order[cnt[q_dead[row]]] = row
+        cnt[q_dead[row]] += 1
+    n_iv = 0
+    a = 0
+    while a < n_live:
+        iv_lo[n_iv] = rows[a]
+        while a + 1 < n_live and rows[a + 1] == rows[a] + 1:
+            a += 1
+        iv_hi[n_iv] = rows[a]
+        n_iv += 1
+        a += 1
+    return n_live, n_iv
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, slope_step, height,
+               width, s_min, s_max, fresh, dirs, tm0, td, ad, s_end, fallback, c_i, c_j, e_ax,
+               e_n, x_ax, x_n, cnt, q_dead, k_last, kind, szs, order, rows, done, kin, kout, kq,
+               iv_lo, iv_hi, nv_lo, nv_hi, win, s_hit_out, flat_out, face_out):
+    """:func:`cast_rays` by column sweeps: the plain walk's hit voxel and face for every ray,
+    its parameter within 1e-12 (see the section's comment). ``fresh``: ``dirs, tm0, td, ad``
+    already hold this pose's rays (:func:`start_rays`); the other arrays are scratch space
+    (:class:`SweepWork`)."""
+    n_rays = unit_dirs.shape[0]
+    for r in range(n_rays):
         s_hit_out[r] = 0.0
         flat_out[r] = -1
         face_out[r] = 3
-        s_start = s_free
-        while True:  # one walk, restarted after each jump
-            (ok, s_in, flat, tmx, tmy, tmz, tdx, tdy, tdz,
-             fsx, fsy, fsz, rx, ry, rz) = ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, s_start)
-            if not ok or s_in > s_max:
-                break
-            face = 3
-            jump = False
-            while True:
-                cv = code[flat]
-                if cv == CODE_OCCUPIED:
-                    s_exit = min(tmx, min(tmy, tmz))
-                    if s_in >= s_min:
-                        s_hit_out[r] = s_in + min(HIT_INSET_VOX, 0.5 * (s_exit - s_in))
-                        flat_out[r] = flat
-                        face_out[r] = face
-                    break
-                if cv >= JUMP_MIN_VOX:
-                    s_start = s_in + cv
-                    jump = True
-                    break
-                if tmx < tmy:
-                    if tmx < tmz:
-                        s_in = tmx
-                        tmx += tdx
-                        flat += fsx
-                        rx -= 1
-                        face = 0
-                        if rx < 0:
-                            break
-                    else:
-                        s_in = tmz
-                        tmz += tdz
-                        flat += fsz
-                        rz -= 1
-                        face = 2
-                        if rz < 0:
-                            break
-                elif tmy < tmz:
-                    s_in = tmy
-                    tmy += tdy
-                    flat += fsy
-                    ry -= 1
-                    face = 1
-                    if ry < 0:
-                        break
+        s_end[r] = s_max
+        fallback[r] = False
+    if not fresh:
+        start_rays(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, dirs, tm0, td, ad)
+    if not (0.0 < gx < nx and 0.0 < gy < ny and 0.0 < gz < nz) or n_rays != height * width:
+        for r in range(n_rays):
+            fallback[r] = True
+        width = 0
+    i0 = int(math.floor(gx))
+    j0 = int(math.floor(gy))
+    k0 = int(math.floor(gz))
+    for c in range(width):
+        ok = slope_step[c] >= 0.0 and column_ok(c, width, height, cos_yaw, sin_yaw, unit_dirs,
+                                                dirs)
+        q_top = -1
+        if ok:
+            ok, q_top = column_stops(c, width, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad,
+                                     s_end, fallback, q_dead, k_last, kind, szs)
+        n_cells = 0
+        if ok and q_top >= 0:
+            n_cells = column_path(c, width, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i,
+                                  c_j, e_ax, e_n, x_ax, x_n)
+            ok = n_cells > 0
+        if not ok:
+            for row in range(height):
+                fallback[row * width + c] = True
+            continue
+        n_live, n_iv = order_rows(c, width, height, n_cells, fallback, q_dead, rows, order, cnt,
+                                  iv_lo, iv_hi)
+        for row in range(height):
+            done[row] = False
+            kq[row] = -2
+        rep = (height // 2) * width + c
+        lam_rep = math.sqrt(dirs[rep, 0] ** 2 + dirs[rep, 1] ** 2)
+        pos = 0
+        for q in range(q_top + 1):
+            base = (c_i[q] * ny + c_j[q]) * nz
+            p0 = pos
+            while pos < n_live and q_dead[order[pos]] == q:
+                pos += 1
+            # rows crossing the whole cell, in runs without the rows that stop here
+            single = False
+            if n_iv > 0:
+                h_out = (tm0[rep, x_ax[q]] + x_n[q] * td[rep, x_ax[q]]) * lam_rep
+                single = slope_step[c] * h_out >= 1.0 - 1e-6
+            n_nv = 0
+            p = p0
+            for a in range(n_iv):
+                lo, hi = iv_lo[a], iv_hi[a]
+                while p < pos and order[p] < lo:
+                    p += 1
+                cur = lo
+                while cur <= hi:
+                    end = hi
+                    nxt = hi + 1
+                    if p < pos and order[p] <= hi:
+                        end = order[p] - 1
+                        nxt = order[p] + 1
+                        p += 1
+                    if end >= cur:
+                        if single:  # rows more than a voxel apart here: a run each
+                            for row in range(cur, end + 1):
+                                n_nv = sweep_run(code, base, q, row, row, c, width, tm0, td, ad,
+                                                 k0, szs, e_ax, e_n, x_ax, x_n, s_min, kin, kout,
+                                                 kq, done, fallback, s_hit_out, flat_out,
+                                                 face_out, nv_lo, nv_hi, n_nv, win)
+                        else:
+                            n_nv = sweep_run(code, base, q, cur, end, c, width, tm0, td, ad, k0,
+                                             szs, e_ax, e_n, x_ax, x_n, s_min, kin, kout, kq,
+                                             done, fallback, s_hit_out, flat_out, face_out,
+                                             nv_lo, nv_hi, n_nv, win)
+                    cur = nxt
+            for a in range(n_nv):
+                iv_lo[a] = nv_lo[a]
+                iv_hi[a] = nv_hi[a]
+            n_iv = n_nv
+            # rows that stop in this cell: their own range
+            for p in range(p0, pos):
+                row = order[p]
+                r = row * width + c
+                if fallback[r] or done[row]:
+                    continue
+                if kq[row] == q - 1 and q > 0:
+                    k1, ok1 = kout[row], True
                 else:
-                    s_in = tmz
-                    tmz += tdz
-                    flat += fsz
-                    rz -= 1
-                    face = 2
-                    if rz < 0:
-                        break
-                if s_in > s_max:
-                    break
-            if not jump or s_start > s_max:
-                break
+                    k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[row], e_ax, e_n)
+                if not ok1:
+                    fallback[r] = True
+                    continue
+                found, certain, s, f, fc = hit_in_cell(code, base, r, q, k1, k_last[row], tm0, td,
+                                                       e_ax, e_n, x_ax, x_n, k0, s_min)
+                if not certain:
+                    fallback[r] = True
+                elif found:
+                    s_hit_out[r] = s
+                    flat_out[r] = f
+                    face_out[r] = fc
+    for r in range(n_rays):
+        if fallback[r]:
+            s, f, fc = cast_one(code, nx, ny, nz, gx, gy, gz, dirs[r, 0], dirs[r, 1], dirs[r, 2],
+                                0.0, s_min, s_max, False)
+            s_hit_out[r] = s
+            flat_out[r] = f
+            face_out[r] = fc
+
+
+class SweepWork:
+    """Scratch arrays of the column sweeps for one camera and grid shape, reused every frame
+    (one frame at a time), and the walk starts of the rays of the last pose, shared by the
+    renderer and the map integration of that pose."""
+
+    def __init__(self, n_rays: int, height: int, shape: tuple[int, int, int]):
+        nx, ny, _ = shape
+        self.dirs = np.empty((n_rays, 3))
+        self.tm0 = np.empty((n_rays, 3))
+        self.td = np.empty((n_rays, 3))
+        self.ad = np.empty((n_rays, 3))
+        self.s_end = np.empty(n_rays)
+        self.hit = np.zeros(n_rays, dtype=np.bool_)
+        self.fallback = np.zeros(n_rays, dtype=np.bool_)
+        n_path = nx + ny + 3
+        self.path = tuple(np.empty(n_path, dtype=np.int64) for _ in range(7))
+        self.rows = tuple(np.empty(height + 2, dtype=np.int64) for _ in range(13))
+        self.done = np.zeros(height + 2, dtype=np.bool_)
+        self.win = np.empty((height + 2, 2), dtype=np.int64)
+        self.pose_key: tuple[float, ...] | None = None
+
+    def start(self, g: np.ndarray, cos_yaw: float, sin_yaw: float) -> bool:
+        """Whether the walk starts are already this pose's; records the pose as the new one."""
+        key = (float(g[0]), float(g[1]), float(g[2]), cos_yaw, sin_yaw)
+        fresh = key == self.pose_key
+        self.pose_key = key
+        return fresh
+
+
+def sweep_work(camera: CameraModel, shape) -> SweepWork:
+    """The camera's :class:`SweepWork` for grids of ``shape`` (made on first use)."""
+    shape = tuple(int(n) for n in shape)
+    works = camera.__dict__.setdefault("_sweep_work", {})
+    work = works.get(shape)
+    if work is None:
+        work = SweepWork(camera.n_rays, camera.height_px, shape)
+        works.clear()
+        works[shape] = work
+    return work
 
 
 def ray_code(scene: Scene) -> np.ndarray:
@@ -215,8 +1104,11 @@ def ray_code(scene: Scene) -> np.ndarray:
 
 
 def _cast(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: float,
-          max_range_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Run :func:`cast_rays` for one pose; returns (s_hit, flat, face) per ray."""
+          max_range_m: float, camera: CameraModel | None = None
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """First hits of ``unit_dirs`` from one pose: (s_hit, flat, face) per ray. With the
+    ``camera`` whose depth rays these are, by column sweeps (:func:`sweep_rays`), else by
+    walks with jumps (:func:`cast_rays`)."""
     grid = scene.grid
     code = ray_code(scene)
     res = grid.resolution
@@ -226,8 +1118,17 @@ def _cast(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: float,
     flat = np.empty(n, dtype=np.int64)
     face = np.empty(n, dtype=np.int8)
     nx, ny, nz = grid.shape
-    cast_rays(code, nx, ny, nz, g[0], g[1], g[2], math.cos(pose.yaw), math.sin(pose.yaw),
-              unit_dirs, min_range_m / res, max_range_m / res, s_hit, flat, face)
+    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+    if camera is not None:
+        w = sweep_work(camera, grid.shape)
+        fresh = w.start(g, c, s)
+        sweep_rays(code, nx, ny, nz, g[0], g[1], g[2], c, s, unit_dirs, camera.column_slope_step,
+                   camera.height_px, camera.width_px, min_range_m / res, max_range_m / res, fresh,
+                   w.dirs, w.tm0, w.td, w.ad, w.s_end, w.fallback, *w.path, *w.rows[:6], w.done,
+                   *w.rows[6:], w.win, s_hit, flat, face)
+    else:
+        cast_rays(code, nx, ny, nz, g[0], g[1], g[2], c, s, unit_dirs, min_range_m / res,
+                  max_range_m / res, s_hit, flat, face)
     return s_hit, flat, face
 
 
@@ -238,14 +1139,16 @@ def render_depth(scene: Scene, camera: CameraModel, pose: Pose) -> np.ndarray:
     first, or the hit is nearer than ``min_range_m``. The depth point lies just inside the hit
     voxel (see :data:`HIT_INSET_VOX`).
     """
-    s_hit, _, _ = _cast(scene, pose, camera.unit_dirs, camera.min_range_m, camera.max_range_m)
+    s_hit, _, _ = _cast(scene, pose, camera.unit_dirs, camera.min_range_m, camera.max_range_m,
+                        camera)
     depth = s_hit * (scene.grid.resolution / camera.ray_norms)
     return depth.astype(np.float32).reshape(camera.height_px, camera.width_px)
 
 
 def render_hits(scene: Scene, camera: CameraModel, pose: Pose) -> np.ndarray:
     """(H, W) int64 flat index of the voxel each depth pixel hits, -1 where depth is 0."""
-    _, flat, _ = _cast(scene, pose, camera.unit_dirs, camera.min_range_m, camera.max_range_m)
+    _, flat, _ = _cast(scene, pose, camera.unit_dirs, camera.min_range_m, camera.max_range_m,
+                       camera)
     return flat.reshape(camera.height_px, camera.width_px)
 
 

@@ -229,15 +229,17 @@ class Mission:
             self.clock.onboard_s += time.perf_counter() - t0
 
     def _path_blocked(self, rest: np.ndarray) -> bool:
-        """The path ahead leaves traversable space. Right next to the drone (the planner's escape
-        zone) only known-free is required, so that a drone inside the clearance can still leave."""
+        """The path ahead leaves traversable space. A drone inside the clearance may leave it
+        through known-free space (the planner's escape zone)."""
         if not len(rest):
             return False
         grid = self.scene.grid
         flat = grid.flat(grid.index_of(rest))
         ok = self.omap.traversable_flat(flat)
-        near = np.linalg.norm(rest - self.pose.xyz, axis=1) <= self.cfg.planner.escape_radius_m
-        ok |= near & (self.omap.state[flat] == FREE)
+        here = grid.flat(grid.index_of(self.pose.xyz))
+        if not self.omap.traversable_flat(here)[0]:
+            near = np.linalg.norm(rest - self.pose.xyz, axis=1) <= self.cfg.planner.escape_radius_m
+            ok |= near & (self.omap.state[flat] == FREE)
         return not bool(ok.all())
 
     def _execute(self, traj: Trajectory, target: Target) -> str:

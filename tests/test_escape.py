@@ -1,0 +1,50 @@
+"""The planner's escape zone serves only a drone inside the clearance, never a shortcut."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from opal_explore.config import MapConfig
+from opal_explore.grid import GridSpec
+from opal_explore.mapping.occupancy import FREE, OCCUPIED, OccupancyMap
+from opal_explore.planning.search import GridPlanner, shortcut
+
+
+def room_with_wall() -> OccupancyMap:
+    grid = GridSpec.from_bounds((0, 0, 0), (6, 6, 2), 0.1)
+    omap = OccupancyMap(grid, MapConfig(clearance_m=0.3))
+    states = np.full(grid.size, FREE, dtype=np.uint8)
+    occ = np.zeros(grid.shape, bool)
+    occ[30, 10:40, :] = True  # a wall along y at x = 3.0 m, ending at y = 4.0 m
+    states[occ.ravel()] = OCCUPIED
+    omap.set_states(np.arange(grid.size), states)
+    return omap
+
+
+def test_paths_from_a_traversable_start_stay_traversable():
+    omap = room_with_wall()
+    grid = omap.grid
+    start = np.array([2.45, 3.85, 1.0])  # traversable, 0.5 m from the wall, 0.4 m below its end
+    goal = np.array([3.55, 3.85, 1.0])
+    assert omap.traversable_flat(grid.flat(grid.index_of(start)))[0]
+    planner = GridPlanner(grid)
+    path = planner.search(omap, start, goal, escape_radius_m=0.6)
+    assert path is not None
+    assert omap.traversable_flat(grid.flat(grid.index_of(path))).all()
+    # around the wall end with 0.3 m clearance: longer than the 1.1 m straight line
+    assert np.linalg.norm(np.diff(path, axis=0), axis=1).sum() > 1.5
+    short = shortcut(omap, path, escape_radius_m=0.6)
+    dense = np.concatenate([np.linspace(a, b, 50) for a, b in zip(short[:-1], short[1:], strict=True)])
+    assert omap.traversable_flat(grid.flat(grid.index_of(dense))).all()
+    field = planner.distance_field(omap, start, escape_radius_m=0.6)
+    assert omap.traversable_flat(grid.flat(grid.index_of(field.path(int(grid.flat(grid.index_of(goal))[0]))))).all()
+
+
+def test_a_start_inside_the_clearance_may_leave_through_known_free_space():
+    omap = room_with_wall()
+    grid = omap.grid
+    start = np.array([2.85, 2.05, 1.0])  # 0.1 m from the wall: not traversable
+    assert not omap.traversable_flat(grid.flat(grid.index_of(start)))[0]
+    path = GridPlanner(grid).search(omap, start, np.array([1.0, 2.0, 1.0]), escape_radius_m=0.6)
+    assert path is not None and omap.traversable_flat(grid.flat(grid.index_of(path[-1:])))[0]
+    assert GridPlanner(grid).search(omap, start, np.array([1.0, 2.0, 1.0]), escape_radius_m=0.0) is None
