@@ -145,15 +145,20 @@ def test_bad_inputs_name_the_problem(tmp_path):
         load_scene(SCENES / "simple_room.yaml", resolution_m=-0.1)
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root reads any file")
 def test_unreadable_file_is_named(tmp_path):
-    path = _room_mesh(tmp_path / "room.stl")
-    path.chmod(0)
-    try:
-        with pytest.raises(OpalInputError, match="cannot be read"):
-            load_scene(path)
-    finally:
-        path.chmod(0o644)
+    # a folder where the mesh should be cannot be read, not even by root (CI runs as root)
+    path = tmp_path / "room.stl"
+    path.mkdir()
+    with pytest.raises(OpalInputError, match="room.stl is not a file"):
+        load_scene(path)
+    if os.geteuid() != 0:  # permissions only bind other users
+        mesh = _room_mesh(tmp_path / "other.stl")
+        mesh.chmod(0)
+        try:
+            with pytest.raises(OpalInputError, match="cannot be read"):
+                load_scene(mesh)
+        finally:
+            mesh.chmod(0o644)
 
 
 def test_voxels_are_cached_in_the_user_cache_never_beside_the_scene(tmp_path, monkeypatch):
