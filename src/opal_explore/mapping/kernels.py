@@ -1,14 +1,15 @@
 """Compiled inner loops of the occupancy map: ray integration, log-odds updates, blocked counts.
 
-All arrays are flat over the grid (index ``(i * ny + j) * nz + k``). Helpers that take arrays
-are compiled without numba's reference counting (``_nrt=False``) and called, not inlined: an
-inlined helper's array arguments cost atomic reference-count updates on every call. The log-odds model is
+All arrays are flat over the grid (index ``(i * ny + j) * nz + k``). The log-odds model is
 FUEL's (``plan_env/sdf_map``): a voxel seen for the first time starts at ``logit(p_occ)``,
 then takes ``logit(p_hit)`` or ``logit(p_miss)``, clamped to ``[logit(p_min), logit(p_max)]``;
 it is occupied when above ``logit(p_occ)``, else free.
 
-The ray walk's start (``ray_setup``) is inlined from ``sensing/raycast.py``: numba's cache does
-not notice edits there, so delete ``mapping/__pycache__`` after changing it.
+The kernels called from Python are compiled without numba's reference counting
+(``_nrt=False``: they allocate nothing; scratch space comes from the caller), so that the
+helpers inlined into them cost no reference-count updates. The ray walk and the column sweeps
+are inlined from ``sensing/raycast.py``: numba's cache does not notice edits there, so delete
+``mapping/__pycache__`` after changing that file.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
-from opal_explore.sensing.raycast import cell_k, column_ok, column_path, column_stops, ray_setup, start_rays
+from opal_explore.sensing.raycast import (cell_k, column_ok, column_path, column_stops, order_rows,
+                                          ray_setup, row_range, start_rays)
 
 UNKNOWN = 0
 FREE = 1
@@ -132,7 +134,7 @@ def fuel_update(known, lo, hit, l_hit, l_miss, l_min, l_max, l_occ):
     return lo, (OCCUPIED if lo > l_occ else FREE)
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, inline="always")
 def apply_update(v, hit, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
                  run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box, mark):
     """FUEL's update of voxel ``v`` (a hit or a miss), written unless it changes nothing (a miss
@@ -148,7 +150,7 @@ def apply_update(v, hit, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blo
     return not known
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, inline="always")
 def touch(v, key, is_hit, mark, slot, touched, tkey, n_t):
     """Record this frame's miss (or hit) of voxel ``v``, touched at ``key``; returns the new
     length of ``touched``. A miss of a MARK_SATURATED voxel is dropped: it changes nothing. The
@@ -174,7 +176,7 @@ def touch(v, key, is_hit, mark, slot, touched, tkey, n_t):
     return n_t
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, inline="always")
 def walk_ray(gx, gy, gz, dx, dy, dz, s_end, hit, key0, nx, ny, nz, mark, slot, touched, tkey, n_t):
     """The plain walk of one ray (misses up to ``s_end``, the end voxel a hit when ``hit``),
     recording voxels with their first-touch key ``key0 + step``; returns the new ``n_t``."""
@@ -216,292 +218,218 @@ def walk_ray(gx, gy, gz, dx, dy, dz, s_end, hit, key0, nx, ny, nz, mark, slot, t
     return touch(flat, key0 + step, hit, mark, slot, touched, tkey, n_t)
 
 
-@njit(cache=True, nogil=True, _nrt=False)
-def column_rows_first(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n,
-                      fallback):
+@njit(cache=True, nogil=True, inline="always")
+def first_row_holding(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                      kout, kq, fallback):
     """Topmost row in ``lo..hi`` (rows crossing cell ``q`` of image column ``c``) whose k range
     in the cell holds ``kk`` for certain; undecidable rows go to the plain walk (``fallback``),
     which records their own keys. -1 if none."""
     a, b = lo, hi
     while a < b:  # the first row whose lowest k is <= kk: lowest k falls from row to row
         mid = (a + b) // 2
-        r = mid * width + c
-        k1, _ = cell_k(r, q, tm0, td, ad, k0, szs[mid], e_ax, e_n)
-        k2, _ = cell_k(r, q, tm0, td, ad, k0, szs[mid], x_ax, x_n)
-        if min(k1, k2) <= kk:
+        row_range(mid, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout, kq)
+        if min(kin[mid], kout[mid]) <= kk:
             b = mid
         else:
             a = mid + 1
     row = a
     while row <= hi:  # it must hold kk for certain
-        r = row * width + c
-        k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[row], e_ax, e_n)
-        k2, ok2 = cell_k(r, q, tm0, td, ad, k0, szs[row], x_ax, x_n)
-        if ok1 and ok2 and min(k1, k2) <= kk <= max(k1, k2):
+        ok = row_range(row, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout,
+                       kq)
+        if ok and min(kin[row], kout[row]) <= kk <= max(kin[row], kout[row]):
             break
-        if not (ok1 and ok2):
-            fallback[r] = True
+        if not ok:
+            fallback[row * width + c] = True
         row += 1
     if row > hi:
         return -1
     p = row - 1
     while p >= lo:  # and the rows above it must certainly not
-        r = p * width + c
-        k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[p], e_ax, e_n)
-        k2, ok2 = cell_k(r, q, tm0, td, ad, k0, szs[p], x_ax, x_n)
-        if ok1 and ok2:
-            if min(k1, k2) > kk:
+        if row_range(p, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout, kq):
+            if min(kin[p], kout[p]) > kk:
                 break
-            if max(k1, k2) >= kk:
+            if max(kin[p], kout[p]) >= kk:
                 row = p
         else:
-            fallback[r] = True
+            fallback[p * width + c] = True
         p -= 1
     return row
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, slope_step, depth,
                     inv_res, s_max, s_hit_max, height, width, nx, ny, nz, mark, slot, touched,
                     tkey, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
-                    run_di, run_dj, run_h, run_flat, radius, newly, box):
-    """Integrate one depth frame; returns ``(n_touched, n_newly_known)``.
+                    run_di, run_dj, run_h, run_flat, radius, newly, box, fresh, dirs, tm0, td,
+                    ad, s_end, hit, fallback, c_i, c_j, e_ax, e_n, x_ax, x_n, cnt, q_dead, k_last,
+                    kind, szs, order, rows, kin, kout, kq, iv_lo, iv_hi, nv_lo, nv_hi):
+    """Integrate one depth frame; returns ``(n_touched, n_newly_known)``, ``newly[:n]`` the
+    voxels that were unknown with their first-touch keys in ``tkey[:n]`` (sorted by them, they
+    come in the order in which the plain walk — ray by ray, voxel by voxel — touches them).
 
     Per ray: misses in every voxel the walk leaves before the end point, a hit in the voxel
     that holds it (depth > 0, ray length up to ``s_hit_max``); without a return (0, negative,
     NaN), misses in every voxel entered before ``s_max``. Each voxel is updated once, a hit
-    winning over misses; misses of MARK_SATURATED voxels change nothing and are skipped.
-    ``newly`` receives the voxels that were unknown, in the order in which the plain walk (ray
-    by ray, voxel by voxel) first touches them. The result is :func:`integrate_frame_plain`'s
-    bit for bit (``tests/test_mapping.py`` pins it).
+    winning over misses; misses of MARK_SATURATED voxels change nothing and are skipped. The
+    result is :func:`integrate_frame_plain`'s bit for bit (``tests/test_mapping.py``).
 
-    Each image column is swept along its path (see the column sweeps in ``raycast.py``): in
-    each grid column the voxels its rows visit are, for consecutive rows that are less than a
-    voxel apart there, the span between the top and the bottom row's k range, marked once;
-    each row is handled on its own only in the cell where it stops. A voxel's first touch is
-    the smallest ``ray * stride + step`` over the rays that visit it (``step`` its Manhattan
-    distance to the camera's voxel).
+    Each image column is swept along its path (the column sweeps of ``sensing/raycast.py``):
+    in each cell, the voxels its rows visit are the span between the top and the bottom row's
+    k range, for each run of rows that cross the cell; a row is handled on its own only in the
+    cell where it stops. A voxel's first touch is the smallest ``ray * stride + step`` over the
+    rays that visit it, ``step`` its Manhattan distance to the camera's voxel. ``fresh``:
+    ``dirs, tm0, td, ad`` already hold this pose's rays (the renderer computed them).
     """
     n_rays = unit_dirs.shape[0]
     stride = nx + ny + nz + 4
     n_t = 0
-    dirs = np.empty((n_rays, 3))
-    tm0 = np.empty((n_rays, 3))
-    td = np.empty((n_rays, 3))
-    ad = np.empty((n_rays, 3))
-    s_end = np.empty(n_rays)
-    hit = np.zeros(n_rays, dtype=np.bool_)
-    fallback = np.zeros(n_rays, dtype=np.bool_)
     for r in range(n_rays):
         s_end[r] = s_max
+        hit[r] = False
+        fallback[r] = False
         d = depth[r]
         if d > 0.0:
             s_len = d * ray_norms[r] * inv_res
             if s_len <= s_hit_max:
                 hit[r] = True
                 s_end[r] = s_len
-    start_rays(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, dirs, tm0, td, ad)
+    if not fresh:
+        start_rays(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, dirs, tm0, td, ad)
     if not (0.0 < gx < nx and 0.0 < gy < ny and 0.0 < gz < nz) or n_rays != height * width:
-        fallback[:] = True
-    else:
-        i0 = int(math.floor(gx))
-        j0 = int(math.floor(gy))
-        k0 = int(math.floor(gz))
-        n_path = nx + ny + 2
-        c_i = np.empty(n_path, dtype=np.int64)
-        c_j = np.empty(n_path, dtype=np.int64)
-        e_ax = np.empty(n_path, dtype=np.int64)
-        e_n = np.empty(n_path, dtype=np.int64)
-        x_ax = np.empty(n_path, dtype=np.int64)
-        x_n = np.empty(n_path, dtype=np.int64)
-        cnt = np.empty(n_path + 1, dtype=np.int64)
-        q_dead = np.empty(height, dtype=np.int64)
-        k_last = np.empty(height, dtype=np.int64)
-        kind = np.empty(height, dtype=np.int64)
-        szs = np.empty(height, dtype=np.int64)
-        order = np.empty(height, dtype=np.int64)
-        rows = np.empty(height, dtype=np.int64)
-        kc_q = np.empty(height, dtype=np.int64)
-        kc_v = np.empty(height, dtype=np.int64)
-        iv_lo = np.empty(height + 1, dtype=np.int64)
-        iv_hi = np.empty(height + 1, dtype=np.int64)
-        nv_lo = np.empty(height + 1, dtype=np.int64)
-        nv_hi = np.empty(height + 1, dtype=np.int64)
-        for c in range(width):
-            ok = slope_step[c] >= 0.0 and column_ok(c, width, height, cos_yaw, sin_yaw,
-                                                    unit_dirs, dirs)
-            q_top = -1
-            if ok:
-                ok, q_top = column_stops(c, width, height, i0, j0, k0, nx, ny, nz, dirs, tm0,
-                                         td, ad, s_end, fallback, q_dead, k_last, kind, szs)
-            n_cells = 0
-            if ok and q_top >= 0:
-                n_cells = column_path(c, width, height, i0, j0, nx, ny, dirs, tm0, td, q_top,
-                                      c_i, c_j, e_ax, e_n, x_ax, x_n)
-                ok = n_cells > 0
-            if not ok:
-                for row in range(height):
-                    fallback[row * width + c] = True
-                continue
-            # live rows ordered by the cell they stop in (stable: rows ascending within a cell)
-            n_live = 0
+        for r in range(n_rays):
+            fallback[r] = True
+        width = 0
+    i0 = int(math.floor(gx))
+    j0 = int(math.floor(gy))
+    k0 = int(math.floor(gz))
+    for c in range(width):
+        ok = slope_step[c] >= 0.0 and column_ok(c, width, height, cos_yaw, sin_yaw, unit_dirs,
+                                                dirs)
+        q_top = -1
+        if ok:
+            ok, q_top = column_stops(c, width, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad,
+                                     s_end, fallback, q_dead, k_last, kind, szs)
+        n_cells = 0
+        if ok and q_top >= 0:
+            n_cells = column_path(c, width, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i,
+                                  c_j, e_ax, e_n, x_ax, x_n)
+            ok = n_cells > 0
+        if not ok:
             for row in range(height):
-                r = row * width + c
-                if not fallback[r]:
-                    if q_dead[row] >= n_cells:  # stops beyond the path's exit: inconsistent
-                        fallback[r] = True
-                        continue
-                    rows[n_live] = row
-                    n_live += 1
-            for q in range(n_cells + 1):
-                cnt[q] = 0
-            for a in range(n_live):
-                cnt[q_dead[rows[a]] + 1] += 1
-            for q in range(n_cells):
-                cnt[q + 1] += cnt[q]
-            for a in range(n_live):
-                row = rows[a]
-                order[cnt[q_dead[row]]] = row
-                cnt[q_dead[row]] += 1
-            # the live rows as runs of consecutive rows
-            n_iv = 0
-            a = 0
-            while a < n_live:
-                iv_lo[n_iv] = rows[a]
-                while a + 1 < n_live and rows[a + 1] == rows[a] + 1:
-                    a += 1
-                iv_hi[n_iv] = rows[a]
-                n_iv += 1
-                a += 1
-            rep = (height // 2) * width + c
-            lam_rep = math.sqrt(dirs[rep, 0] ** 2 + dirs[rep, 1] ** 2)
-            for row in range(height):
-                kc_q[row] = -2
-            pos = 0
-            for q in range(q_top + 1):
-                base = (c_i[q] * ny + c_j[q]) * nz
-                step_ij = abs(c_i[q] - i0) + abs(c_j[q] - j0)
-                # rows that stop in this cell leave the runs (both lists ascending: merge)
-                p0 = pos
-                while pos < n_live and q_dead[order[pos]] == q:
-                    pos += 1
-                if pos > p0:
-                    n_nv = 0
-                    p = p0
-                    for a in range(n_iv):
-                        lo, hi = iv_lo[a], iv_hi[a]
-                        while p < pos and order[p] < lo:
-                            p += 1
-                        cur = lo
-                        while p < pos and order[p] <= hi:
-                            if order[p] > cur:
-                                nv_lo[n_nv] = cur
-                                nv_hi[n_nv] = order[p] - 1
-                                n_nv += 1
-                            cur = order[p] + 1
-                            p += 1
-                        if cur <= hi:
-                            nv_lo[n_nv] = cur
-                            nv_hi[n_nv] = hi
-                            n_nv += 1
-                    for a in range(n_nv):
-                        iv_lo[a] = nv_lo[a]
-                        iv_hi[a] = nv_hi[a]
-                    n_iv = n_nv
-                # rows crossing the whole cell: the span of each run, voxel by voxel
-                single = False
-                if n_iv > 0:
-                    h_out = (tm0[rep, x_ax[q]] + x_n[q] * td[rep, x_ax[q]]) * lam_rep
-                    single = slope_step[c] * h_out >= 1.0 - 1e-6
-                a = 0
-                while a < n_iv:
+                fallback[row * width + c] = True
+            continue
+        n_live, n_iv = order_rows(c, width, height, n_cells, fallback, q_dead, rows, order, cnt,
+                                  iv_lo, iv_hi)
+        for row in range(height):
+            kq[row] = -2
+        rep = (height // 2) * width + c
+        lam_rep = math.sqrt(dirs[rep, 0] ** 2 + dirs[rep, 1] ** 2)
+        pos = 0
+        for q in range(q_top + 1):
+            base = (c_i[q] * ny + c_j[q]) * nz
+            step_ij = abs(c_i[q] - i0) + abs(c_j[q] - j0)
+            p0 = pos
+            while pos < n_live and q_dead[order[pos]] == q:
+                pos += 1
+            # rows that stop here leave the runs (both lists ascending: merge)
+            if pos > p0:
+                n_nv = 0
+                p = p0
+                for a in range(n_iv):
                     lo, hi = iv_lo[a], iv_hi[a]
-                    r_top = lo * width + c
-                    r_bot = hi * width + c
-                    if kc_q[lo] == q - 1:  # entering q is leaving q - 1
-                        t1, ok1 = kc_v[lo], True
+                    while p < pos and order[p] < lo:
+                        p += 1
+                    cur = lo
+                    while p < pos and order[p] <= hi:
+                        if order[p] > cur:
+                            nv_lo[n_nv] = cur
+                            nv_hi[n_nv] = order[p] - 1
+                            n_nv += 1
+                        cur = order[p] + 1
+                        p += 1
+                    if cur <= hi:
+                        nv_lo[n_nv] = cur
+                        nv_hi[n_nv] = hi
+                        n_nv += 1
+                for a in range(n_nv):
+                    iv_lo[a] = nv_lo[a]
+                    iv_hi[a] = nv_hi[a]
+                n_iv = n_nv
+            # rows crossing the whole cell: the span of each run, voxel by voxel
+            single = False
+            if n_iv > 0:
+                h_out = (tm0[rep, x_ax[q]] + x_n[q] * td[rep, x_ax[q]]) * lam_rep
+                single = slope_step[c] * h_out >= 1.0 - 1e-6
+            a = 0
+            while a < n_iv:
+                lo, hi = iv_lo[a], iv_hi[a]
+                if not row_range(lo, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                                 kout, kq):  # undecidable top row: to the plain walk
+                    fallback[lo * width + c] = True
+                    if lo == hi:
+                        for b in range(a, n_iv - 1):
+                            iv_lo[b] = iv_lo[b + 1]
+                            iv_hi[b] = iv_hi[b + 1]
+                        n_iv -= 1
                     else:
-                        t1, ok1 = cell_k(r_top, q, tm0, td, ad, k0, szs[lo], e_ax, e_n)
-                    t2, ok2 = cell_k(r_top, q, tm0, td, ad, k0, szs[lo], x_ax, x_n)
-                    if not (ok1 and ok2):  # undecidable top row: to the plain walk
-                        fallback[r_top] = True
-                        if lo == hi:
-                            for b in range(a, n_iv - 1):
-                                iv_lo[b] = iv_lo[b + 1]
-                                iv_hi[b] = iv_hi[b + 1]
-                            n_iv -= 1
-                        else:
-                            iv_lo[a] = lo + 1
-                        continue
-                    kc_q[lo] = q
-                    kc_v[lo] = t2
-                    if kc_q[hi] == q - 1:
-                        b1, ok1 = kc_v[hi], True
-                    elif hi == lo:
-                        b1, ok1 = t1, True
-                    else:
-                        b1, ok1 = cell_k(r_bot, q, tm0, td, ad, k0, szs[hi], e_ax, e_n)
-                    if hi == lo:
-                        b2, ok2 = t2, True
-                    else:
-                        b2, ok2 = cell_k(r_bot, q, tm0, td, ad, k0, szs[hi], x_ax, x_n)
-                    if not (ok1 and ok2):
-                        fallback[r_bot] = True
-                        iv_hi[a] = hi - 1
-                        continue
-                    kc_q[hi] = q
-                    kc_v[hi] = b2
-                    if single and lo < hi:  # rows more than a voxel apart here: one by one
-                        for row in range(lo, hi + 1):
-                            r = row * width + c
-                            k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[row], e_ax, e_n)
-                            k2, ok2 = cell_k(r, q, tm0, td, ad, k0, szs[row], x_ax, x_n)
-                            if not (ok1 and ok2):
-                                fallback[r] = True
-                                continue
-                            for kk in range(min(k1, k2), max(k1, k2) + 1):
-                                n_t = touch(base + kk, r * stride + step_ij + abs(kk - k0), False,
-                                            mark, slot, touched, tkey, n_t)
-                        a += 1
-                        continue
-                    key_lo = (lo * width + c) * stride + step_ij
-                    for kk in range(min(b1, b2), max(t1, t2) + 1):
-                        v = base + kk
-                        m = mark[v]
-                        if m & MARK_SATURATED:
+                        iv_lo[a] = lo + 1
+                    continue
+                if not row_range(hi, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                                 kout, kq):
+                    fallback[hi * width + c] = True
+                    iv_hi[a] = hi - 1
+                    continue
+                if single and lo < hi:  # rows more than a voxel apart here: one by one
+                    for row in range(lo, hi + 1):
+                        r = row * width + c
+                        if not row_range(row, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
+                                         x_n, kin, kout, kq):
+                            fallback[r] = True
                             continue
-                        if m & MARK_UNKNOWN == 0:
-                            if m & MARK_TOUCHED == 0:
-                                n_t = touch(v, 0, False, mark, slot, touched, tkey, n_t)
-                            continue
-                        dk = abs(kk - k0)
-                        if m & MARK_TOUCHED and tkey[slot[v]] <= key_lo + dk:
-                            continue  # touched first by an earlier ray
-                        row = column_rows_first(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs,
-                                                e_ax, e_n, x_ax, x_n, fallback)
-                        if row >= 0:
-                            n_t = touch(v, (row * width + c) * stride + step_ij + dk, False, mark,
-                                        slot, touched, tkey, n_t)
+                        k1, k2 = kin[row], kout[row]
+                        for kk in range(min(k1, k2), max(k1, k2) + 1):
+                            n_t = touch(base + kk, r * stride + step_ij + abs(kk - k0), False,
+                                        mark, slot, touched, tkey, n_t)
                     a += 1
-                # rows that stop here: their own range, and the end voxel
-                for p in range(p0, pos):
-                    row = order[p]
-                    r = row * width + c
-                    if fallback[r]:
+                    continue
+                key_lo = (lo * width + c) * stride + step_ij
+                for kk in range(min(kin[hi], kout[hi]), max(kin[lo], kout[lo]) + 1):
+                    v = base + kk
+                    m = mark[v]
+                    if m & MARK_SATURATED:
                         continue
-                    if kc_q[row] == q - 1:
-                        k1, ok1 = kc_v[row], True
-                    else:
-                        k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[row], e_ax, e_n)
-                    if not ok1:
-                        fallback[r] = True
+                    if m & MARK_UNKNOWN == 0:
+                        if m & MARK_TOUCHED == 0:
+                            n_t = touch(v, 0, False, mark, slot, touched, tkey, n_t)
                         continue
-                    k2 = k_last[row]
-                    sz = 1 if k2 >= k1 else -1
-                    for kk in range(k1, k2 + sz, sz):
-                        n_t = touch(base + kk, r * stride + step_ij + abs(kk - k0),
-                                    kk == k2 and kind[row] == 0 and hit[r], mark, slot, touched,
-                                    tkey, n_t)
+                    dk = abs(kk - k0)
+                    if m & MARK_TOUCHED and tkey[slot[v]] <= key_lo + dk:
+                        continue  # touched first by an earlier ray
+                    row = first_row_holding(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax,
+                                            e_n, x_ax, x_n, kin, kout, kq, fallback)
+                    if row >= 0:
+                        n_t = touch(v, (row * width + c) * stride + step_ij + dk, False, mark,
+                                    slot, touched, tkey, n_t)
+                a += 1
+            # rows that stop here: their own range, and the end voxel
+            for p in range(p0, pos):
+                row = order[p]
+                r = row * width + c
+                if fallback[r]:
+                    continue
+                if kq[row] == q - 1 and q > 0:
+                    k1, ok1 = kout[row], True
+                else:
+                    k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[row], e_ax, e_n)
+                if not ok1:
+                    fallback[r] = True
+                    continue
+                k2 = k_last[row]
+                sz = 1 if k2 >= k1 else -1
+                for kk in range(k1, k2 + sz, sz):
+                    n_t = touch(base + kk, r * stride + step_ij + abs(kk - k0),
+                                kk == k2 and kind[row] == 0 and hit[r], mark, slot, touched,
+                                tkey, n_t)
     for r in range(n_rays):
         if fallback[r]:
             n_t = walk_ray(gx, gy, gz, dirs[r, 0], dirs[r, 1], dirs[r, 2], s_end[r], hit[r],
@@ -515,20 +443,17 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, slope_st
             newly[n_new] = v
             tkey[n_new] = tkey[t]  # n_new <= t: the keys move down in place
             n_new += 1
-    if n_new > 1:
-        idx = np.argsort(tkey[:n_new])
-        srt = newly[:n_new][idx]
-        newly[:n_new] = srt
     return n_t, n_new
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def integrate_frame_plain(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, inv_res,
                           s_max, s_hit_max, nx, ny, nz, stamp, base, touched,
                           l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
                           run_di, run_dj, run_h, run_flat, radius, newly, box, mark):
     """Reference of :func:`integrate_frame` (tests): every voxel of every ray walked and
-    recorded, first touches tracked by ``stamp`` (``base`` a miss, ``base + 1`` a hit)."""
+    recorded in touch order, first touches tracked by ``stamp`` (``base`` a miss, ``base + 1``
+    a hit); ``newly`` comes out in touch order."""
     cap = touched.shape[0]
     hit_stamp = base + 1
     n_t = 0

@@ -22,7 +22,7 @@ from opal_explore.grid import GridSpec
 from opal_explore.mapping import kernels
 from opal_explore.mapping.kernels import FREE, OCCUPIED, UNKNOWN
 from opal_explore.sensing.camera import CameraModel
-from opal_explore.sensing.raycast import HIT_INSET_VOX
+from opal_explore.sensing.raycast import HIT_INSET_VOX, sweep_work
 
 __all__ = ["FREE", "OCCUPIED", "UNKNOWN", "OccupancyMap", "Update", "clearance_ball", "logit"]
 
@@ -193,16 +193,23 @@ class OccupancyMap:
             self._buffers = {key: bufs}
         touched, newly, keys = bufs
         g = (np.array([pose.x, pose.y, pose.z], dtype=np.float64) - self.grid.origin_array) / res
+        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+        w = sweep_work(camera, self.shape)
+        fresh = w.start(g, c, s)
         box = self._empty_box()
         nx, ny, nz = self.shape
         _, n_new = kernels.integrate_frame(
-            g[0], g[1], g[2], math.cos(pose.yaw), math.sin(pose.yaw), camera.unit_dirs,
-            camera.ray_norms, camera.column_slope_step, d, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4, camera.height_px,
-            camera.width_px, nx, ny, nz, self._mark, self._slot, touched, keys, self.l_hit, self.l_miss, self.l_min, self.l_max,
-            self.l_occ, self.logodds, self.state, self.blocked, self._run_di, self._run_dj,
-            self._run_h, self._run_flat, self._radius, newly, box)
+            g[0], g[1], g[2], c, s, camera.unit_dirs, camera.ray_norms, camera.column_slope_step,
+            d, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4, camera.height_px, camera.width_px,
+            nx, ny, nz, self._mark, self._slot, touched, keys, self.l_hit, self.l_miss,
+            self.l_min, self.l_max, self.l_occ, self.logodds, self.state, self.blocked,
+            self._run_di, self._run_dj, self._run_h, self._run_flat, self._radius, newly, box,
+            fresh, w.dirs, w.tm0, w.td, w.ad, w.s_end, w.hit, w.fallback, *w.path,
+            *w.rows[:6], *w.rows[6:])
         self.n_known += int(n_new)
-        return self._update(box, newly[:n_new].copy())
+        # the plain walk's order of first touches
+        order = np.argsort(keys[:n_new], kind="stable")
+        return self._update(box, newly[:n_new][order])
 
     def mark_free_sphere(self, center, radius_m: float) -> Update:
         """Take-off bubble: a miss update of every voxel whose centre lies within ``radius_m`` of

@@ -802,9 +802,28 @@ def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, 
         while kk >= k_bot and code[base + kk] == CODE_OCCUPIED:
             kk -= 1
         a = kk + 1
-        if b == k_top:  # the top row may reach it
+        if a == k_bot and b < k_top:  # the bottom rows reach it: walk up from hi
+            w1 = hi
+            w0 = hi
+            while w0 >= lo:
+                if (row_range(w0, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                              kout, kq) and min(kin[w0], kout[w0]) > b):
+                    break
+                w0 -= 1
+            w0 += 1
+        elif b == k_top and a > k_bot:  # the top rows reach it: walk down from lo
             w0 = lo
-        else:
+            w1 = lo
+            while w1 <= hi:
+                if (row_range(w1, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                              kout, kq) and max(kin[w1], kout[w1]) < a):
+                    break
+                w1 += 1
+            w1 -= 1
+        elif a == k_bot:  # the whole span: every row
+            w0 = lo
+            w1 = hi
+        else:  # inside the span: find the rows around it
             x, y = lo, hi  # the first row whose range reaches down to b
             while x < y:
                 mid = (x + y) // 2
@@ -821,9 +840,6 @@ def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, 
                     break
                 w0 -= 1
             w0 += 1
-        if a == k_bot:  # the bottom row may reach it
-            w1 = hi
-        else:
             x, y = max(w0, lo), hi  # the last row whose range reaches up to a
             while x < y:
                 mid = (x + y + 1) // 2
