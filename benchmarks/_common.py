@@ -2,11 +2,26 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_SCENES = REPO.parent / "shared" / "scenes"
+
+
+def _shared_scenes() -> Path:
+    """``OPAL_SHARED_SCENES``, else the first ``shared/scenes`` beside the checkout or a parent,
+    else the workspace's ``/work/shared/scenes`` (the FALCON scenes are read in place)."""
+    env = os.environ.get("OPAL_SHARED_SCENES")
+    if env:
+        return Path(env)
+    for c in [p / "shared" / "scenes" for p in REPO.parents] + [Path("/work/shared/scenes")]:
+        if (c / "complex_office.yaml").is_file():
+            return c
+    return REPO.parent / "shared" / "scenes"
+
+
+SHARED_SCENES = _shared_scenes()
 
 
 def shared_scene(name: str) -> str:

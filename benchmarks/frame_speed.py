@@ -10,10 +10,10 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 
+from _common import SHARED_SCENES
 from opal_explore.config import Config
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
@@ -21,7 +21,7 @@ from opal_explore.mapping import OccupancyMap
 from opal_explore.sensing import CameraModel, render_depth
 from opal_explore.world.scene import Scene
 
-SCENE = Path(__file__).resolve().parents[2] / "shared" / "scenes" / "complex_office.yaml"
+SCENE = SHARED_SCENES / "complex_office.yaml"
 
 
 def synthetic_office(resolution_m: float) -> Scene:

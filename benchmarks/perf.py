@@ -57,15 +57,16 @@ def peak_rss_mb() -> float:
     """A whole mission on a generated 40 x 40 x 4 m building, in a child process."""
     with tempfile.TemporaryDirectory() as tmp:
         code = (
-            "import sys, json; sys.path.insert(0, %r)\n"
+            "import sys, json; sys.path.insert(0, sys.argv[1])\n"
             "from opal_explore.world.procedural import generate_building, write_scene\n"
             "from _common import run_mission\n"
             "spec = generate_building(seed=7, size_m=(40.0, 40.0), storeys=1, storey_height_m=4.0)\n"
-            "path = write_scene(spec, %r)\n"
+            "path = write_scene(spec, sys.argv[2])\n"
             "m = run_mission(str(path), 'opal-nfp@10')\n"
             "print(json.dumps({k: m[k] for k in ('coverage_pct', 'distance_m', 'time_elapsed_s', 'wall_s')}))\n"
-        ) % (str(REPO / "benchmarks"), tmp)
-        out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+        )
+        out = subprocess.run([sys.executable, "-c", code, str(REPO / "benchmarks"), tmp], check=True,
+                             capture_output=True, text=True)
         rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # KiB on Linux
         print(f"  40x40x4 m building opal-nfp@10: {out.stdout.strip()}", file=sys.stderr)
         return rss / 1024.0

@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
 from opal_explore.cli import main
-
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "scenes"
+from shared_scenes import SHARED
 
 
 def run_cli(args, capsys):

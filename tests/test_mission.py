@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +14,7 @@ from opal_explore.sim.recorder import write_run
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene
 from opal_explore.world.starts import scene_starts
-
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "scenes"
+from shared_scenes import SHARED
 
 
 @pytest.fixture(scope="module")

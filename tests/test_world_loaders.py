@@ -14,9 +14,9 @@ from opal_explore.errors import OpalInputError
 from opal_explore.world import cache as cache_mod
 from opal_explore.world import load_scene, loaders, validate_start
 from opal_explore.world.pointcloud import write_pcd
+from shared_scenes import SHARED as SCENES
 
 REPO = Path(__file__).resolve().parents[1]
-SCENES = REPO.parent / "shared" / "scenes"
 
 
 @pytest.fixture(autouse=True)

@@ -19,8 +19,16 @@ import math
 import numpy as np
 from numba import njit
 
-from opal_explore.sensing.raycast import (cell_k, column_ok, column_path, column_stops, order_rows,
-                                          ray_setup, row_range, start_rays)
+from opal_explore.sensing.raycast import (
+    cell_k,
+    column_ok,
+    column_path,
+    column_stops,
+    order_rows,
+    ray_setup,
+    row_range,
+    start_rays,
+)
 
 UNKNOWN = 0
 FREE = 1
