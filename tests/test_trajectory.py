@@ -1,4 +1,5 @@
-"""Time-parametrised trajectories: limits everywhere, blended corners, yaw, pans and braking."""
+"""Time-parametrised trajectories: limits everywhere, blended corners, yaw, pans, braking and
+splices onto a moving drone."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from opal_explore.planning import (
     pan_trajectory,
     time_parametrize,
 )
+from opal_explore.planning.trajectory import continue_trajectory, lead_point
 
 SIM = VehicleConfig()  # falcon-sim: 2 m/s, 3 m/s^2, 90 deg/s, 90 deg/s^2
 REAL = make_config("falcon-real").vehicle
@@ -233,3 +235,65 @@ def test_braking_while_hovering_or_panning_holds_position():
     assert stop.yaw[-1] - stop.yaw[0] == pytest.approx(math.pi / 4)
     assert np.allclose(stop.pos, [0, 0, 1])
     assert_within_limits(stop, SIM)
+
+
+# ------------------------------------------------------------------------------ splice
+
+
+def splice_at(traj, t_now, goal, yaw_end, vcfg=SIM):
+    lead = lead_point(traj, t_now, vcfg)
+    return continue_trajectory(traj, t_now, [lead, goal], yaw_end, vcfg, PCFG)
+
+
+@pytest.mark.parametrize("t_now", [0.4, 1.0, 2.71, 3.05, 4.2])  # speeding up, cruising, on the arc, slowing
+@pytest.mark.parametrize("vcfg", [SIM, REAL], ids=["falcon-sim", "falcon-real"])
+def test_a_splice_keeps_position_velocity_and_yaw_continuous(t_now, vcfg):
+    traj = time_parametrize(turn_path(90.0, leg_m=4.0), 0.0, 2.5, vcfg, PCFG)
+    t_now = t_now * traj.duration / 6.0
+    goal = np.array([1.0, 3.0, 1.4])
+    new = splice_at(traj, t_now, goal, -2.0, vcfg)
+    assert new is not None and new.t[0] == 0.0
+    p_old, yaw_old = traj.sample(t_now)
+    _, v_old, _, _ = traj.profile.state(np.array([t_now]))
+    assert np.allclose(new.pos[0], p_old, atol=1e-6)
+    assert np.allclose(new.vel[0], v_old[0], atol=1e-6) and np.linalg.norm(v_old[0]) > 0.1
+    assert new.yaw[0] == pytest.approx(yaw_old, abs=1e-6)
+    rate_old = traj.yaw_track.at(np.array([t_now]))[1][0]  # exact, between samples too
+    assert abs(rate_old) > 0.05 and new.yaw_rate[0] == pytest.approx(rate_old, abs=1e-9)
+    assert_within_limits(new, vcfg)
+    assert np.allclose(new.pos[-1], goal, atol=1e-9) and np.allclose(new.vel[-1], 0.0)
+    assert new.yaw_rate[-1] == pytest.approx(0.0, abs=1e-9)
+    assert wrap_angle(new.yaw[-1] + 2.0) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_splice_while_turning_the_other_way_brakes_the_yaw_within_its_limits():
+    traj = time_parametrize([[0, 0, 1], [8, 0, 1]], 0.0, 3.0, SIM, PCFG)
+    t_now = 1.5  # turning counter-clockwise, towards +3 rad
+    assert traj.yaw_rate[np.searchsorted(traj.t, t_now)] > 0.3
+    new = splice_at(traj, t_now, [6.0, 0.0, 1.0], -1.5)  # now clockwise: the rate must reverse
+    assert new.yaw_rate[0] == pytest.approx(traj.yaw_track.at(np.array([t_now]))[1][0], abs=1e-9)
+    assert new.yaw_rate.min() < 0.0
+    assert new.yaw[-1] == pytest.approx(traj.sample(t_now)[1] + wrap_angle(-1.5 - traj.sample(t_now)[1]))
+    assert_within_limits(new, SIM)
+
+
+def test_the_lead_point_leaves_room_to_stop_straight_ahead():
+    traj = time_parametrize([[0, 0, 1], [10, 0, 1]], 0.0, 0.0, SIM, PCFG)
+    assert np.allclose(lead_point(traj, 3.0, SIM), traj.sample(3.0)[0] + [4.0 / 6.0 + 0.3, 0, 0])
+    # a reversal at the lead point: stop there, come back
+    new = splice_at(traj, 3.0, [2.0, 0.0, 1.0], 0.0)
+    assert new is not None and np.linalg.norm(new.vel[0]) == pytest.approx(2.0)
+    assert dense(new, 0.001)[:, 0].max() == pytest.approx(lead_point(traj, 3.0, SIM)[0], abs=1e-5)
+    assert_within_limits(new, SIM)
+    # at rest (the end of the trajectory) the splice starts from rest where it stands
+    assert np.allclose(lead_point(traj, traj.duration, SIM), [10, 0, 1])
+    still = splice_at(traj, traj.duration, [10.0, 2.0, 1.0], 1.0)
+    assert np.allclose(still.vel[0], 0.0) and np.allclose(still.pos[-1], [10, 2, 1])
+
+
+def test_an_infeasible_splice_is_refused():
+    traj = time_parametrize([[0, 0, 1], [10, 0, 1]], 0.0, 0.0, SIM, PCFG)
+    here = traj.sample(3.0)[0]  # 2 m/s: 0.67 m to stop
+    assert continue_trajectory(traj, 3.0, [here + [0.3, 0, 0], [2.0, 0, 1]], 0.0, SIM, PCFG) is None
+    with pytest.raises(OpalInputError, match="ahead along the current velocity"):
+        continue_trajectory(traj, 3.0, [here + [1.0, 0.5, 0], [2.0, 0, 1]], 0.0, SIM, PCFG)

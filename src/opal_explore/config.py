@@ -74,6 +74,8 @@ class PlannerConfig:
     traj_dt_s: float = 0.05  # sampling step of executed trajectories
     escape_radius_m: float = 0.6  # FREE voxels this close to the start may be crossed to leave the clearance margin
     corner_normal_acc_share: float = 0.7  # k: centripetal share of a_max on blended corners (v <= sqrt(k a_max r))
+    replan_period_s: float = 3.0  # motion time between re-plans to the same target (FALCON; FUEL uses 1.5)
+    replan_min_gain_m: float = 0.5  # a re-planned path replaces the current one only when this much shorter
 
 
 @dataclass
@@ -121,6 +123,7 @@ class Config:
             "map.resolution_m": self.map.resolution_m,
             "sim.frontier_period_s": self.sim.frontier_period_s,
             "planner.traj_dt_s": self.planner.traj_dt_s,
+            "planner.replan_period_s": self.planner.replan_period_s,
         }
         for name, value in positive.items():
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -137,6 +140,8 @@ class Config:
             raise OpalInputError("settings need map.p_miss < 0.5 < map.p_hit")
         if self.map.clearance_m < 0:
             raise OpalInputError("setting map.clearance_m must not be negative")
+        if not self.planner.replan_min_gain_m >= 0:
+            raise OpalInputError("setting planner.replan_min_gain_m must not be negative")
         if not 0 < self.frontier.covered_fraction <= 1:
             raise OpalInputError("setting frontier.covered_fraction must lie in (0, 1]")
 

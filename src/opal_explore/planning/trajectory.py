@@ -16,6 +16,10 @@ A waypoint path becomes a rest-to-rest trajectory in three steps:
    final position until the yaw is done; otherwise the profile is stretched in time over the
    translation (rates scale by 1/c, accelerations by 1/c^2).
 
+``continue_trajectory`` splices a new path onto a moving drone (the periodic re-plan to the same
+target): it starts from the current speed instead of rest, straight ahead along the current
+velocity to a lead point, and its yaw starts from the current yaw and yaw rate.
+
 Everything is sampled on a uniform grid of ``planner.traj_dt_s`` (last sample exactly at the
 end) from the analytic profile: ``vel``, ``acc``, ``yaw_rate`` and ``yaw_acc`` are exact.
 Yaw values are continuous (not wrapped), so a full pan reads ``yaw0 -> yaw0 + 2 pi``.
@@ -37,6 +41,7 @@ _DS_M = 0.05  # arc-length step of the speed discretisation
 _MIN_PIECE_INTERVALS = 2  # so that a piece between two stop points can still be flown
 _STOP_TURN_RAD = math.pi - math.radians(0.1)  # sharper turns stop at the corner instead of blending
 _STRAIGHT_RAD = 1e-6  # flatter corners need no arc
+_LEAD_MARGIN_M = 0.3  # a splice's lead point lies this far beyond the braking distance
 _LINE, _ARC = 0, 1
 
 
@@ -129,11 +134,12 @@ class _Profile:
 
 
 @njit(cache=True, nogil=True)
-def _speed_passes(ds, vlim, alim):
-    """Forward/backward passes: largest knot speeds with v <= vlim and |v^2 jump| <= 2 a ds."""
+def _speed_passes(ds, vlim, alim, v0):
+    """Forward/backward passes: largest knot speeds with v <= vlim and |v^2 jump| <= 2 a ds,
+    from speed v0 to rest. The backward pass lowers v[0] below v0 when v0 cannot be braked."""
     m = vlim.shape[0]
     v = vlim.copy()
-    v[0] = 0.0  # rest to rest
+    v[0] = v0
     v[m - 1] = 0.0
     for i in range(m - 1):
         reach = math.sqrt(v[i] * v[i] + 2.0 * alim[i] * ds[i])
@@ -168,8 +174,9 @@ def _clean_waypoints(waypoints) -> np.ndarray:
     return p[keep]
 
 
-def _build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig) -> _Profile:
-    """Lines and blending arcs through waypoints p (N >= 2, no repeats), with the speed knots."""
+def _build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: float = 0.0) -> _Profile:
+    """Lines and blending arcs through waypoints p (N >= 2, no repeats), with the speed knots
+    from speed ``v0`` at p[0] (``kv[0] < v0`` when that speed cannot be braked in time) to rest."""
     v_max = float(vcfg.v_max_mps)
     a_max = float(vcfg.a_max_mps2)
     k = float(pcfg.corner_normal_acc_share)
@@ -261,7 +268,7 @@ def _build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig) -> _
     vlim[0] = min(vlims[0], vlim[0])
     alim = np.concatenate(al_parts)
     kpiece = np.concatenate(pc_parts)
-    kv = _speed_passes(np.diff(ks), vlim, alim)
+    kv = _speed_passes(np.diff(ks), vlim, alim, float(v0))
     kt, ka = _knot_times(ks, kv)
     return _Profile(kind=np.asarray(kinds, dtype=np.int64), s0=s0, length=lens_a,
                     p0=np.asarray(p0s), d=np.asarray(ds_), center=np.asarray(cens),
@@ -355,6 +362,122 @@ class _DecelYaw(_YawProfile):
         return sg * ang, sg * rate, sg * acc
 
 
+@dataclass(frozen=True)
+class _ContinuedYaw:
+    """Yaw turning at ``w0`` at t = 0: ramp at ``acc`` to the cruise rate ``wc`` (t1), cruise
+    (tc), ramp at ``acc`` to rest (t3). With ``acc`` the limit, the cruise rate sets the turned
+    angle, which grows monotonically with it (its derivative is tc >= 0)."""
+
+    w0: float
+    wc: float
+    acc: float
+    t1: float
+    tc: float
+    t3: float
+
+    @property
+    def duration(self) -> float:
+        return self.t1 + self.tc + self.t3
+
+    @property
+    def delta(self) -> float:
+        return 0.5 * (self.w0 + self.wc) * self.t1 + self.wc * self.tc + 0.5 * self.wc * self.t3
+
+    @classmethod
+    def _with(cls, w0: float, wc: float, duration: float, acc: float) -> _ContinuedYaw:
+        t1, t3 = abs(wc - w0) / acc, abs(wc) / acc
+        return cls(w0, wc, acc, t1, max(0.0, duration - t1 - t3), t3)
+
+    @staticmethod
+    def _rate_range(w0: float, duration: float, rate_max: float, acc_max: float) -> tuple[float, float]:
+        """Cruise rates that fit in ``duration`` (ramps no longer than it), within the rate limit."""
+        reach = acc_max * duration
+        return max(-rate_max, 0.5 * (w0 - reach)), min(rate_max, 0.5 * (w0 + reach))
+
+    @classmethod
+    def _reachable(cls, delta: float, w0: float, duration: float, rate_max: float,
+                   acc_max: float) -> bool:
+        """Whether some profile turns ``delta`` from rate ``w0`` to rest in ``duration``: the
+        reachable angles run between the full-rate profiles either way (they bound every other)."""
+        if acc_max * duration < abs(w0) - 1e-12:
+            return False
+        lo, hi = cls._rate_range(w0, duration, rate_max, acc_max)
+        return (cls._with(w0, lo, duration, acc_max).delta - 1e-12 <= delta
+                <= cls._with(w0, hi, duration, acc_max).delta + 1e-12)
+
+    @classmethod
+    def solve(cls, delta: float, w0: float, duration: float, rate_max: float,
+              acc_max: float) -> _ContinuedYaw | None:
+        """The profile that turns ``delta`` from rate ``w0`` to rest in exactly ``duration``, or
+        None when that duration is too short."""
+        if not cls._reachable(delta, w0, duration, rate_max, acc_max):
+            return None
+        lo, hi = cls._rate_range(w0, duration, rate_max, acc_max)
+        for _ in range(200):  # bisection on the cruise rate, to machine precision
+            mid = 0.5 * (lo + hi)
+            if mid in (lo, hi):
+                break
+            if cls._with(w0, mid, duration, acc_max).delta < delta:
+                lo = mid
+            else:
+                hi = mid
+        return cls._with(w0, 0.5 * (lo + hi), duration, acc_max)
+
+    @classmethod
+    def shortest_duration(cls, delta: float, w0: float, rate_max: float, acc_max: float) -> float:
+        """Least time to turn ``delta`` from rate ``w0`` to rest within the limits (the reachable
+        angles only widen with time: a profile that ends at rest can hold there)."""
+        t_stop = abs(w0) / acc_max
+        stop_angle = 0.5 * w0 * t_stop
+        lo = t_stop
+        hi = t_stop + _YawProfile.fastest(delta - stop_angle, rate_max, acc_max).duration + 1e-9
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            if mid in (lo, hi):
+                break
+            if not cls._reachable(delta, w0, mid, rate_max, acc_max):
+                lo = mid
+            else:
+                hi = mid
+        return hi
+
+    def at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(angle turned, rate, acceleration) at times t."""
+        t = np.asarray(t, dtype=np.float64)
+        a1 = math.copysign(self.acc, self.wc - self.w0) if self.wc != self.w0 else 0.0
+        a3 = -math.copysign(self.acc, self.wc) if self.wc != 0.0 else 0.0
+        ang1 = self.w0 * self.t1 + 0.5 * a1 * self.t1 ** 2
+        ang2 = ang1 + self.wc * self.tc
+        t2 = self.t1 + self.tc
+        tau1 = np.clip(t, 0.0, self.t1)
+        tau3 = np.clip(t - t2, 0.0, self.t3)
+        p1 = t < self.t1
+        p3 = (t >= t2) & (t < self.duration)
+        ang = np.where(p1, self.w0 * tau1 + 0.5 * a1 * tau1 ** 2,
+                       np.where(t < t2, ang1 + self.wc * (t - self.t1),
+                                ang2 + self.wc * tau3 + 0.5 * a3 * tau3 ** 2))
+        rate = np.where(p1, self.w0 + a1 * tau1, np.where(t < t2, self.wc, self.wc + a3 * tau3))
+        rate = np.where(t >= self.duration, 0.0, rate)
+        acc = np.where(p1, a1, np.where(p3, a3, 0.0))
+        return ang, rate, acc
+
+
+_AnyYaw = _YawProfile | _ContinuedYaw
+
+
+@dataclass(frozen=True)
+class _YawTrack:
+    """A yaw profile anchored at its start yaw, in the trajectory's own time base."""
+
+    yaw0: float
+    prof: _AnyYaw
+
+    def at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(yaw, rate, acceleration) at times t."""
+        ang, rate, acc = self.prof.at(t)
+        return self.yaw0 + ang, rate, acc
+
+
 def _yaw_limits(vcfg: VehicleConfig) -> tuple[float, float]:
     return math.radians(vcfg.yaw_rate_max_dps), math.radians(vcfg.yaw_acc_max_dps2)
 
@@ -397,6 +520,7 @@ class Trajectory:
     yaw_acc: np.ndarray | None = None  # (N,) rad/s^2 (None: finite differences of yaw_rate)
     s: np.ndarray | None = None  # (N,) m travelled along the path
     profile: _Profile | None = field(default=None, repr=False, compare=False)
+    yaw_track: _YawTrack | None = field(default=None, repr=False, compare=False)  # exact yaw profile
 
     @property
     def duration(self) -> float:
@@ -409,6 +533,14 @@ class Trajectory:
             return float(self.s[-1] - self.s[0])
         return float(np.sum(np.linalg.norm(np.diff(self.pos, axis=0), axis=1)))
 
+    def length_after(self, t: float) -> float:
+        """Path length (m) still to fly after time t."""
+        if self.profile is not None:
+            return float(self.profile.ks[-1]) - self.profile.speed_at(float(t))[1]
+        if self.s is not None:
+            return float(self.s[-1] - np.interp(t, self.t, self.s))
+        return 0.0
+
     def _interp(self, t: float) -> tuple[int, float, float]:
         """(sample index i, h, fraction) of time t, clamped to the ends."""
         n = self.t.shape[0]
@@ -420,7 +552,11 @@ class Trajectory:
         return i, h, (t - float(self.t[i])) / h if h > 0 else 0.0
 
     def sample(self, t: float) -> tuple[np.ndarray, float]:
-        """(pos (3,), yaw) at time t (cubic Hermite between samples), clamped to the ends."""
+        """(pos (3,), yaw) at time t, clamped to the ends: exact from the path and yaw profiles
+        when the trajectory has them, else cubic Hermite between samples."""
+        if self.profile is not None and self.yaw_track is not None:
+            tt = np.array([min(max(float(t), float(self.t[0])), float(self.t[-1]))])
+            return self.profile.state(tt)[0][0], float(self.yaw_track.at(tt)[0][0])
         i, h, x = self._interp(t)
         if self.t.shape[0] == 1:
             return self.pos[0].copy(), float(self.yaw[0])
@@ -457,14 +593,32 @@ class Trajectory:
             pos = np.array([self.sample(t)[0] for t in ts])
             vel, acc, s = lin(self.vel), lin(self.acc), lin(self.s)
         return Trajectory(t=ts, pos=pos, vel=vel, acc=acc, yaw=yaw, yaw_rate=lin(self.yaw_rate),
-                          yaw_acc=lin(self.yaw_acc), s=s, profile=self.profile)
+                          yaw_acc=lin(self.yaw_acc), s=s, profile=self.profile, yaw_track=self.yaw_track)
 
 
-def _assemble(t: np.ndarray, pos, vel, acc, s, yaw0: float, yaw_prof: _YawProfile,
+def _assemble(t: np.ndarray, pos, vel, acc, s, yaw0: float, yaw_prof: _AnyYaw,
               profile: _Profile | None) -> Trajectory:
-    ang, rate, yacc = yaw_prof.at(t)
-    return Trajectory(t=t, pos=pos, vel=vel, acc=acc, yaw=yaw0 + ang, yaw_rate=rate, yaw_acc=yacc,
-                      s=s, profile=profile)
+    track = _YawTrack(float(yaw0), yaw_prof)
+    yaw, rate, yacc = track.at(t)
+    return Trajectory(t=t, pos=pos, vel=vel, acc=acc, yaw=yaw, yaw_rate=rate, yaw_acc=yacc,
+                      s=s, profile=profile, yaw_track=track)
+
+
+def _state_at(traj: Trajectory, t: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """(position, velocity, yaw, yaw rate) of a trajectory at time t: exact from its path and yaw
+    profiles when it has them (see ``Trajectory.sample``), else interpolated from the samples."""
+    t = min(max(float(t), float(traj.t[0])), float(traj.t[-1]))
+    tt = np.array([t])
+    pos, yaw = traj.sample(t)
+    if traj.profile is not None:
+        vel = traj.profile.state(tt)[1][0]
+    else:
+        vel = np.array([np.interp(t, traj.t, traj.vel[:, c]) for c in range(3)])
+    if traj.yaw_track is not None:
+        rate = float(traj.yaw_track.at(tt)[1][0])
+    else:
+        rate = float(np.interp(t, traj.t, traj.yaw_rate))
+    return pos, vel, yaw, rate
 
 
 def _hold(p: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -511,6 +665,59 @@ def pan_trajectory(pos, yaw_start: float, vehicle_cfg: VehicleConfig, dt: float,
     return _assemble(t, *_hold(p, t), float(yaw_start), yaw_prof, None)
 
 
+def lead_point(traj: Trajectory, t_now: float, vehicle_cfg: VehicleConfig) -> np.ndarray:
+    """Where a splice at ``t_now`` leaves the current heading: straight ahead along the current
+    velocity by the braking distance v^2 / (2 a_max) plus a margin (for the corner blended
+    there), so that the drone can stop at it; the current position when at rest."""
+    pos, vel, _, _ = _state_at(traj, t_now)
+    v = float(np.linalg.norm(vel))
+    if v <= 1e-9:
+        return pos
+    return pos + vel / v * (v * v / (2.0 * float(vehicle_cfg.a_max_mps2)) + _LEAD_MARGIN_M)
+
+
+def continue_trajectory(traj: Trajectory, t_now: float, path, yaw_end: float,
+                        vehicle_cfg: VehicleConfig, planner_cfg: PlannerConfig) -> Trajectory | None:
+    """Leave ``traj`` at ``t_now`` without stopping: from its state there (position, velocity,
+    yaw, yaw rate, all continuous) through ``path`` (N, 3) to rest at ``path[-1]`` with ``yaw_end``.
+
+    While moving, ``path[0]`` must lie straight ahead along the current velocity (else
+    OpalInputError): :func:`lead_point` gives one far enough to stop at. Corners
+    are blended as in :func:`time_parametrize`; v_max, a_max and the yaw limits hold everywhere.
+    The yaw goes from the current yaw and rate to ``yaw_end`` (shortest wrap) at rest, stretched
+    over the translation when it is faster; when slower, the drone holds its final position
+    until it is done. Starts at t = 0. Returns None when the current speed cannot be kept at the
+    start (the first leg is too short to slow down for what follows): the splice is infeasible.
+    """
+    if not math.isfinite(float(yaw_end)):
+        raise OpalInputError(f"yaw_end must be a finite angle, got {yaw_end!r}")
+    p_now, vel, yaw_now, rate_now = _state_at(traj, t_now)
+    v0 = float(np.linalg.norm(vel))
+    p = _clean_waypoints(np.vstack([p_now, _clean_waypoints(path)]))
+    if v0 > 1e-9:
+        first = p[1] - p[0] if p.shape[0] >= 2 else np.zeros(3)
+        n = float(np.linalg.norm(first))
+        if n == 0.0 or float(first @ vel) / (n * v0) < 1.0 - 1e-9:
+            raise OpalInputError("continue_trajectory: path[0] must lie ahead along the current velocity")
+    profile = None
+    if p.shape[0] >= 2:
+        profile = _build_profile(p, vehicle_cfg, planner_cfg, v0)
+        if profile.kv[0] < v0 * (1.0 - 1e-9):
+            return None
+    t_trans = profile.duration if profile is not None else 0.0
+    rate_max, acc_max = _yaw_limits(vehicle_cfg)
+    delta = wrap_angle(float(yaw_end) - yaw_now)
+    duration = max(t_trans, _ContinuedYaw.shortest_duration(delta, rate_now, rate_max, acc_max))
+    yaw_prof = _ContinuedYaw.solve(delta, rate_now, duration, rate_max, acc_max)
+    assert yaw_prof is not None  # duration is at least the shortest one
+    t = _time_grid(duration, planner_cfg.traj_dt_s)
+    if profile is None:
+        pos, vel_s, acc, s = _hold(p[0], t)
+    else:
+        pos, vel_s, acc, s = profile.state(t)
+    return _assemble(t, pos, vel_s, acc, s, yaw_now, yaw_prof, profile)
+
+
 def _polyline_profile(points: np.ndarray, v0: float, a_lim: float) -> _Profile:
     """Line pieces through dense samples (fallback for trajectories without a path profile)."""
     keep = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-12])
@@ -539,8 +746,7 @@ def braking_trajectory(traj: Trajectory, t_now: float, vehicle_cfg: VehicleConfi
     their sampled positions.
     """
     t_now = min(max(float(t_now), float(traj.t[0])), float(traj.t[-1]))
-    p_now, yaw_now = traj.sample(t_now)
-    rate_now = float(np.interp(t_now, traj.t, traj.yaw_rate))
+    p_now, _, yaw_now, rate_now = _state_at(traj, t_now)
     _, yaw_acc_max = _yaw_limits(vehicle_cfg)
     yaw_prof = _YawProfile(0.0, 0.0, 0.0, 0.0, 0.0)
     if abs(rate_now) > 1e-12:

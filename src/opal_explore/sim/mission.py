@@ -8,9 +8,10 @@ States: ``plan`` (a decision epoch, the drone hovers), ``pan`` (360-degree turn 
 
 ``T_exec`` and ``T_pan`` are simulated from the trajectories; ``T_compute`` is the measured wall
 time of the decision epochs. Map integration and frontier updates during motion, and re-plans to
-the same target, are timed apart as ``time_onboard_s``. Depth frames are taken on the *motion*
-clock (every 1/rate s of flight or pan), so no motion ever depends on wall time: a run is
-reproducible from its seed.
+the same target (when blocked: brake and plan from rest; every ``planner.replan_period_s``: splice
+a shorter path on without stopping), are timed apart as ``time_onboard_s``. Depth frames are
+taken on the *motion* clock (every 1/rate s of flight or pan), so no motion ever depends on wall
+time: a run is reproducible from its seed.
 """
 
 from __future__ import annotations
@@ -27,10 +28,12 @@ from opal_explore.config import Config
 from opal_explore.frontiers.finder import FrontierFinder
 from opal_explore.geometry import Pose
 from opal_explore.mapping.occupancy import FREE, OccupancyMap
-from opal_explore.planning.search import GridPlanner, shortcut
+from opal_explore.planning.search import GridPlanner, segment_free, shortcut
 from opal_explore.planning.trajectory import (
     Trajectory,
     braking_trajectory,
+    continue_trajectory,
+    lead_point,
     pan_trajectory,
     time_parametrize,
 )
@@ -106,6 +109,7 @@ class Mission:
         self._next_frame_motion_s = self._frame_dt
         self._pending_box: tuple[np.ndarray, np.ndarray] | None = None
         self._last_frontier_motion_s = 0.0
+        self._next_replan_motion_s = math.inf  # motion time of the next periodic re-plan
         self.decisions: list[dict[str, Any]] = []
         self.pan_positions: list[np.ndarray] = []
         self.given_up: set[int] = set()
@@ -113,7 +117,8 @@ class Mission:
         self._look_positions: list[np.ndarray] = []
         self._trace: list[np.ndarray] = []
         self._pan_frames: list[PanFrame] = []
-        self.counts = {"pans": 0, "collisions": 0, "frames": 0, "replans": 0, "look_arounds": 0,
+        self.counts = {"pans": 0, "collisions": 0, "frames": 0, "replans": 0,
+                       "replans_periodic": 0, "look_arounds": 0,
                        "decision_epochs": 0, "validation_fallbacks": 0}
         self._colliding = False
 
@@ -177,7 +182,8 @@ class Mission:
             self.clock.exec_s += dt
 
     def _fly(self, traj: Trajectory, state: str, target: Target | None = None) -> str:
-        """Fly a trajectory, taking frames on the motion clock. Returns why it stopped:
+        """Fly a trajectory, taking frames on the motion clock; toward a target, switch without
+        stopping to a shorter path when the periodic re-plan finds one. Returns why it stopped:
         "arrived", "covered", "invalid", "blocked" (braked; re-plan to the same target), "limit"."""
         t_local = 0.0
         m0 = self.clock.motion_s
@@ -201,6 +207,9 @@ class Mission:
                 if why is not None:
                     self._brake(traj, t_local)
                     return why
+                new = self._periodic_replan(traj, t_local, target)
+                if new is not None:
+                    traj, t_local, m0 = new, 0.0, self.clock.motion_s
 
     def _brake(self, traj: Trajectory, t_local: float) -> None:
         brake = braking_trajectory(traj, t_local, self.cfg.vehicle, self.cfg.planner.traj_dt_s)
@@ -228,6 +237,36 @@ class Mission:
         finally:
             self.clock.onboard_s += time.perf_counter() - t0
 
+    def _periodic_replan(self, traj: Trajectory, t_local: float, target: Target) -> Trajectory | None:
+        """Every ``planner.replan_period_s`` of motion: search again to the same target from the
+        lead point ahead (so the drone need not stop) and return the spliced trajectory when all
+        of it is traversable and it is shorter than what is left of ``traj`` by more than
+        ``planner.replan_min_gain_m``, else None. A re-plan, not a decision: timed as onboard work."""
+        pcfg = self.cfg.planner
+        if self.clock.motion_s + 1e-9 < self._next_replan_motion_s:
+            return None
+        self._next_replan_motion_s = self.clock.motion_s + pcfg.replan_period_s
+        t0 = time.perf_counter()
+        try:
+            here = self.pose.xyz
+            lead = lead_point(traj, t_local, self.cfg.vehicle)
+            grid = self.scene.grid
+            if not (self.omap.traversable_flat(grid.flat(grid.index_of(lead)))[0]
+                    and segment_free(self.omap, here, lead, escape_radius_m=pcfg.escape_radius_m)):
+                return None
+            path = self._grid_path(lead, target.position, None)
+            if path is None:
+                return None
+            new = continue_trajectory(traj, t_local, path, target.yaw, self.cfg.vehicle, pcfg)
+            if new is None or new.length >= traj.length_after(t_local) - pcfg.replan_min_gain_m:
+                return None
+            if self._path_blocked(new.pos):  # a blended corner may cut into the clearance
+                return None
+            self.counts["replans_periodic"] += 1
+            return new
+        finally:
+            self.clock.onboard_s += time.perf_counter() - t0
+
     def _path_blocked(self, rest: np.ndarray) -> bool:
         """The path ahead leaves traversable space. A drone inside the clearance may leave it
         through known-free space (the planner's escape zone)."""
@@ -245,6 +284,7 @@ class Mission:
     def _execute(self, traj: Trajectory, target: Target) -> str:
         """Fly to a target; when the path ahead gets blocked, brake and plan again to the same
         target from rest (a re-plan, not a new decision: timed as onboard work)."""
+        self._next_replan_motion_s = self.clock.motion_s + self.cfg.planner.replan_period_s
         why = self._fly(traj, "execute", target)
         while why == "blocked":
             t0 = time.perf_counter()
@@ -253,21 +293,29 @@ class Mission:
             self.clock.onboard_s += time.perf_counter() - t0
             if new is None:
                 return "invalid"
+            self._next_replan_motion_s = self.clock.motion_s + self.cfg.planner.replan_period_s
             why = self._fly(new, "execute", target)
         return why
 
-    def _trajectory_to(self, goal: np.ndarray, yaw: float, path: np.ndarray | None) -> Trajectory | None:
-        here = self.pose.xyz
+    def _grid_path(self, start: np.ndarray, goal: np.ndarray, path: np.ndarray | None) -> np.ndarray | None:
+        """Waypoints start -> goal: the grid path (searched unless given) with its ends pinned to
+        start and goal, shortcut by line of sight; None when the goal is unreachable."""
+        esc = self.cfg.planner.escape_radius_m
         if path is None:
-            path = self.planner.search(self.omap, here, goal, escape_radius_m=self.cfg.planner.escape_radius_m)
+            path = self.planner.search(self.omap, start, goal, escape_radius_m=esc)
             if path is None:
                 return None
         path = np.asarray(path, dtype=float).copy()
         if len(path) == 0:
-            path = here[None, :]
-        path[0] = here
+            path = start[None, :]
+        path[0] = start
         path = np.vstack([path, goal[None, :]]) if np.linalg.norm(path[-1] - goal) > 1e-9 else path
-        path = shortcut(self.omap, path, escape_radius_m=self.cfg.planner.escape_radius_m)
+        return shortcut(self.omap, path, escape_radius_m=esc)
+
+    def _trajectory_to(self, goal: np.ndarray, yaw: float, path: np.ndarray | None) -> Trajectory | None:
+        path = self._grid_path(self.pose.xyz, goal, path)
+        if path is None:
+            return None
         return time_parametrize(path, self.pose.yaw, yaw, self.cfg.vehicle, self.cfg.planner)
 
     def _validated_trajectory(self, target: Target) -> Trajectory | None:
@@ -432,6 +480,7 @@ class Mission:
             "decision_epochs": self.counts["decision_epochs"],
             "frames": self.counts["frames"],
             "replans": self.counts["replans"],
+            "replans_periodic": self.counts["replans_periodic"],
             "look_arounds": self.counts["look_arounds"],
             "validation_fallbacks": self.counts["validation_fallbacks"],
             "given_up_frontiers": len(self.given_up),
