@@ -48,3 +48,31 @@ def test_a_start_inside_the_clearance_may_leave_through_known_free_space():
     path = GridPlanner(grid).search(omap, start, np.array([1.0, 2.0, 1.0]), escape_radius_m=0.6)
     assert path is not None and omap.traversable_flat(grid.flat(grid.index_of(path[-1:])))[0]
     assert GridPlanner(grid).search(omap, start, np.array([1.0, 2.0, 1.0]), escape_radius_m=0.0) is None
+
+
+def test_a_corner_blend_that_cuts_into_the_clearance_is_refitted():
+    from dataclasses import replace
+
+    from opal_explore.config import PlannerConfig, VehicleConfig
+    from opal_explore.planning.trajectory import check_limits, time_parametrize
+    from opal_explore.sim.mission import fit_trajectory
+
+    omap = room_with_wall()
+    grid = omap.grid
+    # over the wall's end (x = 3.0-3.1 m, y < 4.0 m) with legs just outside the clearance
+    path = np.array([[0.8, 3.0, 1.05], [3.05, 4.45, 1.05], [5.2, 3.0, 1.05]])
+    dense = np.concatenate([np.linspace(a, b, 200) for a, b in zip(path[:-1], path[1:], strict=True)])
+    assert omap.traversable_flat(grid.flat(grid.index_of(dense))).all()
+
+    def blocked(pos):
+        return not omap.traversable_flat(grid.flat(grid.index_of(pos))).all()
+
+    vcfg, pcfg = VehicleConfig(), PlannerConfig(corner_deviation_m=0.4)
+    wide = time_parametrize(path, 0.0, 0.0, vcfg, pcfg)
+    assert blocked(wide.pos)  # the wide blend cuts into the wall end's clearance
+    traj, fell_back = fit_trajectory(path, 0.0, 0.0, vcfg, pcfg, blocked)
+    assert fell_back and not blocked(traj.pos)
+    assert traj.duration < time_parametrize(path, 0.0, 0.0, vcfg, replace(pcfg, corner_deviation_m=0.0)).duration
+    assert np.allclose(traj.pos[-1], path[-1]) and check_limits(traj, vcfg)["ok"]
+    same, again = fit_trajectory(path, 0.0, 0.0, vcfg, PlannerConfig(corner_deviation_m=0.0), blocked)
+    assert not again and not blocked(same.pos)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -45,6 +45,25 @@ from opal_explore.world.observable import observable_set
 from opal_explore.world.scene import Scene
 
 TRACE_LEN = 600  # recent positions kept in the belief (the map slab draws them)
+
+
+def fit_trajectory(path: np.ndarray, yaw_start: float, yaw_end: float, vcfg, pcfg,
+                   blocked: Callable[[np.ndarray], bool]) -> tuple[Trajectory, bool]:
+    """The trajectory through the waypoints ``path`` whose samples ``blocked`` accepts, and
+    whether it had to blend less than ``planner.corner_deviation_m``.
+
+    A blended corner cuts up to the corner deviation inside the polyline and so may enter the
+    clearance that the grid path kept; the check in flight would then brake and re-plan the same
+    corner again and again. Such a trajectory is rebuilt blending a quarter as much, then
+    stopping at every corner (the shortcut polyline itself is traversable)."""
+    traj = time_parametrize(path, yaw_start, yaw_end, vcfg, pcfg)
+    if len(path) <= 2 or not blocked(traj.pos):
+        return traj, False
+    for dev in (0.25 * pcfg.corner_deviation_m, 0.0):
+        traj = time_parametrize(path, yaw_start, yaw_end, vcfg, replace(pcfg, corner_deviation_m=dev))
+        if not blocked(traj.pos):
+            break
+    return traj, True
 
 
 @dataclass
@@ -118,7 +137,7 @@ class Mission:
         self._trace: list[np.ndarray] = []
         self._pan_frames: list[PanFrame] = []
         self.counts = {"pans": 0, "collisions": 0, "frames": 0, "replans": 0,
-                       "replans_periodic": 0, "look_arounds": 0,
+                       "replans_periodic": 0, "corner_fallbacks": 0, "look_arounds": 0,
                        "decision_epochs": 0, "validation_fallbacks": 0}
         self._colliding = False
 
@@ -316,7 +335,10 @@ class Mission:
         path = self._grid_path(self.pose.xyz, goal, path)
         if path is None:
             return None
-        return time_parametrize(path, self.pose.yaw, yaw, self.cfg.vehicle, self.cfg.planner)
+        traj, fell_back = fit_trajectory(path, self.pose.yaw, yaw, self.cfg.vehicle, self.cfg.planner,
+                                         self._path_blocked)
+        self.counts["corner_fallbacks"] += int(fell_back)
+        return traj
 
     def _validated_trajectory(self, target: Target) -> Trajectory | None:
         """Target validation (FALCON's): the chosen viewpoint must still be traversable and
@@ -481,6 +503,7 @@ class Mission:
             "frames": self.counts["frames"],
             "replans": self.counts["replans"],
             "replans_periodic": self.counts["replans_periodic"],
+            "corner_fallbacks": self.counts["corner_fallbacks"],
             "look_arounds": self.counts["look_arounds"],
             "validation_fallbacks": self.counts["validation_fallbacks"],
             "given_up_frontiers": len(self.given_up),
