@@ -1,6 +1,6 @@
 """Sweep throughput and harness overhead (issue 3, "Speed"): prints, never asserts.
 
-    python benchmarks/sweep.py                 # office-small, 2 methods x 4 runs, full missions
+    python benchmarks/sweep.py                 # office-small, 2 methods x 8 runs, full missions
     python benchmarks/sweep.py --runs 2 --max-distance-m 20
 
 Runs the same small sweep at 1 and at 2 workers (fresh result folders), prints runs per hour
@@ -59,7 +59,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scene", default="office-small")
     p.add_argument("--methods", default="opal-nfp@10,opal-nf@global")
-    p.add_argument("--runs", type=int, default=4)
+    p.add_argument("--runs", type=int, default=8)
     p.add_argument("--max-distance-m", type=float, default=None, help="cut missions short (default: full)")
     args = p.parse_args()
     n = args.runs * len(args.methods.split(","))
@@ -100,6 +100,9 @@ def main() -> None:
         print(f"  report ({len(rep.files)} files)                    {report_s:7.3f} s")
         print(f"  harness total {harness:.2f} s = {100.0 * harness / s.wall_s:.2f}% of the sweep's wall time "
               "(target < 2%)")
+        per_run = (s.store_s + scheduling_s + s.worker_overhead_s) / max(1, s.done)
+        print(f"  of which per run {1000.0 * per_run:.1f} ms ({100.0 * per_run / (s.runner_s / max(1, s.done)):.2f}% "
+              f"of a mission); fixed (setup + report) {s.setup_s + report_s:.2f} s")
         print(f"  worker start-up (interpreter + imports, {2} workers, in parallel): {s.worker_startup_s:.2f} s "
               f"summed = {100.0 * s.worker_startup_s / 2 / s.wall_s:.2f}% of the wall time")
         idle = 1.0 - s.runner_s / (2 * s.wall_s)

@@ -71,17 +71,23 @@ def bars_png(path: str | Path, results: Results, reference: str, metrics: Sequen
     """Stacked bar panels (a), (b), ... of ``metrics`` relative to ``reference``."""
     scenes, methods = results.scenes, results.methods
     n = len(metrics)
-    fig = Figure(figsize=(max(6.0, 1.3 * len(scenes) * max(1, len(methods)) / 3 + 3), 2.4 * n + 0.5),
-                 dpi=DPI, layout="constrained")
+    width, height = max(6.0, 1.3 * len(scenes) * max(1, len(methods)) / 3 + 3), 2.4 * n + 0.5
+    fig = Figure(figsize=(width, height), dpi=DPI)
     FigureCanvasAgg(fig)
-    axes = fig.subplots(n, 1, squeeze=False)[:, 0]
+    # fixed margins in inches (a layout engine would cost more than the drawing itself): the
+    # legend above, a title over each panel, two lines of map labels under it
+    top, bottom, gap = 0.55, 0.45, 0.8
+    panel = (height - top - bottom - (n - 1) * gap) / n
+    axes = fig.subplots(n, 1, squeeze=False, gridspec_kw={
+        "left": 0.75 / width, "right": 1.0 - 0.15 / width, "top": 1.0 - top / height,
+        "bottom": bottom / height, "hspace": gap / panel})[:, 0]
     for k, (ax, key) in enumerate(zip(axes, metrics, strict=True)):
         mdef = METRICS[key]
         letter = "abcdefghijklmnopqrstuvwxyz"[k] if n > 1 else ""
         _bar_panel(ax, mdef, results.stats(mdef.column), scenes, methods, reference, letter)
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside upper center", ncol=min(len(methods), 4), fontsize=8,
-               frameon=False)
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1.0), ncol=min(len(methods), 4),
+               fontsize=8, frameon=False)
     _save(fig, Path(path))
 
 
