@@ -18,7 +18,8 @@ SCENES = [shared_scene("complex_office"), shared_scene("octa_maze"), shared_scen
           "office-small", "office-medium", "two-storey"]
 METHODS = ["opal-nfp@10", "nearest"]
 COLUMNS = ["scene", "method", "coverage_pct", "distance_m", "time_elapsed_s", "time_exec_s", "time_pan_s",
-           "time_compute_s", "pans", "recoveries", "collisions", "finished_reason", "wall_s"]
+           "time_compute_s", "pans", "recoveries", "replans", "replans_periodic", "collisions", "finished_reason",
+           "wall_s"]
 
 
 def _job(args):
