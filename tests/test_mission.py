@@ -81,6 +81,7 @@ def test_decisions_record_the_evidence(nfp_run):
     for d in r.decisions:
         assert keys <= d.keys()
         assert d["r_v"] == 10.0
+        assert -math.pi <= d["pose"][3] < math.pi  # wrapped, like the viewpoints' yaws
         ids = {f["id"] for f in d["frontiers"]}
         assert set(d["vicinity_ids"]) <= ids
         for f in d["frontiers"]:

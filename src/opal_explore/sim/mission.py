@@ -26,7 +26,7 @@ import numpy as np
 
 from opal_explore.config import Config
 from opal_explore.frontiers.finder import FrontierFinder
-from opal_explore.geometry import Pose
+from opal_explore.geometry import Pose, wrap_angle
 from opal_explore.mapping.occupancy import FREE, OccupancyMap
 from opal_explore.planning.search import GridPlanner, segment_free, shortcut
 from opal_explore.planning.trajectory import (
@@ -425,7 +425,7 @@ class Mission:
             if decision.record is not None:
                 rec = {"t": round(t_epoch, 4),
                        "pose": [round(pose_epoch.x, 4), round(pose_epoch.y, 4), round(pose_epoch.z, 4),
-                                round(pose_epoch.yaw, 5)],
+                                round(wrap_angle(pose_epoch.yaw), 5)],
                        "trigger": trigger, **decision.record}
                 if decision.action == "go" and traj is None:
                     rec["validation"] = "failed"
