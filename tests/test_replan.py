@@ -105,3 +105,8 @@ def test_replan_settings_are_validated():
         make_config(sets=["planner.replan_period_s=0"])
     with pytest.raises(OpalInputError, match="planner.replan_min_gain_m"):
         make_config(sets=["planner.replan_min_gain_m=-1"])
+    # numbers YAML 1.1 reads as strings still set a float
+    assert make_config(sets=["planner.replan_period_s=1e9"]).planner.replan_period_s == 1e9
+    assert make_config(sets=["sim.max_time_s=inf"]).sim.max_time_s == float("inf")
+    with pytest.raises(OpalInputError, match="planner.replan_period_s must be float"):
+        make_config(sets=["planner.replan_period_s=soon"])
