@@ -76,3 +76,25 @@ def test_a_corner_blend_that_cuts_into_the_clearance_is_refitted():
     assert np.allclose(traj.pos[-1], path[-1]) and check_limits(traj, vcfg)["ok"]
     same, again = fit_trajectory(path, 0.0, 0.0, vcfg, PlannerConfig(corner_deviation_m=0.0), blocked)
     assert not again and not blocked(same.pos)
+
+
+def test_the_escape_zone_keeps_the_body_off_known_walls():
+    from opal_explore.planning.search import escape_voxels
+    from opal_explore.sim.collision import CollisionChecker
+    from opal_explore.world.scene import Scene
+
+    omap = room_with_wall()
+    grid = omap.grid
+    ijk = np.array([[29, 20, 10], [28, 20, 10], [27, 20, 10], [28, 45, 10], [0, 5, 5]])
+    unknown = grid.flat(np.array([[28, 46, 10]]))
+    omap.set_states(unknown, 0)
+    # next to the wall; two voxels off it; three; next to an unknown voxel (allowed); on the box face
+    np.testing.assert_array_equal(escape_voxels(omap, grid.flat(ijk)), [False, True, True, True, False])
+    assert not escape_voxels(omap, unknown)[0]
+    start = np.array([2.95, 2.05, 1.05])  # in the voxel next to the wall
+    path = GridPlanner(grid).search(omap, start, np.array([1.0, 2.0, 1.0]), escape_radius_m=0.6)
+    assert path is not None
+    truth = Scene(name="wall", grid=grid, occupied=(omap.state == OCCUPIED).reshape(grid.shape))
+    dense = np.concatenate([np.linspace(a, b, 50) for a, b in zip(path[:-1], path[1:], strict=True)])
+    away = grid.flat(grid.index_of(dense)) != grid.flat(grid.index_of(start))[0]
+    assert away.any() and not CollisionChecker(truth, 0.1).colliding(dense[away]).any()

@@ -4,8 +4,9 @@ Search runs over *traversable* voxels of an ``OccupancyMap`` (FREE, ``blocked ==
 flight band), 26-connected, with edge lengths ``res * {1, sqrt2, sqrt3}``. Traversability is read
 from ``state``/``blocked``/the band inside the kernel, once per voxel and search, when the voxel
 is first seen (no per-search mask). The start voxel is always allowed, and so are FREE voxels
-within ``escape_radius_m`` of it, so that a drone that drifted into the clearance margin can
-leave it.
+within ``escape_radius_m`` of it with no OCCUPIED voxel among their 26 neighbours (so that the
+drone's body never touches a known obstacle there), so that a drone that drifted into the
+clearance margin can leave it.
 
 The queue is a Dial bucket queue: integer edge weights ``1000/1414/1732`` (per voxel step) select
 the bucket, so push, decrease-key and pop are O(1); the reported lengths are float sums of the
@@ -34,7 +35,7 @@ from numba import njit
 from opal_explore.config import PlannerConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.grid import GridSpec
-from opal_explore.mapping.occupancy import FREE
+from opal_explore.mapping.occupancy import FREE, OCCUPIED
 
 # flag bits of the search buffers (what a DistanceField reads); the kernel's own state lives in
 # ``key``: _KEY_FRESH = not seen in this search, _KEY_DONE = settled, beyond the bound or not
@@ -147,6 +148,43 @@ def _divmod(a, d, inv_d):
         q += 1
         r -= d
     return q, r
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _escape_voxel(state, nx, ny, nz, i, j, k):
+    """A voxel the escape zone may hold: FREE, inside the box's faces, and none of its 26
+    neighbours OCCUPIED, so that the body (radius one voxel) never touches a known obstacle.
+    Unknown neighbours are allowed: right above and below the drone the camera never looks
+    (its vertical field of view), so a drone in the clearance could not leave otherwise."""
+    if not (0 < i < nx - 1 and 0 < j < ny - 1 and 0 < k < nz - 1):
+        return False
+    if state[(i * ny + j) * nz + k] != FREE:
+        return False
+    for a in range(i - 1, i + 2):
+        for b in range(j - 1, j + 2):
+            for c in range(k - 1, k + 2):
+                if state[(a * ny + b) * nz + c] == OCCUPIED:
+                    return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _escape_voxels(state, nx, ny, nz, flat, out):
+    for t in range(flat.shape[0]):
+        v = flat[t]
+        k = v % nz
+        j = (v // nz) % ny
+        i = v // (ny * nz)
+        out[t] = _escape_voxel(state, nx, ny, nz, i, j, k)
+
+
+def escape_voxels(omap, flat) -> np.ndarray:
+    """Bool per flat voxel index: may the escape zone hold it (FREE, no OCCUPIED neighbour)."""
+    f = np.ascontiguousarray(np.asarray(flat, dtype=np.int64).reshape(-1))
+    out = np.zeros(f.shape[0], dtype=np.bool_)
+    nx, ny, nz = omap.grid.shape
+    _escape_voxels(omap.state, nx, ny, nz, f, out)
+    return out
 
 
 @njit(cache=True, nogil=True)
@@ -313,7 +351,8 @@ def _grid_search(state, blocked, nx, ny, nz, band_lo, band_hi, start, esc_r2, go
                     ei = vi - si
                     ej = vj - sj
                     ek = vk - sk
-                    enter = ei * ei + ej * ej + ek * ek <= esc_r2
+                    enter = (ei * ei + ej * ej + ek * ek <= esc_r2
+                             and _escape_voxel(state, nx, ny, nz, vi, vj, vk))
                 if not enter:
                     key[v] = _KEY_DONE
                     continue
@@ -369,7 +408,7 @@ def _trace(parent, target):
 
 
 @njit(cache=True, nogil=True)
-def _voxel_ok(state, blocked, ny, nz, band_lo, band_hi, i, j, k, si, sj, sk, esc_r2):
+def _voxel_ok(state, blocked, nx, ny, nz, band_lo, band_hi, i, j, k, si, sj, sk, esc_r2):
     """Traversable, or a FREE voxel of the escape zone around (si, sj, sk), or the start.
     (i, j, k) must lie in the grid."""
     if i == si and j == sj and k == sk:
@@ -383,7 +422,7 @@ def _voxel_ok(state, blocked, ny, nz, band_lo, band_hi, i, j, k, si, sj, sk, esc
     ei = i - si
     ej = j - sj
     ek = k - sk
-    return ei * ei + ej * ej + ek * ek <= esc_r2
+    return ei * ei + ej * ej + ek * ek <= esc_r2 and _escape_voxel(state, nx, ny, nz, i, j, k)
 
 
 @njit(cache=True, nogil=True)
@@ -415,7 +454,7 @@ def _segment_free(state, blocked, nx, ny, nz, band_lo, band_hi, origin, res, p0,
     for a in range(3):
         if cur[a] < 0 or cur[a] >= dims[a] or last[a] < 0 or last[a] >= dims[a]:
             return False
-    if not _voxel_ok(state, blocked, ny, nz, band_lo, band_hi, cur[0], cur[1], cur[2],
+    if not _voxel_ok(state, blocked, nx, ny, nz, band_lo, band_hi, cur[0], cur[1], cur[2],
                      si, sj, sk, esc_r2):
         return False
     eps = 1e-9
@@ -438,7 +477,7 @@ def _segment_free(state, blocked, nx, ny, nz, band_lo, band_hi, origin, res, p0,
                 ck = cur[2] + (step[2] if m & 4 else 0)
                 if ci < 0 or ci >= nx or cj < 0 or cj >= ny or ck < 0 or ck >= nz:
                     return False
-                if not _voxel_ok(state, blocked, ny, nz, band_lo, band_hi, ci, cj, ck,
+                if not _voxel_ok(state, blocked, nx, ny, nz, band_lo, band_hi, ci, cj, ck,
                                  si, sj, sk, esc_r2):
                     return False
         if tied0:
@@ -452,7 +491,7 @@ def _segment_free(state, blocked, nx, ny, nz, band_lo, band_hi, origin, res, p0,
             tmax[2] += tdelta[2]
         if cur[0] < 0 or cur[0] >= nx or cur[1] < 0 or cur[1] >= ny or cur[2] < 0 or cur[2] >= nz:
             return False
-        if not _voxel_ok(state, blocked, ny, nz, band_lo, band_hi, cur[0], cur[1], cur[2],
+        if not _voxel_ok(state, blocked, nx, ny, nz, band_lo, band_hi, cur[0], cur[1], cur[2],
                          si, sj, sk, esc_r2):
             return False
     return True
@@ -784,6 +823,8 @@ class GridPlanner:
         trav = free & (omap.blocked[flat] == 0) & np.all((ijk >= lo) & (ijk <= hi), axis=1)
         s = grid.unflat(np.array([start]))[0]
         esc = free & (np.sum((ijk - s) ** 2, axis=1) <= esc_r2)
+        if esc.any():
+            esc[esc] = escape_voxels(omap, flat[esc])
         return trav | esc | (flat == start)
 
     def search(self, omap, start_xyz, goal_xyz, max_length_m: float | None = None,

@@ -27,8 +27,8 @@ import numpy as np
 from opal_explore.config import Config
 from opal_explore.frontiers.finder import FrontierFinder
 from opal_explore.geometry import Pose, wrap_angle
-from opal_explore.mapping.occupancy import FREE, OccupancyMap
-from opal_explore.planning.search import GridPlanner, segment_free, shortcut
+from opal_explore.mapping.occupancy import OccupancyMap
+from opal_explore.planning.search import GridPlanner, escape_voxels, segment_free, shortcut
 from opal_explore.planning.trajectory import (
     Trajectory,
     braking_trajectory,
@@ -288,7 +288,7 @@ class Mission:
 
     def _path_blocked(self, rest: np.ndarray) -> bool:
         """The path ahead leaves traversable space. A drone inside the clearance may leave it
-        through known-free space (the planner's escape zone)."""
+        through the planner's escape zone (FREE voxels near it with no OCCUPIED neighbour)."""
         if not len(rest):
             return False
         grid = self.scene.grid
@@ -297,7 +297,10 @@ class Mission:
         here = grid.flat(grid.index_of(self.pose.xyz))
         if not self.omap.traversable_flat(here)[0]:
             near = np.linalg.norm(rest - self.pose.xyz, axis=1) <= self.cfg.planner.escape_radius_m
-            ok |= near & (self.omap.state[flat] == FREE)
+            near &= ~ok
+            if near.any():
+                ok[near] = escape_voxels(self.omap, flat[near])
+            ok |= flat == here
         return not bool(ok.all())
 
     def _execute(self, traj: Trajectory, target: Target) -> str:
