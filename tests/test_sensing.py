@@ -152,8 +152,12 @@ def test_walk_jumps_over_free_space_do_not_change_any_hit():
     no_jump = np.where(occ.reshape(-1), CODE_OCCUPIED, 0).astype(np.uint8)
     cam = CameraModel(CameraConfig())
     nx, ny, nz = grid.shape
-    for _ in range(6):
-        pose = Pose(*rng.uniform([0.5, 0.5, 0.5], [7.5, 7.5, 2.5]), rng.uniform(-np.pi, np.pi))
+    poses = [Pose(*rng.uniform([0.5, 0.5, 0.5], [7.5, 7.5, 2.5]), rng.uniform(-np.pi, np.pi))
+             for _ in range(6)]
+    # on a voxel corner (grid coordinates exact integers), looking along an axis: rays pass
+    # through voxel edges, where a jump that re-started the walk would round to the other voxel
+    poses += [Pose(4.0, 4.0, 1.0, yaw) for yaw in (0.0, 0.5 * np.pi, 0.25 * np.pi, 2.0)]
+    for pose in poses:
         s_ref, f_ref, face_ref = _cast(scene, pose, cam.unit_dirs, 0.1, 5.0)
         s = np.empty_like(s_ref)
         f = np.empty_like(f_ref)
@@ -162,7 +166,7 @@ def test_walk_jumps_over_free_space_do_not_change_any_hit():
         cast_rays(no_jump, nx, ny, nz, g[0], g[1], g[2], math.cos(pose.yaw), math.sin(pose.yaw),
                   cam.unit_dirs, 1.0, 50.0, s, f, face)
         assert np.array_equal(f, f_ref) and np.array_equal(face, face_ref)
-        assert np.allclose(s, s_ref, rtol=0, atol=1e-9)
+        assert np.array_equal(s, s_ref)  # the very same walk, to the last bit
 
 
 def test_camera_outside_the_box_sees_its_boundary_walls():

@@ -34,16 +34,13 @@ UNKNOWN = 0
 FREE = 1
 OCCUPIED = 2
 
-# ``mark`` bits, one byte per voxel. MARK_SATURATED and MARK_UNKNOWN are kept between frames:
-# a miss would change nothing (``miss_is_noop``), so the integration does not record the voxel;
-# the voxel is UNKNOWN, so its first touch in a frame decides its place in ``newly``. The other
-# two live only while a frame is integrated and are cleared when its updates are applied.
+# ``mark`` bits, one byte per voxel. MARK_SATURATED is kept between frames: a miss would change
+# nothing (``miss_is_noop``), so the integration does not record the voxel. The other two live
+# only while a frame is integrated and are cleared when its updates are applied.
 MARK_SATURATED = 1
 MARK_TOUCHED = 2
 MARK_HIT = 4
-MARK_UNKNOWN = 8
-MARK_KEEP = MARK_SATURATED | MARK_UNKNOWN
-
+MARK_KEEP = MARK_SATURATED
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -89,6 +86,45 @@ def ball_shift(blocked, v, delta, run_di, run_dj, run_h, run_flat, radius, nx, n
 
 
 @njit(cache=True, nogil=True, inline="always")
+def ball_shift_runs(shifts, n_s, blocked, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz):
+    """:func:`ball_shift` of each voxel of ``shifts[:n_s]`` (entries ``2 * v + 1`` for +1,
+    ``2 * v`` for -1). A run of k-consecutive voxels ``k0 .. k0 + L - 1`` of one grid column
+    (away from the box's x/y sides) with one sign shifts every ball z-run at once: voxel
+    ``k0 + w`` of the shifted column gets the number of run voxels within ``h`` of it. The
+    counts come out the same as voxel by voxel (modulo the count type, as the ±1 steps)."""
+    nyz = ny * nz
+    a = 0
+    while a < n_s:
+        e = shifts[a]
+        step = 2 if a + 1 < n_s and shifts[a + 1] == e + 2 else -2
+        b = a
+        while b + 1 < n_s and shifts[b + 1] == shifts[b] + step:
+            b += 1
+        v_first = e >> 1
+        delta = 1 if e & 1 else -1
+        i, j, k = unflat(v_first, ny, nz)
+        if step > 0:  # ascending k from v_first, within its column
+            n = min(b - a + 1, nz - k)
+            v0 = v_first
+        else:  # descending k from v_first
+            n = min(b - a + 1, k + 1)
+            v0 = v_first - (n - 1)
+        a += n
+        if not (radius <= i < nx - radius and radius <= j < ny - radius) or n == 1:
+            for w in range(n):
+                ball_shift(blocked, v0 + w, delta, run_di, run_dj, run_h, run_flat, radius, nx,
+                           ny, nz)
+            continue
+        k0 = v0 - i * nyz - j * nz
+        for r in range(run_flat.shape[0]):
+            h = run_h[r]
+            base = v0 + run_flat[r]
+            for w in range(max(-h, -k0), min(n - 1 + h, nz - 1 - k0) + 1):
+                cnt = min(n - 1, w + h) - max(0, w - h) + 1
+                blocked[base + w] = blocked[base + w] + delta * cnt
+
+
+@njit(cache=True, nogil=True, inline="always")
 def miss_is_noop(lo32, new_state, l_miss, l_min, l_max):
     """Whether a miss would leave a voxel of log-odds ``lo32`` (float32) and state ``new_state``
     unchanged: the very test :func:`integrate_frame` applies before writing an update (in
@@ -100,9 +136,9 @@ def miss_is_noop(lo32, new_state, l_miss, l_min, l_max):
 
 @njit(cache=True, nogil=True, inline="always")
 def set_voxel(v, new_logodds, new_state, logodds, state, blocked, run_di, run_dj, run_h, run_flat,
-              radius, nx, ny, nz, box, mark, l_miss, l_min, l_max):
-    """Write one voxel's log-odds and state, keep ``blocked`` and ``mark`` consistent, grow
-    ``box``.
+              radius, nx, ny, nz, box, mark, l_miss, l_min, l_max, shift=True):
+    """Write one voxel's log-odds and state, keep ``blocked`` (unless not ``shift``: the caller
+    then shifts the balls itself) and ``mark`` consistent, grow ``box``.
 
     Returns +1 if the voxel became known, -1 if it became unknown, else 0.
     """
@@ -110,13 +146,10 @@ def set_voxel(v, new_logodds, new_state, logodds, state, blocked, run_di, run_dj
     lo32 = np.float32(new_logodds)
     logodds[v] = lo32
     state[v] = new_state
-    if new_state == UNKNOWN:
-        mark[v] = MARK_UNKNOWN
-    else:
-        mark[v] = MARK_SATURATED if miss_is_noop(lo32, new_state, l_miss, l_min, l_max) else 0
-    if new_state == FREE and old != FREE:
+    mark[v] = MARK_SATURATED if miss_is_noop(lo32, new_state, l_miss, l_min, l_max) else 0
+    if shift and new_state == FREE and old != FREE:
         ball_shift(blocked, v, -1, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz)
-    elif old == FREE and new_state != FREE:
+    elif shift and old == FREE and new_state != FREE:
         ball_shift(blocked, v, 1, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz)
     i, j, k = unflat(v, ny, nz)
     box[0] = min(box[0], i)
@@ -144,25 +177,24 @@ def fuel_update(known, lo, hit, l_hit, l_miss, l_min, l_max, l_occ):
 
 @njit(cache=True, nogil=True, inline="always")
 def apply_update(v, hit, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
-                 run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box, mark):
+                 run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box, mark, shift=True):
     """FUEL's update of voxel ``v`` (a hit or a miss), written unless it changes nothing (a miss
     at ``l_min``, a hit at ``l_max``: such voxels stay out of ``box``). Returns whether ``v``
-    was unknown (it is known after the update)."""
+    was unknown (it is known after the update). ``shift``: see :func:`set_voxel`."""
     known = state[v] != UNKNOWN
     lo, new_state = fuel_update(known, float(logodds[v]), hit, l_hit, l_miss, l_min, l_max, l_occ)
     if known and np.float32(lo) == logodds[v]:
         mark[v] &= MARK_KEEP
         return False
     set_voxel(v, lo, new_state, logodds, state, blocked, run_di, run_dj, run_h, run_flat,
-              radius, nx, ny, nz, box, mark, l_miss, l_min, l_max)
+              radius, nx, ny, nz, box, mark, l_miss, l_min, l_max, shift)
     return not known
 
 
 @njit(cache=True, nogil=True, inline="always")
-def touch(v, key, is_hit, mark, slot, touched, tkey, n_t):
-    """Record this frame's miss (or hit) of voxel ``v``, touched at ``key``; returns the new
-    length of ``touched``. A miss of a MARK_SATURATED voxel is dropped: it changes nothing. The
-    smallest key is kept for MARK_UNKNOWN voxels only (their order in ``newly``)."""
+def touch(v, is_hit, mark, touched, n_t):
+    """Record this frame's miss (or hit) of voxel ``v``; returns the new length of ``touched``.
+    A miss of a MARK_SATURATED voxel is dropped: it changes nothing."""
     m = mark[v]
     if m & MARK_TOUCHED == 0:
         if m & MARK_SATURATED and not is_hit:
@@ -171,33 +203,24 @@ def touch(v, key, is_hit, mark, slot, touched, tkey, n_t):
             return n_t
         mark[v] = m | MARK_TOUCHED | (MARK_HIT if is_hit else 0)
         touched[n_t] = v
-        if m & MARK_UNKNOWN:
-            slot[v] = n_t
-            tkey[n_t] = key
         return n_t + 1
     if is_hit:
         mark[v] = m | MARK_HIT
-    if m & MARK_UNKNOWN:
-        s = slot[v]
-        if key < tkey[s]:
-            tkey[s] = key
     return n_t
 
 
 @njit(cache=True, nogil=True, inline="always")
-def walk_ray(gx, gy, gz, dx, dy, dz, s_end, hit, key0, nx, ny, nz, mark, slot, touched, tkey, n_t):
+def walk_ray(gx, gy, gz, dx, dy, dz, s_end, hit, nx, ny, nz, mark, touched, n_t):
     """The plain walk of one ray (misses up to ``s_end``, the end voxel a hit when ``hit``),
-    recording voxels with their first-touch key ``key0 + step``; returns the new ``n_t``."""
+    recording the voxels it touches; returns the new ``n_t``."""
     (ok, s_in, flat, tmx, tmy, tmz, tdx, tdy, tdz,
      fsx, fsy, fsz, rx, ry, rz) = ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, 0.0)
     if not ok or s_in >= s_end:
         return n_t
-    step = 0
     while True:
         if min(tmx, min(tmy, tmz)) > s_end:
             break
-        n_t = touch(flat, key0 + step, False, mark, slot, touched, tkey, n_t)
-        step += 1
+        n_t = touch(flat, False, mark, touched, n_t)
         if tmx < tmy:
             if tmx < tmz:
                 tmx += tdx
@@ -223,73 +246,33 @@ def walk_ray(gx, gy, gz, dx, dy, dz, s_end, hit, key0, nx, ny, nz, mark, slot, t
             rz -= 1
             if rz < 0:
                 return n_t
-    return touch(flat, key0 + step, hit, mark, slot, touched, tkey, n_t)
-
-
-@njit(cache=True, nogil=True, inline="always")
-def first_row_holding(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
-                      kout, kq, fallback):
-    """Topmost row in ``lo..hi`` (rows crossing cell ``q`` of image column ``c``) whose k range
-    in the cell holds ``kk`` for certain; undecidable rows go to the plain walk (``fallback``),
-    which records their own keys. -1 if none."""
-    a, b = lo, hi
-    while a < b:  # the first row whose lowest k is <= kk: lowest k falls from row to row
-        mid = (a + b) // 2
-        row_range(mid, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout, kq)
-        if min(kin[mid], kout[mid]) <= kk:
-            b = mid
-        else:
-            a = mid + 1
-    row = a
-    while row <= hi:  # it must hold kk for certain
-        ok = row_range(row, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout,
-                       kq)
-        if ok and min(kin[row], kout[row]) <= kk <= max(kin[row], kout[row]):
-            break
-        if not ok:
-            fallback[row * width + c] = True
-        row += 1
-    if row > hi:
-        return -1
-    p = row - 1
-    while p >= lo:  # and the rows above it must certainly not
-        if row_range(p, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout, kq):
-            if min(kin[p], kout[p]) > kk:
-                break
-            if max(kin[p], kout[p]) >= kk:
-                row = p
-        else:
-            fallback[p * width + c] = True
-        p -= 1
-    return row
+    return touch(flat, hit, mark, touched, n_t)
 
 
 @njit(cache=True, nogil=True, _nrt=False)
 def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, slope_step, depth,
-                    inv_res, s_max, s_hit_max, height, width, nx, ny, nz, mark, slot, touched,
-                    tkey, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
+                    inv_res, s_max, s_hit_max, height, width, nx, ny, nz, mark, touched,
+                    l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
                     run_di, run_dj, run_h, run_flat, radius, newly, box, fresh, dirs, tm0, td,
                     ad, s_end, hit, fallback, c_i, c_j, e_ax, e_n, x_ax, x_n, cnt, q_dead, k_last,
                     kind, szs, order, rows, kin, kout, kq, iv_lo, iv_hi, nv_lo, nv_hi):
     """Integrate one depth frame; returns ``(n_touched, n_newly_known)``, ``newly[:n]`` the
-    voxels that were unknown with their first-touch keys in ``tkey[:n]`` (sorted by them, they
-    come in the order in which the plain walk — ray by ray, voxel by voxel — touches them).
+    voxels that were unknown, in no particular order.
 
     Per ray: misses in every voxel the walk leaves before the end point, a hit in the voxel
     that holds it (depth > 0, ray length up to ``s_hit_max``); without a return (0, negative,
     NaN), misses in every voxel entered before ``s_max``. Each voxel is updated once, a hit
     winning over misses; misses of MARK_SATURATED voxels change nothing and are skipped. The
-    result is :func:`integrate_frame_plain`'s bit for bit (``tests/test_mapping.py``).
+    result is :func:`integrate_frame_plain`'s bit for bit (``tests/test_sweep_equivalence.py``).
 
     Each image column is swept along its path (the column sweeps of ``sensing/raycast.py``):
     in each cell, the voxels its rows visit are the span between the top and the bottom row's
     k range, for each run of rows that cross the cell; a row is handled on its own only in the
-    cell where it stops. A voxel's first touch is the smallest ``ray * stride + step`` over the
-    rays that visit it, ``step`` its Manhattan distance to the camera's voxel. ``fresh``:
-    ``dirs, tm0, td, ad`` already hold this pose's rays (the renderer computed them).
+    cell where it stops. The clearance balls of voxels entering or leaving FREE are shifted
+    after all updates, a run of k-consecutive voxels at once (:func:`ball_shift_runs`).
+    ``fresh``: ``dirs, tm0, td, ad`` already hold this pose's rays (the renderer computed them).
     """
     n_rays = unit_dirs.shape[0]
-    stride = nx + ny + nz + 4
     n_t = 0
     for r in range(n_rays):
         s_end[r] = s_max
@@ -335,7 +318,6 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, slope_st
         pos = 0
         for q in range(q_top + 1):
             base = (c_i[q] * ny + c_j[q]) * nz
-            step_ij = abs(c_i[q] - i0) + abs(c_j[q] - j0)
             p0 = pos
             while pos < n_live and q_dead[order[pos]] == q:
                 pos += 1
@@ -396,28 +378,11 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, slope_st
                             continue
                         k1, k2 = kin[row], kout[row]
                         for kk in range(min(k1, k2), max(k1, k2) + 1):
-                            n_t = touch(base + kk, r * stride + step_ij + abs(kk - k0), False,
-                                        mark, slot, touched, tkey, n_t)
+                            n_t = touch(base + kk, False, mark, touched, n_t)
                     a += 1
                     continue
-                key_lo = (lo * width + c) * stride + step_ij
                 for kk in range(min(kin[hi], kout[hi]), max(kin[lo], kout[lo]) + 1):
-                    v = base + kk
-                    m = mark[v]
-                    if m & MARK_SATURATED:
-                        continue
-                    if m & MARK_UNKNOWN == 0:
-                        if m & MARK_TOUCHED == 0:
-                            n_t = touch(v, 0, False, mark, slot, touched, tkey, n_t)
-                        continue
-                    dk = abs(kk - k0)
-                    if m & MARK_TOUCHED and tkey[slot[v]] <= key_lo + dk:
-                        continue  # touched first by an earlier ray
-                    row = first_row_holding(kk, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax,
-                                            e_n, x_ax, x_n, kin, kout, kq, fallback)
-                    if row >= 0:
-                        n_t = touch(v, (row * width + c) * stride + step_ij + dk, False, mark,
-                                    slot, touched, tkey, n_t)
+                    n_t = touch(base + kk, False, mark, touched, n_t)
                 a += 1
             # rows that stop here: their own range, and the end voxel
             for p in range(p0, pos):
@@ -435,22 +400,26 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, slope_st
                 k2 = k_last[row]
                 sz = 1 if k2 >= k1 else -1
                 for kk in range(k1, k2 + sz, sz):
-                    n_t = touch(base + kk, r * stride + step_ij + abs(kk - k0),
-                                kk == k2 and kind[row] == 0 and hit[r], mark, slot, touched,
-                                tkey, n_t)
+                    n_t = touch(base + kk, kk == k2 and kind[row] == 0 and hit[r], mark,
+                                touched, n_t)
     for r in range(n_rays):
         if fallback[r]:
             n_t = walk_ray(gx, gy, gz, dirs[r, 0], dirs[r, 1], dirs[r, 2], s_end[r], hit[r],
-                           r * stride, nx, ny, nz, mark, slot, touched, tkey, n_t)
+                           nx, ny, nz, mark, touched, n_t)
     n_new = 0
+    n_s = 0  # voxels entering or leaving FREE, kept in touched[:n_s] (n_s <= t)
     for t in range(n_t):
         v = touched[t]
+        was_free = state[v] == FREE
         if apply_update(v, mark[v] & MARK_HIT != 0, l_hit, l_miss, l_min, l_max, l_occ, logodds,
                         state, blocked, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box,
-                        mark):
+                        mark, False):
             newly[n_new] = v
-            tkey[n_new] = tkey[t]  # n_new <= t: the keys move down in place
             n_new += 1
+        if (state[v] == FREE) != was_free:
+            touched[n_s] = 2 * v + (1 if was_free else 0)
+            n_s += 1
+    ball_shift_runs(touched, n_s, blocked, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz)
     return n_t, n_new
 
 
@@ -461,7 +430,7 @@ def integrate_frame_plain(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, de
                           run_di, run_dj, run_h, run_flat, radius, newly, box, mark):
     """Reference of :func:`integrate_frame` (tests): every voxel of every ray walked and
     recorded in touch order, first touches tracked by ``stamp`` (``base`` a miss, ``base + 1``
-    a hit); ``newly`` comes out in touch order."""
+    a hit); ``newly`` comes out in touch order (:func:`integrate_frame` gives the same set)."""
     cap = touched.shape[0]
     hit_stamp = base + 1
     n_t = 0

@@ -37,7 +37,7 @@ class Update:
 
     box_lo: np.ndarray | None  # (3,) int64 inclusive voxel index box of every voxel whose
     box_hi: np.ndarray | None  # log-odds or state changed; None when nothing changed
-    newly_known: np.ndarray  # int64 flat indices that went from unknown to known
+    newly_known: np.ndarray  # int64 flat indices that went from unknown to known, in no order
     n_known: int  # known voxels in the map after the change
 
 
@@ -113,9 +113,8 @@ class OccupancyMap:
         self.band_hi = n - 1 - self.band_lo  # centres inside [origin + c, upper - c]
 
         # kernels.MARK_* bits per voxel: misses change nothing where MARK_SATURATED is set
-        self._mark = np.full(size, kernels.MARK_UNKNOWN, dtype=np.uint8)
-        self._slot = np.zeros(size, dtype=np.int32)  # position in the touched list (this frame)
-        self._buffers: dict[tuple[int, float], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._mark = np.zeros(size, dtype=np.uint8)
+        self._buffers: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
 
     # ------------------------------------------------------------------ queries
 
@@ -174,7 +173,8 @@ class OccupancyMap:
 
         Misses along each ray, a hit in the end voxel; a ray without return (0) clears up to
         ``max_range_m``; a depth whose ray is longer than the range (beyond the inset a rendered
-        depth carries) also counts as no return. Rays stop at the box boundary.
+        depth carries) also counts as no return. Rays stop at the box boundary. The update's
+        ``newly_known`` is the set of voxels that became known, in no particular order.
         """
         d = np.asarray(depth)
         if d.size != camera.n_rays:
@@ -188,10 +188,9 @@ class OccupancyMap:
         if bufs is None:
             per_ray = 5 + int(math.ceil(math.sqrt(3.0) * (s_max + 1.0)))
             cap = min(self.grid.size, camera.n_rays * per_ray)
-            bufs = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64),
-                    np.empty(cap, dtype=np.int64))
+            bufs = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64))
             self._buffers = {key: bufs}
-        touched, newly, keys = bufs
+        touched, newly = bufs
         g = (np.array([pose.x, pose.y, pose.z], dtype=np.float64) - self.grid.origin_array) / res
         c, s = math.cos(pose.yaw), math.sin(pose.yaw)
         w = sweep_work(camera, self.shape)
@@ -201,15 +200,13 @@ class OccupancyMap:
         _, n_new = kernels.integrate_frame(
             g[0], g[1], g[2], c, s, camera.unit_dirs, camera.ray_norms, camera.column_slope_step,
             d, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4, camera.height_px, camera.width_px,
-            nx, ny, nz, self._mark, self._slot, touched, keys, self.l_hit, self.l_miss,
+            nx, ny, nz, self._mark, touched, self.l_hit, self.l_miss,
             self.l_min, self.l_max, self.l_occ, self.logodds, self.state, self.blocked,
             self._run_di, self._run_dj, self._run_h, self._run_flat, self._radius, newly, box,
             fresh, w.dirs, w.tm0, w.td, w.ad, w.s_end, w.hit, w.fallback, *w.path,
             *w.rows[:6], *w.rows[6:])
         self.n_known += int(n_new)
-        # the plain walk's order of first touches
-        order = np.argsort(keys[:n_new], kind="stable")
-        return self._update(box, newly[:n_new][order])
+        return self._update(box, newly[:n_new].copy())
 
     def mark_free_sphere(self, center, radius_m: float) -> Update:
         """Take-off bubble: a miss update of every voxel whose centre lies within ``radius_m`` of

@@ -10,8 +10,8 @@ very same parameters: a depth rendered here ends inside the voxel that the map t
 The renderer skips free space exactly: :func:`ray_code` stores, per free voxel, how far a ray
 may jump from it without entering an occupied voxel (from a chessboard distance transform of
 the scene, computed once per scene), so rays leave the camera's free surroundings and long
-empty runs in one step and walk voxel by voxel only near surfaces. The hit found is the same
-as a plain walk's (``tests/test_sensing.py`` pins this).
+empty runs in one step and walk voxel by voxel only near surfaces. The hit found, and its
+parameter, are a plain walk's to the last bit (``tests/test_sensing.py`` pins this).
 
 Parameters along a ray are in voxel units (``s = t / resolution``, t the Euclidean length in
 metres) and grid coordinates (``g = (p - origin) / resolution``).
@@ -39,8 +39,8 @@ BIG = 1.0e30  # "never" for a DDA axis the ray does not move along
 HIT_INSET_VOX = 0.01
 
 CODE_OCCUPIED = 255  # ray_code of an occupied voxel
-# Jumping restarts the walk (about as costly as four voxel steps), so it is only worth it for
-# long free runs.
+# A jump still steps through the walk's events (axis by axis, without looking at voxels), so it
+# is only worth it for long free runs.
 JUMP_MIN_VOX = 6
 
 BACKGROUND_RGB = (24, 24, 32)  # where an RGB ray hits nothing before leaving the box
@@ -103,52 +103,63 @@ def ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, s_start):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def cast_one(code, nx, ny, nz, gx, gy, gz, dx, dy, dz, s_free, s_min, s_max, jumps):
+def cast_one(code, nx, ny, nz, gx, gy, gz, dx, dy, dz, s_min, s_max, jumps):
     """The first occupied voxel along one unit ray (see :func:`cast_rays`), jumping over free
-    space only when ``jumps``: returns ``(s_hit, flat, face)``, ``flat = -1`` without a hit."""
-    s_start = s_free
-    while True:  # one walk, restarted after each jump
-        (ok, s_in, flat, tmx, tmy, tmz, tdx, tdy, tdz,
-         fsx, fsy, fsz, rx, ry, rz) = ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, s_start)
-        if not ok or s_in > s_max:
-            break
-        face = 3
-        jump = False
-        while True:
-            cv = code[flat]
-            if cv == CODE_OCCUPIED:
-                if s_in >= s_min:
-                    s_exit = min(tmx, min(tmy, tmz))
-                    return s_in + min(HIT_INSET_VOX, 0.5 * (s_exit - s_in)), flat, face
-                return 0.0, -1, 3
-            if jumps and cv >= JUMP_MIN_VOX:
-                s_start = s_in + cv
-                jump = True
-                break
-            if tmx < tmy:
-                if tmx < tmz:
-                    s_in = tmx
-                    tmx += tdx
-                    flat += fsx
-                    rx -= 1
-                    face = 0
-                    if rx < 0:
-                        break
-                else:
-                    s_in = tmz
-                    tmz += tdz
-                    flat += fsz
-                    rz -= 1
-                    face = 2
-                    if rz < 0:
-                        break
-            elif tmy < tmz:
-                s_in = tmy
+    space only when ``jumps``: returns ``(s_hit, flat, face)``, ``flat = -1`` without a hit.
+
+    A jump of ``cv`` voxel units from ``s_in`` processes, axis by axis, every event of the walk
+    up to ``s_in + cv`` with the walk's own accumulated parameters: it lands in the very state
+    the voxel-by-voxel walk reaches there (re-starting the walk at the jump's end instead
+    would round differently and, where a ray passes through a voxel edge, pick the other
+    voxel). On a tie the walk processes z, then y, then x: the last one names the face."""
+    (ok, s_in, flat, tmx, tmy, tmz, tdx, tdy, tdz,
+     fsx, fsy, fsz, rx, ry, rz) = ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, 0.0)
+    if not ok or s_in > s_max:
+        return 0.0, -1, 3
+    face = 3
+    while True:
+        cv = code[flat]
+        if cv == CODE_OCCUPIED:
+            if s_in >= s_min:
+                s_exit = min(tmx, min(tmy, tmz))
+                return s_in + min(HIT_INSET_VOX, 0.5 * (s_exit - s_in)), flat, face
+            return 0.0, -1, 3
+        if jumps and cv >= JUMP_MIN_VOX:
+            t = s_in + cv
+            px, py, pz = -1.0, -1.0, -1.0  # the last event processed on each axis
+            cx, cy, cz = 0, 0, 0
+            while tmx <= t:
+                px = tmx
+                tmx += tdx
+                cx += 1
+            while tmy <= t:
+                py = tmy
                 tmy += tdy
-                flat += fsy
-                ry -= 1
-                face = 1
-                if ry < 0:
+                cy += 1
+            while tmz <= t:
+                pz = tmz
+                tmz += tdz
+                cz += 1
+            rx -= cx
+            ry -= cy
+            rz -= cz
+            if rx < 0 or ry < 0 or rz < 0:
+                break
+            flat += cx * fsx + cy * fsy + cz * fsz
+            if cx > 0 and px >= py and px >= pz:
+                s_in, face = px, 0
+            elif cy > 0 and py >= pz:
+                s_in, face = py, 1
+            elif cz > 0:
+                s_in, face = pz, 2
+        elif tmx < tmy:
+            if tmx < tmz:
+                s_in = tmx
+                tmx += tdx
+                flat += fsx
+                rx -= 1
+                face = 0
+                if rx < 0:
                     break
             else:
                 s_in = tmz
@@ -158,9 +169,23 @@ def cast_one(code, nx, ny, nz, gx, gy, gz, dx, dy, dz, s_free, s_min, s_max, jum
                 face = 2
                 if rz < 0:
                     break
-            if s_in > s_max:
+        elif tmy < tmz:
+            s_in = tmy
+            tmy += tdy
+            flat += fsy
+            ry -= 1
+            face = 1
+            if ry < 0:
                 break
-        if not jump or s_start > s_max:
+        else:
+            s_in = tmz
+            tmz += tdz
+            flat += fsz
+            rz -= 1
+            face = 2
+            if rz < 0:
+                break
+        if s_in > s_max:
             break
     return 0.0, -1, 3
 
@@ -177,16 +202,11 @@ def cast_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, s_min, 
     of the face it was entered through (3 = the walk started in it); ``flat_out = -1`` where no
     occupied voxel is entered at a parameter in ``[s_min, s_max]`` before the ray leaves the box.
     """
-    s_free = 0.0
-    if 0.0 <= gx < nx and 0.0 <= gy < ny and 0.0 <= gz < nz:
-        c0 = code[(int(gx) * ny + int(gy)) * nz + int(gz)]
-        if c0 != CODE_OCCUPIED:
-            s_free = float(c0)
     for r in range(unit_dirs.shape[0]):
         bx, by, bz = unit_dirs[r, 0], unit_dirs[r, 1], unit_dirs[r, 2]
         dx = cos_yaw * bx - sin_yaw * by
         dy = sin_yaw * bx + cos_yaw * by
-        s, f, fc = cast_one(code, nx, ny, nz, gx, gy, gz, dx, dy, bz, s_free, s_min, s_max, True)
+        s, f, fc = cast_one(code, nx, ny, nz, gx, gy, gz, dx, dy, bz, s_min, s_max, True)
         s_hit_out[r] = s
         flat_out[r] = f
         face_out[r] = fc
@@ -204,8 +224,8 @@ def cast_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, s_min, 
 # Every decision of a sweep is the plain walk's, for certain: the walk accumulates its event
 # parameters, the sweep computes them in closed form (they differ by ~1e-13 voxel), and any
 # comparison closer than EPS_T — or a column whose rows do not share a plane closely enough —
-# hands the ray to the plain walk. ``tests/test_sensing.py`` and ``tests/test_mapping.py``
-# compare sweeps and plain walks over many random frames.
+# hands the ray to the plain walk. ``tests/test_sweep_equivalence.py`` compares sweeps and
+# plain walks over many random frames.
 
 EPS_T = 1e-9  # voxel units
 EPS_REL = 1e-9  # relative margin between a path's x and y events, good for all its rows
@@ -783,10 +803,10 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, slope_
                     s_hit_out[r] = s
                     flat_out[r] = f
                     face_out[r] = fc
-    for r in range(n_rays):
+    for r in range(n_rays):  # the rest by the plain walk (its jumps change no bit of it)
         if fallback[r]:
             s, f, fc = cast_one(code, nx, ny, nz, gx, gy, gz, dirs[r, 0], dirs[r, 1], dirs[r, 2],
-                                0.0, s_min, s_max, False)
+                                s_min, s_max, True)
             s_hit_out[r] = s
             flat_out[r] = f
             face_out[r] = fc
