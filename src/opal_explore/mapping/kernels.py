@@ -250,7 +250,7 @@ def walk_ray(gx, gy, gz, dx, dy, dz, s_end, hit, nx, ny, nz, mark, touched, n_t)
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, slope_step, depth,
+def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, depth,
                     inv_res, s_max, s_hit_max, height, width, nx, ny, nz, mark, touched,
                     l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
                     run_di, run_dj, run_h, run_flat, radius, newly, box, fresh, dirs, tm0, td,
@@ -270,51 +270,58 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, slope_st
     k range, for each run of rows that cross the cell; a row is handled on its own only in the
     cell where it stops. The clearance balls of voxels entering or leaving FREE are shifted
     after all updates, a run of k-consecutive voxels at once (:func:`ball_shift_runs`).
-    ``fresh``: ``dirs, tm0, td, ad`` already hold this pose's rays (the renderer computed them).
+    ``rays``: the camera's body rays in the sweep's order (``SweepWork.rays``; ``depth`` and
+    ``ray_norms`` in the camera's). ``fresh``: ``dirs, tm0, td, ad`` already hold this pose's
+    rays (the renderer computed them).
     """
-    n_rays = unit_dirs.shape[0]
+    n_rays = rays.shape[1]
     n_t = 0
-    for r in range(n_rays):
-        s_end[r] = s_max
-        hit[r] = False
-        fallback[r] = False
-        d = depth[r]
-        if d > 0.0:
-            s_len = d * ray_norms[r] * inv_res
-            if s_len <= s_hit_max:
-                hit[r] = True
-                s_end[r] = s_len
+    n_cols = width
+    if n_rays != height * width:  # not an image: the camera's order, no sweeps
+        height, width, n_cols = 1, n_rays, 0
+    for row in range(height):  # per-ray arrays column by column (see start_rays)
+        for c in range(width):
+            rp = row * width + c
+            r = c * height + row
+            s_end[r] = s_max
+            hit[r] = False
+            fallback[r] = False
+            d = depth[rp]
+            if d > 0.0:
+                s_len = d * ray_norms[rp] * inv_res
+                if s_len <= s_hit_max:
+                    hit[r] = True
+                    s_end[r] = s_len
     if not fresh:
-        start_rays(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, dirs, tm0, td, ad)
-    if not (0.0 < gx < nx and 0.0 < gy < ny and 0.0 < gz < nz) or n_rays != height * width:
+        start_rays(gx, gy, gz, cos_yaw, sin_yaw, rays, dirs, tm0, td, ad)
+    if not (0.0 < gx < nx and 0.0 < gy < ny and 0.0 < gz < nz) or n_cols == 0:
         for r in range(n_rays):
             fallback[r] = True
-        width = 0
+        n_cols = 0
     i0 = int(math.floor(gx))
     j0 = int(math.floor(gy))
     k0 = int(math.floor(gz))
-    for c in range(width):
-        ok = slope_step[c] >= 0.0 and column_ok(c, width, height, cos_yaw, sin_yaw, unit_dirs,
-                                                dirs)
+    for c in range(n_cols):
+        ok = slope_step[c] >= 0.0 and column_ok(c, height, cos_yaw, sin_yaw, rays, dirs)
         q_top = -1
         if ok:
-            ok, q_top = column_stops(c, width, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad,
+            ok, q_top = column_stops(c, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad,
                                      s_end, fallback, q_dead, k_last, kind, szs)
         n_cells = 0
         if ok and q_top >= 0:
-            n_cells = column_path(c, width, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i,
+            n_cells = column_path(c, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i,
                                   c_j, e_ax, e_n, x_ax, x_n)
             ok = n_cells > 0
         if not ok:
             for row in range(height):
-                fallback[row * width + c] = True
+                fallback[c * height + row] = True
             continue
-        n_live, n_iv = order_rows(c, width, height, n_cells, fallback, q_dead, rows, order, cnt,
+        n_live, n_iv = order_rows(c, height, n_cells, fallback, q_dead, rows, order, cnt,
                                   iv_lo, iv_hi)
         for row in range(height):
             kq[row] = -2
-        rep = (height // 2) * width + c
-        lam_rep = math.sqrt(dirs[rep, 0] ** 2 + dirs[rep, 1] ** 2)
+        rep = c * height + height // 2
+        lam_rep = math.sqrt(dirs[0, rep] ** 2 + dirs[1, rep] ** 2)
         pos = 0
         for q in range(q_top + 1):
             base = (c_i[q] * ny + c_j[q]) * nz
@@ -348,14 +355,14 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, slope_st
             # rows crossing the whole cell: the span of each run, voxel by voxel
             single = False
             if n_iv > 0:
-                h_out = (tm0[rep, x_ax[q]] + x_n[q] * td[rep, x_ax[q]]) * lam_rep
+                h_out = (tm0[x_ax[q], rep] + x_n[q] * td[x_ax[q], rep]) * lam_rep
                 single = slope_step[c] * h_out >= 1.0 - 1e-6
             a = 0
             while a < n_iv:
                 lo, hi = iv_lo[a], iv_hi[a]
-                if not row_range(lo, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                if not row_range(lo, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
                                  kout, kq):  # undecidable top row: to the plain walk
-                    fallback[lo * width + c] = True
+                    fallback[c * height + lo] = True
                     if lo == hi:
                         for b in range(a, n_iv - 1):
                             iv_lo[b] = iv_lo[b + 1]
@@ -364,15 +371,15 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, slope_st
                     else:
                         iv_lo[a] = lo + 1
                     continue
-                if not row_range(hi, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                if not row_range(hi, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
                                  kout, kq):
-                    fallback[hi * width + c] = True
+                    fallback[c * height + hi] = True
                     iv_hi[a] = hi - 1
                     continue
                 if single and lo < hi:  # rows more than a voxel apart here: one by one
                     for row in range(lo, hi + 1):
-                        r = row * width + c
-                        if not row_range(row, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
+                        r = c * height + row
+                        if not row_range(row, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
                                          x_n, kin, kout, kq):
                             fallback[r] = True
                             continue
@@ -387,7 +394,7 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, slope_st
             # rows that stop here: their own range, and the end voxel
             for p in range(p0, pos):
                 row = order[p]
-                r = row * width + c
+                r = c * height + row
                 if fallback[r]:
                     continue
                 if kq[row] == q - 1 and q > 0:
@@ -402,10 +409,12 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, slope_st
                 for kk in range(k1, k2 + sz, sz):
                     n_t = touch(base + kk, kk == k2 and kind[row] == 0 and hit[r], mark,
                                 touched, n_t)
-    for r in range(n_rays):
-        if fallback[r]:
-            n_t = walk_ray(gx, gy, gz, dirs[r, 0], dirs[r, 1], dirs[r, 2], s_end[r], hit[r],
-                           nx, ny, nz, mark, touched, n_t)
+    for row in range(height):  # in the camera's order
+        for c in range(width):
+            r = c * height + row
+            if fallback[r]:
+                n_t = walk_ray(gx, gy, gz, dirs[0, r], dirs[1, r], dirs[2, r], s_end[r], hit[r],
+                               nx, ny, nz, mark, touched, n_t)
     n_new = 0
     n_s = 0  # voxels entering or leaving FREE, kept in touched[:n_s] (n_s <= t)
     for t in range(n_t):

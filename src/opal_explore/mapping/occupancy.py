@@ -198,7 +198,7 @@ class OccupancyMap:
         box = self._empty_box()
         nx, ny, nz = self.shape
         _, n_new = kernels.integrate_frame(
-            g[0], g[1], g[2], c, s, camera.unit_dirs, camera.ray_norms, camera.column_slope_step,
+            g[0], g[1], g[2], c, s, w.rays, camera.ray_norms, camera.column_slope_step,
             d, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4, camera.height_px, camera.width_px,
             nx, ny, nz, self._mark, touched, self.l_hit, self.l_miss,
             self.l_min, self.l_max, self.l_occ, self.logodds, self.state, self.blocked,

@@ -258,79 +258,76 @@ def count_events(t, t_exact, strict, tm0, td, ad):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def start_rays(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, dirs, tm0, td, ad):
+def start_rays(gx, gy, gz, cos_yaw, sin_yaw, rays, dirs, tm0, td, ad):
     """World direction of every ray (its yawed body ray) and the start of its walk from inside
     the box: first event parameter ``tm0``, step ``td`` and ``|d|`` per axis — the values of
-    :func:`ray_setup`."""
+    :func:`ray_setup` (``1 / |d|`` is its ``-1 / d`` exactly). Arrays ``(3, n)`` in the sweep's
+    ray order (:class:`SweepWork`), written without branches so that the loop vectorises."""
     i0 = int(math.floor(gx))
     j0 = int(math.floor(gy))
     k0 = int(math.floor(gz))
     ux, lx = i0 + 1 - gx, i0 - gx
     uy, ly = j0 + 1 - gy, j0 - gy
     uz, lz = k0 + 1 - gz, k0 - gz
-    for r in range(unit_dirs.shape[0]):
-        bx, by, bz = unit_dirs[r, 0], unit_dirs[r, 1], unit_dirs[r, 2]
+    for r in range(rays.shape[1]):
+        bx, by, bz = rays[0, r], rays[1, r], rays[2, r]
         dx = cos_yaw * bx - sin_yaw * by
         dy = sin_yaw * bx + cos_yaw * by
         dz = bz
-        dirs[r, 0] = dx
-        dirs[r, 1] = dy
-        dirs[r, 2] = dz
-        if dx > 0.0:
-            tm0[r, 0], td[r, 0] = ux / dx, 1.0 / dx
-        elif dx < 0.0:
-            tm0[r, 0], td[r, 0] = lx / dx, -1.0 / dx
-        else:
-            tm0[r, 0], td[r, 0] = BIG, BIG
-        if dy > 0.0:
-            tm0[r, 1], td[r, 1] = uy / dy, 1.0 / dy
-        elif dy < 0.0:
-            tm0[r, 1], td[r, 1] = ly / dy, -1.0 / dy
-        else:
-            tm0[r, 1], td[r, 1] = BIG, BIG
-        if dz > 0.0:
-            tm0[r, 2], td[r, 2] = uz / dz, 1.0 / dz
-        elif dz < 0.0:
-            tm0[r, 2], td[r, 2] = lz / dz, -1.0 / dz
-        else:
-            tm0[r, 2], td[r, 2] = BIG, BIG
-        ad[r, 0] = abs(dx)
-        ad[r, 1] = abs(dy)
-        ad[r, 2] = abs(dz)
+        dirs[0, r] = dx
+        dirs[1, r] = dy
+        dirs[2, r] = dz
+        ax, ay, az = abs(dx), abs(dy), abs(dz)
+        qx = dx if ax != 0.0 else 1.0  # divisors that are never zero
+        qy = dy if ay != 0.0 else 1.0
+        qz = dz if az != 0.0 else 1.0
+        tmx = (ux if dx > 0.0 else lx) / qx
+        tmy = (uy if dy > 0.0 else ly) / qy
+        tmz = (uz if dz > 0.0 else lz) / qz
+        tdx, tdy, tdz = 1.0 / abs(qx), 1.0 / abs(qy), 1.0 / abs(qz)
+        tm0[0, r] = tmx if ax != 0.0 else BIG
+        tm0[1, r] = tmy if ay != 0.0 else BIG
+        tm0[2, r] = tmz if az != 0.0 else BIG
+        td[0, r] = tdx if ax != 0.0 else BIG
+        td[1, r] = tdy if ay != 0.0 else BIG
+        td[2, r] = tdz if az != 0.0 else BIG
+        ad[0, r] = ax
+        ad[1, r] = ay
+        ad[2, r] = az
 
 
 @njit(cache=True, nogil=True, inline="always")
-def column_ok(c, width, height, cos_yaw, sin_yaw, unit_dirs, dirs):
+def column_ok(c, height, cos_yaw, sin_yaw, rays, dirs):
     """Whether the rows of image column ``c`` share their horizontal direction closely enough
     (relative rounding of their x and y components far below :data:`EPS_REL`) for one path."""
-    rep = (height // 2) * width + c
-    dx, dy = dirs[rep, 0], dirs[rep, 1]
+    rep = c * height + height // 2
+    dx, dy = dirs[0, rep], dirs[1, rep]
     if dx == 0.0 or dy == 0.0:  # along an axis: every row must be, exactly
         for row in range(height):
-            r = row * width + c
-            if (dirs[r, 0] == 0.0) != (dx == 0.0) or (dirs[r, 1] == 0.0) != (dy == 0.0):
+            r = c * height + row
+            if (dirs[0, r] == 0.0) != (dx == 0.0) or (dirs[1, r] == 0.0) != (dy == 0.0):
                 return False
         return True
-    bx, by = unit_dirs[rep, 0], unit_dirs[rep, 1]
+    bx, by = rays[0, rep], rays[1, rep]
     ex = (abs(cos_yaw * bx) + abs(sin_yaw * by)) / abs(dx)
     ey = (abs(sin_yaw * bx) + abs(cos_yaw * by)) / abs(dy)
     return (ex + ey) * 1e-15 < 1e-11
 
 
 @njit(cache=True, nogil=True, inline="always")
-def column_stops(c, width, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad, s_end, fallback,
+def column_stops(c, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad, s_end, fallback,
                  q_dead, k_last, kind, szs):
     """How each row of image column ``c`` stops, were nothing hit on the way: ``q_dead`` the
     cell of the path it stops in, ``k_last`` the k index of its last voxel, ``kind`` 0 at its
     end voxel (the voxel holding ``s_end``) or 1 leaving the box. Undecidable rows go to
     ``fallback``. Returns ``(ok, q_top)``: ok false if the path's own exit is undecidable."""
-    rep = (height // 2) * width + c
-    sx = (dirs[rep, 0] > 0.0) - (dirs[rep, 0] < 0.0)
-    sy = (dirs[rep, 1] > 0.0) - (dirs[rep, 1] < 0.0)
+    rep = c * height + height // 2
+    sx = (dirs[0, rep] > 0.0) - (dirs[0, rep] < 0.0)
+    sy = (dirs[1, rep] > 0.0) - (dirs[1, rep] < 0.0)
     rxb = nx - 1 - i0 if sx > 0 else i0  # steps along x that stay in the box
     ryb = ny - 1 - j0 if sy > 0 else j0
-    xv = tm0[rep, 0] + rxb * td[rep, 0] if sx != 0 else BIG
-    yv = tm0[rep, 1] + ryb * td[rep, 1] if sy != 0 else BIG
+    xv = tm0[0, rep] + rxb * td[0, rep] if sx != 0 else BIG
+    yv = tm0[1, rep] + ryb * td[1, rep] if sy != 0 else BIG
     exit_ax = -1  # the xy event that leaves the box: the earlier of x event rxb and y event ryb
     exit_n = 0
     if xv < BIG or yv < BIG:
@@ -339,22 +336,22 @@ def column_stops(c, width, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad, s_
             if rxb != 0 or ryb != 0:
                 return False, 0
             for row in range(height):
-                r = row * width + c
-                if (tm0[r, 0] < tm0[r, 1]) != take_x:
+                r = c * height + row
+                if (tm0[0, r] < tm0[1, r]) != take_x:
                     return False, 0
         exit_ax = 0 if take_x else 1
         exit_n = rxb if take_x else ryb
     q_top = -1
     for row in range(height):
-        r = row * width + c
-        sz = (dirs[r, 2] > 0.0) - (dirs[r, 2] < 0.0)
+        r = c * height + row
+        sz = (dirs[2, r] > 0.0) - (dirs[2, r] < 0.0)
         szs[row] = sz
         if fallback[r]:
             continue
         se = s_end[r]
         rzb = nz - 1 - k0 if sz > 0 else k0
-        tzx = tm0[r, 2] + rzb * td[r, 2] if sz != 0 else BIG
-        txy = tm0[r, exit_ax] + exit_n * td[r, exit_ax] if exit_ax >= 0 else BIG
+        tzx = tm0[2, r] + rzb * td[2, r] if sz != 0 else BIG
+        txy = tm0[exit_ax, r] + exit_n * td[exit_ax, r] if exit_ax >= 0 else BIG
         z_out = tzx <= se
         xy_out = txy <= se
         if not ((rzb == 0 or abs(tzx - se) > EPS_T) and (exit_n == 0 or abs(txy - se) > EPS_T)):
@@ -369,27 +366,27 @@ def column_stops(c, width, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad, s_
             else:
                 z_out = False
         if z_out:
-            cx, okx = count_events(tzx, rzb == 0, True, tm0[r, 0], td[r, 0], ad[r, 0])
-            cy, oky = count_events(tzx, rzb == 0, True, tm0[r, 1], td[r, 1], ad[r, 1])
+            cx, okx = count_events(tzx, rzb == 0, True, tm0[0, r], td[0, r], ad[0, r])
+            cy, oky = count_events(tzx, rzb == 0, True, tm0[1, r], td[1, r], ad[1, r])
             q = cx + cy
             kl = nz - 1 if sz > 0 else 0
             ok = okx and oky
             kd = 1
         elif xy_out:
-            cz, ok = count_events(txy, exit_n == 0, False, tm0[r, 2], td[r, 2], ad[r, 2])
+            cz, ok = count_events(txy, exit_n == 0, False, tm0[2, r], td[2, r], ad[2, r])
             if exit_ax == 0:
-                co, oko = count_events(txy, exit_n == 0, False, tm0[r, 1], td[r, 1], ad[r, 1])
+                co, oko = count_events(txy, exit_n == 0, False, tm0[1, r], td[1, r], ad[1, r])
                 q = rxb + co
             else:
-                co, oko = count_events(txy, exit_n == 0, True, tm0[r, 0], td[r, 0], ad[r, 0])
+                co, oko = count_events(txy, exit_n == 0, True, tm0[0, r], td[0, r], ad[0, r])
                 q = ryb + co
             ok = ok and oko
             kl = k0 + sz * cz
             kd = 1
         else:
-            cx, okx = count_events(se, True, False, tm0[r, 0], td[r, 0], ad[r, 0])
-            cy, oky = count_events(se, True, False, tm0[r, 1], td[r, 1], ad[r, 1])
-            cz, okz = count_events(se, True, False, tm0[r, 2], td[r, 2], ad[r, 2])
+            cx, okx = count_events(se, True, False, tm0[0, r], td[0, r], ad[0, r])
+            cy, oky = count_events(se, True, False, tm0[1, r], td[1, r], ad[1, r])
+            cz, okz = count_events(se, True, False, tm0[2, r], td[2, r], ad[2, r])
             q = cx + cy
             kl = k0 + sz * cz
             ok = okx and oky and okz
@@ -405,16 +402,16 @@ def column_stops(c, width, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad, s_
 
 
 @njit(cache=True, nogil=True, inline="always")
-def column_path(c, width, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i, c_j, e_ax, e_n,
+def column_path(c, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i, c_j, e_ax, e_n,
                 x_ax, x_n):
     """The path of image column ``c``: grid columns ``(c_i, c_j)`` of cells 0..q_top, each with
     the xy event that enters it (axis ``e_ax``, -1 for the camera's cell; index ``e_n``) and the
     one that leaves it (``x_ax``, -1 if none; ``x_n``), in the order of the middle row, with a
     margin that makes it every row's order. Returns the number of cells (fewer than q_top + 1
     if the path leaves the box first), or -1 if an order cannot be decided."""
-    rep = (height // 2) * width + c
-    sx = (dirs[rep, 0] > 0.0) - (dirs[rep, 0] < 0.0)
-    sy = (dirs[rep, 1] > 0.0) - (dirs[rep, 1] < 0.0)
+    rep = c * height + height // 2
+    sx = (dirs[0, rep] > 0.0) - (dirs[0, rep] < 0.0)
+    sy = (dirs[1, rep] > 0.0) - (dirs[1, rep] < 0.0)
     rxb = nx - 1 - i0 if sx > 0 else i0
     ryb = ny - 1 - j0 if sy > 0 else j0
     c_i[0] = i0
@@ -426,8 +423,8 @@ def column_path(c, width, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i, c_j
     nxe, nye = 0, 0
     while True:
         q = n_cells - 1
-        xv = tm0[rep, 0] + nxe * td[rep, 0] if sx != 0 else BIG
-        yv = tm0[rep, 1] + nye * td[rep, 1] if sy != 0 else BIG
+        xv = tm0[0, rep] + nxe * td[0, rep] if sx != 0 else BIG
+        yv = tm0[1, rep] + nye * td[1, rep] if sy != 0 else BIG
         if xv >= BIG and yv >= BIG:
             x_ax[q] = -1
             break
@@ -436,8 +433,8 @@ def column_path(c, width, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i, c_j
             if nxe != 0 or nye != 0:
                 return -1
             for row in range(height):  # both first events: exact, so decide per row
-                r = row * width + c
-                if (tm0[r, 0] < tm0[r, 1]) != take_x:
+                r = c * height + row
+                if (tm0[0, r] < tm0[1, r]) != take_x:
                     return -1
         ax = 0 if take_x else 1
         n = nxe if take_x else nye
@@ -472,18 +469,18 @@ def cell_k(r, q, tm0, td, ad, k0, sz, c_ax, c_n):
     if ax < 0:  # cell 0 has no entry event: the walk starts in the camera's voxel
         return k0, True
     n = c_n[q]
-    t = tm0[r, ax] + n * td[r, ax]
-    kc, ok = count_events(t, n == 0, False, tm0[r, 2], td[r, 2], ad[r, 2])
+    t = tm0[ax, r] + n * td[ax, r]
+    kc, ok = count_events(t, n == 0, False, tm0[2, r], td[2, r], ad[2, r])
     return k0 + sz * kc, ok
 
 
 @njit(cache=True, nogil=True, inline="always")
-def row_range(row, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout, kq):
+def row_range(row, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout, kq):
     """k range of a row crossing cell ``q`` into ``kin, kout``, and whether it is certain. A
     certain range is remembered (``kq[row] = q``): leaving cell q - 1 is entering cell q."""
     if kq[row] == q:
         return True
-    r = row * width + c
+    r = c * height + row
     if kq[row] == q - 1 and q > 0:
         k1, ok1 = kout[row], True
     else:
@@ -515,12 +512,12 @@ def hit_in_cell(code, base, r, q, k1, k2, tm0, td, e_ax, e_n, x_ax, x_n, k0, s_m
         if ax < 0:
             s_in, face, exact = 0.0, 3, True
         else:
-            s_in, face, exact = tm0[r, ax] + e_n[q] * td[r, ax], ax, e_n[q] == 0
+            s_in, face, exact = tm0[ax, r] + e_n[q] * td[ax, r], ax, e_n[q] == 0
     else:
-        s_in, face, exact = tm0[r, 2] + (nz_ev - 1) * td[r, 2], 2, nz_ev == 1
-    s_exit = tm0[r, 2] + nz_ev * td[r, 2] if td[r, 2] < BIG else BIG
+        s_in, face, exact = tm0[2, r] + (nz_ev - 1) * td[2, r], 2, nz_ev == 1
+    s_exit = tm0[2, r] + nz_ev * td[2, r] if td[2, r] < BIG else BIG
     if x_ax[q] >= 0:
-        s_exit = min(s_exit, tm0[r, x_ax[q]] + x_n[q] * td[r, x_ax[q]])
+        s_exit = min(s_exit, tm0[x_ax[q], r] + x_n[q] * td[x_ax[q], r])
     if not exact and abs(s_in - s_min) <= EPS_T:
         return True, False, 0.0, -1, 3
     if s_in < s_min:
@@ -529,9 +526,9 @@ def hit_in_cell(code, base, r, q, k1, k2, tm0, td, e_ax, e_n, x_ax, x_n, k0, s_m
 
 
 @njit(cache=True, nogil=True, inline="always")
-def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n,
-              s_min, kin, kout, kq, done, fallback, s_hit_out, flat_out, face_out, nv_lo, nv_hi,
-              n_nv, win):
+def sweep_run(code, base, q, lo, hi, c, height, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
+              x_n, s_min, kin, kout, kq, done, fallback, s_hit_out, flat_out, face_out, nv_lo,
+              nv_hi, n_nv, win):
     """Rows ``lo..hi`` (consecutive, less than a voxel apart, crossing cell ``q`` of image
     column ``c``): record the rows that hit something in the cell and append the runs of rows
     that go on to ``nv_lo, nv_hi``; returns the new number of runs. Undecidable rows go to the
@@ -541,13 +538,13 @@ def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, 
     occupied voxels, from the first row whose range may reach it to the last, and beyond them
     to a row that certainly does not (the rows farther out then do not either).
     """
-    while lo <= hi and not row_range(lo, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
+    while lo <= hi and not row_range(lo, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
                                      x_n, kin, kout, kq):
-        fallback[lo * width + c] = True
+        fallback[c * height + lo] = True
         lo += 1
-    while hi > lo and not row_range(hi, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
+    while hi > lo and not row_range(hi, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
                                     x_n, kin, kout, kq):
-        fallback[hi * width + c] = True
+        fallback[c * height + hi] = True
         hi -= 1
     if lo > hi:
         return n_nv
@@ -567,7 +564,7 @@ def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, 
             w1 = hi
             w0 = hi
             while w0 >= lo:
-                if (row_range(w0, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                if (row_range(w0, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
                               kout, kq) and min(kin[w0], kout[w0]) > b):
                     break
                 w0 -= 1
@@ -576,7 +573,7 @@ def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, 
             w0 = lo
             w1 = lo
             while w1 <= hi:
-                if (row_range(w1, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                if (row_range(w1, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
                               kout, kq) and max(kin[w1], kout[w1]) < a):
                     break
                 w1 += 1
@@ -588,7 +585,7 @@ def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, 
             x, y = lo, hi  # the first row whose range reaches down to b
             while x < y:
                 mid = (x + y) // 2
-                row_range(mid, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout,
+                row_range(mid, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout,
                           kq)
                 if min(kin[mid], kout[mid]) <= b:
                     y = mid
@@ -596,7 +593,7 @@ def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, 
                     x = mid + 1
             w0 = x - 1
             while w0 >= lo:
-                if (row_range(w0, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                if (row_range(w0, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
                               kout, kq) and min(kin[w0], kout[w0]) > b):
                     break
                 w0 -= 1
@@ -604,7 +601,7 @@ def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, 
             x, y = max(w0, lo), hi  # the last row whose range reaches up to a
             while x < y:
                 mid = (x + y + 1) // 2
-                row_range(mid, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout,
+                row_range(mid, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout,
                           kq)
                 if max(kin[mid], kout[mid]) >= a:
                     x = mid
@@ -612,7 +609,7 @@ def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, 
                     y = mid - 1
             w1 = max(x, w0) + 1
             while w1 <= hi:
-                if (row_range(w1, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                if (row_range(w1, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
                               kout, kq) and max(kin[w1], kout[w1]) < a):
                     break
                 w1 += 1
@@ -626,8 +623,8 @@ def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, 
     start = lo  # first row of the current run of rows that go on
     for w in range(n_win):
         for row in range(max(win[w, 0], start), win[w, 1] + 1):
-            r = row * width + c
-            if not row_range(row, q, c, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+            r = c * height + row
+            if not row_range(row, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
                              kout, kq):
                 fallback[r] = True
                 stop = True
@@ -638,9 +635,10 @@ def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, 
                 if not certain:
                     fallback[r] = True
                 elif found:
-                    s_hit_out[r] = s
-                    flat_out[r] = f
-                    face_out[r] = fc
+                    rp = row * width + c  # the camera's order
+                    s_hit_out[rp] = s
+                    flat_out[rp] = f
+                    face_out[rp] = fc
                     done[row] = True
             if stop:
                 if row > start:
@@ -656,14 +654,14 @@ def sweep_run(code, base, q, lo, hi, c, width, tm0, td, ad, k0, szs, e_ax, e_n, 
 
 
 @njit(cache=True, nogil=True, inline="always")
-def order_rows(c, width, height, n_cells, fallback, q_dead, rows, order, cnt, iv_lo, iv_hi):
+def order_rows(c, height, n_cells, fallback, q_dead, rows, order, cnt, iv_lo, iv_hi):
     """The live rows of image column ``c`` (``rows``, ascending), the same ordered by the cell
     they stop in (``order``; ascending within a cell), and as runs of consecutive rows
     (``iv_lo, iv_hi``). Rows stopping beyond the path go to ``fallback``. Returns
     ``(n_live, n_runs)``."""
     n_live = 0
     for row in range(height):
-        r = row * width + c
+        r = c * height + row
         if not fallback[r]:
             if q_dead[row] >= n_cells:  # stops beyond the path's exit: inconsistent
                 fallback[r] = True
@@ -693,53 +691,56 @@ def order_rows(c, width, height, n_cells, fallback, q_dead, rows, order, cnt, iv
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, slope_step, height,
+def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step, height,
                width, s_min, s_max, fresh, dirs, tm0, td, ad, s_end, fallback, c_i, c_j, e_ax,
                e_n, x_ax, x_n, cnt, q_dead, k_last, kind, szs, order, rows, done, kin, kout, kq,
                iv_lo, iv_hi, nv_lo, nv_hi, win, s_hit_out, flat_out, face_out):
     """:func:`cast_rays` by column sweeps: the plain walk's hit voxel and face for every ray,
-    its parameter within 1e-12 (see the section's comment). ``fresh``: ``dirs, tm0, td, ad``
-    already hold this pose's rays (:func:`start_rays`); the other arrays are scratch space
-    (:class:`SweepWork`)."""
-    n_rays = unit_dirs.shape[0]
+    its parameter within 1e-12 (see the section's comment). ``rays``: the camera's body rays in
+    the sweep's order, the outputs in the camera's (:class:`SweepWork`). ``fresh``: ``dirs, tm0,
+    td, ad`` already hold this pose's rays (:func:`start_rays`); the other arrays are scratch
+    space (:class:`SweepWork`)."""
+    n_rays = rays.shape[1]
     for r in range(n_rays):
         s_hit_out[r] = 0.0
         flat_out[r] = -1
         face_out[r] = 3
         s_end[r] = s_max
         fallback[r] = False
+    n_cols = width
+    if n_rays != height * width:  # not an image: the camera's order, no sweeps
+        height, width, n_cols = 1, n_rays, 0
     if not fresh:
-        start_rays(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, dirs, tm0, td, ad)
-    if not (0.0 < gx < nx and 0.0 < gy < ny and 0.0 < gz < nz) or n_rays != height * width:
+        start_rays(gx, gy, gz, cos_yaw, sin_yaw, rays, dirs, tm0, td, ad)
+    if not (0.0 < gx < nx and 0.0 < gy < ny and 0.0 < gz < nz) or n_cols == 0:
         for r in range(n_rays):
             fallback[r] = True
-        width = 0
+        n_cols = 0
     i0 = int(math.floor(gx))
     j0 = int(math.floor(gy))
     k0 = int(math.floor(gz))
-    for c in range(width):
-        ok = slope_step[c] >= 0.0 and column_ok(c, width, height, cos_yaw, sin_yaw, unit_dirs,
-                                                dirs)
+    for c in range(n_cols):
+        ok = slope_step[c] >= 0.0 and column_ok(c, height, cos_yaw, sin_yaw, rays, dirs)
         q_top = -1
         if ok:
-            ok, q_top = column_stops(c, width, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad,
+            ok, q_top = column_stops(c, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad,
                                      s_end, fallback, q_dead, k_last, kind, szs)
         n_cells = 0
         if ok and q_top >= 0:
-            n_cells = column_path(c, width, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i,
+            n_cells = column_path(c, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i,
                                   c_j, e_ax, e_n, x_ax, x_n)
             ok = n_cells > 0
         if not ok:
             for row in range(height):
-                fallback[row * width + c] = True
+                fallback[c * height + row] = True
             continue
-        n_live, n_iv = order_rows(c, width, height, n_cells, fallback, q_dead, rows, order, cnt,
+        n_live, n_iv = order_rows(c, height, n_cells, fallback, q_dead, rows, order, cnt,
                                   iv_lo, iv_hi)
         for row in range(height):
             done[row] = False
             kq[row] = -2
-        rep = (height // 2) * width + c
-        lam_rep = math.sqrt(dirs[rep, 0] ** 2 + dirs[rep, 1] ** 2)
+        rep = c * height + height // 2
+        lam_rep = math.sqrt(dirs[0, rep] ** 2 + dirs[1, rep] ** 2)
         pos = 0
         for q in range(q_top + 1):
             base = (c_i[q] * ny + c_j[q]) * nz
@@ -749,7 +750,7 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, slope_
             # rows crossing the whole cell, in runs without the rows that stop here
             single = False
             if n_iv > 0:
-                h_out = (tm0[rep, x_ax[q]] + x_n[q] * td[rep, x_ax[q]]) * lam_rep
+                h_out = (tm0[x_ax[q], rep] + x_n[q] * td[x_ax[q], rep]) * lam_rep
                 single = slope_step[c] * h_out >= 1.0 - 1e-6
             n_nv = 0
             p = p0
@@ -768,14 +769,14 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, slope_
                     if end >= cur:
                         if single:  # rows more than a voxel apart here: a run each
                             for row in range(cur, end + 1):
-                                n_nv = sweep_run(code, base, q, row, row, c, width, tm0, td, ad,
-                                                 k0, szs, e_ax, e_n, x_ax, x_n, s_min, kin, kout,
-                                                 kq, done, fallback, s_hit_out, flat_out,
-                                                 face_out, nv_lo, nv_hi, n_nv, win)
+                                n_nv = sweep_run(code, base, q, row, row, c, height, width, tm0,
+                                                 td, ad, k0, szs, e_ax, e_n, x_ax, x_n, s_min,
+                                                 kin, kout, kq, done, fallback, s_hit_out,
+                                                 flat_out, face_out, nv_lo, nv_hi, n_nv, win)
                         else:
-                            n_nv = sweep_run(code, base, q, cur, end, c, width, tm0, td, ad, k0,
-                                             szs, e_ax, e_n, x_ax, x_n, s_min, kin, kout, kq,
-                                             done, fallback, s_hit_out, flat_out, face_out,
+                            n_nv = sweep_run(code, base, q, cur, end, c, height, width, tm0, td,
+                                             ad, k0, szs, e_ax, e_n, x_ax, x_n, s_min, kin, kout,
+                                             kq, done, fallback, s_hit_out, flat_out, face_out,
                                              nv_lo, nv_hi, n_nv, win)
                     cur = nxt
             for a in range(n_nv):
@@ -785,7 +786,7 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, slope_
             # rows that stop in this cell: their own range
             for p in range(p0, pos):
                 row = order[p]
-                r = row * width + c
+                r = c * height + row
                 if fallback[r] or done[row]:
                     continue
                 if kq[row] == q - 1 and q > 0:
@@ -800,29 +801,42 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, slope_
                 if not certain:
                     fallback[r] = True
                 elif found:
-                    s_hit_out[r] = s
-                    flat_out[r] = f
-                    face_out[r] = fc
-    for r in range(n_rays):  # the rest by the plain walk (its jumps change no bit of it)
-        if fallback[r]:
-            s, f, fc = cast_one(code, nx, ny, nz, gx, gy, gz, dirs[r, 0], dirs[r, 1], dirs[r, 2],
-                                s_min, s_max, True)
-            s_hit_out[r] = s
-            flat_out[r] = f
-            face_out[r] = fc
+                    rp = row * width + c
+                    s_hit_out[rp] = s
+                    flat_out[rp] = f
+                    face_out[rp] = fc
+    for row in range(height):  # the rest by the plain walk (its jumps change no bit of it)
+        for c in range(width):
+            r = c * height + row
+            if fallback[r]:
+                s, f, fc = cast_one(code, nx, ny, nz, gx, gy, gz, dirs[0, r], dirs[1, r],
+                                    dirs[2, r], s_min, s_max, True)
+                rp = row * width + c
+                s_hit_out[rp] = s
+                flat_out[rp] = f
+                face_out[rp] = fc
 
 
 class SweepWork:
     """Scratch arrays of the column sweeps for one camera and grid shape, reused every frame
     (one frame at a time), and the walk starts of the rays of the last pose, shared by the
-    renderer and the map integration of that pose."""
+    renderer and the map integration of that pose.
 
-    def __init__(self, n_rays: int, height: int, shape: tuple[int, int, int]):
+    The per-ray arrays hold the rays in the order the sweeps read them, column by column (the
+    camera's ray ``row * width + c`` at ``c * height + row``); ``rays, dirs, tm0, td, ad`` are
+    ``(3, n)``. The kernels write their results back in the camera's order."""
+
+    def __init__(self, unit_dirs: np.ndarray, height: int, width: int,
+                 shape: tuple[int, int, int]):
         nx, ny, _ = shape
-        self.dirs = np.empty((n_rays, 3))
-        self.tm0 = np.empty((n_rays, 3))
-        self.td = np.empty((n_rays, 3))
-        self.ad = np.empty((n_rays, 3))
+        n_rays = unit_dirs.shape[0]
+        if n_rays == height * width:  # else the camera's order (no sweeps)
+            unit_dirs = unit_dirs.reshape(height, width, 3).transpose(1, 0, 2).reshape(-1, 3)
+        self.rays = np.ascontiguousarray(unit_dirs.T, dtype=np.float64)  # body-frame unit rays
+        self.dirs = np.empty((3, n_rays))
+        self.tm0 = np.empty((3, n_rays))
+        self.td = np.empty((3, n_rays))
+        self.ad = np.empty((3, n_rays))
         self.s_end = np.empty(n_rays)
         self.hit = np.zeros(n_rays, dtype=np.bool_)
         self.fallback = np.zeros(n_rays, dtype=np.bool_)
@@ -847,7 +861,7 @@ def sweep_work(camera: CameraModel, shape) -> SweepWork:
     works = camera.__dict__.setdefault("_sweep_work", {})
     work = works.get(shape)
     if work is None:
-        work = SweepWork(camera.n_rays, camera.height_px, shape)
+        work = SweepWork(camera.unit_dirs, camera.height_px, camera.width_px, shape)
         works.clear()
         works[shape] = work
     return work
@@ -899,7 +913,7 @@ def _cast(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: float,
     if camera is not None:
         w = sweep_work(camera, grid.shape)
         fresh = w.start(g, c, s)
-        sweep_rays(code, nx, ny, nz, g[0], g[1], g[2], c, s, unit_dirs, camera.column_slope_step,
+        sweep_rays(code, nx, ny, nz, g[0], g[1], g[2], c, s, w.rays, camera.column_slope_step,
                    camera.height_px, camera.width_px, min_range_m / res, max_range_m / res, fresh,
                    w.dirs, w.tm0, w.td, w.ad, w.s_end, w.fallback, *w.path, *w.rows[:6], w.done,
                    *w.rows[6:], w.win, s_hit, flat, face)
