@@ -176,7 +176,19 @@ def garble(depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return d.reshape(depth.shape)
 
 
-def assert_integration_matches_plain_walk(scene: Scene, poses: list[Pose], seed: int) -> None:
+def stretch(depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Depths moved off the rendered ones: most within a few hundredths of a voxel (so that
+    they end near or across the hit voxel's faces), some by up to 10 %."""
+    d = depth.copy().reshape(-1)
+    pick = rng.random(d.size)
+    small = 1.0 + rng.uniform(-3e-3, 3e-3, d.size)
+    large = 1.0 + rng.uniform(-0.1, 0.1, d.size)
+    d = np.where(pick < 0.7, d * small, np.where(pick < 0.9, d * large, d)).astype(np.float32)
+    return d.reshape(depth.shape)
+
+
+def assert_integration_matches_plain_walk(scene: Scene, poses: list[Pose], seed: int,
+                                          perturb=garble, every: int = 5) -> None:
     rng = np.random.default_rng(seed)
     cfg = MapConfig()
     fast = OccupancyMap(scene.grid, cfg)
@@ -185,8 +197,8 @@ def assert_integration_matches_plain_walk(scene: Scene, poses: list[Pose], seed:
         m.mark_free_sphere(poses[0].xyz, 0.3)
     for n, pose in enumerate(poses):
         depth = render_depth(scene, CAM, pose)
-        if n % 5 == 4:
-            depth = garble(depth, rng)
+        if n % every == every - 1:
+            depth = perturb(depth, rng)
         u_fast = fast.integrate(CAM, pose, depth)
         u_plain = plain.integrate(CAM, pose, depth)
         where = f"frame {n} {pose}"
@@ -235,3 +247,16 @@ def test_sweep_integration_equals_the_plain_walk_in_complex_office(office):
     start = office.starts[0]
     poses = turn_poses(start, 16) + turn_poses(start, 8) + random_poses(office, 48, 9)
     assert_integration_matches_plain_walk(office, poses, 9)
+
+
+def test_sweep_integration_of_depths_off_the_rendered_ones_equals_the_plain_walk():
+    """The integration reuses the renderer's stops and hit voxels of the same pose only where
+    a depth certainly ends in them."""
+    scene = random_world(23)
+    poses = random_poses(scene, 30, 23)
+    assert_integration_matches_plain_walk(scene, poses, 23, perturb=stretch, every=1)
+    office = load_scene(SHARED / "complex_office.yaml")
+    poses = turn_poses(office.starts[0], 10)
+    assert_integration_matches_plain_walk(office, poses, 24,
+                                          perturb=lambda d, rng: stretch(garble(d, rng), rng),
+                                          every=2)

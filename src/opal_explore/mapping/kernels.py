@@ -20,6 +20,8 @@ import numpy as np
 from numba import njit
 
 from opal_explore.sensing.raycast import (
+    STOPS_COMPUTE,
+    STOPS_REUSE,
     cell_k,
     column_ok,
     column_path,
@@ -255,7 +257,8 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
                     l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
                     run_di, run_dj, run_h, run_flat, radius, newly, box, fresh, dirs, tm0, td,
                     ad, s_end, hit, fallback, c_i, c_j, e_ax, e_n, x_ax, x_n, cnt, q_dead, k_last,
-                    kind, szs, order, rows, kin, kout, kq, iv_lo, iv_hi, nv_lo, nv_hi):
+                    kind, szs, order, rows, kin, kout, kq, iv_lo, iv_hi, nv_lo, nv_hi, rendered,
+                    stop_q, stop_k, stop_kind, hit_q, hit_k, hit_lo, hit_hi, ent_q, ent_k):
     """Integrate one depth frame; returns ``(n_touched, n_newly_known)``, ``newly[:n]`` the
     voxels that were unknown, in no particular order.
 
@@ -272,7 +275,9 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
     after all updates, a run of k-consecutive voxels at once (:func:`ball_shift_runs`).
     ``rays``: the camera's body rays in the sweep's order (``SweepWork.rays``; ``depth`` and
     ``ray_norms`` in the camera's). ``fresh``: ``dirs, tm0, td, ad`` already hold this pose's
-    rays (the renderer computed them).
+    rays (the renderer computed them). ``rendered``: ``stop_*, hit_*`` hold the renderer's stops
+    and hits of this pose (``column_stops`` then reuses them), and ``ent_k`` the k index at
+    which a ray enters cell ``ent_q`` of its path.
     """
     n_rays = rays.shape[1]
     n_t = 0
@@ -301,12 +306,14 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
     i0 = int(math.floor(gx))
     j0 = int(math.floor(gy))
     k0 = int(math.floor(gz))
+    mode = STOPS_REUSE if rendered else STOPS_COMPUTE
     for c in range(n_cols):
         ok = slope_step[c] >= 0.0 and column_ok(c, height, cos_yaw, sin_yaw, rays, dirs)
         q_top = -1
         if ok:
             ok, q_top = column_stops(c, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad,
-                                     s_end, fallback, q_dead, k_last, kind, szs)
+                                     s_end, fallback, q_dead, k_last, kind, szs, mode, s_max,
+                                     stop_q, stop_k, stop_kind, hit_q, hit_k, hit_lo, hit_hi)
         n_cells = 0
         if ok and q_top >= 0:
             n_cells = column_path(c, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i,
@@ -399,6 +406,8 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
                     continue
                 if kq[row] == q - 1 and q > 0:
                     k1, ok1 = kout[row], True
+                elif rendered and ent_q[r] == q:  # the renderer's entry into this cell
+                    k1, ok1 = ent_k[r], True
                 else:
                     k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[row], e_ax, e_n)
                 if not ok1:

@@ -195,6 +195,7 @@ class OccupancyMap:
         c, s = math.cos(pose.yaw), math.sin(pose.yaw)
         w = sweep_work(camera, self.shape)
         fresh = w.start(g, c, s)
+        rendered = w.rendered(s_max)
         box = self._empty_box()
         nx, ny, nz = self.shape
         _, n_new = kernels.integrate_frame(
@@ -204,7 +205,7 @@ class OccupancyMap:
             self.l_min, self.l_max, self.l_occ, self.logodds, self.state, self.blocked,
             self._run_di, self._run_dj, self._run_h, self._run_flat, self._radius, newly, box,
             fresh, w.dirs, w.tm0, w.td, w.ad, w.s_end, w.hit, w.fallback, *w.path,
-            *w.rows[:6], *w.rows[6:])
+            *w.rows[:6], *w.rows[6:], rendered, *w.stops)
         self.n_known += int(n_new)
         return self._update(box, newly[:n_new].copy())
 

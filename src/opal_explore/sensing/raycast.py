@@ -229,6 +229,7 @@ def cast_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, s_min, 
 
 EPS_T = 1e-9  # voxel units
 EPS_REL = 1e-9  # relative margin between a path's x and y events, good for all its rows
+STOPS_COMPUTE, STOPS_STORE, STOPS_REUSE = 0, 1, 2  # column_stops' modes
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -316,11 +317,19 @@ def column_ok(c, height, cos_yaw, sin_yaw, rays, dirs):
 
 @njit(cache=True, nogil=True, inline="always")
 def column_stops(c, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad, s_end, fallback,
-                 q_dead, k_last, kind, szs):
+                 q_dead, k_last, kind, szs, mode, s_ref, stop_q, stop_k, stop_kind, hit_q, hit_k,
+                 hit_lo, hit_hi):
     """How each row of image column ``c`` stops, were nothing hit on the way: ``q_dead`` the
     cell of the path it stops in, ``k_last`` the k index of its last voxel, ``kind`` 0 at its
     end voxel (the voxel holding ``s_end``) or 1 leaving the box. Undecidable rows go to
-    ``fallback``. Returns ``(ok, q_top)``: ok false if the path's own exit is undecidable."""
+    ``fallback``. Returns ``(ok, q_top)``: ok false if the path's own exit is undecidable.
+
+    The renderer and the map integration of one pose share the work (:class:`SweepWork`):
+    with ``mode`` :data:`STOPS_STORE` (the renderer, every ``s_end`` at ``s_ref``) each ray's
+    stop goes to ``stop_q, stop_k, stop_kind`` (``stop_q = -1``: undecidable); with
+    :data:`STOPS_REUSE` (the integration) a ray ending at ``s_ref`` takes that stop, and a ray
+    ending certainly inside the voxel the renderer hit (``hit_*``, see :func:`sweep_rays`)
+    stops there."""
     rep = c * height + height // 2
     sx = (dirs[0, rep] > 0.0) - (dirs[0, rep] < 0.0)
     sy = (dirs[1, rep] > 0.0) - (dirs[1, rep] < 0.0)
@@ -349,6 +358,24 @@ def column_stops(c, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad, s_end, fa
         if fallback[r]:
             continue
         se = s_end[r]
+        if mode == STOPS_REUSE:
+            if se == s_ref:  # the renderer's end: its stop
+                q = stop_q[r]
+                if q < 0:
+                    fallback[r] = True
+                    continue
+                q_dead[row] = q
+                k_last[row] = stop_k[r]
+                kind[row] = stop_kind[r]
+                q_top = max(q_top, q)
+                continue
+            q = hit_q[r]
+            if q >= 0 and hit_lo[r] + EPS_T < se < hit_hi[r] - EPS_T:  # in the rendered hit
+                q_dead[row] = q
+                k_last[row] = hit_k[r]
+                kind[row] = 0
+                q_top = max(q_top, q)
+                continue
         rzb = nz - 1 - k0 if sz > 0 else k0
         tzx = tm0[2, r] + rzb * td[2, r] if sz != 0 else BIG
         txy = tm0[exit_ax, r] + exit_n * td[exit_ax, r] if exit_ax >= 0 else BIG
@@ -394,6 +421,10 @@ def column_stops(c, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad, s_end, fa
         if not ok:
             fallback[r] = True
             continue
+        if mode == STOPS_STORE:
+            stop_q[r] = q
+            stop_k[r] = kl
+            stop_kind[r] = kd
         q_dead[row] = q
         k_last[row] = kl
         kind[row] = kd
@@ -499,12 +530,13 @@ def row_range(row, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin
 def hit_in_cell(code, base, r, q, k1, k2, tm0, td, e_ax, e_n, x_ax, x_n, k0, s_min):
     """The first occupied voxel of ray ``r`` in cell ``q`` of its path, from k index ``k1``
     (where it enters) to ``k2``: ``(found, certain, s_hit, flat, face)``. Without an occupied
-    voxel ``found`` is false; a hit nearer than ``s_min`` is found with ``flat = -1``."""
+    voxel ``found`` is false; a hit nearer than ``s_min`` is found with ``flat = -1``.
+    Also returns the hit voxel's entry and exit parameters ``(s_in, s_exit)``."""
     sz = 1 if k2 >= k1 else -1
     kk = k1
     while code[base + kk] != CODE_OCCUPIED:
         if kk == k2:
-            return False, True, 0.0, -1, 3
+            return False, True, 0.0, -1, 3, 0.0, 0.0
         kk += sz
     nz_ev = abs(kk - k0)  # z events before the hit voxel's exit
     if kk == k1:  # entered through the cell's xy face (or the walk starts in it)
@@ -519,25 +551,28 @@ def hit_in_cell(code, base, r, q, k1, k2, tm0, td, e_ax, e_n, x_ax, x_n, k0, s_m
     if x_ax[q] >= 0:
         s_exit = min(s_exit, tm0[x_ax[q], r] + x_n[q] * td[x_ax[q], r])
     if not exact and abs(s_in - s_min) <= EPS_T:
-        return True, False, 0.0, -1, 3
+        return True, False, 0.0, -1, 3, 0.0, 0.0
     if s_in < s_min:
-        return True, True, 0.0, -1, 3
-    return True, True, s_in + min(HIT_INSET_VOX, 0.5 * (s_exit - s_in)), base + kk, face
+        return True, True, 0.0, -1, 3, 0.0, 0.0
+    return (True, True, s_in + min(HIT_INSET_VOX, 0.5 * (s_exit - s_in)), base + kk, face, s_in,
+            s_exit)
 
 
 @njit(cache=True, nogil=True, inline="always")
 def sweep_run(code, base, q, lo, hi, c, height, width, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
-              x_n, s_min, kin, kout, kq, done, fallback, s_hit_out, flat_out, face_out, nv_lo,
-              nv_hi, n_nv, win):
+              x_n, s_min, kin, kout, kq, done, fallback, out, nv_lo, nv_hi, n_nv, win):
     """Rows ``lo..hi`` (consecutive, less than a voxel apart, crossing cell ``q`` of image
     column ``c``): record the rows that hit something in the cell and append the runs of rows
     that go on to ``nv_lo, nv_hi``; returns the new number of runs. Undecidable rows go to the
-    plain walk (``fallback``).
+    plain walk (``fallback``). ``out``: :func:`sweep_rays`' ``s_hit_out, flat_out, face_out``
+    and ``hit_q, hit_k, hit_lo, hit_hi, ent_q, ent_k`` (a call takes at most 30 arguments in
+    numba).
 
     Only rows near an occupied voxel of the span are looked at one by one: for each run of
     occupied voxels, from the first row whose range may reach it to the last, and beyond them
     to a row that certainly does not (the rows farther out then do not either).
     """
+    s_hit_out, flat_out, face_out, hit_q, hit_k, hit_lo, hit_hi, ent_q, ent_k = out
     while lo <= hi and not row_range(lo, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
                                      x_n, kin, kout, kq):
         fallback[c * height + lo] = True
@@ -629,8 +664,9 @@ def sweep_run(code, base, q, lo, hi, c, height, width, tm0, td, ad, k0, szs, e_a
                 fallback[r] = True
                 stop = True
             else:
-                found, certain, s, f, fc = hit_in_cell(code, base, r, q, kin[row], kout[row],
-                                                       tm0, td, e_ax, e_n, x_ax, x_n, k0, s_min)
+                found, certain, s, f, fc, s_lo, s_hi = hit_in_cell(
+                    code, base, r, q, kin[row], kout[row], tm0, td, e_ax, e_n, x_ax, x_n, k0,
+                    s_min)
                 stop = found or not certain
                 if not certain:
                     fallback[r] = True
@@ -640,6 +676,13 @@ def sweep_run(code, base, q, lo, hi, c, height, width, tm0, td, ad, k0, szs, e_a
                     flat_out[rp] = f
                     face_out[rp] = fc
                     done[row] = True
+                    ent_q[r] = q
+                    ent_k[r] = kin[row]
+                    if f >= 0:
+                        hit_q[r] = q
+                        hit_k[r] = f - base
+                        hit_lo[r] = s_lo
+                        hit_hi[r] = s_hi
             if stop:
                 if row > start:
                     nv_lo[n_nv] = start
@@ -694,12 +737,16 @@ def order_rows(c, height, n_cells, fallback, q_dead, rows, order, cnt, iv_lo, iv
 def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step, height,
                width, s_min, s_max, fresh, dirs, tm0, td, ad, s_end, fallback, c_i, c_j, e_ax,
                e_n, x_ax, x_n, cnt, q_dead, k_last, kind, szs, order, rows, done, kin, kout, kq,
-               iv_lo, iv_hi, nv_lo, nv_hi, win, s_hit_out, flat_out, face_out):
+               iv_lo, iv_hi, nv_lo, nv_hi, win, stop_q, stop_k, stop_kind, hit_q, hit_k, hit_lo,
+               hit_hi, ent_q, ent_k, s_hit_out, flat_out, face_out):
     """:func:`cast_rays` by column sweeps: the plain walk's hit voxel and face for every ray,
     its parameter within 1e-12 (see the section's comment). ``rays``: the camera's body rays in
     the sweep's order, the outputs in the camera's (:class:`SweepWork`). ``fresh``: ``dirs, tm0,
-    td, ad`` already hold this pose's rays (:func:`start_rays`); the other arrays are scratch
-    space (:class:`SweepWork`)."""
+    td, ad`` already hold this pose's rays (:func:`start_rays`). Each ray's stop at ``s_max``
+    (``stop_*``) and the cell, k index, entry and exit parameter of the voxel the sweep hits
+    (``hit_*``, ``hit_q = -1`` if none) are kept for the map integration of this pose
+    (:func:`column_stops`), and so is the k index at which each ray enters the cell it stops
+    in (``ent_k`` of cell ``ent_q``, -1 if unknown); the other arrays are scratch space (:class:`SweepWork`)."""
     n_rays = rays.shape[1]
     for r in range(n_rays):
         s_hit_out[r] = 0.0
@@ -707,6 +754,9 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
         face_out[r] = 3
         s_end[r] = s_max
         fallback[r] = False
+        stop_q[r] = -1
+        hit_q[r] = -1
+        ent_q[r] = -1
     n_cols = width
     if n_rays != height * width:  # not an image: the camera's order, no sweeps
         height, width, n_cols = 1, n_rays, 0
@@ -719,12 +769,15 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
     i0 = int(math.floor(gx))
     j0 = int(math.floor(gy))
     k0 = int(math.floor(gz))
+    out = (s_hit_out, flat_out, face_out, hit_q, hit_k, hit_lo, hit_hi, ent_q, ent_k)
     for c in range(n_cols):
         ok = slope_step[c] >= 0.0 and column_ok(c, height, cos_yaw, sin_yaw, rays, dirs)
         q_top = -1
         if ok:
             ok, q_top = column_stops(c, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad,
-                                     s_end, fallback, q_dead, k_last, kind, szs)
+                                     s_end, fallback, q_dead, k_last, kind, szs, STOPS_STORE,
+                                     s_max, stop_q, stop_k, stop_kind, hit_q, hit_k, hit_lo,
+                                     hit_hi)
         n_cells = 0
         if ok and q_top >= 0:
             n_cells = column_path(c, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i,
@@ -771,13 +824,12 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
                             for row in range(cur, end + 1):
                                 n_nv = sweep_run(code, base, q, row, row, c, height, width, tm0,
                                                  td, ad, k0, szs, e_ax, e_n, x_ax, x_n, s_min,
-                                                 kin, kout, kq, done, fallback, s_hit_out,
-                                                 flat_out, face_out, nv_lo, nv_hi, n_nv, win)
+                                                 kin, kout, kq, done, fallback, out, nv_lo,
+                                                 nv_hi, n_nv, win)
                         else:
                             n_nv = sweep_run(code, base, q, cur, end, c, height, width, tm0, td,
                                              ad, k0, szs, e_ax, e_n, x_ax, x_n, s_min, kin, kout,
-                                             kq, done, fallback, s_hit_out, flat_out, face_out,
-                                             nv_lo, nv_hi, n_nv, win)
+                                             kq, done, fallback, out, nv_lo, nv_hi, n_nv, win)
                     cur = nxt
             for a in range(n_nv):
                 iv_lo[a] = nv_lo[a]
@@ -796,8 +848,10 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
                 if not ok1:
                     fallback[r] = True
                     continue
-                found, certain, s, f, fc = hit_in_cell(code, base, r, q, k1, k_last[row], tm0, td,
-                                                       e_ax, e_n, x_ax, x_n, k0, s_min)
+                ent_q[r] = q
+                ent_k[r] = k1
+                found, certain, s, f, fc, s_lo, s_hi = hit_in_cell(
+                    code, base, r, q, k1, k_last[row], tm0, td, e_ax, e_n, x_ax, x_n, k0, s_min)
                 if not certain:
                     fallback[r] = True
                 elif found:
@@ -805,6 +859,11 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
                     s_hit_out[rp] = s
                     flat_out[rp] = f
                     face_out[rp] = fc
+                    if f >= 0:
+                        hit_q[r] = q
+                        hit_k[r] = f - base
+                        hit_lo[r] = s_lo
+                        hit_hi[r] = s_hi
     for row in range(height):  # the rest by the plain walk (its jumps change no bit of it)
         for c in range(width):
             r = c * height + row
@@ -845,7 +904,13 @@ class SweepWork:
         self.rows = tuple(np.empty(height + 2, dtype=np.int64) for _ in range(13))
         self.done = np.zeros(height + 2, dtype=np.bool_)
         self.win = np.empty((height + 2, 2), dtype=np.int64)
+        # the renderer's stops and hits (sweep_rays), for the integration of the same pose
+        self.stops = (np.empty(n_rays, dtype=np.int64), np.empty(n_rays, dtype=np.int64),
+                      np.empty(n_rays, dtype=np.int64), np.full(n_rays, -1, dtype=np.int64),
+                      np.empty(n_rays, dtype=np.int64), np.empty(n_rays), np.empty(n_rays),
+                      np.full(n_rays, -1, dtype=np.int64), np.empty(n_rays, dtype=np.int64))
         self.pose_key: tuple[float, ...] | None = None
+        self.stops_key: tuple[float, ...] | None = None  # pose and s_max of the stops
 
     def start(self, g: np.ndarray, cos_yaw: float, sin_yaw: float) -> bool:
         """Whether the walk starts are already this pose's; records the pose as the new one."""
@@ -853,6 +918,11 @@ class SweepWork:
         fresh = key == self.pose_key
         self.pose_key = key
         return fresh
+
+    def rendered(self, s_max: float) -> bool:
+        """Whether ``stops`` hold the renderer's stops and hits for the last pose and
+        ``s_max`` (voxel units), see :func:`column_stops`."""
+        return self.pose_key is not None and self.stops_key == self.pose_key + (s_max,)
 
 
 def sweep_work(camera: CameraModel, shape) -> SweepWork:
@@ -916,7 +986,8 @@ def _cast(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: float,
         sweep_rays(code, nx, ny, nz, g[0], g[1], g[2], c, s, w.rays, camera.column_slope_step,
                    camera.height_px, camera.width_px, min_range_m / res, max_range_m / res, fresh,
                    w.dirs, w.tm0, w.td, w.ad, w.s_end, w.fallback, *w.path, *w.rows[:6], w.done,
-                   *w.rows[6:], w.win, s_hit, flat, face)
+                   *w.rows[6:], w.win, *w.stops, s_hit, flat, face)
+        w.stops_key = w.pose_key + (max_range_m / res,)
     else:
         cast_rays(code, nx, ny, nz, g[0], g[1], g[2], c, s, unit_dirs, min_range_m / res,
                   max_range_m / res, s_hit, flat, face)
