@@ -74,6 +74,8 @@ def peak_rss_mb() -> float:
 
 def main() -> int:
     f_ms = frame_ms()
+    # a short mission first, so that no kernel compiles (stale cache) inside the timed one
+    run_mission("office-small", "opal-nfp@10", sets=["sim.max_distance_m=5"])
     m = run_mission(shared_scene("complex_office"), "opal-nfp@10")
     print(f"  complex_office opal-nfp@10: {m['coverage_pct']:.1f}% {m['distance_m']:.1f} m, "
           f"compute {m['time_compute_s']:.2f} s, elapsed {m['time_elapsed_s']:.1f} s, wall {m['wall_s']:.1f} s",
