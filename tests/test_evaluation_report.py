@@ -82,6 +82,9 @@ def test_the_report_writes_the_papers_figures(tmp_path):
     make_store(out)
     rep = write_report(out)
     names = sorted(p.name for p in rep.files if p.suffix == ".png")
+    assert names == ["bars.png", "curves_map-130.png", "curves_map-195.png"]
+    rep = write_report(out, panels=True)
+    names = sorted(p.name for p in rep.files if p.suffix == ".png")
     assert names == ["bars.png", "bars_auc.png", "bars_elapsed.png", "curves_map-130.png", "curves_map-195.png"]
     for p in rep.files:
         if p.suffix == ".png":

@@ -113,6 +113,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--reference", default=None, help="method the gains are against (default: the sweep's)")
     r.add_argument("--out", default=None, help="report folder (default: FOLDER/report)")
     r.add_argument("--no-figures", action="store_true", help="tables only")
+    r.add_argument("--panels", action="store_true",
+                   help="also write each bar panel of bars.png as its own figure, bars_<metric>.png")
     return p
 
 

@@ -91,14 +91,18 @@ def bars_png(path: str | Path, results: Results, reference: str, metrics: Sequen
     _save(fig, Path(path))
 
 
-def write_figures(results: Results, reference: str, metrics: Sequence[str], folder: str | Path) -> list[Path]:
-    """Every figure of the report into ``folder``; returns the files written."""
+def write_figures(results: Results, reference: str, metrics: Sequence[str], folder: str | Path,
+                  panels: bool = False) -> list[Path]:
+    """The report's figures into ``folder``: ``bars.png`` (one panel per metric, as the paper's
+    Figs. 5 and 6), a coverage-distance plot per map and, with ``panels``, each bar panel on its
+    own as ``bars_<metric>.png`` (drawing them doubles the report's time). Returns the files."""
     folder = Path(folder)
     files: list[Path] = []
     if metrics:
-        for key in metrics:
-            files.append(folder / f"bars_{key}.png")
-            bars_png(files[-1], results, reference, [key])
+        if panels or len(metrics) == 1:
+            for key in metrics:
+                files.append(folder / f"bars_{key}.png")
+                bars_png(files[-1], results, reference, [key])
         if len(metrics) > 1:
             files.append(folder / "bars.png")
             bars_png(files[-1], results, reference, metrics)

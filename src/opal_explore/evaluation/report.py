@@ -275,7 +275,7 @@ class Report:
 
 
 def write_report(out: str | Path, reference: str | None = None, report_dir: str | Path | None = None,
-                 figures: bool = True) -> Report:
+                 figures: bool = True, panels: bool = False) -> Report:
     """Tables (md, csv, tex), the per-map summary and the figures into ``OUT/report/``."""
     t0 = time.perf_counter()
     results = load_results(out)
@@ -319,13 +319,14 @@ def write_report(out: str | Path, reference: str | None = None, report_dir: str 
     if figures:
         from opal_explore.evaluation.figures import write_figures
 
-        files += write_figures(results, ref, figure_keys, folder)
+        files += write_figures(results, ref, figure_keys, folder, panels=panels)
     return Report(folder=folder, files=files, markdown=md, notes=notes, wall_s=time.perf_counter() - t0)
 
 
 def cmd_report(args) -> int:
     """``opal report``: write the report, print the table and the files."""
-    rep = write_report(args.folder, reference=args.reference, report_dir=args.out, figures=not args.no_figures)
+    rep = write_report(args.folder, reference=args.reference, report_dir=args.out, figures=not args.no_figures,
+                       panels=args.panels)
     print(rep.markdown)
     print(f"wrote {len(rep.files)} files to {rep.folder} ({rep.wall_s:.1f} s):")
     for f in rep.files:
