@@ -180,7 +180,7 @@ def _coerce(value: Any, typ: Any, name: str) -> Any:
             try:
                 return float(value)
             except ValueError:
-                pass
+                raise OpalInputError(f"setting {name} must be float, got {value!r}") from None
     elif typ is str:
         if isinstance(value, str):
             return value

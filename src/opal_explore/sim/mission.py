@@ -306,18 +306,18 @@ class Mission:
     def _execute(self, traj: Trajectory, target: Target) -> str:
         """Fly to a target; when the path ahead gets blocked, brake and plan again to the same
         target from rest (a re-plan, not a new decision: timed as onboard work)."""
-        self._next_replan_motion_s = self.clock.motion_s + self.cfg.planner.replan_period_s
-        why = self._fly(traj, "execute", target)
-        while why == "blocked":
+        while True:
+            self._next_replan_motion_s = self.clock.motion_s + self.cfg.planner.replan_period_s
+            why = self._fly(traj, "execute", target)
+            if why != "blocked":
+                return why
             t0 = time.perf_counter()
             self.counts["replans"] += 1
             new = self._trajectory_to(target.position, target.yaw, None)
             self.clock.onboard_s += time.perf_counter() - t0
             if new is None:
                 return "invalid"
-            self._next_replan_motion_s = self.clock.motion_s + self.cfg.planner.replan_period_s
-            why = self._fly(new, "execute", target)
-        return why
+            traj = new
 
     def _grid_path(self, start: np.ndarray, goal: np.ndarray, path: np.ndarray | None) -> np.ndarray | None:
         """Waypoints start -> goal: the grid path (searched unless given) with its ends pinned to
