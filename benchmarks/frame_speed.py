@@ -1,4 +1,5 @@
-"""Median time of one depth frame (render + map integration) over a 360° turn in place.
+"""Median time of one depth frame (render + map integration) over a 360° turn in place, as two
+calls (render_depth, OccupancyMap.integrate) and fused (render_into_map, the mission's sensor).
 
 The project target: 160x120 rays, 5 m range, 0.1 m voxels, one core, median <= 2 ms, at the
 start of complex_office (read from ../shared/scenes; a synthetic 30x30x2 m office if the scene
@@ -18,7 +19,7 @@ from opal_explore.config import Config
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping import OccupancyMap
-from opal_explore.sensing import CameraModel, render_depth
+from opal_explore.sensing import CameraModel, render_depth, render_into_map
 from opal_explore.world.scene import Scene
 
 SCENE = SHARED_SCENES / "complex_office.yaml"
@@ -78,10 +79,13 @@ def main() -> None:
     # compile first
     warm = OccupancyMap(scene.grid, cfg.map)
     warm.integrate(cam, Pose.from_xyz(start), render_depth(scene, cam, Pose.from_xyz(start)))
-    times = {1: ([], []), 2: ([], [])}  # turn -> (render, integrate) seconds per frame
+    render_into_map(scene, cam, Pose.from_xyz(start), OccupancyMap(scene.grid, cfg.map))
+    times = {1: ([], [], []), 2: ([], [], [])}  # turn -> (render, integrate, fused) s per frame
     for _ in range(args.turns):
         omap = OccupancyMap(scene.grid, cfg.map)
-        omap.mark_free_sphere(start, cfg.map.start_free_radius_m)
+        fused = OccupancyMap(scene.grid, cfg.map)
+        for m in (omap, fused):
+            m.mark_free_sphere(start, cfg.map.start_free_radius_m)
         for turn in (1, 2):
             for yaw in yaws:
                 pose = Pose.from_xyz(start, float(yaw))
@@ -90,8 +94,11 @@ def main() -> None:
                 t1 = time.perf_counter()
                 omap.integrate(cam, pose, depth)
                 t2 = time.perf_counter()
+                render_into_map(scene, cam, pose, fused)
+                t3 = time.perf_counter()
                 times[turn][0].append(t1 - t0)
                 times[turn][1].append(t2 - t1)
+                times[turn][2].append(t3 - t2)
     print(f"scene {scene.name} grid {scene.grid.shape}, start {np.round(start, 2).tolist()}, "
           f"{cam.width_px}x{cam.height_px} rays, {cam.max_range_m} m, {len(yaws)} frames a turn, "
           f"{args.turns} runs")
@@ -101,7 +108,10 @@ def main() -> None:
         print(label)
         print(f"  render    median {np.median(r):.3f} ms  (p90 {np.percentile(r, 90):.3f})")
         print(f"  integrate median {np.median(i):.3f} ms  (p90 {np.percentile(i, 90):.3f})")
+        f = np.asarray(times[turn][2]) * 1e3
         print(f"  frame     median {np.median(r + i):.3f} ms  (p90 {np.percentile(r + i, 90):.3f})")
+        print(f"  fused     median {np.median(f):.3f} ms  (p90 {np.percentile(f, 90):.3f}), "
+              f"{np.median(f) / np.median(r + i):.2f} of the frame: render_into_map, the mission's sensor")
 
 if __name__ == "__main__":
     main()

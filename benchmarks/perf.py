@@ -1,7 +1,9 @@
 """Speed and memory figures of the core, printed as one JSON line.
 
     frame_ms          median depth render + integrate of one frame over a 360-degree turn at the
-                      start of complex_office (160x120 rays, 5 m, 0.1 m voxels, one core)
+                      start of complex_office (160x120 rays, 5 m, 0.1 m voxels, one core), as
+                      the mission senses: render_into_map, one fused sweep (the separate
+                      render_depth + integrate calls are printed beside it)
     compute_s_per_m   T_compute / distance of opal-nfp@10 on complex_office
     realtime_factor   T_elapsed / wall_s of that run
     peak_rss_mb       peak resident memory of a whole opal-nfp@10 mission on a generated
@@ -26,31 +28,37 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 from _common import REPO, run_mission, shared_scene  # noqa: E402
 
 
-def frame_ms() -> float:
+def frame_ms() -> tuple[float, float]:
+    """Median ms of one frame (render + integrate) over a 360-degree turn at complex_office's
+    start, 50 frames: as the mission senses (``render_into_map``, one fused sweep) and as the
+    two separate calls (``render_depth`` then ``OccupancyMap.integrate``), alternating turns."""
     import numpy as np
 
     from opal_explore.config import Config
     from opal_explore.geometry import Pose
     from opal_explore.mapping.occupancy import OccupancyMap
     from opal_explore.sensing.camera import CameraModel
-    from opal_explore.sensing.raycast import render_depth
+    from opal_explore.sensing.raycast import render_depth, render_into_map
     from opal_explore.world import load_scene
 
     cfg = Config()
     scene = load_scene(shared_scene("complex_office"))
     cam = CameraModel(cfg.camera)
     start = scene.starts[0]
-    times = []
-    for rep in range(2):  # the first turn compiles/loads the kernels
+    times: dict[bool, list[float]] = {True: [], False: []}
+    for rep in range(8):  # the first two turns compile/load the kernels
+        fused = rep % 2 == 0
         omap = OccupancyMap(scene.grid, cfg.map)
         for k in range(50):  # a 360-degree pan at 90 deg/s and 10 Hz: 50 frames
             pose = Pose(float(start[0]), float(start[1]), float(start[2]), 2 * np.pi * k / 50)
             t0 = time.perf_counter()
-            depth = render_depth(scene, cam, pose)
-            omap.integrate(cam, pose, depth)
-            if rep:
-                times.append(time.perf_counter() - t0)
-    return 1000.0 * float(np.median(times))
+            if fused:
+                render_into_map(scene, cam, pose, omap)
+            else:
+                omap.integrate(cam, pose, render_depth(scene, cam, pose))
+            if rep >= 2:
+                times[fused].append(time.perf_counter() - t0)
+    return 1000.0 * float(np.median(times[True])), 1000.0 * float(np.median(times[False]))
 
 
 def peak_rss_mb() -> float:
@@ -73,7 +81,9 @@ def peak_rss_mb() -> float:
 
 
 def main() -> int:
-    f_ms = frame_ms()
+    f_ms, f_sep_ms = frame_ms()
+    print(f"  frame: {f_ms:.3f} ms fused (the mission's sensor), {f_sep_ms:.3f} ms as "
+          f"render_depth + integrate, ratio {f_ms / f_sep_ms:.2f}", file=sys.stderr)
     # a short mission first, so that no kernel compiles (stale cache) inside the timed one
     run_mission("office-small", "opal-nfp@10", sets=["sim.max_distance_m=5"])
     m = run_mission(shared_scene("complex_office"), "opal-nfp@10")

@@ -158,7 +158,7 @@ def test_walk_jumps_over_free_space_do_not_change_any_hit():
     # through voxel edges, where a jump that re-started the walk would round to the other voxel
     poses += [Pose(4.0, 4.0, 1.0, yaw) for yaw in (0.0, 0.5 * np.pi, 0.25 * np.pi, 2.0)]
     for pose in poses:
-        s_ref, f_ref, face_ref = _cast(scene, pose, cam.unit_dirs, 0.1, 5.0)
+        s_ref, f_ref, face_ref, _, _ = _cast(scene, pose, cam.unit_dirs, 0.1, 5.0)
         s = np.empty_like(s_ref)
         f = np.empty_like(f_ref)
         face = np.empty_like(face_ref)

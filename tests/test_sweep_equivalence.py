@@ -1,9 +1,9 @@
 """The column sweeps against the plain per-ray walks, frame by frame.
 
-The renderer (:func:`sweep_rays`) and the map integration (:func:`kernels.integrate_frame`)
-sweep image columns instead of walking rays; both claim the plain walk's result exactly
-(:func:`cast_rays`, :func:`kernels.integrate_frame_plain`). These tests compare them on many
-seeded poses — random ones, poses on voxel faces, edges and corners, along the axes, near
+The renderer (:func:`sweep_rays`), the map integration (:func:`kernels.integrate_frame`) and
+the two fused (:func:`render_into_map`, the simulator's sensor) sweep image columns instead of
+walking rays; all claim the plain walk's result exactly (:func:`cast_rays`,
+:func:`kernels.integrate_frame_plain`). These tests compare them on many seeded poses — random ones, poses on voxel faces, edges and corners, along the axes, near
 walls and on or beyond the box boundary — in a random voxel world and in complex_office.
 """
 
@@ -19,7 +19,7 @@ from opal_explore.config import CameraConfig, MapConfig
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping import OccupancyMap, kernels
-from opal_explore.sensing import CameraModel, render_depth, render_hits
+from opal_explore.sensing import CameraModel, render_depth, render_hits, render_into_map
 from opal_explore.sensing.raycast import HIT_INSET_VOX, _cast, sweep_work
 from opal_explore.world import load_scene
 from opal_explore.world.scene import Scene
@@ -122,9 +122,10 @@ def depth_of(s_hit: np.ndarray, camera: CameraModel) -> np.ndarray:
 def assert_render_matches_plain_walk(scene: Scene, poses: list[Pose]) -> None:
     swept = []
     for n, pose in enumerate(poses):
-        s_sw, f_sw, face_sw = _cast(scene, pose, CAM.unit_dirs, CAM.min_range_m, CAM.max_range_m,
-                                    CAM)
-        s_pl, f_pl, face_pl = _cast(scene, pose, CAM.unit_dirs, CAM.min_range_m, CAM.max_range_m)
+        s_sw, f_sw, face_sw, _, _ = _cast(scene, pose, CAM.unit_dirs, CAM.min_range_m,
+                                          CAM.max_range_m, CAM)
+        s_pl, f_pl, face_pl, _, _ = _cast(scene, pose, CAM.unit_dirs, CAM.min_range_m,
+                                          CAM.max_range_m)
         assert np.array_equal(f_sw, f_pl), f"pose {n} {pose}: hit voxels differ"
         assert np.array_equal(face_sw, face_pl), f"pose {n} {pose}: hit faces differ"
         depth = render_depth(scene, CAM, pose)
@@ -187,6 +188,39 @@ def stretch(depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return d.reshape(depth.shape)
 
 
+def assert_same_maps(fast: OccupancyMap, u_fast, plain: PlainMap, u_plain, where: str) -> None:
+    assert np.array_equal(fast.state, plain.m.state), f"{where}: state differs"
+    assert np.array_equal(fast.logodds, plain.m.logodds), f"{where}: logodds differ"
+    assert np.array_equal(fast.blocked, plain.m.blocked), f"{where}: blocked differs"
+    assert u_fast.n_known == u_plain.n_known == fast.n_known, where
+    assert len(u_fast.newly_known) == len(set(u_fast.newly_known.tolist())), where
+    assert set(u_fast.newly_known.tolist()) == set(u_plain.newly_known.tolist()), where
+    if u_plain.box_lo is None:
+        assert u_fast.box_lo is None, where
+    else:
+        assert np.array_equal(u_fast.box_lo, u_plain.box_lo), where
+        assert np.array_equal(u_fast.box_hi, u_plain.box_hi), where
+
+
+def assert_fused_matches_plain_walk(scene: Scene, poses: list[Pose]) -> int:
+    """:func:`render_into_map` against :func:`render_depth` and the plain integration, frame by
+    frame; returns how many rays the fused sweep left to the map's own walk (``ifb``)."""
+    cfg = MapConfig()
+    fused = OccupancyMap(scene.grid, cfg)
+    plain = PlainMap(scene.grid, cfg)
+    for m in (fused, plain.m):
+        m.mark_free_sphere(poses[0].xyz, 0.3)
+    n_ifb = 0
+    for n, pose in enumerate(poses):
+        depth = render_depth(scene, CAM, pose)
+        d_fused, u_fused = render_into_map(scene, CAM, pose, fused)
+        n_ifb += int(sweep_work(CAM, scene.grid.shape).ifb.sum())
+        where = f"frame {n} {pose}"
+        assert d_fused.dtype == np.float32 and np.array_equal(d_fused, depth), f"{where}: depth"
+        assert_same_maps(fused, u_fused, plain, plain.integrate(CAM, pose, depth), where)
+    return n_ifb
+
+
 def assert_integration_matches_plain_walk(scene: Scene, poses: list[Pose], seed: int,
                                           perturb=garble, every: int = 5) -> None:
     rng = np.random.default_rng(seed)
@@ -200,19 +234,8 @@ def assert_integration_matches_plain_walk(scene: Scene, poses: list[Pose], seed:
         if n % every == every - 1:
             depth = perturb(depth, rng)
         u_fast = fast.integrate(CAM, pose, depth)
-        u_plain = plain.integrate(CAM, pose, depth)
-        where = f"frame {n} {pose}"
-        assert np.array_equal(fast.state, plain.m.state), f"{where}: state differs"
-        assert np.array_equal(fast.logodds, plain.m.logodds), f"{where}: logodds differ"
-        assert np.array_equal(fast.blocked, plain.m.blocked), f"{where}: blocked differs"
-        assert u_fast.n_known == u_plain.n_known == fast.n_known, where
-        assert len(u_fast.newly_known) == len(set(u_fast.newly_known.tolist())), where
-        assert set(u_fast.newly_known.tolist()) == set(u_plain.newly_known.tolist()), where
-        if u_plain.box_lo is None:
-            assert u_fast.box_lo is None, where
-        else:
-            assert np.array_equal(u_fast.box_lo, u_plain.box_lo), where
-            assert np.array_equal(u_fast.box_hi, u_plain.box_hi), where
+        assert_same_maps(fast, u_fast, plain, plain.integrate(CAM, pose, depth),
+                         f"frame {n} {pose}")
 
 
 @pytest.fixture(scope="module")
@@ -260,3 +283,19 @@ def test_sweep_integration_of_depths_off_the_rendered_ones_equals_the_plain_walk
     assert_integration_matches_plain_walk(office, poses, 24,
                                           perturb=lambda d, rng: stretch(garble(d, rng), rng),
                                           every=2)
+
+
+def test_fused_render_and_integration_equal_the_plain_walk_in_a_random_voxel_world():
+    n_ifb = 0
+    for seed in (31, 32):
+        scene = random_world(seed)
+        poses = random_poses(scene, 40, seed)
+        poses += [Pose(p.x, p.y, p.z, p.yaw + 0.3) for p in poses[:10]]  # space seen before
+        n_ifb += assert_fused_matches_plain_walk(scene, poses)
+    assert n_ifb > 0  # the rays the fused sweep cannot decide were among them
+
+
+def test_fused_render_and_integration_equal_the_plain_walk_in_complex_office(office):
+    start = office.starts[0]
+    poses = turn_poses(start, 16) + turn_poses(start, 8) + random_poses(office, 48, 19)
+    assert_fused_matches_plain_walk(office, poses)

@@ -19,7 +19,11 @@ import math
 import numpy as np
 from numba import njit
 
-from opal_explore.sensing.raycast import (
+from opal_explore.sensing.raycast import (  # noqa: F401 (MARK_*: the map's mark bits)
+    MARK_HIT,
+    MARK_KEEP,
+    MARK_SATURATED,
+    MARK_TOUCHED,
     STOPS_COMPUTE,
     STOPS_REUSE,
     cell_k,
@@ -27,22 +31,17 @@ from opal_explore.sensing.raycast import (
     column_path,
     column_stops,
     order_rows,
+    ray_end,
     ray_setup,
     row_range,
     start_rays,
+    touch,
 )
 
 UNKNOWN = 0
 FREE = 1
 OCCUPIED = 2
 
-# ``mark`` bits, one byte per voxel. MARK_SATURATED is kept between frames: a miss would change
-# nothing (``miss_is_noop``), so the integration does not record the voxel. The other two live
-# only while a frame is integrated and are cleared when its updates are applied.
-MARK_SATURATED = 1
-MARK_TOUCHED = 2
-MARK_HIT = 4
-MARK_KEEP = MARK_SATURATED
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -194,24 +193,6 @@ def apply_update(v, hit, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blo
 
 
 @njit(cache=True, nogil=True, inline="always")
-def touch(v, is_hit, mark, touched, n_t):
-    """Record this frame's miss (or hit) of voxel ``v``; returns the new length of ``touched``.
-    A miss of a MARK_SATURATED voxel is dropped: it changes nothing."""
-    m = mark[v]
-    if m & MARK_TOUCHED == 0:
-        if m & MARK_SATURATED and not is_hit:
-            return n_t
-        if n_t >= touched.shape[0]:
-            return n_t
-        mark[v] = m | MARK_TOUCHED | (MARK_HIT if is_hit else 0)
-        touched[n_t] = v
-        return n_t + 1
-    if is_hit:
-        mark[v] = m | MARK_HIT
-    return n_t
-
-
-@njit(cache=True, nogil=True, inline="always")
 def walk_ray(gx, gy, gz, dx, dy, dz, s_end, hit, nx, ny, nz, mark, touched, n_t):
     """The plain walk of one ray (misses up to ``s_end``, the end voxel a hit when ``hit``),
     recording the voxels it touches; returns the new ``n_t``."""
@@ -288,15 +269,8 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
         for c in range(width):
             rp = row * width + c
             r = c * height + row
-            s_end[r] = s_max
-            hit[r] = False
+            s_end[r], hit[r] = ray_end(depth[rp], ray_norms[rp], inv_res, s_max, s_hit_max)
             fallback[r] = False
-            d = depth[rp]
-            if d > 0.0:
-                s_len = d * ray_norms[rp] * inv_res
-                if s_len <= s_hit_max:
-                    hit[r] = True
-                    s_end[r] = s_len
     if not fresh:
         start_rays(gx, gy, gz, cos_yaw, sin_yaw, rays, dirs, tm0, td, ad)
     if not (0.0 < gx < nx and 0.0 < gy < ny and 0.0 < gz < nz) or n_cols == 0:
@@ -424,6 +398,18 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
             if fallback[r]:
                 n_t = walk_ray(gx, gy, gz, dirs[0, r], dirs[1, r], dirs[2, r], s_end[r], hit[r],
                                nx, ny, nz, mark, touched, n_t)
+    n_new = apply_touched(touched, n_t, mark, l_hit, l_miss, l_min, l_max, l_occ, logodds, state,
+                          blocked, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box, newly)
+    return n_t, n_new
+
+
+@njit(cache=True, nogil=True, inline="always")
+def apply_touched(touched, n_t, mark, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
+                  run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box, newly):
+    """Apply the frame's record ``touched[:n_t]`` (a hit where ``mark`` says so, else a miss),
+    then shift the clearance balls of the voxels that entered or left FREE, a run of
+    k-consecutive voxels at once (:func:`ball_shift_runs`). Returns the number of voxels that
+    were unknown, ``newly[:n]``; ``touched`` is scratch afterwards."""
     n_new = 0
     n_s = 0  # voxels entering or leaving FREE, kept in touched[:n_s] (n_s <= t)
     for t in range(n_t):
@@ -438,6 +424,31 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
             touched[n_s] = 2 * v + (1 if was_free else 0)
             n_s += 1
     ball_shift_runs(touched, n_s, blocked, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz)
+    return n_new
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def finish_swept_frame(gx, gy, gz, dirs, ray_norms, depth, inv_res, s_max, s_hit_max, height,
+                       width, nx, ny, nz, fallback, ifb, mark, touched, n_t, l_hit, l_miss,
+                       l_min, l_max, l_occ, logodds, state, blocked, run_di, run_dj, run_h,
+                       run_flat, radius, newly, box):
+    """The end of a frame that :func:`~opal_explore.sensing.raycast.sweep_rays` rendered and
+    swept into the map (``integrate``): its rays left to the plain walk (``fallback`` or
+    ``ifb``, sweep order; ``depth`` and ``ray_norms`` in the camera's) are walked, then the
+    record ``touched[:n_t]`` is applied. Returns ``(n_touched, n_newly_known)`` as
+    :func:`integrate_frame` does for the same depth frame."""
+    if dirs.shape[1] != height * width:  # not an image: the camera's order
+        height, width = 1, dirs.shape[1]
+    for row in range(height):
+        for c in range(width):
+            r = c * height + row
+            if fallback[r] or ifb[r]:
+                rp = row * width + c
+                s_end, hit = ray_end(depth[rp], ray_norms[rp], inv_res, s_max, s_hit_max)
+                n_t = walk_ray(gx, gy, gz, dirs[0, r], dirs[1, r], dirs[2, r], s_end, hit, nx,
+                               ny, nz, mark, touched, n_t)
+    n_new = apply_touched(touched, n_t, mark, l_hit, l_miss, l_min, l_max, l_occ, logodds, state,
+                          blocked, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box, newly)
     return n_t, n_new
 
 
@@ -457,14 +468,7 @@ def integrate_frame_plain(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, de
         dx = cos_yaw * bx - sin_yaw * by
         dy = sin_yaw * bx + cos_yaw * by
         dz = bz
-        d = depth[r]
-        hit = False
-        s_end = s_max
-        if d > 0.0:
-            s_len = d * ray_norms[r] * inv_res
-            if s_len <= s_hit_max:
-                hit = True
-                s_end = s_len
+        s_end, hit = ray_end(depth[r], ray_norms[r], inv_res, s_max, s_hit_max)
         (ok, s_in, flat, tmx, tmy, tmz, tdx, tdy, tdz,
          fsx, fsy, fsz, rx, ry, rz) = ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, 0.0)
         if not ok or s_in >= s_end:

@@ -114,7 +114,9 @@ class OccupancyMap:
 
         # kernels.MARK_* bits per voxel: misses change nothing where MARK_SATURATED is set
         self._mark = np.zeros(size, dtype=np.uint8)
-        self._buffers: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
+        # touched and newly-known voxels of one frame (frame_buffers), for one camera
+        self._buffers: tuple[np.ndarray, np.ndarray] = (np.empty(0, dtype=np.int64),) * 2
+        self._buffers_key: tuple[int, float] | None = None
 
     # ------------------------------------------------------------------ queries
 
@@ -183,14 +185,8 @@ class OccupancyMap:
         d = np.ascontiguousarray(d.reshape(-1), dtype=np.float32)
         res = self.grid.resolution
         s_max = camera.max_range_m / res
-        key = (camera.n_rays, s_max)
-        bufs = self._buffers.get(key)
-        if bufs is None:
-            per_ray = 5 + int(math.ceil(math.sqrt(3.0) * (s_max + 1.0)))
-            cap = min(self.grid.size, camera.n_rays * per_ray)
-            bufs = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64))
-            self._buffers = {key: bufs}
-        touched, newly = bufs
+        _, touched = self.frame_buffers(camera)
+        newly = self._buffers[1]
         g = (np.array([pose.x, pose.y, pose.z], dtype=np.float64) - self.grid.origin_array) / res
         c, s = math.cos(pose.yaw), math.sin(pose.yaw)
         w = sweep_work(camera, self.shape)
@@ -200,12 +196,50 @@ class OccupancyMap:
         nx, ny, nz = self.shape
         _, n_new = kernels.integrate_frame(
             g[0], g[1], g[2], c, s, w.rays, camera.ray_norms, camera.column_slope_step,
-            d, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4, camera.height_px, camera.width_px,
+            d, 1.0 / res, s_max, self.s_hit_max(camera), camera.height_px, camera.width_px,
             nx, ny, nz, self._mark, touched, self.l_hit, self.l_miss,
             self.l_min, self.l_max, self.l_occ, self.logodds, self.state, self.blocked,
             self._run_di, self._run_dj, self._run_h, self._run_flat, self._radius, newly, box,
             fresh, w.dirs, w.tm0, w.td, w.ad, w.s_end, w.hit, w.fallback, *w.path,
             *w.rows[:6], *w.rows[6:], rendered, *w.stops)
+        self.n_known += int(n_new)
+        return self._update(box, newly[:n_new].copy())
+
+    def s_hit_max(self, camera: CameraModel) -> float:
+        """Longest ray (voxel units) whose depth still counts as a hit: the range plus the inset
+        a rendered depth carries (:data:`HIT_INSET_VOX`) and a margin for its float32 rounding."""
+        return camera.max_range_m / self.grid.resolution + HIT_INSET_VOX + 1e-4
+
+    def frame_buffers(self, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
+        """``(mark, touched)``: the per-voxel mark bits and the record of one frame's touches,
+        sized for ``camera`` (the fused sweep of ``sensing.raycast.render_into_map`` fills
+        them; :meth:`finish_swept` applies them)."""
+        key = (camera.n_rays, camera.max_range_m / self.grid.resolution)
+        if self._buffers_key != key:
+            per_ray = 5 + int(math.ceil(math.sqrt(3.0) * (key[1] + 1.0)))
+            cap = min(self.grid.size, camera.n_rays * per_ray)
+            self._buffers = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64))
+            self._buffers_key = key
+        return self._mark, self._buffers[0]
+
+    def finish_swept(self, camera: CameraModel, pose: Pose, depth: np.ndarray, n_touched: int
+                     ) -> Update:
+        """The end of :func:`~opal_explore.sensing.raycast.render_into_map`: walk the rays the
+        sweep left over, apply the frame's record, return the update :meth:`integrate` gives
+        for ``depth``."""
+        res = self.grid.resolution
+        g = (np.array([pose.x, pose.y, pose.z], dtype=np.float64) - self.grid.origin_array) / res
+        w = sweep_work(camera, self.shape)
+        touched, newly = self._buffers
+        box = self._empty_box()
+        nx, ny, nz = self.shape
+        _, n_new = kernels.finish_swept_frame(
+            g[0], g[1], g[2], w.dirs, camera.ray_norms, depth.reshape(-1), 1.0 / res,
+            camera.max_range_m / res, self.s_hit_max(camera), camera.height_px, camera.width_px,
+            nx, ny, nz, w.fallback, w.ifb, self._mark, touched, n_touched, self.l_hit,
+            self.l_miss, self.l_min, self.l_max, self.l_occ, self.logodds, self.state,
+            self.blocked, self._run_di, self._run_dj, self._run_h, self._run_flat, self._radius,
+            newly, box)
         self.n_known += int(n_new)
         return self._update(box, newly[:n_new].copy())
 

@@ -20,6 +20,7 @@ metres) and grid coordinates (``g = (p - origin) / resolution``).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
@@ -29,6 +30,9 @@ from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.sensing.camera import CameraModel
 from opal_explore.world.scene import Scene
+
+if TYPE_CHECKING:
+    from opal_explore.mapping.occupancy import OccupancyMap, Update
 
 BIG = 1.0e30  # "never" for a DDA axis the ray does not move along
 
@@ -230,6 +234,46 @@ def cast_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, s_min, 
 EPS_T = 1e-9  # voxel units
 EPS_REL = 1e-9  # relative margin between a path's x and y events, good for all its rows
 STOPS_COMPUTE, STOPS_STORE, STOPS_REUSE = 0, 1, 2  # column_stops' modes
+
+# The map integration's record of one frame (``mapping/kernels.py``) lives here, because the
+# fused sweep (:func:`sweep_rays` with ``integrate``) records the map's touches as it renders.
+# ``mark`` bits, one byte per map voxel. MARK_SATURATED is kept between frames: a miss would
+# change nothing (``miss_is_noop``), so the integration does not record the voxel. The other
+# two live only while a frame is integrated and are cleared when its updates are applied.
+MARK_SATURATED = 1
+MARK_TOUCHED = 2
+MARK_HIT = 4
+MARK_KEEP = MARK_SATURATED
+
+
+@njit(cache=True, nogil=True, inline="always")
+def touch(v, is_hit, mark, touched, n_t):
+    """Record this frame's miss (or hit) of voxel ``v``; returns the new length of ``touched``.
+    A miss of a MARK_SATURATED voxel is dropped: it changes nothing."""
+    m = mark[v]
+    if m & MARK_TOUCHED == 0:
+        if m & MARK_SATURATED and not is_hit:
+            return n_t
+        if n_t >= touched.shape[0]:
+            return n_t
+        mark[v] = m | MARK_TOUCHED | (MARK_HIT if is_hit else 0)
+        touched[n_t] = v
+        return n_t + 1
+    if is_hit:
+        mark[v] = m | MARK_HIT
+    return n_t
+
+
+@njit(cache=True, nogil=True, inline="always")
+def ray_end(d, norm, inv_res, s_max, s_hit_max):
+    """Where the map integration ends a ray of depth ``d`` (metres, its pixel's ray of norm
+    ``norm``): ``(s_end, hit)`` in voxel units. A depth > 0 whose ray is no longer than
+    ``s_hit_max`` ends in a hit; anything else (0, negative, NaN, too long) clears to ``s_max``."""
+    if d > 0.0:
+        s_len = d * norm * inv_res
+        if s_len <= s_hit_max:
+            return s_len, True
+    return s_max, False
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -565,14 +609,14 @@ def sweep_run(code, base, q, lo, hi, c, height, width, tm0, td, ad, k0, szs, e_a
     column ``c``): record the rows that hit something in the cell and append the runs of rows
     that go on to ``nv_lo, nv_hi``; returns the new number of runs. Undecidable rows go to the
     plain walk (``fallback``). ``out``: :func:`sweep_rays`' ``s_hit_out, flat_out, face_out``
-    and ``hit_q, hit_k, hit_lo, hit_hi, ent_q, ent_k`` (a call takes at most 30 arguments in
-    numba).
+    and ``hit_q, hit_k, hit_lo, hit_hi, ent_q, ent_k, ifb`` (a call takes at most 30 arguments
+    in numba).
 
     Only rows near an occupied voxel of the span are looked at one by one: for each run of
     occupied voxels, from the first row whose range may reach it to the last, and beyond them
     to a row that certainly does not (the rows farther out then do not either).
     """
-    s_hit_out, flat_out, face_out, hit_q, hit_k, hit_lo, hit_hi, ent_q, ent_k = out
+    s_hit_out, flat_out, face_out, hit_q, hit_k, hit_lo, hit_hi, ent_q, ent_k, ifb = out
     while lo <= hi and not row_range(lo, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
                                      x_n, kin, kout, kq):
         fallback[c * height + lo] = True
@@ -683,6 +727,8 @@ def sweep_run(code, base, q, lo, hi, c, height, width, tm0, td, ad, k0, szs, e_a
                         hit_k[r] = f - base
                         hit_lo[r] = s_lo
                         hit_hi[r] = s_hi
+                    else:  # nearer than s_min: depth 0, which the map clears through
+                        ifb[r] = True
             if stop:
                 if row > start:
                     nv_lo[n_nv] = start
@@ -733,12 +779,44 @@ def order_rows(c, height, n_cells, fallback, q_dead, rows, order, cnt, iv_lo, iv
     return n_live, n_iv
 
 
+@njit(cache=True, nogil=True, inline="always")
+def touch_run(lo, hi, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout, kq,
+              single, base, ifb, mark, touched, n_t):
+    """Record the misses of rows ``lo..hi`` of image column ``c``, which cross the whole cell
+    ``q`` (grid column ``base``): the span between the top row's and the bottom row's k range
+    (adjacent rows overlap), or each row's own range where rows are more than a voxel apart
+    (``single``). Rows whose range is undecidable go to ``ifb``. Returns the new ``n_t``."""
+    while lo <= hi and not row_range(lo, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
+                                     x_n, kin, kout, kq):
+        ifb[c * height + lo] = True
+        lo += 1
+    while hi > lo and not row_range(hi, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
+                                    x_n, kin, kout, kq):
+        ifb[c * height + hi] = True
+        hi -= 1
+    if lo > hi:
+        return n_t
+    if single and lo < hi:
+        for row in range(lo, hi + 1):
+            if not row_range(row, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
+                             kout, kq):
+                ifb[c * height + row] = True
+                continue
+            for kk in range(min(kin[row], kout[row]), max(kin[row], kout[row]) + 1):
+                n_t = touch(base + kk, False, mark, touched, n_t)
+        return n_t
+    for kk in range(min(kin[hi], kout[hi]), max(kin[lo], kout[lo]) + 1):
+        n_t = touch(base + kk, False, mark, touched, n_t)
+    return n_t
+
+
 @njit(cache=True, nogil=True, _nrt=False)
 def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step, height,
                width, s_min, s_max, fresh, dirs, tm0, td, ad, s_end, fallback, c_i, c_j, e_ax,
                e_n, x_ax, x_n, cnt, q_dead, k_last, kind, szs, order, rows, done, kin, kout, kq,
                iv_lo, iv_hi, nv_lo, nv_hi, win, stop_q, stop_k, stop_kind, hit_q, hit_k, hit_lo,
-               hit_hi, ent_q, ent_k, s_hit_out, flat_out, face_out):
+               hit_hi, ent_q, ent_k, s_hit_out, flat_out, face_out, ray_norms, res, depth_out,
+               integrate, inv_res, s_hit_max, mark, touched, ifb):
     """:func:`cast_rays` by column sweeps: the plain walk's hit voxel and face for every ray,
     its parameter within 1e-12 (see the section's comment). ``rays``: the camera's body rays in
     the sweep's order, the outputs in the camera's (:class:`SweepWork`). ``fresh``: ``dirs, tm0,
@@ -746,7 +824,17 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
     (``stop_*``) and the cell, k index, entry and exit parameter of the voxel the sweep hits
     (``hit_*``, ``hit_q = -1`` if none) are kept for the map integration of this pose
     (:func:`column_stops`), and so is the k index at which each ray enters the cell it stops
-    in (``ent_k`` of cell ``ent_q``, -1 if unknown); the other arrays are scratch space (:class:`SweepWork`)."""
+    in (``ent_k`` of cell ``ent_q``, -1 if unknown); the other arrays are scratch space (:class:`SweepWork`).
+    ``depth_out``: the frame's z-depth in metres, float32 (``ray_norms``, ``res``: see
+    :func:`render_depth`).
+
+    With ``integrate``, the sweep also records the map integration of that depth frame
+    (:func:`~opal_explore.mapping.kernels.integrate_frame`'s touches, into ``mark`` and
+    ``touched``) and returns their number: in each cell, the span of every run of rows that go
+    on; at the end of each column, each row's own voxels in the cell it stops in, the hit voxel
+    a hit when the depth, read back as the map reads it (:func:`ray_end`), ends certainly
+    inside it. Rays it cannot decide go to ``ifb``: :func:`~opal_explore.mapping.kernels.
+    finish_swept_frame` walks them (and the renderer's ``fallback``) and applies the record."""
     n_rays = rays.shape[1]
     for r in range(n_rays):
         s_hit_out[r] = 0.0
@@ -757,6 +845,8 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
         stop_q[r] = -1
         hit_q[r] = -1
         ent_q[r] = -1
+        ifb[r] = False
+    n_t = 0
     n_cols = width
     if n_rays != height * width:  # not an image: the camera's order, no sweeps
         height, width, n_cols = 1, n_rays, 0
@@ -769,7 +859,7 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
     i0 = int(math.floor(gx))
     j0 = int(math.floor(gy))
     k0 = int(math.floor(gz))
-    out = (s_hit_out, flat_out, face_out, hit_q, hit_k, hit_lo, hit_hi, ent_q, ent_k)
+    out = (s_hit_out, flat_out, face_out, hit_q, hit_k, hit_lo, hit_hi, ent_q, ent_k, ifb)
     for c in range(n_cols):
         ok = slope_step[c] >= 0.0 and column_ok(c, height, cos_yaw, sin_yaw, rays, dirs)
         q_top = -1
@@ -835,6 +925,11 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
                 iv_lo[a] = nv_lo[a]
                 iv_hi[a] = nv_hi[a]
             n_iv = n_nv
+            if integrate:  # the map: rows that go on cross the whole cell
+                for a in range(n_iv):
+                    n_t = touch_run(iv_lo[a], iv_hi[a], q, c, height, tm0, td, ad, k0, szs, e_ax,
+                                    e_n, x_ax, x_n, kin, kout, kq, single, base, ifb, mark,
+                                    touched, n_t)
             # rows that stop in this cell: their own range
             for p in range(p0, pos):
                 row = order[p]
@@ -864,6 +959,32 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
                         hit_k[r] = f - base
                         hit_lo[r] = s_lo
                         hit_hi[r] = s_hi
+                    else:
+                        ifb[r] = True
+        if integrate:  # the map: each row's voxels in the cell it stops in
+            for row in range(height):
+                r = c * height + row
+                if fallback[r] or ifb[r]:
+                    continue
+                rp = row * width + c
+                q = ent_q[r]
+                is_hit = flat_out[rp] >= 0
+                if is_hit:
+                    k2 = hit_k[r]
+                    d32 = np.float32(s_hit_out[rp] * (res / ray_norms[rp]))
+                    se, ends = ray_end(d32, ray_norms[rp], inv_res, s_max, s_hit_max)
+                    ok = ends and hit_lo[r] + EPS_T < se < hit_hi[r] - EPS_T
+                else:  # no return: to its stop at s_max
+                    k2 = k_last[row]
+                    ok = q == q_dead[row]
+                if q < 0 or not ok:
+                    ifb[r] = True
+                    continue
+                base = (c_i[q] * ny + c_j[q]) * nz
+                k1 = ent_k[r]
+                sz = 1 if k2 >= k1 else -1
+                for kk in range(k1, k2 + sz, sz):
+                    n_t = touch(base + kk, is_hit and kk == k2, mark, touched, n_t)
     for row in range(height):  # the rest by the plain walk (its jumps change no bit of it)
         for c in range(width):
             r = c * height + row
@@ -874,6 +995,9 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
                 s_hit_out[rp] = s
                 flat_out[rp] = f
                 face_out[rp] = fc
+    for r in range(n_rays):  # the camera's order
+        depth_out[r] = np.float32(s_hit_out[r] * (res / ray_norms[r]))
+    return n_t
 
 
 class SweepWork:
@@ -899,6 +1023,7 @@ class SweepWork:
         self.s_end = np.empty(n_rays)
         self.hit = np.zeros(n_rays, dtype=np.bool_)
         self.fallback = np.zeros(n_rays, dtype=np.bool_)
+        self.ifb = np.zeros(n_rays, dtype=np.bool_)  # rays the fused sweep leaves to the map's walk
         n_path = nx + ny + 3
         self.path = tuple(np.empty(n_path, dtype=np.int64) for _ in range(7))
         self.rows = tuple(np.empty(height + 2, dtype=np.int64) for _ in range(13))
@@ -964,12 +1089,16 @@ def ray_code(scene: Scene) -> np.ndarray:
     return code
 
 
+_NO_MAP = (np.zeros(1, dtype=np.uint8), np.zeros(1, dtype=np.int64))  # sweeps without a map
+
+
 def _cast(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: float,
-          max_range_m: float, camera: CameraModel | None = None
-          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """First hits of ``unit_dirs`` from one pose: (s_hit, flat, face) per ray. With the
-    ``camera`` whose depth rays these are, by column sweeps (:func:`sweep_rays`), else by
-    walks with jumps (:func:`cast_rays`)."""
+          max_range_m: float, camera: CameraModel | None = None, into: OccupancyMap | None = None
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, int]:
+    """First hits of ``unit_dirs`` from one pose: ``(s_hit, flat, face, depth, n_touched)`` per
+    ray. With the ``camera`` whose depth rays these are, by column sweeps (:func:`sweep_rays`;
+    ``depth`` the (H, W) frame), recording the integration of the frame ``into`` a map if given
+    (``n_touched``); else by walks with jumps (:func:`cast_rays`; no depth)."""
     grid = scene.grid
     code = ray_code(scene)
     res = grid.resolution
@@ -980,18 +1109,29 @@ def _cast(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: float,
     face = np.empty(n, dtype=np.int8)
     nx, ny, nz = grid.shape
     c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-    if camera is not None:
-        w = sweep_work(camera, grid.shape)
-        fresh = w.start(g, c, s)
-        sweep_rays(code, nx, ny, nz, g[0], g[1], g[2], c, s, w.rays, camera.column_slope_step,
-                   camera.height_px, camera.width_px, min_range_m / res, max_range_m / res, fresh,
-                   w.dirs, w.tm0, w.td, w.ad, w.s_end, w.fallback, *w.path, *w.rows[:6], w.done,
-                   *w.rows[6:], w.win, *w.stops, s_hit, flat, face)
-        w.stops_key = w.pose_key + (max_range_m / res,)
-    else:
+    if camera is None:
         cast_rays(code, nx, ny, nz, g[0], g[1], g[2], c, s, unit_dirs, min_range_m / res,
                   max_range_m / res, s_hit, flat, face)
-    return s_hit, flat, face
+        return s_hit, flat, face, None, 0
+    w = sweep_work(camera, grid.shape)
+    fresh = w.start(g, c, s)
+    depth = np.empty((camera.height_px, camera.width_px), dtype=np.float32)
+    if into is None:
+        mark, touched = _NO_MAP
+        s_hit_max = 0.0
+    else:
+        if tuple(into.shape) != tuple(grid.shape):
+            raise OpalInputError(f"map grid {tuple(into.shape)} is not the scene's {tuple(grid.shape)}")
+        mark, touched = into.frame_buffers(camera)
+        s_hit_max = into.s_hit_max(camera)
+    n_t = sweep_rays(code, nx, ny, nz, g[0], g[1], g[2], c, s, w.rays, camera.column_slope_step,
+                     camera.height_px, camera.width_px, min_range_m / res, max_range_m / res,
+                     fresh, w.dirs, w.tm0, w.td, w.ad, w.s_end, w.fallback, *w.path,
+                     *w.rows[:6], w.done, *w.rows[6:], w.win, *w.stops, s_hit, flat, face,
+                     camera.ray_norms, res, depth.reshape(-1), into is not None, 1.0 / res,
+                     s_hit_max, mark, touched, w.ifb)
+    w.stops_key = w.pose_key + (max_range_m / res,)
+    return s_hit, flat, face, depth, int(n_t)
 
 
 def render_depth(scene: Scene, camera: CameraModel, pose: Pose) -> np.ndarray:
@@ -1001,16 +1141,26 @@ def render_depth(scene: Scene, camera: CameraModel, pose: Pose) -> np.ndarray:
     first, or the hit is nearer than ``min_range_m``. The depth point lies just inside the hit
     voxel (see :data:`HIT_INSET_VOX`).
     """
-    s_hit, _, _ = _cast(scene, pose, camera.unit_dirs, camera.min_range_m, camera.max_range_m,
-                        camera)
-    depth = s_hit * (scene.grid.resolution / camera.ray_norms)
-    return depth.astype(np.float32).reshape(camera.height_px, camera.width_px)
+    return _cast(scene, pose, camera.unit_dirs, camera.min_range_m, camera.max_range_m,
+                 camera)[3]
+
+
+def render_into_map(scene: Scene, camera: CameraModel, pose: Pose, omap: OccupancyMap
+                    ) -> tuple[np.ndarray, Update]:
+    """``render_depth(scene, camera, pose)`` integrated into ``omap`` (``omap.integrate(camera,
+    pose, depth)``) in one pass: the same depth frame and the same map update, bit for bit
+    (``tests/test_sweep_equivalence.py``), at about 60 % of the time of the two calls, because
+    the map's voxels are recorded while the renderer sweeps. The simulator's sensor: the
+    scene is the ground truth the camera sees, the map the robot's belief."""
+    _, _, _, depth, n_t = _cast(scene, pose, camera.unit_dirs, camera.min_range_m,
+                                camera.max_range_m, camera, into=omap)
+    return depth, omap.finish_swept(camera, pose, depth, n_t)
 
 
 def render_hits(scene: Scene, camera: CameraModel, pose: Pose) -> np.ndarray:
     """(H, W) int64 flat index of the voxel each depth pixel hits, -1 where depth is 0."""
-    _, flat, _ = _cast(scene, pose, camera.unit_dirs, camera.min_range_m, camera.max_range_m,
-                       camera)
+    _, flat, _, _, _ = _cast(scene, pose, camera.unit_dirs, camera.min_range_m,
+                             camera.max_range_m, camera)
     return flat.reshape(camera.height_px, camera.width_px)
 
 
@@ -1023,7 +1173,7 @@ def render_rgb(scene: Scene, camera: CameraModel, pose: Pose) -> np.ndarray:
     """
     grid = scene.grid
     far_m = float(np.linalg.norm(grid.upper - grid.origin_array)) + grid.resolution
-    _, flat, face = _cast(scene, pose, camera.rgb_unit_dirs, 0.0, far_m)
+    _, flat, face, _, _ = _cast(scene, pose, camera.rgb_unit_dirs, 0.0, far_m)
     hit = flat >= 0
     rgb = np.empty((flat.size, 3), dtype=np.float32)
     rgb[:] = BACKGROUND_RGB

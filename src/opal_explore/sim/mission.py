@@ -38,7 +38,7 @@ from opal_explore.planning.trajectory import (
     time_parametrize,
 )
 from opal_explore.sensing.camera import CameraModel
-from opal_explore.sensing.raycast import render_depth, render_rgb
+from opal_explore.sensing.raycast import render_into_map, render_rgb
 from opal_explore.sim.collision import CollisionChecker
 from opal_explore.strategies.base import Belief, PanFrame, Strategy, Target
 from opal_explore.world.observable import observable_set
@@ -160,8 +160,8 @@ class Mission:
     def _frame(self, pose: Pose, state: str) -> None:
         """Render a depth frame at the pose, integrate it, record curve and trajectory rows."""
         t0 = time.perf_counter()
-        depth = render_depth(self.scene, self.camera, pose)
-        self._absorb(self.omap.integrate(self.camera, pose, depth))
+        _, update = render_into_map(self.scene, self.camera, pose, self.omap)
+        self._absorb(update)
         self.clock.onboard_s += time.perf_counter() - t0
         self.counts["frames"] += 1
         t = self.clock.elapsed_s
