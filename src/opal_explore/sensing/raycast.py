@@ -85,22 +85,29 @@ def ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, s_start):
     k = min(max(int(math.floor(gz + dz * s_lo)), 0), nz - 1)
     flat = (i * ny + j) * nz + k
     nyz = ny * nz
+    # boundary parameters times the reciprocal (one division an axis, as start_rays does)
     if dx > 0.0:
-        tmx, tdx, fsx, rx = (i + 1 - gx) / dx, 1.0 / dx, nyz, nx - 1 - i
+        tdx = 1.0 / dx
+        tmx, fsx, rx = (i + 1 - gx) * tdx, nyz, nx - 1 - i
     elif dx < 0.0:
-        tmx, tdx, fsx, rx = (i - gx) / dx, -1.0 / dx, -nyz, i
+        tdx = -1.0 / dx
+        tmx, fsx, rx = (i - gx) * -tdx, -nyz, i
     else:
         tmx, tdx, fsx, rx = BIG, BIG, 0, 0
     if dy > 0.0:
-        tmy, tdy, fsy, ry = (j + 1 - gy) / dy, 1.0 / dy, nz, ny - 1 - j
+        tdy = 1.0 / dy
+        tmy, fsy, ry = (j + 1 - gy) * tdy, nz, ny - 1 - j
     elif dy < 0.0:
-        tmy, tdy, fsy, ry = (j - gy) / dy, -1.0 / dy, -nz, j
+        tdy = -1.0 / dy
+        tmy, fsy, ry = (j - gy) * -tdy, -nz, j
     else:
         tmy, tdy, fsy, ry = BIG, BIG, 0, 0
     if dz > 0.0:
-        tmz, tdz, fsz, rz = (k + 1 - gz) / dz, 1.0 / dz, 1, nz - 1 - k
+        tdz = 1.0 / dz
+        tmz, fsz, rz = (k + 1 - gz) * tdz, 1, nz - 1 - k
     elif dz < 0.0:
-        tmz, tdz, fsz, rz = (k - gz) / dz, -1.0 / dz, -1, k
+        tdz = -1.0 / dz
+        tmz, fsz, rz = (k - gz) * -tdz, -1, k
     else:
         tmz, tdz, fsz, rz = BIG, BIG, 0, 0
     return ok, s_lo, flat, tmx, tmy, tmz, tdx, tdy, tdz, fsx, fsy, fsz, rx, ry, rz
@@ -306,7 +313,7 @@ def count_events(t, t_exact, strict, tm0, td, ad):
 def start_rays(gx, gy, gz, cos_yaw, sin_yaw, rays, dirs, tm0, td, ad):
     """World direction of every ray (its yawed body ray) and the start of its walk from inside
     the box: first event parameter ``tm0``, step ``td`` and ``|d|`` per axis — the values of
-    :func:`ray_setup` (``1 / |d|`` is its ``-1 / d`` exactly). Arrays ``(3, n)`` in the sweep's
+    :func:`ray_setup` (``|1 / d|`` is its ``-1 / d`` exactly). Arrays ``(3, n)`` in the sweep's
     ray order (:class:`SweepWork`), written without branches so that the loop vectorises."""
     i0 = int(math.floor(gx))
     j0 = int(math.floor(gy))
@@ -326,10 +333,11 @@ def start_rays(gx, gy, gz, cos_yaw, sin_yaw, rays, dirs, tm0, td, ad):
         qx = dx if ax != 0.0 else 1.0  # divisors that are never zero
         qy = dy if ay != 0.0 else 1.0
         qz = dz if az != 0.0 else 1.0
-        tmx = (ux if dx > 0.0 else lx) / qx
-        tmy = (uy if dy > 0.0 else ly) / qy
-        tmz = (uz if dz > 0.0 else lz) / qz
-        tdx, tdy, tdz = 1.0 / abs(qx), 1.0 / abs(qy), 1.0 / abs(qz)
+        iqx, iqy, iqz = 1.0 / qx, 1.0 / qy, 1.0 / qz
+        tmx = (ux if dx > 0.0 else lx) * iqx
+        tmy = (uy if dy > 0.0 else ly) * iqy
+        tmz = (uz if dz > 0.0 else lz) * iqz
+        tdx, tdy, tdz = abs(iqx), abs(iqy), abs(iqz)
         tm0[0, r] = tmx if ax != 0.0 else BIG
         tm0[1, r] = tmy if ay != 0.0 else BIG
         tm0[2, r] = tmz if az != 0.0 else BIG
@@ -815,8 +823,8 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
                width, s_min, s_max, fresh, dirs, tm0, td, ad, s_end, fallback, c_i, c_j, e_ax,
                e_n, x_ax, x_n, cnt, q_dead, k_last, kind, szs, order, rows, done, kin, kout, kq,
                iv_lo, iv_hi, nv_lo, nv_hi, win, stop_q, stop_k, stop_kind, hit_q, hit_k, hit_lo,
-               hit_hi, ent_q, ent_k, s_hit_out, flat_out, face_out, ray_norms, res, depth_out,
-               integrate, inv_res, s_hit_max, mark, touched, ifb):
+               hit_hi, ent_q, ent_k, s_hit_out, flat_out, face_out, ray_norms, depth_scale,
+               depth_out, integrate, inv_res, s_hit_max, mark, touched, ifb):
     """:func:`cast_rays` by column sweeps: the plain walk's hit voxel and face for every ray,
     its parameter within 1e-12 (see the section's comment). ``rays``: the camera's body rays in
     the sweep's order, the outputs in the camera's (:class:`SweepWork`). ``fresh``: ``dirs, tm0,
@@ -825,8 +833,8 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
     (``hit_*``, ``hit_q = -1`` if none) are kept for the map integration of this pose
     (:func:`column_stops`), and so is the k index at which each ray enters the cell it stops
     in (``ent_k`` of cell ``ent_q``, -1 if unknown); the other arrays are scratch space (:class:`SweepWork`).
-    ``depth_out``: the frame's z-depth in metres, float32 (``ray_norms``, ``res``: see
-    :func:`render_depth`).
+    ``depth_out``: the frame's z-depth in metres, float32: ``s_hit * depth_scale`` (the
+    resolution over each pixel's ray norm ``ray_norms``, camera order).
 
     With ``integrate``, the sweep also records the map integration of that depth frame
     (:func:`~opal_explore.mapping.kernels.integrate_frame`'s touches, into ``mark`` and
@@ -971,7 +979,7 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
                 is_hit = flat_out[rp] >= 0
                 if is_hit:
                     k2 = hit_k[r]
-                    d32 = np.float32(s_hit_out[rp] * (res / ray_norms[rp]))
+                    d32 = np.float32(s_hit_out[rp] * depth_scale[rp])
                     se, ends = ray_end(d32, ray_norms[rp], inv_res, s_max, s_hit_max)
                     ok = ends and hit_lo[r] + EPS_T < se < hit_hi[r] - EPS_T
                 else:  # no return: to its stop at s_max
@@ -996,7 +1004,7 @@ def sweep_rays(code, nx, ny, nz, gx, gy, gz, cos_yaw, sin_yaw, rays, slope_step,
                 flat_out[rp] = f
                 face_out[rp] = fc
     for r in range(n_rays):  # the camera's order
-        depth_out[r] = np.float32(s_hit_out[r] * (res / ray_norms[r]))
+        depth_out[r] = np.float32(s_hit_out[r] * depth_scale[r])
     return n_t
 
 
@@ -1034,8 +1042,17 @@ class SweepWork:
                       np.empty(n_rays, dtype=np.int64), np.full(n_rays, -1, dtype=np.int64),
                       np.empty(n_rays, dtype=np.int64), np.empty(n_rays), np.empty(n_rays),
                       np.full(n_rays, -1, dtype=np.int64), np.empty(n_rays, dtype=np.int64))
+        self._scale_res: float | None = None
+        self._scale = np.empty(0)
         self.pose_key: tuple[float, ...] | None = None
         self.stops_key: tuple[float, ...] | None = None  # pose and s_max of the stops
+
+    def depth_scale(self, res: float, ray_norms: np.ndarray) -> np.ndarray:
+        """``res / ray_norms``: a ray parameter (voxel units) times this is its z-depth."""
+        if self._scale_res != res:
+            self._scale = np.ascontiguousarray(res / ray_norms, dtype=np.float64)
+            self._scale_res = res
+        return self._scale
 
     def start(self, g: np.ndarray, cos_yaw: float, sin_yaw: float) -> bool:
         """Whether the walk starts are already this pose's; records the pose as the new one."""
@@ -1128,7 +1145,8 @@ def _cast(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: float,
                      camera.height_px, camera.width_px, min_range_m / res, max_range_m / res,
                      fresh, w.dirs, w.tm0, w.td, w.ad, w.s_end, w.fallback, *w.path,
                      *w.rows[:6], w.done, *w.rows[6:], w.win, *w.stops, s_hit, flat, face,
-                     camera.ray_norms, res, depth.reshape(-1), into is not None, 1.0 / res,
+                     camera.ray_norms, w.depth_scale(res, camera.ray_norms), depth.reshape(-1),
+                     into is not None, 1.0 / res,
                      s_hit_max, mark, touched, w.ifb)
     w.stops_key = w.pose_key + (max_range_m / res,)
     return s_hit, flat, face, depth, int(n_t)
