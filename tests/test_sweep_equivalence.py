@@ -16,6 +16,7 @@ import pytest
 from scipy import ndimage
 
 from opal_explore.config import CameraConfig, MapConfig
+from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping import OccupancyMap, kernels
@@ -299,3 +300,15 @@ def test_fused_render_and_integration_equal_the_plain_walk_in_complex_office(off
     start = office.starts[0]
     poses = turn_poses(start, 16) + turn_poses(start, 8) + random_poses(office, 48, 19)
     assert_fused_matches_plain_walk(office, poses)
+
+
+def test_fused_sensor_refuses_a_map_on_another_grid():
+    scene = random_world(31)
+    pose = Pose(3.0, 4.0, 1.0, 0.0)
+    taller = GridSpec.from_bounds([-1.0, 0.5, 0.0], [7.0, 8.5, 3.1], RES)
+    shifted = GridSpec.from_bounds([-0.95, 0.5, 0.0], [7.05, 8.5, 3.0], RES)
+    for grid in (taller, shifted):
+        omap = OccupancyMap(grid, MapConfig())
+        with pytest.raises(OpalInputError, match="not the scene's"):
+            render_into_map(scene, CAM, pose, omap)
+        assert omap.n_known == 0 and not omap.state.any()

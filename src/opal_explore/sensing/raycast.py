@@ -579,6 +579,23 @@ def row_range(row, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin
 
 
 @njit(cache=True, nogil=True, inline="always")
+def trim_run(lo, hi, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout, kq,
+             walk):
+    """The run of rows ``lo..hi`` in cell ``q`` without its end rows whose k range is
+    undecidable (those go to ``walk``, a per-ray flag of the plain walk): the new ``(lo, hi)``,
+    ``lo > hi`` if none is left."""
+    while lo <= hi and not row_range(lo, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
+                                     x_n, kin, kout, kq):
+        walk[c * height + lo] = True
+        lo += 1
+    while hi > lo and not row_range(hi, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
+                                    x_n, kin, kout, kq):
+        walk[c * height + hi] = True
+        hi -= 1
+    return lo, hi
+
+
+@njit(cache=True, nogil=True, inline="always")
 def hit_in_cell(code, base, r, q, k1, k2, tm0, td, e_ax, e_n, x_ax, x_n, k0, s_min):
     """The first occupied voxel of ray ``r`` in cell ``q`` of its path, from k index ``k1``
     (where it enters) to ``k2``: ``(found, certain, s_hit, flat, face)``. Without an occupied
@@ -625,14 +642,8 @@ def sweep_run(code, base, q, lo, hi, c, height, width, tm0, td, ad, k0, szs, e_a
     to a row that certainly does not (the rows farther out then do not either).
     """
     s_hit_out, flat_out, face_out, hit_q, hit_k, hit_lo, hit_hi, ent_q, ent_k, ifb = out
-    while lo <= hi and not row_range(lo, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
-                                     x_n, kin, kout, kq):
-        fallback[c * height + lo] = True
-        lo += 1
-    while hi > lo and not row_range(hi, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
-                                    x_n, kin, kout, kq):
-        fallback[c * height + hi] = True
-        hi -= 1
+    lo, hi = trim_run(lo, hi, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout,
+                      kq, fallback)
     if lo > hi:
         return n_nv
     k_top = max(kin[lo], kout[lo])  # the span of the run's k ranges
@@ -794,14 +805,8 @@ def touch_run(lo, hi, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, 
     ``q`` (grid column ``base``): the span between the top row's and the bottom row's k range
     (adjacent rows overlap), or each row's own range where rows are more than a voxel apart
     (``single``). Rows whose range is undecidable go to ``ifb``. Returns the new ``n_t``."""
-    while lo <= hi and not row_range(lo, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
-                                     x_n, kin, kout, kq):
-        ifb[c * height + lo] = True
-        lo += 1
-    while hi > lo and not row_range(hi, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
-                                    x_n, kin, kout, kq):
-        ifb[c * height + hi] = True
-        hi -= 1
+    lo, hi = trim_run(lo, hi, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin, kout,
+                      kq, ifb)
     if lo > hi:
         return n_t
     if single and lo < hi:
@@ -1137,8 +1142,11 @@ def _cast(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: float,
         mark, touched = _NO_MAP
         s_hit_max = 0.0
     else:
-        if tuple(into.shape) != tuple(grid.shape):
-            raise OpalInputError(f"map grid {tuple(into.shape)} is not the scene's {tuple(grid.shape)}")
+        mg = into.grid
+        if (tuple(mg.shape) != tuple(grid.shape) or mg.resolution != res
+                or not np.array_equal(mg.origin_array, grid.origin_array)):
+            raise OpalInputError(f"the map's grid ({tuple(mg.shape)} voxels of {mg.resolution} m "
+                                 f"at {mg.origin_array.tolist()}) is not the scene's")
         mark, touched = into.frame_buffers(camera)
         s_hit_max = into.s_hit_max(camera)
     n_t = sweep_rays(code, nx, ny, nz, g[0], g[1], g[2], c, s, w.rays, camera.column_slope_step,
@@ -1167,8 +1175,8 @@ def render_into_map(scene: Scene, camera: CameraModel, pose: Pose, omap: Occupan
                     ) -> tuple[np.ndarray, Update]:
     """``render_depth(scene, camera, pose)`` integrated into ``omap`` (``omap.integrate(camera,
     pose, depth)``) in one pass: the same depth frame and the same map update, bit for bit
-    (``tests/test_sweep_equivalence.py``), at about 60 % of the time of the two calls, because
-    the map's voxels are recorded while the renderer sweeps. The simulator's sensor: the
+    (``tests/test_sweep_equivalence.py``), in about three quarters of the time of the two
+    calls, because the map's voxels are recorded while the renderer sweeps. The simulator's sensor: the
     scene is the ground truth the camera sees, the map the robot's belief."""
     _, _, _, depth, n_t = _cast(scene, pose, camera.unit_dirs, camera.min_range_m,
                                 camera.max_range_m, camera, into=omap)
