@@ -312,3 +312,13 @@ def test_fused_sensor_refuses_a_map_on_another_grid():
         with pytest.raises(OpalInputError, match="not the scene's"):
             render_into_map(scene, CAM, pose, omap)
         assert omap.n_known == 0 and not omap.state.any()
+
+
+def test_finishing_a_fused_frame_after_another_sweep_is_refused():
+    scene = random_world(33)
+    a, b = Pose(3.0, 4.0, 1.0, 0.0), Pose(3.0, 4.0, 1.0, 1.0)
+    omap = OccupancyMap(scene.grid, MapConfig())
+    depth, _ = render_into_map(scene, CAM, a, omap)
+    render_depth(scene, CAM, b)  # the camera's sweep state is now b's
+    with pytest.raises(RuntimeError, match="another pose"):
+        omap.finish_swept(CAM, a, depth, 0)

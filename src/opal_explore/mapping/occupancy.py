@@ -185,8 +185,7 @@ class OccupancyMap:
         d = np.ascontiguousarray(d.reshape(-1), dtype=np.float32)
         res = self.grid.resolution
         s_max = camera.max_range_m / res
-        _, touched = self.frame_buffers(camera)
-        newly = self._buffers[1]
+        touched, newly = self._frame_arrays(camera)
         g = (np.array([pose.x, pose.y, pose.z], dtype=np.float64) - self.grid.origin_array) / res
         c, s = math.cos(pose.yaw), math.sin(pose.yaw)
         w = sweep_work(camera, self.shape)
@@ -210,17 +209,21 @@ class OccupancyMap:
         a rendered depth carries (:data:`HIT_INSET_VOX`) and a margin for its float32 rounding."""
         return camera.max_range_m / self.grid.resolution + HIT_INSET_VOX + 1e-4
 
-    def frame_buffers(self, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
-        """``(mark, touched)``: the per-voxel mark bits and the record of one frame's touches,
-        sized for ``camera`` (the fused sweep of ``sensing.raycast.render_into_map`` fills
-        them; :meth:`finish_swept` applies them)."""
+    def _frame_arrays(self, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
+        """``(touched, newly)`` scratch of one frame, sized for ``camera``."""
         key = (camera.n_rays, camera.max_range_m / self.grid.resolution)
         if self._buffers_key != key:
             per_ray = 5 + int(math.ceil(math.sqrt(3.0) * (key[1] + 1.0)))
             cap = min(self.grid.size, camera.n_rays * per_ray)
             self._buffers = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64))
             self._buffers_key = key
-        return self._mark, self._buffers[0]
+        return self._buffers
+
+    def frame_buffers(self, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
+        """``(mark, touched)``: the per-voxel mark bits and the record of one frame's touches,
+        sized for ``camera`` (the fused sweep of ``sensing.raycast.render_into_map`` fills
+        them; :meth:`finish_swept` applies them)."""
+        return self._mark, self._frame_arrays(camera)[0]
 
     def finish_swept(self, camera: CameraModel, pose: Pose, depth: np.ndarray, n_touched: int
                      ) -> Update:
@@ -230,7 +233,9 @@ class OccupancyMap:
         res = self.grid.resolution
         g = (np.array([pose.x, pose.y, pose.z], dtype=np.float64) - self.grid.origin_array) / res
         w = sweep_work(camera, self.shape)
-        touched, newly = self._buffers
+        if not w.is_pose(g, math.cos(pose.yaw), math.sin(pose.yaw)):
+            raise RuntimeError("finish_swept: the camera's last sweep was taken from another pose")
+        touched, newly = self._frame_arrays(camera)
         box = self._empty_box()
         nx, ny, nz = self.shape
         _, n_new = kernels.finish_swept_frame(

@@ -1059,11 +1059,14 @@ class SweepWork:
             self._scale_res = res
         return self._scale
 
+    def is_pose(self, g: np.ndarray, cos_yaw: float, sin_yaw: float) -> bool:
+        """Whether the walk starts are this pose's (grid coordinates ``g``, yaw cosine and sine)."""
+        return (float(g[0]), float(g[1]), float(g[2]), cos_yaw, sin_yaw) == self.pose_key
+
     def start(self, g: np.ndarray, cos_yaw: float, sin_yaw: float) -> bool:
         """Whether the walk starts are already this pose's; records the pose as the new one."""
-        key = (float(g[0]), float(g[1]), float(g[2]), cos_yaw, sin_yaw)
-        fresh = key == self.pose_key
-        self.pose_key = key
+        fresh = self.is_pose(g, cos_yaw, sin_yaw)
+        self.pose_key = (float(g[0]), float(g[1]), float(g[2]), cos_yaw, sin_yaw)
         return fresh
 
     def rendered(self, s_max: float) -> bool:
