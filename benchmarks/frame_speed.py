@@ -19,7 +19,8 @@ from opal_explore.config import Config
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping import OccupancyMap
-from opal_explore.sensing import CameraModel, render_depth, render_into_map
+from opal_explore.sensing import CameraModel, render_depth
+from opal_explore.sim.sensor import render_into_map
 from opal_explore.world.scene import Scene
 
 SCENE = SHARED_SCENES / "complex_office.yaml"

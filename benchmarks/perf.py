@@ -38,7 +38,8 @@ def frame_ms() -> tuple[float, float]:
     from opal_explore.geometry import Pose
     from opal_explore.mapping.occupancy import OccupancyMap
     from opal_explore.sensing.camera import CameraModel
-    from opal_explore.sensing.raycast import render_depth, render_into_map
+    from opal_explore.sensing.raycast import render_depth
+    from opal_explore.sim.sensor import render_into_map
     from opal_explore.world import load_scene
 
     cfg = Config()

@@ -10,7 +10,7 @@ from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.sensing import CameraModel, render_depth, render_hits, render_rgb
-from opal_explore.sensing.raycast import CODE_OCCUPIED, _cast, cast_rays, ray_code
+from opal_explore.sensing.raycast import CODE_OCCUPIED, cast_pose, cast_rays, ray_code
 from opal_explore.world.scene import Scene
 
 RES = 0.1
@@ -158,13 +158,13 @@ def test_walk_jumps_over_free_space_do_not_change_any_hit():
     # through voxel edges, where a jump that re-started the walk would round to the other voxel
     poses += [Pose(4.0, 4.0, 1.0, yaw) for yaw in (0.0, 0.5 * np.pi, 0.25 * np.pi, 2.0)]
     for pose in poses:
-        s_ref, f_ref, face_ref, _, _ = _cast(scene, pose, cam.unit_dirs, 0.1, 5.0)
+        s_ref, f_ref, face_ref, _, _ = cast_pose(scene, pose, cam.unit_dirs, 0.1, 5.0)
         s = np.empty_like(s_ref)
         f = np.empty_like(f_ref)
         face = np.empty_like(face_ref)
         g = (pose.xyz - grid.origin_array) / RES
-        cast_rays(no_jump, nx, ny, nz, g[0], g[1], g[2], math.cos(pose.yaw), math.sin(pose.yaw),
-                  cam.unit_dirs, 1.0, 50.0, s, f, face)
+        cast_rays(no_jump, (nx, ny, nz), (g[0], g[1], g[2]), (math.cos(pose.yaw), math.sin(pose.yaw)),
+                  cam.unit_dirs, (1.0, 50.0), (s, f, face))
         assert np.array_equal(f, f_ref) and np.array_equal(face, face_ref)
         assert np.array_equal(s, s_ref)  # the very same walk, to the last bit
 

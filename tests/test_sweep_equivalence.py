@@ -20,8 +20,10 @@ from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping import OccupancyMap, kernels
-from opal_explore.sensing import CameraModel, render_depth, render_hits, render_into_map
-from opal_explore.sensing.raycast import HIT_INSET_VOX, _cast, sweep_work
+from opal_explore.raywalk import HIT_INSET_VOX, sweep_work
+from opal_explore.sensing import CameraModel, render_depth, render_hits
+from opal_explore.sensing.raycast import cast_pose
+from opal_explore.sim.sensor import render_into_map
 from opal_explore.world import load_scene
 from opal_explore.world.scene import Scene
 from shared_scenes import SHARED
@@ -123,9 +125,9 @@ def depth_of(s_hit: np.ndarray, camera: CameraModel) -> np.ndarray:
 def assert_render_matches_plain_walk(scene: Scene, poses: list[Pose]) -> None:
     swept = []
     for n, pose in enumerate(poses):
-        s_sw, f_sw, face_sw, _, _ = _cast(scene, pose, CAM.unit_dirs, CAM.min_range_m,
+        s_sw, f_sw, face_sw, _, _ = cast_pose(scene, pose, CAM.unit_dirs, CAM.min_range_m,
                                           CAM.max_range_m, CAM)
-        s_pl, f_pl, face_pl, _, _ = _cast(scene, pose, CAM.unit_dirs, CAM.min_range_m,
+        s_pl, f_pl, face_pl, _, _ = cast_pose(scene, pose, CAM.unit_dirs, CAM.min_range_m,
                                           CAM.max_range_m)
         assert np.array_equal(f_sw, f_pl), f"pose {n} {pose}: hit voxels differ"
         assert np.array_equal(face_sw, face_pl), f"pose {n} {pose}: hit faces differ"
@@ -155,14 +157,11 @@ class PlainMap:
         s_max = camera.max_range_m / res
         g = (np.array([pose.x, pose.y, pose.z]) - m.grid.origin_array) / res
         box = m._empty_box()
-        nx, ny, nz = m.shape
         d = np.ascontiguousarray(np.asarray(depth).reshape(-1), dtype=np.float32)
         _, n_new = kernels.integrate_frame_plain(
-            g[0], g[1], g[2], math.cos(pose.yaw), math.sin(pose.yaw), camera.unit_dirs,
-            camera.ray_norms, d, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4, nx, ny, nz,
-            self.stamp, self.base, self.touched, m.l_hit, m.l_miss, m.l_min, m.l_max, m.l_occ,
-            m.logodds, m.state, m.blocked, m._run_di, m._run_dj, m._run_h, m._run_flat,
-            m._radius, self.newly, box, m._mark)
+            (g[0], g[1], g[2]), (math.cos(pose.yaw), math.sin(pose.yaw)), camera.unit_dirs, d,
+            (camera.ray_norms, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4), self.stamp,
+            self.base, self.touched, m.arrays(box, self.newly), m.model)
         m.n_known += int(n_new)
         return m._update(box, self.newly[:n_new].copy())
 

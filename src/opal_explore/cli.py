@@ -20,6 +20,7 @@ EXAMPLES = """examples:
   opal bench --scenes office-small --methods opal-nfp@10,nearest --runs 4 --workers 2 --out results/q
   opal bench --experiment radius-sweep --skip-missing --out results/rs
   opal report results/q
+  opal warmup          # compile the kernels once (make does it at install)
 """
 
 METHODS_TEXT = """methods:
@@ -104,6 +105,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="override one setting for every run (repeatable)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    sub.add_parser(
+        "warmup", help="compile every kernel now (done once per machine and version; make runs it)",
+        description="Compile the numba kernels of every mission into the user cache folder, two "
+        "processes at once. opal explore and opal bench do this themselves before their first "
+        "mission; run it at install time so that the first mission starts at once.")
+
     r = sub.add_parser(
         "report", help="tables and figures of a sweep (paper Table I, Figs. 5-6)",
         description="Write the per-map table (markdown, CSV, LaTeX), a per-map summary and the "
@@ -116,6 +123,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--panels", action="store_true",
                    help="also write each bar panel of bars.png as its own figure, bars_<metric>.png")
     return p
+
+
+def _say(line: str) -> None:
+    print(f"opal: {line}", file=sys.stderr, flush=True)
 
 
 def _parse_xyz(text: str) -> list[float]:
@@ -131,6 +142,7 @@ def _parse_xyz(text: str) -> list[float]:
 def cmd_explore(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from opal_explore.compiled import warm_up
     from opal_explore.config import make_config
     from opal_explore.io import check_writable
     from opal_explore.sim.run import explore
@@ -139,6 +151,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
 
     cfg = make_config(args.profile, args.config, args.set)
     method = make_strategy(args.method).name  # before the scene: a typo fails at once
+    warm_up(say=_say)  # before the scene loads (the voxeliser is a kernel too)
     scene = load_scene(args.scene, resolution_m=cfg.map.resolution_m)
     start_xyz = _parse_xyz(args.start_xyz) if args.start_xyz else None
     start_index = None if start_xyz is not None else args.start
@@ -174,7 +187,8 @@ def cmd_explore(args: argparse.Namespace) -> int:
           f"{m['time_pan_s']:.1f} pan + {m['time_compute_s']:.2f} compute (onboard {m['time_onboard_s']:.1f} s)")
     print(f"  decisions  {m['decisions']} · branch points {m['branch_points']} · pans {m['pans']} · "
           f"recoveries {m['recoveries']} · collisions {m['collisions']}")
-    print(f"  finished   {m['finished_reason']} · wall {m['wall_s']:.1f} s")
+    print(f"  finished   {m['finished_reason']} · wall {m['wall_s']:.1f} s"
+          + (f" (+ {m['compile_s']:.1f} s loading or compiling kernels)" if m.get("compile_s") else ""))
     print(f"  run folder {out}")
     return 0
 
@@ -218,6 +232,10 @@ def main(argv: list[str] | None = None) -> int:
             from opal_explore.evaluation.sweep import cmd_bench
 
             return cmd_bench(args)
+        if args.command == "warmup":
+            from opal_explore.compiled import main as warmup_main
+
+            return warmup_main()
         if args.command == "report":
             from opal_explore.evaluation.report import cmd_report
 

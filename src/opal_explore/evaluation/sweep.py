@@ -453,6 +453,9 @@ def run_sweep(req: SweepRequest, runner: Runner = default_runner,
     if not runnable:
         raise OpalInputError("none of the methods can run in this version: nothing to do")
     cfg = make_config(req.profile, req.config_path, list(req.sets))
+    from opal_explore.compiled import warm_up
+
+    warm_up(say=say)  # here, once, so that the workers only load the kernels
 
     workers = req.workers or os.cpu_count() or 1
     limit = req.time_limit_s if req.time_limit_s else None

@@ -5,21 +5,23 @@ FUEL's (``plan_env/sdf_map``): a voxel seen for the first time starts at ``logit
 then takes ``logit(p_hit)`` or ``logit(p_miss)``, clamped to ``[logit(p_min), logit(p_max)]``;
 it is occupied when above ``logit(p_occ)``, else free.
 
-The kernels called from Python are compiled without numba's reference counting
-(``_nrt=False``: they allocate nothing; scratch space comes from the caller), so that the
-helpers inlined into them cost no reference-count updates. The ray walk and the column sweeps
-are inlined from ``sensing/raycast.py``: numba's cache does not notice edits there, so delete
-``mapping/__pycache__`` after changing that file.
+The map travels into the kernels as two named tuples: :class:`MapArrays` (its arrays and one
+call's outputs) and :class:`MapModel` (the sensor model's log-odds and the grid). Kernels are
+compiled without numba's reference counting (``_nrt=False``: they allocate nothing; scratch
+space comes from the caller). The ray walks and column sweeps come from ``raywalk.py``, which
+the renderer shares; numba inlines only the per-voxel update chain (:func:`apply_update`,
+:func:`set_voxel`, :func:`fuel_update`, :func:`miss_is_noop`) itself, LLVM the rest.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from opal_explore.sensing.raycast import (  # noqa: F401 (MARK_*: the map's mark bits)
+from opal_explore.raywalk import (  # noqa: F401 (MARK_*: the map's mark bits)
     MARK_HIT,
     MARK_KEEP,
     MARK_SATURATED,
@@ -43,8 +45,36 @@ FREE = 1
 OCCUPIED = 2
 
 
+class MapArrays(NamedTuple):
+    """The map's arrays (flat over the grid) and one kernel call's outputs."""
 
-@njit(cache=True, nogil=True, inline="always")
+    logodds: np.ndarray  # float32
+    state: np.ndarray  # uint8: UNKNOWN, FREE, OCCUPIED
+    blocked: np.ndarray  # non-FREE voxels in each clearance ball
+    mark: np.ndarray  # uint8 MARK_* bits
+    run_di: np.ndarray  # the clearance ball as z-runs: offsets (di, dj), half-length h,
+    run_dj: np.ndarray
+    run_h: np.ndarray
+    run_flat: np.ndarray  # and flat offset of each run's centre
+    box: np.ndarray  # int64 (6,): i, j, k lows then highs of every voxel changed (out)
+    newly: np.ndarray  # int64: voxels that became known (out)
+
+
+class MapModel(NamedTuple):
+    """The sensor model's log-odds (FUEL's), the clearance ball's radius (voxels) and the grid."""
+
+    l_hit: float
+    l_miss: float
+    l_min: float
+    l_max: float
+    l_occ: float
+    radius: int
+    nx: int
+    ny: int
+    nz: int
+
+
+@njit(cache=True, nogil=True, _nrt=False)
 def unflat(v, ny, nz):
     """Voxel indices (i, j, k) of flat index ``v``, by float reciprocal plus an exact fix-up
     (64-bit integer division is the slowest instruction in these loops)."""
@@ -63,11 +93,13 @@ def unflat(v, ny, nz):
     return i, j, rem - j * nz
 
 
-@njit(cache=True, nogil=True, inline="always")
-def ball_shift(blocked, v, delta, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz):
+@njit(cache=True, nogil=True, _nrt=False)
+def ball_shift(v, delta, ma, mm):
     """Add ``delta`` (±1) to ``blocked`` over the clearance ball around voxel ``v``, clipped to
     the box. The ball is stored as z-runs (``k - h .. k + h`` at offset ``(di, dj)``), which are
     contiguous in memory."""
+    blocked, run_di, run_dj, run_h, run_flat = ma.blocked, ma.run_di, ma.run_dj, ma.run_h, ma.run_flat
+    radius, nx, ny, nz = mm.radius, mm.nx, mm.ny, mm.nz
     i, j, k = unflat(v, ny, nz)
     if radius <= i < nx - radius and radius <= j < ny - radius and radius <= k < nz - radius:
         for r in range(run_flat.shape[0]):
@@ -86,13 +118,15 @@ def ball_shift(blocked, v, delta, run_di, run_dj, run_h, run_flat, radius, nx, n
                     blocked[w] = blocked[w] + delta
 
 
-@njit(cache=True, nogil=True, inline="always")
-def ball_shift_runs(shifts, n_s, blocked, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz):
+@njit(cache=True, nogil=True, _nrt=False)
+def ball_shift_runs(shifts, n_s, ma, mm):
     """:func:`ball_shift` of each voxel of ``shifts[:n_s]`` (entries ``2 * v + 1`` for +1,
     ``2 * v`` for -1). A run of k-consecutive voxels ``k0 .. k0 + L - 1`` of one grid column
     (away from the box's x/y sides) with one sign shifts every ball z-run at once: voxel
     ``k0 + w`` of the shifted column gets the number of run voxels within ``h`` of it. The
     counts come out the same as voxel by voxel (modulo the count type, as the ±1 steps)."""
+    blocked, run_h, run_flat = ma.blocked, ma.run_h, ma.run_flat
+    radius, nx, ny, nz = mm.radius, mm.nx, mm.ny, mm.nz
     nyz = ny * nz
     a = 0
     while a < n_s:
@@ -113,8 +147,7 @@ def ball_shift_runs(shifts, n_s, blocked, run_di, run_dj, run_h, run_flat, radiu
         a += n
         if not (radius <= i < nx - radius and radius <= j < ny - radius) or n == 1:
             for w in range(n):
-                ball_shift(blocked, v0 + w, delta, run_di, run_dj, run_h, run_flat, radius, nx,
-                           ny, nz)
+                ball_shift(v0 + w, delta, ma, mm)
             continue
         k0 = v0 - i * nyz - j * nz
         for r in range(run_flat.shape[0]):
@@ -125,33 +158,35 @@ def ball_shift_runs(shifts, n_s, blocked, run_di, run_dj, run_h, run_flat, radiu
                 blocked[base + w] = blocked[base + w] + delta * cnt
 
 
-@njit(cache=True, nogil=True, inline="always")
-def miss_is_noop(lo32, new_state, l_miss, l_min, l_max):
+@njit(cache=True, nogil=True, _nrt=False, inline="always")
+def miss_is_noop(lo32, new_state, mm):
     """Whether a miss would leave a voxel of log-odds ``lo32`` (float32) and state ``new_state``
     unchanged: the very test :func:`integrate_frame` applies before writing an update (in
     practice, a FREE voxel at ``logit(p_min)``)."""
+    l_miss, l_min, l_max = mm.l_miss, mm.l_min, mm.l_max
     if new_state == UNKNOWN:
         return False
     return np.float32(min(max(float(lo32) + l_miss, l_min), l_max)) == lo32
 
 
-@njit(cache=True, nogil=True, inline="always")
-def set_voxel(v, new_logodds, new_state, logodds, state, blocked, run_di, run_dj, run_h, run_flat,
-              radius, nx, ny, nz, box, mark, l_miss, l_min, l_max, shift=True):
+@njit(cache=True, nogil=True, _nrt=False, inline="always")
+def set_voxel(v, new_logodds, new_state, ma, mm, shift=True):
     """Write one voxel's log-odds and state, keep ``blocked`` (unless not ``shift``: the caller
     then shifts the balls itself) and ``mark`` consistent, grow ``box``.
 
     Returns +1 if the voxel became known, -1 if it became unknown, else 0.
     """
+    logodds, state, mark, box = ma.logodds, ma.state, ma.mark, ma.box
+    ny, nz = mm.ny, mm.nz
     old = state[v]
     lo32 = np.float32(new_logodds)
     logodds[v] = lo32
     state[v] = new_state
-    mark[v] = MARK_SATURATED if miss_is_noop(lo32, new_state, l_miss, l_min, l_max) else 0
+    mark[v] = MARK_SATURATED if miss_is_noop(lo32, new_state, mm) else 0
     if shift and new_state == FREE and old != FREE:
-        ball_shift(blocked, v, -1, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz)
+        ball_shift(v, -1, ma, mm)
     elif shift and old == FREE and new_state != FREE:
-        ball_shift(blocked, v, 1, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz)
+        ball_shift(v, 1, ma, mm)
     i, j, k = unflat(v, ny, nz)
     box[0] = min(box[0], i)
     box[1] = min(box[1], j)
@@ -166,36 +201,39 @@ def set_voxel(v, new_logodds, new_state, logodds, state, blocked, run_di, run_dj
     return 0
 
 
-@njit(cache=True, nogil=True, inline="always")
-def fuel_update(known, lo, hit, l_hit, l_miss, l_min, l_max, l_occ):
+@njit(cache=True, nogil=True, _nrt=False, inline="always")
+def fuel_update(known, lo, hit, mm):
     """FUEL's log-odds update of one voxel: ``(new log-odds, new state)``; a voxel seen for the
     first time starts at ``l_occ``."""
+    l_hit, l_miss, l_min, l_max, l_occ = mm.l_hit, mm.l_miss, mm.l_min, mm.l_max, mm.l_occ
     if not known:
         lo = l_occ
     lo = min(max(lo + (l_hit if hit else l_miss), l_min), l_max)
     return lo, (OCCUPIED if lo > l_occ else FREE)
 
 
-@njit(cache=True, nogil=True, inline="always")
-def apply_update(v, hit, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
-                 run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box, mark, shift=True):
+@njit(cache=True, nogil=True, _nrt=False, inline="always")
+def apply_update(v, hit, ma, mm, shift=True):
     """FUEL's update of voxel ``v`` (a hit or a miss), written unless it changes nothing (a miss
     at ``l_min``, a hit at ``l_max``: such voxels stay out of ``box``). Returns whether ``v``
     was unknown (it is known after the update). ``shift``: see :func:`set_voxel`."""
+    logodds, state, mark = ma.logodds, ma.state, ma.mark
     known = state[v] != UNKNOWN
-    lo, new_state = fuel_update(known, float(logodds[v]), hit, l_hit, l_miss, l_min, l_max, l_occ)
+    lo, new_state = fuel_update(known, float(logodds[v]), hit, mm)
     if known and np.float32(lo) == logodds[v]:
         mark[v] &= MARK_KEEP
         return False
-    set_voxel(v, lo, new_state, logodds, state, blocked, run_di, run_dj, run_h, run_flat,
-              radius, nx, ny, nz, box, mark, l_miss, l_min, l_max, shift)
+    set_voxel(v, lo, new_state, ma, mm, shift)
     return not known
 
 
-@njit(cache=True, nogil=True, inline="always")
-def walk_ray(gx, gy, gz, dx, dy, dz, s_end, hit, nx, ny, nz, mark, touched, n_t):
+@njit(cache=True, nogil=True, _nrt=False)
+def walk_ray(g, d, s_end, hit, shape, mark, touched, n_t):
     """The plain walk of one ray (misses up to ``s_end``, the end voxel a hit when ``hit``),
     recording the voxels it touches; returns the new ``n_t``."""
+    gx, gy, gz = g
+    dx, dy, dz = d
+    nx, ny, nz = shape
     (ok, s_in, flat, tmx, tmy, tmz, tdx, tdy, tdz,
      fsx, fsy, fsz, rx, ry, rz) = ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, 0.0)
     if not ok or s_in >= s_end:
@@ -233,13 +271,7 @@ def walk_ray(gx, gy, gz, dx, dy, dz, s_end, hit, nx, ny, nz, mark, touched, n_t)
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, depth,
-                    inv_res, s_max, s_hit_max, height, width, nx, ny, nz, mark, touched,
-                    l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
-                    run_di, run_dj, run_h, run_flat, radius, newly, box, fresh, dirs, tm0, td,
-                    ad, s_end, hit, fallback, c_i, c_j, e_ax, e_n, x_ax, x_n, cnt, q_dead, k_last,
-                    kind, szs, order, rows, kin, kout, kq, iv_lo, iv_hi, nv_lo, nv_hi, rendered,
-                    stop_q, stop_k, stop_kind, hit_q, hit_k, hit_lo, hit_hi, ent_q, ent_k):
+def integrate_frame(g, yaw, depth, cam, sw, flags, touched, ma, mm):
     """Integrate one depth frame; returns ``(n_touched, n_newly_known)``, ``newly[:n]`` the
     voxels that were unknown, in no particular order.
 
@@ -254,12 +286,28 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
     k range, for each run of rows that cross the cell; a row is handled on its own only in the
     cell where it stops. The clearance balls of voxels entering or leaving FREE are shifted
     after all updates, a run of k-consecutive voxels at once (:func:`ball_shift_runs`).
-    ``rays``: the camera's body rays in the sweep's order (``SweepWork.rays``; ``depth`` and
-    ``ray_norms`` in the camera's). ``fresh``: ``dirs, tm0, td, ad`` already hold this pose's
-    rays (the renderer computed them). ``rendered``: ``stop_*, hit_*`` hold the renderer's stops
-    and hits of this pose (``column_stops`` then reuses them), and ``ent_k`` the k index at
-    which a ray enters cell ``ent_q`` of its path.
+
+    From grid coordinates ``g`` at ``yaw = (cos, sin)``; ``cam = (ray_norms, slope_step,
+    height, width, inv_res, s_max, s_hit_max)`` (``depth`` and ``ray_norms`` in the camera's
+    order). ``sw``: :class:`~opal_explore.raywalk.SweepArrays` (the body rays in the sweep's
+    order). ``flags = (fresh, rendered)``: ``dirs, tm0, td, ad`` already hold this pose's rays
+    (the renderer computed them); ``stop_*, hit_*`` hold the renderer's stops and hits of this
+    pose (``column_stops`` then reuses them), and ``ent_k`` the k index at which a ray enters
+    cell ``ent_q`` of its path. ``ma``, ``mm``: the map (:class:`MapArrays`, :class:`MapModel`).
     """
+    gx, gy, gz = g
+    cos_yaw, sin_yaw = yaw
+    ray_norms, slope_step, height, width, inv_res, s_max, s_hit_max = cam
+    fresh, rendered = flags
+    nx, ny, nz = mm.nx, mm.ny, mm.nz
+    mark = ma.mark
+    rays, dirs, tm0, td, s_end, hit, fallback = (sw.rays, sw.dirs, sw.tm0, sw.td, sw.s_end, sw.hit,
+                                                 sw.fallback)
+    c_i, c_j, x_ax, x_n, q_dead, k_last, kind = (sw.c_i, sw.c_j, sw.x_ax, sw.x_n, sw.q_dead,
+                                                 sw.k_last, sw.kind)
+    order, kin, kout, kq = sw.order, sw.kin, sw.kout, sw.kq
+    iv_lo, iv_hi, nv_lo, nv_hi, ent_q, ent_k = (sw.iv_lo, sw.iv_hi, sw.nv_lo, sw.nv_hi, sw.ent_q,
+                                                sw.ent_k)
     n_rays = rays.shape[1]
     n_t = 0
     n_cols = width
@@ -272,7 +320,7 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
             s_end[r], hit[r] = ray_end(depth[rp], ray_norms[rp], inv_res, s_max, s_hit_max)
             fallback[r] = False
     if not fresh:
-        start_rays(gx, gy, gz, cos_yaw, sin_yaw, rays, dirs, tm0, td, ad)
+        start_rays(gx, gy, gz, cos_yaw, sin_yaw, sw)
     if not (0.0 < gx < nx and 0.0 < gy < ny and 0.0 < gz < nz) or n_cols == 0:
         for r in range(n_rays):
             fallback[r] = True
@@ -282,23 +330,19 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
     k0 = int(math.floor(gz))
     mode = STOPS_REUSE if rendered else STOPS_COMPUTE
     for c in range(n_cols):
-        ok = slope_step[c] >= 0.0 and column_ok(c, height, cos_yaw, sin_yaw, rays, dirs)
+        ok = slope_step[c] >= 0.0 and column_ok(c, height, cos_yaw, sin_yaw, sw)
         q_top = -1
         if ok:
-            ok, q_top = column_stops(c, height, i0, j0, k0, nx, ny, nz, dirs, tm0, td, ad,
-                                     s_end, fallback, q_dead, k_last, kind, szs, mode, s_max,
-                                     stop_q, stop_k, stop_kind, hit_q, hit_k, hit_lo, hit_hi)
+            ok, q_top = column_stops(c, height, i0, j0, k0, nx, ny, nz, sw, mode, s_max)
         n_cells = 0
         if ok and q_top >= 0:
-            n_cells = column_path(c, height, i0, j0, nx, ny, dirs, tm0, td, q_top, c_i,
-                                  c_j, e_ax, e_n, x_ax, x_n)
+            n_cells = column_path(c, height, i0, j0, nx, ny, q_top, sw)
             ok = n_cells > 0
         if not ok:
             for row in range(height):
                 fallback[c * height + row] = True
             continue
-        n_live, n_iv = order_rows(c, height, n_cells, fallback, q_dead, rows, order, cnt,
-                                  iv_lo, iv_hi)
+        n_live, n_iv = order_rows(c, height, n_cells, sw)
         for row in range(height):
             kq[row] = -2
         rep = c * height + height // 2
@@ -341,8 +385,7 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
             a = 0
             while a < n_iv:
                 lo, hi = iv_lo[a], iv_hi[a]
-                if not row_range(lo, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
-                                 kout, kq):  # undecidable top row: to the plain walk
+                if not row_range(lo, q, c, height, k0, sw):  # undecidable top row: to the plain walk
                     fallback[c * height + lo] = True
                     if lo == hi:
                         for b in range(a, n_iv - 1):
@@ -352,16 +395,14 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
                     else:
                         iv_lo[a] = lo + 1
                     continue
-                if not row_range(hi, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax, x_n, kin,
-                                 kout, kq):
+                if not row_range(hi, q, c, height, k0, sw):
                     fallback[c * height + hi] = True
                     iv_hi[a] = hi - 1
                     continue
                 if single and lo < hi:  # rows more than a voxel apart here: one by one
                     for row in range(lo, hi + 1):
                         r = c * height + row
-                        if not row_range(row, q, c, height, tm0, td, ad, k0, szs, e_ax, e_n, x_ax,
-                                         x_n, kin, kout, kq):
+                        if not row_range(row, q, c, height, k0, sw):
                             fallback[r] = True
                             continue
                         k1, k2 = kin[row], kout[row]
@@ -383,7 +424,7 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
                 elif rendered and ent_q[r] == q:  # the renderer's entry into this cell
                     k1, ok1 = ent_k[r], True
                 else:
-                    k1, ok1 = cell_k(r, q, tm0, td, ad, k0, szs[row], e_ax, e_n)
+                    k1, ok1 = cell_k(r, q, tm0, td, sw.ad, k0, sw.szs[row], sw.e_ax, sw.e_n)
                 if not ok1:
                     fallback[r] = True
                     continue
@@ -396,47 +437,44 @@ def integrate_frame(gx, gy, gz, cos_yaw, sin_yaw, rays, ray_norms, slope_step, d
         for c in range(width):
             r = c * height + row
             if fallback[r]:
-                n_t = walk_ray(gx, gy, gz, dirs[0, r], dirs[1, r], dirs[2, r], s_end[r], hit[r],
-                               nx, ny, nz, mark, touched, n_t)
-    n_new = apply_touched(touched, n_t, mark, l_hit, l_miss, l_min, l_max, l_occ, logodds, state,
-                          blocked, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box, newly)
+                n_t = walk_ray(g, (dirs[0, r], dirs[1, r], dirs[2, r]), s_end[r], hit[r],
+                               (nx, ny, nz), mark, touched, n_t)
+    n_new = apply_touched(touched, n_t, ma, mm)
     return n_t, n_new
 
 
-@njit(cache=True, nogil=True, inline="always")
-def apply_touched(touched, n_t, mark, l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
-                  run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box, newly):
+@njit(cache=True, nogil=True, _nrt=False)
+def apply_touched(touched, n_t, ma, mm):
     """Apply the frame's record ``touched[:n_t]`` (a hit where ``mark`` says so, else a miss),
     then shift the clearance balls of the voxels that entered or left FREE, a run of
     k-consecutive voxels at once (:func:`ball_shift_runs`). Returns the number of voxels that
     were unknown, ``newly[:n]``; ``touched`` is scratch afterwards."""
+    state, mark, newly = ma.state, ma.mark, ma.newly
     n_new = 0
     n_s = 0  # voxels entering or leaving FREE, kept in touched[:n_s] (n_s <= t)
     for t in range(n_t):
         v = touched[t]
         was_free = state[v] == FREE
-        if apply_update(v, mark[v] & MARK_HIT != 0, l_hit, l_miss, l_min, l_max, l_occ, logodds,
-                        state, blocked, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box,
-                        mark, False):
+        if apply_update(v, mark[v] & MARK_HIT != 0, ma, mm, False):
             newly[n_new] = v
             n_new += 1
         if (state[v] == FREE) != was_free:
             touched[n_s] = 2 * v + (1 if was_free else 0)
             n_s += 1
-    ball_shift_runs(touched, n_s, blocked, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz)
+    ball_shift_runs(touched, n_s, ma, mm)
     return n_new
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def finish_swept_frame(gx, gy, gz, dirs, ray_norms, depth, inv_res, s_max, s_hit_max, height,
-                       width, nx, ny, nz, fallback, ifb, mark, touched, n_t, l_hit, l_miss,
-                       l_min, l_max, l_occ, logodds, state, blocked, run_di, run_dj, run_h,
-                       run_flat, radius, newly, box):
+def finish_swept_frame(g, dirs, depth, cam, fallback, ifb, touched, n_t, ma, mm):
     """The end of a frame that :func:`~opal_explore.sensing.raycast.sweep_rays` rendered and
     swept into the map (``integrate``): its rays left to the plain walk (``fallback`` or
-    ``ifb``, sweep order; ``depth`` and ``ray_norms`` in the camera's) are walked, then the
+    ``ifb``, sweep order; ``depth`` and ``ray_norms`` in the camera's, ``cam = (ray_norms,
+    height, width, inv_res, s_max, s_hit_max)``) are walked from grid coordinates ``g``, then the
     record ``touched[:n_t]`` is applied. Returns ``(n_touched, n_newly_known)`` as
     :func:`integrate_frame` does for the same depth frame."""
+    ray_norms, height, width, inv_res, s_max, s_hit_max = cam
+    mark = ma.mark
     if dirs.shape[1] != height * width:  # not an image: the camera's order
         height, width = 1, dirs.shape[1]
     for row in range(height):
@@ -445,21 +483,23 @@ def finish_swept_frame(gx, gy, gz, dirs, ray_norms, depth, inv_res, s_max, s_hit
             if fallback[r] or ifb[r]:
                 rp = row * width + c
                 s_end, hit = ray_end(depth[rp], ray_norms[rp], inv_res, s_max, s_hit_max)
-                n_t = walk_ray(gx, gy, gz, dirs[0, r], dirs[1, r], dirs[2, r], s_end, hit, nx,
-                               ny, nz, mark, touched, n_t)
-    n_new = apply_touched(touched, n_t, mark, l_hit, l_miss, l_min, l_max, l_occ, logodds, state,
-                          blocked, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box, newly)
+                n_t = walk_ray(g, (dirs[0, r], dirs[1, r], dirs[2, r]), s_end, hit,
+                               (mm.nx, mm.ny, mm.nz), mark, touched, n_t)
+    n_new = apply_touched(touched, n_t, ma, mm)
     return n_t, n_new
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def integrate_frame_plain(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, depth, inv_res,
-                          s_max, s_hit_max, nx, ny, nz, stamp, base, touched,
-                          l_hit, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
-                          run_di, run_dj, run_h, run_flat, radius, newly, box, mark):
-    """Reference of :func:`integrate_frame` (tests): every voxel of every ray walked and
+def integrate_frame_plain(g, yaw, unit_dirs, depth, cam, stamp, base, touched, ma, mm):
+    """Reference of :func:`integrate_frame` (tests), ``cam = (ray_norms, inv_res, s_max,
+    s_hit_max)``: every voxel of every ray walked and
     recorded in touch order, first touches tracked by ``stamp`` (``base`` a miss, ``base + 1``
     a hit); ``newly`` comes out in touch order (:func:`integrate_frame` gives the same set)."""
+    gx, gy, gz = g
+    cos_yaw, sin_yaw = yaw
+    ray_norms, inv_res, s_max, s_hit_max = cam
+    nx, ny, nz = mm.nx, mm.ny, mm.nz
+    newly = ma.newly
     cap = touched.shape[0]
     hit_stamp = base + 1
     n_t = 0
@@ -522,18 +562,17 @@ def integrate_frame_plain(gx, gy, gz, cos_yaw, sin_yaw, unit_dirs, ray_norms, de
     n_new = 0
     for t in range(n_t):
         v = touched[t]
-        if apply_update(v, stamp[v] == hit_stamp, l_hit, l_miss, l_min, l_max, l_occ, logodds,
-                        state, blocked, run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, box,
-                        mark):
+        if apply_update(v, stamp[v] == hit_stamp, ma, mm):
             newly[n_new] = v
             n_new += 1
     return n_t, n_new
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def miss_voxels(flat, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
-                run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, newly, box, mark):
+def miss_voxels(flat, ma, mm):
     """A miss update of each (distinct) voxel, forced free if it stays above ``l_occ``."""
+    logodds, state, newly = ma.logodds, ma.state, ma.newly
+    l_miss, l_min, l_max, l_occ = mm.l_miss, mm.l_min, mm.l_max, mm.l_occ
     n_new = 0
     for t in range(flat.shape[0]):
         v = flat[t]
@@ -542,8 +581,7 @@ def miss_voxels(flat, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
         lo = min(max(lo + l_miss, l_min), l_max)
         if lo > l_occ:
             lo = min(max(l_occ + l_miss, l_min), l_max)
-        set_voxel(v, lo, FREE, logodds, state, blocked, run_di, run_dj, run_h, run_flat,
-                  radius, nx, ny, nz, box, mark, l_miss, l_min, l_max)
+        set_voxel(v, lo, FREE, ma, mm)
         if was_unknown:
             newly[n_new] = v
             n_new += 1
@@ -551,19 +589,17 @@ def miss_voxels(flat, l_miss, l_min, l_max, l_occ, logodds, state, blocked,
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def force_states(flat, states, l_free, l_occupied, logodds, state, blocked,
-                 run_di, run_dj, run_h, run_flat, radius, nx, ny, nz, newly, box, mark,
-                 l_miss, l_min, l_max):
+def force_states(flat, states, l_free, l_occupied, ma, mm):
     """Set each voxel's state (log-odds 0, ``l_free`` or ``l_occupied``); returns
     ``(n_newly, n_known_delta)``."""
+    newly = ma.newly
     n_new = 0
     delta = 0
     for t in range(flat.shape[0]):
         v = flat[t]
         s = states[t]
         lo = 0.0 if s == UNKNOWN else (l_free if s == FREE else l_occupied)
-        change = set_voxel(v, lo, s, logodds, state, blocked, run_di, run_dj, run_h, run_flat,
-                           radius, nx, ny, nz, box, mark, l_miss, l_min, l_max)
+        change = set_voxel(v, lo, s, ma, mm)
         delta += change
         if change > 0:
             newly[n_new] = v

@@ -20,9 +20,9 @@ from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping import kernels
-from opal_explore.mapping.kernels import FREE, OCCUPIED, UNKNOWN
+from opal_explore.mapping.kernels import FREE, OCCUPIED, UNKNOWN, MapArrays, MapModel
+from opal_explore.raywalk import HIT_INSET_VOX, sweep_work
 from opal_explore.sensing.camera import CameraModel
-from opal_explore.sensing.raycast import HIT_INSET_VOX, sweep_work
 
 __all__ = ["FREE", "OCCUPIED", "UNKNOWN", "OccupancyMap", "Update", "clearance_ball", "logit"]
 
@@ -102,6 +102,8 @@ class OccupancyMap:
         self._run_h = np.ascontiguousarray(runs[:, 2])
         self._run_flat = (runs[:, 0] * ny + runs[:, 1]) * nz
         self._radius = int(np.abs(ball).max()) if len(ball) else 0
+        self.model = MapModel(self.l_hit, self.l_miss, self.l_min, self.l_max, self.l_occ,
+                              self._radius, nx, ny, nz)
         self.ball_size = len(ball)
         # the contract's uint8 holds balls up to 255 voxels (clearance < 4 voxels); wider balls
         # need uint16 so that a count never wraps
@@ -155,10 +157,10 @@ class OccupancyMap:
 
     # ------------------------------------------------------------------ updates
 
-    def _kernel_args(self) -> tuple:
-        nx, ny, nz = self.shape
-        return (self.logodds, self.state, self.blocked, self._run_di, self._run_dj, self._run_h,
-                self._run_flat, self._radius, nx, ny, nz)
+    def arrays(self, box: np.ndarray, newly: np.ndarray) -> MapArrays:
+        """The map's arrays for a kernel call that writes ``box`` and ``newly``."""
+        return MapArrays(self.logodds, self.state, self.blocked, self._mark, self._run_di,
+                         self._run_dj, self._run_h, self._run_flat, box, newly)
 
     def _update(self, box: np.ndarray, newly: np.ndarray) -> Update:
         if box[0] > box[3]:
@@ -192,15 +194,11 @@ class OccupancyMap:
         fresh = w.start(g, c, s)
         rendered = w.rendered(s_max)
         box = self._empty_box()
-        nx, ny, nz = self.shape
+        cam = (camera.ray_norms, camera.column_slope_step, camera.height_px, camera.width_px,
+               1.0 / res, s_max, self.s_hit_max(camera))
         _, n_new = kernels.integrate_frame(
-            g[0], g[1], g[2], c, s, w.rays, camera.ray_norms, camera.column_slope_step,
-            d, 1.0 / res, s_max, self.s_hit_max(camera), camera.height_px, camera.width_px,
-            nx, ny, nz, self._mark, touched, self.l_hit, self.l_miss,
-            self.l_min, self.l_max, self.l_occ, self.logodds, self.state, self.blocked,
-            self._run_di, self._run_dj, self._run_h, self._run_flat, self._radius, newly, box,
-            fresh, w.dirs, w.tm0, w.td, w.ad, w.s_end, w.hit, w.fallback, *w.path,
-            *w.rows[:6], *w.rows[6:], rendered, *w.stops)
+            (float(g[0]), float(g[1]), float(g[2])), (c, s), d, cam, w.arrays, (fresh, rendered),
+            touched, self.arrays(box, newly), self.model)
         self.n_known += int(n_new)
         return self._update(box, newly[:n_new].copy())
 
@@ -221,13 +219,13 @@ class OccupancyMap:
 
     def frame_buffers(self, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
         """``(mark, touched)``: the per-voxel mark bits and the record of one frame's touches,
-        sized for ``camera`` (the fused sweep of ``sensing.raycast.render_into_map`` fills
+        sized for ``camera`` (the fused sweep of ``sim.sensor.render_into_map`` fills
         them; :meth:`finish_swept` applies them)."""
         return self._mark, self._frame_arrays(camera)[0]
 
     def finish_swept(self, camera: CameraModel, pose: Pose, depth: np.ndarray, n_touched: int
                      ) -> Update:
-        """The end of :func:`~opal_explore.sensing.raycast.render_into_map`: walk the rays the
+        """The end of :func:`~opal_explore.sim.sensor.render_into_map`: walk the rays the
         sweep left over, apply the frame's record, return the update :meth:`integrate` gives
         for ``depth``."""
         res = self.grid.resolution
@@ -237,14 +235,11 @@ class OccupancyMap:
             raise RuntimeError("finish_swept: the camera's last sweep was taken from another pose")
         touched, newly = self._frame_arrays(camera)
         box = self._empty_box()
-        nx, ny, nz = self.shape
+        cam = (camera.ray_norms, camera.height_px, camera.width_px, 1.0 / res,
+               camera.max_range_m / res, self.s_hit_max(camera))
         _, n_new = kernels.finish_swept_frame(
-            g[0], g[1], g[2], w.dirs, camera.ray_norms, depth.reshape(-1), 1.0 / res,
-            camera.max_range_m / res, self.s_hit_max(camera), camera.height_px, camera.width_px,
-            nx, ny, nz, w.fallback, w.ifb, self._mark, touched, n_touched, self.l_hit,
-            self.l_miss, self.l_min, self.l_max, self.l_occ, self.logodds, self.state,
-            self.blocked, self._run_di, self._run_dj, self._run_h, self._run_flat, self._radius,
-            newly, box)
+            (float(g[0]), float(g[1]), float(g[2])), w.dirs, depth.reshape(-1), cam, w.fallback,
+            w.ifb, touched, n_touched, self.arrays(box, newly), self.model)
         self.n_known += int(n_new)
         return self._update(box, newly[:n_new].copy())
 
@@ -254,8 +249,7 @@ class OccupancyMap:
         flat = self.sphere_voxels(center, radius_m)
         box = self._empty_box()
         newly = np.empty(len(flat), dtype=np.int64)
-        n_new = kernels.miss_voxels(flat, self.l_miss, self.l_min, self.l_max, self.l_occ,
-                                    *self._kernel_args(), newly, box, self._mark)
+        n_new = kernels.miss_voxels(flat, self.arrays(box, newly), self.model)
         self.n_known += int(n_new)
         return self._update(box, newly[:n_new].copy())
 
@@ -276,8 +270,7 @@ class OccupancyMap:
         box = self._empty_box()
         newly = np.empty(len(f), dtype=np.int64)
         n_new, delta = kernels.force_states(f, np.ascontiguousarray(s, dtype=np.uint8), self.l_min,
-                                            self.l_max, *self._kernel_args(), newly, box, self._mark,
-                                            self.l_miss, self.l_min, self.l_max)
+                                            self.l_max, self.arrays(box, newly), self.model)
         self.n_known += int(delta)
         known_now = newly[:n_new]
         known_now = np.unique(known_now[self.state[known_now] != UNKNOWN])

@@ -1,6 +1,8 @@
-"""Cameras: pinhole model, depth and RGB frames rendered from the Scene by voxel raycasting."""
+"""Cameras: pinhole model, depth and RGB frames rendered from the Scene by voxel raycasting.
+(The simulator's fused sensor, which also integrates each frame into the map, is
+``opal_explore.sim.sensor.render_into_map``.)"""
 
 from opal_explore.sensing.camera import CameraModel
-from opal_explore.sensing.raycast import render_depth, render_hits, render_into_map, render_rgb
+from opal_explore.sensing.raycast import render_depth, render_hits, render_rgb
 
-__all__ = ["CameraModel", "render_depth", "render_hits", "render_into_map", "render_rgb"]
+__all__ = ["CameraModel", "render_depth", "render_hits", "render_rgb"]

@@ -38,8 +38,9 @@ from opal_explore.planning.trajectory import (
     time_parametrize,
 )
 from opal_explore.sensing.camera import CameraModel
-from opal_explore.sensing.raycast import render_into_map, render_rgb
+from opal_explore.sensing.raycast import render_rgb
 from opal_explore.sim.collision import CollisionChecker
+from opal_explore.sim.sensor import render_into_map
 from opal_explore.strategies.base import Belief, PanFrame, Strategy, Target
 from opal_explore.world.observable import observable_set
 from opal_explore.world.scene import Scene

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from opal_explore import compiled
 from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
 from opal_explore.sim.mission import Mission, MissionResult
@@ -39,6 +40,7 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
             progress: Callable[[float, float, float], None] | None = None) -> MissionResult:
     """Fly one mission; write its run folder when ``out`` is given. Bad input: OpalInputError."""
     strategy = make_strategy(method)  # before the scene: a typo fails at once
+    compiled.warm_up()  # nothing compiles inside the mission's clock
     if not isinstance(scene, Scene):
         scene = load_scene(scene, resolution_m=cfg.map.resolution_m)
     start, index = resolve_start(scene, cfg, start_index, start_xyz)
@@ -49,6 +51,7 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
     mission = Mission(scene=scene, cfg=cfg, strategy=strategy, start_xyz=start, seed=seed,
                       start_index=index, method=strategy.name, progress=progress)
     result = mission.run()
+    result.metrics["compile_s"] = round(compiled.take_compile_s(), 3)
     if out is not None:
         from opal_explore.sim.recorder import write_run
 

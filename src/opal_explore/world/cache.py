@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from opal_explore.paths import cache_dir
+
 # Bump whenever voxelisation or rasterisation changes what a scene's voxels are.
 CODE_VERSION = "world-voxels-1"
 
@@ -30,15 +32,6 @@ class VoxelEntry:
     resolution_m: float
     occupied: np.ndarray  # bool (nx, ny, nz)
     colors: np.ndarray | None  # uint8 (nx, ny, nz, 3) or None
-
-
-def cache_dir() -> Path:
-    """The user cache folder of opal_explore (not created here)."""
-    if os.environ.get("OPAL_CACHE_DIR"):
-        return Path(os.environ["OPAL_CACHE_DIR"]).expanduser()
-    if os.environ.get("XDG_CACHE_HOME"):
-        return Path(os.environ["XDG_CACHE_HOME"]).expanduser() / "opal_explore"
-    return Path.home() / ".cache" / "opal_explore"
 
 
 def cache_key(content_sha256: str, transform: np.ndarray | None, bounds: np.ndarray | None,

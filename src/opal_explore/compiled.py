@@ -1,0 +1,296 @@
+"""The compiled kernels' cache and warm-up: compilation is never the robot's compute.
+
+Every hot loop of the package is a numba kernel (``cache=True``). This module
+
+- keeps their cache in the user cache folder, in a subfolder named by a hash of the package's
+  kernel sources (:func:`configure_cache`, run when the package is imported, before any kernel
+  is defined). numba's own cache checks only the file a kernel is defined in, so an edit of a
+  helper it calls from another file would silently run old code; a new hash is a new cache.
+  A cache folder that cannot be written is replaced by a temporary one for the process, and
+  :data:`CACHE_NOTE` says so in one line;
+- compiles every kernel a mission uses before any mission clock starts (:func:`warm_up`): on a
+  cold cache in two processes at once (the sensor's kernels in one, the frontiers', planner's,
+  trajectory's and scene loaders' in the other), then in this process a tiny mission loads
+  them all, so that no mission compiles anything. ``opal warmup`` (run by ``make``) does it at
+  install time; ``opal explore`` and ``opal bench`` do it before their first mission, and a
+  mission's ``compile_s`` in metrics.json says what it cost there, outside ``T_elapsed``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numba
+from numba.core import caching
+
+from opal_explore.paths import cache_dir
+
+PACKAGE = Path(__file__).resolve().parent
+DEFAULT_COMPILE_S = 90.0  # the first-run estimate shown when no earlier warm-up was timed
+WARM_FILE = "warm.json"  # written into a cache folder once every kernel in it is compiled
+
+CACHE_NOTE: str | None = None  # one line when the kernel cache is not the usual folder
+_state: dict[str, object] = {"warm": False, "dir": None, "unreported_s": 0.0}
+
+
+def kernel_sources() -> list[Path]:
+    """The package's source files that define or call compiled kernels."""
+    return sorted(p for p in PACKAGE.rglob("*.py") if "njit" in p.read_text(encoding="utf-8"))
+
+
+def source_key() -> str:
+    """A hash of numba's version and every kernel source: the name of the cache subfolder."""
+    h = hashlib.sha256(f"numba {numba.__version__}; python {sys.version_info[:2]}".encode())
+    for p in kernel_sources():
+        h.update(p.relative_to(PACKAGE).as_posix().encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _writable(folder: Path) -> str | None:
+    """None if ``folder`` can be created and written, else why not (one line)."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError as exc:
+        return exc.strerror or type(exc).__name__
+    return None
+
+
+def configure_cache() -> Path:
+    """Point numba's cache at ``<root>/numba-<source key>`` and return it. The root is
+    ``$NUMBA_CACHE_DIR`` if set, else ``<user cache folder>/kernels``. Older subfolders of
+    the root are removed (they belong to other sources)."""
+    global CACHE_NOTE
+    user_root = os.environ.get("NUMBA_CACHE_DIR")
+    root = Path(user_root).expanduser() if user_root else cache_dir() / "kernels"
+    folder = root / f"numba-{source_key()}"
+    why = _writable(folder)
+    if why is not None:
+        folder = Path(tempfile.mkdtemp(prefix="opal-kernels-"))
+        CACHE_NOTE = (f"kernel cache {root} is not writable ({why}): compiling for this run only "
+                      f"(set NUMBA_CACHE_DIR to a writable folder to keep the kernels)")
+    else:
+        _prune(root, keep=folder)
+    numba.config.CACHE_DIR = str(folder)
+    _state["dir"] = folder
+    return folder
+
+
+def _prune(root: Path, keep: Path) -> None:
+    """Remove the root's other ``numba-*`` folders but the three most recently used."""
+    try:
+        old = sorted((p for p in root.glob("numba-*") if p != keep and p.is_dir()),
+                     key=lambda p: p.stat().st_mtime, reverse=True)
+    except OSError:
+        return
+    import shutil
+
+    for p in old[3:]:
+        shutil.rmtree(p, ignore_errors=True)
+
+
+def _guard_cache_writes() -> None:
+    """A cache write that fails (disk full, folder removed) costs the cache entry, not the run:
+    the kernel is still compiled in memory, and :data:`CACHE_NOTE` says so once."""
+    original = caching.Cache.save_overload
+    if getattr(original, "_opal_guarded", False):
+        return
+
+    def save_overload(self, sig, data):
+        global CACHE_NOTE
+        try:
+            return original(self, sig, data)
+        except OSError as exc:
+            if CACHE_NOTE is None:
+                CACHE_NOTE = (f"kernel cache {numba.config.CACHE_DIR} could not be written "
+                              f"({exc.strerror or exc}): kernels compiled for this run only")
+            return None
+
+    save_overload._opal_guarded = True  # type: ignore[attr-defined]
+    caching.Cache.save_overload = save_overload
+
+
+def cache_folder() -> Path:
+    """The folder the kernels are cached in (configured on import)."""
+    folder = _state["dir"]
+    assert isinstance(folder, Path)
+    return folder
+
+
+def is_warm() -> bool:
+    """Whether every kernel is in the cache already (an earlier :func:`warm_up` finished)."""
+    return (cache_folder() / WARM_FILE).is_file()
+
+
+def expected_compile_s() -> float:
+    """How long a cold warm-up took last time on this machine (any earlier source version)."""
+    times = []
+    for p in cache_folder().parent.glob(f"numba-*/{WARM_FILE}"):
+        try:
+            times.append(float(json.loads(p.read_text())["compile_s"]))
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return max(times) if times else DEFAULT_COMPILE_S
+
+
+# -- the warm-up ---------------------------------------------------------------------------------
+
+def _tiny_scene():
+    """A 3.2 x 2.4 x 1.6 m room split by a wall with a doorway, a pillar in one half: small
+    enough to explore in a second, with frontiers, a branch point, a pan and a relay."""
+    import numpy as np
+
+    from opal_explore.grid import GridSpec
+    from opal_explore.world.scene import Scene
+
+    grid = GridSpec.from_bounds([0.0, 0.0, 0.0], [3.2, 2.4, 1.6], 0.1)
+    occ = np.zeros(grid.shape, dtype=bool)
+    occ[0, :, :] = occ[-1, :, :] = occ[:, 0, :] = occ[:, -1, :] = True
+    occ[:, :, 0] = occ[:, :, -1] = True
+    occ[16, :, :] = True
+    occ[16, 9:15, 1:12] = False  # the doorway
+    occ[24:27, 5:8, :] = True  # a pillar
+    colors = np.zeros(grid.shape + (3,), dtype=np.uint8)
+    colors[occ] = (180, 120, 60)
+    return Scene(name="warm-up", grid=grid, occupied=occ, colors=colors,
+                 starts=np.array([[0.8, 1.2, 0.8]]), source="builtin:warm-up")
+
+
+def _warm_sensor() -> None:
+    """The depth and RGB renderers and the map integration, fused and separate."""
+    import numpy as np
+
+    from opal_explore.config import Config
+    from opal_explore.geometry import Pose
+    from opal_explore.mapping.occupancy import OccupancyMap
+    from opal_explore.sensing import CameraModel, render_depth, render_hits, render_rgb
+    from opal_explore.sim.sensor import render_into_map
+
+    cfg = Config()
+    scene = _tiny_scene()
+    cam = CameraModel(cfg.camera)
+    omap = OccupancyMap(scene.grid, cfg.map)
+    omap.mark_free_sphere(scene.starts[0], cfg.map.start_free_radius_m)
+    pose = Pose(0.8, 1.2, 0.8, 0.3)
+    render_into_map(scene, cam, pose, omap)
+    omap.integrate(cam, Pose(0.8, 1.2, 0.8, 1.9), render_depth(scene, cam, Pose(0.8, 1.2, 0.8, 1.9)))
+    render_hits(scene, cam, pose)
+    render_rgb(scene, cam, pose)
+    omap.set_states(np.arange(5, dtype=np.int64), 1)
+
+
+def _warm_rest() -> None:
+    """Scene loaders (mesh voxeliser, point clouds), frontiers, planner and trajectories: a
+    tiny mission whose sensor is replaced by a plain copy of the ground truth near the drone
+    (this process compiles nothing of the real sensor; the next loads it from the cache)."""
+    import numpy as np
+
+    from opal_explore.world import pointcloud, voxelize
+
+    scene = _tiny_scene()
+    tris = np.array([[[0.2, 0.2, 0.2], [1.0, 0.3, 0.4], [0.5, 1.1, 0.9]]])
+    voxelize.voxelize_triangles(tris, scene.grid, np.array([[200, 10, 10, 255]], dtype=np.uint8))
+    voxelize.voxelize_triangles(tris, scene.grid)
+    pts = np.random.default_rng(0).uniform([0.2, 0.2, 0.2], [3.0, 2.2, 1.4], (200, 3))
+    pointcloud.rasterize_points(pts, scene.grid, np.full((200, 3), 90, dtype=np.uint8), spacing_m=0.08)
+    pointcloud.rasterize_points(pts, scene.grid, spacing_m=0.08)
+    pointcloud._lzf_decompress(np.frombuffer(b"\x02abc", dtype=np.uint8), np.zeros(3, dtype=np.uint8))
+    _tiny_mission(scene, fake_sensor=True)
+
+
+def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
+    """Explore the tiny scene with OPAL-NFP (pans, branch points, recovery) and nearest."""
+    import numpy as np
+
+    from opal_explore.config import Config
+    from opal_explore.sim import mission as mission_mod
+    from opal_explore.strategies.registry import make_strategy
+
+    scene = _tiny_scene() if scene is None else scene
+    cfg = Config()
+    real = mission_mod.render_into_map
+    if fake_sensor:
+        occ = scene.occupied.reshape(-1)
+        centres = scene.grid.center_of(scene.grid.unflat(np.arange(scene.grid.size)))
+
+        def sensor(scene_, camera, pose, omap):
+            near = np.flatnonzero(np.linalg.norm(centres - pose.xyz, axis=1) < 1.2)
+            return None, omap.set_states(near, np.where(occ[near], 2, 1).astype(np.uint8))
+
+        mission_mod.render_into_map = sensor
+    try:
+        for method in ("opal-nfp@10", "nearest"):
+            m = mission_mod.Mission(scene=scene, cfg=cfg, strategy=make_strategy(method),
+                                    start_xyz=scene.starts[0], seed=0, method=method)
+            m.run()
+    finally:
+        mission_mod.render_into_map = real
+
+
+def _run_part(name: str) -> float:
+    t0 = time.perf_counter()
+    {"sensor": _warm_sensor, "rest": _warm_rest}[name]()
+    return time.perf_counter() - t0
+
+
+def warm_up(say: Callable[[str], None] | None = None, jobs: int = 2) -> float:
+    """Compile (or load from the cache) every kernel a mission uses; returns the seconds it took
+    in this process (0.0 when already done here). On a cold cache, ``say`` gets one line first
+    ("compiling kernels ...") and the two parts compile in ``jobs`` processes at once."""
+    if _state["warm"]:
+        return 0.0
+    t0 = time.perf_counter()
+    cold = not is_warm()
+    if say is not None and CACHE_NOTE is not None:
+        say(CACHE_NOTE)
+    if cold:
+        if say is not None:
+            say(f"compiling kernels (first run on this machine, ~{expected_compile_s():.0f} s; "
+                f"cached in {cache_folder().parent})")
+        if jobs > 1 and CACHE_NOTE is None:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
+                list(pool.map(_run_part, ["sensor", "rest"]))
+        else:
+            _run_part("sensor")
+    _warm_sensor()
+    _tiny_mission()
+    took = time.perf_counter() - t0
+    _state["warm"] = True
+    _state["unreported_s"] = took
+    if cold and CACHE_NOTE is None:
+        from opal_explore.io import atomic_write_json
+
+        try:
+            atomic_write_json(cache_folder() / WARM_FILE, {"compile_s": round(took, 2)})
+        except OSError:
+            pass
+    return took
+
+
+def take_compile_s() -> float:
+    """The seconds this process spent in :func:`warm_up` that no mission has reported yet (a
+    run's ``compile_s``: the first mission of a process carries its warm-up)."""
+    took = float(_state["unreported_s"])  # type: ignore[arg-type]
+    _state["unreported_s"] = 0.0
+    return took
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``opal warmup``: compile every kernel now (a fresh install does this once)."""
+    took = warm_up(say=lambda s: print(s, file=sys.stderr, flush=True))
+    print(f"kernels ready in {cache_folder()} ({took:.1f} s)")
+    return 0
+
+
+_guard_cache_writes()

@@ -1,0 +1,156 @@
+"""The kernels' cache and warm-up (``opal_explore.compiled``): no mission compiles anything, the
+cache folder follows the sources, and a cache that cannot be written costs no run."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from dataclasses import replace
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+import opal_explore
+from opal_explore import compiled
+from opal_explore.config import Config
+from opal_explore.sim.run import explore
+from opal_explore.world import load_scene
+
+SRC = Path(opal_explore.__file__).resolve().parents[1]
+
+
+def package_dispatchers() -> dict[str, numba.core.registry.CPUDispatcher]:
+    """Every numba kernel defined in the package, by qualified name."""
+    import importlib
+    import pkgutil
+
+    found = {}
+    for info in pkgutil.walk_packages(opal_explore.__path__, "opal_explore."):
+        mod = importlib.import_module(info.name)
+        for name, obj in vars(mod).items():
+            if isinstance(obj, numba.core.registry.CPUDispatcher) and obj.__module__ == info.name:
+                found[f"{info.name}.{name}"] = obj
+    return found
+
+
+def test_after_the_warm_up_no_mission_compiles_a_kernel():
+    compiled.warm_up()
+    kernels = package_dispatchers()
+    assert len(kernels) > 40
+    # the kernels Python calls are compiled or loaded (helpers they call come with them)
+    for name in ("sensing.raycast.sweep_rays", "sensing.raycast.cast_rays",
+                 "mapping.kernels.finish_swept_frame", "mapping.kernels.integrate_frame",
+                 "mapping.kernels.miss_voxels", "frontiers.kernels.grow_components"):
+        assert kernels[f"opal_explore.{name}"].signatures, name
+    before = {n: len(d.signatures) for n, d in kernels.items()}
+    cfg = Config()
+    cfg = replace(cfg, sim=replace(cfg.sim, max_decisions=12))
+    m = explore(load_scene("office-small"), "opal-nfp@10", cfg, start_index=1, seed=3).metrics
+    assert m["decision_epochs"] >= 12 and m["pans"] > 0 and m["distance_m"] > 2.0
+    grown = {n: len(d.signatures) - before[n] for n, d in kernels.items()
+             if len(d.signatures) != before[n]}
+    assert grown == {}, f"compiled inside a mission: {grown}"
+    assert m["compile_s"] >= 0.0
+
+
+def test_the_cache_folder_changes_with_any_kernel_source(tmp_path, monkeypatch):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "a.py").write_text("from numba import njit\n@njit\ndef f(x):\n    return x\n")
+    (pkg / "sub" / "b.py").write_text("# calls njit kernels\nhelper = 1\n")
+    (pkg / "c.py").write_text("plain = 2\n")
+    monkeypatch.setattr(compiled, "PACKAGE", pkg)
+    assert [p.name for p in compiled.kernel_sources()] == ["a.py", "b.py"]
+    key = compiled.source_key()
+    (pkg / "c.py").write_text("plain = 3\n")  # no kernel in it: same cache
+    assert compiled.source_key() == key
+    (pkg / "sub" / "b.py").write_text("# calls njit kernels\nhelper = 2\n")  # an inlined helper edited
+    assert compiled.source_key() != key
+
+
+def test_the_package_cache_is_a_folder_named_by_the_sources():
+    folder = compiled.cache_folder()
+    assert folder.name == f"numba-{compiled.source_key()}"
+    assert numba.config.CACHE_DIR == str(folder)
+
+
+def run_python(code: str, env_extra: dict[str, str]) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(SRC), **env_extra}
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+SMALL_KERNEL = """
+    import numpy as np
+    from opal_explore import compiled
+    from opal_explore.frontiers import kernels
+    cells = np.array([0, 1, 5], dtype=np.int64)
+    out = kernels.downsample_flat(cells, 4, 4, 4, 2)
+    print("note:", compiled.CACHE_NOTE)
+    print("result:", sorted(int(v) for v in out))
+"""
+
+
+def test_an_unwritable_cache_folder_compiles_for_the_run_and_says_so(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    r = run_python(SMALL_KERNEL, {"NUMBA_CACHE_DIR": str(blocker / "cache")})
+    assert r.returncode == 0, r.stderr
+    note = [ln for ln in r.stdout.splitlines() if ln.startswith("note:")][0]
+    assert "not writable" in note and "compiling for this run only" in note
+    assert "result: [1]" in r.stdout  # the member nearest the block centroid
+    assert "Traceback" not in r.stderr
+
+
+def test_a_cache_write_that_fails_costs_no_run(tmp_path):
+    code = """
+    import errno
+    from numba.core import caching
+    def full(self, key, data):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    caching.IndexDataCacheFile.save = full
+    """ + SMALL_KERNEL
+    r = run_python(code, {"NUMBA_CACHE_DIR": str(tmp_path / "cache")})
+    assert r.returncode == 0, r.stderr
+    assert "No space left on device" in r.stdout and "compiled for this run only" in r.stdout
+    assert "result: [1]" in r.stdout  # the member nearest the block centroid
+
+
+def test_a_cold_warm_up_says_so_before_it_compiles(monkeypatch):
+    said: list[str] = []
+    parts: list[str] = []
+    monkeypatch.setitem(compiled._state, "warm", False)
+    monkeypatch.setattr(compiled, "is_warm", lambda: False)
+    monkeypatch.setattr(compiled, "CACHE_NOTE", "x")  # no warm.json written, one process
+    monkeypatch.setattr(compiled, "_run_part", lambda name: parts.append(name) or 0.0)
+    monkeypatch.setattr(compiled, "_warm_sensor", lambda: parts.append("load sensor"))
+    monkeypatch.setattr(compiled, "_tiny_mission", lambda: parts.append("load mission"))
+    took = compiled.warm_up(say=said.append)
+    assert said[0] == "x" and said[1].startswith("compiling kernels (first run on this machine, ~")
+    assert parts == ["sensor", "load sensor", "load mission"]
+    assert took >= 0.0 and compiled.warm_up(say=said.append) == 0.0  # once per process
+    assert compiled.take_compile_s() == pytest.approx(took) and compiled.take_compile_s() == 0.0
+
+
+def test_a_warm_cache_warms_up_without_a_word(monkeypatch):
+    said: list[str] = []
+    monkeypatch.setitem(compiled._state, "warm", False)
+    monkeypatch.setattr(compiled, "is_warm", lambda: True)
+    monkeypatch.setattr(compiled, "CACHE_NOTE", None)
+    monkeypatch.setattr(compiled, "_warm_sensor", lambda: None)
+    monkeypatch.setattr(compiled, "_tiny_mission", lambda: None)
+    compiled.warm_up(say=said.append)
+    assert said == []
+
+
+def test_the_tiny_warm_up_scene_has_a_doorway_and_a_free_start():
+    scene = compiled._tiny_scene()
+    occ = scene.occupied
+    assert occ[16].sum() < occ[16].size  # the partition has an opening
+    i, j, k = scene.grid.index_of(scene.starts)[0]
+    assert not occ[i - 2:i + 3, j - 2:j + 3, k - 2:k + 3].any()
+    assert np.isclose(scene.grid.resolution, 0.1)
