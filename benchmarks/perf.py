@@ -4,18 +4,21 @@
                       start of complex_office (160x120 rays, 5 m, 0.1 m voxels, one core), as
                       the mission senses: render_into_map, one fused sweep (the separate
                       render_depth + integrate calls are printed beside it)
+    frame_over_embree that median over Embree's (embreex) casting the same rays at the scene's
+                      source mesh, interleaved frame by frame: machines differ, the ratio less
     compute_s_per_m   T_compute / distance of opal-nfp@10 on complex_office
     realtime_factor   T_elapsed / wall_s of that run
     peak_rss_mb       peak resident memory of a whole opal-nfp@10 mission on a generated
                       40 x 40 x 4 m building at 0.1 m (in a fresh process)
 
-Targets: frame_ms <= 2, compute_s_per_m <= 0.03, realtime_factor >= 20, peak_rss_mb <= 1500.
+Targets: frame_ms <= 2, frame_over_embree <= 0.5 (must not grow), compute_s_per_m <= 0.03, realtime_factor >= 20, peak_rss_mb <= 1500.
 Numba kernels are compiled (or loaded from cache) before anything is timed.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import resource
 import subprocess
@@ -25,15 +28,39 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
+import numpy as np  # noqa: E402
+
 from _common import REPO, run_mission, shared_scene  # noqa: E402
 
 
-def frame_ms() -> tuple[float, float]:
-    """Median ms of one frame (render + integrate) over a 360-degree turn at complex_office's
-    start, 50 frames: as the mission senses (``render_into_map``, one fused sweep) and as the
-    two separate calls (``render_depth`` then ``OccupancyMap.integrate``), alternating turns."""
-    import numpy as np
+def embree_scene(yaml_path: str):
+    """Embree (embreex) holding the scene's source mesh in the world frame, or None if the
+    benchmark extra is not installed (``pip install 'opal-explore[bench]'``)."""
+    try:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+    except ImportError:
+        print("  embreex not installed: no Embree reference (pip install 'opal-explore[bench]')",
+              file=sys.stderr)
+        return None
+    from pathlib import Path
 
+    from opal_explore.world.loaders import read_geometry, read_scene_yaml
+
+    desc = read_scene_yaml(yaml_path)
+    geom = read_geometry(Path(yaml_path).parent / desc.source, desc.world_from_source)
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene, geom.triangles.astype(np.float32))
+    return scene
+
+
+def frame_ms() -> dict[str, float]:
+    """Median ms of one frame (render + integrate) over 360-degree turns at complex_office's
+    start, 50 frames a turn: as the mission senses (``render_into_map``, one fused sweep) and
+    as the two separate calls (``render_depth`` then ``OccupancyMap.integrate``), alternating
+    turns; each fused frame followed by Embree casting the same 160x120 rays from the same
+    pose at the scene's source mesh (first hit, distances), so that ``over_embree`` (median
+    over median) compares two ways of doing the same work in the same seconds of the machine."""
     from opal_explore.config import Config
     from opal_explore.geometry import Pose
     from opal_explore.mapping.occupancy import OccupancyMap
@@ -43,23 +70,39 @@ def frame_ms() -> tuple[float, float]:
     from opal_explore.world import load_scene
 
     cfg = Config()
-    scene = load_scene(shared_scene("complex_office"))
+    path = shared_scene("complex_office")
+    scene = load_scene(path)
+    embree = embree_scene(path)
     cam = CameraModel(cfg.camera)
     start = scene.starts[0]
-    times: dict[bool, list[float]] = {True: [], False: []}
-    for rep in range(8):  # the first two turns compile/load the kernels
+    body = cam.unit_dirs
+    origins = np.broadcast_to(np.asarray(start, dtype=np.float32), body.shape).copy()
+    times: dict[str, list[float]] = {"fused": [], "separate": [], "embree": []}
+    for rep in range(10):  # the first two turns load the kernels
         fused = rep % 2 == 0
         omap = OccupancyMap(scene.grid, cfg.map)
         for k in range(50):  # a 360-degree pan at 90 deg/s and 10 Hz: 50 frames
-            pose = Pose(float(start[0]), float(start[1]), float(start[2]), 2 * np.pi * k / 50)
+            yaw = 2 * np.pi * k / 50
+            pose = Pose(float(start[0]), float(start[1]), float(start[2]), yaw)
             t0 = time.perf_counter()
             if fused:
                 render_into_map(scene, cam, pose, omap)
             else:
                 omap.integrate(cam, pose, render_depth(scene, cam, pose))
+            t1 = time.perf_counter()
             if rep >= 2:
-                times[fused].append(time.perf_counter() - t0)
-    return 1000.0 * float(np.median(times[True])), 1000.0 * float(np.median(times[False]))
+                times["fused" if fused else "separate"].append(t1 - t0)
+            if fused and embree is not None:
+                c, s = math.cos(yaw), math.sin(yaw)
+                d = np.column_stack([c * body[:, 0] - s * body[:, 1], s * body[:, 0] + c * body[:, 1],
+                                     body[:, 2]]).astype(np.float32)
+                t2 = time.perf_counter()
+                embree.run(origins, d, output=1)
+                if rep >= 2:
+                    times["embree"].append(time.perf_counter() - t2)
+    med = {k: 1000.0 * float(np.median(v)) if v else float("nan") for k, v in times.items()}
+    med["over_embree"] = med["fused"] / med["embree"] if times["embree"] else float("nan")
+    return med
 
 
 def peak_rss_mb() -> float:
@@ -82,9 +125,11 @@ def peak_rss_mb() -> float:
 
 
 def main() -> int:
-    f_ms, f_sep_ms = frame_ms()
-    print(f"  frame: {f_ms:.3f} ms fused (the mission's sensor), {f_sep_ms:.3f} ms as "
-          f"render_depth + integrate, ratio {f_ms / f_sep_ms:.2f}", file=sys.stderr)
+    f = frame_ms()
+    f_ms = f["fused"]
+    print(f"  frame: {f_ms:.3f} ms fused (the mission's sensor), {f['separate']:.3f} ms as "
+          f"render_depth + integrate, ratio {f_ms / f['separate']:.2f}; Embree casting the same "
+          f"rays {f['embree']:.3f} ms: fused over Embree {f['over_embree']:.2f}", file=sys.stderr)
     # a short mission first, so that no kernel compiles (stale cache) inside the timed one
     run_mission("office-small", "opal-nfp@10", sets=["sim.max_distance_m=5"])
     m = run_mission(shared_scene("complex_office"), "opal-nfp@10")
@@ -94,12 +139,13 @@ def main() -> int:
     rss = peak_rss_mb()
     out = {
         "frame_ms": round(f_ms, 3),
+        "frame_over_embree": round(f["over_embree"], 3),
         "compute_s_per_m": round(m["time_compute_s"] / max(m["distance_m"], 1e-9), 4),
         "realtime_factor": round(m["time_elapsed_s"] / max(m["wall_s"], 1e-9), 2),
         "peak_rss_mb": round(rss, 1),
         "complex_office_coverage_pct": m["coverage_pct"],
         "complex_office_distance_m": m["distance_m"],
-        "targets": {"frame_ms": 2.0, "compute_s_per_m": 0.03, "realtime_factor": 20.0, "peak_rss_mb": 1500.0},
+        "targets": {"frame_ms": 2.0, "frame_over_embree": 0.5, "compute_s_per_m": 0.03, "realtime_factor": 20.0, "peak_rss_mb": 1500.0},
     }
     print(json.dumps(out))
     return 0

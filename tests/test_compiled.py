@@ -128,10 +128,11 @@ def test_a_cold_warm_up_says_so_before_it_compiles(monkeypatch):
     monkeypatch.setattr(compiled, "CACHE_NOTE", "x")  # no warm.json written, one process
     monkeypatch.setattr(compiled, "_run_part", lambda name: parts.append(name) or 0.0)
     monkeypatch.setattr(compiled, "_warm_sensor", lambda: parts.append("load sensor"))
+    monkeypatch.setattr(compiled, "_warm_integration", lambda: parts.append("load integration"))
     monkeypatch.setattr(compiled, "_tiny_mission", lambda: parts.append("load mission"))
     took = compiled.warm_up(say=said.append)
     assert said[0] == "x" and said[1].startswith("compiling kernels (first run on this machine, ~")
-    assert parts == ["sensor", "load sensor", "load mission"]
+    assert parts == ["sensor", "rest", "load sensor", "load integration", "load mission"]
     assert took >= 0.0 and compiled.warm_up(say=said.append) == 0.0  # once per process
     assert compiled.take_compile_s() == pytest.approx(took) and compiled.take_compile_s() == 0.0
 
@@ -142,6 +143,7 @@ def test_a_warm_cache_warms_up_without_a_word(monkeypatch):
     monkeypatch.setattr(compiled, "is_warm", lambda: True)
     monkeypatch.setattr(compiled, "CACHE_NOTE", None)
     monkeypatch.setattr(compiled, "_warm_sensor", lambda: None)
+    monkeypatch.setattr(compiled, "_warm_integration", lambda: None)
     monkeypatch.setattr(compiled, "_tiny_mission", lambda: None)
     compiled.warm_up(say=said.append)
     assert said == []

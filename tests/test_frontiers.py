@@ -214,7 +214,7 @@ def test_coverage_counts_cells_in_frustum_with_unblocked_rays():
     args = (grid.origin_array, grid.resolution)
 
     def cover(st, c):
-        yaw, cov = evaluate_viewpoints(st, nx, ny, nz, *args, c, pts, idx, 0.1, 5.0, 1.0, 0.75, -1, 10)
+        yaw, cov = evaluate_viewpoints((st, nx, ny, nz, *args), c, pts, idx, (0.1, 5.0, 1.0, 0.75), -1, 10)
         return float(yaw[0]), int(cov[0])
 
     yaw, cov = cover(state, cam)
@@ -228,7 +228,7 @@ def test_coverage_counts_cells_in_frustum_with_unblocked_rays():
     fog[box_flat(grid, (25, 0, 0), (25, ny - 1, nz - 1))] = UNKNOWN
     assert cover(fog, cam)[1] == 25  # unknown voxels do not block
     far = np.array([[0.05, 2.05, 1.55]])  # 3.95 m: in range; limit range to 3.5 m
-    assert evaluate_viewpoints(state, nx, ny, nz, *args, far, pts, idx, 0.1, 3.5, 1.0, 0.75, -1, 10)[1][0] == 0
+    assert evaluate_viewpoints((state, nx, ny, nz, *args), far, pts, idx, (0.1, 3.5, 1.0, 0.75), -1, 10)[1][0] == 0
 
 
 def test_pruned_viewpoint_ranking_equals_full_evaluation():
@@ -240,7 +240,7 @@ def test_pruned_viewpoint_ranking_equals_full_evaluation():
     pts = grid.center_of(idx)
     phi = np.linspace(-math.pi, math.pi, 48, endpoint=False)
     cand = np.stack([3.0 + 2.0 * np.cos(phi), 3.0 + 2.0 * np.sin(phi), np.full(48, 1.5)], axis=1)
-    args = (state, nx, ny, nz, grid.origin_array, grid.resolution, cand, pts, idx, 0.1, 5.0, 1.0, 0.75)
+    args = ((state, nx, ny, nz, grid.origin_array, grid.resolution), cand, pts, idx, (0.1, 5.0, 1.0, 0.75))
     _, full = evaluate_viewpoints(*args, -1, 48)
     _, pruned = evaluate_viewpoints(*args, 15, 5)
     rank = lambda cov: [c for c in np.argsort(-cov, kind="stable") if cov[c] > 15][:5]  # noqa: E731

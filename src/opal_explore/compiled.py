@@ -165,13 +165,13 @@ def _tiny_scene():
 
 
 def _warm_sensor() -> None:
-    """The depth and RGB renderers and the map integration, fused and separate."""
+    """The fused sensor (depth rendered and integrated in one sweep), the RGB renderer."""
     import numpy as np
 
     from opal_explore.config import Config
     from opal_explore.geometry import Pose
     from opal_explore.mapping.occupancy import OccupancyMap
-    from opal_explore.sensing import CameraModel, render_depth, render_hits, render_rgb
+    from opal_explore.sensing import CameraModel, render_hits, render_rgb
     from opal_explore.sim.sensor import render_into_map
 
     cfg = Config()
@@ -181,16 +181,31 @@ def _warm_sensor() -> None:
     omap.mark_free_sphere(scene.starts[0], cfg.map.start_free_radius_m)
     pose = Pose(0.8, 1.2, 0.8, 0.3)
     render_into_map(scene, cam, pose, omap)
-    omap.integrate(cam, Pose(0.8, 1.2, 0.8, 1.9), render_depth(scene, cam, Pose(0.8, 1.2, 0.8, 1.9)))
     render_hits(scene, cam, pose)
     render_rgb(scene, cam, pose)
     omap.set_states(np.arange(5, dtype=np.int64), 1)
 
 
+def _warm_integration() -> None:
+    """The map integration of a depth frame from elsewhere (``OccupancyMap.integrate``)."""
+    from opal_explore.config import Config
+    from opal_explore.geometry import Pose
+    from opal_explore.mapping.occupancy import OccupancyMap
+    from opal_explore.sensing import CameraModel, render_depth
+
+    cfg = Config()
+    scene = _tiny_scene()
+    cam = CameraModel(cfg.camera)
+    omap = OccupancyMap(scene.grid, cfg.map)
+    pose = Pose(0.8, 1.2, 0.8, 1.9)
+    omap.integrate(cam, pose, render_depth(scene, cam, pose))
+
+
 def _warm_rest() -> None:
     """Scene loaders (mesh voxeliser, point clouds), frontiers, planner and trajectories: a
     tiny mission whose sensor is replaced by a plain copy of the ground truth near the drone
-    (this process compiles nothing of the real sensor; the next loads it from the cache)."""
+    (this process compiles nothing of the fused sensor; the next loads it from the cache);
+    then the separate map integration."""
     import numpy as np
 
     from opal_explore.world import pointcloud, voxelize
@@ -204,6 +219,7 @@ def _warm_rest() -> None:
     pointcloud.rasterize_points(pts, scene.grid, spacing_m=0.08)
     pointcloud._lzf_decompress(np.frombuffer(b"\x02abc", dtype=np.uint8), np.zeros(3, dtype=np.uint8))
     _tiny_mission(scene, fake_sensor=True)
+    _warm_integration()  # after the mission: the two parts then take about as long
 
 
 def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
@@ -263,7 +279,9 @@ def warm_up(say: Callable[[str], None] | None = None, jobs: int = 2) -> float:
                 list(pool.map(_run_part, ["sensor", "rest"]))
         else:
             _run_part("sensor")
+            _run_part("rest")
     _warm_sensor()
+    _warm_integration()
     _tiny_mission()
     took = time.perf_counter() - t0
     _state["warm"] = True

@@ -234,10 +234,10 @@ def _in_frustum(p, cy, sn, q, min_range, max_range, tan_h, tan_v):
 
 
 @njit(cache=True, nogil=True)
-def evaluate_viewpoints(state, nx, ny, nz, origin, res, cand, pts, pts_idx,
-                        min_range, max_range, tan_h, tan_v, min_coverage, max_keep):
+def evaluate_viewpoints(grid, cand, pts, pts_idx, cam, min_coverage, max_keep):
     """Yaw and coverage of each candidate position ``cand`` (M, 3) for target cells ``pts`` (N, 3)
-    (world centres, voxel indices ``pts_idx``).
+    (world centres, voxel indices ``pts_idx``) in the map ``grid = (state, nx, ny, nz, origin,
+    resolution)``, with the camera ``cam = (min_range, max_range, tan_h, tan_v)``.
 
     The yaw is the mean bearing of the cells within range (FUEL: the camera faces the cluster);
     the coverage is the number of cells inside the level pinhole frustum at that yaw (and within
@@ -248,6 +248,8 @@ def evaluate_viewpoints(state, nx, ny, nz, origin, res, cand, pts, pts_idx,
     the rest are skipped, and so are candidates whose bound is not above ``min_coverage``.
     Skipped candidates get coverage -1; the top ``max_keep`` (by coverage, then index) are exact.
     """
+    state, nx, ny, nz, origin, res = grid
+    min_range, max_range, tan_h, tan_v = cam
     m = cand.shape[0]
     yaws = np.zeros(m)
     bound = np.zeros(m, dtype=np.int64)

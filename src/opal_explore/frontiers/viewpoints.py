@@ -97,9 +97,9 @@ class ViewpointSampler:
         t_pos = self.grid.center_of(t_idx)
         nx, ny, nz = self.grid.shape
         yaws, cover = evaluate_viewpoints(
-            omap.state, nx, ny, nz, self.grid.origin_array, self.grid.resolution,
+            (omap.state, nx, ny, nz, self.grid.origin_array, self.grid.resolution),
             np.ascontiguousarray(cand), t_pos, t_idx,
-            self.camera.min_range_m, self.camera.max_range_m, self.tan_h, self.tan_v,
+            (self.camera.min_range_m, self.camera.max_range_m, self.tan_h, self.tan_v),
             self.cfg.min_viewpoint_coverage, self.cfg.max_viewpoints)
         keep = np.flatnonzero(cover > self.cfg.min_viewpoint_coverage)
         keep = keep[np.argsort(-cover[keep], kind="stable")][: self.cfg.max_viewpoints]

@@ -183,10 +183,8 @@ def set_voxel(v, new_logodds, new_state, ma, mm, shift=True):
     logodds[v] = lo32
     state[v] = new_state
     mark[v] = MARK_SATURATED if miss_is_noop(lo32, new_state, mm) else 0
-    if shift and new_state == FREE and old != FREE:
-        ball_shift(v, -1, ma, mm)
-    elif shift and old == FREE and new_state != FREE:
-        ball_shift(v, 1, ma, mm)
+    if shift and (new_state == FREE) != (old == FREE):
+        ball_shift(v, np.int64(-1 if new_state == FREE else 1), ma, mm)
     i, j, k = unflat(v, ny, nz)
     box[0] = min(box[0], i)
     box[1] = min(box[1], j)
@@ -309,7 +307,7 @@ def integrate_frame(g, yaw, depth, cam, sw, flags, touched, ma, mm):
     iv_lo, iv_hi, nv_lo, nv_hi, ent_q, ent_k = (sw.iv_lo, sw.iv_hi, sw.nv_lo, sw.nv_hi, sw.ent_q,
                                                 sw.ent_k)
     n_rays = rays.shape[1]
-    n_t = 0
+    n_t = np.int64(0)  # not a literal: a call typed with Literal[int](0) compiles twice
     n_cols = width
     if n_rays != height * width:  # not an image: the camera's order, no sweeps
         height, width, n_cols = 1, n_rays, 0
@@ -451,7 +449,7 @@ def apply_touched(touched, n_t, ma, mm):
     were unknown, ``newly[:n]``; ``touched`` is scratch afterwards."""
     state, mark, newly = ma.state, ma.mark, ma.newly
     n_new = 0
-    n_s = 0  # voxels entering or leaving FREE, kept in touched[:n_s] (n_s <= t)
+    n_s = np.int64(0)  # voxels entering or leaving FREE, kept in touched[:n_s] (n_s <= t)
     for t in range(n_t):
         v = touched[t]
         was_free = state[v] == FREE
@@ -502,7 +500,7 @@ def integrate_frame_plain(g, yaw, unit_dirs, depth, cam, stamp, base, touched, m
     newly = ma.newly
     cap = touched.shape[0]
     hit_stamp = base + 1
-    n_t = 0
+    n_t = np.int64(0)  # not a literal: a call typed with Literal[int](0) compiles twice
     for r in range(unit_dirs.shape[0]):
         bx, by, bz = unit_dirs[r, 0], unit_dirs[r, 1], unit_dirs[r, 2]
         dx = cos_yaw * bx - sin_yaw * by

@@ -188,10 +188,7 @@ def escape_voxels(omap, flat) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def _grid_search(state, blocked, nx, ny, nz, band_lo, band_hi, start, esc_r2, goal,
-                 max_key, max_len, res, flags, key, pdir, dist, parent, ent_vox, ent_next, head,
-                 touched, n_touched, n_targets, t_vox, t_ptr, t_group, t_slack, group_best,
-                 n_groups):
+def _grid_search(space, start, esc_r2, goal, max_key, max_len, res, work, n_touched, targets):
     """Dijkstra (goal < 0) or A* to ``goal`` over traversable voxels; bucket queue.
 
     Returns ``(n_touched, n_settled, goal_reached)``. Settled voxels carry the CLOSED flag,
@@ -209,6 +206,9 @@ def _grid_search(state, blocked, nx, ny, nz, band_lo, band_hi, start, esc_r2, go
     after its voxel is done and is skipped, so live entries pop in the order an unlink would
     give, without touching the neighbours in the bucket list.
     """
+    state, blocked, nx, ny, nz, band_lo, band_hi = space
+    flags, key, pdir, dist, parent, ent_vox, ent_next, head, touched = work
+    n_targets, t_vox, t_ptr, t_group, t_slack, group_best, n_groups = targets
     off, wi, wf = _neighbour_table(ny, nz, res)
     oi = off[:, 0].copy()
     oj = off[:, 1].copy()
@@ -408,9 +408,10 @@ def _trace(parent, target):
 
 
 @njit(cache=True, nogil=True)
-def _voxel_ok(state, blocked, nx, ny, nz, band_lo, band_hi, i, j, k, si, sj, sk, esc_r2):
+def _voxel_ok(space, i, j, k, si, sj, sk, esc_r2):
     """Traversable, or a FREE voxel of the escape zone around (si, sj, sk), or the start.
     (i, j, k) must lie in the grid."""
+    state, blocked, nx, ny, nz, band_lo, band_hi = space
     if i == si and j == sj and k == sk:
         return True
     v = (i * ny + j) * nz + k
@@ -426,13 +427,13 @@ def _voxel_ok(state, blocked, nx, ny, nz, band_lo, band_hi, i, j, k, si, sj, sk,
 
 
 @njit(cache=True, nogil=True)
-def _segment_free(state, blocked, nx, ny, nz, band_lo, band_hi, origin, res, p0, p1,
-                  si, sj, sk, esc_r2):
+def _segment_free(space, origin, res, p0, p1, si, sj, sk, esc_r2):
     """3D DDA from p0 to p1: True when every voxel the segment passes is allowed.
 
     At exact ties (the segment crosses an edge or a corner) every voxel around the crossing is
     checked, so that no corner is cut through a non-traversable voxel.
     """
+    nx, ny, nz = space[2], space[3], space[4]
     cur = np.empty(3, np.int64)
     last = np.empty(3, np.int64)
     step = np.zeros(3, np.int64)
@@ -454,7 +455,7 @@ def _segment_free(state, blocked, nx, ny, nz, band_lo, band_hi, origin, res, p0,
     for a in range(3):
         if cur[a] < 0 or cur[a] >= dims[a] or last[a] < 0 or last[a] >= dims[a]:
             return False
-    if not _voxel_ok(state, blocked, nx, ny, nz, band_lo, band_hi, cur[0], cur[1], cur[2],
+    if not _voxel_ok(space, cur[0], cur[1], cur[2],
                      si, sj, sk, esc_r2):
         return False
     eps = 1e-9
@@ -477,7 +478,7 @@ def _segment_free(state, blocked, nx, ny, nz, band_lo, band_hi, origin, res, p0,
                 ck = cur[2] + (step[2] if m & 4 else 0)
                 if ci < 0 or ci >= nx or cj < 0 or cj >= ny or ck < 0 or ck >= nz:
                     return False
-                if not _voxel_ok(state, blocked, nx, ny, nz, band_lo, band_hi, ci, cj, ck,
+                if not _voxel_ok(space, ci, cj, ck,
                                  si, sj, sk, esc_r2):
                     return False
         if tied0:
@@ -491,14 +492,14 @@ def _segment_free(state, blocked, nx, ny, nz, band_lo, band_hi, origin, res, p0,
             tmax[2] += tdelta[2]
         if cur[0] < 0 or cur[0] >= nx or cur[1] < 0 or cur[1] >= ny or cur[2] < 0 or cur[2] >= nz:
             return False
-        if not _voxel_ok(state, blocked, nx, ny, nz, band_lo, band_hi, cur[0], cur[1], cur[2],
+        if not _voxel_ok(space, cur[0], cur[1], cur[2],
                          si, sj, sk, esc_r2):
             return False
     return True
 
 
 @njit(cache=True, nogil=True)
-def _shortcut(state, blocked, nx, ny, nz, band_lo, band_hi, origin, res, path, esc_r2):
+def _shortcut(space, origin, res, path, esc_r2):
     """Greedy line of sight: from each anchor, walk forward while the segment stays free and
     keep the last visible point. Returns the kept indices into ``path``."""
     n = path.shape[0]
@@ -511,8 +512,7 @@ def _shortcut(state, blocked, nx, ny, nz, band_lo, band_hi, origin, res, path, e
     anchor = 0
     j = 1
     while j < n:
-        if j > anchor + 1 and not _segment_free(state, blocked, nx, ny, nz, band_lo, band_hi,
-                                                origin, res, path[anchor], path[j],
+        if j > anchor + 1 and not _segment_free(space, origin, res, path[anchor], path[j],
                                                 si, sj, sk, esc_r2):
             anchor = j - 1
             keep[nk] = anchor
@@ -746,11 +746,11 @@ class GridPlanner:
         nx, ny, nz = grid.shape
         g = groups if groups is not None else _NO_GROUPS
         n_t, n_settled, reached = _grid_search(
-            state, blocked, nx, ny, nz, band_lo, band_hi, np.int64(start), esc_r2, np.int64(goal),
-            np.int64(max_key), max_len, float(grid.resolution), self._flags, self._key,
-            self._pdir, self._dist, self._parent, self._ent_vox, self._ent_next, self._head,
-            self._touched, np.int64(self._n_touched), np.int64(n_targets), g.vox, g.ptr,
-            g.group, g.slack, g.best, np.int64(g.best.size))
+            (state, blocked, nx, ny, nz, band_lo, band_hi), np.int64(start), esc_r2,
+            np.int64(goal), np.int64(max_key), max_len, float(grid.resolution),
+            (self._flags, self._key, self._pdir, self._dist, self._parent, self._ent_vox,
+             self._ent_next, self._head, self._touched), np.int64(self._n_touched),
+            (np.int64(n_targets), g.vox, g.ptr, g.group, g.slack, g.best, np.int64(g.best.size)))
         self._n_touched = int(n_t)
         return int(n_settled), bool(reached)
 
@@ -874,7 +874,7 @@ def segment_free(omap, p0, p1, escape_center=None,
     c = a if escape_center is None else np.asarray(escape_center, dtype=np.float64).reshape(3)
     s = grid.index_of(c)[0]
     centre = int(grid.flat(s[None, :])[0]) if grid.in_range(s[None, :])[0] else None
-    return bool(_segment_free(state, blocked, nx, ny, nz, band_lo, band_hi, grid.origin_array,
+    return bool(_segment_free((state, blocked, nx, ny, nz, band_lo, band_hi), grid.origin_array,
                               float(grid.resolution), a, b, s[0], s[1], s[2],
                               _escape_r2(escape_radius_m, grid.resolution, omap, centre)))
 
@@ -892,6 +892,6 @@ def shortcut(omap, path, escape_radius_m: float = PlannerConfig.escape_radius_m)
     nx, ny, nz = grid.shape
     s0 = grid.index_of(p[:1])
     centre = int(grid.flat(s0)[0]) if grid.in_range(s0)[0] else None
-    keep = _shortcut(state, blocked, nx, ny, nz, band_lo, band_hi, grid.origin_array,
+    keep = _shortcut((state, blocked, nx, ny, nz, band_lo, band_hi), grid.origin_array,
                      float(grid.resolution), p, _escape_r2(escape_radius_m, grid.resolution, omap, centre))
     return p[keep]

@@ -408,7 +408,7 @@ def sweep_rays(code, shape, g, yaw, cam, fresh, sw, out, rec):
         hit_q[r] = -1
         ent_q[r] = -1
         ifb[r] = False
-    n_t = 0
+    n_t = np.int64(0)  # not a literal: a call typed with Literal[int](0) compiles twice
     n_cols = width
     if n_rays != height * width:  # not an image: the camera's order, no sweeps
         height, width, n_cols = 1, n_rays, 0
@@ -426,7 +426,8 @@ def sweep_rays(code, shape, g, yaw, cam, fresh, sw, out, rec):
         ok = slope_step[c] >= 0.0 and column_ok(c, height, cos_yaw, sin_yaw, sw)
         q_top = -1
         if ok:
-            ok, q_top = column_stops(c, height, i0, j0, k0, nx, ny, nz, sw, STOPS_STORE, s_max)
+            ok, q_top = column_stops(c, height, i0, j0, k0, nx, ny, nz, sw, np.int64(STOPS_STORE),
+                                     s_max)
         n_cells = 0
         if ok and q_top >= 0:
             n_cells = column_path(c, height, i0, j0, nx, ny, q_top, sw)

@@ -19,10 +19,12 @@ EPS_VOXEL = 1e-4  # voxel enlargement in voxel units: surfaces on a face or the 
 
 
 @njit(cache=True, nogil=True)
-def _axis_separates(ax: float, ay: float, az: float, x0: float, y0: float, z0: float,
-                    x1: float, y1: float, z1: float, x2: float, y2: float, z2: float,
-                    h: float) -> bool:
-    """True when the axis (ax, ay, az) separates the triangle from the box [-h, h]^3."""
+def _axis_separates(ax: float, ay: float, az: float, v0, v1, v2, h: float) -> bool:
+    """True when the axis (ax, ay, az) separates the triangle (vertices ``v0, v1, v2``, xyz
+    tuples) from the box [-h, h]^3."""
+    x0, y0, z0 = v0
+    x1, y1, z1 = v1
+    x2, y2, z2 = v2
     p0 = ax * x0 + ay * y0 + az * z0
     p1 = ax * x1 + ay * y1 + az * z1
     p2 = ax * x2 + ay * y2 + az * z2
@@ -52,6 +54,7 @@ def tri_box_overlap(cx: float, cy: float, cz: float, h: float, a, b, c) -> bool:
     if abs(nx * x0 + ny * y0 + nz * z0) > h * (abs(nx) + abs(ny) + abs(nz)):
         return False
     # the nine edge x box-axis cross products
+    v0, v1, v2 = (x0, y0, z0), (x1, y1, z1), (x2, y2, z2)
     for i in range(3):
         if i == 0:
             ex, ey, ez = ux, uy, uz
@@ -59,11 +62,11 @@ def tri_box_overlap(cx: float, cy: float, cz: float, h: float, a, b, c) -> bool:
             ex, ey, ez = wx, wy, wz
         else:
             ex, ey, ez = x0 - x2, y0 - y2, z0 - z2
-        if _axis_separates(0.0, -ez, ey, x0, y0, z0, x1, y1, z1, x2, y2, z2, h):
+        if _axis_separates(0.0, -ez, ey, v0, v1, v2, h):
             return False
-        if _axis_separates(ez, 0.0, -ex, x0, y0, z0, x1, y1, z1, x2, y2, z2, h):
+        if _axis_separates(ez, 0.0, -ex, v0, v1, v2, h):
             return False
-        if _axis_separates(-ey, ex, 0.0, x0, y0, z0, x1, y1, z1, x2, y2, z2, h):
+        if _axis_separates(-ey, ex, 0.0, v0, v1, v2, h):
             return False
     return True
 
