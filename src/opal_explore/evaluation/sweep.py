@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from opal_explore import compiled
 from opal_explore.config import Config, make_config
 from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.experiments import Experiment, canonical_method, check_methods, dedupe
@@ -453,9 +454,6 @@ def run_sweep(req: SweepRequest, runner: Runner = default_runner,
     if not runnable:
         raise OpalInputError("none of the methods can run in this version: nothing to do")
     cfg = make_config(req.profile, req.config_path, list(req.sets))
-    from opal_explore.compiled import warm_up
-
-    warm_up(say=say)  # here, once, so that the workers only load the kernels
 
     workers = req.workers or os.cpu_count() or 1
     limit = req.time_limit_s if req.time_limit_s else None
@@ -535,6 +533,8 @@ def _run_locked(req: SweepRequest, runner: Runner, say: Callable[[str], None], s
 
     summary = SweepSummary(out=req.out, total=total, done=done0, failed=failed0, ran=0, left_out=dict(missing),
                            setup_s=setup_s)
+    if pending and runner is default_runner and not compiled.is_warm():
+        compiled.warm_up(say=say)  # once here, two processes at once; the workers then load them
 
     bar = None
     if req.progress and pending:
