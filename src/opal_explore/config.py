@@ -88,6 +88,53 @@ class OpalConfig:
 
 
 @dataclass
+class TspConfig:
+    """The tour solver shared by the tour-based baselines (planning/tsp.py)."""
+
+    lkh_runs: int = 1  # LKH restarts per solve (elkai); bounds the solve time (elkai holds the GIL)
+    lkh_max_nodes: int = 150  # larger instances get the recorded greedy fallback instead of LKH
+    exact_max_nodes: int = 6  # up to this many nodes besides the depot: exact DP instead of LKH
+    cost_scale: float = 1000.0  # LKH takes integers: costs (s) are scaled by this (FUEL uses 100)
+
+
+@dataclass
+class FuelConfig:
+    """FUEL-style tour over the clusters (Zhou et al. 2021; FUEL's exploration_manager/launch/algorithm.xml)."""
+
+    replan_period_s: float = 1.5  # motion time between tour re-plans in flight (fsm/thresh_replan3); 0: off
+    refine_local: bool = True  # exploration/refine_local
+    refined_num: int = 7  # clusters along the tour whose viewpoints are refined (exploration/refined_num)
+    refined_radius_m: float = 5.0  # stop refining past this distance once 2 are in (exploration/refined_radius)
+    top_view_num: int = 15  # viewpoints per cluster considered by the refinement (exploration/top_view_num)
+    max_decay: float = 0.8  # ... with coverage >= this share of the cluster's best (exploration/max_decay)
+    pair_search_max_m: float = 15.0  # viewpoint-to-viewpoint searches stop here; farther pairs get the
+    #                                  lower bound max(straight line, this) (FUEL: A* with a time limit)
+
+
+@dataclass
+class FalconConfig:
+    """FALCON-style coverage-path guidance (Zhang et al. 2024, hierarchical planner)."""
+
+    cell_size_m: float = 5.0  # cells of the exploration box, at most this long on each side (FALCON)
+    zone_downsample: int = 2  # voxels per axis merged for the zone split (occupied if any is)
+    min_unknown_voxels: int = 20  # a zone enters the coverage tour with this many unknown (downsampled) voxels
+    replan_period_s: float = 0.0  # motion time between re-decisions in flight; 0: off (FALCON re-plans the path only)
+
+
+@dataclass
+class EdenConfig:
+    """EDEN-style dual layer (EDEN/Exploration/eden/resource/eden_sim_classical_office_low.yaml)."""
+
+    node_spacing_m: float = 2.0  # topological graph: at most one node per cell of this size
+    region_size_m: float = 3.0  # frontiers are grouped into regions on this grid (Frontier/grid_scale)
+    lambda_e: float = 0.3  # local score gain * exp(-lambda_e * t) (Exp/lambdaE)
+    acc_gain: float = 0.5  # weight of the velocity change |dv| / a_max in t (MR_DTG/AccGain)
+    yaw_gain: float = 1.75  # weight of the yaw time |dyaw| / yaw_rate_max in t (MR_DTG/YawGain)
+    local_regions: int = 2  # regions along the route whose viewpoints the local layer scores
+    replan_period_s: float = 0.0  # motion time between re-decisions in flight; 0: off
+
+
+@dataclass
 class SimConfig:
     frontier_period_s: float = 0.5  # frontier refresh and target checks while moving
     max_time_s: float = 3600.0  # simulated elapsed-time limit
@@ -105,6 +152,10 @@ class Config:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     opal: OpalConfig = field(default_factory=OpalConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    tsp: TspConfig = field(default_factory=TspConfig)
+    fuel: FuelConfig = field(default_factory=FuelConfig)
+    falcon: FalconConfig = field(default_factory=FalconConfig)
+    eden: EdenConfig = field(default_factory=EdenConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -124,6 +175,12 @@ class Config:
             "sim.frontier_period_s": self.sim.frontier_period_s,
             "planner.traj_dt_s": self.planner.traj_dt_s,
             "planner.replan_period_s": self.planner.replan_period_s,
+            "tsp.cost_scale": self.tsp.cost_scale,
+            "fuel.refined_radius_m": self.fuel.refined_radius_m,
+            "fuel.pair_search_max_m": self.fuel.pair_search_max_m,
+            "falcon.cell_size_m": self.falcon.cell_size_m,
+            "eden.node_spacing_m": self.eden.node_spacing_m,
+            "eden.region_size_m": self.eden.region_size_m,
         }
         for name, value in positive.items():
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -142,6 +199,19 @@ class Config:
             raise OpalInputError("setting map.clearance_m must not be negative")
         if not self.planner.replan_min_gain_m >= 0:
             raise OpalInputError("setting planner.replan_min_gain_m must not be negative")
+        for name in ("fuel.replan_period_s", "falcon.replan_period_s", "eden.replan_period_s",
+                     "eden.lambda_e", "eden.acc_gain", "eden.yaw_gain"):
+            sec, key = name.split(".")
+            v = getattr(getattr(self, sec), key)
+            if not (math.isfinite(v) and v >= 0):
+                raise OpalInputError(f"setting {name} must be a non-negative number, got {v!r}")
+        for name in ("tsp.lkh_runs", "tsp.lkh_max_nodes", "fuel.refined_num", "fuel.top_view_num",
+                     "falcon.zone_downsample", "eden.local_regions"):
+            sec, key = name.split(".")
+            if getattr(getattr(self, sec), key) < 1:
+                raise OpalInputError(f"setting {name} must be at least 1")
+        if not 0 <= self.fuel.max_decay <= 1:
+            raise OpalInputError("setting fuel.max_decay must lie in [0, 1]")
         if not 0 < self.frontier.covered_fraction <= 1:
             raise OpalInputError("setting frontier.covered_fraction must lie in (0, 1]")
 

@@ -130,6 +130,9 @@ class Mission:
         self._pending_box: tuple[np.ndarray, np.ndarray] | None = None
         self._last_frontier_motion_s = 0.0
         self._next_replan_motion_s = math.inf  # motion time of the next periodic re-plan
+        self._redecide_period_s = float(self.strategy.redecide_period_s(cfg))
+        self._next_redecide_motion_s = math.inf  # motion time of the next re-decision in flight
+        self._redecide_s = 0.0  # wall time of the re-decisions in flight (onboard work)
         self.decisions: list[dict[str, Any]] = []
         self.pan_positions: list[np.ndarray] = []
         self.given_up: set[int] = set()
@@ -139,7 +142,8 @@ class Mission:
         self._pan_frames: list[PanFrame] = []
         self.counts = {"pans": 0, "collisions": 0, "frames": 0, "replans": 0,
                        "replans_periodic": 0, "corner_fallbacks": 0, "look_arounds": 0,
-                       "decision_epochs": 0, "validation_fallbacks": 0}
+                       "decision_epochs": 0, "validation_fallbacks": 0,
+                       "redecisions_periodic": 0, "redecision_switches": 0}
         self._colliding = False
 
     # -- sensing ------------------------------------------------------------------------------
@@ -204,7 +208,8 @@ class Mission:
     def _fly(self, traj: Trajectory, state: str, target: Target | None = None) -> str:
         """Fly a trajectory, taking frames on the motion clock; toward a target, switch without
         stopping to a shorter path when the periodic re-plan finds one. Returns why it stopped:
-        "arrived", "covered", "invalid", "blocked" (braked; re-plan to the same target), "limit"."""
+        "arrived", "covered", "invalid", "blocked" (braked; re-plan to the same target), "limit",
+        "retarget" (braked: the periodic re-decision chose another frontier)."""
         t_local = 0.0
         m0 = self.clock.motion_s
         while True:
@@ -230,6 +235,9 @@ class Mission:
                 new = self._periodic_replan(traj, t_local, target)
                 if new is not None:
                     traj, t_local, m0 = new, 0.0, self.clock.motion_s
+                if self._redecide_switches(target):
+                    self._brake(traj, t_local)
+                    return "retarget"
 
     def _brake(self, traj: Trajectory, t_local: float) -> None:
         brake = braking_trajectory(traj, t_local, self.cfg.vehicle, self.cfg.planner.traj_dt_s)
@@ -287,6 +295,30 @@ class Mission:
         finally:
             self.clock.onboard_s += time.perf_counter() - t0
 
+    def _redecide_switches(self, target: Target) -> bool:
+        """Every ``strategy.redecide_period_s`` of motion (FUEL's periodic tour re-plan): ask the
+        strategy again in flight; True when it now targets another frontier (the loop then brakes
+        and decides). Timed as onboard work (``time_redecide_s``), like the re-plans."""
+        if self._redecide_period_s <= 0 or target.kind != "frontier":
+            return False
+        if self.clock.motion_s + 1e-9 < self._next_redecide_motion_s:
+            return False
+        self._next_redecide_motion_s = self.clock.motion_s + self._redecide_period_s
+        t0 = time.perf_counter()
+        try:
+            self._refresh_frontiers()
+            belief = self._belief()
+            belief.in_flight = True
+            d = self.strategy.decide(belief)
+            self.counts["redecisions_periodic"] += 1
+            switch = d.action == "go" and d.target is not None and d.target.frontier_id != target.frontier_id
+            self.counts["redecision_switches"] += int(switch)
+            return switch
+        finally:
+            dt = time.perf_counter() - t0
+            self._redecide_s += dt
+            self.clock.onboard_s += dt
+
     def _path_blocked(self, rest: np.ndarray) -> bool:
         """The path ahead leaves traversable space. A drone inside the clearance may leave it
         through the planner's escape zone (FREE voxels near it with no OCCUPIED neighbour)."""
@@ -309,6 +341,7 @@ class Mission:
         target from rest (a re-plan, not a new decision: timed as onboard work)."""
         while True:
             self._next_replan_motion_s = self.clock.motion_s + self.cfg.planner.replan_period_s
+            self._next_redecide_motion_s = self.clock.motion_s + self._redecide_period_s
             why = self._fly(traj, "execute", target)
             if why != "blocked":
                 return why
@@ -507,6 +540,9 @@ class Mission:
             "frames": self.counts["frames"],
             "replans": self.counts["replans"],
             "replans_periodic": self.counts["replans_periodic"],
+            "redecisions_periodic": self.counts["redecisions_periodic"],
+            "redecision_switches": self.counts["redecision_switches"],
+            "time_redecide_s": round(self._redecide_s, 4),
             "corner_fallbacks": self.counts["corner_fallbacks"],
             "look_arounds": self.counts["look_arounds"],
             "validation_fallbacks": self.counts["validation_fallbacks"],

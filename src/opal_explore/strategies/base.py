@@ -41,6 +41,7 @@ class Belief:
     given_up: set[int] = field(default_factory=set)  # frontier ids reached repeatedly without effect
     trace: list[np.ndarray] = field(default_factory=list)  # recent positions, oldest first
     pan_frames: list[PanFrame] = field(default_factory=list)  # RGB frames of the last pan
+    in_flight: bool = False  # a periodic re-decision while flying (see Strategy.redecide_period_s)
 
 
 @dataclass
@@ -79,6 +80,12 @@ class Strategy(ABC):
 
     def on_arrival(self, belief: Belief, target: Target) -> None:  # noqa: B027 - optional hook
         """Called when the drone reaches a target (before the next decision)."""
+
+    def redecide_period_s(self, cfg: Config) -> float:
+        """Motion time between re-decisions in flight (0: none). The mission asks the strategy
+        again at this period and switches (braking first) when the answer targets another
+        frontier; tour-based baselines use it for their periodic tour re-plan."""
+        return 0.0
 
     def summary(self) -> dict[str, Any]:
         """Strategy-specific counters for metrics.json."""

@@ -1,4 +1,5 @@
-"""Method names -> strategies: ``opal-nf@R``, ``opal-nfp@R`` (R in metres or ``global``), ``nearest``."""
+"""Method names -> strategies: ``opal-nf@R``, ``opal-nfp@R`` (R in metres or ``global``), ``nearest``,
+and the baselines ``fuel``, ``falcon``, ``eden``."""
 
 from __future__ import annotations
 
@@ -12,10 +13,15 @@ _OPAL = re.compile(r"^opal-(nf|nfp)@(global|[0-9]+(?:\.[0-9]+)?)$")
 
 ALIASES = {"nearest": "opal-nf@global"}
 
+BASELINES = ("fuel", "falcon", "eden")  # the baselines in the same stack (docs/baselines.md)
+
 METHOD_HELP = (
     "opal-nfp@R  OPAL, nearest frontier after a 360-degree pan at branch points (R in m or 'global')\n"
     "opal-nf@R   OPAL, nearest frontier without the pan\n"
-    "nearest     nearest frontier anywhere (= opal-nf@global)"
+    "nearest     nearest frontier anywhere (= opal-nf@global)\n"
+    "fuel        FUEL-style: LKH tour over every cluster's best viewpoint, local refinement\n"
+    "falcon      FALCON-style: coverage tour over <= 5 m cells split into zones, frontiers inside the next zone\n"
+    "eden        EDEN-style: topological graph routes between regions, local gain/cost score with a heading penalty"
 )
 
 
@@ -34,6 +40,11 @@ def make_strategy(name: str) -> Strategy:
     from opal_explore.strategies.opal import OpalStrategy
 
     canon = canonical_method(name)
+    if "@" in canon and canon.split("@", 1)[0] in BASELINES:
+        raise OpalInputError(f"method {name!r}: {canon.split('@', 1)[0]} has no radius setting "
+                             f"(its settings are the config section {canon.split('@', 1)[0]}.*)")
+    if canon in BASELINES:
+        return _make_baseline(canon)
     m = _OPAL.match(canon)
     if m:
         kind, r = m.groups()
@@ -43,4 +54,18 @@ def make_strategy(name: str) -> Strategy:
         label = "nearest" if name.strip().lower() == "nearest" else canon
         return OpalStrategy(r_v_m=r_v, pan=(kind == "nfp"), name=label)
     raise OpalInputError(f"unknown method {name!r} (known: opal-nfp@R, opal-nf@R with R in metres "
-                         "or 'global', nearest)")
+                         "or 'global', nearest, fuel, falcon, eden)")
+
+
+def _make_baseline(name: str) -> Strategy:
+    if name == "fuel":
+        from opal_explore.strategies.fuel import FuelStrategy
+
+        return FuelStrategy()
+    if name == "falcon":
+        from opal_explore.strategies.falcon import FalconStrategy
+
+        return FalconStrategy()
+    from opal_explore.strategies.eden import EdenStrategy
+
+    return EdenStrategy()

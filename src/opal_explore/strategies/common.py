@@ -1,0 +1,66 @@
+"""Pieces the baselines share: viewpoint voxels, targets from a distance field, the global
+nearest-frontier fallback and the last flight direction."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from opal_explore.decision.vicinity import evaluate_frontiers
+from opal_explore.frontiers.finder import Frontier
+from opal_explore.grid import GridSpec
+from opal_explore.strategies.base import Belief, Decision, Target
+
+
+def flat_of(grid: GridSpec, pos) -> int:
+    return int(grid.flat(grid.index_of(np.asarray(pos, dtype=float)))[0])
+
+
+def candidate_frontiers(belief: Belief) -> list[Frontier]:
+    """Active frontiers with viewpoints that are not given up (by id)."""
+    return [f for f in belief.frontiers.active() if f.viewpoints and f.id not in belief.given_up]
+
+
+def viewpoint_target(f: Frontier, index: int, field, grid: GridSpec, order: list[int] | None = None) -> Target:
+    """Target at viewpoint ``index`` of ``f`` with the grid path from ``field``; the cluster's
+    other viewpoints (in ``order`` when given) are the alternatives target validation tries."""
+    vp = f.viewpoints[index]
+    rest = order if order is not None else range(len(f.viewpoints))
+    others = [(np.asarray(f.viewpoints[i].pos, dtype=float), float(f.viewpoints[i].yaw)) for i in rest if i != index]
+    return Target(kind="frontier", position=np.asarray(vp.pos, dtype=float), yaw=float(vp.yaw), frontier_id=f.id,
+                  cells=f.cells, path=field.path(flat_of(grid, vp.pos)), alternatives=others)
+
+
+def nearest_anywhere(belief: Belief, rec: dict) -> Decision:
+    """The admissible frontier with the lowest planner cost anywhere (one search), else finish."""
+    evals, field = evaluate_frontiers(belief, None)
+    reach = sorted((e for e in evals if e.admissible), key=lambda e: (e.cost, e.id))
+    if not reach:
+        return Decision(action="finish", reason="no_reachable_frontier", record=rec)
+    best = reach[0]
+    rec["chosen_id"] = best.id
+    rec["fallback"] = "nearest"
+    assert best.viewpoint_index is not None
+    return Decision(action="go", target=viewpoint_target(best.frontier, best.viewpoint_index, field,
+                                                         belief.omap.grid), record=rec)
+
+
+def last_direction(belief: Belief, min_step_m: float = 0.3) -> np.ndarray | None:
+    """Unit xy-z direction of the last flight (from the recent trace), None when hovering since
+    the start. The drone brakes before every decision, so this stands in for its velocity."""
+    tr = belief.trace
+    if len(tr) < 2:
+        return None
+    here = np.asarray(tr[-1], dtype=float)
+    for p in reversed(tr[:-1]):
+        d = here - np.asarray(p, dtype=float)
+        n = float(np.linalg.norm(d))
+        if n >= min_step_m:
+            return d / n
+    return None
+
+
+def yaw_time_s(yaw_from: float, yaw_to: float, yaw_rate_max_dps: float) -> float:
+    d = (float(yaw_to) - float(yaw_from) + math.pi) % (2 * math.pi) - math.pi
+    return abs(d) / math.radians(yaw_rate_max_dps)
