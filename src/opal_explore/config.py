@@ -107,7 +107,7 @@ class FuelConfig:
     refined_radius_m: float = 5.0  # stop refining past this distance once 2 are in (exploration/refined_radius)
     top_view_num: int = 15  # viewpoints per cluster considered by the refinement (exploration/top_view_num)
     max_decay: float = 0.8  # ... with coverage >= this share of the cluster's best (exploration/max_decay)
-    pair_search_max_m: float = 15.0  # viewpoint-to-viewpoint searches stop here; farther pairs get the
+    pair_search_max_m: float = 8.0  # viewpoint-to-viewpoint searches stop here; farther pairs get the
     #                                  lower bound max(straight line, this) (FUEL: A* with a time limit)
 
 

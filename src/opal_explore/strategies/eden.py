@@ -1,0 +1,298 @@
+"""EDEN-style dual-layer exploration (NKU-MobFly-Robotics/EDEN) on the shared stack.
+
+Global layer: a sparse topological graph of the explored free space (at most one node per cell
+of ``eden.node_spacing_m``, at the traversable voxel nearest the cell centre; an edge between
+nodes of neighbouring cells where a grid path of at most 1.5 diagonals exists, found by one
+bounded search per new node: EDEN's MR-DTG) routes
+between *regions*, the cells of ``eden.region_size_m`` that hold frontiers (EDEN's frontier
+grid). Graph distances from the drone and between regions go to a fast approximate ATSP
+(nearest neighbour + or-opt, planning/tsp.py).
+
+Local layer: in the first ``eden.local_regions`` regions of the route, every viewpoint of their
+frontiers is scored as EDEN's target refinement does: ``gain * exp(-lambda_e * t)`` with
+``t = max(L / v_max + acc_gain * |dv| / a_max, yaw_gain * |dyaw| / yaw_rate_max)``, ``L`` the
+grid path length (one search from the pose), ``dv`` the velocity change from the last flight
+direction at v_max to the direction of the viewpoint at v_max: a heading change costs time, so
+the drone keeps going the way it flies. The gain is the viewpoint's coverage (frontier cells it
+sees). The graph is updated incrementally (new cells, nodes that stopped being traversable,
+blocked edges retried a few at a time every few decisions).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from typing import Any
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from opal_explore.frontiers.finder import Frontier
+from opal_explore.grid import GridSpec
+from opal_explore.planning.search import segment_free
+from opal_explore.planning.tsp import solve_open_tour
+from opal_explore.strategies.base import Belief, Decision, Strategy
+from opal_explore.strategies.common import (
+    candidate_frontiers,
+    flat_of,
+    last_direction,
+    nearest_anywhere,
+    viewpoint_target,
+    yaw_time_s,
+)
+
+_RETRY_EVERY = 4  # decisions between re-checks of edges that were blocked
+_RETRY_PAIRS = 8  # blocked pairs re-checked then
+_NEIGHBOURS = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if (a, b, c) > (0, 0, 0)]
+
+
+class TopoGraph:
+    """The sparse topological graph of the explored free space (incremental)."""
+
+    def __init__(self, grid: GridSpec, spacing_m: float):
+        self.grid = grid
+        self.c = max(1, int(round(spacing_m / grid.resolution)))  # cell side in voxels
+        self.ncell = tuple(int(math.ceil(s / self.c)) for s in grid.shape)
+        self.node_cell: dict[tuple[int, int, int], int] = {}
+        self.pos: dict[int, np.ndarray] = {}
+        self.flat: dict[int, int] = {}
+        self.edges: dict[int, dict[int, float]] = {}
+        self.blocked_pairs: set[tuple[int, int]] = set()
+        self._next_id = 0
+        self._updates = 0
+        self.searches = 0
+        self.edge_max_m = 1.5 * math.sqrt(3.0) * spacing_m  # longest path an edge may stand for
+
+    def update(self, omap, planner) -> None:
+        self._updates += 1
+        # drop nodes that are no longer traversable
+        if self.flat:
+            ids = np.array(list(self.flat), dtype=np.int64)
+            ok = omap.traversable_flat(np.array([self.flat[i] for i in ids], dtype=np.int64))
+            for i in ids[~ok]:
+                self._remove(int(i))
+        mask = omap.traversable_mask()
+        c = self.c
+        nx, ny, nz = self.ncell
+        pad = np.zeros((nx * c, ny * c, nz * c), dtype=bool)
+        pad[: mask.shape[0], : mask.shape[1], : mask.shape[2]] = mask
+        anyc = pad.reshape(nx, c, ny, c, nz, c).any(axis=(1, 3, 5))
+        new: list[int] = []
+        for cell in map(tuple, np.argwhere(anyc)):
+            if cell in self.node_cell:
+                continue
+            block = pad[cell[0] * c:(cell[0] + 1) * c, cell[1] * c:(cell[1] + 1) * c, cell[2] * c:(cell[2] + 1) * c]
+            local = np.argwhere(block)
+            centre = (np.minimum(np.array(cell) * c + c / 2.0, np.array(mask.shape)) - np.array(cell) * c) - 0.5
+            best = local[int(np.argmin(np.sum((local - centre) ** 2, axis=1)))] + np.array(cell) * c
+            nid = self._next_id
+            self._next_id += 1
+            self.node_cell[cell] = nid
+            self.pos[nid] = self.grid.center_of(best[None, :])[0]
+            self.flat[nid] = int(self.grid.flat(best[None, :])[0])
+            self.edges[nid] = {}
+            new.append(nid)
+        cell_of = {v: k for k, v in self.node_cell.items()}
+        todo: dict[int, set[int]] = {}
+        for nid in new:
+            cc = cell_of[nid]
+            for d in _NEIGHBOURS:
+                for sgn in (1, -1):
+                    other = self.node_cell.get((cc[0] + sgn * d[0], cc[1] + sgn * d[1], cc[2] + sgn * d[2]))
+                    if other is not None:
+                        todo.setdefault(nid, set()).add(other)
+        if self._updates % _RETRY_EVERY == 0:  # blocked pairs may have opened up (a few nodes a time)
+            for a, b in sorted(self.blocked_pairs)[: _RETRY_PAIRS]:
+                todo.setdefault(a, set()).add(b)
+        for a, others in todo.items():
+            self._connect(omap, planner, a, sorted(o for o in others if o in self.pos and o not in self.edges[a]))
+
+    def _connect(self, omap, planner, a: int, others: list[int]) -> None:
+        """Edges from node ``a`` to ``others`` where a grid path no longer than ``edge_max_m``
+        exists (one bounded search), with the path length as weight."""
+        if not others:
+            return
+        flats = np.array([self.flat[o] for o in others], dtype=np.int64)
+        field = planner.distance_field(omap, self.pos[a], max_length_m=self.edge_max_m, targets=flats,
+                                       escape_radius_m=0.0)
+        self.searches += 1
+        for o, length in zip(others, field.lengths(flats), strict=True):
+            pair = (min(a, o), max(a, o))
+            if math.isfinite(length):
+                self.edges[a][o] = float(length)
+                self.edges[o][a] = float(length)
+                self.blocked_pairs.discard(pair)
+            else:
+                self.blocked_pairs.add(pair)
+
+    def _remove(self, nid: int) -> None:
+        for o in self.edges.pop(nid, {}):
+            self.edges[o].pop(nid, None)
+        self.pos.pop(nid, None)
+        self.flat.pop(nid, None)
+        self.node_cell = {k: v for k, v in self.node_cell.items() if v != nid}
+        self.blocked_pairs = {p for p in self.blocked_pairs if nid not in p}
+
+    def matrix(self) -> tuple[list[int], csr_matrix]:
+        ids = sorted(self.pos)
+        index = {n: i for i, n in enumerate(ids)}
+        rows, cols, vals = [], [], []
+        for a, nb in self.edges.items():
+            for b, w in nb.items():
+                rows.append(index[a])
+                cols.append(index[b])
+                vals.append(w)
+        n = len(ids)
+        return ids, csr_matrix((vals, (rows, cols)), shape=(n, n))
+
+    def attach(self, omap, p: np.ndarray, ids: list[int], positions: np.ndarray, tries: int = 6) -> int | None:
+        """Index (into ``ids``) of the nearest node with line of sight from ``p`` (else the nearest
+        within reach); None when no node is near."""
+        if not ids:
+            return None
+        d = np.linalg.norm(positions - p, axis=1)
+        reach = 2.5 * self.c * self.grid.resolution
+        near = [int(i) for i in np.argsort(d)[:tries] if d[i] <= reach]
+        for i in near:
+            if segment_free(omap, p, positions[i]):
+                return i
+        return near[0] if near else None  # routing is approximate: the local layer searches exactly
+
+
+def route_regions(drone_to: np.ndarray, between: np.ndarray, cfg_tsp) -> list[int]:
+    """Visiting order of the regions (indices) from the drone: the fast approximate open ATSP on
+    graph distances ``drone_to`` (R,) and ``between`` (R, R); unreachable regions (inf) last."""
+    r = len(drone_to)
+    ok = [i for i in range(r) if math.isfinite(drone_to[i])]
+    if not ok:
+        return []
+    cost = np.zeros((len(ok) + 1, len(ok) + 1))
+    cost[0, 1:] = drone_to[ok]
+    sub = between[np.ix_(ok, ok)]
+    big = float(np.nanmax(np.where(np.isfinite(sub), sub, 0))) * 10 + 1e3
+    cost[1:, 1:] = np.where(np.isfinite(sub), sub, big)
+    tour = solve_open_tour(cost, cfg_tsp, use_lkh=False)
+    return [ok[a - 1] for a in tour.order]
+
+
+def local_scores(gains: np.ndarray, lengths: np.ndarray, directions: np.ndarray, yaw_times: np.ndarray,
+                 prev_dir: np.ndarray | None, v_max: float, a_max: float, lambda_e: float, acc_gain: float,
+                 yaw_gain: float) -> np.ndarray:
+    """EDEN's local score ``gain * exp(-lambda_e * t)`` per viewpoint (0 where unreachable):
+    ``t = max(L / v_max + acc_gain * |v_max d - v_prev| / a_max, yaw_gain * t_yaw)``."""
+    v_prev = np.zeros(3) if prev_dir is None else prev_dir * v_max
+    dv = np.linalg.norm(directions * v_max - v_prev[None, :], axis=1)
+    t = np.maximum(lengths / v_max + acc_gain * dv / a_max, yaw_gain * yaw_times)
+    out = gains * np.exp(-lambda_e * t)
+    return np.where(np.isfinite(lengths), out, 0.0)
+
+
+class EdenStrategy(Strategy):
+    name = "eden"
+
+    def __init__(self) -> None:
+        self.graph: TopoGraph | None = None
+        self.counters: Counter[str] = Counter()
+
+    def redecide_period_s(self, cfg) -> float:
+        return float(cfg.eden.replan_period_s)
+
+    def decide(self, belief: Belief) -> Decision:
+        cfg = belief.cfg
+        ec, vcfg = cfg.eden, cfg.vehicle
+        grid = belief.omap.grid
+        omap = belief.omap
+        self.counters["redecisions" if belief.in_flight else "decisions"] += 1
+        rec: dict[str, Any] = {"method": self.name}
+        fronts = candidate_frontiers(belief)
+        if not fronts:
+            return Decision(action="finish", reason="no_reachable_frontier", record=rec)
+        if self.graph is None:
+            self.graph = TopoGraph(grid, ec.node_spacing_m)
+        g = self.graph
+        g.update(omap, belief.planner)
+        ids, mat = g.matrix()
+        positions = np.array([g.pos[i] for i in ids], dtype=float).reshape(-1, 3)
+        here = belief.pose.xyz
+        src = g.attach(omap, here, ids, positions)
+        rec["graph_nodes"] = len(ids)
+        # regions: frontier-grid cells holding frontiers, attached to the graph
+        regions: dict[tuple[int, ...], list[Frontier]] = {}
+        for f in fronts:
+            key = tuple(int(v) for v in np.floor((f.average - grid.origin_array) / ec.region_size_m))
+            regions.setdefault(key, []).append(f)
+        keys = sorted(regions)
+        order: list[int] = []
+        if src is not None:
+            att, extra = [], []
+            for k in keys:
+                best = None
+                for f in regions[k]:
+                    a = g.attach(omap, np.asarray(f.viewpoints[0].pos, float), ids, positions)
+                    if a is not None:
+                        best = (a, float(np.linalg.norm(positions[a] - f.viewpoints[0].pos)))
+                        break
+                att.append(best)
+                extra.append(0.0 if best is None else best[1])
+            nodes = sorted({a[0] for a in att if a is not None} | {src})
+            dist = dijkstra(mat, directed=False, indices=nodes)
+            row = {n: i for i, n in enumerate(nodes)}
+            r = len(keys)
+            drone_to = np.full(r, np.inf)
+            between = np.full((r, r), np.inf)
+            for i, a in enumerate(att):
+                if a is None:
+                    continue
+                drone_to[i] = (dist[row[src], a[0]] + extra[i] + float(np.linalg.norm(positions[src] - here)))
+                for j, b in enumerate(att):
+                    if b is not None and i != j:
+                        between[i, j] = dist[row[a[0]], b[0]] + extra[i] + extra[j]
+            order = route_regions(drone_to / vcfg.v_max_mps, between / vcfg.v_max_mps, cfg.tsp)
+            rec["route"] = [list(keys[i]) for i in order[:8]]
+            rec["route_m"] = None if not order else round(float(drone_to[order[0]]), 3)
+        if not order:
+            self.counters["unrouted"] += 1
+            return nearest_anywhere(belief, rec)
+        return self._local(belief, [regions[keys[i]] for i in order], float(drone_to[order[0]]), rec)
+
+    def _local(self, belief: Belief, routed: list[list[Frontier]], route_m: float, rec: dict) -> Decision:
+        """The local layer over the first regions of the route; the next ones when none is reachable."""
+        cfg = belief.cfg
+        ec, vcfg = cfg.eden, cfg.vehicle
+        grid = belief.omap.grid
+        here = belief.pose.xyz
+        prev = last_direction(belief)
+        ring = cfg.frontier.viewpoint_ring_max_m
+        for start in range(0, len(routed), ec.local_regions):
+            cand = [(f, i) for reg in routed[start:start + ec.local_regions] for f in reg
+                    for i in range(len(f.viewpoints))]
+            pts = np.array([f.viewpoints[i].pos for f, i in cand], dtype=float)
+            flats = np.array([flat_of(grid, p) for p in pts], dtype=np.int64)
+            bound = 2.0 * (route_m + ring) + 5.0 if start == 0 else None
+            field = belief.planner.distance_field(belief.omap, here, max_length_m=bound, targets=flats)
+            lengths = field.lengths(flats)
+            if not np.isfinite(lengths).any():
+                continue
+            d = pts - here
+            n = np.linalg.norm(d, axis=1, keepdims=True)
+            dirs = np.where(n > 1e-9, d / np.maximum(n, 1e-9), 0.0)
+            gains = np.array([f.viewpoints[i].coverage for f, i in cand], dtype=float)
+            yt = np.array([yaw_time_s(belief.pose.yaw, f.viewpoints[i].yaw, vcfg.yaw_rate_max_dps) for f, i in cand])
+            score = local_scores(gains, lengths, dirs, yt, prev, vcfg.v_max_mps, vcfg.a_max_mps2,
+                                 ec.lambda_e, ec.acc_gain, ec.yaw_gain)
+            k = int(np.argmax(score))
+            f, i = cand[k]
+            rec.update({"local_candidates": len(cand), "score": round(float(score[k]), 4),
+                        "chosen_id": int(f.id), "viewpoint_index": int(i), "route_skip": start})
+            return Decision(action="go", target=viewpoint_target(f, i, field, grid), record=rec)
+        self.counters["local_empty"] += 1
+        return nearest_anywhere(belief, rec)
+
+    def summary(self) -> dict[str, Any]:
+        out = {k: int(v) for k, v in sorted(self.counters.items())}
+        if self.graph is not None:
+            out["graph_nodes"] = len(self.graph.pos)
+            out["graph_edges"] = sum(len(v) for v in self.graph.edges.values()) // 2
+            out["graph_searches"] = self.graph.searches
+        return out
