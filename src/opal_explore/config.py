@@ -117,7 +117,7 @@ class FalconConfig:
 
     cell_size_m: float = 5.0  # cells of the exploration box, at most this long on each side (FALCON)
     zone_downsample: int = 2  # voxels per axis merged for the zone split (occupied if any is)
-    min_unknown_voxels: int = 20  # a zone enters the coverage tour with this many unknown (downsampled) voxels
+    min_unknown_voxels: int = 500  # a zone enters the coverage tour with this many unknown (downsampled) voxels
     replan_period_s: float = 0.0  # motion time between re-decisions in flight; 0: off (FALCON re-plans the path only)
 
 
