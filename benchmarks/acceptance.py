@@ -1,4 +1,4 @@
-"""Acceptance matrix of the core issue: opal-nfp@10 and nearest on every scene.
+"""Acceptance matrix: opal-nfp@10, nearest and the baselines (fuel, falcon, eden) on every scene.
 
 Each must finish with coverage >= 95 % of the observable set and zero collisions. Prints a table
 (coverage, distance, times, pans, collisions, wall time) and exits 1 if any run misses.
@@ -16,9 +16,10 @@ from _common import run_mission, shared_scene
 
 SCENES = [shared_scene("complex_office"), shared_scene("octa_maze"), shared_scene("simple_room"),
           "office-small", "office-medium", "two-storey"]
-METHODS = ["opal-nfp@10", "nearest"]
+METHODS = ["opal-nfp@10", "nearest", "fuel", "falcon", "eden"]
 COLUMNS = ["scene", "method", "coverage_pct", "distance_m", "time_elapsed_s", "time_exec_s", "time_pan_s",
-           "time_compute_s", "pans", "recoveries", "replans", "replans_periodic", "collisions", "finished_reason",
+           "time_compute_s", "pans", "recoveries", "replans", "replans_periodic", "redecisions_periodic",
+           "collisions", "finished_reason",
            "wall_s"]
 
 

@@ -28,6 +28,12 @@ METHODS_TEXT = """methods:
                branch points (|V| > 1); R = vicinity radius r_v in metres, or 'global'
   opal-nf@R    the same rule without the pan
   nearest      nearest frontier anywhere (= opal-nf@global)
+  fuel         FUEL-style: LKH tour over every cluster's best viewpoint, local refinement,
+               tour re-planned every fuel.replan_period_s of flight
+  falcon       FALCON-style: coverage tour (LKH) over <= 5 m cells split into connected zones,
+               frontiers ordered inside the first zone
+  eden         EDEN-style: a topological graph routes between frontier regions; the local layer
+               scores gain * exp(-lambda t) with a heading/velocity-change penalty
 """
 
 

@@ -1,0 +1,90 @@
+"""Baselines against OPAL-NFP10 on complex_office and octa_maze, all from one run (issue 9, "Speed").
+
+Prints per method and scene: distance, AUC (common d_max per scene), T_compute, compute per
+decision (median ms, from decisions.jsonl's epochs), compute per metre and its ratio to
+OPAL-NFP10's in the same run (target: <= 3x), and distance / oracle distance where an
+``oracle`` method exists. Prints, never asserts.
+
+    python benchmarks/baselines.py [--workers 2] [--methods fuel,falcon,eden,opal-nfp@10] [--scenes ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from _common import run_mission, shared_scene
+
+METHODS = ["opal-nfp@10", "fuel", "falcon", "eden"]
+SCENES = [shared_scene("complex_office"), shared_scene("octa_maze")]
+REFERENCE = "opal-nfp@10"
+
+
+def _job(args):
+    scene, method, out = args
+    m = run_mission(scene, method, out=out)
+    curve = Path(out) / "curve.csv"
+    m["_curve"] = str(curve) if curve.is_file() else None
+    m["_out"] = out
+    return scene, method, m
+
+
+def _decision_ms(out: str) -> float | None:
+    """Median compute per decision epoch (ms): T_compute spread over the epochs."""
+    p = Path(out) / "metrics.json"
+    if not p.is_file():
+        return None
+    m = json.loads(p.read_text())
+    return 1000.0 * m["time_compute_s"] / max(1, m["decision_epochs"])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--scenes", default=",".join(SCENES))
+    args = ap.parse_args()
+    from opal_explore.evaluation.metrics import coverage_auc, read_curve
+    from opal_explore.strategies.registry import make_strategy
+
+    methods = args.methods.split(",")
+    try:
+        make_strategy("oracle")
+        methods.append("oracle")
+    except Exception:  # noqa: BLE001 - the oracle comes with its own issue
+        pass
+    tmp = tempfile.mkdtemp(prefix="opal-baselines-")
+    jobs = [(s, m, f"{tmp}/{Path(s).stem}/{m.replace('@', '_')}") for s in args.scenes.split(",") for m in methods]
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        results = list(pool.map(_job, jobs))
+    by = {(s, m): r for s, m, r in results}
+    print("| scene | method | coverage % | distance m | AUC %m | T_compute s | compute/decision ms | "
+          "compute/m s | vs opal-nfp@10 | redecisions | d / oracle |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for s in args.scenes.split(","):
+        d_max = max(by[(s, m)]["distance_m"] for m in methods)
+        ref = by.get((s, REFERENCE))
+        ref_cpm = ref["time_compute_s"] / max(ref["distance_m"], 1e-9) if ref else None
+        oracle = by.get((s, "oracle"))
+        for m in methods:
+            r = by[(s, m)]
+            c = read_curve(r["_curve"]) if r["_curve"] else None
+            auc = coverage_auc(c[:, 0], c[:, 2], d_max) if c is not None else float("nan")
+            cpm = r["time_compute_s"] / max(r["distance_m"], 1e-9)
+            per_dec = _decision_ms(r["_out"])
+            rel = f"{cpm / ref_cpm:.2f}x" if ref_cpm else "-"
+            vs_oracle = f"{r['distance_m'] / oracle['distance_m']:.2f}" if oracle else "-"
+            print(f"| {Path(s).stem} | {m} | {r['coverage_pct']:.1f} | {r['distance_m']:.1f} | {auc:.0f} | "
+                  f"{r['time_compute_s']:.2f} | {per_dec:.1f} | {cpm:.4f} | {rel} | "
+                  f"{r.get('redecisions_periodic', 0)} | {vs_oracle} |")
+    print(f"\nrun folders under {tmp}; compute per decision = T_compute / decision epochs "
+          "(the per-epoch times are not recorded one by one)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,194 @@
+"""The baselines' core steps on small hand-made cases (fuel, falcon, eden), the tour solver,
+the registry, and one short mission each."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from opal_explore.config import Config, MapConfig, TspConfig, make_config
+from opal_explore.errors import OpalInputError
+from opal_explore.evaluation.experiments import check_methods, load_experiment
+from opal_explore.frontiers.finder import Frontier
+from opal_explore.frontiers.viewpoints import Viewpoint
+from opal_explore.geometry import Pose
+from opal_explore.grid import GridSpec
+from opal_explore.mapping.occupancy import FREE, OCCUPIED, OccupancyMap
+from opal_explore.planning.search import GridPlanner
+from opal_explore.planning.tsp import solve_open_tour, tour_cost
+from opal_explore.strategies.base import Belief
+from opal_explore.strategies.eden import TopoGraph, local_scores, route_regions
+from opal_explore.strategies.falcon import zone_adjacency, zone_labels
+from opal_explore.strategies.fuel import FuelStrategy
+from opal_explore.strategies.registry import make_strategy
+
+
+class Finder:
+    def __init__(self, frontiers):
+        self.frontiers = frontiers
+
+    def active(self):
+        return sorted(self.frontiers, key=lambda f: f.id)
+
+
+def open_map(grid: GridSpec, wall_x: float | None = None, door_y: tuple[float, float] | None = None):
+    """A map that knows every voxel: free, with an optional wall at x = wall_x (a door in y)."""
+    omap = OccupancyMap(grid, MapConfig())
+    states = np.full(grid.size, FREE, dtype=np.uint8)
+    if wall_x is not None:
+        c = grid.center_of(grid.unflat(np.arange(grid.size)))
+        wall = np.abs(c[:, 0] - wall_x) < 0.1
+        if door_y is not None:
+            wall &= ~((c[:, 1] > door_y[0]) & (c[:, 1] < door_y[1]))
+        states[wall] = OCCUPIED
+    omap.set_states(np.arange(grid.size), states)
+    return omap
+
+
+def frontier_at(fid: int, vp_xyz, yaw: float = 0.0) -> Frontier:
+    vp = Viewpoint(pos=np.asarray(vp_xyz, dtype=float), yaw=yaw, coverage=40)
+    return Frontier(id=fid, cells=np.array([fid * 10], dtype=np.int64), average=np.asarray(vp_xyz, float),
+                    viewpoints=[vp], tiny=False, bbox=(np.zeros(3, int), np.zeros(3, int)))
+
+
+# -- tour solver ---------------------------------------------------------------------------------
+
+
+def test_open_tour_is_exact_for_small_cases_and_lkh_agrees():
+    pts = np.array([[0, 0], [-1.5, 0], [1.2, 0], [3.0, 0], [5.0, 1.0], [-4.0, 0.5], [2.0, 3.0], [7.0, -1.0]])
+    cost = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    exact = solve_open_tour(cost, TspConfig(exact_max_nodes=8))
+    lkh = solve_open_tour(cost, TspConfig(exact_max_nodes=2))
+    assert exact.solver == "exact" and lkh.solver == "lkh"
+    assert lkh.cost == pytest.approx(exact.cost, rel=1e-6)
+    assert tour_cost(cost, exact.order) == pytest.approx(exact.cost)
+
+
+def test_open_tour_falls_back_to_greedy_and_says_why():
+    cost = np.abs(np.subtract.outer(np.arange(10.0), np.arange(10.0)))
+    t = solve_open_tour(cost, TspConfig(exact_max_nodes=2, lkh_max_nodes=5))
+    assert t.solver == "greedy" and "lkh_max_nodes" in t.fallback
+    assert t.order == list(range(1, 10))
+
+
+# -- fuel ----------------------------------------------------------------------------------------
+
+
+def test_fuel_tour_order_of_three_frontiers():
+    """Viewpoints at x = -1.5, 1.2, 3.0 from the drone at 0: nearest-first (1.2, 3.0, -1.5) costs
+    7.5 m, the tour (-1.5, 1.2, 3.0) 6.0 m; FUEL takes the tour, so it goes to the far side first."""
+    grid = GridSpec.from_bounds((-5, -3, 0), (6, 3, 2), 0.1)
+    omap = open_map(grid)
+    fronts = [frontier_at(1, (1.2, 0.05, 1.05)), frontier_at(2, (3.0, 0.05, 1.05)),
+              frontier_at(3, (-1.5, 0.05, 1.05))]
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder(fronts),
+               planner=GridPlanner(grid), cfg=Config())
+    d = FuelStrategy().decide(b)
+    assert d.record["tour_ids"] == [3, 1, 2]
+    assert d.target.frontier_id == 3
+    assert d.record["tour_cost_s"] == pytest.approx(6.0 / 2.0, abs=0.05)  # 6.0 m at 2 m/s
+
+
+# -- falcon --------------------------------------------------------------------------------------
+
+
+def test_falcon_zone_split_of_a_cell_cut_by_a_wall():
+    """Two 10-voxel cells side by side; a wall cuts the first: three zones, the wall's two
+    sides each touching the second cell's one zone."""
+    space = np.ones((20, 10, 4), dtype=bool)
+    space[4, :, :] = False  # wall through cell 0 (x in 0..9)
+    lab, n = zone_labels(space, 10)
+    assert n == 3
+    left, right, other = lab[0, 0, 0], lab[9, 0, 0], lab[15, 0, 0]
+    assert len({left, right, other}) == 3 and lab[4, 0, 0] == 0
+    assert (lab[:4] == left).all() and (lab[5:10] == right).all() and (lab[10:] == other).all()
+    pairs = {tuple(p) for p in zone_adjacency(lab).tolist()}
+    assert pairs == {tuple(sorted((int(right), int(other))))}  # left touches only the wall and the box
+
+
+# -- eden ----------------------------------------------------------------------------------------
+
+
+def test_eden_region_routing_follows_graph_distances():
+    """Region 0 is nearest in a straight line but behind a wall (graph distance 12 m); regions 1
+    and 2 lie on the drone's side: the route visits 1, 2, then 0."""
+    drone_to = np.array([12.0, 3.0, 5.0])
+    between = np.array([[0.0, 9.0, 7.0], [9.0, 0.0, 2.0], [7.0, 2.0, 0.0]])
+    assert route_regions(drone_to, between, TspConfig()) == [1, 2, 0]
+    assert route_regions(np.array([np.inf, 4.0]), np.zeros((2, 2)), TspConfig()) == [1]
+
+
+def test_eden_graph_has_no_edge_through_a_wall():
+    grid = GridSpec.from_bounds((0, 0, 0), (8, 4, 2), 0.1)
+    omap = open_map(grid, wall_x=4.0, door_y=(1.0, 2.0))
+    g = TopoGraph(grid, 2.0)
+    g.update(omap, GridPlanner(grid))
+    ids, mat = g.matrix()
+    assert len(ids) >= 8
+    for a, nb in g.edges.items():
+        for b, length in nb.items():
+            pa, pb = g.pos[a], g.pos[b]
+            assert length >= np.linalg.norm(pa - pb) - 1e-6
+    crossing = [(a, b) for a, nb in g.edges.items() for b in nb if (g.pos[a][0] - 4) * (g.pos[b][0] - 4) < 0]
+    assert crossing  # the door connects the two sides
+    for a, b in crossing:  # and the length of a crossing edge is that of a path through the door
+        pa, pb = g.pos[a], g.pos[b]
+        if not (1.0 < pa[1] < 2.0 and 1.0 < pb[1] < 2.0):
+            assert g.edges[a][b] > np.linalg.norm(pa - pb) + 0.05
+
+
+def test_eden_local_layer_penalises_heading_change():
+    """Same gain, same path length, one viewpoint ahead of the last flight direction and one
+    behind: flying on wins; hovering (no direction) scores them equally."""
+    gains = np.array([40.0, 40.0])
+    lengths = np.array([3.0, 3.0])
+    dirs = np.array([[1.0, 0, 0], [-1.0, 0, 0]])
+    yt = np.zeros(2)
+    s = local_scores(gains, lengths, dirs, yt, np.array([1.0, 0, 0]), 2.0, 3.0, 0.3, 0.5, 1.75)
+    assert s[0] > s[1]
+    # t_ahead = 1.5 s, t_behind = 1.5 + 0.5 * 4 / 3 s
+    assert s[0] / s[1] == pytest.approx(math.exp(0.3 * 0.5 * 4.0 / 3.0))
+    h = local_scores(gains, lengths, dirs, yt, None, 2.0, 3.0, 0.3, 0.5, 1.75)
+    assert h[0] == pytest.approx(h[1])
+    assert local_scores(gains, np.array([np.inf, 3.0]), dirs, yt, None, 2.0, 3.0, 0.3, 0.5, 1.75)[0] == 0.0
+
+
+# -- registry and experiments --------------------------------------------------------------------
+
+
+def test_baselines_are_known_methods_and_reject_settings_they_lack():
+    for name in ("fuel", "falcon", "eden"):
+        assert make_strategy(name).name == name
+    with pytest.raises(OpalInputError, match="no radius"):
+        make_strategy("eden@10")
+    for exp in ("eden-vs-nfp10", "radius-sweep"):
+        e = load_experiment(exp)
+        runnable, missing = check_methods(e.methods)
+        assert not missing and set(runnable) == set(e.methods)
+    assert load_experiment("eden-vs-nfp10").reference == "eden"
+
+
+def test_baseline_settings_are_validated():
+    with pytest.raises(OpalInputError, match="fuel.max_decay"):
+        make_config(sets=["fuel.max_decay=2"])
+    with pytest.raises(OpalInputError, match="tsp.lkh_runs"):
+        make_config(sets=["tsp.lkh_runs=0"])
+
+
+# -- short missions ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["fuel", "falcon", "eden"])
+def test_baseline_short_mission_on_office_small(method):
+    from opal_explore.sim.run import explore_metrics
+
+    cfg = make_config(sets=["sim.max_distance_m=12"])
+    m = explore_metrics("office-small", method, cfg, start_index=0, seed=0)
+    assert m["collisions"] == 0
+    assert m["distance_m"] >= 12 and m["finished_reason"] == "distance_limit"
+    assert m["coverage_pct"] > 15
+    assert m["strategy"]["decisions"] >= 2
+    if method == "fuel":
+        assert m["redecisions_periodic"] >= 1  # 12 m at 2 m/s outlasts the 1.5 s period
