@@ -24,10 +24,10 @@ def bench(args, capsys) -> tuple[int, list[str]]:
     (["--experiment", "radius-swep"], "unknown experiment 'radius-swep'"),
     (["--scenes", "office-tiny", "--methods", "opal-nfp@10"], "office-tiny"),
     (["--scenes", "office-small", "--methods", "opal-nfp@10,opal-zz@3"], "unknown method 'opal-zz@3'"),
-    (["--scenes", "office-small", "--methods", "opal-nfp@10,fuel"], "fuel (not implemented yet)"),
+    (["--scenes", "office-small", "--methods", "opal-nfp@10,opal-v@3.5"], "opal-v@3.5 (not implemented yet)"),
     (["--scenes", "office-small", "--methods", "opal-nfp@10", "--runs", "0"], "--runs 0"),
     (["--scenes", "office-small"], "--scenes and --methods"),
-    (["--experiment", "radius-sweep"], "eden (not implemented yet), falcon (not implemented yet)"),
+    (["--experiment", "lm-vs-geometric"], "opal-v@3.5 (not implemented yet)"),
     (["--scenes", "office-small", "--methods", "opal-nfp@10", "--set", "vehicle.v_max=2"], "vehicle.v_max"),
 ])
 def test_bad_bench_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, args, needle):
@@ -58,10 +58,9 @@ def test_the_papers_three_experiments_ship_and_name_their_methods():
     assert rs.reference == "eden" and "compute" in rs.figures
     t1 = load_experiment("eden-vs-nfp10")
     assert t1.methods == ("eden", "opal-nfp@10") and t1.table == ("auc", "distance", "compute", "elapsed")
-    # Until the baselines and model selectors exist, the geometric part runs.
+    # The baselines exist (issue 9); until the model selectors do, the geometric part runs.
     runnable, missing = check_methods(rs.methods)
-    assert runnable == ("opal-nfp@3.5", "opal-nfp@5", "opal-nfp@10", "opal-nfp@global")
-    assert set(missing) == {"eden", "falcon"}
+    assert runnable == rs.methods and not missing
     assert check_methods(lm.methods)[0] == ("opal-nf@global", "opal-nfp@global", "opal-nfp@3.5")
 
 
