@@ -46,13 +46,20 @@ def test_after_the_warm_up_no_mission_compiles_a_kernel():
                  "mapping.kernels.finish_swept_frame", "mapping.kernels.integrate_frame",
                  "mapping.kernels.miss_voxels", "frontiers.kernels.grow_components"):
         assert kernels[f"opal_explore.{name}"].signatures, name
-    before = {n: len(d.signatures) for n, d in kernels.items()}
+    def compiled_here() -> dict[str, int]:  # compilations (cache misses), not loads from the cache
+        return {n: sum(d.stats.cache_misses.values()) for n, d in kernels.items()}
+
+    before = compiled_here()
     cfg = Config()
     cfg = replace(cfg, sim=replace(cfg.sim, max_decisions=12))
     m = explore(load_scene("office-small"), "opal-nfp@10", cfg, start_index=1, seed=3).metrics
     assert m["decision_epochs"] >= 12 and m["pans"] > 0 and m["distance_m"] > 2.0
-    grown = {n: len(d.signatures) - before[n] for n, d in kernels.items()
-             if len(d.signatures) != before[n]}
+    for method in ("fuel", "eden"):  # the baselines call the planner's kernels from Python too
+        b = explore(load_scene("office-small"), method, replace(cfg, sim=replace(cfg.sim, max_decisions=4)),
+                    start_index=1, seed=3).metrics
+        assert b["distance_m"] > 1.0
+    after = compiled_here()
+    grown = {n: after[n] - before[n] for n in kernels if after[n] != before[n]}
     assert grown == {}, f"compiled inside a mission: {grown}"
     assert m["compile_s"] >= 0.0
 

@@ -223,12 +223,13 @@ def _warm_rest() -> None:
 
 
 def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
-    """Explore the tiny scene with OPAL-NFP (pans, branch points, recovery) and nearest."""
+    """Explore the tiny scene with OPAL-NFP (pans, branch points, recovery) and nearest, and,
+    with the stand-in sensor (the cold warm-up), with every baseline too."""
     import numpy as np
 
     from opal_explore.config import Config
     from opal_explore.sim import mission as mission_mod
-    from opal_explore.strategies.registry import make_strategy
+    from opal_explore.strategies.registry import BASELINES, make_strategy
 
     scene = _tiny_scene() if scene is None else scene
     cfg = Config()
@@ -243,7 +244,8 @@ def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
 
         mission_mod.render_into_map = sensor
     try:
-        for method in ("opal-nfp@10", "nearest"):
+        methods = ("opal-nfp@10", "nearest") + (BASELINES if fake_sensor else ())
+        for method in methods:
             m = mission_mod.Mission(scene=scene, cfg=cfg, strategy=make_strategy(method),
                                     start_xyz=scene.starts[0], seed=0, method=method)
             m.run()

@@ -869,8 +869,8 @@ def segment_free(omap, p0, p1, escape_center=None,
     ``escape_center``, default p0, and FREE voxels within ``escape_radius_m`` of it excepted)."""
     grid, state, blocked, band_lo, band_hi = _map_arrays(omap)
     nx, ny, nz = grid.shape
-    a = np.asarray(p0, dtype=np.float64).reshape(3)
-    b = np.asarray(p1, dtype=np.float64).reshape(3)
+    a = np.ascontiguousarray(p0, dtype=np.float64).reshape(3)  # one kernel signature
+    b = np.ascontiguousarray(p1, dtype=np.float64).reshape(3)
     c = a if escape_center is None else np.asarray(escape_center, dtype=np.float64).reshape(3)
     s = grid.index_of(c)[0]
     centre = int(grid.flat(s[None, :])[0]) if grid.in_range(s[None, :])[0] else None
