@@ -88,6 +88,25 @@ class OpalConfig:
 
 
 @dataclass
+class ObservableConfig:
+    """How the observable set (coverage's denominator) samples the camera's reach (world/observable.py)."""
+
+    pose_spacing_m: float = 1.0  # one reachable pose per cube of this edge (lattice of sampled positions)
+    ray_step_deg: float = 1.0  # angular step of the panoramic rays, in azimuth and in elevation
+
+
+@dataclass
+class OracleConfig:
+    """The ground-truth oracle (strategies/oracle.py): set cover of the observable set, LKH tour."""
+
+    cover_fraction: float = 0.995  # stop choosing viewpoints once this share of the observable set is seen
+    min_gain_voxels: int = 50  # ... or when the best viewpoint would add fewer voxels than this
+    tsp_timeout_s: float = 30.0  # LKH's budget; beyond it (or on failure) a nearest-neighbour tour
+    lkh_runs: int = 4  # LKH restarts
+    min_progress_m: float = 0.3  # a leg shorter than this toward an unseen viewpoint is no progress
+
+
+@dataclass
 class SimConfig:
     frontier_period_s: float = 0.5  # frontier refresh and target checks while moving
     max_time_s: float = 3600.0  # simulated elapsed-time limit
@@ -105,6 +124,8 @@ class Config:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     opal: OpalConfig = field(default_factory=OpalConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    observable: ObservableConfig = field(default_factory=ObservableConfig)
+    oracle: OracleConfig = field(default_factory=OracleConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -124,6 +145,9 @@ class Config:
             "sim.frontier_period_s": self.sim.frontier_period_s,
             "planner.traj_dt_s": self.planner.traj_dt_s,
             "planner.replan_period_s": self.planner.replan_period_s,
+            "observable.pose_spacing_m": self.observable.pose_spacing_m,
+            "observable.ray_step_deg": self.observable.ray_step_deg,
+            "oracle.tsp_timeout_s": self.oracle.tsp_timeout_s,
         }
         for name, value in positive.items():
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -142,6 +166,8 @@ class Config:
             raise OpalInputError("setting map.clearance_m must not be negative")
         if not self.planner.replan_min_gain_m >= 0:
             raise OpalInputError("setting planner.replan_min_gain_m must not be negative")
+        if not 0 < self.oracle.cover_fraction <= 1:
+            raise OpalInputError("setting oracle.cover_fraction must lie in (0, 1]")
         if not 0 < self.frontier.covered_fraction <= 1:
             raise OpalInputError("setting frontier.covered_fraction must lie in (0, 1]")
 

@@ -41,7 +41,7 @@ from opal_explore.sensing.camera import CameraModel
 from opal_explore.sensing.raycast import render_into_map, render_rgb
 from opal_explore.sim.collision import CollisionChecker
 from opal_explore.strategies.base import Belief, PanFrame, Strategy, Target
-from opal_explore.world.observable import observable_set
+from opal_explore.world.observable import compute_observable
 from opal_explore.world.scene import Scene
 
 TRACE_LEN = 600  # recent positions kept in the belief (the map slab draws them)
@@ -116,7 +116,8 @@ class Mission:
         self.finder = FrontierFinder(grid, cfg.frontier, cfg.camera, cfg.map)
         self.planner = GridPlanner(grid)
         self.collision = CollisionChecker(self.scene, cfg.vehicle.body_radius_m)
-        obs = observable_set(self.scene).ravel()
+        self.observable = compute_observable(self.scene, cfg, self.start_xyz)
+        obs = self.observable.mask.ravel()
         self._observable = obs
         self._observable_total = int(obs.sum())
         self._observable_known = 0
@@ -488,6 +489,8 @@ class Mission:
             "seed": self.seed,
             "coverage_pct": round(self.coverage_pct, 4),
             "observable_voxels": self._observable_total,
+            "observable_set_definition": self.observable.definition,
+            "observable_set_version": self.observable.version,
             "known_observable_voxels": self._observable_known,
             "distance_m": round(self.distance_m, 4),
             "time_elapsed_s": round(c.elapsed_s, 4),

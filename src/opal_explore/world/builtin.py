@@ -1,7 +1,8 @@
-"""Built-in scenes: procedural buildings from fixed seeds and parameters (nothing is shipped).
+"""Built-in scenes: procedural buildings and a leaky tunnel scan from fixed seeds (nothing is
+shipped).
 
 They go through the same voxelise-and-cache path as files: the cache key is the hash of the
-generated mesh, so a change of the generator is a new entry.
+generated mesh or cloud, so a change of the generator is a new entry.
 """
 
 from __future__ import annotations
@@ -14,8 +15,10 @@ import numpy as np
 from opal_explore.errors import OpalInputError
 from opal_explore.world.cache import cache_key, load_entry, save_entry
 from opal_explore.world.loaders import Geometry, scene_from_entry, voxelize_entry
+from opal_explore.world.pointcloud import rasterize_points
 from opal_explore.world.procedural import BuildingSpec, generate_building
 from opal_explore.world.scene import Scene
+from opal_explore.world.tunnel import SPACING_M, leaky_tunnel_cloud
 
 
 @dataclass(frozen=True)
@@ -27,6 +30,7 @@ class BuiltinScene:
     storeys: int = 1
     connector: str = "stairwell"
     storey_height_m: float = 3.0
+    kind: str = "building"  # "building" (procedural mesh) or "tunnel-cloud" (world/tunnel.py)
 
 
 BUILTINS: dict[str, BuiltinScene] = {
@@ -40,6 +44,9 @@ BUILTINS: dict[str, BuiltinScene] = {
                      seed=3, size_m=(20.0, 14.0), storeys=2, connector="atrium"),
         BuiltinScene("two-storey-stairwell", "two storeys of offices joined by a 3.5 m stairwell shaft",
                      seed=4, size_m=(20.0, 14.0), storeys=2, connector="stairwell"),
+        BuiltinScene("leaky-tunnel", "point-cloud scan of a tunnel with branches; its walls have gaps "
+                     "too narrow to fly and its box leaves space outside them", seed=0,
+                     size_m=(27.0, 10.2), storey_height_m=2.4, kind="tunnel-cloud"),
     )
 }
 
@@ -82,6 +89,8 @@ def mesh_digest(spec: BuildingSpec) -> str:
 
 def load_builtin(name: str, resolution_m: float = 0.1) -> Scene:
     """Voxelised built-in scene (cached), with the building's corridor starts."""
+    if _get(name).kind == "tunnel-cloud":
+        return _load_tunnel(name, resolution_m)
     spec = builtin_spec(name)
     bounds = (spec.bounds_min, spec.bounds_max)
     key = cache_key(mesh_digest(spec), None, np.concatenate(bounds), resolution_m, kind="builtin")
@@ -92,3 +101,21 @@ def load_builtin(name: str, resolution_m: float = 0.1) -> Scene:
         entry = voxelize_entry(geom, bounds, resolution_m, f"built-in scene {name}")
         save_entry(key, entry)
     return scene_from_entry(name, entry, f"builtin:{name}", spec.starts)
+
+
+def _load_tunnel(name: str, resolution_m: float) -> Scene:
+    """The leaky tunnel: its cloud rasterised like any point-cloud file (cached)."""
+    from opal_explore.grid import GridSpec
+    from opal_explore.world.cache import VoxelEntry
+
+    cloud = leaky_tunnel_cloud(_get(name).seed)
+    digest = hashlib.sha256(np.ascontiguousarray(cloud.points).tobytes()).hexdigest()
+    bounds = np.concatenate([cloud.bounds_min, cloud.bounds_max])
+    key = cache_key(digest, None, bounds, resolution_m, kind="builtin-cloud")
+    entry = load_entry(key)
+    if entry is None:
+        grid = GridSpec.from_bounds(cloud.bounds_min, cloud.bounds_max, resolution_m)
+        occupied, _ = rasterize_points(cloud.points, grid, None, spacing_m=SPACING_M)
+        entry = VoxelEntry(cloud.bounds_min, cloud.bounds_max, resolution_m, occupied, None)
+        save_entry(key, entry)
+    return scene_from_entry(name, entry, f"builtin:{name}", cloud.starts)

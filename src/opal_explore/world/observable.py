@@ -1,27 +1,449 @@
-"""The observable set: what a robot starting at the scene's starts could ever see.
+"""The observable set: what the drone's camera can see from the poses it can reach.
 
-Free ground-truth voxels 6-connected to the starts inside the box, plus the occupied voxels
-that touch them (6-neighbours). Coverage is the share of this set that the robot's map knows;
-sealed cavities (the inside of a closed box, of a thick wall) are never part of it.
+Coverage, the coverage-distance AUC and the oracle all divide by this set (DESIGN.md).
+
+Definition ``camera-reach``, version :data:`VERSION`:
+
+1. *Reachable positions*: ground-truth free voxels that keep the planner's clearance (the
+   ``map.clearance_m`` ball of ``mapping.occupancy.clearance_ball``, inside the flight band:
+   exactly the map's *traversable* rule with every voxel known), 26-connected to the start as
+   the planner connects them (its escape zone around a start inside the clearance included).
+2. *Sampled poses*: one reachable voxel centre per cube of ``observable.pose_spacing_m`` (the
+   one nearest the cube's centre), so that a corridor narrower than the lattice still gets
+   poses.
+3. *Every yaw*: the union over all yaws of a level pinhole camera's frusta is the elevation
+   band ``|elevation| <= vfov/2`` in every azimuth (its centre column sweeps it), so each pose
+   casts a panorama of rays every ``observable.ray_step_deg`` in azimuth and elevation, to
+   ``camera.max_range_m``.
+4. A voxel is observable when such a ray enters it: the free voxels the ray crosses and the
+   occupied voxel it stops in, which is what the robot's map marks known.
+
+The old definition (``flood6``, version 0: free voxels 6-connected to the starts plus the
+occupied voxels touching them) is :func:`flood_observable_set`; on a scan with holes it leaks
+through gaps too small to fly. Results are cached under the user cache folder
+(``world/cache.py``), keyed by the scene's voxels, the settings and :data:`VERSION`; a file of
+another version is recomputed, never reused. One file holds one reachable component, so every
+start in it shares the set.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
+import math
+import os
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit
 from scipy import ndimage
 
 from opal_explore.errors import OpalInputError
+from opal_explore.world.cache import cache_dir
 from opal_explore.world.scene import Scene
 
+if TYPE_CHECKING:
+    from opal_explore.config import Config
+    from opal_explore.mapping.occupancy import OccupancyMap
+
+DEFINITION = "camera-reach"
+VERSION = 1  # bump whenever what counts as observable changes: older caches are recomputed
+LEGACY_DEFINITION = "flood6"
+LEGACY_VERSION = 0
+
 SIX = ndimage.generate_binary_structure(3, 1)
+N_THREADS = 2
+_CHUNK = 32  # poses per work item of the panorama threads
 
 
-def observable_set(scene: Scene) -> np.ndarray:
-    """bool (grid.shape), cached on the scene (keyed by its starts)."""
+# ---------------------------------------------------------------------------------------------
+# numba kernel: panoramas of voxel walks
+# ---------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, nogil=True)
+def panorama_walk(occ, shape, pos_g, dirs, s_max, stamp, stamp_base, seen, write_seen,
+                  covered, gains):
+    """Walk every unit ray ``dirs`` (R, 3) from every pose ``pos_g`` (P, 3, grid coordinates)
+    voxel by voxel (Amanatides-Woo) until it enters an occupied voxel (``occ`` flat uint8),
+    leaves the box, or its parameter exceeds ``s_max`` (voxel units). Every voxel entered counts
+    once per pose (``stamp`` int32 flat, pose p stamps ``stamp_base + p``): ``gains[p]`` counts
+    those with ``covered == 0``; with ``write_seen`` they are set to 1 in ``seen``."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    for p in range(pos_g.shape[0]):
+        tag = stamp_base + p
+        gx, gy, gz = pos_g[p, 0], pos_g[p, 1], pos_g[p, 2]
+        i0, j0, k0 = int(math.floor(gx)), int(math.floor(gy)), int(math.floor(gz))
+        if i0 < 0 or j0 < 0 or k0 < 0 or i0 >= nx or j0 >= ny or k0 >= nz:
+            gains[p] = 0
+            continue
+        n = 0
+        for r in range(dirs.shape[0]):
+            dx, dy, dz = dirs[r, 0], dirs[r, 1], dirs[r, 2]
+            i, j, k = i0, j0, k0
+            si = 1 if dx > 0 else -1
+            sj = 1 if dy > 0 else -1
+            sk = 1 if dz > 0 else -1
+            tdx = abs(1.0 / dx) if dx != 0.0 else 1e30
+            tdy = abs(1.0 / dy) if dy != 0.0 else 1e30
+            tdz = abs(1.0 / dz) if dz != 0.0 else 1e30
+            tmx = ((i + 1 - gx) if dx > 0 else (gx - i)) * tdx if dx != 0.0 else 1e30
+            tmy = ((j + 1 - gy) if dy > 0 else (gy - j)) * tdy if dy != 0.0 else 1e30
+            tmz = ((k + 1 - gz) if dz > 0 else (gz - k)) * tdz if dz != 0.0 else 1e30
+            while True:
+                v = (i * ny + j) * nz + k
+                if stamp[v] != tag:
+                    stamp[v] = tag
+                    if covered[v] == 0:
+                        n += 1
+                    if write_seen:
+                        seen[v] = 1
+                if occ[v] != 0:
+                    break
+                if tmx < tmy and tmx < tmz:
+                    s = tmx
+                    tmx += tdx
+                    i += si
+                    if i < 0 or i >= nx:
+                        break
+                elif tmy < tmz:
+                    s = tmy
+                    tmy += tdy
+                    j += sj
+                    if j < 0 or j >= ny:
+                        break
+                else:
+                    s = tmz
+                    tmz += tdz
+                    k += sk
+                    if k < 0 or k >= nz:
+                        break
+                if s > s_max:
+                    break
+        gains[p] = n
+
+
+# ---------------------------------------------------------------------------------------------
+# the pieces of the definition
+# ---------------------------------------------------------------------------------------------
+
+
+def panorama_dirs(vfov_deg: float, step_deg: float) -> np.ndarray:
+    """Unit rays (R, 3) every ``step_deg`` in azimuth (all 360 degrees) and in elevation
+    (``-vfov/2 .. vfov/2``, both ends included): the union of a level camera's frusta over
+    every yaw."""
+    if not (math.isfinite(step_deg) and 0.0 < step_deg <= 45.0):
+        raise OpalInputError(f"setting observable.ray_step_deg must lie in (0, 45], got {step_deg!r}")
+    half = math.radians(vfov_deg) / 2.0
+    n_el = max(2, int(math.ceil(2.0 * half / math.radians(step_deg))) + 1)
+    n_az = max(8, int(math.ceil(360.0 / step_deg)))
+    el = np.linspace(-half, half, n_el)
+    az = np.arange(n_az) * (2.0 * math.pi / n_az)
+    ee, aa = np.meshgrid(el, az, indexing="ij")
+    d = np.stack([np.cos(ee) * np.cos(aa), np.cos(ee) * np.sin(aa), np.sin(ee)], axis=-1)
+    return np.ascontiguousarray(d.reshape(-1, 3))
+
+
+def truth_map(scene: Scene, cfg: Config) -> OccupancyMap:
+    """An OccupancyMap that knows the whole ground truth (every voxel FREE or OCCUPIED): its
+    traversable voxels are the free space that keeps the planner's clearance. Kept in
+    ``scene.cache``. The oracle plans on it; no other strategy may."""
+    from opal_explore.mapping.occupancy import FREE, OCCUPIED, OccupancyMap
+
+    key = ("truth_map", cfg.map.clearance_m, cfg.map.resolution_m)
+    cached = scene.cache.get(key)
+    if cached is not None and cached[0] is scene.occupied:
+        return cached[1]
+    omap = OccupancyMap(scene.grid, cfg.map)
+    states = np.where(scene.occupied.ravel(), OCCUPIED, FREE).astype(np.uint8)
+    omap.set_states(np.arange(scene.grid.size, dtype=np.int64), states)
+    scene.cache[key] = (scene.occupied, omap)
+    return omap
+
+
+def reachable_voxels(scene: Scene, cfg: Config, start_xyz) -> np.ndarray:
+    """bool (grid.shape): traversable ground-truth voxels the planner reaches from the start."""
+    from opal_explore.planning.search import GridPlanner
+
+    start = _check_start(scene, start_xyz)
+    omap = truth_map(scene, cfg)
+    trav = np.flatnonzero(omap.traversable_mask().ravel())
+    if trav.size == 0:
+        raise OpalInputError(f"scene {scene.name}: no position keeps the {cfg.map.clearance_m} m "
+                             "clearance: the drone can fly nowhere")
+    field = GridPlanner(scene.grid).distance_field(omap, start,
+                                                   escape_radius_m=cfg.planner.escape_radius_m)
+    out = np.zeros(scene.grid.size, dtype=bool)
+    out[trav[field.reached(trav)]] = True
+    if not out.any():
+        raise OpalInputError(
+            f"scene {scene.name}: start {tuple(np.round(start, 2))} is boxed in: no position with "
+            f"{cfg.map.clearance_m} m clearance is reachable from it")
+    return out.reshape(scene.grid.shape)
+
+
+def sample_poses(reachable: np.ndarray, grid, spacing_m: float) -> np.ndarray:
+    """World xyz (P, 3): per cube of ``spacing_m`` the reachable voxel centre nearest its centre."""
+    if not (math.isfinite(spacing_m) and spacing_m > 0):
+        raise OpalInputError(f"setting observable.pose_spacing_m must be positive, got {spacing_m!r}")
+    b = max(1, int(round(spacing_m / grid.resolution)))
+    idx = np.argwhere(reachable)
+    if len(idx) == 0:
+        return np.zeros((0, 3))
+    block = idx // b
+    d2 = (((idx % b) + 0.5 - 0.5 * b) ** 2).sum(axis=1)
+    bid = np.ravel_multi_index(block.T, tuple(int(n) for n in block.max(axis=0) + 1))
+    order = np.lexsort((d2, bid))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = bid[order][1:] != bid[order][:-1]
+    return grid.center_of(idx[order[first]])
+
+
+class Panoramas:
+    """The panoramic renders of sampled poses over one scene: the observable set's sensor and
+    the oracle's (``gains`` of a pose against what is already covered)."""
+
+    def __init__(self, scene: Scene, cfg: Config):
+        self.grid = scene.grid
+        self.occ = np.ascontiguousarray(scene.occupied.ravel().astype(np.uint8))
+        self.shape = np.asarray(scene.grid.shape, dtype=np.int64)
+        self.dirs = panorama_dirs(cfg.camera.vfov_deg, cfg.observable.ray_step_deg)
+        self.s_max = cfg.camera.max_range_m / scene.grid.resolution
+        self._stamps: dict[int, np.ndarray] = {}
+        self._base = 1
+        self._lock = threading.Lock()
+
+    def _grid_coords(self, positions: np.ndarray) -> np.ndarray:
+        p = np.atleast_2d(np.asarray(positions, dtype=np.float64))
+        return np.ascontiguousarray((p - self.grid.origin_array) / self.grid.resolution)
+
+    def _stamp(self) -> np.ndarray:
+        tid = threading.get_ident()
+        with self._lock:
+            if tid not in self._stamps:
+                self._stamps[tid] = np.zeros(self.grid.size, dtype=np.int32)
+            return self._stamps[tid]
+
+    def _tags(self, n: int) -> int:
+        with self._lock:
+            if self._base + n >= 2**31 - 1:
+                for s in self._stamps.values():
+                    s[:] = 0
+                self._base = 1
+            base = self._base
+            self._base += n
+            return base
+
+    def render(self, positions: np.ndarray, seen: np.ndarray | None = None,
+               covered: np.ndarray | None = None) -> np.ndarray:
+        """Per pose, the number of voxels its panorama sees that ``covered`` (uint8 flat) does
+        not hold; the seen voxels are set to 1 in ``seen`` (uint8 flat) when given."""
+        g = self._grid_coords(positions)
+        gains = np.zeros(len(g), dtype=np.int64)
+        zero = np.zeros(self.grid.size, dtype=np.uint8) if covered is None else covered
+        out = np.zeros(1, dtype=np.uint8) if seen is None else seen
+        panorama_walk(self.occ, self.shape, g, self.dirs, self.s_max, self._stamp(),
+                      self._tags(len(g)), out, seen is not None, zero, gains)
+        return gains
+
+    def render_parallel(self, positions: np.ndarray, seen: np.ndarray) -> np.ndarray:
+        """:meth:`render` of many poses on :data:`N_THREADS` threads (the kernel releases the GIL)."""
+        g = self._grid_coords(positions)
+        gains = np.zeros(len(g), dtype=np.int64)
+        zero = np.zeros(self.grid.size, dtype=np.uint8)
+
+        def work(lo: int) -> None:
+            hi = min(lo + _CHUNK, len(g))
+            part = np.zeros(hi - lo, dtype=np.int64)
+            panorama_walk(self.occ, self.shape, g[lo:hi], self.dirs, self.s_max, self._stamp(),
+                          self._tags(hi - lo), seen, True, zero, part)
+            gains[lo:hi] = part
+
+        with ThreadPoolExecutor(N_THREADS) as pool:
+            list(pool.map(work, range(0, len(g), _CHUNK)))
+        return gains
+
+
+# ---------------------------------------------------------------------------------------------
+# the observable set, cached
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class ObservableSet:
+    """One reachable component's observable set and how it was computed."""
+
+    mask: np.ndarray  # bool (grid.shape): observable voxels
+    reachable: np.ndarray  # bool (grid.shape): reachable positions (voxel centres)
+    positions: np.ndarray  # (P, 3) world xyz of the sampled poses
+    gains: np.ndarray  # (P,) voxels each pose's panorama sees
+    compute_s: float  # wall time of the computation (not of a cache load)
+    from_cache: bool
+    key: str
+    path: Path | None  # the cache file, when written or read
+    settings: dict
+
+    @property
+    def count(self) -> int:
+        return int(self.mask.sum())
+
+    definition: str = DEFINITION
+    version: int = VERSION
+
+
+def settings_of(cfg: Config) -> dict:
+    """Everything the set depends on besides the scene's voxels and the start."""
+    return {"definition": DEFINITION, "version": VERSION,
+            "clearance_m": cfg.map.clearance_m, "resolution_m": cfg.map.resolution_m,
+            "escape_radius_m": cfg.planner.escape_radius_m,
+            "vfov_deg": cfg.camera.vfov_deg, "max_range_m": cfg.camera.max_range_m,
+            "pose_spacing_m": cfg.observable.pose_spacing_m,
+            "ray_step_deg": cfg.observable.ray_step_deg, "connectivity": 26}
+
+
+def scene_digest(scene: Scene) -> str:
+    """sha256 of the scene's grid and voxels (what the set depends on in the scene)."""
+    h = hashlib.sha256()
+    g = scene.grid
+    h.update(np.asarray(g.origin, dtype="<f8").tobytes())
+    h.update(np.float64(g.resolution).astype("<f8").tobytes())
+    h.update(np.asarray(g.shape, dtype="<i8").tobytes())
+    h.update(np.packbits(np.asarray(scene.occupied, dtype=bool).ravel()).tobytes())
+    return h.hexdigest()
+
+
+def _cache_key(scene: Scene, cfg: Config) -> str:
+    h = hashlib.sha256()
+    h.update(scene_digest(scene).encode())
+    h.update(json.dumps(settings_of(cfg), sort_keys=True).encode())
+    return h.hexdigest()[:40]
+
+
+def _folder() -> Path:
+    return cache_dir() / "observable"
+
+
+def _check_start(scene: Scene, start_xyz) -> np.ndarray:
+    p = np.asarray(start_xyz, dtype=np.float64).reshape(-1)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise OpalInputError(f"start must be 3 finite numbers, got {start_xyz!r}")
+    if not scene.grid.in_range(scene.grid.index_of(p))[0]:
+        raise OpalInputError(f"scene {scene.name}: start {tuple(np.round(p, 2))} lies outside its box")
+    return p
+
+
+def _contains(entry: ObservableSet, starts: np.ndarray, start_flat: int) -> bool:
+    return bool(entry.reachable.ravel()[start_flat]) or start_flat in set(starts.tolist())
+
+
+def _load(path: Path, key: str, shape: tuple[int, int, int]) -> tuple[ObservableSet, np.ndarray] | None:
+    """A cache file, or None when unreadable, of another key or of another definition version."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if (str(z["key"]) != key or str(z["definition"]) != DEFINITION
+                    or int(z["version"]) != VERSION):
+                return None
+            n = shape[0] * shape[1] * shape[2]
+            if tuple(int(v) for v in z["shape"]) != tuple(shape):
+                return None
+            mask = np.unpackbits(z["mask_bits"], count=n).astype(bool).reshape(shape)
+            reach = np.unpackbits(z["reachable_bits"], count=n).astype(bool).reshape(shape)
+            entry = ObservableSet(mask, reach, np.asarray(z["positions"], dtype=np.float64),
+                                  np.asarray(z["gains"], dtype=np.int64), float(z["compute_s"]),
+                                  True, key, path, json.loads(str(z["settings"])))
+            return entry, np.asarray(z["start_flats"], dtype=np.int64)
+    except Exception:  # noqa: BLE001 - a damaged file means "recompute"
+        return None
+
+
+def _save(entry: ObservableSet, starts: np.ndarray) -> Path | None:
+    folder = _folder()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        n = len(list(folder.glob(f"{entry.key}-*.npz")))
+        path = folder / f"{entry.key}-{n}.npz"
+        fd, tmp = tempfile.mkstemp(prefix=f".{entry.key[:12]}.", suffix=".tmp", dir=folder)
+    except OSError:
+        return None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez_compressed(
+                f, key=np.str_(entry.key), definition=np.str_(DEFINITION), version=np.int64(VERSION),
+                shape=np.asarray(entry.mask.shape, dtype=np.int64),
+                mask_bits=np.packbits(entry.mask.ravel()),
+                reachable_bits=np.packbits(entry.reachable.ravel()),
+                positions=entry.positions, gains=entry.gains, start_flats=starts,
+                compute_s=np.float64(entry.compute_s), settings=np.str_(json.dumps(entry.settings)))
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        return None
+    return path
+
+
+def compute_observable(scene: Scene, cfg: Config, start_xyz) -> ObservableSet:
+    """The observable set of the start's reachable component, computed (about a minute on a
+    40 x 40 x 4 m building, see benchmarks/oracle.py) or loaded from the cache."""
+    start = _check_start(scene, start_xyz)
+    key = _cache_key(scene, cfg)
+    start_flat = int(scene.grid.flat(scene.grid.index_of(start))[0])
+    memo: list[tuple[ObservableSet, np.ndarray]] = scene.cache.setdefault(("observable", key), [])
+    for entry, starts in memo:
+        if _contains(entry, starts, start_flat):
+            return entry
+    shape = tuple(int(n) for n in scene.grid.shape)
+    for path in sorted(_folder().glob(f"{key}-*.npz")) if _folder().is_dir() else []:
+        loaded = _load(path, key, shape)
+        if loaded is not None and _contains(loaded[0], loaded[1], start_flat):
+            memo.append(loaded)
+            return loaded[0]
+    t0 = time.perf_counter()
+    reach = reachable_voxels(scene, cfg, start)
+    for entry, starts in memo:  # a start outside the clearance, in a component already known
+        if np.array_equal(entry.reachable, reach):
+            memo.remove((entry, starts))
+            starts = np.append(starts, start_flat)
+            memo.append((entry, starts))
+            _save(entry, starts)
+            return entry
+    positions = sample_poses(reach, scene.grid, cfg.observable.pose_spacing_m)
+    seen = np.zeros(scene.grid.size, dtype=np.uint8)
+    gains = Panoramas(scene, cfg).render_parallel(positions, seen)
+    mask = seen.astype(bool).reshape(shape)
+    entry = ObservableSet(mask, reach, positions, gains, time.perf_counter() - t0, False, key,
+                          None, settings_of(cfg))
+    starts = np.array([start_flat], dtype=np.int64)
+    entry.path = _save(entry, starts)
+    memo.append((entry, starts))
+    return entry
+
+
+def observable_set(scene: Scene, cfg: Config | None = None, start_xyz=None) -> np.ndarray:
+    """bool (grid.shape): the observable set (``camera-reach``) of the start's component; the
+    start defaults to the scene's first start, the settings to the defaults."""
+    from opal_explore.config import Config
+
+    if start_xyz is None:
+        if len(scene.starts) == 0:
+            raise OpalInputError(f"scene {scene.name} has no starts: the observable set is undefined")
+        start_xyz = np.asarray(scene.starts, dtype=np.float64).reshape(-1, 3)[0]
+    return compute_observable(scene, cfg or Config(), start_xyz).mask
+
+
+def flood_observable_set(scene: Scene) -> np.ndarray:
+    """The old definition (``flood6``, version 0): free voxels 6-connected to the scene's starts
+    plus the occupied voxels touching them. Kept for comparison (docs/decisions.md)."""
     starts = np.asarray(scene.starts, dtype=np.float64).reshape(-1, 3)
-    key = "observable:" + hashlib.sha1(starts.tobytes()).hexdigest()
+    key = "observable-flood6:" + hashlib.sha1(starts.tobytes()).hexdigest()
     if key in scene.cache:
         return scene.cache[key]
     if len(starts) == 0:
