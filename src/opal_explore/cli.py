@@ -16,6 +16,7 @@ EXAMPLES = """examples:
   opal explore --scene office-small --method opal-nfp@10 --start 0 --seed 0 --out runs/demo
   opal explore --scene ../shared/scenes/complex_office.yaml --method opal-nf@global --out runs/co
   opal scenes list
+  opal scenes observable leaky-tunnel
   opal scenes generate --kind building --seed 3 --out scenes/b3
   opal bench --scenes office-small --methods opal-nfp@10,nearest --runs 4 --workers 2 --out results/q
   opal bench --experiment radius-sweep --skip-missing --out results/rs
@@ -63,6 +64,12 @@ def _parser() -> argparse.ArgumentParser:
     ssub = s.add_subparsers(dest="scenes_command", metavar="SUBCOMMAND")
     ssub.required = True
     ssub.add_parser("list", help="the built-in scenes")
+    ob = ssub.add_parser("observable", help="the scene's observable set: size, how it was computed, "
+                         "how long it took, and a top-down picture per storey beside its cache")
+    ob.add_argument("scene", help="built-in scene name, scene YAML, or mesh/point-cloud file")
+    ob.add_argument("--start", type=int, default=0, help="start index (default: %(default)s)")
+    ob.add_argument("--profile", default="falcon-sim", help="settings profile (default: %(default)s)")
+    ob.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a setting")
     gen = ssub.add_parser("generate", help="write a seeded procedural building (mesh + scene YAML)")
     gen.add_argument("--kind", default="building", choices=["building"], help="generator (default: building)")
     gen.add_argument("--seed", type=int, default=0)
@@ -190,6 +197,42 @@ def cmd_scenes_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_scenes_observable(args: argparse.Namespace) -> int:
+    from opal_explore.config import make_config
+    from opal_explore.sim.run import resolve_start
+    from opal_explore.viz.topdown import observable_png
+    from opal_explore.world import load_scene
+    from opal_explore.world.observable import compute_observable, flood_observable_set
+
+    cfg = make_config(args.profile, sets=args.set)
+    scene = load_scene(args.scene, resolution_m=cfg.map.resolution_m)
+    start, _ = resolve_start(scene, cfg, args.start)
+    t0 = time.perf_counter()
+    obs = compute_observable(scene, cfg, start)
+    took = time.perf_counter() - t0
+    st = obs.settings
+    print(f"{scene.name}: {obs.count} observable voxels ({obs.count * scene.grid.resolution ** 3:.1f} m3), "
+          f"definition {obs.definition} v{obs.version}")
+    print(f"  how       {len(obs.positions)} poses (one per {st['pose_spacing_m']:g} m cube of the "
+          f"{int(obs.reachable.sum())} reachable positions with {st['clearance_m']:g} m clearance, "
+          f"{st['connectivity']}-connected to start {args.start}), panoramas every {st['ray_step_deg']:g} deg "
+          f"within +-{st['vfov_deg'] / 2:g} deg elevation, to {st['max_range_m']:g} m")
+    if obs.from_cache:
+        print(f"  time      {took:.2f} s (from the cache; computed in {obs.compute_s:.1f} s)")
+    else:
+        print(f"  time      {took:.1f} s (computed)")
+    print(f"  old count {int(flood_observable_set(scene).sum())} (flood6: free space 6-connected to the starts)")
+    if obs.path is not None:
+        png = obs.path.with_suffix(".png")
+        observable_png(png, scene.grid, scene.occupied, obs.mask, obs.reachable, obs.positions,
+                       f"{scene.name}: observable set ({obs.definition} v{obs.version}), {obs.count} voxels")
+        print(f"  cache     {obs.path}")
+        print(f"  picture   {png}")
+    else:
+        print("  cache     not writable: no picture")
+    return 0
+
+
 def cmd_scenes_generate(args: argparse.Namespace) -> int:
     from opal_explore.world.procedural import generate_building, write_scene
 
@@ -213,7 +256,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "explore":
             return cmd_explore(args)
         if args.command == "scenes":
-            return {"list": cmd_scenes_list, "generate": cmd_scenes_generate}[args.scenes_command](args)
+            return {"list": cmd_scenes_list, "generate": cmd_scenes_generate,
+                    "observable": cmd_scenes_observable}[args.scenes_command](args)
         if args.command == "bench":
             from opal_explore.evaluation.sweep import cmd_bench
 

@@ -393,6 +393,23 @@ def _cell(v: Any) -> Any:
     return v
 
 
+LEGACY_OBSERVABLE = ("flood6", 0)  # what a metrics.json without observable_set_* was divided by
+
+
+def oracle_distances(done: Iterable[RunRecord]) -> dict[tuple[str, int | None], float]:
+    """Mean oracle distance per (scene, start index), and per (scene, None) over all its starts:
+    the yardstick of ``distance_over_oracle`` (the same start when the sweep has it)."""
+    sums: dict[tuple[str, int | None], list[float]] = {}
+    for r in done:
+        if r.method != "oracle" or r.metrics is None:
+            continue
+        d = float(r.metrics["distance_m"])
+        if d > 0:
+            sums.setdefault((r.scene, run_start_index(r.run)), []).append(d)
+            sums.setdefault((r.scene, None), []).append(d)
+    return {k: sum(v) / len(v) for k, v in sums.items()}
+
+
 def results_table(records: Mapping[tuple[str, str, int], RunRecord],
                   definition: SweepDefinition) -> tuple[list[str], list[list[Any]]]:
     """Header and rows of results.csv: AUC and d_max over the finished runs of each scene."""
@@ -403,6 +420,7 @@ def results_table(records: Mapping[tuple[str, str, int], RunRecord],
     ordered = sorted(records.values(), key=lambda r: (scene_order.get(r.scene, len(scene_order)), r.scene,
                                                       method_order.get(r.method, len(method_order)),
                                                       r.method, r.run))
+    oracle = oracle_distances(done)
     flat_rows: list[dict[str, Any]] = []
     extra: dict[str, None] = {}
     for rec in ordered:
@@ -415,6 +433,12 @@ def results_table(records: Mapping[tuple[str, str, int], RunRecord],
             row["auc_pct_m"] = round(rec.curve.auc(d_max[rec.scene]), 4)
             row["time_elapsed_minus_pan_s"] = round(float(rec.metrics["time_elapsed_s"])
                                                     - float(rec.metrics["time_pan_s"]), 4)
+            # runs written before the observable set had a version used the 6-connected flood
+            row.setdefault("observable_set_definition", LEGACY_OBSERVABLE[0])
+            row.setdefault("observable_set_version", LEGACY_OBSERVABLE[1])
+            ref = oracle.get((rec.scene, run_start_index(rec.run))) or oracle.get((rec.scene, None))
+            if ref:
+                row["distance_over_oracle"] = round(float(rec.metrics["distance_m"]) / ref, 4)
         row.update({"scene": rec.scene, "method": rec.method, "run": rec.run, "status": rec.status,
                     "start_index": run_start_index(rec.run), "seed": run_seed(rec.run),
                     "error": rec.error or ""})

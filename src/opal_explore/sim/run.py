@@ -46,6 +46,8 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
         from opal_explore.io import check_writable
 
         check_writable(out)
+    if getattr(strategy, "reads_ground_truth", False):  # the oracle, by name: plans on the Scene
+        strategy.read_ground_truth(scene, cfg, start)
     mission = Mission(scene=scene, cfg=cfg, strategy=strategy, start_xyz=start, seed=seed,
                       start_index=index, method=strategy.name, progress=progress)
     result = mission.run()

@@ -1,4 +1,5 @@
-"""Method names -> strategies: ``opal-nf@R``, ``opal-nfp@R`` (R in metres or ``global``), ``nearest``."""
+"""Method names -> strategies: ``opal-nf@R``, ``opal-nfp@R`` (R in metres or ``global``), ``nearest``,
+``oracle`` (the one that reads the ground truth)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ ALIASES = {"nearest": "opal-nf@global"}
 METHOD_HELP = (
     "opal-nfp@R  OPAL, nearest frontier after a 360-degree pan at branch points (R in m or 'global')\n"
     "opal-nf@R   OPAL, nearest frontier without the pan\n"
-    "nearest     nearest frontier anywhere (= opal-nf@global)"
+    "nearest     nearest frontier anywhere (= opal-nf@global)\n"
+    "oracle      reads the ground truth: a viewpoint set covering the observable set, LKH tour (the yardstick)"
 )
 
 
@@ -34,6 +36,10 @@ def make_strategy(name: str) -> Strategy:
     from opal_explore.strategies.opal import OpalStrategy
 
     canon = canonical_method(name)
+    if canon == "oracle":
+        from opal_explore.strategies.oracle import GroundTruthOracle
+
+        return GroundTruthOracle()
     m = _OPAL.match(canon)
     if m:
         kind, r = m.groups()
@@ -43,4 +49,4 @@ def make_strategy(name: str) -> Strategy:
         label = "nearest" if name.strip().lower() == "nearest" else canon
         return OpalStrategy(r_v_m=r_v, pan=(kind == "nfp"), name=label)
     raise OpalInputError(f"unknown method {name!r} (known: opal-nfp@R, opal-nf@R with R in metres "
-                         "or 'global', nearest)")
+                         "or 'global', nearest, oracle)")

@@ -329,3 +329,69 @@ def _colorbar(fig: Figure, norm: Normalize, ax=None, cax=None,
     cb.set_label(label, color=TEXT, fontsize=9)
     cb.ax.tick_params(colors=TEXT, labelsize=8)
     cb.outline.set_edgecolor("#59606b")
+
+
+def storey_ranges(reachable: np.ndarray) -> list[tuple[int, int]]:
+    """Inclusive voxel z ranges of the storeys: runs of heights with reachable positions, split
+    where the count of reachable voxels per height falls below a fifth of its peak (a slab
+    crossed only through a stairwell or an atrium)."""
+    per_k = reachable.sum(axis=(0, 1))
+    if per_k.max() == 0:
+        return [(0, reachable.shape[2] - 1)]
+    busy = per_k >= 0.2 * per_k.max()
+    ranges, k = [], 0
+    nz = len(per_k)
+    while k < nz:
+        if busy[k]:
+            k0 = k
+            while k + 1 < nz and busy[k + 1]:
+                k += 1
+            ranges.append((k0, k))
+        k += 1
+    # each storey's picture spans from the slab below to the slab above
+    out = []
+    for i, (k0, k1) in enumerate(ranges):
+        lo = 0 if i == 0 else (ranges[i - 1][1] + k0) // 2 + 1
+        hi = nz - 1 if i == len(ranges) - 1 else (k1 + ranges[i + 1][0]) // 2
+        out.append((lo, hi))
+    return out
+
+
+def observable_png(path: str | Path, grid: GridSpec, occupied: np.ndarray, observable: np.ndarray,
+                   reachable: np.ndarray, poses: np.ndarray, title: str) -> list[tuple[int, int]]:
+    """Top-down picture of an observable set, one panel per storey: observable free space
+    (blue), observable surfaces (white), occupied voxels no pose sees (grey), reachable positions
+    (green) and the sampled poses (yellow dots). Returns the storeys' z ranges."""
+    storeys = storey_ranges(reachable)
+    n = len(storeys)
+    ext = grid.upper - grid.origin_array
+    fig = Figure(figsize=(min(6.0 * n, 18.0), min(12.0, 6.0 * ext[1] / max(ext[0], 1e-9) + 1.5)),
+                 layout="constrained")
+    fig.set_facecolor(BACKGROUND)
+    extent = (grid.origin[0], grid.upper[0], grid.origin[1], grid.upper[1])
+    ax = None
+    for s, (k0, k1) in enumerate(storeys):
+        ax = fig.add_subplot(1, n, s + 1)
+        sl = slice(k0, k1 + 1)
+        occ = occupied[:, :, sl]
+        obs = observable[:, :, sl]
+        img = np.zeros((*occupied.shape[:2], 4))
+        img[occ.any(axis=2)] = to_rgba(FLOOR_GREY)
+        img[(obs & ~occ).any(axis=2)] = to_rgba("#1f6feb")
+        img[reachable[:, :, sl].any(axis=2)] = to_rgba("#2ea043")
+        walls = (obs & occ).sum(axis=2) > max(1, (k1 - k0) // 3)
+        img[walls] = to_rgba("#f0f0f0")
+        ax.imshow(np.transpose(img, (1, 0, 2)), origin="lower", extent=extent, interpolation="nearest")
+        z0, z1 = grid.origin[2] + k0 * grid.resolution, grid.origin[2] + (k1 + 1) * grid.resolution
+        p = np.asarray(poses).reshape(-1, 3)
+        p = p[(p[:, 2] >= z0) & (p[:, 2] < z1)]
+        ax.plot(p[:, 0], p[:, 1], ".", color=PAN, markersize=2.0)
+        _style_axes(fig, ax, f"z {z0:.1f}-{z1:.1f} m: {int(obs.sum())} voxels", "x (m)", "y (m)")
+    handles = [Patch(color="#1f6feb", label="observable free"), Patch(color="#f0f0f0", label="observable wall"),
+               Patch(color=FLOOR_GREY, label="occupied, not seen"), Patch(color="#2ea043", label="reachable"),
+               Line2D([], [], marker=".", linestyle="", color=PAN, label="sampled pose")]
+    fig.suptitle(title, color=TEXT, fontsize=9)
+    _legend(fig, handles, ncol=5)
+    assert ax is not None
+    _save(fig, ax, path)
+    return storeys

@@ -356,7 +356,7 @@ def _load(path: Path, key: str, shape: tuple[int, int, int]) -> tuple[Observable
             reach = np.unpackbits(z["reachable_bits"], count=n).astype(bool).reshape(shape)
             entry = ObservableSet(mask, reach, np.asarray(z["positions"], dtype=np.float64),
                                   np.asarray(z["gains"], dtype=np.int64), float(z["compute_s"]),
-                                  True, key, path, json.loads(str(z["settings"])))
+                                  True, key, path, json.loads(str(z["settings"])), DEFINITION, VERSION)
             return entry, np.asarray(z["start_flats"], dtype=np.int64)
     except Exception:  # noqa: BLE001 - a damaged file means "recompute"
         return None
@@ -420,7 +420,7 @@ def compute_observable(scene: Scene, cfg: Config, start_xyz) -> ObservableSet:
     gains = Panoramas(scene, cfg).render_parallel(positions, seen)
     mask = seen.astype(bool).reshape(shape)
     entry = ObservableSet(mask, reach, positions, gains, time.perf_counter() - t0, False, key,
-                          None, settings_of(cfg))
+                          None, settings_of(cfg), DEFINITION, VERSION)
     starts = np.array([start_flat], dtype=np.int64)
     entry.path = _save(entry, starts)
     memo.append((entry, starts))
