@@ -99,8 +99,10 @@ class ObservableConfig:
 class OracleConfig:
     """The ground-truth oracle (strategies/oracle.py): set cover of the observable set, LKH tour."""
 
-    cover_fraction: float = 0.995  # stop choosing viewpoints once this share of the observable set is seen
+    cover_fraction: float = 0.95  # the planned tour's viewpoints see this share of the observable set
+    finish_fraction: float = 0.98  # after the tour, extra viewpoints until the map knows this share
     min_gain_voxels: int = 50  # ... or when the best viewpoint would add fewer voxels than this
+    ray_step_deg: float = 1.0  # panoramas of the set cover and of the in-flight check
     tsp_timeout_s: float = 30.0  # LKH's budget; beyond it (or on failure) a nearest-neighbour tour
     lkh_runs: int = 4  # LKH restarts
     min_progress_m: float = 0.3  # a leg shorter than this toward an unseen viewpoint is no progress
@@ -166,8 +168,8 @@ class Config:
             raise OpalInputError("setting map.clearance_m must not be negative")
         if not self.planner.replan_min_gain_m >= 0:
             raise OpalInputError("setting planner.replan_min_gain_m must not be negative")
-        if not 0 < self.oracle.cover_fraction <= 1:
-            raise OpalInputError("setting oracle.cover_fraction must lie in (0, 1]")
+        if not 0 < self.oracle.cover_fraction <= 1 or not 0 <= self.oracle.finish_fraction <= 1:
+            raise OpalInputError("settings oracle.cover_fraction and oracle.finish_fraction must lie in (0, 1]")
         if not 0 < self.frontier.covered_fraction <= 1:
             raise OpalInputError("setting frontier.covered_fraction must lie in (0, 1]")
 

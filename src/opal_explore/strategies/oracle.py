@@ -6,18 +6,28 @@ Before the flight (:meth:`GroundTruthOracle.read_ground_truth`, called by ``sim.
    panorama (every yaw, the camera's range and vertical field of view).
 2. Set cover, greedy and lazy: the start's panorama first (the drone pans there), then, while
    less than ``oracle.cover_fraction`` of the observable set is seen, the pose whose panorama
-   adds most (a pose's gain only shrinks, so the cached gains are upper bounds and only the
-   best candidate is re-rendered); stop early when the best adds fewer than
-   ``oracle.min_gain_voxels``.
-3. Tour: path lengths on the ground-truth free space with the planner's clearance (Dijkstra
-   of ``planning/search.py`` on ``world.observable.truth_map``), an open tour from the start
-   by LKH (``planning/tsp.py``), a nearest-neighbour tour when LKH fails or times out.
+   adds most (a pose's gain only shrinks, so the observable set's cached gains are upper
+   bounds and only the best candidate is re-rendered, with rays every ``oracle.ray_step_deg``);
+   stop early when the best adds fewer than ``oracle.min_gain_voxels``.
+3. Tour: path lengths on the ground-truth free space with the planner's clearance: shortest
+   paths over the graph of the sampled poses (neighbouring cubes joined where the straight
+   segment is traversable on ``world.observable.truth_map``; scipy's Dijkstra), and a grid
+   Dijkstra of ``planning/search.py`` for a viewpoint that graph does not join; then an open
+   tour from the start by LKH (``planning/tsp.py``), a nearest-neighbour tour when LKH fails
+   or times out.
 
 In flight it goes through the normal mission loop: a ``go`` to the next viewpoint, a ``pan``
-there. The mission plans on the robot's belief, so each leg follows the ground-truth path as
-far as the belief already knows it to be traversable, facing along the path; the drone then
-sees further and the next decision goes on. A leg that makes no progress gets a look-around
-pan; still none, the viewpoint is skipped (counted in metrics.json).
+there. The mission plans on the robot's belief, so each leg goes to the farthest point of the
+ground-truth path that the belief map already reaches, facing along the path; the drone then
+sees further and the next decision goes on. The set cover does not know what the camera sees
+on the way, so before each leg the next viewpoint's panorama is rendered against what the map
+already knows: one that would add fewer than ``oracle.min_gain_voxels`` is skipped
+(``seen_on_the_way`` in metrics.json). A leg that makes no progress gets a look-around pan;
+still none, the viewpoint is skipped (``skipped_viewpoints``). When the tour is done and the
+map knows less than ``oracle.finish_fraction`` of the observable set (the oracle can tell), the
+pose that adds most to the map is appended (``extra_viewpoints``), until it does or no pose
+adds ``oracle.min_gain_voxels``: the planned cover stops at ``oracle.cover_fraction``,
+because the frames taken on the way see much of what the last, costliest viewpoints add.
 """
 
 from __future__ import annotations
@@ -25,6 +35,7 @@ from __future__ import annotations
 import heapq
 import math
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -33,6 +44,10 @@ from opal_explore.errors import OpalInputError
 from opal_explore.strategies.base import Belief, Decision, Strategy, Target
 
 ARRIVE_TOL_M = 0.05
+# thresholded lazy greedy: a re-rendered candidate is taken when its gain is at least this share
+# of the best upper bound left (the classic lazy greedy takes 1.0: ~7x more renders on a
+# 40 x 40 m building for a cover a few viewpoints smaller)
+ACCEPT_SHARE = 0.8
 
 
 def greedy_cover(obs, pano, start: np.ndarray, cover_fraction: float, min_gain: int
@@ -52,7 +67,7 @@ def greedy_cover(obs, pano, start: np.ndarray, cover_fraction: float, min_gain: 
         _, i = heapq.heappop(heap)
         g = int(pano.render(obs.positions[i][None, :], covered=covered)[0])
         renders += 1
-        if heap and g < -heap[0][0]:
+        if heap and g < ACCEPT_SHARE * -heap[0][0]:
             heapq.heappush(heap, (-g, i))
             continue
         if g < min_gain:
@@ -62,6 +77,60 @@ def greedy_cover(obs, pano, start: np.ndarray, cover_fraction: float, min_gain: 
         seen += g
         chosen.append(i)
     return chosen, seen / max(1, total), renders
+
+
+def pose_graph(truth, positions: np.ndarray, spacing_m: float):
+    """Sparse graph over the sampled poses: poses of neighbouring cubes (26-neighbourhood) are
+    joined, with their Euclidean distance, where the segment between them is traversable."""
+    from scipy.sparse import coo_matrix
+
+    from opal_explore.planning.search import segment_free
+
+    b = spacing_m
+    cube = np.floor((positions - truth.grid.origin_array) / b).astype(np.int64)
+    index = {tuple(c): i for i, c in enumerate(cube)}
+    rows, cols, lens = [], [], []
+    offsets = [(di, dj, dk) for di in (-1, 0, 1) for dj in (-1, 0, 1) for dk in (-1, 0, 1)
+               if (di, dj, dk) > (0, 0, 0)]
+    for i, c in enumerate(cube):
+        for o in offsets:
+            j = index.get((c[0] + o[0], c[1] + o[1], c[2] + o[2]))
+            if j is None:
+                continue
+            if segment_free(truth, positions[i], positions[j], escape_radius_m=0.0):
+                rows.append(i)
+                cols.append(j)
+                lens.append(float(np.linalg.norm(positions[i] - positions[j])))
+    n = len(positions)
+    g = coo_matrix((lens, (rows, cols)), shape=(n, n)).tocsr()
+    return g + g.T
+
+
+def viewpoint_distances(truth, planner, positions: np.ndarray, chosen: list[int], start: np.ndarray,
+                        spacing_m: float, escape_radius_m: float) -> tuple[np.ndarray, int]:
+    """Symmetric path lengths (m) between the start (node 0) and the chosen poses, and how many
+    grid Dijkstras it took (the start's, and one per pose the pose graph leaves unjoined)."""
+    from scipy.sparse.csgraph import dijkstra
+
+    grid = truth.grid
+    pts = np.vstack([start[None, :], positions[chosen]]) if chosen else start[None, :]
+    n = len(pts)
+    dist = np.full((n, n), np.inf)
+    np.fill_diagonal(dist, 0.0)
+    n_grid = 0
+    if chosen:
+        graph = pose_graph(truth, positions, spacing_m)
+        d = dijkstra(graph, directed=False, indices=np.asarray(chosen))
+        dist[1:, 1:] = d[:, chosen]
+    flats = grid.flat(grid.index_of(pts))
+    for a in range(n):  # the start, and poses the graph does not join to the others
+        if a > 0 and np.isfinite(dist[a, 1:]).sum() >= 0.5 * (n - 1):
+            continue
+        field = planner.distance_field(truth, pts[a], targets=flats, escape_radius_m=escape_radius_m)
+        dist[a] = np.minimum(dist[a], field.lengths(flats))
+        n_grid += 1
+    dist = np.minimum(dist, dist.T)
+    return dist, n_grid
 
 
 class GroundTruthOracle(Strategy):
@@ -79,7 +148,7 @@ class GroundTruthOracle(Strategy):
         self._truth = None
         self._planner = None
         self.info: dict[str, Any] = {}
-        self.counters = {"skipped_viewpoints": 0, "partial_legs": 0, "look_pans": 0, "viewpoint_pans": 0}
+        self.counters = {"extra_viewpoints": 0, "seen_on_the_way": 0, "skipped_viewpoints": 0, "partial_legs": 0, "look_pans": 0, "viewpoint_pans": 0}
 
     # -- before the flight --------------------------------------------------------------------
 
@@ -96,23 +165,16 @@ class GroundTruthOracle(Strategy):
         if len(obs.positions) == 0:
             raise OpalInputError(f"scene {scene.name}: the oracle finds no viewpoint (no reachable pose)")
         oc = cfg.oracle
-        pano = Panoramas(scene, cfg)
+        pano = Panoramas(scene, replace(cfg, observable=replace(cfg.observable, ray_step_deg=oc.ray_step_deg)))
         t1 = time.perf_counter()
         chosen, planned, renders = greedy_cover(obs, pano, start, oc.cover_fraction, oc.min_gain_voxels)
         t_cover = time.perf_counter() - t1
         points = np.vstack([start[None, :], obs.positions[chosen]]) if chosen else start[None, :]
         truth = truth_map(scene, cfg)
         planner = GridPlanner(scene.grid)
-        grid = scene.grid
-        flats = grid.flat(grid.index_of(points))
         t2 = time.perf_counter()
-        n = len(points)
-        dist = np.zeros((n, n))
-        for a in range(n):
-            field = planner.distance_field(truth, points[a], targets=flats,
-                                           escape_radius_m=cfg.planner.escape_radius_m)
-            dist[a] = field.lengths(flats)
-        dist = np.minimum(dist, dist.T)  # from the start, the escape zone makes it one-way
+        dist, n_grid = viewpoint_distances(truth, planner, obs.positions, chosen, start,
+                                           cfg.observable.pose_spacing_m, cfg.planner.escape_radius_m)
         t_paths = time.perf_counter() - t2
         t3 = time.perf_counter()
         order, solver = open_tour(dist, timeout_s=oc.tsp_timeout_s, runs=oc.lkh_runs)
@@ -121,10 +183,19 @@ class GroundTruthOracle(Strategy):
         self._truth, self._planner = truth, planner
         self._escape_m = cfg.planner.escape_radius_m
         self._min_progress_m = oc.min_progress_m
+        self._min_gain = oc.min_gain_voxels
+        self._pano = pano
+        self._unobservable = ~obs.mask.ravel()
+        self._obs_mask = obs.mask.ravel()
+        self._obs_total = max(1, int(obs.count))
+        self._positions = obs.positions
+        self._finish = oc.finish_fraction
+        self._extra_heap = [(-int(g), i) for i, g in enumerate(obs.gains)]
+        heapq.heapify(self._extra_heap)
         self.info = {"viewpoints": len(chosen), "planned_cover_pct": round(100.0 * planned, 3),
                      "tour_solver": solver, "planned_tour_m": round(tour_length(dist, order), 3),
                      "renders": renders, "observable_s": round(t_obs, 3), "cover_s": round(t_cover, 3),
-                     "paths_s": round(t_paths, 3), "tour_s": round(t_tour, 3),
+                     "paths_s": round(t_paths, 3), "grid_dijkstras": n_grid, "tour_s": round(t_tour, 3),
                      "plan_s": round(time.perf_counter() - t0, 3)}
 
     # -- in flight ----------------------------------------------------------------------------
@@ -133,8 +204,16 @@ class GroundTruthOracle(Strategy):
         if self.tour is None:
             raise OpalInputError("the oracle needs the ground truth: run it through sim.run.explore")
         here = belief.pose.xyz
-        while self._i < len(self.tour):
+        known = None
+        while self._i < len(self.tour) or self._extend(belief):
             vp = self.tour[self._i]
+            if self._i > 0 and not self._looked:
+                if known is None:
+                    known = ((belief.omap.state != 0) | self._unobservable).astype(np.uint8)
+                if self._pano.render(vp[None, :], covered=known)[0] < self._min_gain:
+                    self.counters["seen_on_the_way"] += 1
+                    self._i += 1
+                    continue
             if np.linalg.norm(here - vp) <= ARRIVE_TOL_M:
                 self._i += 1
                 self._looked = False
@@ -154,28 +233,50 @@ class GroundTruthOracle(Strategy):
         return Decision(action="finish", reason="tour_done",
                         record={"method": self.name, "action": "finish", "reason": "tour_done"})
 
+    def _extend(self, belief: Belief) -> bool:
+        """Append the pose that adds most to the map while it knows less than the finish share
+        (thresholded lazy greedy over upper bounds that stay valid: the map only grows)."""
+        known = (belief.omap.state != 0)
+        if (known & self._obs_mask).sum() >= self._finish * self._obs_total:
+            return False
+        covered = (known | self._unobservable).astype(np.uint8)
+        heap = self._extra_heap
+        while heap:
+            _, i = heapq.heappop(heap)
+            g = int(self._pano.render(self._positions[i][None, :], covered=covered)[0])
+            if heap and g < ACCEPT_SHARE * -heap[0][0]:
+                heapq.heappush(heap, (-g, i))
+                continue
+            if g < self._min_gain:
+                return False
+            assert self.tour is not None
+            self.tour = np.vstack([self.tour, self._positions[i][None, :]])
+            self.counters["extra_viewpoints"] += 1
+            return True
+        return False
+
     def _leg(self, belief: Belief, vp: np.ndarray) -> Decision | None:
-        """Go along the ground-truth path to ``vp`` as far as the belief knows it traversable."""
+        """Go to the farthest point of the ground-truth path to ``vp`` that the belief already
+        reaches (planned on the belief map, like every method's flight)."""
         assert self._planner is not None
         here = belief.pose.xyz
         path = self._planner.search(self._truth, here, vp, escape_radius_m=self._escape_m)
         if path is None or len(path) == 0:
             return None
         path = np.vstack([path, vp[None, :]])
-        omap = belief.omap
-        grid = omap.grid
-        ok = omap.traversable_flat(grid.flat(grid.index_of(path)))
-        near = np.linalg.norm(path - here, axis=1) <= self._escape_m
-        ok |= near & (omap.state_at(path) == 1)  # the escape zone around the drone (FREE)
-        ok[0] = True
-        bad = np.flatnonzero(~ok)
-        j = len(path) if len(bad) == 0 else int(bad[0])
-        prefix = path[:j]
-        full = j == len(path)
-        seg = np.linalg.norm(np.diff(np.vstack([here[None, :], prefix]), axis=0), axis=1).sum()
-        if not full and seg < self._min_progress_m:
+        grid = belief.omap.grid
+        flats = grid.flat(grid.index_of(path))
+        field = belief.planner.distance_field(belief.omap, here, targets=flats,
+                                              escape_radius_m=self._escape_m)
+        reached = np.flatnonzero(field.reached(flats))
+        if len(reached) == 0:
             return None
-        goal = prefix[-1]
+        j = int(reached[-1])
+        full = j == len(path) - 1
+        goal = path[j]
+        leg_m = float(field.length(int(flats[j])))
+        if not full and leg_m < self._min_progress_m:
+            return None
         if (self._last is not None and np.linalg.norm(self._last[0] - here) < 1e-6
                 and np.linalg.norm(self._last[1] - goal) < 1e-6):
             return None  # the same leg from the same pose again: the mission could not fly it
@@ -183,12 +284,12 @@ class GroundTruthOracle(Strategy):
         if full:
             yaw = belief.pose.yaw
         else:
-            ahead = path[min(j, len(path) - 1)] - goal
+            ahead = path[min(j + 3, len(path) - 1)] - goal
             yaw = math.atan2(ahead[1], ahead[0]) if np.hypot(ahead[0], ahead[1]) > 1e-9 else belief.pose.yaw
             self.counters["partial_legs"] += 1
-        target = Target(kind="look", position=goal.copy(), yaw=float(yaw), path=prefix.copy())
+        target = Target(kind="look", position=goal.copy(), yaw=float(yaw), path=field.path(int(flats[j])))
         rec = {"method": self.name, "action": "go", "viewpoint": int(self._i), "full_leg": bool(full),
-               "target": [round(float(v), 4) for v in goal], "leg_m": round(float(seg), 4)}
+               "target": [round(float(v), 4) for v in goal], "leg_m": round(leg_m, 4)}
         return Decision(action="go", target=target, record=rec)
 
     def summary(self) -> dict[str, Any]:

@@ -1,0 +1,103 @@
+"""The oracle (strategies/oracle.py), its tour (planning/tsp.py), the leaky tunnel end to end,
+and ``distance_over_oracle`` in results.csv."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from opal_explore.config import Config
+from opal_explore.errors import OpalInputError
+from opal_explore.evaluation.metrics import CurveSummary
+from opal_explore.evaluation.store import RunRecord, SweepDefinition, results_table
+from opal_explore.planning.tsp import nearest_neighbour_tour, open_tour, tour_length
+from opal_explore.sim.run import explore
+from opal_explore.strategies.registry import make_strategy
+from opal_explore.world import load_scene
+from opal_explore.world import observable as ob
+
+from test_observable import closet_room
+
+
+@pytest.fixture(autouse=True)
+def _own_cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("OPAL_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "oracle-cache"))
+
+
+def test_open_tour_starts_at_the_start_beats_nearest_neighbour_and_falls_back():
+    rng = np.random.default_rng(3)
+    p = rng.uniform(0.0, 20.0, (40, 2))
+    d = np.linalg.norm(p[:, None] - p[None], axis=2)
+    order, solver = open_tour(d, timeout_s=30.0, runs=2)
+    assert solver == "lkh" and order[0] == 0 and sorted(order) == list(range(40))
+    assert tour_length(d, order) <= tour_length(d, nearest_neighbour_tour(d)) + 1e-9
+    order, solver = open_tour(d, timeout_s=1e-6)
+    assert solver.startswith("nearest-neighbour (timeout") and order == nearest_neighbour_tour(d)
+
+
+def test_oracle_is_registered_and_needs_the_ground_truth():
+    oracle = make_strategy("oracle")
+    assert oracle.name == "oracle" and oracle.reads_ground_truth
+    with pytest.raises(OpalInputError, match="ground truth"):
+        oracle.decide(None)  # type: ignore[arg-type]
+
+
+def test_oracle_writes_the_same_run_folder_as_every_method(tmp_path):
+    scene = closet_room()
+    cfg = Config()
+    ro = explore(scene, "oracle", cfg, start_xyz=scene.starts[0], out=tmp_path / "o")
+    rn = explore(scene, "nearest", cfg, start_xyz=scene.starts[0], out=tmp_path / "n")
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == sorted(p.name for p in (tmp_path / "n").iterdir())
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m["method"] == "oracle" and m["collisions"] == 0 and m["finished_reason"] == "tour_done"
+    assert m["observable_set_definition"] == "camera-reach" and m["observable_set_version"] == ob.VERSION
+    assert m["strategy"]["viewpoints"] >= 1 and m["strategy"]["tour_solver"] in ("lkh", "trivial")
+    assert ro.metrics["coverage_pct"] >= 98.0
+    assert ro.metrics["observable_voxels"] == rn.metrics["observable_voxels"]
+
+
+@pytest.mark.parametrize("scene_name", ["office-small", "leaky-tunnel"])
+def test_oracle_sees_the_observable_set_on_a_shorter_flight(scene_name):
+    scene = load_scene(scene_name)
+    cfg = Config()
+    o = explore(scene, "oracle", cfg, start_index=0).metrics
+    assert o["coverage_pct"] >= 98.0 and o["collisions"] == 0
+    for method in ("opal-nfp@10", "nearest"):
+        m = explore(scene, method, cfg, start_index=0).metrics
+        assert o["distance_m"] <= m["distance_m"], (method, o["distance_m"], m["distance_m"])
+        if method == "opal-nfp@10" and scene_name == "leaky-tunnel":
+            # the scan with holes: a full flight now reports what it saw
+            assert m["coverage_pct"] >= 95.0 and m["finished_reason"] == "no_reachable_frontier"
+
+
+def test_leaky_tunnel_under_the_old_definition_shows_the_failure():
+    scene = load_scene("leaky-tunnel")
+    res = explore(scene, "opal-nfp@10", Config(), start_index=0)
+    known = res.omap.known_mask()
+    old = ob.flood_observable_set(scene)
+    assert 100.0 * (known & old).sum() / old.sum() < 60.0  # the flood's denominator: the whole box
+    assert res.metrics["coverage_pct"] >= 95.0
+
+
+def _record(scene: str, method: str, run: int, distance: float) -> RunRecord:
+    metrics = {"scene": scene, "method": method, "distance_m": distance, "coverage_pct": 90.0,
+               "time_elapsed_s": 1.0, "time_exec_s": 1.0, "time_pan_s": 0.0, "time_compute_s": 0.0}
+    return RunRecord(scene, method, run, "done", metrics=metrics,
+                     curve=CurveSummary(d_term_m=distance, c_final_pct=90.0, area_pct_m=10.0))
+
+
+def test_results_report_distance_over_oracle_when_the_sweep_has_an_oracle_run():
+    recs = [_record("a", "oracle", 0, 40.0), _record("a", "nearest", 0, 60.0),
+            _record("a", "nearest", 1, 50.0), _record("b", "nearest", 0, 30.0)]
+    definition = SweepDefinition(config={}, scenes={}, methods=["oracle", "nearest"], runs=2)
+    header, rows = results_table({r.key: r for r in recs}, definition)
+    col = header.index("distance_over_oracle")
+    by = {(r[header.index("scene")], r[header.index("method")], r[header.index("run")]): r[col] for r in rows}
+    assert by[("a", "oracle", 0)] == 1.0
+    assert by[("a", "nearest", 0)] == 1.5
+    assert by[("a", "nearest", 1)] == 1.25  # start 1 has no oracle run: the scene's oracle mean
+    assert by[("b", "nearest", 0)] == ""  # no oracle run of that scene
+    defn = header.index("observable_set_definition")
+    assert all(r[defn] == "flood6" for r in rows)  # metrics.json without the field: the old flood
