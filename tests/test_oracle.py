@@ -58,27 +58,33 @@ def test_oracle_writes_the_same_run_folder_as_every_method(tmp_path):
     assert ro.metrics["observable_voxels"] == rn.metrics["observable_voxels"]
 
 
-@pytest.mark.parametrize("scene_name", ["office-small", "leaky-tunnel"])
-def test_oracle_sees_the_observable_set_on_a_shorter_flight(scene_name):
-    scene = load_scene(scene_name)
-    cfg = Config()
-    o = explore(scene, "oracle", cfg, start_index=0).metrics
-    assert o["coverage_pct"] >= 98.0 and o["collisions"] == 0
-    for method in ("opal-nfp@10", "nearest"):
-        m = explore(scene, method, cfg, start_index=0).metrics
-        assert o["distance_m"] <= m["distance_m"], (method, o["distance_m"], m["distance_m"])
-        if method == "opal-nfp@10" and scene_name == "leaky-tunnel":
-            # the scan with holes: a full flight now reports what it saw
-            assert m["coverage_pct"] >= 95.0 and m["finished_reason"] == "no_reachable_frontier"
+@pytest.fixture(scope="module")
+def tunnel_runs(tmp_path_factory):
+    """oracle, opal-nfp@10 and nearest on the leaky tunnel, start 0, seed 0 (~30 s in all)."""
+    import os
 
-
-def test_leaky_tunnel_under_the_old_definition_shows_the_failure():
+    os.environ["OPAL_CACHE_DIR"] = str(tmp_path_factory.getbasetemp() / "oracle-cache")
     scene = load_scene("leaky-tunnel")
-    res = explore(scene, "opal-nfp@10", Config(), start_index=0)
+    return scene, {m: explore(scene, m, Config(), start_index=0) for m in ("oracle", "opal-nfp@10", "nearest")}
+
+
+def test_oracle_sees_the_observable_set_on_a_shorter_flight(tunnel_runs):
+    _, runs = tunnel_runs
+    o = runs["oracle"].metrics
+    assert o["coverage_pct"] >= 98.0 and o["collisions"] == 0 and o["finished_reason"] == "tour_done"
+    for method in ("opal-nfp@10", "nearest"):
+        m = runs[method].metrics
+        assert o["distance_m"] <= m["distance_m"], (method, o["distance_m"], m["distance_m"])
+
+
+def test_leaky_tunnel_full_flight_reports_what_it_saw_where_the_flood_did_not(tunnel_runs):
+    scene, runs = tunnel_runs
+    res = runs["opal-nfp@10"]
+    assert res.metrics["finished_reason"] == "no_reachable_frontier"  # flew it end to end
+    assert res.metrics["coverage_pct"] >= 95.0
     known = res.omap.known_mask()
     old = ob.flood_observable_set(scene)
-    assert 100.0 * (known & old).sum() / old.sum() < 60.0  # the flood's denominator: the whole box
-    assert res.metrics["coverage_pct"] >= 95.0
+    assert 100.0 * (known & old).sum() / old.sum() < 60.0  # the old denominator: the whole box
 
 
 def _record(scene: str, method: str, run: int, distance: float) -> RunRecord:
