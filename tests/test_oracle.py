@@ -17,7 +17,6 @@ from opal_explore.sim.run import explore
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene
 from opal_explore.world import observable as ob
-
 from test_observable import closet_room
 
 
