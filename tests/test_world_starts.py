@@ -17,6 +17,7 @@ from opal_explore.world import (
     scene_starts,
     validate_start,
 )
+from opal_explore.world.observable import flood_observable_set
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -100,10 +101,14 @@ def test_too_few_start_positions_is_an_input_error():
         sample_starts(scene, 9, seed=0)  # 2 x 2 x 2 voxel centres have 0.5 m to the faces
 
 
-def test_observable_set_excludes_a_sealed_box_interior():
+def test_observable_sets_exclude_a_sealed_box_interior():
     scene = _room_with_sealed_box()
-    obs = observable_set(scene)
-    assert obs is observable_set(scene)  # cached on the scene
+    reach = observable_set(scene)  # camera-reach (tests/test_observable.py pins it exactly)
+    assert reach is observable_set(scene)  # kept on the scene
+    assert not reach[26:34, 11:19, 2:10].any() and reach[25, 15, 5]
+    obs = flood_observable_set(scene)  # the old definition, kept for comparison
+    assert obs is flood_observable_set(scene)  # cached on the scene
+    assert not (reach & ~obs).any()
     assert not obs[26:34, 11:19, 2:10].any()  # the sealed interior
     assert obs[25, 15, 5] and obs[30, 15, 10]  # the box's outer faces touch free space
     assert not obs[30, 15, 9]  # its lid's underside only touches the sealed interior
