@@ -8,7 +8,8 @@
     per scene            oracle and opal-nfp@10 distance and coverage from start 0, seed 0, and
                          ``distance / oracle distance`` of opal-nfp@10
 
-Usage: ``python benchmarks/oracle.py [--quick]`` (``--quick``: the building only). The cache
+Usage: ``python benchmarks/oracle.py [--quick | --scenes]`` (``--quick``: the building only;
+``--scenes``: the per-scene rows only). The cache
 folder is a fresh temporary one, so "first use" really is first.
 """
 
@@ -69,14 +70,14 @@ def scene_row(name: str) -> dict:
 
 def main() -> None:
     os.environ["OPAL_CACHE_DIR"] = tempfile.mkdtemp(prefix="opal_oracle_cache_")
-    b = building()
+    b = {} if "--scenes" in sys.argv else building()
     print(f"40x40x4 m building: {json.dumps(b)}", file=sys.stderr)
     rows = [] if "--quick" in sys.argv else [scene_row(s) for s in SCENES]
     for r in rows:
         print(f"  {json.dumps(r)}", file=sys.stderr)
-    print(json.dumps({"observable_first_s": b["observable_first_s"],
-                      "observable_cached_s": b["observable_cached_s"],
-                      "oracle_plan_s": b["oracle_plan_s"], "scenes": rows}))
+    print(json.dumps({"observable_first_s": b.get("observable_first_s"),
+                      "observable_cached_s": b.get("observable_cached_s"),
+                      "oracle_plan_s": b.get("oracle_plan_s"), "scenes": rows}))
 
 
 if __name__ == "__main__":

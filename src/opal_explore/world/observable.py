@@ -74,8 +74,9 @@ def panorama_walk(occ, shape, pos_g, dirs, s_max, stamp, stamp_base, seen, write
     voxel by voxel (Amanatides-Woo) until it enters an occupied voxel (``occ`` flat uint8),
     leaves the box, or its parameter exceeds ``s_max`` (voxel units). Every voxel entered counts
     once per pose (``stamp`` int32 flat, pose p stamps ``stamp_base + p``): ``gains[p]`` counts
-    those with ``covered == 0``; with ``write_seen`` they are set to 1 in ``seen``."""
+    those with ``covered == 0`` (all of them when ``covered`` has one element); with ``write_seen`` they are set to 1 in ``seen``."""
     nx, ny, nz = shape[0], shape[1], shape[2]
+    no_cover = covered.shape[0] == 1  # a one-voxel ``covered``: nothing is covered
     for p in range(pos_g.shape[0]):
         tag = stamp_base + p
         gx, gy, gz = pos_g[p, 0], pos_g[p, 1], pos_g[p, 2]
@@ -100,7 +101,7 @@ def panorama_walk(occ, shape, pos_g, dirs, s_max, stamp, stamp_base, seen, write
                 v = (i * ny + j) * nz + k
                 if stamp[v] != tag:
                     stamp[v] = tag
-                    if covered[v] == 0:
+                    if no_cover or covered[v] == 0:
                         n += 1
                     if write_seen:
                         seen[v] = 1
@@ -246,7 +247,7 @@ class Panoramas:
         not hold; the seen voxels are set to 1 in ``seen`` (uint8 flat) when given."""
         g = self._grid_coords(positions)
         gains = np.zeros(len(g), dtype=np.int64)
-        zero = np.zeros(self.grid.size, dtype=np.uint8) if covered is None else covered
+        zero = np.zeros(1, dtype=np.uint8) if covered is None else covered
         out = np.zeros(1, dtype=np.uint8) if seen is None else seen
         panorama_walk(self.occ, self.shape, g, self.dirs, self.s_max, self._stamp(),
                       self._tags(len(g)), out, seen is not None, zero, gains)
@@ -256,7 +257,7 @@ class Panoramas:
         """:meth:`render` of many poses on :data:`N_THREADS` threads (the kernel releases the GIL)."""
         g = self._grid_coords(positions)
         gains = np.zeros(len(g), dtype=np.int64)
-        zero = np.zeros(self.grid.size, dtype=np.uint8)
+        zero = np.zeros(1, dtype=np.uint8)
 
         def work(lo: int) -> None:
             hi = min(lo + _CHUNK, len(g))
