@@ -135,6 +135,27 @@ class EdenConfig:
 
 
 @dataclass
+class ObservableConfig:
+    """How the observable set (coverage's denominator) samples the camera's reach (world/observable.py)."""
+
+    pose_spacing_m: float = 1.0  # one reachable pose per cube of this edge (lattice of sampled positions)
+    ray_step_deg: float = 1.0  # angular step of the panoramic rays, in azimuth and in elevation
+
+
+@dataclass
+class OracleConfig:
+    """The ground-truth oracle (strategies/oracle.py): set cover of the observable set, LKH tour."""
+
+    cover_fraction: float = 0.95  # the planned tour's viewpoints see this share of the observable set
+    finish_fraction: float = 0.98  # after the tour, extra viewpoints until the map knows this share
+    min_gain_voxels: int = 50  # ... or when the best viewpoint would add fewer voxels than this
+    ray_step_deg: float = 1.0  # panoramas of the set cover and of the in-flight check
+    tsp_timeout_s: float = 30.0  # LKH's budget; beyond it (or on failure) a nearest-neighbour tour
+    lkh_runs: int = 4  # LKH restarts
+    min_progress_m: float = 0.3  # a leg shorter than this toward an unseen viewpoint is no progress
+
+
+@dataclass
 class SimConfig:
     frontier_period_s: float = 0.5  # frontier refresh and target checks while moving
     max_time_s: float = 3600.0  # simulated elapsed-time limit
@@ -156,6 +177,8 @@ class Config:
     fuel: FuelConfig = field(default_factory=FuelConfig)
     falcon: FalconConfig = field(default_factory=FalconConfig)
     eden: EdenConfig = field(default_factory=EdenConfig)
+    observable: ObservableConfig = field(default_factory=ObservableConfig)
+    oracle: OracleConfig = field(default_factory=OracleConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -181,6 +204,9 @@ class Config:
             "falcon.cell_size_m": self.falcon.cell_size_m,
             "eden.node_spacing_m": self.eden.node_spacing_m,
             "eden.region_size_m": self.eden.region_size_m,
+            "observable.pose_spacing_m": self.observable.pose_spacing_m,
+            "observable.ray_step_deg": self.observable.ray_step_deg,
+            "oracle.tsp_timeout_s": self.oracle.tsp_timeout_s,
         }
         for name, value in positive.items():
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -212,6 +238,8 @@ class Config:
                 raise OpalInputError(f"setting {name} must be at least 1")
         if not 0 <= self.fuel.max_decay <= 1:
             raise OpalInputError("setting fuel.max_decay must lie in [0, 1]")
+        if not 0 < self.oracle.cover_fraction <= 1 or not 0 <= self.oracle.finish_fraction <= 1:
+            raise OpalInputError("settings oracle.cover_fraction and oracle.finish_fraction must lie in (0, 1]")
         if not 0 < self.frontier.covered_fraction <= 1:
             raise OpalInputError("setting frontier.covered_fraction must lie in (0, 1]")
 

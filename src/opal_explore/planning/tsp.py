@@ -7,10 +7,13 @@ to zero (FUEL's ATSP trick), so the closed LKH tour is an open path from the dro
 elkai runs LKH inside the calling thread and holds the GIL, so a thread cannot preempt it: its
 time is bounded by ``tsp.lkh_runs`` and ``tsp.lkh_max_nodes`` instead, and any failure (the
 binding missing, an exception, a malformed tour) falls back to the greedy tour with the reason.
+A one-off large solve (the oracle's tour) passes ``timeout_s``: LKH then runs in a forked
+process that is stopped at the timeout (a fork costs milliseconds, too much for every decision).
 """
 
 from __future__ import annotations
 
+import multiprocessing as mp
 from dataclasses import dataclass
 
 import numpy as np
@@ -118,9 +121,37 @@ def _lkh_tour(cost: np.ndarray, cfg: TspConfig) -> list[int]:
     return [int(v) for v in tour[1:]]
 
 
-def solve_open_tour(cost: np.ndarray, cfg: TspConfig, use_lkh: bool = True) -> Tour:
-    """The open tour from depot 0 through every other node of the (n, n) cost matrix (seconds;
-    inf = no path). ``use_lkh=False`` asks for the fast approximation (greedy + or-opt)."""
+def _lkh_child(cost: np.ndarray, cfg: TspConfig, queue) -> None:  # pragma: no cover - child
+    try:
+        queue.put(("ok", _lkh_tour(cost, cfg)))
+    except Exception as exc:  # noqa: BLE001 - reported to the parent
+        queue.put(("error", f"{type(exc).__name__}: {exc}"))
+
+
+def _lkh_tour_within(cost: np.ndarray, cfg: TspConfig, timeout_s: float) -> list[int]:
+    """:func:`_lkh_tour` in a forked process, stopped after ``timeout_s`` (TimeoutError)."""
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_lkh_child, args=(cost, cfg, queue), daemon=True)
+    proc.start()
+    try:
+        status, value = queue.get(timeout=timeout_s)
+    except Exception as exc:  # noqa: BLE001 - queue.Empty: the timeout
+        raise TimeoutError(f"timeout after {timeout_s:g} s") from exc
+    finally:
+        if proc.is_alive():
+            proc.kill()
+        proc.join(timeout=5)
+    if status != "ok":
+        raise RuntimeError(value)
+    return value
+
+
+def solve_open_tour(cost: np.ndarray, cfg: TspConfig, use_lkh: bool = True,
+                    timeout_s: float | None = None) -> Tour:
+    """The open tour from depot 0 through every other node of the (n, n) cost matrix (seconds
+    or metres; inf = no path). ``use_lkh=False`` asks for the fast approximation (greedy +
+    or-opt); ``timeout_s`` bounds LKH's wall time (in a forked process)."""
     c = np.asarray(cost, dtype=np.float64)
     if c.ndim != 2 or c.shape[0] != c.shape[1] or c.shape[0] < 1:
         raise ValueError(f"cost matrix must be square and non-empty, got shape {c.shape}")
@@ -139,7 +170,7 @@ def solve_open_tour(cost: np.ndarray, cfg: TspConfig, use_lkh: bool = True) -> T
         reason = f"{n} nodes > tsp.lkh_max_nodes"
     else:
         try:
-            order = _lkh_tour(c, cfg)
+            order = _lkh_tour(c, cfg) if timeout_s is None else _lkh_tour_within(c, cfg, timeout_s)
             return Tour(order, tour_cost(c, order), "lkh")
         except Exception as exc:  # noqa: BLE001 - any LKH failure is a recorded fallback
             reason = f"{type(exc).__name__}: {exc}"[:160]

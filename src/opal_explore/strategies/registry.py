@@ -1,5 +1,5 @@
 """Method names -> strategies: ``opal-nf@R``, ``opal-nfp@R`` (R in metres or ``global``), ``nearest``,
-and the baselines ``fuel``, ``falcon``, ``eden``."""
+the baselines ``fuel``, ``falcon``, ``eden``, and ``oracle`` (the one that reads the ground truth)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,8 @@ METHOD_HELP = (
     "nearest     nearest frontier anywhere (= opal-nf@global)\n"
     "fuel        FUEL-style: LKH tour over every cluster's best viewpoint, local refinement\n"
     "falcon      FALCON-style: coverage tour over <= 5 m cells split into zones, frontiers inside the next zone\n"
-    "eden        EDEN-style: topological graph routes between regions, local gain/cost score with a heading penalty"
+    "eden        EDEN-style: topological graph routes between regions, local gain/cost score with a heading penalty\n"
+    "oracle      reads the ground truth: a viewpoint set covering the observable set, LKH tour (the yardstick)"
 )
 
 
@@ -45,6 +46,10 @@ def make_strategy(name: str) -> Strategy:
                              f"(its settings are the config section {canon.split('@', 1)[0]}.*)")
     if canon in BASELINES:
         return _make_baseline(canon)
+    if canon == "oracle":
+        from opal_explore.strategies.oracle import GroundTruthOracle
+
+        return GroundTruthOracle()
     m = _OPAL.match(canon)
     if m:
         kind, r = m.groups()
@@ -54,7 +59,7 @@ def make_strategy(name: str) -> Strategy:
         label = "nearest" if name.strip().lower() == "nearest" else canon
         return OpalStrategy(r_v_m=r_v, pan=(kind == "nfp"), name=label)
     raise OpalInputError(f"unknown method {name!r} (known: opal-nfp@R, opal-nf@R with R in metres "
-                         "or 'global', nearest, fuel, falcon, eden)")
+                         "or 'global', nearest, fuel, falcon, eden, oracle)")
 
 
 def _make_baseline(name: str) -> Strategy:
