@@ -163,3 +163,20 @@ def test_the_tiny_warm_up_scene_has_a_doorway_and_a_free_start():
     i, j, k = scene.grid.index_of(scene.starts)[0]
     assert not occ[i - 2:i + 3, j - 2:j + 3, k - 2:k + 3].any()
     assert np.isclose(scene.grid.resolution, 0.1)
+
+
+def test_a_sweep_worker_compiles_in_its_own_process(monkeypatch, tmp_path):
+    """A sweep's workers are daemonic and may not start the two compile processes."""
+    import multiprocessing
+
+    parts: list[str] = []
+    monkeypatch.setitem(compiled._state, "warm", False)
+    monkeypatch.setitem(compiled._state, "dir", tmp_path)
+    monkeypatch.setattr(compiled, "CACHE_NOTE", None)
+    monkeypatch.setattr(multiprocessing.current_process(), "daemon", True)
+    monkeypatch.setattr(compiled, "_run_part", lambda name: parts.append(name) or 0.0)
+    for name in ("_warm_sensor", "_warm_integration", "_tiny_mission"):
+        monkeypatch.setattr(compiled, name, lambda: None)
+    compiled.warm_up()
+    assert parts == ["sensor", "rest"]
+    assert (tmp_path / compiled.WARM_FILE).is_file()  # the next process knows the cache is whole

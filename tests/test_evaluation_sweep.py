@@ -228,15 +228,15 @@ def test_a_sweep_killed_part_way_resumes_with_every_run_once_and_none_recomputed
 
 def test_missing_methods_stop_the_sweep_before_it_starts_unless_skipped(tmp_path):
     out = tmp_path / "q"
-    with pytest.raises(OpalInputError, match=r"eden \(not implemented yet\).*--skip-missing"):
+    with pytest.raises(OpalInputError, match=r"opal-v@3.5 \(not implemented yet\).*--skip-missing"):
         run_sweep(request(out, methods=("opal-nfp@10", "eden", "opal-v@3.5")), runner=fake_runner,
                   log=lambda s: None)
     assert not out.exists()
     said: list[str] = []
-    summary = run_sweep(request(out, methods=("opal-nfp@10", "eden"), runs=1, skip_missing=True),
+    summary = run_sweep(request(out, methods=("opal-nfp@10", "opal-l@3.5"), runs=1, skip_missing=True),
                         runner=fake_runner, log=said.append)
-    assert summary.left_out == {"eden": "not implemented yet"} and summary.done == 1
-    assert any("left out" in s and "eden" in s for s in said)
+    assert summary.left_out == {"opal-l@3.5": "not implemented yet"} and summary.done == 1
+    assert any("left out" in s and "opal-l@3.5" in s for s in said)
     assert [r["method"] for r in rows_of(out)] == ["opal-nfp@10"]
 
 

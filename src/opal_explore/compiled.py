@@ -244,9 +244,12 @@ def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
 
         mission_mod.render_into_map = sensor
     try:
-        methods = ("opal-nfp@10", "nearest") + (BASELINES if fake_sensor else ())
+        methods = ("opal-nfp@10", "nearest") + ((*BASELINES, "oracle") if fake_sensor else ())
         for method in methods:
-            m = mission_mod.Mission(scene=scene, cfg=cfg, strategy=make_strategy(method),
+            strategy = make_strategy(method)
+            if getattr(strategy, "reads_ground_truth", False):  # the oracle plans on the scene
+                strategy.read_ground_truth(scene, cfg, scene.starts[0])
+            m = mission_mod.Mission(scene=scene, cfg=cfg, strategy=strategy,
                                     start_xyz=scene.starts[0], seed=0, method=method)
             m.run()
     finally:
@@ -273,8 +276,10 @@ def warm_up(say: Callable[[str], None] | None = None, jobs: int = 2) -> float:
         if say is not None:
             say(f"compiling kernels (first run on this machine, ~{expected_compile_s():.0f} s; "
                 f"cached in {cache_folder().parent})")
-        if jobs > 1 and CACHE_NOTE is None:
-            import multiprocessing as mp
+        import multiprocessing as mp
+
+        # a daemonic process (a sweep's worker) may not start children: compile here then
+        if jobs > 1 and CACHE_NOTE is None and not mp.current_process().daemon:
             from concurrent.futures import ProcessPoolExecutor
 
             with ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
