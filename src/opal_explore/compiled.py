@@ -9,9 +9,10 @@ Every hot loop of the package is a numba kernel (``cache=True``). This module
   A cache folder that cannot be written is replaced by a temporary one for the process, and
   :data:`CACHE_NOTE` says so in one line;
 - compiles every kernel a mission uses before any mission clock starts (:func:`warm_up`): on a
-  cold cache in two processes at once (the sensor's kernels in one, the frontiers', planner's,
-  trajectory's and scene loaders' in the other), then in this process a tiny mission loads
-  them all, so that no mission compiles anything. ``opal warmup`` (run by ``make``) does it at
+  cold cache in two processes at once (the renderer's and the map integration's kernels in one,
+  the frontiers', planner's, trajectory's, observable set's and scene loaders' in the other,
+  through tiny missions of every method with a stand-in sensor), then in this process a tiny
+  mission loads them all, so that no mission compiles anything. ``opal warmup`` (run by ``make``) does it at
   install time; ``opal explore`` and ``opal bench`` do it before their first mission, and a
   mission's ``compile_s`` in metrics.json says what it cost there, outside ``T_elapsed``.
 """
@@ -204,8 +205,7 @@ def _warm_integration() -> None:
 def _warm_rest() -> None:
     """Scene loaders (mesh voxeliser, point clouds), frontiers, planner and trajectories: a
     tiny mission whose sensor is replaced by a plain copy of the ground truth near the drone
-    (this process compiles nothing of the fused sensor; the next loads it from the cache);
-    then the separate map integration."""
+    (this process compiles nothing of the renderer; the next loads it from the cache)."""
     import numpy as np
 
     from opal_explore.world import pointcloud, voxelize
@@ -219,7 +219,6 @@ def _warm_rest() -> None:
     pointcloud.rasterize_points(pts, scene.grid, spacing_m=0.08)
     pointcloud._lzf_decompress(np.frombuffer(b"\x02abc", dtype=np.uint8), np.zeros(3, dtype=np.uint8))
     _tiny_mission(scene, fake_sensor=True)
-    _warm_integration()  # after the mission: the two parts then take about as long
 
 
 def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
@@ -258,7 +257,11 @@ def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
 
 def _run_part(name: str) -> float:
     t0 = time.perf_counter()
-    {"sensor": _warm_sensor, "rest": _warm_rest}[name]()
+    if name == "sensor":  # the renderer's kernels and the map's, both integrations
+        _warm_sensor()
+        _warm_integration()
+    else:
+        _warm_rest()
     return time.perf_counter() - t0
 
 
