@@ -77,6 +77,15 @@ def test_oracle_sees_the_observable_set_on_a_shorter_flight(tunnel_runs):
         assert o["distance_m"] <= m["distance_m"], (method, o["distance_m"], m["distance_m"])
 
 
+def test_oracle_flies_shorter_than_opal_and_nearest_on_a_built_in_building():
+    """office-small, start 0, seed 0 (the benchmark, benchmarks/oracle.py, flies every built-in)."""
+    scene = load_scene("office-small")
+    runs = {m: explore(scene, m, Config(), start_index=0).metrics for m in ("oracle", "opal-nfp@10", "nearest")}
+    o = runs["oracle"]
+    assert o["coverage_pct"] >= 98.0 and o["collisions"] == 0
+    assert o["distance_m"] < runs["opal-nfp@10"]["distance_m"] < runs["nearest"]["distance_m"]
+
+
 def test_leaky_tunnel_full_flight_reports_what_it_saw_where_the_flood_did_not(tunnel_runs):
     scene, runs = tunnel_runs
     res = runs["opal-nfp@10"]
