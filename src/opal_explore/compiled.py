@@ -185,6 +185,10 @@ def _warm_sensor() -> None:
     render_hits(scene, cam, pose)
     render_rgb(scene, cam, pose)
     omap.set_states(np.arange(5, dtype=np.int64), 1)
+    # the periodic re-plan's line-of-sight test (a tiny mission rarely gets to it)
+    from opal_explore.planning.search import segment_free
+
+    segment_free(omap, scene.starts[0], scene.starts[0] + 0.2)
 
 
 def _warm_integration() -> None:
@@ -282,12 +286,18 @@ def warm_up(say: Callable[[str], None] | None = None, jobs: int = 2) -> float:
         import multiprocessing as mp
 
         # a daemonic process (a sweep's worker) may not start children: compile here then
-        if jobs > 1 and CACHE_NOTE is None and not mp.current_process().daemon:
+        parallel = jobs > 1 and CACHE_NOTE is None and not mp.current_process().daemon
+        if parallel:
             from concurrent.futures import ProcessPoolExecutor
 
-            with ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
-                list(pool.map(_run_part, ["sensor", "rest"]))
-        else:
+            try:
+                with ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
+                    list(pool.map(_run_part, ["sensor", "rest"]))
+            except Exception as exc:  # noqa: BLE001 - e.g. no importable __main__ (stdin, REPL)
+                parallel = False
+                if say is not None:
+                    say(f"compiling in two processes failed ({type(exc).__name__}): compiling here")
+        if not parallel:
             _run_part("sensor")
             _run_part("rest")
     _warm_sensor()
