@@ -20,7 +20,7 @@ from opal_explore.planning.search import GridPlanner
 from opal_explore.planning.tsp import solve_open_tour, tour_cost
 from opal_explore.strategies.base import Belief
 from opal_explore.strategies.eden import TopoGraph, local_scores, route_regions
-from opal_explore.strategies.falcon import zone_adjacency, zone_labels
+from opal_explore.strategies.falcon import ZoneMap, zone_adjacency, zone_labels
 from opal_explore.strategies.fuel import FuelStrategy
 from opal_explore.strategies.registry import make_strategy
 
@@ -106,6 +106,40 @@ def test_falcon_zone_split_of_a_cell_cut_by_a_wall():
     assert (lab[:4] == left).all() and (lab[5:10] == right).all() and (lab[10:] == other).all()
     pairs = {tuple(p) for p in zone_adjacency(lab).tolist()}
     assert pairs == {tuple(sorted((int(right), int(other))))}  # left touches only the wall and the box
+
+
+def _zone_view(zm: ZoneMap):
+    """A label-free view of a ZoneMap: the partition (frozensets of block indices), each zone's
+    unknown count and centroid, and adjacency between partition members."""
+    parts, by_label = {}, {}
+    flat = zm.lab.ravel()
+    for lab_id in np.unique(flat[flat > 0]):
+        key = frozenset(np.flatnonzero(flat == lab_id).tolist())
+        parts[key] = (int(zm.unk[lab_id]), tuple(np.round(zm.centroids(np.array([lab_id]))[0], 6)))
+        by_label[int(lab_id)] = key
+    edges = {frozenset((by_label[a], by_label[b])) for a, b in zm.edges}
+    return parts, edges
+
+
+def test_falcon_incremental_zones_match_a_rebuild():
+    """Zones updated from change boxes equal zones built from scratch on the final map: the same
+    partition, unknown counts, centroids and adjacency; only the touched cells are relabelled."""
+    rng = np.random.default_rng(3)
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 30, 10))
+    state = rng.choice([0, 1, 1, 1, 2], size=grid.shape).astype(np.uint8)
+    changes = [(np.zeros(3, dtype=np.int64), np.array(grid.shape) - 1)]
+    inc = ZoneMap(grid, 2, 1.0)  # cells of 5 blocks = 10 voxels
+    inc.sync(state, changes)
+    assert inc.cells_relabelled == 4 * 3 * 1
+    for lo, hi in [((3, 4, 0), (8, 9, 9)), ((25, 0, 2), (39, 29, 6)), ((0, 0, 0), (1, 1, 1))]:
+        state[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] = rng.choice(
+            [0, 1, 2], size=tuple(b - a + 1 for a, b in zip(lo, hi, strict=True)))
+        changes.append((np.array(lo), np.array(hi)))
+        inc.sync(state, changes)
+    assert inc.cells_relabelled == 12 + 1 + 2 * 3 + 1
+    fresh = ZoneMap(grid, 2, 1.0)
+    fresh.sync(state, None)
+    assert _zone_view(inc) == _zone_view(fresh)
 
 
 # -- eden ----------------------------------------------------------------------------------------

@@ -128,6 +128,8 @@ class Mission:
         self._frame_dt = 1.0 / cfg.camera.rate_hz
         self._next_frame_motion_s = self._frame_dt
         self._pending_box: tuple[np.ndarray, np.ndarray] | None = None
+        self.map_changes: list[tuple[np.ndarray, np.ndarray]] = []  # every refreshed change box, in order
+        self._epoch_ms: list[float] = []  # compute of each decision epoch (ms), for the per-decision median
         self._last_frontier_motion_s = 0.0
         self._next_replan_motion_s = math.inf  # motion time of the next periodic re-plan
         self._redecide_period_s = float(self.strategy.redecide_period_s(cfg))
@@ -183,6 +185,7 @@ class Mission:
             return
         lo, hi = self._pending_box
         self._pending_box = None
+        self.map_changes.append((lo, hi))
         self.finder.update(self.omap, lo, hi)
 
     # -- motion -------------------------------------------------------------------------------
@@ -399,7 +402,7 @@ class Mission:
     def _belief(self) -> Belief:
         return Belief(pose=self.pose, t_s=self.clock.elapsed_s, omap=self.omap, frontiers=self.finder,
                       planner=self.planner, cfg=self.cfg, given_up=self.given_up,
-                      trace=list(self._trace), pan_frames=self._pan_frames)
+                      trace=list(self._trace), pan_frames=self._pan_frames, map_changes=self.map_changes)
 
     def _limit_reason(self) -> str | None:
         s = self.cfg.sim
@@ -447,6 +450,7 @@ class Mission:
             decision = self.strategy.decide(self._belief())
             if decision.action == "pan":
                 self.clock.compute_s += time.perf_counter() - c0
+                self._epoch_ms.append(1000.0 * (time.perf_counter() - c0))
                 self.counts["pans"] += 1
                 self.pan_positions.append(self.pose.xyz)
                 self._turn_in_place("pan")
@@ -458,9 +462,11 @@ class Mission:
                 traj = self._validated_trajectory(decision.target)
                 if traj is None and decision.target.frontier_id is not None:
                     self.given_up.add(decision.target.frontier_id)
-            self.clock.compute_s += time.perf_counter() - c0
+            epoch_s = time.perf_counter() - c0
+            self.clock.compute_s += epoch_s
+            self._epoch_ms.append(1000.0 * epoch_s)
             if decision.record is not None:
-                rec = {"t": round(t_epoch, 4),
+                rec = {"t": round(t_epoch, 4), "compute_ms": round(1000.0 * epoch_s, 3),
                        "pose": [round(pose_epoch.x, 4), round(pose_epoch.y, 4), round(pose_epoch.z, 4),
                                 round(wrap_angle(pose_epoch.yaw), 5)],
                        "trigger": trigger, **decision.record}
@@ -537,6 +543,7 @@ class Mission:
             "wall_s": round(wall_s, 3),
             "decisions": len(self.decisions),
             "decision_epochs": self.counts["decision_epochs"],
+            "compute_per_decision_median_ms": round(float(np.median(self._epoch_ms)), 3) if self._epoch_ms else 0.0,
             "frames": self.counts["frames"],
             "replans": self.counts["replans"],
             "replans_periodic": self.counts["replans_periodic"],

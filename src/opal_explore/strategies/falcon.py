@@ -80,11 +80,105 @@ def downsample_open(state: np.ndarray, ds: int) -> tuple[np.ndarray, np.ndarray]
     return ~occ, ~occ & unk
 
 
+class ZoneMap:
+    """FALCON's zone decomposition, kept up to date incrementally: after a map change only the
+    cells the change box touches are relabelled (zones never span cells, so a cell's zones depend
+    on that cell's blocks alone), and only the faces around them are re-scanned for adjacency.
+    Labels are global and never reused; per-zone block counts, coordinate sums and unknown counts
+    are kept by label."""
+
+    def __init__(self, grid, ds: int, cell_size_m: float):
+        self.grid = grid
+        self.ds = int(ds)
+        self.res = grid.resolution * self.ds
+        self.cell = max(1, int(math.floor(cell_size_m / self.res + 1e-9)))  # cell side in blocks
+        self.bshape = tuple(int(math.ceil(s / self.ds)) for s in grid.shape)
+        self.lab = np.zeros(self.bshape, dtype=np.int32)
+        self.unknown = np.zeros(self.bshape, dtype=bool)
+        self.next_label = 1
+        self.count = np.zeros(1024, dtype=np.int64)
+        self.csum = np.zeros((1024, 3), dtype=float)
+        self.unk = np.zeros(1024, dtype=np.int64)
+        self.edges: set[tuple[int, int]] = set()
+        self.consumed = 0  # map-change boxes already applied
+        self.cells_relabelled = 0
+
+    def _grow(self, n: int) -> None:
+        if n <= len(self.count):
+            return
+        cap = max(n, 2 * len(self.count))
+        self.count = np.concatenate([self.count, np.zeros(cap - len(self.count), dtype=np.int64)])
+        self.unk = np.concatenate([self.unk, np.zeros(cap - len(self.unk), dtype=np.int64)])
+        self.csum = np.concatenate([self.csum, np.zeros((cap - len(self.csum), 3))])
+
+    def sync(self, state3: np.ndarray, changes: list | None) -> None:
+        """Bring the zones up to date with ``state3`` (the map's state, 3D); ``changes`` is the
+        mission's append-only log of change boxes (None: relabel everything)."""
+        if changes is None or self.consumed == 0:
+            lo, hi = np.zeros(3, dtype=np.int64), np.asarray(self.grid.shape, dtype=np.int64) - 1
+            self.consumed = len(changes) if changes is not None else 0
+            if changes is not None and not changes:
+                self.consumed = 0  # nothing logged yet: build from scratch again next time
+        else:
+            new = changes[self.consumed:]
+            self.consumed = len(changes)
+            if not new:
+                return
+            lo = np.min([np.asarray(b[0]) for b in new], axis=0)
+            hi = np.max([np.asarray(b[1]) for b in new], axis=0)
+        self._relabel(state3, lo, hi)
+
+    def _relabel(self, state3: np.ndarray, lo_vox: np.ndarray, hi_vox: np.ndarray) -> None:
+        c, ds = self.cell, self.ds
+        bsh = np.asarray(self.bshape)
+        c_lo = (np.asarray(lo_vox) // ds) // c
+        c_hi = (np.asarray(hi_vox) // ds) // c
+        b0 = c_lo * c
+        b1 = np.minimum((c_hi + 1) * c, bsh)
+        v0, v1 = b0 * ds, np.minimum(b1 * ds, np.asarray(state3.shape))
+        sub_open, sub_unk = downsample_open(state3[v0[0]:v1[0], v0[1]:v1[1], v0[2]:v1[2]], ds)
+        sl = tuple(slice(int(a), int(b)) for a, b in zip(b0, b1, strict=True))
+        old = np.unique(self.lab[sl])
+        old = old[old > 0]
+        if old.size:
+            self.count[old] = 0
+            self.unk[old] = 0
+            self.csum[old] = 0.0
+            dead = set(old.tolist())
+            self.edges = {e for e in self.edges if e[0] not in dead and e[1] not in dead}
+        sub_lab, n = zone_labels(sub_open, c)
+        base = self.next_label - 1
+        sub_lab = np.where(sub_lab > 0, sub_lab + base, 0).astype(np.int32)
+        self.next_label += n
+        self._grow(self.next_label)
+        self.lab[sl] = sub_lab
+        self.unknown[sl] = sub_unk
+        flat = sub_lab.ravel()
+        idx = np.flatnonzero(flat)
+        labs = flat[idx]
+        k = self.next_label
+        self.count[:k] += np.bincount(labs, minlength=k)[:k]
+        coords = np.stack(np.unravel_index(idx, sub_lab.shape), axis=1).astype(float) + b0[None, :]
+        for a in range(3):
+            self.csum[:k, a] += np.bincount(labs, weights=coords[:, a], minlength=k)[:k]
+        self.unk[:k] += np.bincount(sub_lab[sub_unk & (sub_lab > 0)], minlength=k)[:k]
+        # faces inside the region and with its neighbours: scan the region grown by one block
+        g0, g1 = np.maximum(b0 - 1, 0), np.minimum(b1 + 1, bsh)
+        pairs = zone_adjacency(self.lab[tuple(slice(int(a), int(b)) for a, b in zip(g0, g1, strict=True))])
+        self.edges.update(map(tuple, pairs.tolist()))
+        self.cells_relabelled += int(np.prod(c_hi - c_lo + 1))
+
+    def centroids(self, labels: np.ndarray) -> np.ndarray:
+        cnt = np.maximum(self.count[labels], 1)[:, None]
+        return (self.csum[labels] / cnt + 0.5) * self.res + self.grid.origin_array
+
+
 class FalconStrategy(Strategy):
     name = "falcon"
 
     def __init__(self) -> None:
         self.counters: Counter[str] = Counter()
+        self.zones: ZoneMap | None = None
 
     def redecide_period_s(self, cfg) -> float:
         return float(cfg.falcon.replan_period_s)
@@ -99,11 +193,12 @@ class FalconStrategy(Strategy):
         fronts = candidate_frontiers(belief)
         if not fronts:
             return Decision(action="finish", reason="no_reachable_frontier", record=rec)
-        ds = int(fc.zone_downsample)
-        res = grid.resolution * ds
-        open_, unknown = downsample_open(omap.state.reshape(grid.shape), ds)
-        cell_vox = max(1, int(math.floor(fc.cell_size_m / res + 1e-9)))
-        lab, n = zone_labels(open_, cell_vox)
+        if self.zones is None or belief.map_changes is None:
+            self.zones = ZoneMap(grid, int(fc.zone_downsample), fc.cell_size_m)
+        zm = self.zones
+        zm.sync(omap.state.reshape(grid.shape), belief.map_changes)
+        ds = zm.ds
+        lab = zm.lab
         # zone of each frontier: majority label of its cells' blocks
         zone_of: dict[int, int] = {}
         for f in fronts:
@@ -111,31 +206,34 @@ class FalconStrategy(Strategy):
             z = lab[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
             z = z[z > 0]
             if z.size:
-                zone_of[f.id] = int(np.bincount(z).argmax())
+                vals, cnt = np.unique(z, return_counts=True)
+                zone_of[f.id] = int(vals[int(np.argmax(cnt))])
         p = grid.index_of(belief.pose.xyz)[0] // ds
         here = int(lab[p[0], p[1], p[2]])
         if here == 0:
             self.counters["unzoned"] += 1
             return nearest_anywhere(belief, rec)
-        # zone graph: centroids, edges between touching zones
-        flat_lab = lab.ravel()
-        idx = np.flatnonzero(flat_lab)
-        counts = np.bincount(flat_lab[idx], minlength=n + 1).astype(float)
-        coords = np.stack(np.unravel_index(idx, lab.shape), axis=1).astype(float)
-        cent = np.stack([np.bincount(flat_lab[idx], weights=coords[:, a], minlength=n + 1) for a in range(3)], axis=1)
-        cent = (cent / np.maximum(counts, 1)[:, None] + 0.5) * res + grid.origin_array
-        adj = zone_adjacency(lab)
+        # zone graph on the live zones (compact indices): centroids, edges between touching zones
+        live = np.flatnonzero(zm.count[: zm.next_label])
+        live = live[live > 0]
+        n = len(live)
+        comp = np.full(zm.next_label, -1, dtype=np.int64)
+        comp[live] = np.arange(n)
+        cent = zm.centroids(live)
+        adj = np.array(sorted(zm.edges), dtype=np.int64).reshape(-1, 2)
+        adj = comp[adj]
+        adj = adj[(adj >= 0).all(axis=1)]
         w = np.linalg.norm(cent[adj[:, 0]] - cent[adj[:, 1]], axis=1) if len(adj) else np.zeros(0)
-        mat = csr_matrix((w, (adj[:, 0], adj[:, 1])), shape=(n + 1, n + 1))
-        unk_count = np.bincount(lab[unknown], minlength=n + 1)
+        mat = csr_matrix((w, (adj[:, 0], adj[:, 1])), shape=(n, n))
         with_frontier = set(zone_of.values())
-        wanted = sorted({z for z in range(1, n + 1) if unk_count[z] >= fc.min_unknown_voxels} | with_frontier)
+        wanted = sorted({int(z) for z in live[zm.unk[live] >= fc.min_unknown_voxels]} | with_frontier)
         wanted = [z for z in wanted if z != here]
-        d_all = dijkstra(mat, directed=False, indices=[here, *wanted])
-        reach = [z for k, z in enumerate(wanted) if math.isfinite(d_all[0, z])]
+        d_all = dijkstra(mat, directed=False, indices=[int(comp[here]), *[int(comp[z]) for z in wanted]])
+        reach = [z for z in wanted if math.isfinite(d_all[0, comp[z]])]
         rows = {here: 0, **{z: k + 1 for k, z in enumerate(wanted)}}
         nodes = [here, *reach]
-        cost = np.array([[d_all[rows[a], b] for b in nodes] for a in nodes]) / vcfg.v_max_mps
+        cols = comp[np.array(nodes, dtype=np.int64)]
+        cost = d_all[[rows[a] for a in nodes]][:, cols] / vcfg.v_max_mps
         tour = solve_open_tour(cost, cfg.tsp)
         self.counters[f"tsp_{tour.solver}"] += 1
         if tour.fallback:
@@ -183,4 +281,7 @@ class FalconStrategy(Strategy):
         return Decision(action="go", target=viewpoint_target(f, i, field, grid), record=rec)
 
     def summary(self) -> dict[str, Any]:
-        return {k: int(v) for k, v in sorted(self.counters.items())}
+        out = {k: int(v) for k, v in sorted(self.counters.items())}
+        if self.zones is not None:
+            out["zone_cells_relabelled"] = self.zones.cells_relabelled
+        return out
