@@ -174,19 +174,22 @@ def test_eden_graph_has_no_edge_through_a_wall():
 
 
 def test_eden_local_layer_penalises_heading_change():
-    """Same gain, same path length, one viewpoint ahead of the last flight direction and one
-    behind: flying on wins; hovering (no direction) scores them equally."""
-    gains = np.array([40.0, 40.0])
+    """EDEN's GetGainExp1: same path length, one viewpoint ahead of the last flight direction and
+    one to the side: flying on wins by the turn time; hovering (no direction) scores them equally."""
     lengths = np.array([3.0, 3.0])
-    dirs = np.array([[1.0, 0, 0], [-1.0, 0, 0]])
+    offs = np.array([[3.0, 0, 0], [0.0, 3.0, 0]])
     yt = np.zeros(2)
-    s = local_scores(gains, lengths, dirs, yt, np.array([1.0, 0, 0]), 2.0, 3.0, 0.3, 0.5, 1.75)
-    assert s[0] > s[1]
-    # t_ahead = 1.5 s, t_behind = 1.5 + 0.5 * 4 / 3 s
-    assert s[0] / s[1] == pytest.approx(math.exp(0.3 * 0.5 * 4.0 / 3.0))
-    h = local_scores(gains, lengths, dirs, yt, None, 2.0, 3.0, 0.3, 0.5, 1.75)
-    assert h[0] == pytest.approx(h[1])
-    assert local_scores(gains, np.array([np.inf, 3.0]), dirs, yt, None, 2.0, 3.0, 0.3, 0.5, 1.75)[0] == 0.0
+    s = local_scores(lengths, offs, yt, np.array([1.0, 0, 0]), 2.0, 3.0, 0.3, 0.5, 0.5, 1.75)
+    assert s[0] == pytest.approx(math.exp(-0.3 * 1.5))  # straight ahead: t = L / v_max
+    # to the side: theta = 2 acos(0) = pi, r = 3 / sin(pi / 2) = 3 m, omega = sqrt(3 * 0.5 / 3), v1 = 2
+    omega = math.sqrt(0.5)
+    assert s[1] == pytest.approx(math.exp(-0.3 * (1.5 + 0.5 * math.pi / omega)))
+    h = local_scores(lengths, offs, yt, None, 2.0, 3.0, 0.3, 0.5, 0.5, 1.75)
+    assert h[0] == pytest.approx(h[1]) == pytest.approx(math.exp(-0.3 * 1.5))  # hovering: no turn cost
+    # the yaw time counts when it exceeds the flight time: 1.75 * 1 s > 1.5 s
+    assert local_scores(lengths, offs, np.array([1.0, 0.0]), None, 2.0, 3.0, 0.3, 0.5, 0.5, 1.75)[0] == \
+        pytest.approx(math.exp(-0.3 * 1.75))
+    assert local_scores(np.array([np.inf, 3.0]), offs, yt, None, 2.0, 3.0, 0.3, 0.5, 0.5, 1.75)[0] == 0.0
 
 
 # -- registry and experiments --------------------------------------------------------------------

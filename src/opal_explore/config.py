@@ -127,11 +127,12 @@ class EdenConfig:
 
     node_spacing_m: float = 2.0  # topological graph: at most one node per cell of this size
     region_size_m: float = 3.0  # frontiers are grouped into regions on this grid (Frontier/grid_scale)
-    lambda_e: float = 0.3  # local score gain * exp(-lambda_e * t) (Exp/lambdaE)
-    acc_gain: float = 0.5  # weight of the velocity change |dv| / a_max in t (MR_DTG/AccGain)
+    lambda_e: float = 0.3  # local score exp(-lambda_e * t) (Exp/lambdaE)
+    lambda_a: float = 0.5  # turn rate omega = sqrt(a_max * lambda_a / r) of the turn cost in t (Exp/lambdaA)
+    acc_gain: float = 0.5  # weight of the turn time theta / omega in t (MR_DTG/AccGain)
     yaw_gain: float = 1.75  # weight of the yaw time |dyaw| / yaw_rate_max in t (MR_DTG/YawGain)
-    local_regions: int = 2  # regions along the route whose viewpoints the local layer scores
-    replan_period_s: float = 0.0  # motion time between re-decisions in flight; 0: off
+    h_thresh_m: float = 7.0  # local layer: regions within 0.8 * this of path join the first routed one (MR_DTG/H_thresh)
+    replan_period_s: float = 1.25  # motion time between re-decisions in flight (Exp/replan_duration); 0: off
 
 
 @dataclass
@@ -181,6 +182,8 @@ class Config:
             "falcon.cell_size_m": self.falcon.cell_size_m,
             "eden.node_spacing_m": self.eden.node_spacing_m,
             "eden.region_size_m": self.eden.region_size_m,
+            "eden.lambda_a": self.eden.lambda_a,
+            "eden.h_thresh_m": self.eden.h_thresh_m,
         }
         for name, value in positive.items():
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -206,7 +209,7 @@ class Config:
             if not (math.isfinite(v) and v >= 0):
                 raise OpalInputError(f"setting {name} must be a non-negative number, got {v!r}")
         for name in ("tsp.lkh_runs", "tsp.lkh_max_nodes", "fuel.refined_num", "fuel.top_view_num",
-                     "falcon.zone_downsample", "eden.local_regions"):
+                     "falcon.zone_downsample"):
             sec, key = name.split(".")
             if getattr(getattr(self, sec), key) < 1:
                 raise OpalInputError(f"setting {name} must be at least 1")

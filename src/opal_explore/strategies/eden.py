@@ -176,15 +176,31 @@ def route_regions(drone_to: np.ndarray, between: np.ndarray, cfg_tsp) -> list[in
     return [ok[a - 1] for a in tour.order]
 
 
-def local_scores(gains: np.ndarray, lengths: np.ndarray, directions: np.ndarray, yaw_times: np.ndarray,
-                 prev_dir: np.ndarray | None, v_max: float, a_max: float, lambda_e: float, acc_gain: float,
+def local_scores(lengths: np.ndarray, offsets: np.ndarray, yaw_times: np.ndarray, prev_dir: np.ndarray | None,
+                 v_max: float, a_max: float, lambda_e: float, lambda_a: float, acc_gain: float,
                  yaw_gain: float) -> np.ndarray:
-    """EDEN's local score ``gain * exp(-lambda_e * t)`` per viewpoint (0 where unreachable):
-    ``t = max(L / v_max + acc_gain * |v_max d - v_prev| / a_max, yaw_gain * t_yaw)``."""
-    v_prev = np.zeros(3) if prev_dir is None else prev_dir * v_max
-    dv = np.linalg.norm(directions * v_max - v_prev[None, :], axis=1)
-    t = np.maximum(lengths / v_max + acc_gain * dv / a_max, yaw_gain * yaw_times)
-    out = gains * np.exp(-lambda_e * t)
+    """EDEN's local score ``exp(-lambda_e * t)`` per viewpoint (0 where unreachable), as in
+    ``MultiDtgPlus::GetGainExp1``: ``t = max(L / v1, yaw_gain * t_yaw) + a_cost``. Hovering
+    (``prev_dir`` None): ``a_cost = 0``, ``v1 = v_max``. Moving: the turn from the velocity to the
+    viewpoint's direction is an arc of angle ``theta = 2 acos(d . v)`` through the viewpoint,
+    radius ``r = |offset| / sin(theta / 2)``, turned at ``omega = sqrt(a_max lambda_a / r)``:
+    ``a_cost = acc_gain * theta / omega`` and ``v1 = min(r omega, v_max)``. There is no
+    information-gain factor: EDEN's viewpoints all have enough gain, the score is time alone."""
+    n = np.linalg.norm(offsets, axis=1)
+    a_cost = np.zeros(len(lengths))
+    v1 = np.full(len(lengths), float(v_max))
+    if prev_dir is not None:
+        d = offsets / np.maximum(n, 1e-9)[:, None]
+        cos = np.clip(d @ np.asarray(prev_dir, dtype=float), -1.0, 1.0)
+        theta = 2.0 * np.arccos(cos)
+        turn = (theta > 1e-6) & (n > 1e-9)
+        half = np.sin(theta[turn] * 0.5)
+        r = n[turn] / np.maximum(half, 1e-12)
+        omega = np.sqrt(a_max * lambda_a / r)
+        a_cost[turn] = acc_gain * theta[turn] / omega
+        v1[turn] = np.minimum(r * omega, v_max)
+    t = np.maximum(lengths / v1, yaw_gain * yaw_times) + a_cost
+    out = np.exp(-lambda_e * t)
     return np.where(np.isfinite(lengths), out, 0.0)
 
 
@@ -257,34 +273,42 @@ class EdenStrategy(Strategy):
         return self._local(belief, [regions[keys[i]] for i in order], float(drone_to[order[0]]), rec)
 
     def _local(self, belief: Belief, routed: list[list[Frontier]], route_m: float, rec: dict) -> Decision:
-        """The local layer over the first regions of the route; the next ones when none is reachable."""
+        """EDEN's ``FindFastExpTarget``: the candidates are the viewpoints of the first region of
+        the route and of every region whose nearest viewpoint is within ``0.8 * h_thresh_m`` of
+        path; the highest score wins. When none is reachable, the next region of the route."""
         cfg = belief.cfg
         ec, vcfg = cfg.eden, cfg.vehicle
         grid = belief.omap.grid
         here = belief.pose.xyz
         prev = last_direction(belief)
         ring = cfg.frontier.viewpoint_ring_max_m
-        for start in range(0, len(routed), ec.local_regions):
-            cand = [(f, i) for reg in routed[start:start + ec.local_regions] for f in reg
-                    for i in range(len(f.viewpoints))]
-            pts = np.array([f.viewpoints[i].pos for f, i in cand], dtype=float)
+        near_m = 0.8 * ec.h_thresh_m
+        # regions that may lie within near_m of path (straight line is a lower bound)
+        near = [k for k, reg in enumerate(routed)
+                if min(float(np.linalg.norm(np.asarray(vp.pos) - here)) for f in reg for vp in f.viewpoints) <= near_m]
+        for start in range(len(routed)):
+            regs = [start] + [k for k in near if k != start]
+            cand = [(k, f, i) for k in regs for f in routed[k] for i in range(len(f.viewpoints))]
+            pts = np.array([f.viewpoints[i].pos for _, f, i in cand], dtype=float)
             flats = np.array([flat_of(grid, p) for p in pts], dtype=np.int64)
-            bound = 2.0 * (route_m + ring) + 5.0 if start == 0 else None
+            bound = max(2.0 * (route_m + ring) + 5.0, near_m) if start == 0 else None
             field = belief.planner.distance_field(belief.omap, here, max_length_m=bound, targets=flats)
             lengths = field.lengths(flats)
+            region = np.array([k for k, _, _ in cand])
+            best_of = {k: float(np.min(lengths[region == k])) for k in regs}
+            ok = np.array([k == start or best_of[k] <= near_m for k in region])
+            lengths = np.where(ok, lengths, np.inf)
             if not np.isfinite(lengths).any():
                 continue
-            d = pts - here
-            n = np.linalg.norm(d, axis=1, keepdims=True)
-            dirs = np.where(n > 1e-9, d / np.maximum(n, 1e-9), 0.0)
-            gains = np.array([f.viewpoints[i].coverage for f, i in cand], dtype=float)
-            yt = np.array([yaw_time_s(belief.pose.yaw, f.viewpoints[i].yaw, vcfg.yaw_rate_max_dps) for f, i in cand])
-            score = local_scores(gains, lengths, dirs, yt, prev, vcfg.v_max_mps, vcfg.a_max_mps2,
-                                 ec.lambda_e, ec.acc_gain, ec.yaw_gain)
-            k = int(np.argmax(score))
-            f, i = cand[k]
-            rec.update({"local_candidates": len(cand), "score": round(float(score[k]), 4),
-                        "chosen_id": int(f.id), "viewpoint_index": int(i), "route_skip": start})
+            yt = np.array([yaw_time_s(belief.pose.yaw, f.viewpoints[i].yaw, vcfg.yaw_rate_max_dps)
+                           for _, f, i in cand])
+            score = local_scores(lengths, pts - here, yt, prev, vcfg.v_max_mps, vcfg.a_max_mps2,
+                                 ec.lambda_e, ec.lambda_a, ec.acc_gain, ec.yaw_gain)
+            j = int(np.argmax(score))
+            _, f, i = cand[j]
+            rec.update({"local_candidates": int(np.isfinite(lengths).sum()), "local_regions": len(regs),
+                        "score": round(float(score[j]), 4), "chosen_id": int(f.id), "viewpoint_index": int(i),
+                        "route_skip": start})
             return Decision(action="go", target=viewpoint_target(f, i, field, grid), record=rec)
         self.counters["local_empty"] += 1
         return nearest_anywhere(belief, rec)
