@@ -14,11 +14,16 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from _common import run_mission, shared_scene
 
-SCENES = [shared_scene("complex_office"), shared_scene("octa_maze"), shared_scene("simple_room"),
-          "office-small", "office-medium", "two-storey"]
+
+def _scenes() -> list[str]:
+    """The shared FALCON scenes and every built-in scene (``opal scenes list``)."""
+    from opal_explore.world.builtin import builtin_names
+
+    return [shared_scene("complex_office"), shared_scene("octa_maze"), shared_scene("simple_room"),
+            *builtin_names()]
 METHODS = ["opal-nfp@10", "nearest", "fuel", "falcon", "eden"]
 COLUMNS = ["scene", "method", "coverage_pct", "distance_m", "time_elapsed_s", "time_exec_s", "time_pan_s",
-           "time_compute_s", "pans", "recoveries", "replans", "replans_periodic", "redecisions_periodic",
+           "time_compute_s", "compute_per_decision_median_ms", "pans", "recoveries", "replans", "replans_periodic", "redecisions_periodic",
            "collisions", "finished_reason",
            "wall_s"]
 
@@ -35,11 +40,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--methods", default=",".join(METHODS))
-    ap.add_argument("--scenes", default=",".join(SCENES))
+    ap.add_argument("--scenes", default=None, help="comma-separated (default: shared scenes and every built-in)")
     ap.add_argument("--out", default=None, help="write each run folder under this folder")
     args = ap.parse_args()
     jobs = []
-    for scene in args.scenes.split(","):
+    for scene in (args.scenes.split(",") if args.scenes else _scenes()):
         for method in args.methods.split(","):
             out = None
             if args.out:
@@ -65,7 +70,7 @@ def main() -> int:
             continue
         ok = r["coverage_pct"] >= 95.0 and r["collisions"] == 0
         failed += not ok
-        cells = [f"{r[c]:.2f}" if isinstance(r[c], float) else str(r[c]) for c in COLUMNS]
+        cells = [f"{r.get(c, '-'):.2f}" if isinstance(r.get(c), float) else str(r.get(c, "-")) for c in COLUMNS]
         print("| " + " | ".join(cells) + f" | {'yes' if ok else 'NO'} |")
     print(f"\n{len(rows) - failed}/{len(rows)} runs reach >= 95 % coverage with zero collisions")
     return 1 if failed else 0
