@@ -73,6 +73,24 @@ def test_open_tour_falls_back_to_greedy_and_says_why():
     assert t.order == list(range(1, 10))
 
 
+def test_open_tour_records_an_lkh_failure_and_flies_greedy(monkeypatch):
+    """LKH raising (a crash, a malformed tour) never stops the mission: greedy tour, reason kept."""
+    import elkai
+
+    class Broken:
+        def __init__(self, *_a, **_k):
+            pass
+
+        def solve_tsp(self, runs=1):
+            return [0, 3, 3]  # malformed: a node twice, others missing
+
+    monkeypatch.setattr(elkai, "DistanceMatrix", Broken)
+    cost = np.abs(np.subtract.outer(np.arange(10.0), np.arange(10.0)))
+    t = solve_open_tour(cost, TspConfig(exact_max_nodes=2))
+    assert t.solver == "greedy" and t.fallback.startswith("RuntimeError: LKH returned a malformed tour")
+    assert t.order == list(range(1, 10))
+
+
 # -- fuel ----------------------------------------------------------------------------------------
 
 
