@@ -33,7 +33,7 @@ METHODS_TEXT = """methods:
   falcon       FALCON-style: coverage tour (LKH) over <= 5 m cells split into connected zones,
                frontiers ordered inside the first zone
   eden         EDEN-style: a topological graph routes between frontier regions; the local layer
-               scores gain * exp(-lambda t) with a heading/velocity-change penalty
+               scores exp(-lambda t), t with a turn cost; re-decided every 1.25 s of flight
 """
 
 

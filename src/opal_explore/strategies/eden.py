@@ -8,13 +8,14 @@ between *regions*, the cells of ``eden.region_size_m`` that hold frontiers (EDEN
 grid). Graph distances from the drone and between regions go to a fast approximate ATSP
 (nearest neighbour + or-opt, planning/tsp.py).
 
-Local layer: in the first ``eden.local_regions`` regions of the route, every viewpoint of their
-frontiers is scored as EDEN's target refinement does: ``gain * exp(-lambda_e * t)`` with
-``t = max(L / v_max + acc_gain * |dv| / a_max, yaw_gain * |dyaw| / yaw_rate_max)``, ``L`` the
-grid path length (one search from the pose), ``dv`` the velocity change from the last flight
-direction at v_max to the direction of the viewpoint at v_max: a heading change costs time, so
-the drone keeps going the way it flies. The gain is the viewpoint's coverage (frontier cells it
-sees). The graph is updated incrementally (new cells, nodes that stopped being traversable,
+Local layer (EDEN's ``FindFastExpTarget``): the viewpoints of the first region of the route and
+of every region within ``0.8 * eden.h_thresh_m`` of path are scored ``exp(-lambda_e * t)`` with
+``t = max(L / v1, yaw_gain * |dyaw| / yaw_rate_max) + a_cost`` (``GetGainExp1``), ``L`` the grid
+path length (one search from the pose), ``a_cost`` the time of the turn from the last flight
+direction onto the viewpoint (see :func:`local_scores`): a heading change costs time, so the
+drone keeps going the way it flies. As in EDEN there is no information-gain factor (its
+viewpoints all see enough). The strategy is asked again every ``eden.replan_period_s`` of
+flight (EDEN re-plans every ``Exp/replan_duration``). The graph is updated incrementally (new cells, nodes that stopped being traversable,
 blocked edges retried a few at a time every few decisions).
 """
 
