@@ -17,6 +17,12 @@ def flat_of(grid: GridSpec, pos) -> int:
     return int(grid.flat(grid.index_of(np.asarray(pos, dtype=float)))[0])
 
 
+def flats_of(grid: GridSpec, points) -> np.ndarray:
+    """Flat voxel indices (int64) of world points (N, 3), in one call."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    return grid.flat(grid.index_of(pts)) if len(pts) else np.zeros(0, dtype=np.int64)
+
+
 def candidate_frontiers(belief: Belief) -> list[Frontier]:
     """Active frontiers with viewpoints that are not given up (by id)."""
     return [f for f in belief.frontiers.active() if f.viewpoints and f.id not in belief.given_up]

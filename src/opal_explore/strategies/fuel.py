@@ -31,9 +31,8 @@ from opal_explore.planning.tsp import solve_open_tour
 from opal_explore.strategies.base import Belief, Decision, Strategy
 from opal_explore.strategies.common import (
     candidate_frontiers,
-    flat_of,
+    flats_of,
     viewpoint_target,
-    yaw_time_s,
 )
 
 PairKey = tuple[int, tuple[float, float, float]]
@@ -83,9 +82,8 @@ class FuelStrategy(Strategy):
 
     # -- pair costs ---------------------------------------------------------------------------
 
-    def _update_pairs(self, belief: Belief, fronts: list[Frontier]) -> None:
+    def _update_pairs(self, belief: Belief, fronts: list[Frontier], keys: list[PairKey]) -> None:
         """Lengths between the best viewpoints of every pair of clusters; new clusters only."""
-        keys = [_key(f) for f in fronts]
         alive = set(keys)
         self._pairs = {k: v for k, v in self._pairs.items() if k[0] in alive and k[1] in alive}
         known = {k for pair in self._pairs for k in pair}
@@ -110,7 +108,7 @@ class FuelStrategy(Strategy):
                     need.append(j)
             if need:
                 self.counters["pair_searches"] += 1
-                flats = np.array([flat_of(grid, pos[j]) for j in need], dtype=np.int64)
+                flats = flats_of(grid, pos[need])
                 field = belief.planner.distance_field(belief.omap, pos[i], max_length_m=bound, targets=flats)
                 for j, length in zip(need, field.lengths(flats), strict=True):
                     d = float(np.linalg.norm(pos[i] - pos[j]))
@@ -131,12 +129,14 @@ class FuelStrategy(Strategy):
         fronts = candidate_frontiers(belief)
         if not fronts:
             return Decision(action="finish", reason="no_reachable_frontier", record=rec)
-        self._update_pairs(belief, fronts)
+        keys = [_key(f) for f in fronts]
+        self._update_pairs(belief, fronts, keys)
         # one search from the pose: exact lengths to every viewpoint the tour or refinement uses
         cands = [good_viewpoints(f, fc.top_view_num, fc.max_decay) for f in fronts]
-        flats = [np.array([flat_of(grid, f.viewpoints[i].pos) for i in c], dtype=np.int64)
-                 for f, c in zip(fronts, cands, strict=True)]
-        field = belief.planner.distance_field(belief.omap, belief.pose.xyz, targets=np.concatenate(flats))
+        all_flats = flats_of(grid, [f.viewpoints[i].pos for f, c in zip(fronts, cands, strict=True) for i in c])
+        cuts = np.cumsum([len(c) for c in cands])[:-1]
+        flats = np.split(all_flats, cuts)
+        field = belief.planner.distance_field(belief.omap, belief.pose.xyz, targets=all_flats)
         first = [field.lengths(fl) for fl in flats]
         reach = [k for k, f in enumerate(fronts) if math.isfinite(first[k][0])]
         if not reach:  # no best viewpoint reachable: the reachable good ones stand in
@@ -147,14 +147,15 @@ class FuelStrategy(Strategy):
         yaw0 = belief.pose.yaw
         n = len(reach) + 1
         cost = np.zeros((n, n))
+        pairs = self._pairs
+        lengths = np.array([[0.0 if k == m else pairs[(keys[k], keys[m])] for m in reach] for k in reach])
+        yaw = np.array([fronts[k].viewpoints[0].yaw for k in reach], dtype=float)
+        dyaw = np.abs((yaw[None, :] - yaw[:, None] + math.pi) % (2 * math.pi) - math.pi)
+        cost[1:, 1:] = np.maximum(lengths / vcfg.v_max_mps, dyaw / math.radians(vcfg.yaw_rate_max_dps))
+        np.fill_diagonal(cost, 0.0)
         for a, k in enumerate(reach, start=1):
             L0 = first[k][0] if math.isfinite(first[k][0]) else float(np.min(first[k]))
             cost[0, a] = planner_cost(L0, yaw0, fronts[k].viewpoints[0].yaw, vcfg, w_dir)
-            for b, m in enumerate(reach, start=1):
-                if a != b:
-                    L = self._pairs[(_key(fronts[k]), _key(fronts[m]))]
-                    cost[a, b] = max(L / vcfg.v_max_mps, yaw_time_s(fronts[k].viewpoints[0].yaw,
-                                                                   fronts[m].viewpoints[0].yaw, vcfg.yaw_rate_max_dps))
         tour = solve_open_tour(cost, cfg.tsp)
         self.counters[f"tsp_{tour.solver}"] += 1
         if tour.fallback:
