@@ -20,7 +20,7 @@ from opal_explore.planning.search import GridPlanner
 from opal_explore.planning.tsp import solve_open_tour, tour_cost
 from opal_explore.strategies.base import Belief
 from opal_explore.strategies.eden import TopoGraph, local_scores, route_regions
-from opal_explore.strategies.falcon import zone_adjacency, zone_labels
+from opal_explore.strategies.falcon import ZoneMap, zone_adjacency, zone_labels
 from opal_explore.strategies.fuel import FuelStrategy
 from opal_explore.strategies.registry import make_strategy
 
@@ -73,6 +73,24 @@ def test_open_tour_falls_back_to_greedy_and_says_why():
     assert t.order == list(range(1, 10))
 
 
+def test_open_tour_records_an_lkh_failure_and_flies_greedy(monkeypatch):
+    """LKH raising (a crash, a malformed tour) never stops the mission: greedy tour, reason kept."""
+    import elkai
+
+    class Broken:
+        def __init__(self, *_a, **_k):
+            pass
+
+        def solve_tsp(self, runs=1):
+            return [0, 3, 3]  # malformed: a node twice, others missing
+
+    monkeypatch.setattr(elkai, "DistanceMatrix", Broken)
+    cost = np.abs(np.subtract.outer(np.arange(10.0), np.arange(10.0)))
+    t = solve_open_tour(cost, TspConfig(exact_max_nodes=2))
+    assert t.solver == "greedy" and t.fallback.startswith("RuntimeError: LKH returned a malformed tour")
+    assert t.order == list(range(1, 10))
+
+
 # -- fuel ----------------------------------------------------------------------------------------
 
 
@@ -108,6 +126,40 @@ def test_falcon_zone_split_of_a_cell_cut_by_a_wall():
     assert pairs == {tuple(sorted((int(right), int(other))))}  # left touches only the wall and the box
 
 
+def _zone_view(zm: ZoneMap):
+    """A label-free view of a ZoneMap: the partition (frozensets of block indices), each zone's
+    unknown count and centroid, and adjacency between partition members."""
+    parts, by_label = {}, {}
+    flat = zm.lab.ravel()
+    for lab_id in np.unique(flat[flat > 0]):
+        key = frozenset(np.flatnonzero(flat == lab_id).tolist())
+        parts[key] = (int(zm.unk[lab_id]), tuple(np.round(zm.centroids(np.array([lab_id]))[0], 6)))
+        by_label[int(lab_id)] = key
+    edges = {frozenset((by_label[a], by_label[b])) for a, b in zm.edges}
+    return parts, edges
+
+
+def test_falcon_incremental_zones_match_a_rebuild():
+    """Zones updated from change boxes equal zones built from scratch on the final map: the same
+    partition, unknown counts, centroids and adjacency; only the touched cells are relabelled."""
+    rng = np.random.default_rng(3)
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 30, 10))
+    state = rng.choice([0, 1, 1, 1, 2], size=grid.shape).astype(np.uint8)
+    changes = [(np.zeros(3, dtype=np.int64), np.array(grid.shape) - 1)]
+    inc = ZoneMap(grid, 2, 1.0)  # cells of 5 blocks = 10 voxels
+    inc.sync(state, changes)
+    assert inc.cells_relabelled == 4 * 3 * 1
+    for lo, hi in [((3, 4, 0), (8, 9, 9)), ((25, 0, 2), (39, 29, 6)), ((0, 0, 0), (1, 1, 1))]:
+        state[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] = rng.choice(
+            [0, 1, 2], size=tuple(b - a + 1 for a, b in zip(lo, hi, strict=True)))
+        changes.append((np.array(lo), np.array(hi)))
+        inc.sync(state, changes)
+    assert inc.cells_relabelled == 12 + 1 + 2 * 3 + 1
+    fresh = ZoneMap(grid, 2, 1.0)
+    fresh.sync(state, None)
+    assert _zone_view(inc) == _zone_view(fresh)
+
+
 # -- eden ----------------------------------------------------------------------------------------
 
 
@@ -140,19 +192,22 @@ def test_eden_graph_has_no_edge_through_a_wall():
 
 
 def test_eden_local_layer_penalises_heading_change():
-    """Same gain, same path length, one viewpoint ahead of the last flight direction and one
-    behind: flying on wins; hovering (no direction) scores them equally."""
-    gains = np.array([40.0, 40.0])
+    """EDEN's GetGainExp1: same path length, one viewpoint ahead of the last flight direction and
+    one to the side: flying on wins by the turn time; hovering (no direction) scores them equally."""
     lengths = np.array([3.0, 3.0])
-    dirs = np.array([[1.0, 0, 0], [-1.0, 0, 0]])
+    offs = np.array([[3.0, 0, 0], [0.0, 3.0, 0]])
     yt = np.zeros(2)
-    s = local_scores(gains, lengths, dirs, yt, np.array([1.0, 0, 0]), 2.0, 3.0, 0.3, 0.5, 1.75)
-    assert s[0] > s[1]
-    # t_ahead = 1.5 s, t_behind = 1.5 + 0.5 * 4 / 3 s
-    assert s[0] / s[1] == pytest.approx(math.exp(0.3 * 0.5 * 4.0 / 3.0))
-    h = local_scores(gains, lengths, dirs, yt, None, 2.0, 3.0, 0.3, 0.5, 1.75)
-    assert h[0] == pytest.approx(h[1])
-    assert local_scores(gains, np.array([np.inf, 3.0]), dirs, yt, None, 2.0, 3.0, 0.3, 0.5, 1.75)[0] == 0.0
+    s = local_scores(lengths, offs, yt, np.array([1.0, 0, 0]), 2.0, 3.0, 0.3, 0.5, 0.5, 1.75)
+    assert s[0] == pytest.approx(math.exp(-0.3 * 1.5))  # straight ahead: t = L / v_max
+    # to the side: theta = 2 acos(0) = pi, r = 3 / sin(pi / 2) = 3 m, omega = sqrt(3 * 0.5 / 3), v1 = 2
+    omega = math.sqrt(0.5)
+    assert s[1] == pytest.approx(math.exp(-0.3 * (1.5 + 0.5 * math.pi / omega)))
+    h = local_scores(lengths, offs, yt, None, 2.0, 3.0, 0.3, 0.5, 0.5, 1.75)
+    assert h[0] == pytest.approx(h[1]) == pytest.approx(math.exp(-0.3 * 1.5))  # hovering: no turn cost
+    # the yaw time counts when it exceeds the flight time: 1.75 * 1 s > 1.5 s
+    assert local_scores(lengths, offs, np.array([1.0, 0.0]), None, 2.0, 3.0, 0.3, 0.5, 0.5, 1.75)[0] == \
+        pytest.approx(math.exp(-0.3 * 1.75))
+    assert local_scores(np.array([np.inf, 3.0]), offs, yt, None, 2.0, 3.0, 0.3, 0.5, 0.5, 1.75)[0] == 0.0
 
 
 # -- registry and experiments --------------------------------------------------------------------
