@@ -21,6 +21,9 @@ EXAMPLES = """examples:
   opal bench --scenes office-small --methods opal-nfp@10,nearest --runs 4 --workers 2 --out results/q
   opal bench --experiment radius-sweep --skip-missing --out results/rs
   opal report results/q
+  opal explore --scene office-small --method opal-nfp@10 --live        # watch it in rerun
+  opal explore --scene office-small --method opal-nfp@10 --rrd run.rrd # save a recording
+  opal replay runs/demo --rrd demo.rrd                                  # from a run folder
   opal warmup          # compile the kernels once (make does it at install)
 """
 
@@ -66,6 +69,20 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one setting, e.g. --set vehicle.v_max_mps=1.5 (repeatable)")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
+    _watch_args(e)
+    e.add_argument("--log-every", type=int, default=10, metavar="N",
+                   help="log the map, frontiers, depth and RGB every N frames (default: %(default)s)")
+    e.add_argument("--ground-truth", action="store_true", help="log the ground-truth scene too")
+    e.add_argument("--no-rgb", action="store_true", help="do not render and log RGB frames")
+
+    rp = sub.add_parser(
+        "replay", help="a rerun recording or live view of a finished run folder",
+        description="Rebuild a rerun recording from a run folder (trajectory, coverage, pans, "
+        "decisions, final map) without simulating again. Needs the extra [viz].")
+    rp.add_argument("folder", help="a run folder written by opal explore")
+    _watch_args(rp)
+    rp.add_argument("--log-every", type=int, default=10, metavar="N",
+                    help="log the trace every N frames (default: %(default)s)")
 
     s = sub.add_parser("scenes", help="list built-in scenes or generate a procedural building")
     ssub = s.add_subparsers(dest="scenes_command", metavar="SUBCOMMAND")
@@ -138,6 +155,55 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _watch_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--live", action="store_true", help="watch in rerun: open or join a viewer (extra [viz])")
+    p.add_argument("--web", action="store_true",
+                   help="with --live: serve rerun's web viewer (http://localhost:PORT) instead of a native one")
+    p.add_argument("--web-port", type=int, default=9090, help="web viewer port (default: %(default)s)")
+    p.add_argument("--rrd", default=None, metavar="FILE", help="save a rerun recording (.rrd) (extra [viz])")
+
+
+def _open_watch(args: argparse.Namespace, name: str):
+    """The rerun stream the flags ask for, or None; fails at once when rerun is missing."""
+    if not (args.live or args.web or args.rrd):
+        return None
+    from opal_explore.viz.rerun_log import open_stream
+
+    if args.log_every < 1:
+        raise OpalInputError(f"--log-every {args.log_every}: must be 1 or more")
+    rec = open_stream(rrd=args.rrd, live=args.live, web=args.web, web_port=args.web_port, name=name)
+    if args.web:
+        _say(f"rerun web viewer on http://localhost:{args.web_port} (Ctrl-C to stop)")
+    return rec
+
+
+def _wait_web(args: argparse.Namespace) -> None:
+    """The web viewer is served from this process: keep it up until Ctrl-C."""
+    if args.web:
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from opal_explore.viz.rerun_log import replay_run, require_rerun
+
+    require_rerun()
+    folder = Path(args.folder)
+    if not (folder / "metrics.json").exists():
+        raise OpalInputError(f"{folder}: not a run folder (no metrics.json)")
+    if not (args.live or args.web or args.rrd):
+        raise OpalInputError("opal replay: say where to: --rrd FILE, --live or --live --web")
+    rec = _open_watch(args, folder.name)
+    counts = replay_run(folder, rec, log_every=args.log_every)
+    print(f"replayed {folder}: {counts['frames']} frames, {counts['decisions']} decisions, "
+          f"{counts['pans']} pans" + (f" -> {args.rrd}" if args.rrd else ""))
+    rec.disconnect() if not args.web else _wait_web(args)
+    return 0
+
+
 def _say(line: str) -> None:
     print(f"opal: {line}", file=sys.stderr, flush=True)
 
@@ -171,6 +237,13 @@ def cmd_explore(args: argparse.Namespace) -> int:
     tag = f"s{start_index}" if start_index is not None else "sxyz"
     out = Path(args.out or f"runs/{scene.name}-{canonical_method(args.method).replace('@', '_')}-{tag}")
     check_writable(out)
+    rec = _open_watch(args, f"{scene.name} {method} s{start_index}")
+    observer = None
+    if rec is not None:
+        from opal_explore.viz.rerun_log import RerunLogger
+
+        observer = RerunLogger(rec, log_every=args.log_every, rgb=not args.no_rgb,
+                               ground_truth=args.ground_truth)
 
     bar = None
     if not args.quiet:
@@ -186,7 +259,9 @@ def cmd_explore(args: argparse.Namespace) -> int:
             bar.update(0)
 
     result = explore(scene, args.method, cfg, start_index=start_index, start_xyz=start_xyz, seed=args.seed,
-                     out=out, progress=progress)
+                     out=out, progress=progress, observer=observer)
+    if observer is not None:
+        observer.close()
     if bar is not None:
         bar.n = round(result.metrics["coverage_pct"], 1)
         bar.refresh()
@@ -202,7 +277,9 @@ def cmd_explore(args: argparse.Namespace) -> int:
           f"recoveries {m['recoveries']} · collisions {m['collisions']}")
     print(f"  finished   {m['finished_reason']} · wall {m['wall_s']:.1f} s"
           + (f" (+ {m['compile_s']:.1f} s loading or compiling kernels)" if m.get("compile_s") else ""))
-    print(f"  run folder {out}")
+    print(f"  run folder {out}" + (f" · recording {args.rrd}" if args.rrd else ""))
+    if rec is not None:
+        rec.disconnect() if not args.web else _wait_web(args)
     return 0
 
 
@@ -282,6 +359,8 @@ def main(argv: list[str] | None = None) -> int:
             from opal_explore.evaluation.sweep import cmd_bench
 
             return cmd_bench(args)
+        if args.command == "replay":
+            return cmd_replay(args)
         if args.command == "warmup":
             from opal_explore.compiled import main as warmup_main
 

@@ -20,7 +20,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -46,6 +46,20 @@ from opal_explore.world.observable import compute_observable
 from opal_explore.world.scene import Scene
 
 TRACE_LEN = 600  # recent positions kept in the belief (the map slab draws them)
+
+
+class MissionObserver(Protocol):
+    """Watches a mission (viz.rerun_log logs it to rerun). Called outside the mission's clocks:
+    an observer's wall time counts in ``wall_s`` only, never in a simulated or onboard time."""
+
+    def frame(self, mission: Mission, pose: Pose, state: str, depth: np.ndarray) -> None:
+        """After each depth frame is integrated (state: execute, pan or recover)."""
+
+    def pan(self, mission: Mission, xyz: np.ndarray) -> None:
+        """When a 360-degree pan starts at ``xyz``."""
+
+    def decision(self, mission: Mission, record: dict[str, Any], traj: Trajectory | None) -> None:
+        """After each recorded decision (the decisions.jsonl entry) with the trajectory flown."""
 
 
 def fit_trajectory(path: np.ndarray, yaw_start: float, yaw_end: float, vcfg, pcfg,
@@ -106,6 +120,7 @@ class Mission:
     start_index: int | None = None
     method: str = ""
     progress: Callable[[float, float, float], None] | None = None  # (coverage %, distance m, t s)
+    observer: MissionObserver | None = None
     _curve: list[tuple[float, float, float]] = field(default_factory=list, init=False)
     _traj: list[tuple[float, ...]] = field(default_factory=list, init=False)
 
@@ -166,7 +181,7 @@ class Mission:
     def _frame(self, pose: Pose, state: str) -> None:
         """Render a depth frame at the pose, integrate it, record curve and trajectory rows."""
         t0 = time.perf_counter()
-        _, update = render_into_map(self.scene, self.camera, pose, self.omap)
+        depth, update = render_into_map(self.scene, self.camera, pose, self.omap)
         self._absorb(update)
         self.clock.onboard_s += time.perf_counter() - t0
         self.counts["frames"] += 1
@@ -178,6 +193,8 @@ class Mission:
             del self._trace[: len(self._trace) - TRACE_LEN]
         if self.progress is not None:
             self.progress(self.coverage_pct, self.distance_m, t)
+        if self.observer is not None:
+            self.observer.frame(self, pose, state, depth)
 
     def _refresh_frontiers(self) -> None:
         if self._pending_box is None:
@@ -450,6 +467,8 @@ class Mission:
                 self.clock.compute_s += time.perf_counter() - c0
                 self.counts["pans"] += 1
                 self.pan_positions.append(self.pose.xyz)
+                if self.observer is not None:
+                    self.observer.pan(self, self.pose.xyz)
                 self._turn_in_place("pan")
                 trigger = "pan"
                 continue
@@ -468,6 +487,8 @@ class Mission:
                 if decision.action == "go" and traj is None:
                     rec["validation"] = "failed"
                 self.decisions.append(rec)
+                if self.observer is not None:
+                    self.observer.decision(self, rec, traj)
             if decision.action == "finish":
                 if self._look_around_if_unseen():
                     trigger = "look_around"

@@ -11,7 +11,7 @@ import numpy as np
 from opal_explore import compiled
 from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
-from opal_explore.sim.mission import Mission, MissionResult
+from opal_explore.sim.mission import Mission, MissionObserver, MissionResult
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene
 from opal_explore.world.scene import Scene
@@ -37,8 +37,10 @@ def resolve_start(scene: Scene, cfg: Config, start_index: int | None = None,
 
 def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index: int | None = None,
             start_xyz=None, seed: int = 0, out: str | Path | None = None,
-            progress: Callable[[float, float, float], None] | None = None) -> MissionResult:
-    """Fly one mission; write its run folder when ``out`` is given. Bad input: OpalInputError."""
+            progress: Callable[[float, float, float], None] | None = None,
+            observer: MissionObserver | None = None) -> MissionResult:
+    """Fly one mission; write its run folder when ``out`` is given. Bad input: OpalInputError.
+    ``observer`` watches the mission (frames, pans, decisions), e.g. a viz.rerun_log logger."""
     strategy = make_strategy(method)  # before the scene: a typo fails at once
     compiled.warm_up()  # nothing compiles inside the mission's clock
     if not isinstance(scene, Scene):
@@ -51,7 +53,8 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
     if getattr(strategy, "reads_ground_truth", False):  # the oracle, by name: plans on the Scene
         strategy.read_ground_truth(scene, cfg, start)
     mission = Mission(scene=scene, cfg=cfg, strategy=strategy, start_xyz=start, seed=seed,
-                      start_index=index, method=strategy.name, progress=progress)
+                      start_index=index, method=strategy.name, progress=progress,
+                      observer=observer)
     result = mission.run()
     result.metrics["compile_s"] = round(compiled.take_compile_s(), 3)
     if out is not None:
