@@ -230,6 +230,10 @@ def cmd_explore(args: argparse.Namespace) -> int:
 
     cfg = make_config(args.profile, args.config, args.set)
     method = make_strategy(args.method).name  # before the scene: a typo fails at once
+    if args.live or args.web or args.rrd:
+        from opal_explore.viz.rerun_log import require_rerun
+
+        require_rerun()  # a missing extra fails at once too
     warm_up(say=_say)  # before the scene loads (the voxeliser is a kernel too)
     scene = load_scene(args.scene, resolution_m=cfg.map.resolution_m)
     start_xyz = _parse_xyz(args.start_xyz) if args.start_xyz else None
