@@ -3,7 +3,8 @@
 One entity tree, on two timelines, ``sim_time`` (simulated seconds, T_elapsed) and
 ``travelled_cm`` (travelled distance, centimetres):
 
-    world/map/occupied         belief map: occupied voxel centres, coloured by height
+    world/map/occupied/<i>_<j> belief map: occupied voxel centres, coloured by height, one
+                               entity per 2.4 m column tile (only changed tiles are re-sent)
     world/frontiers            frontier cells, coloured by cluster id (class id = frontier id)
     world/viewpoints           each active frontier's best viewpoint
     world/drone                the drone's pose; world/drone/camera: pinhole, depth, rgb
@@ -62,6 +63,7 @@ DECISIONS = "decisions"
 SLAB = "slab"
 COVERAGE = "plots/coverage"
 
+RGB_EVERY = 4  # an RGB frame (a second ray cast) every 4th depth frame logged
 OCCUPIED_STATE = 2  # mapping.kernels.OCCUPIED (imported lazily below would pull numba in)
 FREE_STATE = 1
 
@@ -113,13 +115,23 @@ def height_colors(z: np.ndarray, z_lo: float, z_hi: float) -> np.ndarray:
     return (colormaps["turbo"](0.1 + 0.8 * t)[:, :3] * 255).astype(np.uint8)
 
 
-def id_colors(ids: np.ndarray) -> np.ndarray:
-    """uint8 (N, 3): a distinct, stable colour per cluster id (golden-ratio hues)."""
+def _palette(n: int = 256) -> np.ndarray:
     from matplotlib.colors import hsv_to_rgb
 
-    h = np.mod(np.asarray(ids, dtype=float) * 0.618034, 1.0)
-    hsv = np.stack([h, np.full_like(h, 0.85), np.full_like(h, 0.95)], axis=-1)
+    h = np.mod(np.arange(n) * 0.618034, 1.0)  # golden-ratio hues: neighbours differ
+    hsv = np.stack([h, np.full(n, 0.85), np.full(n, 0.95)], axis=-1)
     return (hsv_to_rgb(hsv) * 255).astype(np.uint8)
+
+
+_PALETTE: np.ndarray | None = None
+
+
+def id_colors(ids: np.ndarray) -> np.ndarray:
+    """uint8 (N, 3): a distinct, stable colour per cluster id (256 golden-ratio hues)."""
+    global _PALETTE
+    if _PALETTE is None:
+        _PALETTE = _palette()
+    return _PALETTE[np.asarray(ids, dtype=np.int64) % len(_PALETTE)]
 
 
 # -- what both the live logger and the replay log ---------------------------------------------
@@ -138,14 +150,43 @@ def log_setup(rec, grid: GridSpec) -> None:
     rec.log(COVERAGE, rr.SeriesLines(colors=[(40, 160, 70)], names=["coverage %"]), static=True)
 
 
+class MapTiles:
+    """The belief map's occupied voxels in rerun, as one point cloud per ``TILE``-voxel column
+    tile (world/map/occupied/<i>_<j>): each log sends only the tiles whose occupancy changed
+    since the last, so a long mission stays light. Points are coloured by height."""
+
+    TILE = 24  # voxels a side (2.4 m at 0.1 m)
+
+    def __init__(self, grid: GridSpec) -> None:
+        self.grid = grid
+        self._last = np.zeros(grid.shape, dtype=bool)
+        z = grid.origin[2] + (np.arange(grid.shape[2]) + 0.5) * grid.resolution
+        self._layer_colors = height_colors(z, grid.origin[2], float(grid.upper[2]))
+
+    def log(self, rec, state: np.ndarray) -> int:
+        """Log the changed tiles; returns how many."""
+        rr = require_rerun()
+        g, t = self.grid, self.TILE
+        occ = np.asarray(state).reshape(g.shape) == OCCUPIED_STATE
+        changed = occ != self._last
+        if not changed.any():
+            return 0
+        cols = changed.any(axis=2)
+        ti, tj = np.nonzero(cols)
+        tiles = np.unique(np.stack([ti // t, tj // t], axis=1), axis=0)
+        for a, b in tiles:
+            block = occ[a * t:(a + 1) * t, b * t:(b + 1) * t, :]
+            i, j, k = np.nonzero(block)
+            xyz = g.center_of(np.stack([i + a * t, j + b * t, k], axis=1)).astype(np.float32)
+            rec.log(f"{MAP}/{a}_{b}", rr.Points3D(xyz, colors=self._layer_colors[k],
+                                                   radii=np.float32(0.5 * g.resolution)))
+        self._last = occ
+        return len(tiles)
+
+
 def log_map(rec, grid: GridSpec, state: np.ndarray) -> None:
-    """Occupied voxels of a belief ``state`` (flat or grid-shaped) as points coloured by height."""
-    rr = require_rerun()
-    occ = np.flatnonzero(np.asarray(state).ravel() == OCCUPIED_STATE)
-    xyz = grid.center_of(grid.unflat(occ)).astype(np.float32)
-    z_lo, z_hi = grid.origin[2], float(grid.upper[2])
-    rec.log(MAP, rr.Points3D(xyz, colors=height_colors(xyz[:, 2], z_lo, z_hi),
-                             radii=np.float32(0.5 * grid.resolution)))
+    """All occupied voxels of a belief ``state`` (flat or grid-shaped), tile by tile."""
+    MapTiles(grid).log(rec, state)
 
 
 def log_ground_truth(rec, grid: GridSpec, occupied: np.ndarray) -> None:
@@ -181,10 +222,21 @@ def log_trace(rec, xyz: np.ndarray) -> None:
                                        radii=np.float32(0.025)))
 
 
-def log_pose(rec, x: float, y: float, z: float, yaw: float) -> None:
+def send_poses(rec, rows: np.ndarray) -> None:
+    """Drone poses and coverage of many frames in one columnar send (a Transform3D logged per
+    frame costs about 2 ms): ``rows`` (N, 7) t_s, travelled_m, x, y, z, yaw, coverage_pct."""
     rr = require_rerun()
-    half = 0.5 * yaw
-    rec.log(DRONE, rr.Transform3D(translation=[x, y, z], quaternion=[0.0, 0.0, math.sin(half), math.cos(half)]))
+    rows = np.asarray(rows, dtype=np.float64).reshape(-1, 7)
+    if not len(rows):
+        return
+    times = [rr.TimeColumn(SIM_TIME, duration=rows[:, 0]),
+             rr.TimeColumn(TRAVELLED, sequence=np.round(100.0 * rows[:, 1]).astype(np.int64))]
+    half = 0.5 * rows[:, 5]
+    zero = np.zeros(len(rows))
+    quat = np.stack([zero, zero, np.sin(half), np.cos(half)], axis=1).astype(np.float32)
+    rec.send_columns(DRONE, indexes=times,
+                     columns=rr.Transform3D.columns(translation=rows[:, 2:5].astype(np.float32), quaternion=quat))
+    rec.send_columns(COVERAGE, indexes=times, columns=rr.Scalars.columns(scalars=rows[:, 6]))
 
 
 def log_pans(rec, xyz: np.ndarray) -> None:
@@ -279,11 +331,14 @@ class RerunLogger:
         self._frames = 0
         self._started = False
         self._mission: Mission | None = None
+        self._rows: list[tuple[float, ...]] = []  # poses and coverage not yet sent
+        self._tiles: MapTiles | None = None
         self.decisions = 0
 
     def _start(self, m: Mission) -> None:
         rr, rec, cam = self.rr, self.rec, m.cfg.camera
         self._started = True
+        self._tiles = MapTiles(m.scene.grid)
         log_setup(rec, m.scene.grid)
         if self.ground_truth:
             log_ground_truth(rec, m.scene.grid, m.scene.occupied)
@@ -294,13 +349,16 @@ class RerunLogger:
 
     def _heavy(self, m: Mission, depth: np.ndarray | None) -> None:
         rr, rec, grid = self.rr, self.rec, m.scene.grid
-        log_map(rec, grid, m.omap.state)
+        send_poses(rec, np.asarray(self._rows))
+        self._rows.clear()
+        assert self._tiles is not None
+        self._tiles.log(rec, m.omap.state)
         log_frontiers(rec, grid, m.finder.active())
         log_trace(rec, np.asarray(m._traj, dtype=np.float32)[:, 1:4] if m._traj else np.zeros((0, 3)))
         if depth is not None:
             rec.log(f"{CAMERA}/depth", rr.DepthImage(np.asarray(depth, dtype=np.float32), meter=1.0,
                                                      depth_range=[0.0, m.cfg.camera.max_range_m]))
-            if self.rgb:
+            if self.rgb and self._frames % (RGB_EVERY * self.log_every) == 0:
                 from opal_explore.sensing.raycast import render_rgb
 
                 rec.log(f"{CAMERA}/rgb", rr.Image(render_rgb(m.scene, m.camera, m.pose)))
@@ -309,10 +367,9 @@ class RerunLogger:
         if not self._started:
             self._start(m)
             self._mission = m
-        set_time(self.rec, m.clock.elapsed_s, m.distance_m)
-        log_pose(self.rec, pose.x, pose.y, pose.z, pose.yaw)
-        self.rec.log(COVERAGE, self.rr.Scalars(m.coverage_pct))
+        self._rows.append((m.clock.elapsed_s, m.distance_m, pose.x, pose.y, pose.z, pose.yaw, m.coverage_pct))
         if self._frames % self.log_every == 0:
+            set_time(self.rec, m.clock.elapsed_s, m.distance_m)
             self._heavy(m, depth)
         self._frames += 1
 
@@ -372,13 +429,11 @@ def replay_run(folder: str | Path, rec, *, log_every: int = 10) -> dict[str, int
     pans: list[np.ndarray] = []
     events = sorted([(float(d.get("t", 0.0)), 1, i) for i, d in enumerate(decisions)]
                     + [(float(traj[i, 0]), 0, i) for i in range(n)])
-    rr = require_rerun()
+    send_poses(rec, np.column_stack([traj[:n, 0], travelled, traj[:n, 1:5], curve[:n, 2]]))
     for t, kind, i in events:
         if kind == 0:
             row = traj[i]
             set_time(rec, t, travelled[i])
-            log_pose(rec, *row[1:5])
-            rec.log(COVERAGE, rr.Scalars(curve[i, 2]))
             if int(row[5]) == 1 and (i == 0 or int(traj[i - 1, 5]) != 1):
                 pans.append(row[1:4])
                 log_pans(rec, np.asarray(pans))
