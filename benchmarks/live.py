@@ -5,7 +5,8 @@
 
 Prints one JSON line: median mission wall time (s) without and with the recording (the logger's
 final flush included), their ratio (target <= 1.3), the .rrd size and the numbers of frames and
-decisions. The runs alternate (plain, recorded, plain, ...) so that a loaded machine hits both.
+decisions, and the time spent in the logger itself (``logging_ratio`` = 1 + logging / plain:
+the part that does not depend on how busy the machine is). The runs alternate (plain, recorded, plain, ...) so that a loaded machine hits both.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ def main() -> None:
     scene = load_scene(args.scene, resolution_m=cfg.map.resolution_m)
     plain: list[float] = []
     recorded: list[float] = []
+    logging: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         rrd = Path(tmp) / "run.rrd"
         for _ in range(args.runs):
@@ -50,11 +52,14 @@ def main() -> None:
             observer.rec.disconnect()
             # the mission's own wall time plus the logger's final state and flush
             recorded.append(m["wall_s"] + (time.perf_counter() - c0))
+            logging.append(observer.wall_s + (time.perf_counter() - c0))
             size_mb = rrd.stat().st_size / 1e6
     p, r = statistics.median(plain), statistics.median(recorded)
     print(json.dumps({"scene": args.scene, "method": args.method, "runs": args.runs,
                       "log_every": args.log_every, "wall_plain_s": round(p, 2),
                       "wall_rrd_s": round(r, 2), "ratio": round(r / p, 3), "target": 1.3,
+                      "logging_s": round(statistics.median(logging), 2),
+                      "logging_ratio": round(1 + statistics.median(logging) / p, 3),
                       "rrd_mb": round(size_mb, 1), "frames": m["frames"], "decisions": m["decisions"],
                       "distance_m": m["distance_m"], "coverage_pct": m["coverage_pct"]}))
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -333,6 +334,7 @@ class RerunLogger:
         self._mission: Mission | None = None
         self._rows: list[tuple[float, ...]] = []  # poses and coverage not yet sent
         self._tiles: MapTiles | None = None
+        self.wall_s = 0.0  # time spent logging (the mission's wall time includes it)
         self.decisions = 0
 
     def _start(self, m: Mission) -> None:
@@ -364,6 +366,11 @@ class RerunLogger:
                 rec.log(f"{CAMERA}/rgb", rr.Image(render_rgb(m.scene, m.camera, m.pose)))
 
     def frame(self, m: Mission, pose: Pose, state: str, depth: np.ndarray) -> None:
+        t0 = time.perf_counter()
+        self._frame(m, pose, depth)
+        self.wall_s += time.perf_counter() - t0
+
+    def _frame(self, m: Mission, pose: Pose, depth: np.ndarray) -> None:
         if not self._started:
             self._start(m)
             self._mission = m
@@ -374,10 +381,17 @@ class RerunLogger:
         self._frames += 1
 
     def pan(self, m: Mission, xyz: np.ndarray) -> None:
+        t0 = time.perf_counter()
         set_time(self.rec, m.clock.elapsed_s, m.distance_m)
         log_pans(self.rec, np.asarray(m.pan_positions))
+        self.wall_s += time.perf_counter() - t0
 
     def decision(self, m: Mission, record: dict[str, Any], traj: Trajectory | None) -> None:
+        t0 = time.perf_counter()
+        self._decision(m, record, traj)
+        self.wall_s += time.perf_counter() - t0
+
+    def _decision(self, m: Mission, record: dict[str, Any], traj: Trajectory | None) -> None:
         set_time(self.rec, record.get("t", m.clock.elapsed_s), m.distance_m)
         self.decisions += 1
         log_decision(self.rec, record, None if traj is None else traj.pos)
