@@ -142,8 +142,31 @@ def set_time(rec, t_s: float, travelled_m: float) -> None:
     rec.set_time(TRAVELLED, sequence=int(round(100.0 * travelled_m)))
 
 
+def blueprint():
+    """The layout a researcher reads a run in: the 3D world on the left; the map slab, the
+    camera, coverage and the decision log on the right."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="/world", name="world: map, frontiers, decision"),
+            rrb.Vertical(
+                rrb.Spatial2DView(origin=f"/{SLAB}", name="map slab at the last decision"),
+                rrb.Horizontal(rrb.Spatial2DView(origin=f"/{CAMERA}/depth", name="depth"),
+                               rrb.Spatial2DView(origin=f"/{CAMERA}/rgb", name="rgb")),
+                rrb.TimeSeriesView(origin="/plots", name="coverage %"),
+                rrb.TextLogView(origin=f"/{DECISIONS}", name="decisions"),
+                row_shares=[3, 2, 2, 2],
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
 def log_setup(rec, grid: GridSpec) -> None:
     rr = require_rerun()
+    rec.send_blueprint(blueprint())
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     lo, hi = grid.origin_array, grid.upper
     rec.log("world/box", rr.Boxes3D(centers=[(lo + hi) / 2], sizes=[hi - lo], colors=[(90, 90, 90)],
