@@ -167,13 +167,13 @@ def _open_watch(args: argparse.Namespace, name: str):
     """The rerun stream the flags ask for, or None; fails at once when rerun is missing."""
     if not (args.live or args.web or args.rrd):
         return None
-    from opal_explore.viz.rerun_log import open_stream
+    from opal_explore.viz.rerun_log import open_stream, web_viewer_url
 
     if args.log_every < 1:
         raise OpalInputError(f"--log-every {args.log_every}: must be 1 or more")
     rec = open_stream(rrd=args.rrd, live=args.live, web=args.web, web_port=args.web_port, name=name)
     if args.web:
-        _say(f"rerun web viewer on http://localhost:{args.web_port} (Ctrl-C to stop)")
+        _say(f"rerun web viewer: open {web_viewer_url(args.web_port)} (Ctrl-C to stop)")
     return rec
 
 

@@ -46,6 +46,7 @@ if TYPE_CHECKING:
 APP_ID = "opal_explore"
 SIM_TIME = "sim_time"
 TRAVELLED = "travelled_cm"
+GRPC_PORT = 9876  # rerun's default
 INSTALL_HINT = "watching a run needs rerun: pip install 'opal-explore[viz]'"
 
 MAP = "world/map/occupied"
@@ -93,7 +94,7 @@ def open_stream(*, rrd: str | Path | None = None, live: bool = False, web: bool 
         Path(rrd).parent.mkdir(parents=True, exist_ok=True)
         sinks.append(rr.FileSink(str(rrd)))
     if web:  # a gRPC server here, and rerun's web viewer (served here too) reading from it
-        server = rr.GrpcServerSink()
+        server = rr.GrpcServerSink(port=GRPC_PORT)
         sinks.append(server)
         rec.set_sinks(*sinks)
         rr.serve_web_viewer(connect_to=server.uri, open_browser=False, web_port=web_port)
@@ -104,6 +105,13 @@ def open_stream(*, rrd: str | Path | None = None, live: bool = False, web: bool 
     if sinks:
         rec.set_sinks(*sinks)
     return rec
+
+
+def web_viewer_url(web_port: int = 9090, grpc_port: int = GRPC_PORT) -> str:
+    """The address to open: rerun's web viewer here, told where the recording streams from."""
+    from urllib.parse import quote
+
+    return f"http://localhost:{web_port}/?url=" + quote(f"rerun+http://localhost:{grpc_port}/proxy", safe="")
 
 
 # -- colours ----------------------------------------------------------------------------------
@@ -160,13 +168,17 @@ def blueprint():
             ),
             column_shares=[3, 2],
         ),
+        rrb.TimePanel(timeline=SIM_TIME),
         collapse_panels=False,
     )
 
 
 def log_setup(rec, grid: GridSpec) -> None:
     rr = require_rerun()
-    rec.send_blueprint(blueprint())
+    try:
+        rec.send_blueprint(blueprint())
+    except (TypeError, AttributeError):  # an older rerun without some of these views: its own layout
+        pass
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     lo, hi = grid.origin_array, grid.upper
     rec.log("world/box", rr.Boxes3D(centers=[(lo + hi) / 2], sizes=[hi - lo], colors=[(90, 90, 90)],
@@ -299,8 +311,9 @@ def log_decision(rec, record: dict[str, Any], plan: np.ndarray | None = None) ->
     pose = np.asarray(record.get("pose", [0, 0, 0])[:3], dtype=np.float32)
     r_v = record.get("r_v")
     if r_v is not None:
-        rec.log(VICINITY, rr.Ellipsoids3D(centers=[pose], half_sizes=[[r_v, r_v, r_v]], colors=[(80, 160, 255)],
-                                          line_radii=np.float32(0.01)))
+        rec.log(VICINITY, rr.Ellipsoids3D(centers=[pose], half_sizes=[[r_v, r_v, r_v]],
+                                          colors=[(80, 160, 255, 120)], line_radii=np.float32(0.008),
+                                          fill_mode="majorwireframe", labels=[f"r_v = {r_v:g} m"]))
     else:
         rec.log(VICINITY, rr.Clear(recursive=False))
     fr = {f.get("id"): f for f in record.get("frontiers") or []}
