@@ -16,7 +16,7 @@ from opal_explore.cli import main  # noqa: E402
 
 SHORT = ["--scene", "office-small", "--method", "opal-nfp@10", "--set", "sim.max_distance_m=4",
          "--quiet"]
-LIVE_PATHS = {"/world/map/occupied", "/world/frontiers", "/world/viewpoints", "/world/drone",
+LIVE_PATHS = {"/world/map/occupied", "/world/map/ceiling", "/world/frontiers", "/world/viewpoints", "/world/drone",
               "/world/drone/camera", "/world/drone/camera/depth", "/world/drone/camera/rgb",
               "/world/trace", "/world/plan", "/world/pans", "/world/decision/vicinity",
               "/world/decision/candidates", "/world/decision/chosen", "/decisions", "/slab",
@@ -27,13 +27,13 @@ REPLAY_PATHS = {"/world/map/occupied", "/world/drone", "/world/trace", "/world/p
 
 
 def rows_by_entity(rrd: Path) -> Counter:
-    """Rows per entity path; the map's tiles (world/map/occupied/<i>_<j>) count as one entity."""
+    """Rows per entity path; the map's tiles (world/map/occupied/<i>_<j>) count as one."""
     rows: Counter = Counter()
     for chunk in RrdReader(rrd).stream():
         path = chunk.entity_path
-        if path.startswith("/world/map/occupied/"):
-            rows["/world/map/tiles"] += chunk.num_rows
-            path = "/world/map/occupied"
+        for tiled in ("/world/map/occupied", "/world/map/ceiling"):
+            if path.startswith(tiled + "/"):
+                path = tiled
         rows[path] += chunk.num_rows
     return rows
 

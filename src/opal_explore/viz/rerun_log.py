@@ -5,6 +5,8 @@ One entity tree, on two timelines, ``sim_time`` (simulated seconds, T_elapsed) a
 
     world/map/occupied/<i>_<j> belief map: occupied voxel centres, coloured by height, one
                                entity per 2.4 m column tile (only changed tiles are re-sent)
+    world/map/ceiling/<i>_<j>  occupied voxels with free space a metre under them (not in the
+                               default 3D view, which they would close from above)
     world/frontiers            frontier cells, coloured by cluster id (class id = frontier id)
     world/viewpoints           each active frontier's best viewpoint
     world/drone                the drone's pose; world/drone/camera: pinhole, depth, rgb
@@ -50,6 +52,8 @@ GRPC_PORT = 9876  # rerun's default
 INSTALL_HINT = "watching a run needs rerun: pip install 'opal-explore[viz]'"
 
 MAP = "world/map/occupied"
+CEILING = "world/map/ceiling"  # hidden in the default 3D view: it would hide the inside
+CEILING_GAP_M = 1.0  # a ceiling voxel has free space under it down to this depth
 FRONTIERS = "world/frontiers"
 VIEWPOINTS = "world/viewpoints"
 DRONE = "world/drone"
@@ -157,7 +161,8 @@ def blueprint():
 
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="/world", name="world: map, frontiers, decision"),
+            rrb.Spatial3DView(origin="/world", contents=["+ /world/**", f"- /{CEILING}/**"],
+                              name="world: map (ceiling hidden), frontiers, decision"),
             rrb.Vertical(
                 rrb.Spatial2DView(origin=f"/{SLAB}", name="map slab at the last decision"),
                 rrb.Horizontal(rrb.Spatial2DView(origin=f"/{CAMERA}/depth", name="depth"),
@@ -210,12 +215,20 @@ class MapTiles:
         cols = changed.any(axis=2)
         ti, tj = np.nonzero(cols)
         tiles = np.unique(np.stack([ti // t, tj // t], axis=1), axis=0)
+        free = np.asarray(state).reshape(g.shape) == FREE_STATE
+        below = max(1, int(round(CEILING_GAP_M / g.resolution)))
         for a, b in tiles:
-            block = occ[a * t:(a + 1) * t, b * t:(b + 1) * t, :]
-            i, j, k = np.nonzero(block)
-            xyz = g.center_of(np.stack([i + a * t, j + b * t, k], axis=1)).astype(np.float32)
-            rec.log(f"{MAP}/{a}_{b}", rr.Points3D(xyz, colors=self._layer_colors[k],
-                                                   radii=np.float32(0.5 * g.resolution)))
+            sl = (slice(a * t, (a + 1) * t), slice(b * t, (b + 1) * t))
+            block = occ[sl]
+            # the ceiling: an occupied voxel with free space under it, still free a metre lower
+            ceil = np.zeros_like(block)
+            fb = free[sl]
+            ceil[:, :, below:] = block[:, :, below:] & fb[:, :, below - 1:-1] & fb[:, :, :-below]
+            for path, mask in ((f"{MAP}/{a}_{b}", block & ~ceil), (f"{CEILING}/{a}_{b}", ceil)):
+                i, j, k = np.nonzero(mask)
+                xyz = g.center_of(np.stack([i + a * t, j + b * t, k], axis=1)).astype(np.float32)
+                rec.log(path, rr.Points3D(xyz, colors=self._layer_colors[k],
+                                          radii=np.float32(0.5 * g.resolution)))
         self._last = occ
         return len(tiles)
 
