@@ -154,15 +154,21 @@ def set_time(rec, t_s: float, travelled_m: float) -> None:
     rec.set_time(TRAVELLED, sequence=int(round(100.0 * travelled_m)))
 
 
-def blueprint():
-    """The layout a researcher reads a run in: the 3D world on the left; the map slab, the
-    camera, coverage and the decision log on the right."""
+def blueprint(grid: GridSpec):
+    """The layout a researcher reads a run in: the 3D world on the left (looking down on the
+    exploration box at 50 degrees, not fitted to the r_v sphere, which may be larger than the
+    building); the map slab, the camera, coverage and the decision log on the right."""
     import rerun.blueprint as rrb
 
+    lo, hi = grid.origin_array, grid.upper
+    centre, size = (lo + hi) / 2, float(np.linalg.norm(hi - lo))
+    eye = centre + size * np.array([-0.35, -0.55, 0.75])
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin="/world", contents=["+ /world/**", f"- /{CEILING}/**"],
-                              name="world: map (ceiling hidden), frontiers, decision"),
+                              name="world: map (ceiling hidden), frontiers, decision",
+                              eye_controls=rrb.EyeControls3D(position=eye, look_target=centre,
+                                                             eye_up=[0.0, 0.0, 1.0])),
             rrb.Vertical(
                 rrb.Spatial2DView(origin=f"/{SLAB}", name="map slab at the last decision"),
                 rrb.Horizontal(rrb.Spatial2DView(origin=f"/{CAMERA}/depth", name="depth"),
@@ -181,7 +187,7 @@ def blueprint():
 def log_setup(rec, grid: GridSpec) -> None:
     rr = require_rerun()
     try:
-        rec.send_blueprint(blueprint())
+        rec.send_blueprint(blueprint(grid))
     except (TypeError, AttributeError):  # an older rerun without some of these views: its own layout
         pass
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
