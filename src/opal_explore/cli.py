@@ -6,6 +6,7 @@ Bad input never ends in a traceback: one line naming the problem on stderr and e
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -171,6 +172,9 @@ def _open_watch(args: argparse.Namespace, name: str):
 
     if args.log_every < 1:
         raise OpalInputError(f"--log-every {args.log_every}: must be 1 or more")
+    if (args.live and not args.web and sys.platform.startswith("linux")
+            and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))):
+        _say("no display for rerun's viewer here: --live --web serves the web viewer instead")
     rec = open_stream(rrd=args.rrd, live=args.live, web=args.web, web_port=args.web_port, name=name)
     if args.web:
         _say(f"rerun web viewer: open {web_viewer_url(args.web_port)} (Ctrl-C to stop)")

@@ -308,7 +308,7 @@ def decision_text(record: dict[str, Any]) -> str:
     parts = [f"t={record.get('t', 0):.1f}s", f"[{record.get('trigger', '')}]",
              str(record.get("action") or record.get("gate") or "")]
     if v is not None:
-        parts.append(f"|V|={len(v)} {v}")
+        parts.append(f"|V|={len(v)} {v[:8]}".replace("]", ", ...]" if len(v) > 8 else "]"))
     if record.get("pan"):
         parts.append("after pan")
     if chosen is not None:
