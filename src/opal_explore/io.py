@@ -71,6 +71,29 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     _fsync_dir(folder)
 
 
+def cache_savez(path: str | Path, **arrays) -> Path | None:
+    """``np.savez_compressed(path, **arrays)`` for a cache entry, atomically (temporary file,
+    then ``os.replace``); None, with nothing left behind, when the folder cannot be written (a
+    cache that cannot be kept costs the entry, not the run)."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem[:16]}.", suffix=".tmp", dir=path.parent)
+    except OSError:
+        return None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez_compressed(f, **arrays)
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        return None
+    return path
+
+
 def atomic_write_text(path: str | Path, text: str) -> None:
     """UTF-8 text, written atomically."""
     atomic_write_bytes(path, text.encode("utf-8"))

@@ -10,13 +10,12 @@ corrupt or unreadable entry is treated as missing, so it is recomputed.
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from opal_explore.io import cache_savez
 from opal_explore.paths import cache_dir
 
 # Bump whenever voxelisation or rasterisation changes what a scene's voxels are.
@@ -95,31 +94,15 @@ def load_entry(key: str) -> VoxelEntry | None:
 
 def save_entry(key: str, entry: VoxelEntry) -> Path | None:
     """Write the entry atomically; returns its path, or None when the folder is not writable."""
-    path = _entry_path(key)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}.", suffix=".tmp", dir=path.parent)
-    except OSError:
-        return None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(
-                f,
-                key=np.str_(key),
-                version=np.str_(CODE_VERSION),
-                shape=np.asarray(entry.occupied.shape, dtype=np.int64),
-                occupied_bits=np.packbits(entry.occupied.ravel()),
-                has_colors=np.bool_(entry.colors is not None),
-                colors=(entry.colors if entry.colors is not None else np.zeros((0,), np.uint8)),
-                bounds_min=np.asarray(entry.bounds_min, dtype=np.float64),
-                bounds_max=np.asarray(entry.bounds_max, dtype=np.float64),
-                resolution_m=np.float64(entry.resolution_m),
-            )
-        os.replace(tmp, path)
-    except OSError:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        return None
-    return path
+    return cache_savez(
+        _entry_path(key),
+        key=np.str_(key),
+        version=np.str_(CODE_VERSION),
+        shape=np.asarray(entry.occupied.shape, dtype=np.int64),
+        occupied_bits=np.packbits(entry.occupied.ravel()),
+        has_colors=np.bool_(entry.colors is not None),
+        colors=(entry.colors if entry.colors is not None else np.zeros((0,), np.uint8)),
+        bounds_min=np.asarray(entry.bounds_min, dtype=np.float64),
+        bounds_max=np.asarray(entry.bounds_max, dtype=np.float64),
+        resolution_m=np.float64(entry.resolution_m),
+    )

@@ -31,8 +31,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import tempfile
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -45,6 +43,7 @@ from numba import njit
 from scipy import ndimage
 
 from opal_explore.errors import OpalInputError
+from opal_explore.io import cache_savez
 from opal_explore.world.cache import cache_dir
 from opal_explore.world.scene import Scene
 
@@ -365,30 +364,13 @@ def _load(path: Path, key: str, shape: tuple[int, int, int]) -> tuple[Observable
 
 def _save(entry: ObservableSet, starts: np.ndarray) -> Path | None:
     folder = _folder()
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        n = len(list(folder.glob(f"{entry.key}-*.npz")))
-        path = folder / f"{entry.key}-{n}.npz"
-        fd, tmp = tempfile.mkstemp(prefix=f".{entry.key[:12]}.", suffix=".tmp", dir=folder)
-    except OSError:
-        return None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(
-                f, key=np.str_(entry.key), definition=np.str_(DEFINITION), version=np.int64(VERSION),
-                shape=np.asarray(entry.mask.shape, dtype=np.int64),
-                mask_bits=np.packbits(entry.mask.ravel()),
-                reachable_bits=np.packbits(entry.reachable.ravel()),
-                positions=entry.positions, gains=entry.gains, start_flats=starts,
-                compute_s=np.float64(entry.compute_s), settings=np.str_(json.dumps(entry.settings)))
-        os.replace(tmp, path)
-    except OSError:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        return None
-    return path
+    n = len(list(folder.glob(f"{entry.key}-*.npz"))) if folder.is_dir() else 0
+    return cache_savez(
+        folder / f"{entry.key}-{n}.npz", key=np.str_(entry.key), definition=np.str_(DEFINITION),
+        version=np.int64(VERSION), shape=np.asarray(entry.mask.shape, dtype=np.int64),
+        mask_bits=np.packbits(entry.mask.ravel()), reachable_bits=np.packbits(entry.reachable.ravel()),
+        positions=entry.positions, gains=entry.gains, start_flats=starts,
+        compute_s=np.float64(entry.compute_s), settings=np.str_(json.dumps(entry.settings)))
 
 
 def compute_observable(scene: Scene, cfg: Config, start_xyz) -> ObservableSet:
