@@ -34,7 +34,7 @@ from numba.core import caching
 from opal_explore.paths import cache_dir
 
 PACKAGE = Path(__file__).resolve().parent
-DEFAULT_COMPILE_S = 90.0  # the first-run estimate shown when no earlier warm-up was timed
+DEFAULT_COMPILE_S = 60.0  # the first-run estimate when no earlier warm-up was timed (35-90 s seen on 2 cores)
 WARM_FILE = "warm.json"  # written into a cache folder once every kernel in it is compiled
 
 CACHE_NOTE: str | None = None  # one line when the kernel cache is not the usual folder
