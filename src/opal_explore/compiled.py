@@ -166,12 +166,14 @@ def _tiny_scene():
 
 
 def _warm_sensor() -> None:
-    """The fused sensor (depth rendered and integrated in one sweep), the RGB renderer."""
+    """The fused sensor (depth rendered and integrated in one sweep), the RGB renderer, the map's
+    direct updates and the re-plan's line-of-sight test."""
     import numpy as np
 
     from opal_explore.config import Config
     from opal_explore.geometry import Pose
     from opal_explore.mapping.occupancy import OccupancyMap
+    from opal_explore.planning.search import segment_free
     from opal_explore.sensing import CameraModel, render_hits, render_rgb
     from opal_explore.sim.sensor import render_into_map
 
@@ -186,8 +188,6 @@ def _warm_sensor() -> None:
     render_rgb(scene, cam, pose)
     omap.set_states(np.arange(5, dtype=np.int64), 1)
     # the periodic re-plan's line-of-sight test (a tiny mission rarely gets to it)
-    from opal_explore.planning.search import segment_free
-
     segment_free(omap, scene.starts[0], scene.starts[0] + 0.2)
 
 
