@@ -307,11 +307,12 @@ def warm_up(say: Callable[[str], None] | None = None, jobs: int = 2) -> float:
     _state["warm"] = True
     _state["unreported_s"] = took
     if cold and CACHE_NOTE is None:
+        from opal_explore.errors import OpalInputError
         from opal_explore.io import atomic_write_json
 
         try:
             atomic_write_json(cache_folder() / WARM_FILE, {"compile_s": round(took, 2)})
-        except OSError:
+        except (OSError, OpalInputError):  # a marker that cannot be kept: the next run warms up again
             pass
     return took
 
