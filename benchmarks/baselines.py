@@ -66,14 +66,10 @@ def main() -> int:
     ap.add_argument("--from", dest="from_dir", default=None, help="read run folders instead of flying")
     args = ap.parse_args()
     from opal_explore.evaluation.metrics import coverage_auc, read_curve
-    from opal_explore.strategies.registry import make_strategy
 
     methods = args.methods.split(",")
-    try:
-        make_strategy("oracle")
+    if "oracle" not in methods:  # the yardstick of the distance / oracle column
         methods.append("oracle")
-    except Exception:  # noqa: BLE001 - the oracle comes with its own issue
-        pass
     if args.from_dir:
         tmp = args.from_dir
         results = [r for s in args.scenes.split(",") for m in methods if (r := _from_folder(tmp, s, m))]

@@ -4,6 +4,7 @@ nearest-frontier fallback and the last flight direction."""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -28,6 +29,18 @@ def candidate_frontiers(belief: Belief) -> list[Frontier]:
     return [f for f in belief.frontiers.active() if f.viewpoints and f.id not in belief.given_up]
 
 
+def begin_decision(strategy, belief: Belief) -> tuple[dict[str, Any], list[Frontier]]:
+    """Count the decision (or the re-decision in flight) in ``strategy.counters`` and start its
+    record; returns ``(record, candidate frontiers)``."""
+    strategy.counters["redecisions" if belief.in_flight else "decisions"] += 1
+    return {"method": strategy.name}, candidate_frontiers(belief)
+
+
+def finish(rec: dict[str, Any]) -> Decision:
+    """No frontier left to go to."""
+    return Decision(action="finish", reason="no_reachable_frontier", record=rec)
+
+
 def viewpoint_target(f: Frontier, index: int, field, grid: GridSpec, order: list[int] | None = None) -> Target:
     """Target at viewpoint ``index`` of ``f`` with the grid path from ``field``; the cluster's
     other viewpoints (in ``order`` when given) are the alternatives target validation tries."""
@@ -43,7 +56,7 @@ def nearest_anywhere(belief: Belief, rec: dict) -> Decision:
     evals, field = evaluate_frontiers(belief, None)
     reach = sorted((e for e in evals if e.admissible), key=lambda e: (e.cost, e.id))
     if not reach:
-        return Decision(action="finish", reason="no_reachable_frontier", record=rec)
+        return finish(rec)
     best = reach[0]
     rec["chosen_id"] = best.id
     rec["fallback"] = "nearest"

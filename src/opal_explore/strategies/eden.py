@@ -35,7 +35,8 @@ from opal_explore.planning.search import segment_free
 from opal_explore.planning.tsp import solve_open_tour
 from opal_explore.strategies.base import Belief, Decision, Strategy
 from opal_explore.strategies.common import (
-    candidate_frontiers,
+    begin_decision,
+    finish,
     flat_of,
     last_direction,
     nearest_anywhere,
@@ -220,11 +221,9 @@ class EdenStrategy(Strategy):
         ec, vcfg = cfg.eden, cfg.vehicle
         grid = belief.omap.grid
         omap = belief.omap
-        self.counters["redecisions" if belief.in_flight else "decisions"] += 1
-        rec: dict[str, Any] = {"method": self.name}
-        fronts = candidate_frontiers(belief)
+        rec, fronts = begin_decision(self, belief)
         if not fronts:
-            return Decision(action="finish", reason="no_reachable_frontier", record=rec)
+            return finish(rec)
         if self.graph is None:
             self.graph = TopoGraph(grid, ec.node_spacing_m)
         g = self.graph

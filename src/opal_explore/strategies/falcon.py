@@ -31,7 +31,8 @@ from opal_explore.planning.cost import planner_cost
 from opal_explore.planning.tsp import solve_open_tour
 from opal_explore.strategies.base import Belief, Decision, Strategy
 from opal_explore.strategies.common import (
-    candidate_frontiers,
+    begin_decision,
+    finish,
     flat_of,
     nearest_anywhere,
     viewpoint_target,
@@ -188,11 +189,9 @@ class FalconStrategy(Strategy):
         fc, vcfg = cfg.falcon, cfg.vehicle
         omap = belief.omap
         grid = omap.grid
-        self.counters["redecisions" if belief.in_flight else "decisions"] += 1
-        rec: dict[str, Any] = {"method": self.name}
-        fronts = candidate_frontiers(belief)
+        rec, fronts = begin_decision(self, belief)
         if not fronts:
-            return Decision(action="finish", reason="no_reachable_frontier", record=rec)
+            return finish(rec)
         if self.zones is None or belief.map_changes is None:
             self.zones = ZoneMap(grid, int(fc.zone_downsample), fc.cell_size_m)
         zm = self.zones

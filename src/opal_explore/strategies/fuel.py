@@ -30,7 +30,8 @@ from opal_explore.planning.search import segment_free
 from opal_explore.planning.tsp import solve_open_tour
 from opal_explore.strategies.base import Belief, Decision, Strategy
 from opal_explore.strategies.common import (
-    candidate_frontiers,
+    begin_decision,
+    finish,
     flats_of,
     viewpoint_target,
 )
@@ -124,11 +125,9 @@ class FuelStrategy(Strategy):
         cfg = belief.cfg
         fc, vcfg, w_dir = cfg.fuel, cfg.vehicle, cfg.planner.w_dir
         grid = belief.omap.grid
-        self.counters["redecisions" if belief.in_flight else "decisions"] += 1
-        rec: dict[str, Any] = {"method": self.name}
-        fronts = candidate_frontiers(belief)
+        rec, fronts = begin_decision(self, belief)
         if not fronts:
-            return Decision(action="finish", reason="no_reachable_frontier", record=rec)
+            return finish(rec)
         keys = [_key(f) for f in fronts]
         self._update_pairs(belief, fronts, keys)
         # one search from the pose: exact lengths to every viewpoint the tour or refinement uses
@@ -143,7 +142,7 @@ class FuelStrategy(Strategy):
             reach = [k for k in range(len(fronts)) if np.isfinite(first[k]).any()]
         if not reach:
             rec["clusters"] = len(fronts)
-            return Decision(action="finish", reason="no_reachable_frontier", record=rec)
+            return finish(rec)
         yaw0 = belief.pose.yaw
         n = len(reach) + 1
         cost = np.zeros((n, n))
