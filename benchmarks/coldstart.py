@@ -15,14 +15,18 @@ Runs the demo's mission (``opal explore --scene office-small --method opal-nfp@1
     demo_after_warmup_wall_s  the demo right after it (what ``make demo`` then runs), and its
                               ratio to the warm run, ``after_warmup_over_warm``
 
+Every figure is the median of ``--repeats`` cold/warm pairs (each pair its own empty cache).
+
 Targets: first_over_warm <= 3 (the issue's), after_warmup_over_warm <= 3, t_compute ratio
 within 5 % (or 0.2 s). The machine's other load shows in every figure: run it on a quiet one.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -47,31 +51,49 @@ def opal(args: list[str], cache: Path, out: Path | None = None) -> tuple[float, 
 
 
 def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="cold/warm pairs, each with its own empty cache (default: %(default)s); "
+                         "the figures are medians")
+    args = ap.parse_args()
+    firsts, warms, ratios, tc_cold, tc_warm, compiles, same = [], [], [], [], [], [], True
     with tempfile.TemporaryDirectory(prefix="opal-coldstart-") as tmp:
         t = Path(tmp)
-        first_wall, cold = opal(DEMO, t / "cache-a", t / "cold")
-        print(f"  empty cache: {first_wall:.1f} s, compile_s {cold['compile_s']:.1f}, "
-              f"T_compute {cold['time_compute_s']:.2f} s", file=sys.stderr)
-        warm_wall, warm = opal(DEMO, t / "cache-a", t / "warm")
-        print(f"  warm:        {warm_wall:.1f} s, compile_s {warm['compile_s']:.1f}, "
-              f"T_compute {warm['time_compute_s']:.2f} s", file=sys.stderr)
-        warmup_wall, _ = opal(["warmup"], t / "cache-b")
-        after_wall, after = opal(DEMO, t / "cache-b", t / "after")
+        for rep in range(args.repeats):
+            cache = t / f"cache-{rep}"
+            first_wall, cold = opal(DEMO, cache, t / f"cold-{rep}")
+            warm_wall, warm = opal(DEMO, cache, t / f"warm-{rep}")
+            print(f"  pair {rep + 1}: empty cache {first_wall:.1f} s (compile_s {cold['compile_s']:.1f}, "
+                  f"T_compute {cold['time_compute_s']:.2f} s), warm {warm_wall:.1f} s "
+                  f"(T_compute {warm['time_compute_s']:.2f} s): {first_wall / warm_wall:.2f}x",
+                  file=sys.stderr)
+            firsts.append(first_wall)
+            warms.append(warm_wall)
+            ratios.append(first_wall / warm_wall)
+            tc_cold.append(cold["time_compute_s"])
+            tc_warm.append(warm["time_compute_s"])
+            compiles.append(cold["compile_s"])
+            same = same and (cold["distance_m"], cold["coverage_pct"]) == (warm["distance_m"],
+                                                                         warm["coverage_pct"])
+        warmup_wall, _ = opal(["warmup"], t / "cache-warmup")
+        after_wall, after = opal(DEMO, t / "cache-warmup", t / "after")
         print(f"  opal warmup: {warmup_wall:.1f} s, then the demo {after_wall:.1f} s",
               file=sys.stderr)
-        same = (cold["distance_m"], cold["coverage_pct"]) == (warm["distance_m"], warm["coverage_pct"])
+        same = same and after["distance_m"] == warm["distance_m"]
+    warm_med = statistics.median(warms)
     out = {
-        "compile_s": cold["compile_s"],
-        "first_run_wall_s": round(first_wall, 2),
-        "warm_run_wall_s": round(warm_wall, 2),
-        "first_over_warm": round(first_wall / warm_wall, 2),
-        "t_compute_cold_over_warm": round(cold["time_compute_s"] / warm["time_compute_s"], 3),
-        "t_compute_cold_s": cold["time_compute_s"],
-        "t_compute_warm_s": warm["time_compute_s"],
+        "compile_s": round(statistics.median(compiles), 2),
+        "first_run_wall_s": round(statistics.median(firsts), 2),
+        "warm_run_wall_s": round(warm_med, 2),
+        "first_over_warm": round(statistics.median(ratios), 2),
+        "t_compute_cold_over_warm": round(statistics.median(tc_cold) / statistics.median(tc_warm), 3),
+        "t_compute_cold_s": round(statistics.median(tc_cold), 4),
+        "t_compute_warm_s": round(statistics.median(tc_warm), 4),
         "warmup_s": round(warmup_wall, 2),
         "demo_after_warmup_wall_s": round(after_wall, 2),
-        "after_warmup_over_warm": round(after_wall / warm_wall, 2),
-        "same_flight": same and (after["distance_m"] == warm["distance_m"]),
+        "after_warmup_over_warm": round(after_wall / warm_med, 2),
+        "repeats": args.repeats,
+        "same_flight": same,
         "targets": {"first_over_warm": 3.0, "after_warmup_over_warm": 3.0,
                     "t_compute_cold_over_warm": 1.05},
     }

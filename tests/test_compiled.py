@@ -64,18 +64,49 @@ def test_after_the_warm_up_no_mission_compiles_a_kernel():
     assert m["compile_s"] >= 0.0
 
 
+def test_a_mission_after_the_mission_warm_up_neither_compiles_nor_loads_a_kernel():
+    """What ``opal explore`` warms up is all its mission calls: no kernel is compiled or even
+    loaded from the cache inside the mission's clock (a fresh process)."""
+    compiled.warm_up()  # the cache holds every part (this process), the child loads some
+    code = """
+    from dataclasses import replace
+    import numba, opal_explore
+    from opal_explore import compiled
+    from opal_explore.config import Config
+    from opal_explore.sim.run import explore
+    from opal_explore.world import load_scene
+    compiled.warm_up(parts=compiled.MISSION_PARTS)
+    import importlib, pkgutil
+    ds = {}
+    for info in pkgutil.walk_packages(opal_explore.__path__, "opal_explore."):
+        for name, obj in vars(importlib.import_module(info.name)).items():
+            if isinstance(obj, numba.core.registry.CPUDispatcher):
+                ds[info.name + "." + name] = obj
+    before = {n: len(d.overloads) for n, d in ds.items()}
+    cfg = Config()
+    cfg = replace(cfg, sim=replace(cfg.sim, max_decisions=8))
+    m = explore(load_scene("office-small"), "opal-nfp@10", cfg, start_index=0, seed=0).metrics
+    print("pans", m["pans"], "decisions", m["decision_epochs"])
+    print("new", sorted(n for n, d in ds.items() if len(d.overloads) != before[n]))
+    """
+    r = run_python(code, {})
+    assert r.returncode == 0, r.stderr
+    assert "new []" in r.stdout, r.stdout
+    assert "decisions 8" in r.stdout and "pans 0" not in r.stdout
+
+
 def test_the_cache_folder_changes_with_any_kernel_source(tmp_path, monkeypatch):
     pkg = tmp_path / "pkg"
     (pkg / "sub").mkdir(parents=True)
     (pkg / "a.py").write_text("from numba import njit\n@njit\ndef f(x):\n    return x\n")
-    (pkg / "sub" / "b.py").write_text("# calls njit kernels\nhelper = 1\n")
-    (pkg / "c.py").write_text("plain = 2\n")
+    (pkg / "sub" / "b.py").write_text("from numba import njit\n@njit\ndef helper():\n    return 1\n")
+    (pkg / "c.py").write_text("from numba import njit  # calls kernels, defines none\nplain = 2\n")
     monkeypatch.setattr(compiled, "PACKAGE", pkg)
     assert [p.name for p in compiled.kernel_sources()] == ["a.py", "b.py"]
     key = compiled.source_key()
-    (pkg / "c.py").write_text("plain = 3\n")  # no kernel in it: same cache
+    (pkg / "c.py").write_text("from numba import njit\nplain = 3\n")  # no kernel in it: same cache
     assert compiled.source_key() == key
-    (pkg / "sub" / "b.py").write_text("# calls njit kernels\nhelper = 2\n")  # an inlined helper edited
+    (pkg / "sub" / "b.py").write_text("from numba import njit\n@njit\ndef helper():\n    return 2\n")  # an inlined helper edited
     assert compiled.source_key() != key
 
 
@@ -127,33 +158,64 @@ def test_a_cache_write_that_fails_costs_no_run(tmp_path):
     assert "result: [1]" in r.stdout  # the member nearest the block centroid
 
 
+def _fake_parts(monkeypatch, marker: dict, log: list) -> None:
+    """warm_up() with its compile jobs and loads recorded instead of run."""
+    monkeypatch.setitem(compiled._state, "loaded", set())
+    monkeypatch.setitem(compiled._state, "unreported_s", 0.0)
+    monkeypatch.setattr(compiled, "_marker", lambda: marker)
+    monkeypatch.setattr(compiled, "_run_job", lambda parts: log.append(parts) or 0.0)
+    monkeypatch.setattr(compiled, "_load_part", lambda name: log.append(f"load {name}"))
+
+
 def test_a_cold_warm_up_says_so_before_it_compiles(monkeypatch):
     said: list[str] = []
-    parts: list[str] = []
-    monkeypatch.setitem(compiled._state, "warm", False)
-    monkeypatch.setattr(compiled, "is_warm", lambda: False)
+    log: list = []
+    _fake_parts(monkeypatch, {}, log)
     monkeypatch.setattr(compiled, "CACHE_NOTE", "x")  # no warm.json written, one process
-    monkeypatch.setattr(compiled, "_run_part", lambda name: parts.append(name) or 0.0)
-    monkeypatch.setattr(compiled, "_warm_sensor", lambda: parts.append("load sensor"))
-    monkeypatch.setattr(compiled, "_warm_integration", lambda: parts.append("load integration"))
-    monkeypatch.setattr(compiled, "_tiny_mission", lambda: parts.append("load mission"))
     took = compiled.warm_up(say=said.append)
     assert said[0] == "x" and said[1].startswith("compiling kernels (first run on this machine, ~")
-    assert parts == ["sensor", "rest", "load sensor", "load integration", "load mission"]
+    assert log == [("sensor", "extras"), ("mission",), "load sensor", "load mission", "load extras"]
     assert took >= 0.0 and compiled.warm_up(say=said.append) == 0.0  # once per process
     assert compiled.take_compile_s() == pytest.approx(took) and compiled.take_compile_s() == 0.0
 
 
+def test_a_mission_warms_up_only_what_missions_use(monkeypatch):
+    log: list = []
+    _fake_parts(monkeypatch, {}, log)
+    monkeypatch.setattr(compiled, "CACHE_NOTE", "x")
+    compiled.warm_up(parts=("mission",))  # its tiny mission flies the real sensor
+    assert log == [("sensor",), ("mission",), "load sensor", "load mission"]
+    log.clear()
+    compiled.warm_up()  # later, everything: only the rest is compiled, nothing loaded twice
+    assert log == [("extras",), "load extras"]
+
+
 def test_a_warm_cache_warms_up_without_a_word(monkeypatch):
     said: list[str] = []
-    monkeypatch.setitem(compiled._state, "warm", False)
-    monkeypatch.setattr(compiled, "is_warm", lambda: True)
+    log: list = []
+    _fake_parts(monkeypatch, {"parts": list(compiled.PARTS)}, log)
     monkeypatch.setattr(compiled, "CACHE_NOTE", None)
-    monkeypatch.setattr(compiled, "_warm_sensor", lambda: None)
-    monkeypatch.setattr(compiled, "_warm_integration", lambda: None)
-    monkeypatch.setattr(compiled, "_tiny_mission", lambda: None)
     compiled.warm_up(say=said.append)
-    assert said == []
+    assert said == [] and log == ["load sensor", "load mission", "load extras"]
+
+
+def test_the_marker_lists_the_compiled_parts(monkeypatch, tmp_path):
+    (tmp_path / "numba-x").mkdir()
+    monkeypatch.setitem(compiled._state, "dir", tmp_path / "numba-x")
+    monkeypatch.setitem(compiled._state, "loaded", set())
+    monkeypatch.setattr(compiled, "CACHE_NOTE", None)
+    monkeypatch.setattr(compiled, "_compile", lambda cold, jobs, say: None)
+    monkeypatch.setattr(compiled, "_load_part", lambda name: None)
+    assert not compiled.is_warm(compiled.MISSION_PARTS)
+    compiled.warm_up(parts=compiled.MISSION_PARTS)
+    assert compiled.is_warm(compiled.MISSION_PARTS) and not compiled.is_warm()
+    monkeypatch.setitem(compiled._state, "loaded", set())
+    compiled.warm_up()
+    assert compiled.is_warm()
+    marker = compiled._marker()
+    assert marker["parts"] == sorted(compiled.PARTS)
+    assert set(marker["times"]) == {"sensor+mission", "extras"}
+    assert compiled.expected_compile_s(["extras"]) == marker["times"]["extras"]
 
 
 def test_the_tiny_warm_up_scene_has_a_doorway_and_a_free_start():
@@ -169,14 +231,12 @@ def test_a_sweep_worker_compiles_in_its_own_process(monkeypatch, tmp_path):
     """A sweep's workers are daemonic and may not start the two compile processes."""
     import multiprocessing
 
-    parts: list[str] = []
-    monkeypatch.setitem(compiled._state, "warm", False)
+    log: list = []
+    _fake_parts(monkeypatch, {}, log)
     monkeypatch.setitem(compiled._state, "dir", tmp_path)
     monkeypatch.setattr(compiled, "CACHE_NOTE", None)
+    monkeypatch.setattr(compiled, "_marker", lambda: {})
     monkeypatch.setattr(multiprocessing.current_process(), "daemon", True)
-    monkeypatch.setattr(compiled, "_run_part", lambda name: parts.append(name) or 0.0)
-    for name in ("_warm_sensor", "_warm_integration", "_tiny_mission"):
-        monkeypatch.setattr(compiled, name, lambda: None)
     compiled.warm_up()
-    assert parts == ["sensor", "rest"]
+    assert log[:2] == [("sensor", "extras"), ("mission",)]
     assert (tmp_path / compiled.WARM_FILE).is_file()  # the next process knows the cache is whole

@@ -225,7 +225,7 @@ def _parse_xyz(text: str) -> list[float]:
 def cmd_explore(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from opal_explore.compiled import warm_up
+    from opal_explore.compiled import MISSION_PARTS, warm_up
     from opal_explore.config import make_config
     from opal_explore.io import check_writable
     from opal_explore.sim.run import explore
@@ -238,7 +238,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
         from opal_explore.viz.rerun_log import require_rerun
 
         require_rerun()  # a missing extra fails at once too
-    warm_up(say=_say)  # before the scene loads (the voxeliser is a kernel too)
+    warm_up(say=_say, parts=MISSION_PARTS)  # before the scene loads (the voxeliser is a kernel too)
     scene = load_scene(args.scene, resolution_m=cfg.map.resolution_m)
     start_xyz = _parse_xyz(args.start_xyz) if args.start_xyz else None
     start_index = None if start_xyz is not None else args.start

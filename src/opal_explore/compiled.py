@@ -8,13 +8,16 @@ Every hot loop of the package is a numba kernel (``cache=True``). This module
   helper it calls from another file would silently run old code; a new hash is a new cache.
   A cache folder that cannot be written is replaced by a temporary one for the process, and
   :data:`CACHE_NOTE` says so in one line;
-- compiles every kernel a mission uses before any mission clock starts (:func:`warm_up`): on a
-  cold cache in two processes at once (the renderer's and the map integration's kernels in one,
-  the frontiers', planner's, trajectory's, observable set's and scene loaders' in the other,
-  through tiny missions of every method with a stand-in sensor), then in this process a tiny
-  mission loads them all, so that no mission compiles anything. ``opal warmup`` (run by ``make``) does it at
-  install time; ``opal explore`` and ``opal bench`` do it before their first mission, and a
-  mission's ``compile_s`` in metrics.json says what it cost there, outside ``T_elapsed``.
+- compiles every kernel a mission uses before any mission clock starts (:func:`warm_up`), in
+  parts (:data:`PARTS`): the cameras' ("sensor": the fused depth sweep into the map, RGB), the
+  mission's ("mission": scene loaders, frontiers, planner, trajectories, observable set and
+  every method's decisions, through tiny missions with a stand-in sensor) and "extras" (the
+  separate depth and hit renderers and the map integration of outside depth frames). On a
+  cold cache the first two compile in two processes at once; then in this process a tiny
+  mission loads them, so that no mission compiles or loads anything. ``opal warmup`` (run by
+  ``make``) does all parts at install time; ``opal explore`` and ``opal bench`` do what their
+  missions need before the first one, and a mission's ``compile_s`` in metrics.json says what
+  it cost there, outside ``T_elapsed``.
 """
 
 from __future__ import annotations
@@ -34,16 +37,17 @@ from numba.core import caching
 from opal_explore.paths import cache_dir
 
 PACKAGE = Path(__file__).resolve().parent
-DEFAULT_COMPILE_S = 60.0  # the first-run estimate when no earlier warm-up was timed (35-90 s seen on 2 cores)
+DEFAULT_COMPILE_S = 40.0  # the first-run estimate when no earlier warm-up was timed (25-90 s seen on 2 cores)
 WARM_FILE = "warm.json"  # written into a cache folder once every kernel in it is compiled
 
 CACHE_NOTE: str | None = None  # one line when the kernel cache is not the usual folder
-_state: dict[str, object] = {"warm": False, "dir": None, "unreported_s": 0.0}
+_state: dict[str, object] = {"loaded": set(), "dir": None, "unreported_s": 0.0}
 
 
 def kernel_sources() -> list[Path]:
-    """The package's source files that define or call compiled kernels."""
-    return sorted(p for p in PACKAGE.rglob("*.py") if "njit" in p.read_text(encoding="utf-8"))
+    """The package's source files that define compiled kernels (``@njit``): what numba compiles
+    comes from these alone (Python code that calls a kernel is not part of it)."""
+    return sorted(p for p in PACKAGE.rglob("*.py") if "@njit" in p.read_text(encoding="utf-8"))
 
 
 def source_key() -> str:
@@ -126,17 +130,13 @@ def cache_folder() -> Path:
     return folder
 
 
-def is_warm() -> bool:
-    """Whether every kernel is in the cache already (an earlier :func:`warm_up` finished)."""
-    return (cache_folder() / WARM_FILE).is_file()
-
-
-def expected_compile_s() -> float:
-    """How long a cold warm-up took last time on this machine (any earlier source version)."""
+def expected_compile_s(cold: list[str]) -> float:
+    """How long compiling these parts took last time on this machine (any source version)."""
+    key = "+".join(cold)
     times = []
     for p in cache_folder().parent.glob(f"numba-*/{WARM_FILE}"):
         try:
-            times.append(float(json.loads(p.read_text())["compile_s"]))
+            times.append(float(json.loads(p.read_text())["times"][key]))
         except (OSError, ValueError, KeyError, TypeError):
             continue
     return max(times) if times else DEFAULT_COMPILE_S
@@ -165,38 +165,54 @@ def _tiny_scene():
                  starts=np.array([[0.8, 1.2, 0.8]]), source="builtin:warm-up")
 
 
-def _warm_sensor() -> None:
-    """The fused sensor (depth rendered and integrated in one sweep), the RGB renderer, the map's
-    direct updates and the re-plan's line-of-sight test."""
-    import numpy as np
+# What the warm-up compiles, in three parts, each run on the tiny scene: "sensor" (the fused depth
+# sweep into the map, the RGB camera), "mission" (scene loaders, frontiers, planner, trajectories,
+# observable set, every method's decisions) and "extras" (the separate depth and hit renderers and
+# the map integration of outside depth frames: tests, benchmarks). A mission needs the first two.
+PARTS = ("sensor", "mission", "extras")
+MISSION_PARTS = ("sensor", "mission")
+# the parts' processes on a cold cache: the sensor's kernels and the mission's compile at once
+JOBS = (("sensor", "extras"), ("mission",))
 
+
+def _warm_sensor() -> None:
+    """The fused sensor (depth rendered and integrated in one sweep) and the RGB camera (the
+    language-model selectors' pan frames, recordings)."""
     from opal_explore.config import Config
     from opal_explore.geometry import Pose
     from opal_explore.mapping.occupancy import OccupancyMap
-    from opal_explore.planning.search import segment_free
-    from opal_explore.sensing import CameraModel, render_hits, render_rgb
+    from opal_explore.sensing import CameraModel, render_rgb
     from opal_explore.sim.sensor import render_into_map
 
     cfg = Config()
     scene = _tiny_scene()
     cam = CameraModel(cfg.camera)
     omap = OccupancyMap(scene.grid, cfg.map)
-    omap.mark_free_sphere(scene.starts[0], cfg.map.start_free_radius_m)
     pose = Pose(0.8, 1.2, 0.8, 0.3)
     render_into_map(scene, cam, pose, omap)
-    render_hits(scene, cam, pose)
     render_rgb(scene, cam, pose)
-    omap.set_states(np.arange(5, dtype=np.int64), 1)
-    # the periodic re-plan's line-of-sight test (a tiny mission rarely gets to it)
-    segment_free(omap, scene.starts[0], scene.starts[0] + 0.2)
+
+
+def _warm_clouds() -> None:
+    """The point-cloud loader's kernels (scans, the leaky tunnel)."""
+    import numpy as np
+
+    from opal_explore.world import pointcloud
+
+    scene = _tiny_scene()
+    pts = np.random.default_rng(0).uniform([0.2, 0.2, 0.2], [3.0, 2.2, 1.4], (200, 3))
+    pointcloud.rasterize_points(pts, scene.grid, np.full((200, 3), 90, dtype=np.uint8), spacing_m=0.08)
+    pointcloud.rasterize_points(pts, scene.grid, spacing_m=0.08)
+    pointcloud._lzf_decompress(np.frombuffer(b"\x02abc", dtype=np.uint8), np.zeros(3, dtype=np.uint8))
 
 
 def _warm_integration() -> None:
-    """The map integration of a depth frame from elsewhere (``OccupancyMap.integrate``)."""
+    """The depth and hit renderers and the map integration of a depth frame from elsewhere
+    (``OccupancyMap.integrate``)."""
     from opal_explore.config import Config
     from opal_explore.geometry import Pose
     from opal_explore.mapping.occupancy import OccupancyMap
-    from opal_explore.sensing import CameraModel, render_depth
+    from opal_explore.sensing import CameraModel, render_depth, render_hits
 
     cfg = Config()
     scene = _tiny_scene()
@@ -204,33 +220,31 @@ def _warm_integration() -> None:
     omap = OccupancyMap(scene.grid, cfg.map)
     pose = Pose(0.8, 1.2, 0.8, 1.9)
     omap.integrate(cam, pose, render_depth(scene, cam, pose))
+    render_hits(scene, cam, pose)
 
 
-def _warm_rest() -> None:
-    """Scene loaders (mesh voxeliser, point clouds), frontiers, planner and trajectories: a
-    tiny mission whose sensor is replaced by a plain copy of the ground truth near the drone
-    (this process compiles nothing of the renderer; the next loads it from the cache)."""
+def _warm_mission() -> None:
+    """The mesh voxeliser, frontiers, planner, trajectories and every method's decisions: a tiny
+    mission per method whose sensor is replaced by a plain copy of the ground truth near the
+    drone (this process compiles nothing of the renderer; the next loads it from the cache)."""
     import numpy as np
 
-    from opal_explore.world import pointcloud, voxelize
+    from opal_explore.world import voxelize
 
     scene = _tiny_scene()
     tris = np.array([[[0.2, 0.2, 0.2], [1.0, 0.3, 0.4], [0.5, 1.1, 0.9]]])
     voxelize.voxelize_triangles(tris, scene.grid, np.array([[200, 10, 10, 255]], dtype=np.uint8))
     voxelize.voxelize_triangles(tris, scene.grid)
-    pts = np.random.default_rng(0).uniform([0.2, 0.2, 0.2], [3.0, 2.2, 1.4], (200, 3))
-    pointcloud.rasterize_points(pts, scene.grid, np.full((200, 3), 90, dtype=np.uint8), spacing_m=0.08)
-    pointcloud.rasterize_points(pts, scene.grid, spacing_m=0.08)
-    pointcloud._lzf_decompress(np.frombuffer(b"\x02abc", dtype=np.uint8), np.zeros(3, dtype=np.uint8))
     _tiny_mission(scene, fake_sensor=True)
 
 
 def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
     """Explore the tiny scene with OPAL-NFP (pans, branch points, recovery) and nearest, and,
-    with the stand-in sensor (the cold warm-up), with every baseline too."""
+    with the stand-in sensor (the cold warm-up), with every baseline and the oracle too."""
     import numpy as np
 
     from opal_explore.config import Config
+    from opal_explore.planning.search import segment_free
     from opal_explore.sim import mission as mission_mod
     from opal_explore.strategies.registry import BASELINES, make_strategy
 
@@ -255,66 +269,104 @@ def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
             m = mission_mod.Mission(scene=scene, cfg=cfg, strategy=strategy,
                                     start_xyz=scene.starts[0], seed=0, method=method)
             m.run()
+            # the periodic re-plan's line-of-sight test (a tiny mission rarely gets to it)
+            segment_free(m.omap, scene.starts[0], scene.starts[0] + 0.2)
     finally:
         mission_mod.render_into_map = real
 
 
-def _run_part(name: str) -> float:
+def _compile_part(name: str) -> None:
+    {"sensor": _warm_sensor,
+     "mission": lambda: (_warm_clouds(), _warm_mission()),
+     "extras": _warm_integration}[name]()
+
+
+def _load_part(name: str) -> None:
+    """Bring a compiled part into this process (from the cache), so that no mission loads it."""
+    {"sensor": _warm_sensor, "mission": _tiny_mission, "extras": _warm_integration}[name]()
+
+
+def _run_job(parts: tuple[str, ...]) -> float:
     t0 = time.perf_counter()
-    if name == "sensor":  # the renderer's kernels and the map's, both integrations
-        _warm_sensor()
-        _warm_integration()
-    else:
-        _warm_rest()
+    for name in parts:
+        _compile_part(name)
     return time.perf_counter() - t0
 
 
-def warm_up(say: Callable[[str], None] | None = None, jobs: int = 2) -> float:
-    """Compile (or load from the cache) every kernel a mission uses; returns the seconds it took
-    in this process (0.0 when already done here). On a cold cache, ``say`` gets one line first
-    ("compiling kernels ...") and the two parts compile in ``jobs`` processes at once."""
-    if _state["warm"]:
+def _marker() -> dict:
+    try:
+        data = json.loads((cache_folder() / WARM_FILE).read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) and isinstance(data.get("parts"), list) else {}
+
+
+def is_warm(parts: tuple[str, ...] = PARTS) -> bool:
+    """Whether every kernel of ``parts`` is in the cache already (an earlier warm-up did them)."""
+    return set(parts) <= set(_marker().get("parts", []))
+
+
+def warm_up(say: Callable[[str], None] | None = None, jobs: int = 2,
+            parts: tuple[str, ...] = PARTS) -> float:
+    """Compile (or load from the cache) every kernel of ``parts`` (default: all; a mission needs
+    :data:`MISSION_PARTS`); returns the seconds it took in this process (0.0 when already done
+    here). On a cold cache, ``say`` gets one line first ("compiling kernels ...") and the parts
+    compile in two processes at once (:data:`JOBS`)."""
+    if "mission" in parts:  # its tiny mission flies the real sensor
+        parts = ("sensor", *parts)
+    wanted = [p for p in PARTS if p in parts and p not in _state["loaded"]]  # type: ignore[operator]
+    if not wanted:
         return 0.0
     t0 = time.perf_counter()
-    cold = not is_warm()
+    done = set(_marker().get("parts", []))
+    cold = [p for p in wanted if p not in done]
     if say is not None and CACHE_NOTE is not None:
         say(CACHE_NOTE)
     if cold:
         if say is not None:
-            say(f"compiling kernels (first run on this machine, ~{expected_compile_s():.0f} s; "
+            say(f"compiling kernels (first run on this machine, ~{expected_compile_s(cold):.0f} s; "
                 f"cached in {cache_folder().parent})")
-        import multiprocessing as mp
-
-        # a daemonic process (a sweep's worker) may not start children: compile here then
-        parallel = jobs > 1 and CACHE_NOTE is None and not mp.current_process().daemon
-        if parallel:
-            from concurrent.futures import ProcessPoolExecutor
-
-            try:
-                with ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
-                    list(pool.map(_run_part, ["sensor", "rest"]))
-            except Exception as exc:  # noqa: BLE001 - e.g. no importable __main__ (stdin, REPL)
-                parallel = False
-                if say is not None:
-                    say(f"compiling in two processes failed ({type(exc).__name__}): compiling here")
-        if not parallel:
-            _run_part("sensor")
-            _run_part("rest")
-    _warm_sensor()
-    _warm_integration()
-    _tiny_mission()
+        _compile(cold, jobs, say)
+    for name in wanted:
+        _load_part(name)
     took = time.perf_counter() - t0
-    _state["warm"] = True
-    _state["unreported_s"] = took
+    _state["loaded"] = set(_state["loaded"]) | set(wanted)  # type: ignore[arg-type]
+    _state["unreported_s"] = float(_state["unreported_s"]) + took  # type: ignore[arg-type]
     if cold and CACHE_NOTE is None:
         from opal_explore.errors import OpalInputError
         from opal_explore.io import atomic_write_json
 
+        times = dict(_marker().get("times", {}))
+        times["+".join(cold)] = round(took, 2)
         try:
-            atomic_write_json(cache_folder() / WARM_FILE, {"compile_s": round(took, 2)})
+            atomic_write_json(cache_folder() / WARM_FILE,
+                              {"parts": sorted(done | set(cold)), "times": times})
         except (OSError, OpalInputError):  # a marker that cannot be kept: the next run warms up again
             pass
     return took
+
+
+def _compile(cold: list[str], jobs: int, say: Callable[[str], None] | None) -> None:
+    """Compile the cold parts: in two processes when two jobs have work and children may start
+    (a sweep's workers are daemonic; a failed pool falls back to this process)."""
+    import multiprocessing as mp
+
+    work = [tuple(p for p in job if p in cold) for job in JOBS]
+    work = [w for w in work if w]
+    parallel = (jobs > 1 and len(work) > 1 and CACHE_NOTE is None
+                and not mp.current_process().daemon)
+    if parallel:
+        from concurrent.futures import ProcessPoolExecutor
+
+        try:
+            with ProcessPoolExecutor(max_workers=len(work), mp_context=mp.get_context("spawn")) as pool:
+                list(pool.map(_run_job, work))
+            return
+        except Exception as exc:  # noqa: BLE001 - e.g. no importable __main__ (stdin, REPL)
+            if say is not None:
+                say(f"compiling in two processes failed ({type(exc).__name__}): compiling here")
+    for w in work:
+        _run_job(w)
 
 
 def take_compile_s() -> float:

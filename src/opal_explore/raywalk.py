@@ -452,27 +452,27 @@ def column_stops(c, height, i0, j0, k0, nx, ny, nz, sw, mode, s_ref):
             else:
                 z_out = False
         if z_out:
-            cx, okx = count_events(tzx, rzb == 0, True, tm0[0, r], td[0, r], ad[0, r])
-            cy, oky = count_events(tzx, rzb == 0, True, tm0[1, r], td[1, r], ad[1, r])
+            cx, okx = count_events(tzx, rzb == 0, np.bool_(True), tm0[0, r], td[0, r], ad[0, r])
+            cy, oky = count_events(tzx, rzb == 0, np.bool_(True), tm0[1, r], td[1, r], ad[1, r])
             q = cx + cy
             kl = nz - 1 if sz > 0 else 0
             ok = okx and oky
             kd = 1
         elif xy_out:
-            cz, ok = count_events(txy, exit_n == 0, False, tm0[2, r], td[2, r], ad[2, r])
+            cz, ok = count_events(txy, exit_n == 0, np.bool_(False), tm0[2, r], td[2, r], ad[2, r])
             if exit_ax == 0:
-                co, oko = count_events(txy, exit_n == 0, False, tm0[1, r], td[1, r], ad[1, r])
+                co, oko = count_events(txy, exit_n == 0, np.bool_(False), tm0[1, r], td[1, r], ad[1, r])
                 q = rxb + co
             else:
-                co, oko = count_events(txy, exit_n == 0, True, tm0[0, r], td[0, r], ad[0, r])
+                co, oko = count_events(txy, exit_n == 0, np.bool_(True), tm0[0, r], td[0, r], ad[0, r])
                 q = ryb + co
             ok = ok and oko
             kl = k0 + sz * cz
             kd = 1
         else:
-            cx, okx = count_events(se, True, False, tm0[0, r], td[0, r], ad[0, r])
-            cy, oky = count_events(se, True, False, tm0[1, r], td[1, r], ad[1, r])
-            cz, okz = count_events(se, True, False, tm0[2, r], td[2, r], ad[2, r])
+            cx, okx = count_events(se, np.bool_(True), np.bool_(False), tm0[0, r], td[0, r], ad[0, r])
+            cy, oky = count_events(se, np.bool_(True), np.bool_(False), tm0[1, r], td[1, r], ad[1, r])
+            cz, okz = count_events(se, np.bool_(True), np.bool_(False), tm0[2, r], td[2, r], ad[2, r])
             q = cx + cy
             kl = k0 + sz * cz
             ok = okx and oky and okz
@@ -551,7 +551,7 @@ def column_path(c, height, i0, j0, nx, ny, q_top, sw):
     return n_cells
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
 def cell_k(r, q, tm0, td, ad, k0, sz, c_ax, c_n):
     """The k index of ray ``r`` at an xy event of its column's path, and whether it is certain:
     right after it enters cell ``q`` (``c_ax, c_n`` the entry events) or right before it leaves
@@ -561,11 +561,11 @@ def cell_k(r, q, tm0, td, ad, k0, sz, c_ax, c_n):
         return k0, True
     n = c_n[q]
     t = tm0[ax, r] + n * td[ax, r]
-    kc, ok = count_events(t, n == 0, False, tm0[2, r], td[2, r], ad[2, r])
+    kc, ok = count_events(t, n == 0, np.bool_(False), tm0[2, r], td[2, r], ad[2, r])
     return k0 + sz * kc, ok
 
 
-@njit(cache=True, nogil=True, _nrt=False, inline="always")
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
 def row_range(row, q, c, height, k0, sw):
     """k range of a row crossing cell ``q`` into ``kin, kout``, and whether it is certain. A
     certain range is remembered (``kq[row] = q``): leaving cell q - 1 is entering cell q."""
@@ -588,7 +588,7 @@ def row_range(row, q, c, height, k0, sw):
     return False
 
 
-@njit(cache=True, nogil=True, _nrt=False, inline="always")
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
 def trim_run(lo, hi, q, c, height, k0, sw, walk):
     """The run of rows ``lo..hi`` in cell ``q`` without its end rows whose k range is
     undecidable (those go to ``walk``, a per-ray flag of the plain walk): the new ``(lo, hi)``,

@@ -97,6 +97,16 @@ def unowned_frontier_cells_in_box(state, owner, nx, ny, nz, lo, hi):
 
 
 @njit(cache=True, nogil=True)
+def _grown(a, n, cap):
+    """A copy of ``a[:n]`` with room for ``cap`` items (a loop: a slice assignment would compile
+    numba's broadcasting checks)."""
+    out = np.empty(cap, dtype=a.dtype)
+    for i in range(n):
+        out[i] = a[i]
+    return out
+
+
+@njit(cache=True, nogil=True)
 def grow_components(state, owner, absorbable, nx, ny, nz, seeds, mark, first_label):
     """Grow 26-connected components of frontier cells from ``seeds`` (region growing, FUEL).
 
@@ -110,8 +120,8 @@ def grow_components(state, owner, absorbable, nx, ny, nz, seeds, mark, first_lab
     cells = np.empty(cap, dtype=np.int64)
     labels = np.empty(cap, dtype=np.int32)
     touched = np.empty(16, dtype=np.int64)
-    n_touched = 0
-    n = 0
+    n_touched = np.int64(0)  # not literals: a call typed with Literal[int](0) compiles twice
+    n = np.int64(0)
     label = first_label
     for s in range(seeds.size):
         seed = seeds[s]
@@ -129,9 +139,7 @@ def grow_components(state, owner, absorbable, nx, ny, nz, seeds, mark, first_lab
             if o >= 0 and absorbable[o] == 1:
                 absorbable[o] = 2
                 if n_touched == touched.size:
-                    grown_t = np.empty(2 * touched.size, dtype=np.int64)
-                    grown_t[:n_touched] = touched[:n_touched]
-                    touched = grown_t
+                    touched = _grown(touched, n_touched, 2 * touched.size)
                 touched[n_touched] = o
                 n_touched += 1
             k0 = f % nz
@@ -159,12 +167,8 @@ def grow_components(state, owner, absorbable, nx, ny, nz, seeds, mark, first_lab
                             continue
                         if n == cap:
                             cap *= 2
-                            c2 = np.empty(cap, dtype=np.int64)
-                            c2[:n] = cells[:n]
-                            cells = c2
-                            l2 = np.empty(cap, dtype=np.int32)
-                            l2[:n] = labels[:n]
-                            labels = l2
+                            cells = _grown(cells, n, cap)
+                            labels = _grown(labels, n, cap)
                         mark[g] = label
                         cells[n] = g
                         labels[n] = label
@@ -234,6 +238,23 @@ def _in_frustum(p, cy, sn, q, min_range, max_range, tan_h, tan_v):
 
 
 @njit(cache=True, nogil=True)
+def _order_desc(values, top):
+    """Indices of ``values`` (integers in ``0..top``) by value, descending, ties by index: a
+    counting sort, the order of a stable argsort of ``-values``."""
+    count = np.zeros(top + 2, dtype=np.int64)
+    for v in values:
+        count[top - v + 1] += 1
+    for b in range(1, top + 2):
+        count[b] += count[b - 1]
+    order = np.empty(values.size, dtype=np.int64)
+    for i in range(values.size):
+        b = top - values[i]
+        order[count[b]] = i
+        count[b] += 1
+    return order
+
+
+@njit(cache=True, nogil=True)
 def evaluate_viewpoints(grid, cand, pts, pts_idx, cam, min_coverage, max_keep):
     """Yaw and coverage of each candidate position ``cand`` (M, 3) for target cells ``pts`` (N, 3)
     (world centres, voxel indices ``pts_idx``) in the map ``grid = (state, nx, ny, nz, origin,
@@ -276,7 +297,7 @@ def evaluate_viewpoints(grid, cand, pts, pts_idx, cam, min_coverage, max_keep):
         for n in range(pts.shape[0]):
             if _in_frustum(p, cy, sn, pts[n], min_range, max_range, tan_h, tan_v):
                 bound[c] += 1
-    order = np.argsort(-bound, kind="mergesort")
+    order = _order_desc(bound, pts.shape[0])
     best = np.zeros(max(max_keep, 1), dtype=np.int64)  # exact coverages kept, descending
     n_best = 0
     for o in range(m):
@@ -306,24 +327,25 @@ def evaluate_viewpoints(grid, cand, pts, pts_idx, cam, min_coverage, max_keep):
     return yaws, cover
 
 
-@njit(cache=True, nogil=True)
 def downsample_flat(cells, nx, ny, nz, factor):
     """One cell per ``factor``^3 block of the grid: the member nearest the block's centroid
-    (lowest flat index on ties). Returns the picks, sorted."""
-    n = cells.size
+    (lowest flat index on ties). Returns the picks, sorted. The blocks' keys and their stable
+    order come from numpy; :func:`_block_picks` scans the blocks."""
+    cells = np.ascontiguousarray(cells, dtype=np.int64)
+    kk = cells % nz
+    jj = (cells // nz) % ny
+    ii = cells // (ny * nz)
     nby = (ny + factor - 1) // factor
     nbz = (nz + factor - 1) // factor
-    ii = np.empty(n, dtype=np.int64)
-    jj = np.empty(n, dtype=np.int64)
-    kk = np.empty(n, dtype=np.int64)
-    key = np.empty(n, dtype=np.int64)
-    for a in range(n):
-        f = cells[a]
-        kk[a] = f % nz
-        jj[a] = (f // nz) % ny
-        ii[a] = f // (ny * nz)
-        key[a] = ((ii[a] // factor) * nby + jj[a] // factor) * nbz + kk[a] // factor
-    order = np.argsort(key, kind="mergesort")
+    key = ((ii // factor) * nby + jj // factor) * nbz + kk // factor
+    order = np.argsort(key, kind="stable")
+    return np.sort(_block_picks(cells, ii, jj, kk, key, order))
+
+
+@njit(cache=True, nogil=True)
+def _block_picks(cells, ii, jj, kk, key, order):
+    """The pick of every block: ``order`` sorts the cells by block ``key`` (stably)."""
+    n = cells.size
     picks = np.empty(n, dtype=np.int64)
     n_picks = 0
     start = 0
@@ -353,4 +375,4 @@ def downsample_flat(cells, nx, ny, nz, factor):
         picks[n_picks] = cells[best]
         n_picks += 1
         start = stop
-    return np.sort(picks[:n_picks])
+    return picks[:n_picks]

@@ -158,7 +158,7 @@ def ball_shift_runs(shifts, n_s, ma, mm):
                 blocked[base + w] = blocked[base + w] + delta * cnt
 
 
-@njit(cache=True, nogil=True, _nrt=False, inline="always")
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
 def miss_is_noop(lo32, new_state, mm):
     """Whether a miss would leave a voxel of log-odds ``lo32`` (float32) and state ``new_state``
     unchanged: the very test :func:`integrate_frame` applies before writing an update (in
@@ -169,8 +169,8 @@ def miss_is_noop(lo32, new_state, mm):
     return np.float32(min(max(float(lo32) + l_miss, l_min), l_max)) == lo32
 
 
-@njit(cache=True, nogil=True, _nrt=False, inline="always")
-def set_voxel(v, new_logodds, new_state, ma, mm, shift=True):
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
+def set_voxel(v, new_logodds, new_state, ma, mm, shift):
     """Write one voxel's log-odds and state, keep ``blocked`` (unless not ``shift``: the caller
     then shifts the balls itself) and ``mark`` consistent, grow ``box``.
 
@@ -199,7 +199,7 @@ def set_voxel(v, new_logodds, new_state, ma, mm, shift=True):
     return 0
 
 
-@njit(cache=True, nogil=True, _nrt=False, inline="always")
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
 def fuel_update(known, lo, hit, mm):
     """FUEL's log-odds update of one voxel: ``(new log-odds, new state)``; a voxel seen for the
     first time starts at ``l_occ``."""
@@ -210,8 +210,8 @@ def fuel_update(known, lo, hit, mm):
     return lo, (OCCUPIED if lo > l_occ else FREE)
 
 
-@njit(cache=True, nogil=True, _nrt=False, inline="always")
-def apply_update(v, hit, ma, mm, shift=True):
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
+def apply_update(v, hit, ma, mm, shift):
     """FUEL's update of voxel ``v`` (a hit or a miss), written unless it changes nothing (a miss
     at ``l_min``, a hit at ``l_max``: such voxels stay out of ``box``). Returns whether ``v``
     was unknown (it is known after the update). ``shift``: see :func:`set_voxel`."""
@@ -239,7 +239,7 @@ def walk_ray(g, d, s_end, hit, shape, mark, touched, n_t):
     while True:
         if min(tmx, min(tmy, tmz)) > s_end:
             break
-        n_t = touch(flat, False, mark, touched, n_t)
+        n_t = touch(flat, np.bool_(False), mark, touched, n_t)
         if tmx < tmy:
             if tmx < tmz:
                 tmx += tdx
@@ -405,11 +405,11 @@ def integrate_frame(g, yaw, depth, cam, sw, flags, touched, ma, mm):
                             continue
                         k1, k2 = kin[row], kout[row]
                         for kk in range(min(k1, k2), max(k1, k2) + 1):
-                            n_t = touch(base + kk, False, mark, touched, n_t)
+                            n_t = touch(base + kk, np.bool_(False), mark, touched, n_t)
                     a += 1
                     continue
                 for kk in range(min(kin[hi], kout[hi]), max(kin[lo], kout[lo]) + 1):
-                    n_t = touch(base + kk, False, mark, touched, n_t)
+                    n_t = touch(base + kk, np.bool_(False), mark, touched, n_t)
                 a += 1
             # rows that stop here: their own range, and the end voxel
             for p in range(p0, pos):
@@ -453,7 +453,7 @@ def apply_touched(touched, n_t, ma, mm):
     for t in range(n_t):
         v = touched[t]
         was_free = state[v] == FREE
-        if apply_update(v, mark[v] & MARK_HIT != 0, ma, mm, False):
+        if apply_update(v, mark[v] & MARK_HIT != 0, ma, mm, np.bool_(False)):
             newly[n_new] = v
             n_new += 1
         if (state[v] == FREE) != was_free:
@@ -560,7 +560,7 @@ def integrate_frame_plain(g, yaw, unit_dirs, depth, cam, stamp, base, touched, m
     n_new = 0
     for t in range(n_t):
         v = touched[t]
-        if apply_update(v, stamp[v] == hit_stamp, ma, mm):
+        if apply_update(v, stamp[v] == hit_stamp, ma, mm, np.bool_(True)):
             newly[n_new] = v
             n_new += 1
     return n_t, n_new
@@ -579,7 +579,7 @@ def miss_voxels(flat, ma, mm):
         lo = min(max(lo + l_miss, l_min), l_max)
         if lo > l_occ:
             lo = min(max(l_occ + l_miss, l_min), l_max)
-        set_voxel(v, lo, FREE, ma, mm)
+        set_voxel(v, lo, np.int64(FREE), ma, mm, np.bool_(True))
         if was_unknown:
             newly[n_new] = v
             n_new += 1
@@ -597,7 +597,7 @@ def force_states(flat, states, l_free, l_occupied, ma, mm):
         v = flat[t]
         s = states[t]
         lo = 0.0 if s == UNKNOWN else (l_free if s == FREE else l_occupied)
-        change = set_voxel(v, lo, s, ma, mm)
+        change = set_voxel(v, lo, np.int64(s), ma, mm, np.bool_(True))
         delta += change
         if change > 0:
             newly[n_new] = v

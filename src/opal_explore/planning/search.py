@@ -62,7 +62,7 @@ _F32_REL_PER_STEP = 1.2e-7  # 2 * 2**-24
 # ---------------------------------------------------------------------------------------------
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, forceinline=True)
 def _octile_key(di: int, dj: int, dk: int) -> int:
     """Integer 26-connected distance on an empty grid (the A* heuristic: consistent, exact)."""
     a = abs(di)
@@ -135,7 +135,7 @@ def _compact(ent_vox, ent_next, head, key, ny, nz, astar, gi, gj, gk):
     return n
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, forceinline=True)
 def _divmod(a, d, inv_d):
     """``(a // d, a % d)`` for ``0 <= a < 2**31``, ``d > 0``: a float reciprocal and one
     correction step instead of an integer division (tens of cycles, two per settled voxel)."""
@@ -150,7 +150,7 @@ def _divmod(a, d, inv_d):
     return q, r
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, forceinline=True)
 def _escape_voxel(state, nx, ny, nz, i, j, k):
     """A voxel the escape zone may hold: FREE, inside the box's faces, and none of its 26
     neighbours OCCUPIED, so that the body (radius one voxel) never touches a known obstacle.
@@ -185,6 +185,20 @@ def escape_voxels(omap, flat) -> np.ndarray:
     nx, ny, nz = omap.grid.shape
     _escape_voxels(omap.state, nx, ny, nz, f, out)
     return out
+
+
+@njit(cache=True, nogil=True)
+def _position(sorted_vals, v):
+    """``np.searchsorted(sorted_vals, v)`` (left), as a plain bisection."""
+    lo = 0
+    hi = sorted_vals.size
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if sorted_vals[mid] < v:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
 
 
 @njit(cache=True, nogil=True)
@@ -290,7 +304,7 @@ def _grid_search(space, start, esc_r2, goal, max_key, max_len, res, work, n_touc
                 break
         elif (fu & _TARGET) != 0:
             if n_groups > 0:
-                t = np.searchsorted(t_vox, u)
+                t = _position(t_vox, u)
                 for q in range(t_ptr[t], t_ptr[t + 1]):
                     g = t_group[q]
                     c = max(np.float64(du), t_slack[q])
@@ -436,10 +450,15 @@ def _segment_free(space, origin, res, p0, p1, si, sj, sk, esc_r2):
     nx, ny, nz = space[2], space[3], space[4]
     cur = np.empty(3, np.int64)
     last = np.empty(3, np.int64)
-    step = np.zeros(3, np.int64)
-    tmax = np.full(3, np.inf)
-    tdelta = np.full(3, np.inf)
-    d = p1 - p0
+    step = np.empty(3, np.int64)
+    tmax = np.empty(3)
+    tdelta = np.empty(3)
+    d = np.empty(3)
+    for a in range(3):  # loops, not array expressions: those compile numba's ufunc machinery
+        d[a] = p1[a] - p0[a]
+        step[a] = 0
+        tmax[a] = np.inf
+        tdelta[a] = np.inf
     for a in range(3):
         cur[a] = int(math.floor((p0[a] - origin[a]) / res))
         last[a] = int(math.floor((p1[a] - origin[a]) / res))

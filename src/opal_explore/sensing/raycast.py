@@ -210,7 +210,7 @@ def hit_in_cell(code, base, r, q, k1, k2, k0, s_min, sw):
 
 
 
-@njit(cache=True, nogil=True, _nrt=False, inline="always")
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
 def sweep_run(code, base, q, lo, hi, c, height, width, k0, s_min, sw, out, n_nv):
     """Rows ``lo..hi`` (consecutive, less than a voxel apart, crossing cell ``q`` of image
     column ``c``): record the rows that hit something in the cell and append the runs of rows
@@ -337,7 +337,7 @@ def sweep_run(code, base, q, lo, hi, c, height, width, k0, s_min, sw, out, n_nv)
     return n_nv
 
 
-@njit(cache=True, nogil=True, _nrt=False, inline="always")
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
 def touch_run(lo, hi, q, c, height, k0, single, base, sw, mark, touched, n_t):
     """Record the misses of rows ``lo..hi`` of image column ``c``, which cross the whole cell
     ``q`` (grid column ``base``): the span between the top row's and the bottom row's k range
@@ -353,10 +353,10 @@ def touch_run(lo, hi, q, c, height, k0, single, base, sw, mark, touched, n_t):
                 ifb[c * height + row] = True
                 continue
             for kk in range(min(kin[row], kout[row]), max(kin[row], kout[row]) + 1):
-                n_t = touch(base + kk, False, mark, touched, n_t)
+                n_t = touch(base + kk, np.bool_(False), mark, touched, n_t)
         return n_t
     for kk in range(min(kin[hi], kout[hi]), max(kin[lo], kout[lo]) + 1):
-        n_t = touch(base + kk, False, mark, touched, n_t)
+        n_t = touch(base + kk, np.bool_(False), mark, touched, n_t)
     return n_t
 
 
@@ -453,7 +453,7 @@ def sweep_rays(code, shape, g, yaw, cam, fresh, sw, out, rec):
             if n_iv > 0:
                 h_out = (tm0[x_ax[q], rep] + x_n[q] * td[x_ax[q], rep]) * lam_rep
                 single = slope_step[c] * h_out >= 1.0 - 1e-6
-            n_nv = 0
+            n_nv = np.int64(0)
             p = p0
             for a in range(n_iv):
                 lo, hi = iv_lo[a], iv_hi[a]

@@ -42,7 +42,7 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
     """Fly one mission; write its run folder when ``out`` is given. Bad input: OpalInputError.
     ``observer`` watches the mission (frames, pans, decisions), e.g. a viz.rerun_log logger."""
     strategy = make_strategy(method)  # before the scene: a typo fails at once
-    compiled.warm_up()  # nothing compiles inside the mission's clock
+    compiled.warm_up(parts=compiled.MISSION_PARTS)  # nothing compiles inside the mission's clock
     if not isinstance(scene, Scene):
         scene = load_scene(scene, resolution_m=cfg.map.resolution_m)
     start, index = resolve_start(scene, cfg, start_index, start_xyz)
