@@ -84,7 +84,9 @@ class OpalConfig:
     pan_rgb_step_deg: float = 30.0  # RGB frames are sampled every this many degrees of a pan
     vicinity_path_factor: float = 2.0  # q_t(f)=1 needs a path no longer than factor * (r_v + ring max)
     max_target_attempts: int = 2  # a frontier reached this often without being covered is given up
-    slab_size_m: float = 12.0  # side of the top-down map slab
+    slab_size_m: float = 12.0  # side of the top-down map slab, centred on the robot
+    slab_px: int = 480  # the slab image's side in pixels
+    slab_band_m: float = 0.5  # the slab shows the map within this height of the robot (max over the band)
 
 
 @dataclass
@@ -157,6 +159,25 @@ class OracleConfig:
 
 
 @dataclass
+class LlmConfig:
+    """The language-model selectors' client (opal-v/of/l@R): ``llm/`` and ``decision/llm_selector.py``.
+
+    The API key itself is never a setting: ``api_key_env`` names the environment variable holding it."""
+
+    provider: str = "gemini"  # gemini (Google's google-genai SDK) | openai (any OpenAI-compatible server)
+    model: str = "gemini-2.0-flash"  # the paper's model
+    base_url: str = ""  # the server; empty: the provider's own (Ollama: http://localhost:11434/v1)
+    api_key_env: str = ""  # variable holding the key; empty: GEMINI_API_KEY / OPENAI_API_KEY
+    timeout_s: float = 30.0  # one request's limit; past it the decision falls back
+    retries: int = 3  # further attempts after HTTP 429 or 5xx
+    backoff_s: float = 1.0  # wait before the first retry; doubles at each further one
+    temperature: float = 0.0
+    max_output_tokens: int = 512
+    cache_dir: str = ""  # answers on disk, keyed by model + prompt + images; empty: none (bench: OUT/llm-cache)
+    on_error: str = "fallback"  # fallback: the NFP choice, reason recorded | fail: the run fails
+
+
+@dataclass
 class SimConfig:
     frontier_period_s: float = 0.5  # frontier refresh and target checks while moving
     max_time_s: float = 3600.0  # simulated elapsed-time limit
@@ -180,6 +201,7 @@ class Config:
     eden: EdenConfig = field(default_factory=EdenConfig)
     observable: ObservableConfig = field(default_factory=ObservableConfig)
     oracle: OracleConfig = field(default_factory=OracleConfig)
+    llm: LlmConfig = field(default_factory=LlmConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -245,6 +267,24 @@ class Config:
             raise OpalInputError("settings oracle.cover_fraction and oracle.finish_fraction must lie in (0, 1]")
         if not 0 < self.frontier.covered_fraction <= 1:
             raise OpalInputError("setting frontier.covered_fraction must lie in (0, 1]")
+        llm = self.llm
+        if llm.provider not in ("gemini", "openai"):
+            raise OpalInputError(f"setting llm.provider must be gemini or openai, got {llm.provider!r}")
+        if llm.on_error not in ("fallback", "fail"):
+            raise OpalInputError(f"setting llm.on_error must be fallback or fail, got {llm.on_error!r}")
+        if not llm.model.strip():
+            raise OpalInputError("setting llm.model must name a model")
+        if not (math.isfinite(llm.timeout_s) and llm.timeout_s > 0):
+            raise OpalInputError(f"setting llm.timeout_s must be a positive number, got {llm.timeout_s!r}")
+        if llm.retries < 0 or not (math.isfinite(llm.backoff_s) and llm.backoff_s >= 0):
+            raise OpalInputError("settings llm.retries and llm.backoff_s must not be negative")
+        if not (math.isfinite(llm.temperature) and 0 <= llm.temperature <= 2):
+            raise OpalInputError(f"setting llm.temperature must lie in [0, 2], got {llm.temperature!r}")
+        if llm.max_output_tokens < 1:
+            raise OpalInputError("setting llm.max_output_tokens must be at least 1")
+        if not 0 < self.opal.pan_rgb_step_deg <= 360 or not 0 < self.opal.pan_match_max_deg <= 180:
+            raise OpalInputError("settings opal.pan_rgb_step_deg must lie in (0, 360] and "
+                                 "opal.pan_match_max_deg in (0, 180]")
 
 
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {

@@ -94,6 +94,16 @@ def cache_savez(path: str | Path, **arrays) -> Path | None:
     return path
 
 
+def encode_png(rgb: np.ndarray) -> bytes:
+    """PNG bytes of a uint8 (H, W, 3) image (Pillow, which matplotlib brings): the same image
+    gives the same bytes, which the language-model answer cache relies on."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8)).save(buf, format="PNG", optimize=False)
+    return buf.getvalue()
+
+
 def atomic_write_text(path: str | Path, text: str) -> None:
     """UTF-8 text, written atomically."""
     atomic_write_bytes(path, text.encode("utf-8"))

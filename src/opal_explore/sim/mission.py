@@ -48,6 +48,17 @@ from opal_explore.world.scene import Scene
 TRACE_LEN = 600  # recent positions kept in the belief (the map slab draws them)
 
 
+def llm_metrics(llm: dict[str, Any] | None) -> dict[str, Any]:
+    """metrics.json's model fields: queries and fallbacks for every method (0 without a model);
+    provider, model, cache hits, tokens (where the server reports them) and latency with one."""
+    if not llm:
+        return {"llm_queries": 0, "llm_fallbacks": 0}
+    return {"llm_queries": llm["queries"], "llm_fallbacks": llm["fallbacks"],
+            "llm_provider": llm["provider"], "llm_model": llm["model"], "llm_cache_hits": llm["cache_hits"],
+            "llm_prompt_tokens": llm["prompt_tokens"], "llm_completion_tokens": llm["completion_tokens"],
+            "llm_latency_s": llm["latency_s"]}
+
+
 class MissionObserver(Protocol):
     """Watches a mission (viz.rerun_log logs it to rerun). Called outside the mission's clocks:
     an observer's wall time counts in ``wall_s`` only, never in a simulated or onboard time."""
@@ -89,6 +100,7 @@ class MissionResult:
     decisions: list[dict[str, Any]]
     pan_positions: np.ndarray  # (P, 3)
     omap: OccupancyMap
+    evidence: dict[str, dict[str, bytes]] = field(default_factory=dict)  # evidence/<folder>/<file>
 
 
 @dataclass
@@ -466,9 +478,11 @@ class Mission:
             c0 = time.perf_counter()
             self._refresh_frontiers()
             decision = self.strategy.decide(self._belief())
+            charged_s = self.strategy.take_charged_compute_s()  # replayed model answers' latency
             if decision.action == "pan":
-                self.clock.compute_s += time.perf_counter() - c0
-                self._epoch_ms.append(1000.0 * (time.perf_counter() - c0))
+                epoch_s = time.perf_counter() - c0 + charged_s
+                self.clock.compute_s += epoch_s
+                self._epoch_ms.append(1000.0 * epoch_s)
                 self.counts["pans"] += 1
                 self.pan_positions.append(self.pose.xyz)
                 if self.observer is not None:
@@ -482,7 +496,7 @@ class Mission:
                 traj = self._validated_trajectory(decision.target)
                 if traj is None and decision.target.frontier_id is not None:
                     self.given_up.add(decision.target.frontier_id)
-            epoch_s = time.perf_counter() - c0
+            epoch_s = time.perf_counter() - c0 + charged_s
             self.clock.compute_s += epoch_s
             self._epoch_ms.append(1000.0 * epoch_s)
             if decision.record is not None:
@@ -578,6 +592,7 @@ class Mission:
             "look_arounds": self.counts["look_arounds"],
             "validation_fallbacks": self.counts["validation_fallbacks"],
             "given_up_frontiers": len(self.given_up),
+            **llm_metrics(summary.get("llm")),
             "strategy": summary,
             "profile": self.cfg.profile,
         }
@@ -588,4 +603,5 @@ class Mission:
             decisions=self.decisions,
             pan_positions=np.asarray(self.pan_positions, dtype=float).reshape(-1, 3),
             omap=self.omap,
+            evidence=self.strategy.evidence(),
         )

@@ -7,6 +7,8 @@
     map.npz          the final occupancy map (compressed)
     topdown.png      top-down picture in the style of the paper's hardware figure
     config.yaml      the effective configuration
+    evidence/        the language-model selectors' queries, one folder each (query-0000, ...):
+                     prompt.txt, the images sent (slab.png, frame-frontier-<id>.png), answer.json
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 from opal_explore.config import Config, dump_yaml
 from opal_explore.io import (
     RunFolder,
+    atomic_write_bytes,
     atomic_write_json,
     atomic_write_text,
     save_map,
@@ -53,4 +56,8 @@ def write_run(out_dir: str | Path, result: MissionResult, scene: Scene, cfg: Con
                   f"{m['coverage_pct']:.1f}% · {m['distance_m']:.1f} m · {m['pans']} pans",
         )
         atomic_write_text(stage / "config.yaml", dump_yaml(cfg))
+        for folder, files in sorted(result.evidence.items()):
+            (stage / "evidence" / folder).mkdir(parents=True, exist_ok=True)
+            for name, data in sorted(files.items()):
+                atomic_write_bytes(stage / "evidence" / folder / name, data)
     return out

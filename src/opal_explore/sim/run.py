@@ -38,10 +38,14 @@ def resolve_start(scene: Scene, cfg: Config, start_index: int | None = None,
 def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index: int | None = None,
             start_xyz=None, seed: int = 0, out: str | Path | None = None,
             progress: Callable[[float, float, float], None] | None = None,
-            observer: MissionObserver | None = None) -> MissionResult:
+            observer: MissionObserver | None = None, selector: str | None = None,
+            say: Callable[[str], None] | None = None) -> MissionResult:
     """Fly one mission; write its run folder when ``out`` is given. Bad input: OpalInputError.
-    ``observer`` watches the mission (frames, pans, decisions), e.g. a viz.rerun_log logger."""
-    strategy = make_strategy(method)  # before the scene: a typo fails at once
+    ``observer`` watches the mission (frames, pans, decisions), e.g. a viz.rerun_log logger.
+    ``selector`` (``module:Class`` or an entry point) replaces OPAL-NF/NFP's local selector; a
+    model method's client is opened and checked before the scene loads (``say`` gets notes)."""
+    strategy = make_strategy(method, selector=selector)  # before the scene: a typo fails at once
+    strategy.prepare(cfg, say=say)  # a model client: key, server and extra checked now
     compiled.warm_up()  # nothing compiles inside the mission's clock
     if not isinstance(scene, Scene):
         scene = load_scene(scene, resolution_m=cfg.map.resolution_m)

@@ -90,6 +90,21 @@ class Strategy(ABC):
         frontier; tour-based baselines use it for their periodic tour re-plan."""
         return 0.0
 
+    def prepare(self, cfg: Config, say=None) -> None:  # noqa: B027 - optional hook
+        """Before the mission (sim.run.explore): open what the strategy needs beyond the belief,
+        e.g. a model client; bad settings raise OpalInputError here, before any clock starts."""
+
+    def take_charged_compute_s(self) -> float:
+        """Compute time the last ``decide`` stands for beyond its measured wall time (a model answer
+        replayed from the cache costs the latency of the query that gave it); the mission adds it
+        to T_compute. Reading it resets it."""
+        return 0.0
+
+    def evidence(self) -> dict[str, dict[str, bytes]]:
+        """Files of the decisions' evidence for the run folder: ``{folder: {file name: bytes}}``,
+        written under ``evidence/`` (the language-model selectors' prompts, images, answers)."""
+        return {}
+
     def summary(self) -> dict[str, Any]:
         """Strategy-specific counters for metrics.json."""
         return {}

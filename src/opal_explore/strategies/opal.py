@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from opal_explore.decision.llm_selector import LanguageModelSelector
 from opal_explore.decision.selectors import LowestCostSelector, Selector
 from opal_explore.decision.tree import SelectionTree
 from opal_explore.decision.vicinity import (
@@ -50,6 +51,9 @@ class OpalStrategy(Strategy):
         self.r_v_m = r_v_m
         self.pan = pan
         self.selector = selector or LowestCostSelector()
+        # the model selectors read the pan's RGB frames (V and OF attach them, L their alignment)
+        self.wants_rgb = isinstance(self.selector, LanguageModelSelector)
+        self.selector_spec: str | None = None  # a researcher's selector, as --selector named it
         self.name = name or f"opal-{'nfp' if pan else 'nf'}@{'global' if r_v_m is None else f'{r_v_m:g}'}"
         self.tree = SelectionTree()
         self._pending_pan: dict[str, Any] | None = None  # set between a pan request and its selection
@@ -107,7 +111,7 @@ class OpalStrategy(Strategy):
 
     def _branch(self, v: list[FrontierEval], field, belief: Belief, rec: dict,
                 at_node: int | None) -> Decision:
-        context = {"belief": belief, "r_v_m": self.r_v_m}
+        context = {"belief": belief, "r_v_m": self.r_v_m, "tree": self.tree}
         sel = self.selector.select(v, context)
         chosen = next((e for e in v if e.id == sel.chosen_id), None)
         if chosen is None:  # a selector must answer with an id from V; fall back to the lowest cost
@@ -191,5 +195,27 @@ class OpalStrategy(Strategy):
         rec["tree_node"] = cur
         rec["parent_node"] = None if cur is None else self.tree.nodes[cur].parent
 
+    # -- the selector's hooks ----------------------------------------------------------------
+
+    def prepare(self, cfg, say=None) -> None:
+        """A model selector gets its client here: the key, the server and the extra are checked
+        before the mission starts (OpalInputError, one line)."""
+        if isinstance(self.selector, LanguageModelSelector) and self.selector.client is None:
+            from opal_explore.llm import open_client
+
+            self.selector.client = open_client(cfg.llm, say=say)
+
+    def take_charged_compute_s(self) -> float:
+        take = getattr(self.selector, "take_charged_compute_s", None)
+        return float(take()) if take is not None else 0.0
+
+    def evidence(self) -> dict[str, dict[str, bytes]]:
+        return dict(getattr(self.selector, "evidence", {}) or {})
+
     def summary(self) -> dict[str, Any]:
-        return {**self.counters, "tree_nodes": len(self.tree.nodes)}
+        out: dict[str, Any] = {**self.counters, "tree_nodes": len(self.tree.nodes)}
+        if isinstance(self.selector, LanguageModelSelector):
+            out["llm"] = self.selector.summary()
+        elif not isinstance(self.selector, LowestCostSelector):
+            out["selector"] = getattr(self, "selector_spec", None) or type(self.selector).__name__
+        return out
