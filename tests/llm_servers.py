@@ -74,7 +74,7 @@ class ScriptedServer:
 
     def _record(self, h: BaseHTTPRequestHandler, body) -> None:
         with self._lock:
-            self.requests.append({"method": h.command, "path": h.path, "headers": dict(h.headers), "body": body})
+            self.requests.append({"method": h.command, "path": h.path, "headers": {k.lower(): v for k, v in h.headers.items()}, "body": body})
 
     @property
     def generation_requests(self) -> list[dict[str, Any]]:
@@ -188,7 +188,8 @@ class GeminiServer(ScriptedServer):
                 blob = p.get("inlineData") or p.get("inline_data")
                 if blob:
                     assert (blob.get("mimeType") or blob.get("mime_type")) == "image/png"
-                    out.append(base64.b64decode(blob["data"]))
+                    data = blob["data"].replace("-", "+").replace("_", "/")  # the SDK sends URL-safe
+                    out.append(base64.b64decode(data + "=" * (-len(data) % 4)))
         return out
 
     def reply(self, text: str) -> dict:

@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from opal_explore.errors import OpalInputError
+from opal_explore.errors import OpalInputError, OpalRunError
 
 EXAMPLES = """examples:
   opal explore --scene office-small --method opal-nfp@10 --start 0 --seed 0 --out runs/demo
@@ -26,12 +26,20 @@ EXAMPLES = """examples:
   opal explore --scene office-small --method opal-nfp@10 --rrd run.rrd # save a recording
   opal replay runs/demo --rrd demo.rrd                                  # from a run folder
   opal warmup          # compile the kernels once (make does it at install)
+  opal explore --scene office-small --method opal-v@3.5 --llm-provider gemini --llm-model gemini-2.0-flash
+  opal explore --scene office-small --method opal-l@3.5 --llm-provider openai \\
+               --llm-base-url http://localhost:11434/v1 --llm-model qwen2.5vl --llm-cache runs/llm-cache
+  opal explore --scene office-small --method opal-nfp@10 --selector mypkg.mine:MySelector
 """
 
 METHODS_TEXT = """methods:
   opal-nfp@R   OPAL: lowest planner cost in the reachable vicinity V after a 360-degree pan at
                branch points (|V| > 1); R = vicinity radius r_v in metres, or 'global'
   opal-nf@R    the same rule without the pan
+  opal-v@R     after the pan a vision-language model chooses: map slab + pan frames + metadata
+  opal-of@R    the same with the pan frames + metadata (no slab)
+  opal-l@R     a language model chooses from the metadata only (coordinates, cost, alignment)
+               (model methods: the --llm-* flags; an unusable answer falls back to NFP's choice)
   nearest      nearest frontier anywhere (= opal-nf@global)
   fuel         FUEL-style: LKH tour over every cluster's best viewpoint, local refinement,
                tour re-planned every fuel.replan_period_s of flight
@@ -70,6 +78,10 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one setting, e.g. --set vehicle.v_max_mps=1.5 (repeatable)")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
+    e.add_argument("--selector", default=None, metavar="MODULE:CLASS",
+                   help="your own local selector for opal-nf@R / opal-nfp@R: module:Class, or the name of "
+                   "an entry point in the group opal_explore.selectors (docs/selectors.md)")
+    add_llm_args(e)
     _watch_args(e)
     e.add_argument("--log-every", type=int, default=10, metavar="N",
                    help="log the map, frontiers, depth and RGB every N frames (default: %(default)s)")
@@ -135,6 +147,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one setting for every run (repeatable)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_llm_args(b, bench=True)
 
     sub.add_parser(
         "warmup", help="compile every kernel now (done once per machine and version; make runs it)",
@@ -154,6 +167,48 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--panels", action="store_true",
                    help="also write each bar panel of bars.png as its own figure, bars_<metric>.png")
     return p
+
+
+LLM_FLAGS = {  # flag -> setting of config.LlmConfig
+    "llm_provider": "provider", "llm_model": "model", "llm_base_url": "base_url",
+    "llm_api_key_env": "api_key_env", "llm_timeout_s": "timeout_s", "llm_retries": "retries",
+    "llm_temperature": "temperature", "llm_cache": "cache_dir", "llm_on_error": "on_error",
+}
+
+
+def add_llm_args(p: argparse.ArgumentParser, bench: bool = False) -> None:
+    """The language-model selectors' flags (opal-v/of/l@R); each sets one llm.* setting."""
+    g = p.add_argument_group("language-model selectors (opal-v@R, opal-of@R, opal-l@R; extra [llm])")
+    g.add_argument("--llm-provider", choices=["gemini", "openai"], default=None,
+                   help="gemini (google-genai) or openai (any OpenAI-compatible server) (default: gemini)")
+    g.add_argument("--llm-model", default=None, help="model name (default: gemini-2.0-flash)")
+    g.add_argument("--llm-base-url", default=None,
+                   help="the server, e.g. http://localhost:11434/v1 for Ollama (default: the provider's)")
+    g.add_argument("--llm-api-key-env", default=None, metavar="VAR",
+                   help="environment variable holding the API key (default: GEMINI_API_KEY / OPENAI_API_KEY; "
+                   "none needed for a --llm-base-url server when not given)")
+    g.add_argument("--llm-timeout-s", type=float, default=None, help="one request's time limit (default: 30)")
+    g.add_argument("--llm-retries", type=int, default=None, help="retries after HTTP 429/5xx (default: 3)")
+    g.add_argument("--llm-temperature", type=float, default=None, help="sampling temperature (default: 0)")
+    g.add_argument("--llm-cache", default=None, metavar="DIR",
+                   help="answer cache: a rerun against it sends no request"
+                   + (" (default: OUT/llm-cache, shared by every model method)" if bench else " (default: none)"))
+    g.add_argument("--llm-on-error", choices=["fallback", "fail"], default=None,
+                   help="an unusable answer falls back to the NFP choice (recorded), or fails the run "
+                   "(default: fallback)")
+
+
+def llm_sets(args: argparse.Namespace) -> list[str]:
+    """The --llm-* flags given, as --set items (section llm)."""
+    out = []
+    for flag, key in LLM_FLAGS.items():
+        value = getattr(args, flag, None)
+        if value is None:
+            continue
+        if key == "cache_dir":
+            value = str(Path(value).expanduser().resolve())  # workers may run elsewhere
+        out.append(f"llm.{key}={value}")
+    return out
 
 
 def _watch_args(p: argparse.ArgumentParser) -> None:
@@ -229,11 +284,15 @@ def cmd_explore(args: argparse.Namespace) -> int:
     from opal_explore.config import make_config
     from opal_explore.io import check_writable
     from opal_explore.sim.run import explore
-    from opal_explore.strategies.registry import canonical_method, make_strategy
+    from opal_explore.strategies.registry import canonical_method, is_model_method, make_strategy
     from opal_explore.world import load_scene
 
-    cfg = make_config(args.profile, args.config, args.set)
-    method = make_strategy(args.method).name  # before the scene: a typo fails at once
+    cfg = make_config(args.profile, args.config, [*args.set, *llm_sets(args)])
+    method = make_strategy(args.method, selector=args.selector).name  # a typo fails at once
+    if is_model_method(args.method):  # key, server and extra: checked before anything else
+        from opal_explore.llm import open_client
+
+        open_client(cfg.llm, say=_say)
     if args.live or args.web or args.rrd:
         from opal_explore.viz.rerun_log import require_rerun
 
@@ -267,7 +326,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
             bar.update(0)
 
     result = explore(scene, args.method, cfg, start_index=start_index, start_xyz=start_xyz, seed=args.seed,
-                     out=out, progress=progress, observer=observer)
+                     out=out, progress=progress, observer=observer, selector=args.selector)
     if observer is not None:
         observer.close()
     if bar is not None:
@@ -283,6 +342,11 @@ def cmd_explore(args: argparse.Namespace) -> int:
           f"{m['time_pan_s']:.1f} pan + {m['time_compute_s']:.2f} compute (onboard {m['time_onboard_s']:.1f} s)")
     print(f"  decisions  {m['decisions']} · branch points {m['branch_points']} · pans {m['pans']} · "
           f"recoveries {m['recoveries']} · collisions {m['collisions']}")
+    if "llm_model" in m:
+        print(f"  model      {m['llm_provider']} {m['llm_model']} · {m['llm_queries']} queries "
+              f"({m['llm_cache_hits']} from the cache) · {m['llm_fallbacks']} fallbacks · "
+              f"{m['llm_latency_s']:.1f} s latency · tokens {m['llm_prompt_tokens']} in, "
+              f"{m['llm_completion_tokens']} out")
     print(f"  finished   {m['finished_reason']} · wall {m['wall_s']:.1f} s"
           + (f" (+ {m['compile_s']:.1f} s loading or compiling kernels)" if m.get("compile_s") else ""))
     print(f"  run folder {out}" + (f" · recording {args.rrd}" if args.rrd else ""))
@@ -380,6 +444,9 @@ def main(argv: list[str] | None = None) -> int:
     except OpalInputError as exc:
         print(f"opal: error: {exc}", file=sys.stderr)
         return 2
+    except OpalRunError as exc:
+        print(f"opal: run failed: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("opal: interrupted", file=sys.stderr)
         return 130

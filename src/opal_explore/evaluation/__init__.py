@@ -21,9 +21,10 @@ def _bench_epilog() -> str:
     lines += [
         "",
         "Run r of every method uses the scene's start r mod 25 (listed starts first, then seeded",
-        "samples, stored in OUT/sweep.json) and seed r. Methods the study names but this version",
-        "cannot run yet (fuel, falcon, eden, oracle, opal-v/of/l@R) stop the sweep before it",
-        "starts; --skip-missing runs the rest.",
+        "samples, stored in OUT/sweep.json) and seed r. The model methods (opal-v/of/l@R) take the",
+        "--llm-* flags and share one answer cache (default OUT/llm-cache): a sweep rerun against a",
+        "filled cache sends no request. When no model can be used (extra [llm], key variable,",
+        "server: checked before the sweep starts) they stop it; --skip-missing runs the rest.",
         "",
         "examples:",
         "  opal bench --scenes office-small,../shared/scenes/complex_office.yaml \\",
@@ -31,6 +32,9 @@ def _bench_epilog() -> str:
         "  opal bench --experiment radius-sweep --skip-missing --out results/rs",
         "  opal bench --experiment radius-sweep --skip-missing --out results/rs   # resumes",
         "  opal bench --experiment eden-vs-nfp10 --skip-missing --backend ray --address auto --out results/t1",
+        "  GEMINI_API_KEY=... opal bench --experiment lm-vs-geometric --runs 4 --out results/lm",
+        "  opal bench --experiment lm-vs-geometric --llm-provider openai --llm-model qwen2.5vl \\",
+        "             --llm-base-url http://localhost:11434/v1 --out results/lm-local",
         "  opal report results/q",
     ]
     return "\n".join(lines)

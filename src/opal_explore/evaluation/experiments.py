@@ -14,9 +14,10 @@ A user's own experiment is a YAML file with the same keys::
     table: [auc, distance, compute, elapsed]
     figures: [auc, distance, elapsed, elapsed_minus_pan, compute]
 
-Methods the paper evaluates but this version cannot run yet (the baselines, the
-language-model selectors) are *missing*, not unknown: a sweep stops before it starts and
-names them, and ``--skip-missing`` runs the rest.
+Methods the study names that cannot run here are *missing*, not unknown: a sweep stops before
+it starts and names them with the reason, and ``--skip-missing`` runs the rest. Today that is
+the language-model selectors (opal-v/of/l@R) when no model can be used (the extra ``[llm]``,
+the key variable, the server: checked once before the sweep).
 """
 
 from __future__ import annotations

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.experiments import canonical_method
 from opal_explore.evaluation.metrics import CurveSummary, curve_summary, d_max_per_scene, read_curve
@@ -145,6 +146,10 @@ def _flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+# settings that do not change a run's outcome: a resumed sweep may give them otherwise
+NOT_COMPARED = frozenset({"llm.cache_dir"})
+
+
 def merge_definitions(stored: SweepDefinition | None, new: SweepDefinition, out: Path) -> SweepDefinition:
     """The stored sweep extended by the new request (scenes, methods, runs), or OpalInputError
     when a run would have other settings than the stored ones under the same name."""
@@ -152,7 +157,12 @@ def merge_definitions(stored: SweepDefinition | None, new: SweepDefinition, out:
         return new
     here = _flat(new.config)
     there = _flat(stored.config)
+    defaults = _flat(Config().to_dict())
     for key in sorted(set(here) | set(there)):
+        if key in NOT_COMPARED:
+            continue
+        if key not in there and key in defaults and here.get(key) == defaults[key]:
+            continue  # a setting newer than the stored sweep, at its default: the same runs
         if here.get(key) != there.get(key):
             raise OpalInputError(
                 f"output folder {out} holds a sweep with other settings ({key}: {there.get(key)!r} "

@@ -447,13 +447,17 @@ def run_sweep(req: SweepRequest, runner: Runner = default_runner,
     t_start = time.perf_counter()
     cpu_start = time.process_time()
     runnable, missing = check_methods(dedupe(canonical_method(m) for m in req.methods))
+    cfg = make_config(req.profile, req.config_path, list(req.sets))
+    runnable = _check_model_methods(req, cfg, runnable, missing, say)
     if missing and not req.skip_missing:
-        names = ", ".join(f"{m} ({why})" for m, why in missing.items())
+        by_reason: dict[str, list[str]] = {}
+        for m, why in missing.items():
+            by_reason.setdefault(why, []).append(m)
+        names = "; ".join(f"{', '.join(ms)} ({why})" for why, ms in by_reason.items())
         raise OpalInputError(f"methods not available: {names}; the sweep did not start "
                              f"(--skip-missing runs the other {len(runnable)})")
     if not runnable:
         raise OpalInputError("none of the methods can run in this version: nothing to do")
-    cfg = make_config(req.profile, req.config_path, list(req.sets))
 
     workers = req.workers or os.cpu_count() or 1
     limit = req.time_limit_s if req.time_limit_s else None
@@ -472,6 +476,29 @@ def run_sweep(req: SweepRequest, runner: Runner = default_runner,
         return _run_locked(req, runner, say, store, stored, cfg, runnable, missing, backend, t_start, cpu_start)
     finally:
         store.unlock()
+
+
+def _check_model_methods(req: SweepRequest, cfg: Config, runnable: tuple[str, ...], missing: dict[str, str],
+                         say: Callable[[str], None]) -> tuple[str, ...]:
+    """The language-model methods share one answer cache (``llm.cache_dir``, default
+    ``OUT/llm-cache``) and are checked once here (extra, key, server): when the model cannot be
+    used they are missing, with the reason. Returns the methods left runnable."""
+    from opal_explore.strategies.registry import is_model_method
+
+    model = [m for m in runnable if is_model_method(m)]
+    if not model:
+        return runnable
+    if not cfg.llm.cache_dir:
+        cfg.llm.cache_dir = str((req.out / "llm-cache").expanduser().resolve())
+    from opal_explore.llm import open_client
+
+    try:
+        open_client(cfg.llm, say=say)
+    except OpalInputError as exc:
+        for m in model:
+            missing[m] = str(exc)
+        return tuple(m for m in runnable if m not in model)
+    return runnable
 
 
 def _run_locked(req: SweepRequest, runner: Runner, say: Callable[[str], None], store: ResultStore,
@@ -616,8 +643,10 @@ def cmd_bench(args: Any) -> int:
     extra: dict[str, Any] = {}
     if args.profile:
         extra["profile"] = args.profile
+    from opal_explore.cli import llm_sets
+
     req = request_for(experiment, args.out, scenes=_split(args.scenes), methods=methods, runs=args.runs,
-                      config_path=args.config, sets=tuple(args.set), reference=args.reference,
+                      config_path=args.config, sets=(*args.set, *llm_sets(args)), reference=args.reference,
                       skip_missing=args.skip_missing, retry_failed=args.retry_failed, workers=args.workers,
                       backend=args.backend, address=args.address, time_limit_s=args.time_limit_s or None,
                       progress=not args.quiet, **extra)

@@ -57,7 +57,8 @@ def make_provider_client(llm: LlmConfig, api_key: str | None) -> ModelClient:
 def open_client(llm: LlmConfig, say: Callable[[str], None] | None = None, check: bool = True) -> ModelClient:
     """The client the settings describe, wrapped in the answer cache when ``cache_dir`` is set.
 
-    Checked at once (``check``): the SDK is installed, the key variable is set, the server answers.
+    Checked at once (``check``): the SDK is installed, the key variable is set, the server answers
+    (this last one not when the cache already holds answers: a replay sends no request at all).
     A missing key or an unreachable server is an OpalInputError, unless the cache already holds
     answers: then the run replays from the cache alone (``say`` tells so) and a question the
     cache cannot answer falls back like any failed query."""
@@ -71,7 +72,7 @@ def open_client(llm: LlmConfig, say: Callable[[str], None] | None = None, check:
             say(f"{missing}; answering from the cache {llm.cache_dir} only")
     else:
         inner = make_provider_client(llm, key)
-        if check:
+        if check and not replay:  # a replay sends nothing until the cache misses
             try:
                 inner.check()
             except OpalInputError as exc:
