@@ -10,8 +10,8 @@ import os
 
 import numpy as np
 import pytest
-from llm_servers import GeminiServer, OpenAIServer, valid_ids
 
+from llm_servers import GeminiServer, OpenAIServer, valid_ids
 from opal_explore.config import Config, LlmConfig
 from opal_explore.decision.llm_selector import LanguageModelSelector
 from opal_explore.decision.prompt import FrontierLine, parse_answer, prompt_text
