@@ -24,13 +24,17 @@ def bench(args, capsys) -> tuple[int, list[str]]:
     (["--experiment", "radius-swep"], "unknown experiment 'radius-swep'"),
     (["--scenes", "office-tiny", "--methods", "opal-nfp@10"], "office-tiny"),
     (["--scenes", "office-small", "--methods", "opal-nfp@10,opal-zz@3"], "unknown method 'opal-zz@3'"),
-    (["--scenes", "office-small", "--methods", "opal-nfp@10,opal-v@3.5"], "opal-v@3.5 (not implemented yet)"),
+    (["--scenes", "office-small", "--methods", "opal-nfp@10,opal-v@3.5"], "opal-v@3.5 (no API key"),
     (["--scenes", "office-small", "--methods", "opal-nfp@10", "--runs", "0"], "--runs 0"),
     (["--scenes", "office-small"], "--scenes and --methods"),
-    (["--experiment", "lm-vs-geometric"], "opal-v@3.5 (not implemented yet)"),
+    (["--experiment", "lm-vs-geometric"], "opal-v@3.5, opal-of@3.5, opal-l@3.5 (no API key for provider "
+                                          "gemini: the environment variable GEMINI_API_KEY is not set"),
+    (["--experiment", "lm-vs-geometric", "--llm-provider", "openai", "--llm-base-url", "http://127.0.0.1:9/v1"],
+     "(cannot reach the model server at http://127.0.0.1:9/v1"),
     (["--scenes", "office-small", "--methods", "opal-nfp@10", "--set", "vehicle.v_max=2"], "vehicle.v_max"),
 ])
-def test_bad_bench_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, args, needle):
+def test_bad_bench_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, monkeypatch, args, needle):
+    monkeypatch.delenv("GEMINI_API_KEY", raising=False)
     out = tmp_path / "out"
     code, err = bench([*args, "--out", str(out)], capsys)
     assert code == 2 and len(err) == 1 and err[0].startswith("opal: error:") and needle in err[0], err
@@ -58,10 +62,11 @@ def test_the_papers_three_experiments_ship_and_name_their_methods():
     assert rs.reference == "eden" and "compute" in rs.figures
     t1 = load_experiment("eden-vs-nfp10")
     assert t1.methods == ("eden", "opal-nfp@10") and t1.table == ("auc", "distance", "compute", "elapsed")
-    # The baselines exist (issue 9); until the model selectors do, the geometric part runs.
-    runnable, missing = check_methods(rs.methods)
-    assert runnable == rs.methods and not missing
-    assert check_methods(lm.methods)[0] == ("opal-nf@global", "opal-nfp@global", "opal-nfp@3.5")
+    # The baselines (issue 9) and the model selectors (issue 10) exist: every method is known
+    # (whether a model can be used is checked when the sweep starts)
+    for exp in (rs, lm, t1):
+        runnable, missing = check_methods(exp.methods)
+        assert runnable == exp.methods and not missing
 
 
 def test_an_experiment_file_is_checked_and_its_scene_paths_are_relative_to_it(tmp_path):

@@ -226,16 +226,18 @@ def test_a_sweep_killed_part_way_resumes_with_every_run_once_and_none_recomputed
     assert leftovers == []
 
 
-def test_missing_methods_stop_the_sweep_before_it_starts_unless_skipped(tmp_path):
+def test_model_methods_without_a_model_stop_the_sweep_before_it_starts_unless_skipped(tmp_path, monkeypatch):
+    monkeypatch.delenv("GEMINI_API_KEY", raising=False)
     out = tmp_path / "q"
-    with pytest.raises(OpalInputError, match=r"opal-v@3.5 \(not implemented yet\).*--skip-missing"):
+    with pytest.raises(OpalInputError, match=r"opal-v@3.5 \(no API key .*GEMINI_API_KEY.*--skip-missing"):
         run_sweep(request(out, methods=("opal-nfp@10", "eden", "opal-v@3.5")), runner=fake_runner,
                   log=lambda s: None)
     assert not out.exists()
     said: list[str] = []
     summary = run_sweep(request(out, methods=("opal-nfp@10", "opal-l@3.5"), runs=1, skip_missing=True),
                         runner=fake_runner, log=said.append)
-    assert summary.left_out == {"opal-l@3.5": "not implemented yet"} and summary.done == 1
+    assert list(summary.left_out) == ["opal-l@3.5"] and "GEMINI_API_KEY" in summary.left_out["opal-l@3.5"]
+    assert summary.done == 1
     assert any("left out" in s and "opal-l@3.5" in s for s in said)
     assert [r["method"] for r in rows_of(out)] == ["opal-nfp@10"]
 

@@ -1,0 +1,151 @@
+"""Short missions with the language-model selectors and a researcher's own selector: office-small,
+cut after a few decisions, against loopback servers started here."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from llm_servers import GeminiServer, OpenAIServer
+
+from opal_explore.cli import main
+from opal_explore.config import make_config
+from opal_explore.decision.selectors import Selection, Selector
+from opal_explore.sim.run import explore
+from opal_explore.strategies.registry import load_selector
+from opal_explore.world import load_scene
+
+KEY = "sk-mission-SECRET-9876"
+
+
+@pytest.fixture(scope="module")
+def office_small():
+    return load_scene("office-small")
+
+
+class HighestCostSelector(Selector):
+    """A researcher's selector, defined here: the most expensive candidate (ties: highest id)."""
+
+    name = "highest-cost"
+
+    def select(self, candidates, context):
+        assert context["belief"].pose is not None and "tree" in context
+        best = max(candidates, key=lambda e: (e.cost, e.id))
+        return Selection(best.id, info={"costs": [round(e.cost, 3) for e in candidates]})
+
+
+def all_text(folder: Path) -> str:
+    return "\n".join(p.read_bytes().decode("latin-1") for p in folder.rglob("*") if p.is_file())
+
+
+def test_every_kind_of_bad_answer_is_a_recorded_fallback_and_the_run_finishes(office_small, tmp_path,
+                                                                               monkeypatch):
+    monkeypatch.setenv("OPAL_TEST_KEY", KEY)
+    script = ["valid-last", "bad-id", "malformed", "500", "valid-last", "slow", "valid-last"]
+    with GeminiServer(script, slow_s=1.2) as srv:
+        cfg = make_config(sets=["llm.provider=gemini", "llm.model=gemini-fake", f"llm.base_url={srv.base_url}",
+                                "llm.api_key_env=OPAL_TEST_KEY", "llm.timeout_s=0.5", "llm.backoff_s=0.01",
+                                "sim.max_decisions=12"])
+        out = tmp_path / "run"
+        r = explore(office_small, "opal-v@3.5", cfg, start_index=0, out=out)
+    m = r.metrics
+    asked = [d for d in r.decisions if d.get("selector") == "llm-v"]
+    assert m["finished_reason"] == "decision_limit" and len(asked) == m["llm_queries"] >= 5
+    reasons = [d["selector_info"]["fallback"] for d in asked]
+    assert reasons[0] is None and "is not in the valid list" in reasons[1]
+    assert reasons[2].startswith("malformed JSON") and reasons[3] is None  # 500, retried: answered
+    assert reasons[4].startswith("timeout")
+    assert asked[3]["selector_info"]["attempts"] == 2
+    assert m["llm_fallbacks"] == sum(x is not None for x in reasons) == 3
+    for d in asked:
+        info = d["selector_info"]
+        if info["fallback"] is None:  # the model's choice: the highest valid id
+            assert d["chosen_id"] == max(info["valid_ids"])
+        else:  # the NFP choice
+            assert d["chosen_id"] == info["nfp_id"] == d["vicinity_ids"][0]
+    assert m["llm_provider"] == "gemini" and m["llm_model"] == "gemini-fake"
+    assert m["llm_prompt_tokens"] == 200 * sum(d["selector_info"]["prompt_tokens"] is not None for d in asked)
+    assert m["time_compute_s"] >= m["llm_latency_s"] >= 0.5  # the timeout's wait is compute time
+    # the evidence of each query: prompt, slab, frames, answer
+    ev = out / "evidence"
+    assert sorted(p.name for p in ev.iterdir()) == [f"query-{i:04d}" for i in range(len(asked))]
+    for d in asked:
+        folder = out / d["selector_info"]["evidence"]
+        names = {p.name for p in folder.iterdir()}
+        assert {"prompt.txt", "answer.json", "slab.png"} <= names
+        assert names - {"prompt.txt", "answer.json"} == set(d["selector_info"]["images"])
+        assert len(d["selector_info"]["images"]) == 1 + len(d["selector_info"]["frames"])
+        assert json.loads((folder / "answer.json").read_text())["chosen_id"] == d["chosen_id"]
+    assert json.loads((out / "metrics.json").read_text())["llm_fallbacks"] == 3
+    assert KEY not in all_text(out)
+
+
+def test_a_rerun_from_the_cache_replays_every_choice_with_no_server(office_small, tmp_path, capsys):
+    cache = tmp_path / "cache"
+    args = ["explore", "--scene", "office-small", "--method", "opal-l@3.5", "--quiet", "--llm-provider", "openai",
+            "--llm-model", "fake", "--llm-cache", str(cache), "--set", "sim.max_decisions=10"]
+    with OpenAIServer(["valid-last"]) as srv:
+        assert main([*args, "--llm-base-url", srv.base_url, "--out", str(tmp_path / "a")]) == 0
+        sent = len(srv.generation_requests)
+        port = srv.port
+    assert sent >= 2
+    # the server is gone: the rerun answers from the cache and sends nothing
+    assert main([*args, "--llm-base-url", f"http://127.0.0.1:{port}/v1", "--out", str(tmp_path / "b")]) == 0
+    a, b = ([json.loads(x) for x in (tmp_path / r / "decisions.jsonl").read_text().splitlines()] for r in "ab")
+    assert [d["chosen_id"] for d in a] == [d["chosen_id"] for d in b]
+    ma, mb = (json.loads((tmp_path / r / "metrics.json").read_text()) for r in "ab")
+    assert (ma["distance_m"], ma["coverage_pct"]) == (mb["distance_m"], mb["coverage_pct"])
+    assert mb["llm_cache_hits"] == mb["llm_queries"] == ma["llm_queries"] == sent and ma["llm_cache_hits"] == 0
+    assert mb["llm_latency_s"] == pytest.approx(ma["llm_latency_s"], abs=1e-3)
+    assert mb["time_compute_s"] >= mb["llm_latency_s"]  # replayed latency is still compute time
+    out = capsys.readouterr()
+    assert "answering from the cache" not in out.err  # the cache was full: nothing to say
+    assert f"{sent} queries ({sent} from the cache)" in out.out
+
+
+def test_bad_model_settings_stop_explore_before_the_mission_in_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("NO_SUCH_KEY_VAR", raising=False)
+    base = ["explore", "--scene", "office-small", "--method", "opal-of@3.5", "--out", str(tmp_path / "x")]
+    assert main([*base, "--llm-api-key-env", "NO_SUCH_KEY_VAR"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "NO_SUCH_KEY_VAR is not set" in err[0]
+    assert main([*base, "--llm-provider", "openai", "--llm-base-url", "http://127.0.0.1:9/v1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot reach the model server at http://127.0.0.1:9/v1" in err[0]
+    assert main([*base, "--selector", "test_llm_mission:HighestCostSelector"]) == 2
+    assert "--selector replaces the local selector of opal-nf@R or opal-nfp@R" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_researchers_selector_from_a_module_path_chooses_at_every_branch_point(office_small, tmp_path):
+    cfg = make_config(sets=["sim.max_decisions=8"])
+    r = explore(office_small, "opal-nfp@10", cfg, start_index=0, out=tmp_path / "mine",
+                selector="test_llm_mission:HighestCostSelector")
+    branch = [d for d in r.decisions if d.get("selector") == "highest-cost"]
+    assert branch, "no branch point in the first decisions"
+    for d in branch:
+        costs = {f["id"]: f["cost"] for f in d["frontiers"]}
+        assert d["chosen_id"] == max(d["vicinity_ids"], key=lambda i: (costs[i], i))
+        assert len(d["selector_info"]["costs"]) == len(d["vicinity_ids"])  # the same candidates as NFP's
+    assert r.metrics["strategy"]["selector"] == "test_llm_mission:HighestCostSelector"
+    assert r.metrics["method"] == "opal-nfp@10" and r.metrics["llm_queries"] == 0
+
+
+def test_a_selector_from_an_entry_point_and_bad_selector_names(tmp_path, monkeypatch):
+    dist = tmp_path / "my_selectors-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: my-selectors\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[opal_explore.selectors]\nhighest = test_llm_mission:HighestCostSelector\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert isinstance(load_selector("highest"), HighestCostSelector)
+    from opal_explore.errors import OpalInputError
+
+    with pytest.raises(OpalInputError, match="installed: highest"):
+        load_selector("nope")
+    with pytest.raises(OpalInputError, match="cannot import module"):
+        load_selector("no_such_module_xyz:Sel")
+    with pytest.raises(OpalInputError, match="has no 'Missing'"):
+        load_selector("test_llm_mission:Missing")
+    with pytest.raises(OpalInputError, match="no select"):
+        load_selector("json:JSONDecodeError.__doc__")
