@@ -5,8 +5,8 @@ no request and gives the same results (office-small, one run each, a few decisio
 from __future__ import annotations
 
 import pytest
-from llm_servers import OpenAIServer
 
+from llm_servers import OpenAIServer
 from opal_explore.evaluation.report import write_report
 from opal_explore.evaluation.store import read_results_csv
 from opal_explore.evaluation.sweep import SweepRequest, run_sweep

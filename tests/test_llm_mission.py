@@ -7,8 +7,8 @@ import json
 from pathlib import Path
 
 import pytest
-from llm_servers import GeminiServer, OpenAIServer
 
+from llm_servers import GeminiServer, OpenAIServer
 from opal_explore.cli import main
 from opal_explore.config import make_config
 from opal_explore.decision.selectors import Selection, Selector
