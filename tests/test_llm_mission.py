@@ -149,3 +149,14 @@ def test_a_selector_from_an_entry_point_and_bad_selector_names(tmp_path, monkeyp
         load_selector("test_llm_mission:Missing")
     with pytest.raises(OpalInputError, match="no select"):
         load_selector("json:JSONDecodeError.__doc__")
+
+
+def test_on_error_fail_ends_the_run_with_exit_1_and_one_line(tmp_path, capsys):
+    with OpenAIServer(["malformed"]) as srv:
+        code = main(["explore", "--scene", "office-small", "--method", "opal-l@3.5", "--quiet",
+                     "--llm-provider", "openai", "--llm-base-url", srv.base_url, "--llm-on-error", "fail",
+                     "--out", str(tmp_path / "f")])
+        assert len(srv.generation_requests) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1 and err[0].startswith("opal: run failed: model query 0 failed (malformed JSON")
+    assert not (tmp_path / "f").exists()

@@ -4,8 +4,8 @@ The key is a SHA-256 over the model name, the sampling settings, the prompt text
 every image, in order. One JSON file per answer (``<dir>/<key[:2]>/<key>.json``, written
 atomically, so that parallel sweep workers can share the folder). What is stored is the final
 outcome of a query that reached the server: its reply (valid or not: the selector judges it), or
-its timeout or HTTP error after the retries, so that a rerun takes the same fallbacks too. A query
-that found no server at all is not stored.
+its timeout, HTTP error or unreadable response after the retries, so that a rerun takes the same
+fallbacks too. A query that found no server at all is not stored.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from opal_explore.io import atomic_write_json
 from opal_explore.llm.base import ModelClient, ModelError, ModelReply, ModelRequest
 
 CACHE_VERSION = 1
-STORED_ERRORS = ("timeout", "http")  # outcomes of a server that was reached
+STORED_ERRORS = ("timeout", "http", "reply")  # outcomes of a server that was reached
 
 
 def cache_key(model: str, request: ModelRequest) -> str:
