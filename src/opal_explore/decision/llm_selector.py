@@ -114,6 +114,19 @@ class LanguageModelSelector(Selector):
                         candidates={e.id: (e.frontier.average, e.frontier.cells) for e in candidates},
                         decision_points=decision_points(context.get("tree"), belief.frontiers))
 
+    def warm_up(self) -> None:
+        """Load what the first query would otherwise load inside a decision epoch (Pillow, the
+        label font, the PNG encoder): one-time costs are not the selector's T_compute."""
+        from opal_explore.grid import GridSpec
+        from opal_explore.viz.topdown import map_slab
+
+        grid = GridSpec.from_bounds((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), 0.5)
+        img, _ = map_slab(grid, np.zeros(grid.size, np.uint8), (0.5, 0.5, 0.5), 0.0, size_m=1.0, px=32,
+                          band_m=0.5, trace=[(0.2, 0.2, 0.5), (0.5, 0.5, 0.5)],
+                          candidates={1: (np.array([0.7, 0.7, 0.5]), np.array([0], np.int64))},
+                          decision_points=[(np.array([0.3, 0.6, 0.5]), True)])
+        encode_png(img)
+
     # -- the choice -----------------------------------------------------------------------------
 
     def select(self, candidates: list[FrontierEval], context: dict[str, Any]) -> Selection:

@@ -204,6 +204,8 @@ class OpalStrategy(Strategy):
             from opal_explore.llm import open_client
 
             self.selector.client = open_client(cfg.llm, say=say)
+        if isinstance(self.selector, LanguageModelSelector):
+            self.selector.warm_up()
 
     def take_charged_compute_s(self) -> float:
         take = getattr(self.selector, "take_charged_compute_s", None)
