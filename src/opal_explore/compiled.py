@@ -171,7 +171,7 @@ def _tiny_scene():
 # the map integration of outside depth frames: tests, benchmarks). A mission needs the first two.
 PARTS = ("sensor", "mission", "extras")
 MISSION_PARTS = ("sensor", "mission")
-# the parts' processes on a cold cache: the sensor's kernels and the mission's compile at once
+# a cold cache's two jobs: the first in a child process, the second in this one, at once
 JOBS = (("sensor", "extras"), ("mission",))
 
 
@@ -347,24 +347,36 @@ def warm_up(say: Callable[[str], None] | None = None, jobs: int = 2,
 
 
 def _compile(cold: list[str], jobs: int, say: Callable[[str], None] | None) -> None:
-    """Compile the cold parts: in two processes when two jobs have work and children may start
-    (a sweep's workers are daemonic; a failed pool falls back to this process)."""
+    """Compile the cold parts: the first job in a child process while this one compiles the
+    second (when both have work and a child may start: a sweep's workers are daemonic), else
+    one after the other here. A child that fails leaves its job to this process."""
     import multiprocessing as mp
 
     work = [tuple(p for p in job if p in cold) for job in JOBS]
     work = [w for w in work if w]
-    parallel = (jobs > 1 and len(work) > 1 and CACHE_NOTE is None
-                and not mp.current_process().daemon)
-    if parallel:
+    if len(work) > 1 and jobs > 1 and CACHE_NOTE is None and not mp.current_process().daemon:
         from concurrent.futures import ProcessPoolExecutor
 
+        child, mine = work
         try:
-            with ProcessPoolExecutor(max_workers=len(work), mp_context=mp.get_context("spawn")) as pool:
-                list(pool.map(_run_job, work))
-            return
-        except Exception as exc:  # noqa: BLE001 - e.g. no importable __main__ (stdin, REPL)
+            pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+            future = pool.submit(_run_job, child)
+        except Exception as exc:  # noqa: BLE001 - no process could start: compile it all here
+            future = None
             if say is not None:
-                say(f"compiling in two processes failed ({type(exc).__name__}): compiling here")
+                say(f"compiling in a second process failed ({type(exc).__name__}): compiling here")
+        _run_job(mine)
+        if future is not None:
+            try:
+                future.result()
+                return
+            except Exception as exc:  # noqa: BLE001 - e.g. no importable __main__ (stdin, REPL)
+                if say is not None:
+                    say(f"compiling in a second process failed ({type(exc).__name__}): compiling here")
+            finally:
+                pool.shutdown()
+        _run_job(child)
+        return
     for w in work:
         _run_job(w)
 

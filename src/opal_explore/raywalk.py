@@ -31,7 +31,7 @@ BIG = 1.0e30  # "never" for a DDA axis the ray does not move along
 # of on the shared face, where rounding would pick either voxel.
 HIT_INSET_VOX = 0.01
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, s_start):
     """Start a DDA walk of the unit ray ``g + s·d`` through the box ``[0, n)^3`` (grid units),
     at ``s = s_start`` or where the ray enters the box, whichever is later.
@@ -256,7 +256,7 @@ def sweep_work(camera, shape) -> SweepWork:
     return work
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def touch(v, is_hit, mark, touched, n_t):
     """Record this frame's miss (or hit) of voxel ``v``; returns the new length of ``touched``.
     A miss of a MARK_SATURATED voxel is dropped: it changes nothing."""
@@ -274,7 +274,7 @@ def touch(v, is_hit, mark, touched, n_t):
     return n_t
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def ray_end(d, norm, inv_res, s_max, s_hit_max):
     """Where the map integration ends a ray of depth ``d`` (metres, its pixel's ray of norm
     ``norm``): ``(s_end, hit)`` in voxel units. A depth > 0 whose ray is no longer than
@@ -286,7 +286,7 @@ def ray_end(d, norm, inv_res, s_max, s_hit_max):
     return s_max, False
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def count_events(t, t_exact, strict, tm0, td, ad):
     """Events of one walk axis (parameters ``tm0 + n·td``, n >= 0) processed before parameter
     ``t``: those ``<= t`` (``< t`` when ``strict``). Returns ``(count, certain)``; ``certain``
@@ -312,7 +312,7 @@ def count_events(t, t_exact, strict, tm0, td, ad):
     return n + 1, certain
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def start_rays(gx, gy, gz, cos_yaw, sin_yaw, sw):
     """World direction of every ray (its yawed body ray) and the start of its walk from inside
     the box: first event parameter ``tm0``, step ``td`` and ``|d|`` per axis — the values of
@@ -353,7 +353,7 @@ def start_rays(gx, gy, gz, cos_yaw, sin_yaw, sw):
         ad[2, r] = az
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def column_ok(c, height, cos_yaw, sin_yaw, sw):
     """Whether the rows of image column ``c`` share their horizontal direction closely enough
     (relative rounding of their x and y components far below :data:`EPS_REL`) for one path."""
@@ -372,7 +372,7 @@ def column_ok(c, height, cos_yaw, sin_yaw, sw):
     return (ex + ey) * 1e-15 < 1e-11
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def column_stops(c, height, i0, j0, k0, nx, ny, nz, sw, mode, s_ref):
     """How each row of image column ``c`` stops, were nothing hit on the way: ``q_dead`` the
     cell of the path it stops in, ``k_last`` the k index of its last voxel, ``kind`` 0 at its
@@ -491,7 +491,7 @@ def column_stops(c, height, i0, j0, k0, nx, ny, nz, sw, mode, s_ref):
     return True, q_top
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def column_path(c, height, i0, j0, nx, ny, q_top, sw):
     """The path of image column ``c``: grid columns ``(c_i, c_j)`` of cells 0..q_top, each with
     the xy event that enters it (axis ``e_ax``, -1 for the camera's cell; index ``e_n``) and the
@@ -551,7 +551,7 @@ def column_path(c, height, i0, j0, nx, ny, q_top, sw):
     return n_cells
 
 
-@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def cell_k(r, q, tm0, td, ad, k0, sz, c_ax, c_n):
     """The k index of ray ``r`` at an xy event of its column's path, and whether it is certain:
     right after it enters cell ``q`` (``c_ax, c_n`` the entry events) or right before it leaves
@@ -565,7 +565,7 @@ def cell_k(r, q, tm0, td, ad, k0, sz, c_ax, c_n):
     return k0 + sz * kc, ok
 
 
-@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def row_range(row, q, c, height, k0, sw):
     """k range of a row crossing cell ``q`` into ``kin, kout``, and whether it is certain. A
     certain range is remembered (``kq[row] = q``): leaving cell q - 1 is entering cell q."""
@@ -588,7 +588,7 @@ def row_range(row, q, c, height, k0, sw):
     return False
 
 
-@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def trim_run(lo, hi, q, c, height, k0, sw, walk):
     """The run of rows ``lo..hi`` in cell ``q`` without its end rows whose k range is
     undecidable (those go to ``walk``, a per-ray flag of the plain walk): the new ``(lo, hi)``,
@@ -602,7 +602,7 @@ def trim_run(lo, hi, q, c, height, k0, sw, walk):
     return lo, hi
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def order_rows(c, height, n_cells, sw):
     """The live rows of image column ``c`` (``rows``, ascending), the same ordered by the cell
     they stop in (``order``; ascending within a cell), and as runs of consecutive rows

@@ -16,7 +16,7 @@ FREE = 1
 OCCUPIED = 2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _is_frontier(state, nx, ny, nz, i, j, k):
     """FREE with an UNKNOWN 6-neighbour inside the box."""
     f = (i * ny + j) * nz + k
@@ -96,7 +96,7 @@ def unowned_frontier_cells_in_box(state, owner, nx, ny, nz, lo, hi):
     return buf[:n].copy()
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _grown(a, n, cap):
     """A copy of ``a[:n]`` with room for ``cap`` items (a loop: a slice assignment would compile
     numba's broadcasting checks)."""
@@ -177,7 +177,7 @@ def grow_components(state, owner, absorbable, nx, ny, nz, seeds, mark, first_lab
     return cells[:n].copy(), labels[:n].copy(), touched[:n_touched].copy(), label
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _axis_setup(p, o, res, cur, d):
     """Step, first crossing and crossing spacing (ray parameter in [0, 1]) along one axis."""
     if d > 0.0:
@@ -187,7 +187,7 @@ def _axis_setup(p, o, res, cur, d):
     return 0, np.inf, np.inf
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _ray_blocked(state, nx, ny, nz, origin, res, p, target):
     """True when the segment from world point ``p`` to the centre of voxel ``target`` passes an
     OCCUPIED voxel (the start and end voxels excluded; unknown voxels do not block)."""
@@ -222,7 +222,7 @@ def _ray_blocked(state, nx, ny, nz, origin, res, p, target):
             return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _in_frustum(p, cy, sn, q, min_range, max_range, tan_h, tan_v):
     """Whether world point ``q`` lies in the level pinhole frustum at ``p`` with yaw (cos, sin)."""
     dx = q[0] - p[0]
@@ -237,7 +237,7 @@ def _in_frustum(p, cy, sn, q, min_range, max_range, tan_h, tan_v):
     return min_range <= r <= max_range
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _order_desc(values, top):
     """Indices of ``values`` (integers in ``0..top``) by value, descending, ties by index: a
     counting sort, the order of a stable argsort of ``-values``."""

@@ -93,7 +93,7 @@ def unflat(v, ny, nz):
     return i, j, rem - j * nz
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def ball_shift(v, delta, ma, mm):
     """Add ``delta`` (±1) to ``blocked`` over the clearance ball around voxel ``v``, clipped to
     the box. The ball is stored as z-runs (``k - h .. k + h`` at offset ``(di, dj)``), which are
@@ -118,7 +118,7 @@ def ball_shift(v, delta, ma, mm):
                     blocked[w] = blocked[w] + delta
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def ball_shift_runs(shifts, n_s, ma, mm):
     """:func:`ball_shift` of each voxel of ``shifts[:n_s]`` (entries ``2 * v + 1`` for +1,
     ``2 * v`` for -1). A run of k-consecutive voxels ``k0 .. k0 + L - 1`` of one grid column
@@ -158,7 +158,7 @@ def ball_shift_runs(shifts, n_s, ma, mm):
                 blocked[base + w] = blocked[base + w] + delta * cnt
 
 
-@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def miss_is_noop(lo32, new_state, mm):
     """Whether a miss would leave a voxel of log-odds ``lo32`` (float32) and state ``new_state``
     unchanged: the very test :func:`integrate_frame` applies before writing an update (in
@@ -169,7 +169,7 @@ def miss_is_noop(lo32, new_state, mm):
     return np.float32(min(max(float(lo32) + l_miss, l_min), l_max)) == lo32
 
 
-@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def set_voxel(v, new_logodds, new_state, ma, mm, shift):
     """Write one voxel's log-odds and state, keep ``blocked`` (unless not ``shift``: the caller
     then shifts the balls itself) and ``mark`` consistent, grow ``box``.
@@ -199,7 +199,7 @@ def set_voxel(v, new_logodds, new_state, ma, mm, shift):
     return 0
 
 
-@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def fuel_update(known, lo, hit, mm):
     """FUEL's log-odds update of one voxel: ``(new log-odds, new state)``; a voxel seen for the
     first time starts at ``l_occ``."""
@@ -210,7 +210,7 @@ def fuel_update(known, lo, hit, mm):
     return lo, (OCCUPIED if lo > l_occ else FREE)
 
 
-@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def apply_update(v, hit, ma, mm, shift):
     """FUEL's update of voxel ``v`` (a hit or a miss), written unless it changes nothing (a miss
     at ``l_min``, a hit at ``l_max``: such voxels stay out of ``box``). Returns whether ``v``
@@ -225,7 +225,7 @@ def apply_update(v, hit, ma, mm, shift):
     return not known
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def walk_ray(g, d, s_end, hit, shape, mark, touched, n_t):
     """The plain walk of one ray (misses up to ``s_end``, the end voxel a hit when ``hit``),
     recording the voxels it touches; returns the new ``n_t``."""
@@ -441,7 +441,7 @@ def integrate_frame(g, yaw, depth, cam, sw, flags, touched, ma, mm):
     return n_t, n_new
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def apply_touched(touched, n_t, ma, mm):
     """Apply the frame's record ``touched[:n_t]`` (a hit where ``mark`` says so, else a miss),
     then shift the clearance balls of the voxels that entered or left FREE, a run of

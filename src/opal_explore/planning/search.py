@@ -77,7 +77,7 @@ def _octile_key(di: int, dj: int, dk: int) -> int:
     return _W3 * c + _W2 * (b - c) + _W1 * (a - b)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _neighbour_table(ny, nz, res):
     """The 26 neighbour offsets (di, dj, dk, flat), integer and float edge lengths."""
     off = np.empty((26, 4), np.int64)
@@ -135,7 +135,7 @@ def _compact(ent_vox, ent_next, head, key, ny, nz, astar, gi, gj, gk):
     return n
 
 
-@njit(cache=True, nogil=True, forceinline=True)
+@njit(cache=True, nogil=True, forceinline=True, no_cpython_wrapper=True)
 def _divmod(a, d, inv_d):
     """``(a // d, a % d)`` for ``0 <= a < 2**31``, ``d > 0``: a float reciprocal and one
     correction step instead of an integer division (tens of cycles, two per settled voxel)."""
@@ -150,7 +150,7 @@ def _divmod(a, d, inv_d):
     return q, r
 
 
-@njit(cache=True, nogil=True, forceinline=True)
+@njit(cache=True, nogil=True, forceinline=True, no_cpython_wrapper=True)
 def _escape_voxel(state, nx, ny, nz, i, j, k):
     """A voxel the escape zone may hold: FREE, inside the box's faces, and none of its 26
     neighbours OCCUPIED, so that the body (radius one voxel) never touches a known obstacle.
@@ -187,7 +187,7 @@ def escape_voxels(omap, flat) -> np.ndarray:
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _position(sorted_vals, v):
     """``np.searchsorted(sorted_vals, v)`` (left), as a plain bisection."""
     lo = 0
@@ -421,7 +421,7 @@ def _trace(parent, target):
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _voxel_ok(space, i, j, k, si, sj, sk, esc_r2):
     """Traversable, or a FREE voxel of the escape zone around (si, sj, sk), or the start.
     (i, j, k) must lie in the grid."""

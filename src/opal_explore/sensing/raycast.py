@@ -55,7 +55,7 @@ NEUTRAL_RGB = (150, 150, 150)  # voxels without a colour
 FACE_SHADE = (0.78, 0.90, 1.0, 1.0)  # entered across an x, y, z face, or inside the first voxel
 
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def cast_one(code, shape, g, dx, dy, dz, s_min, s_max, jumps):
     """The first occupied voxel along one unit ray (see :func:`cast_rays`), jumping over free
     space only when ``jumps``: returns ``(s_hit, flat, face)``, ``flat = -1`` without a hit.
@@ -176,7 +176,7 @@ def cast_rays(code, shape, g, yaw, unit_dirs, s_range, out):
 # ---------------------------------------------------------------------------------------------
 # Column sweeps of the renderer (the shared machinery and its contract: ``raywalk.py``).
 
-@njit(cache=True, nogil=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def hit_in_cell(code, base, r, q, k1, k2, k0, s_min, sw):
     """The first occupied voxel of ray ``r`` in cell ``q`` of its path, from k index ``k1``
     (where it enters) to ``k2``: ``(found, certain, s_hit, flat, face)``. Without an occupied
@@ -210,7 +210,7 @@ def hit_in_cell(code, base, r, q, k1, k2, k0, s_min, sw):
 
 
 
-@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def sweep_run(code, base, q, lo, hi, c, height, width, k0, s_min, sw, out, n_nv):
     """Rows ``lo..hi`` (consecutive, less than a voxel apart, crossing cell ``q`` of image
     column ``c``): record the rows that hit something in the cell and append the runs of rows
@@ -337,7 +337,7 @@ def sweep_run(code, base, q, lo, hi, c, height, width, k0, s_min, sw, out, n_nv)
     return n_nv
 
 
-@njit(cache=True, nogil=True, _nrt=False, forceinline=True)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def touch_run(lo, hi, q, c, height, k0, single, base, sw, mark, touched, n_t):
     """Record the misses of rows ``lo..hi`` of image column ``c``, which cross the whole cell
     ``q`` (grid column ``base``): the span between the top row's and the bottom row's k range

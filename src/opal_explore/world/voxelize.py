@@ -18,7 +18,7 @@ from opal_explore.grid import GridSpec
 EPS_VOXEL = 1e-4  # voxel enlargement in voxel units: surfaces on a face or the box boundary count
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cpython_wrapper=True)
 def _axis_separates(ax: float, ay: float, az: float, v0, v1, v2, h: float) -> bool:
     """True when the axis (ax, ay, az) separates the triangle (vertices ``v0, v1, v2``, xyz
     tuples) from the box [-h, h]^3."""
