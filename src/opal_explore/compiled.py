@@ -22,6 +22,7 @@ Every hot loop of the package is a numba kernel (``cache=True``). This module
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import json
 import os
@@ -276,8 +277,8 @@ def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
 
 
 def _compile_part(name: str) -> None:
-    {"sensor": _warm_sensor,
-     "mission": lambda: (_warm_clouds(), _warm_mission()),
+    {"sensor": lambda: (_warm_sensor(), _warm_clouds()),  # the point-cloud loader: for balance
+     "mission": _warm_mission,
      "extras": _warm_integration}[name]()
 
 
@@ -329,6 +330,11 @@ def warm_up(say: Callable[[str], None] | None = None, jobs: int = 2,
         _compile(cold, jobs, say)
     for name in wanted:
         _load_part(name)
+    # what compiling or loading left behind is garbage or here to stay: collect it now, and keep
+    # the survivors out of the collector's scans, so that a mission's collections are those of a
+    # warm process whether this one compiled or only loaded (the same T_compute either way)
+    gc.collect()
+    gc.freeze()
     took = time.perf_counter() - t0
     _state["loaded"] = set(_state["loaded"]) | set(wanted)  # type: ignore[arg-type]
     _state["unreported_s"] = float(_state["unreported_s"]) + took  # type: ignore[arg-type]
