@@ -16,22 +16,25 @@ from opal_explore.cli import main  # noqa: E402
 
 SHORT = ["--scene", "office-small", "--method", "opal-nfp@10", "--set", "sim.max_distance_m=4",
          "--quiet"]
+TILED = ("/world/map/occupied", "/world/map/ceiling", "/world/frontiers", "/world/trace")
 LIVE_PATHS = {"/world/map/occupied", "/world/map/ceiling", "/world/frontiers", "/world/viewpoints", "/world/drone",
               "/world/drone/camera", "/world/drone/camera/depth", "/world/drone/camera/rgb",
               "/world/trace", "/world/plan", "/world/pans", "/world/decision/vicinity",
-              "/world/decision/candidates", "/world/decision/chosen", "/decisions", "/slab",
-              "/plots/coverage"}
-REPLAY_PATHS = {"/world/map/occupied", "/world/drone", "/world/trace", "/world/pans",
-                "/world/decision/vicinity", "/world/decision/candidates", "/world/decision/chosen",
-                "/decisions", "/plots/coverage"}
+              "/world/decision/frontiers", "/world/decision/candidates", "/world/decision/chosen",
+              "/decisions", "/slab", "/plots/coverage"}
+REPLAY_PATHS = {"/world/map/occupied", "/world/drone", "/world/drone/camera", "/world/drone/camera/depth",
+                "/world/drone/camera/rgb", "/world/trace", "/world/plan", "/world/pans", "/world/viewpoints",
+                "/world/decision/vicinity", "/world/decision/frontiers", "/world/decision/candidates",
+                "/world/decision/chosen", "/decisions", "/plots/coverage"}
 
 
 def rows_by_entity(rrd: Path) -> Counter:
-    """Rows per entity path; the map's tiles (world/map/occupied/<i>_<j>) count as one."""
+    """Rows per entity path; tiled entities (world/map/occupied/<i>_<j>, world/trace/<k>, ...)
+    count as one."""
     rows: Counter = Counter()
     for chunk in RrdReader(rrd).stream():
         path = chunk.entity_path
-        for tiled in ("/world/map/occupied", "/world/map/ceiling"):
+        for tiled in TILED:
             if path.startswith(tiled + "/"):
                 path = tiled
         rows[path] += chunk.num_rows

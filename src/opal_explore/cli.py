@@ -79,11 +79,18 @@ def _parser() -> argparse.ArgumentParser:
     rp = sub.add_parser(
         "replay", help="a rerun recording or live view of a finished run folder",
         description="Rebuild a rerun recording from a run folder (trajectory, coverage, pans, "
-        "decisions, final map) without simulating again. Needs the extra [viz].")
+        "decisions with their frontiers, candidates, choice and planned path, final map) without "
+        "simulating again; depth and RGB frames are rendered again from the run's scene at the "
+        "recorded poses. Needs the extra [viz].")
     rp.add_argument("folder", help="a run folder written by opal explore")
     _watch_args(rp)
     rp.add_argument("--log-every", type=int, default=10, metavar="N",
-                    help="log the trace every N frames (default: %(default)s)")
+                    help="log the trace, depth and RGB every N frames (default: %(default)s)")
+    rp.add_argument("--scene", default=None,
+                    help="the run's scene, to render depth and RGB frames (default: the scene the "
+                    "run folder names, when it is a built-in)")
+    rp.add_argument("--no-frames", action="store_true", help="no depth and RGB frames (no scene needed)")
+    rp.add_argument("--no-rgb", action="store_true", help="depth frames only")
 
     s = sub.add_parser("scenes", help="list built-in scenes or generate a procedural building")
     ssub = s.add_subparsers(dest="scenes_command", metavar="SUBCOMMAND")
@@ -200,12 +207,38 @@ def cmd_replay(args: argparse.Namespace) -> int:
         raise OpalInputError(f"{folder}: not a run folder (no metrics.json)")
     if not (args.live or args.web or args.rrd):
         raise OpalInputError("opal replay: say where to: --rrd FILE, --live or --live --web")
+    scene = None if args.no_frames else _replay_scene(folder, args.scene)
     rec = _open_watch(args, folder.name)
-    counts = replay_run(folder, rec, log_every=args.log_every)
+    counts = replay_run(folder, rec, log_every=args.log_every, scene=scene, rgb=not args.no_rgb)
     print(f"replayed {folder}: {counts['frames']} frames, {counts['decisions']} decisions, "
-          f"{counts['pans']} pans" + (f" -> {args.rrd}" if args.rrd else ""))
+          f"{counts['pans']} pans, {counts['depth_frames']} depth and {counts['rgb_frames']} RGB frames"
+          + (f" -> {args.rrd}" if args.rrd else ""))
     rec.disconnect() if not args.web else _wait_web(args)
     return 0
+
+
+def _replay_scene(folder: Path, spec: str | None):
+    """The scene to render a replay's frames from: ``spec``, else the built-in the run names;
+    None (with a note) when the run's scene is no built-in and none was given."""
+    import json
+
+    from opal_explore.compiled import warm_up
+    from opal_explore.config import make_config
+    from opal_explore.world import load_scene
+    from opal_explore.world.builtin import BUILTINS
+
+    if spec is None:
+        try:
+            spec = str(json.loads((folder / "metrics.json").read_text()).get("scene", ""))
+        except (OSError, ValueError) as exc:
+            raise OpalInputError(f"{folder}/metrics.json: cannot read it ({exc})") from exc
+        if spec not in BUILTINS:
+            _say(f"scene {spec!r} is no built-in: no depth/RGB frames (give --scene FILE)")
+            return None
+    cfg_path = folder / "config.yaml"
+    cfg = make_config(yaml_path=cfg_path) if cfg_path.exists() else make_config()
+    warm_up(say=_say)
+    return load_scene(spec, resolution_m=cfg.map.resolution_m)
 
 
 def _say(line: str) -> None:

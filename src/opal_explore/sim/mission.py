@@ -158,6 +158,7 @@ class Mission:
         self._look_positions: list[np.ndarray] = []
         self._trace: list[np.ndarray] = []
         self._pan_frames: list[PanFrame] = []
+        self._waypoints = np.zeros((0, 3))  # of the last trajectory planned (_trajectory_to)
         self.counts = {"pans": 0, "collisions": 0, "frames": 0, "replans": 0,
                        "replans_periodic": 0, "corner_fallbacks": 0, "look_arounds": 0,
                        "decision_epochs": 0, "validation_fallbacks": 0,
@@ -175,6 +176,15 @@ class Mission:
                 self._pending_box = (np.minimum(self._pending_box[0], lo), np.maximum(self._pending_box[1], hi))
         if len(upd.newly_known):
             self._observable_known += int(self._observable[upd.newly_known].sum())
+
+    def changed_box_since(self, n_changes: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The inclusive voxel box holding every map change after the first ``n_changes``
+        entries of ``map_changes``, the change not yet refreshed included (None: no change).
+        An observer logs the map incrementally with it (viz.rerun_log.MapTiles)."""
+        boxes = self.map_changes[n_changes:] + ([self._pending_box] if self._pending_box is not None else [])
+        if not boxes:
+            return None
+        return (np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0))
 
     @property
     def coverage_pct(self) -> float:
@@ -393,6 +403,7 @@ class Mission:
         path = self._grid_path(self.pose.xyz, goal, path)
         if path is None:
             return None
+        self._waypoints = path  # the decision record keeps the validated target's waypoints
         traj, fell_back = fit_trajectory(path, self.pose.yaw, yaw, self.cfg.vehicle, self.cfg.planner,
                                          self._path_blocked)
         self.counts["corner_fallbacks"] += int(fell_back)
@@ -492,6 +503,8 @@ class Mission:
                        "trigger": trigger, **decision.record}
                 if decision.action == "go" and traj is None:
                     rec["validation"] = "failed"
+                if traj is not None:  # the planned path: shortcut waypoints, a handful of points
+                    rec["plan"] = np.round(self._waypoints, 3).tolist()
                 self.decisions.append(rec)
                 if self.observer is not None:
                     self.observer.decision(self, rec, traj)
