@@ -3,7 +3,15 @@ folder with the same decision events (viz/rerun_log.py, opal explore --rrd, opal
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
 import sys
+import time
+import urllib.request
 from collections import Counter
 from pathlib import Path
 
@@ -84,6 +92,110 @@ def test_replay_of_the_run_folder_gives_the_same_decision_events(recorded, tmp_p
     assert replayed == live  # same text at the same simulated time
     n_frames = len((run / "trajectory.csv").read_text().splitlines()) - 1
     assert rows["/world/drone"] == n_frames
+    # depth frames rendered again from the scene at the recorded poses, at the live cadence (10)
+    assert rows["/world/drone/camera/depth"] == -(-n_frames // 10)
+    assert rows["/world/drone/camera/rgb"] == -(-n_frames // 40)
+    assert rows["/world/plan"] == sum(1 for d in decisions(run) if d.get("plan"))
+    out2 = tmp_path / "bare.rrd"
+    assert main(["replay", str(run), "--rrd", str(out2), "--no-frames"]) == 0
+    assert "/world/drone/camera/depth" not in rows_by_entity(out2)
+
+
+def decisions(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "decisions.jsonl").read_text().splitlines()]
+
+
+def test_each_decision_records_its_planned_waypoints_from_the_decision_pose(recorded):
+    run, _ = recorded
+    gone = [d for d in decisions(run) if d.get("action", d.get("gate")) != "finish" and d.get("plan")]
+    assert gone
+    for d in gone:
+        plan = d["plan"]
+        assert 2 <= len(plan) <= 50  # shortcut waypoints, not the sampled trajectory
+        assert plan[0] == pytest.approx(d["pose"][:3], abs=1e-3)
+        chosen = {f["id"]: f for f in d["frontiers"]}.get(d.get("chosen_id"))
+        if chosen is not None and chosen.get("viewpoint") and d.get("validation") != "failed":
+            # it ends at the chosen viewpoint (or, after a validation fallback, a ranked other one)
+            assert len(plan[-1]) == 3
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(predicate, timeout_s: float) -> bool:
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if predicate():
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def listening(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+@pytest.mark.skipif(shutil.which("rerun", path=str(Path(sys.executable).parent)) is None,
+                    reason="rerun's CLI is not beside this Python")
+def test_live_spawns_a_viewer_on_the_port_and_streams_the_mission_to_it(monkeypatch, tmp_path, capsys):
+    """A stand-in viewer (rerun's own server, saving what it receives) listens on a loopback port;
+    ``--live`` asks rerun to spawn a viewer there and streams the mission to it."""
+    port, got = free_port(), tmp_path / "received.rrd"
+    exe = str(Path(sys.executable).parent / "rerun")
+    viewer = subprocess.Popen([exe, "--port", str(port), "--save", str(got)], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, env={**os.environ, "RERUN_ANALYTICS": "0"})
+    try:
+        assert wait_for(lambda: listening(port), 20), "the stand-in viewer did not start"
+        spawned = []
+        monkeypatch.setattr(rerun, "spawn", lambda **kw: spawned.append(kw))
+        run = tmp_path / "run"
+        assert main(["explore", *SHORT, "--out", str(run), "--live", "--grpc-port", str(port)]) == 0
+        assert spawned == [{"port": port, "connect": False}]
+        n = len(decisions(run))
+        assert wait_for(lambda: got.exists() and len(decision_texts(got)) == n, 20)
+        assert len(decision_texts(got)) == n >= 2
+        assert "/world/map/occupied" in rows_by_entity(got)
+    finally:
+        viewer.terminate()
+        viewer.wait(10)
+
+
+def test_web_serves_the_viewer_page_and_the_recording_until_ctrl_c(tmp_path):
+    web, grpc = free_port(), free_port()
+    code = ("import sys; from opal_explore.cli import main; sys.exit(main(sys.argv[1:]))")
+    proc = subprocess.Popen([sys.executable, "-c", code, "explore", *SHORT, "--out", str(tmp_path / "run"),
+                             "--live", "--web", "--web-port", str(web), "--grpc-port", str(grpc)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        def page() -> str:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=2) as r:
+                    return r.read().decode("utf-8", "replace")
+            except OSError:
+                return ""
+        assert wait_for(lambda: "<html" in page().lower(), 60), "no web viewer page"
+        assert listening(grpc)  # the recording's gRPC server, which the page connects to
+        assert wait_for(lambda: (tmp_path / "run" / "metrics.json").exists(), 60)
+        time.sleep(0.5)
+        assert proc.poll() is None  # still serving after the mission: until Ctrl-C
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert f"http://localhost:{web}/?url=" in err and f"{grpc}%2Fproxy" in err
+
+
+def test_a_port_out_of_range_is_one_line_and_exit_2(tmp_path, capsys):
+    code = main(["explore", *SHORT, "--out", str(tmp_path / "r"), "--live", "--grpc-port", "70000"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--grpc-port 70000" in err[0]
 
 
 def test_without_rerun_one_line_names_the_extra_and_exit_2(monkeypatch, tmp_path, capsys):

@@ -168,6 +168,8 @@ def _watch_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--web", action="store_true",
                    help="with --live: serve rerun's web viewer (http://localhost:PORT) instead of a native one")
     p.add_argument("--web-port", type=int, default=9090, help="web viewer port (default: %(default)s)")
+    p.add_argument("--grpc-port", type=int, default=9876,
+                   help="port of the viewer (--live) or of the recording's server (--web) (default: %(default)s)")
     p.add_argument("--rrd", default=None, metavar="FILE", help="save a rerun recording (.rrd) (extra [viz])")
 
 
@@ -179,12 +181,16 @@ def _open_watch(args: argparse.Namespace, name: str):
 
     if args.log_every < 1:
         raise OpalInputError(f"--log-every {args.log_every}: must be 1 or more")
+    for flag, port in (("--web-port", args.web_port), ("--grpc-port", args.grpc_port)):
+        if not 0 < port < 65536:
+            raise OpalInputError(f"{flag} {port}: not a port (1-65535)")
     if (args.live and not args.web and sys.platform.startswith("linux")
             and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))):
         _say("no display for rerun's viewer here: --live --web serves the web viewer instead")
-    rec = open_stream(rrd=args.rrd, live=args.live, web=args.web, web_port=args.web_port, name=name)
+    rec = open_stream(rrd=args.rrd, live=args.live, web=args.web, web_port=args.web_port,
+                      grpc_port=args.grpc_port, name=name)
     if args.web:
-        _say(f"rerun web viewer: open {web_viewer_url(args.web_port)} (Ctrl-C to stop)")
+        _say(f"rerun web viewer: open {web_viewer_url(args.web_port, args.grpc_port)} (Ctrl-C to stop)")
     return rec
 
 

@@ -93,9 +93,10 @@ def require_rerun():
 
 
 def open_stream(*, rrd: str | Path | None = None, live: bool = False, web: bool = False,
-                web_port: int = 9090, name: str | None = None):
+                web_port: int = 9090, grpc_port: int = GRPC_PORT, name: str | None = None):
     """A new ``rr.RecordingStream`` (never the global one) sending to an .rrd file, a spawned or
-    running viewer (``live``), and/or rerun's web viewer served from here (``web``)."""
+    running viewer on ``grpc_port`` (``live``), and/or rerun's web viewer served from here
+    (``web``: a gRPC server on ``grpc_port``, the viewer's page on ``web_port``)."""
     rr = require_rerun()
     rec = rr.RecordingStream(APP_ID)
     if name:
@@ -105,14 +106,14 @@ def open_stream(*, rrd: str | Path | None = None, live: bool = False, web: bool 
         Path(rrd).parent.mkdir(parents=True, exist_ok=True)
         sinks.append(rr.FileSink(str(rrd)))
     if web:  # a gRPC server here, and rerun's web viewer (served here too) reading from it
-        server = rr.GrpcServerSink(port=GRPC_PORT)
+        server = rr.GrpcServerSink(port=grpc_port)
         sinks.append(server)
         rec.set_sinks(*sinks)
         rr.serve_web_viewer(connect_to=server.uri, open_browser=False, web_port=web_port)
         return rec
     if live:
-        rr.spawn(connect=False)  # starts a viewer unless one listens on the port already
-        sinks.append(rr.GrpcSink())
+        rr.spawn(port=grpc_port, connect=False)  # starts a viewer unless one listens there already
+        sinks.append(rr.GrpcSink(url=f"rerun+http://127.0.0.1:{grpc_port}/proxy"))
     if sinks:
         rec.set_sinks(*sinks)
     return rec
