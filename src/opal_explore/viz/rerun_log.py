@@ -3,18 +3,21 @@
 One entity tree, on two timelines, ``sim_time`` (simulated seconds, T_elapsed) and
 ``travelled_cm`` (travelled distance, centimetres):
 
-    world/map/occupied/<i>_<j> belief map: occupied voxel centres, coloured by height, one
-                               entity per 2.4 m column tile (only changed tiles are re-sent)
+    world/map/occupied/<i>_<j> belief map: occupied voxel centres, slate (floor) to pale stone
+                               (top), one entity per 2.4 m column tile (changed tiles re-sent)
     world/map/ceiling/<i>_<j>  occupied voxels with free space a metre under them (not in the
-                               default 3D view, which they would close from above)
-    world/frontiers            frontier cells, coloured by cluster id (class id = frontier id)
-    world/viewpoints           each active frontier's best viewpoint
+                               default 3D view, which they would close from above; sent at
+                               decisions and at the end)
+    world/frontiers/<i>_<j>    frontier cells, coloured by cluster id (class id = frontier id),
+                               one entity per 4.8 m column tile
+    world/viewpoints           each active frontier's best viewpoint, labelled with its id
     world/drone                the drone's pose; world/drone/camera: pinhole, depth, rgb
-    world/trace                executed trace
-    world/plan                 planned path of the last decision
+    world/trace/<k>            executed trace, white, in strips of 400 frames
+    world/plan                 planned path (waypoints) of the last decision
     world/pans                 where the drone panned
     world/decision/vicinity    the vicinity sphere r_v around the decision pose
-    world/decision/candidates  the candidate set V (frontier averages a_f)
+    world/decision/frontiers   every frontier the decision record lists (a_f, cluster colour)
+    world/decision/candidates  the candidate set V (a_f, labelled id: planner cost)
     world/decision/chosen      the chosen frontier's average and its viewpoint
     world/scene                ground-truth occupancy (off by default)
     decisions                  one text event per decisions.jsonl line (the decision record)
@@ -23,8 +26,10 @@ One entity tree, on two timelines, ``sim_time`` (simulated seconds, T_elapsed) a
 
 :class:`RerunLogger` is a :class:`~opal_explore.sim.mission.MissionObserver`; the heavy
 entities (map, frontiers, depth, rgb, trace) are logged every ``log_every`` frames, at decisions,
-and at the end. :func:`replay_run` rebuilds what a run folder holds (trajectory, coverage,
-decisions, final map) without simulating. rerun is the optional extra ``[viz]``.
+and at the end, each log sending only what changed, from a logging thread beside the mission.
+:func:`replay_run` rebuilds what a run folder holds (trajectory, coverage, decisions with their
+frontiers, candidates, choice and planned path, final map) without simulating, and renders the
+depth and RGB frames again from the run's scene when it is given. rerun is the extra ``[viz]``.
 """
 
 from __future__ import annotations
@@ -75,7 +80,7 @@ COVERAGE = "plots/coverage"
 
 RGB_EVERY = 4  # an RGB frame (a second ray cast) every 4th depth frame logged
 POSE_BATCH = 50  # poses and coverage go out in columns of this many frames (and at decisions)
-TRACE_RGB = (230, 60, 200)
+TRACE_RGB = (250, 250, 250)  # white on the viewer's dark background
 PLAN_RGB = (40, 220, 255)
 OCCUPIED_STATE = 2  # mapping.kernels.OCCUPIED (imported lazily below would pull numba in)
 FREE_STATE = 1
@@ -128,12 +133,16 @@ def web_viewer_url(web_port: int = 9090, grpc_port: int = GRPC_PORT) -> str:
 
 # -- colours ----------------------------------------------------------------------------------
 
-def height_colors(z: np.ndarray, z_lo: float, z_hi: float) -> np.ndarray:
-    """uint8 (N, 3) turbo colours of heights z over [z_lo, z_hi]."""
-    from matplotlib import colormaps
+MAP_LOW_RGB = (95, 105, 125)  # occupied voxels at the floor: slate ...
+MAP_HIGH_RGB = (226, 224, 212)  # ... to a pale stone at the top: muted, so that the saturated
+# frontier hues, the trace, the plan and the decision markers stand out against the map
 
-    t = np.clip((z - z_lo) / max(z_hi - z_lo, 1e-6), 0.0, 1.0)
-    return (colormaps["turbo"](0.1 + 0.8 * t)[:, :3] * 255).astype(np.uint8)
+
+def height_colors(z: np.ndarray, z_lo: float, z_hi: float) -> np.ndarray:
+    """uint8 (N, 3) colours of heights z over [z_lo, z_hi], slate (low) to pale stone (high)."""
+    t = np.clip((np.asarray(z, dtype=np.float64) - z_lo) / max(z_hi - z_lo, 1e-6), 0.0, 1.0)[:, None]
+    lo, hi = np.asarray(MAP_LOW_RGB, np.float64), np.asarray(MAP_HIGH_RGB, np.float64)
+    return np.rint(lo + t * (hi - lo)).astype(np.uint8)
 
 
 def _palette(n: int = 256) -> np.ndarray:
@@ -190,22 +199,26 @@ def blueprint(grid: GridSpec):
     eye = centre + size * np.array([-0.35, -0.55, 0.75])
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="/world", contents=["+ /world/**", f"- /{CEILING}/**"],
-                              name="world: map (ceiling hidden), frontiers, decision",
-                              eye_controls=rrb.EyeControls3D(position=eye, look_target=centre,
-                                                             eye_up=[0.0, 0.0, 1.0])),
+            rrb.Vertical(
+                rrb.Spatial3DView(origin="/world", contents=["+ /world/**", f"- /{CEILING}/**"],
+                                  name="world: map (ceiling hidden), frontiers, decision",
+                                  eye_controls=rrb.EyeControls3D(position=eye, look_target=centre,
+                                                                 eye_up=[0.0, 0.0, 1.0])),
+                rrb.TextLogView(origin=f"/{DECISIONS}", name="decisions"),  # wide: a line each
+                row_shares=[4, 1],
+            ),
             rrb.Vertical(
                 rrb.Spatial2DView(origin=f"/{SLAB}", name="map slab at the last decision"),
                 rrb.Horizontal(rrb.Spatial2DView(origin=f"/{CAMERA}/depth", name="depth"),
                                rrb.Spatial2DView(origin=f"/{CAMERA}/rgb", name="rgb")),
                 rrb.TimeSeriesView(origin="/plots", name="coverage %"),
-                rrb.TextLogView(origin=f"/{DECISIONS}", name="decisions"),
-                row_shares=[3, 2, 2, 2],
+                row_shares=[3, 2, 2],
             ),
             column_shares=[3, 2],
         ),
-        rrb.TimePanel(timeline=SIM_TIME),
-        collapse_panels=False,
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline=SIM_TIME, state="collapsed"),  # the scrubber and play controls
     )
 
 
@@ -481,7 +494,7 @@ def log_decision(rec, record: dict[str, Any], plan: np.ndarray | None = None) ->
     r_v = record.get("r_v")
     if r_v is not None:
         rec.log(VICINITY, rr.Ellipsoids3D(centers=[pose], half_sizes=[[r_v, r_v, r_v]],
-                                          colors=[(80, 160, 255, 120)], line_radii=np.float32(0.008),
+                                          colors=[(80, 160, 255, 70)], line_radii=np.float32(0.005),
                                           fill_mode="majorwireframe", labels=[f"r_v = {r_v:g} m"]))
     else:
         rec.log(VICINITY, rr.Clear(recursive=False))
