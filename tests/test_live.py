@@ -166,6 +166,7 @@ def test_live_spawns_a_viewer_on_the_port_and_streams_the_mission_to_it(monkeypa
 
 def test_web_serves_the_viewer_page_and_the_recording_until_ctrl_c(tmp_path):
     web, grpc = free_port(), free_port()
+    exe, got, client = shutil.which("rerun", path=str(Path(sys.executable).parent)), tmp_path / "got.rrd", None
     code = ("import sys; from opal_explore.cli import main; sys.exit(main(sys.argv[1:]))")
     proc = subprocess.Popen([sys.executable, "-c", code, "explore", *SHORT, "--out", str(tmp_path / "run"),
                              "--live", "--web", "--web-port", str(web), "--grpc-port", str(grpc)],
@@ -180,14 +181,20 @@ def test_web_serves_the_viewer_page_and_the_recording_until_ctrl_c(tmp_path):
         assert wait_for(lambda: "<html" in page().lower(), 60), "no web viewer page"
         assert listening(grpc)  # the recording's gRPC server, which the page connects to
         assert wait_for(lambda: (tmp_path / "run" / "metrics.json").exists(), 60)
-        time.sleep(0.5)
+        n = len(decisions(tmp_path / "run"))
+        if exe is not None:  # a client of the gRPC server, as the page is, saving what it gets
+            client = subprocess.Popen([exe, f"rerun+http://127.0.0.1:{grpc}/proxy", "--save", str(got)],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                      env={**os.environ, "RERUN_ANALYTICS": "0"})
+            assert wait_for(lambda: got.exists() and len(decision_texts(got)) == n, 30)
         assert proc.poll() is None  # still serving after the mission: until Ctrl-C
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGINT)  # with a client connected: must not hang
         out, err = proc.communicate(timeout=20)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        for p in (proc, client):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
     assert proc.returncode == 0, err
     assert f"http://localhost:{web}/?url=" in err and f"{grpc}%2Fproxy" in err
 

@@ -194,14 +194,19 @@ def _open_watch(args: argparse.Namespace, name: str):
     return rec
 
 
-def _wait_web(args: argparse.Namespace) -> None:
-    """The web viewer is served from this process: keep it up until Ctrl-C."""
+def _wait_web(args: argparse.Namespace, rec) -> None:
+    """The web viewer is served from this process: keep it up until Ctrl-C, then leave at once.
+    (rerun's shutdown at exit waits for the viewers connected to its gRPC server and would hang
+    here; the run folder is written, an --rrd is flushed, the served recording lives in memory.)"""
     if args.web:
         try:
             while True:
                 time.sleep(1.0)
         except KeyboardInterrupt:
-            pass
+            rec.flush()
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(0)
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -219,7 +224,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     print(f"replayed {folder}: {counts['frames']} frames, {counts['decisions']} decisions, "
           f"{counts['pans']} pans, {counts['depth_frames']} depth and {counts['rgb_frames']} RGB frames"
           + (f" -> {args.rrd}" if args.rrd else ""))
-    rec.disconnect() if not args.web else _wait_web(args)
+    rec.disconnect() if not args.web else _wait_web(args, rec)
     return 0
 
 
@@ -326,7 +331,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
           + (f" (+ {m['compile_s']:.1f} s loading or compiling kernels)" if m.get("compile_s") else ""))
     print(f"  run folder {out}" + (f" · recording {args.rrd}" if args.rrd else ""))
     if rec is not None:
-        rec.disconnect() if not args.web else _wait_web(args)
+        rec.disconnect() if not args.web else _wait_web(args, rec)
     return 0
 
 
