@@ -134,6 +134,25 @@ def wait_for(predicate, timeout_s: float) -> bool:
     return False
 
 
+def rerun_cli(argv: list[str]) -> subprocess.Popen:
+    """rerun's CLI in a session of its own: its launcher starts the viewer binary as a child,
+    and :func:`stop` ends both."""
+    return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                            env={**os.environ, "RERUN_ANALYTICS": "0"})
+
+
+def stop(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        pass
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
 def listening(port: int) -> bool:
     with socket.socket() as s:
         return s.connect_ex(("127.0.0.1", port)) == 0
@@ -146,8 +165,7 @@ def test_live_spawns_a_viewer_on_the_port_and_streams_the_mission_to_it(monkeypa
     ``--live`` asks rerun to spawn a viewer there and streams the mission to it."""
     port, got = free_port(), tmp_path / "received.rrd"
     exe = str(Path(sys.executable).parent / "rerun")
-    viewer = subprocess.Popen([exe, "--port", str(port), "--save", str(got)], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL, env={**os.environ, "RERUN_ANALYTICS": "0"})
+    viewer = rerun_cli([exe, "--port", str(port), "--save", str(got)])
     try:
         assert wait_for(lambda: listening(port), 20), "the stand-in viewer did not start"
         spawned = []
@@ -160,8 +178,7 @@ def test_live_spawns_a_viewer_on_the_port_and_streams_the_mission_to_it(monkeypa
         assert len(decision_texts(got)) == n >= 2
         assert "/world/map/occupied" in rows_by_entity(got)
     finally:
-        viewer.terminate()
-        viewer.wait(10)
+        stop(viewer)
 
 
 def test_web_serves_the_viewer_page_and_the_recording_until_ctrl_c(tmp_path):
@@ -183,18 +200,17 @@ def test_web_serves_the_viewer_page_and_the_recording_until_ctrl_c(tmp_path):
         assert wait_for(lambda: (tmp_path / "run" / "metrics.json").exists(), 60)
         n = len(decisions(tmp_path / "run"))
         if exe is not None:  # a client of the gRPC server, as the page is, saving what it gets
-            client = subprocess.Popen([exe, f"rerun+http://127.0.0.1:{grpc}/proxy", "--save", str(got)],
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                      env={**os.environ, "RERUN_ANALYTICS": "0"})
+            client = rerun_cli([exe, f"rerun+http://127.0.0.1:{grpc}/proxy", "--save", str(got)])
             assert wait_for(lambda: got.exists() and len(decision_texts(got)) == n, 30)
         assert proc.poll() is None  # still serving after the mission: until Ctrl-C
         proc.send_signal(signal.SIGINT)  # with a client connected: must not hang
         out, err = proc.communicate(timeout=20)
     finally:
-        for p in (proc, client):
-            if p is not None and p.poll() is None:
-                p.kill()
-                p.wait()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if client is not None:
+            stop(client)
     assert proc.returncode == 0, err
     assert f"http://localhost:{web}/?url=" in err and f"{grpc}%2Fproxy" in err
 
