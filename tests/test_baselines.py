@@ -19,9 +19,10 @@ from opal_explore.mapping.occupancy import FREE, OCCUPIED, OccupancyMap
 from opal_explore.planning.search import GridPlanner
 from opal_explore.planning.tsp import solve_open_tour, tour_cost
 from opal_explore.strategies.base import Belief
+from opal_explore.strategies.common import flat_of
 from opal_explore.strategies.eden import TopoGraph, local_scores, route_regions
 from opal_explore.strategies.falcon import ZoneMap, zone_adjacency, zone_labels
-from opal_explore.strategies.fuel import FuelStrategy
+from opal_explore.strategies.fuel import LINE_OF_SIGHT, LOWER_BOUND, SEARCHED, FuelStrategy, PoseRow
 from opal_explore.strategies.registry import make_strategy
 
 
@@ -107,6 +108,46 @@ def test_fuel_tour_order_of_three_frontiers():
     assert d.record["tour_ids"] == [3, 1, 2]
     assert d.target.frontier_id == 3
     assert d.record["tour_cost_s"] == pytest.approx(6.0 / 2.0, abs=0.05)  # 6.0 m at 2 m/s
+
+
+def _wall_case():
+    """The drone at the origin, a wall at x = 1 with its only door at y = 5.5..6.5. Cluster 1's
+    viewpoint is 2.5 m away behind the wall (path ~12 m, beyond the 8 m search bound), cluster
+    2's is 9.05 m away in the open, in line of sight."""
+    grid = GridSpec.from_bounds((-10, -3, 0), (6, 8, 2), 0.1)
+    omap = open_map(grid, wall_x=1.0, door_y=(5.5, 6.5))
+    fronts = [frontier_at(1, (2.55, 0.05, 1.05)), frontier_at(2, (-9.0, 0.05, 1.05))]
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder(fronts),
+               planner=GridPlanner(grid), cfg=Config())
+    return b, fronts
+
+
+def test_fuel_pose_row_is_bounded_with_line_of_sight_and_lower_bounds():
+    b, fronts = _wall_case()
+    full = b.planner.distance_field(b.omap, b.pose.xyz)  # the exact row, for comparison
+    exact_behind = full.length(flat_of(b.omap.grid, fronts[0].viewpoints[0].pos))
+    assert 10.0 < exact_behind < 14.0
+    row = PoseRow(b, fronts, [[0], [0]], bound_m=8.0)
+    assert row.kind.tolist() == [LOWER_BOUND, LOWER_BOUND]  # neither within 8 m of path
+    assert row.length[0] == pytest.approx(8.0)  # max(2.5 m straight, 8 m bound)
+    assert not row.exact(0)  # the wall blocks the straight line
+    assert row.exact(1) and row.kind[1] == LINE_OF_SIGHT and row.length[1] == pytest.approx(9.05)
+    assert row.path_field(1) is None  # straight: no grid path yet, the mission would plan it
+    row.settle([0])  # unbounded, stops once cluster 1's viewpoint is settled
+    assert row.kind[0] == SEARCHED and row.length[0] == pytest.approx(exact_behind, abs=1e-4)
+    assert row.kind[1] == SEARCHED  # nearer than cluster 1's: settled on the way, with its path
+    assert row.path_field(0) is not None and row.path_field(1) is row.path_field(0)
+
+
+def test_fuel_tour_starting_on_a_lower_bound_settles_it_and_picks_what_the_exact_row_gives():
+    """Lower bounds: 8 m to cluster 1 (behind the wall) < 9.05 m to cluster 2, so the first tour
+    starts at 1; settling it (~12 m) makes 2 first, as the exact row does."""
+    b, fronts = _wall_case()
+    s = FuelStrategy()
+    d = s.decide(b)
+    assert d.target.frontier_id == 2 and d.record["tour_ids"] == [2, 1]
+    assert d.record["pose_searches"] == 2 and s.counters["pose_first_searches"] == 1
+    assert d.target.path is not None and len(d.target.path) == 91  # the settling search's grid path
 
 
 # -- falcon --------------------------------------------------------------------------------------

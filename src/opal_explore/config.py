@@ -107,8 +107,9 @@ class FuelConfig:
     refined_radius_m: float = 5.0  # stop refining past this distance once 2 are in (exploration/refined_radius)
     top_view_num: int = 15  # viewpoints per cluster considered by the refinement (exploration/top_view_num)
     max_decay: float = 0.8  # ... with coverage >= this share of the cluster's best (exploration/max_decay)
-    pair_search_max_m: float = 8.0  # viewpoint-to-viewpoint searches stop here; farther pairs get the
-    #                                  lower bound max(straight line, this) (FUEL: A* with a time limit)
+    search_max_m: float = 8.0  # the cost searches (pose to viewpoint, viewpoint to viewpoint) stop at this
+    #                             path length; beyond, the lower bound max(straight line, this) stands in
+    #                             (FUEL: A* with a 1 ms limit, astar/max_search_time, and a fallback cost)
 
 
 @dataclass
@@ -201,7 +202,7 @@ class Config:
             "planner.replan_period_s": self.planner.replan_period_s,
             "tsp.cost_scale": self.tsp.cost_scale,
             "fuel.refined_radius_m": self.fuel.refined_radius_m,
-            "fuel.pair_search_max_m": self.fuel.pair_search_max_m,
+            "fuel.search_max_m": self.fuel.search_max_m,
             "falcon.cell_size_m": self.falcon.cell_size_m,
             "eden.node_spacing_m": self.eden.node_spacing_m,
             "eden.region_size_m": self.eden.region_size_m,

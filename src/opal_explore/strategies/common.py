@@ -42,13 +42,15 @@ def finish(rec: dict[str, Any]) -> Decision:
 
 
 def viewpoint_target(f: Frontier, index: int, field, grid: GridSpec, order: list[int] | None = None) -> Target:
-    """Target at viewpoint ``index`` of ``f`` with the grid path from ``field``; the cluster's
-    other viewpoints (in ``order`` when given) are the alternatives target validation tries."""
+    """Target at viewpoint ``index`` of ``f`` with the grid path from ``field`` (None: no path, the
+    mission searches one); the cluster's other viewpoints (in ``order`` when given) are the
+    alternatives target validation tries."""
     vp = f.viewpoints[index]
     rest = order if order is not None else range(len(f.viewpoints))
     others = [(np.asarray(f.viewpoints[i].pos, dtype=float), float(f.viewpoints[i].yaw)) for i in rest if i != index]
     return Target(kind="frontier", position=np.asarray(vp.pos, dtype=float), yaw=float(vp.yaw), frontier_id=f.id,
-                  cells=f.cells, path=field.path(flat_of(grid, vp.pos)), alternatives=others)
+                  cells=f.cells, path=None if field is None else field.path(flat_of(grid, vp.pos)),
+                  alternatives=others)
 
 
 def nearest_anywhere(belief: Belief, rec: dict) -> Decision:

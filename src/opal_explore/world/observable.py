@@ -183,7 +183,7 @@ def reachable_voxels(scene: Scene, cfg: Config, start_xyz) -> np.ndarray:
     out[trav[field.reached(trav)]] = True
     if not out.any():
         raise OpalInputError(
-            f"scene {scene.name}: start {tuple(np.round(start, 2))} is boxed in: no position with "
+            f"scene {scene.name}: start {_xyz(start)} is boxed in: no position with "
             f"{cfg.map.clearance_m} m clearance is reachable from it")
     return out.reshape(scene.grid.shape)
 
@@ -329,12 +329,17 @@ def _folder() -> Path:
     return cache_dir() / "observable"
 
 
+def _xyz(p) -> str:
+    """A position for a message: ``(x, y, z)`` in plain numbers, 2 decimals."""
+    return "(" + ", ".join(f"{float(v):.2f}" for v in np.asarray(p, dtype=float).reshape(-1)) + ")"
+
+
 def _check_start(scene: Scene, start_xyz) -> np.ndarray:
     p = np.asarray(start_xyz, dtype=np.float64).reshape(-1)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise OpalInputError(f"start must be 3 finite numbers, got {start_xyz!r}")
     if not scene.grid.in_range(scene.grid.index_of(p))[0]:
-        raise OpalInputError(f"scene {scene.name}: start {tuple(np.round(p, 2))} lies outside its box")
+        raise OpalInputError(f"scene {scene.name}: start {_xyz(p)} lies outside its box")
     return p
 
 
