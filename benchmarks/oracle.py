@@ -5,12 +5,14 @@
     observable_cached_s  the same set loaded from the cache in a fresh scene object (target < 1 s)
     oracle_plan_s        the oracle's planning on that building: set cover, path lengths, LKH
                          tour (target <= 120 s)
-    per scene            oracle and opal-nfp@10 distance and coverage from start 0, seed 0, and
-                         ``distance / oracle distance`` of opal-nfp@10
+    per scene            oracle, opal-nfp@10 and nearest distance and coverage from start 0,
+                         seed 0, ``distance / oracle distance`` of opal-nfp@10 and of nearest,
+                         and whether the oracle's distance is not longer than either (issue 8
+                         asks so on the built-in scenes), as a table
 
-Usage: ``python benchmarks/oracle.py [--quick | --scenes]`` (``--quick``: the building only;
-``--scenes``: the per-scene rows only). The cache
-folder is a fresh temporary one, so "first use" really is first.
+Usage: ``python benchmarks/oracle.py [--quick | --scenes] [--workers N]`` (``--quick``: the
+building only; ``--scenes``: the per-scene rows only; ``--workers``: missions in parallel, 1 by
+default). The cache folder is a fresh temporary one, so "first use" really is first.
 """
 
 from __future__ import annotations
@@ -20,11 +22,19 @@ import os
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 
 from _common import run_mission, shared_scene
 
-SCENES = ["complex_office", "octa_maze", "office-small", "office-medium", "two-storey",
-          "two-storey-stairwell", "leaky-tunnel"]
+SHARED = ["complex_office", "octa_maze"]
+METHODS = ["oracle", "opal-nfp@10", "nearest"]
+
+
+def scene_names() -> list[str]:
+    """The shared scenes above, then every built-in scene."""
+    from opal_explore.world.builtin import builtin_names
+
+    return SHARED + list(builtin_names())
 
 
 def building() -> dict:
@@ -58,23 +68,44 @@ def building() -> dict:
             "oracle_plan_s": oracle.info["plan_s"], "oracle": oracle.info}
 
 
-def scene_row(name: str) -> dict:
+def _mission(job: tuple[str, str]) -> tuple[str, str, dict]:
+    name, method = job
     spec = shared_scene(name) if name in ("complex_office", "octa_maze", "simple_room") else name
-    o = run_mission(spec, "oracle")
-    n = run_mission(spec, "opal-nfp@10")
+    return name, method, run_mission(spec, method)
+
+
+def scene_row(name: str, by: dict) -> dict:
+    o, n, g = by[(name, "oracle")], by[(name, "opal-nfp@10")], by[(name, "nearest")]
     return {"scene": name, "oracle_m": o["distance_m"], "oracle_cov": o["coverage_pct"],
             "oracle_plan_s": o["strategy"]["plan_s"], "viewpoints": o["strategy"]["viewpoints"],
             "nfp10_m": n["distance_m"], "nfp10_cov": n["coverage_pct"],
-            "nfp10_over_oracle": round(n["distance_m"] / o["distance_m"], 3)}
+            "nearest_m": g["distance_m"], "nearest_cov": g["coverage_pct"],
+            "nfp10_over_oracle": round(n["distance_m"] / o["distance_m"], 3),
+            "nearest_over_oracle": round(g["distance_m"] / o["distance_m"], 3),
+            "oracle_not_longer": bool(o["distance_m"] <= min(n["distance_m"], g["distance_m"]))}
+
+
+def table(rows: list[dict]) -> str:
+    head = ("| scene | oracle m | oracle cov % | viewpoints | opal-nfp@10 m | nearest m | nfp10 / oracle | "
+            "nearest / oracle | oracle not longer |\n" + "|---" * 9 + "|")
+    lines = [f"| {r['scene']} | {r['oracle_m']:.1f} | {r['oracle_cov']:.2f} | {r['viewpoints']} | "
+             f"{r['nfp10_m']:.1f} | {r['nearest_m']:.1f} | {r['nfp10_over_oracle']:.3f} | "
+             f"{r['nearest_over_oracle']:.3f} | {'yes' if r['oracle_not_longer'] else 'NO'} |" for r in rows]
+    return "\n".join([head, *lines])
 
 
 def main() -> None:
     os.environ["OPAL_CACHE_DIR"] = tempfile.mkdtemp(prefix="opal_oracle_cache_")
+    workers = int(sys.argv[sys.argv.index("--workers") + 1]) if "--workers" in sys.argv else 1
     b = {} if "--scenes" in sys.argv else building()
     print(f"40x40x4 m building: {json.dumps(b)}", file=sys.stderr)
-    rows = [] if "--quick" in sys.argv else [scene_row(s) for s in SCENES]
-    for r in rows:
-        print(f"  {json.dumps(r)}", file=sys.stderr)
+    rows = []
+    if "--quick" not in sys.argv:
+        jobs = [(s, m) for s in scene_names() for m in METHODS]
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            by = {(s, m): r for s, m, r in pool.map(_mission, jobs)}
+        rows = [scene_row(s, by) for s in scene_names()]
+        print(table(rows), file=sys.stderr)
     print(json.dumps({"observable_first_s": b.get("observable_first_s"),
                       "observable_cached_s": b.get("observable_cached_s"),
                       "oracle_plan_s": b.get("oracle_plan_s"), "scenes": rows}))

@@ -140,6 +140,37 @@ def test_leaky_tunnel_flood_counts_the_whole_box_camera_reach_does_not():
     assert new.sum() < 0.6 * old.sum()
 
 
+def test_leaky_tunnel_wall_cracks_are_5_to_10_cm_and_each_leaks_a_6_connected_flood():
+    """Every crack of the cloud (a 5-10 cm cut) empties one voxel column of the scene, floor to
+    ceiling, and below the ceiling (no ceiling hole involved) the tunnel's free space runs
+    6-connected through each crack into the margin outside the walls."""
+    from opal_explore.world.tunnel import N_CRACKS, leaky_tunnel_cloud
+
+    cloud = leaky_tunnel_cloud(0)
+    assert len(cloud.cracks) == N_CRACKS
+    assert ((cloud.crack_widths >= 0.05) & (cloud.crack_widths <= 0.10)).all()
+    scene = load_scene("leaky-tunnel")
+    g = scene.grid
+    top = int(g.index_of(np.array([[0.0, 0.0, 2.05]]))[0][2])  # the last free layer (the ceiling at 2.2 m, on a voxel face, marks both)
+    below = ~scene.occupied[:, :, : top + 1]
+    labels, _ = ndimage.label(below, structure=ndimage.generate_binary_structure(3, 1))
+    tunnel = labels[tuple(g.index_of(scene.starts[:1])[0])]
+    margin = labels[tuple(g.index_of(np.array([[-0.3, 4.6, 1.1]]))[0])]  # west of the tunnels
+    assert tunnel > 0 and margin == tunnel
+    for x, y in cloud.cracks:
+        i, j, _ = g.index_of(np.array([[x, y, 1.1]]))[0]
+        assert below[i, j, 1:top + 1].all()  # the voxel column of the crack, floor to ceiling
+        sides = [labels[a, b, 10] for a, b in ((i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)) if below[a, b, 10]]
+        assert len(sides) >= 2 and all(lab == tunnel for lab in sides)
+    # without the cracks the margin stays apart below the ceiling: the cracks are the leak
+    plugged = below.copy()
+    for x, y in cloud.cracks:
+        i, j, _ = g.index_of(np.array([[x, y, 1.1]]))[0]
+        plugged[i, j, :] = False
+    lab2, _ = ndimage.label(plugged, structure=ndimage.generate_binary_structure(3, 1))
+    assert lab2[tuple(g.index_of(scene.starts[:1])[0])] != lab2[tuple(g.index_of(np.array([[-0.3, 4.6, 1.1]]))[0])]
+
+
 def test_scenes_observable_cli_prints_and_draws(tmp_path, capsys):
     assert main(["scenes", "observable", "office-small"]) == 0
     out = capsys.readouterr().out

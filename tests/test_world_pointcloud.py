@@ -34,7 +34,8 @@ def _wall_cloud(spacing: float, jitter: float, seed: int, normal=(1.0, 0.0, 0.0)
 
 
 @pytest.mark.parametrize(("spacing", "normal"), [(0.1, (1, 0, 0)), (0.07, (1, 0, 0)),
-                                                  (0.1, (1, 0.4, 0.15))])
+                                                  (0.1, (1, 0.4, 0.15)), (0.05, (1, 0, 0)),
+                                                  (0.05, (1, 0.4, 0.15))])
 def test_sampled_wall_separates_two_rooms(spacing, normal):
     grid = GridSpec.from_bounds([0, 0, 0], [4.0, 2.0, 2.0], 0.1)
     pts = _wall_cloud(spacing, jitter=0.3 * spacing, seed=1, normal=normal)
@@ -53,6 +54,24 @@ def test_sampled_wall_separates_two_rooms(spacing, normal):
     # the wall stays thin: at most four voxels across on each line normal to an x-wall
     if normal == (1, 0, 0):
         assert occ.sum(axis=0).max() <= 4
+
+
+def test_a_dense_cloud_keeps_a_voxel_wide_gap_open_a_sparse_one_closes_it():
+    """A wall with a 10 cm slit cut out, centred on a voxel column: sampled every 5 cm (dense,
+    each point in its own voxel) the slit stays open and the two rooms are 6-connected through
+    it; sampled every 10 cm (sparse, splat and close) it is closed."""
+    grid = GridSpec.from_bounds([0, 0, 0], [4.0, 2.0, 2.0], 0.1)
+    for spacing, open_expected in ((0.05, True), (0.1, False)):
+        s = np.arange(0.0, 2.0, spacing) + spacing / 2
+        yy, zz = np.meshgrid(s, s, indexing="ij")
+        pts = np.column_stack([np.full(yy.size, 2.025), yy.ravel(), zz.ravel()])
+        pts = pts[np.abs(pts[:, 1] - 1.05) > 0.05 + 1e-9]  # the slit: y in 1.0..1.1, floor to top
+        occ, _ = rasterize_points(pts, grid)
+        labels, _ = ndimage.label(~occ, structure=SIX)
+        left = labels[tuple(grid.index_of([0.5, 1.0, 1.0])[0])]
+        right = labels[tuple(grid.index_of([3.5, 1.0, 1.0])[0])]
+        assert bool(left == right) is open_expected, spacing
+        assert bool(not occ[20, 10, 1:19].any()) is open_expected  # the slit's voxel column
 
 
 def test_spacing_is_the_median_neighbour_distance():

@@ -15,7 +15,7 @@ import numpy as np
 from opal_explore.errors import OpalInputError
 from opal_explore.world.cache import cache_key, load_entry, save_entry
 from opal_explore.world.loaders import Geometry, scene_from_entry, voxelize_entry
-from opal_explore.world.pointcloud import rasterize_points
+from opal_explore.world.pointcloud import RASTER_VERSION, rasterize_points
 from opal_explore.world.procedural import BuildingSpec, generate_building
 from opal_explore.world.scene import Scene
 from opal_explore.world.tunnel import SPACING_M, leaky_tunnel_cloud
@@ -111,7 +111,7 @@ def _load_tunnel(name: str, resolution_m: float) -> Scene:
     cloud = leaky_tunnel_cloud(_get(name).seed)
     digest = hashlib.sha256(np.ascontiguousarray(cloud.points).tobytes()).hexdigest()
     bounds = np.concatenate([cloud.bounds_min, cloud.bounds_max])
-    key = cache_key(digest, None, bounds, resolution_m, kind="builtin-cloud")
+    key = cache_key(digest, None, bounds, resolution_m, kind=f"builtin-cloud+{RASTER_VERSION}")
     entry = load_entry(key)
     if entry is None:
         grid = GridSpec.from_bounds(cloud.bounds_min, cloud.bounds_max, resolution_m)

@@ -18,7 +18,7 @@ import yaml
 from opal_explore.errors import OpalInputError
 from opal_explore.grid import GridSpec
 from opal_explore.world.cache import VoxelEntry, cache_key, file_sha256, load_entry, save_entry
-from opal_explore.world.pointcloud import rasterize_points, read_pcd
+from opal_explore.world.pointcloud import RASTER_VERSION, rasterize_points, read_pcd
 from opal_explore.world.scene import Scene
 from opal_explore.world.voxelize import voxelize_triangles
 
@@ -279,7 +279,8 @@ def load_voxels(path: Path, resolution_m: float, world_from_source: np.ndarray |
     except OSError as exc:
         raise OpalInputError(f"scene file {path} cannot be read: {exc.strerror or exc}") from exc
     b = None if bounds is None else np.concatenate([bounds[0], bounds[1]])
-    key = cache_key(digest, tf, b, resolution_m, kind="file")
+    cloud = path.suffix.lower() in (".pcd", ".ply")  # may hold points: their rasteriser's version too
+    key = cache_key(digest, tf, b, resolution_m, kind=f"file+{RASTER_VERSION}" if cloud else "file")
     entry = load_entry(key)
     if entry is None:
         geom = read_geometry(path, tf)

@@ -2,9 +2,15 @@
 
 A benchmark cloud samples its surfaces every 0.07-0.1 m, about one point per 0.1 m voxel, so
 marking only each point's voxel leaves holes that rays and the drone would pass through.
-Each point is therefore splatted into every voxel within half the point spacing of it, and the
-result is closed morphologically (3x3x3 cube), which fills gaps of up to two voxels in a
-surface while keeping doorways and corridors open.
+Such a *sparse* cloud (spacing above half a voxel) has each point splatted into every voxel
+within half the point spacing of it, and the result is closed morphologically (3x3x3 cube),
+which fills gaps of up to two voxels in a surface while keeping doorways and corridors open.
+
+A *dense* cloud (spacing at most half a voxel: two or more points per voxel edge) puts a point
+in every voxel its surfaces cross, so each point marks its own voxel only and nothing is
+closed: a gap in the cloud that empties a voxel stays open, as the scan has it (a closing would
+also close real gaps up to two voxels wide). Rays walked voxel by voxel do not pass such a
+surface (tests/test_world_pointcloud.py checks walls at several angles).
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ from opal_explore.grid import GridSpec
 
 _PCD_TYPES = {"F": "f", "I": "i", "U": "u"}
 EPS_VOXEL = 1e-4  # as in voxelize: points on the box boundary land in the boundary voxel
+DENSE_SPACING_VOXELS = 0.5  # spacing (in voxels) up to which a cloud is dense: own voxels, no closing
+RASTER_VERSION = "points-2"  # part of a cloud's voxel cache key: bump when the rasterisation changes
 
 
 # ----------------------------------------------------------------------------- PCD files
@@ -312,14 +320,16 @@ def _fill_colors(flat_new, nx: int, ny: int, nz: int, rgb, colored) -> None:
 
 def rasterize_points(points: np.ndarray, grid: GridSpec, colors: np.ndarray | None = None,
                      spacing_m: float | None = None) -> tuple[np.ndarray, np.ndarray | None]:
-    """Closed occupancy (bool, grid.shape) of a surface point cloud, and colours if given.
+    """Occupancy (bool, grid.shape) of a surface point cloud, and colours if given.
 
-    ``spacing_m`` is the cloud's point spacing (estimated when None); each point is splatted
-    into the voxels within half of it (at most one voxel), then the occupancy is closed.
+    ``spacing_m`` is the cloud's point spacing (estimated when None). A dense cloud (spacing at
+    most ``DENSE_SPACING_VOXELS`` voxels) marks each point's own voxel; a sparser one splats
+    each point into the voxels within half the spacing (at most one voxel), then is closed.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     spacing = estimate_spacing(pts) if spacing_m is None else float(spacing_m)
-    half_u = min(0.5 * spacing, grid.resolution) / grid.resolution
+    dense = spacing <= DENSE_SPACING_VOXELS * grid.resolution * (1 + 1e-6)
+    half_u = 0.0 if dense else min(0.5 * spacing, grid.resolution) / grid.resolution
     nx, ny, nz = grid.shape
     pu = np.ascontiguousarray((pts - grid.origin_array) / grid.resolution)
     occ = np.zeros(grid.size, dtype=np.uint8)
@@ -330,7 +340,7 @@ def rasterize_points(points: np.ndarray, grid: GridSpec, colors: np.ndarray | No
     colored = np.zeros(grid.size if has_rgb else 1, dtype=np.uint8)
     _splat_points(pu, half_u, nx, ny, nz, occ, prgb, has_rgb, rgb, colored)
     splat = occ.astype(bool).reshape(grid.shape)
-    closed = close_surface(splat)
+    closed = splat if dense else close_surface(splat)
     out_colors = None
     if has_rgb:
         new = np.flatnonzero((closed & ~splat).ravel())

@@ -2,13 +2,22 @@
 
 Two tunnels run along x, joined by three cross-cuts, with two dead-end branches; the cloud samples its floor, ceiling and
 walls every :data:`SPACING_M`, and its exploration box leaves space outside the walls (and
-above the ceiling), as a benchmark cloud in its own task box does. Like a real scan its walls
-have gaps: cracks of 5-10 cm across the walls, which the rasteriser closes
-(``world/pointcloud.py`` fills gaps up to two voxels, so a 5-10 cm gap of a cloud never stays
-open in 0.1 m voxels), and a few holes of 0.44 m in the ceiling that stay open: far too narrow
-to fly through (the drone needs more than twice its 0.3 m clearance), wide enough for a
-6-connected flood of free space to leak through the thin layer above the ceiling into the
-whole box. Deterministic for a seed.
+above the ceiling), as a benchmark cloud in its own task box does. Like a real scan it has
+gaps, all far too narrow to fly through (the drone needs more than twice its 0.3 m clearance)
+and wide enough for a 6-connected flood of free space to leak through:
+
+- cracks across the walls, floor to ceiling: a cut of width w (5-10 cm) removes every wall
+  point within w/2 of its centre line. A cut is centred on a 0.1 m cell of the box (the default
+  voxel), midway between that cell's two wall points, on a straight stretch of wall, so it
+  removes those two points: 10 cm of missing surface, which empties one voxel column at the
+  default resolution. (A gap narrower than a voxel cannot empty one: a voxel that holds a point
+  is occupied. The cloud is dense, 2 points per voxel edge, so the rasteriser keeps each point
+  in its own voxel and closes nothing, ``world/pointcloud.py``.) Cracks are cut in the outer
+  walls only, with the box's margin behind them: cut into the hollow pillars they let the
+  camera count hollow rock through 10 cm slits (docs/decisions.md).
+- a few 0.44 m holes in the ceiling, under a thin layer of box above it.
+
+Deterministic for a seed.
 """
 
 from __future__ import annotations
@@ -22,7 +31,9 @@ TUNNEL_HEIGHT_M = 2.2  # floor at z = 0, ceiling at this height
 BOX_MARGIN_M = 0.5  # box beyond the tunnels' footprint in x and y
 BOX_TOP_M = TUNNEL_HEIGHT_M + 0.2  # box top: a thin layer of space above the ceiling
 HOLE_HALF_M = 0.22  # open holes are 0.44 m squares: they stay open in the voxels, too narrow to fly
-N_CRACKS = 24  # 5-10 cm cracks across the walls (closed by the rasteriser)
+N_CRACKS = 24  # 5-10 cm cracks across the walls, each emptying one 0.1 m voxel column
+CRACK_CELL_M = 0.1  # cracks are centred on the box's cells of this size (the default voxel)
+CRACK_MIN_GAP_M = 1.0  # crack centres at least this far apart
 N_HOLES = 6  # open holes in the ceiling
 
 
@@ -32,8 +43,9 @@ class TunnelCloud:
     bounds_min: np.ndarray  # (3,)
     bounds_max: np.ndarray  # (3,)
     starts: np.ndarray  # (K, 3)
-    holes: np.ndarray  # (H, 3) centres of the open holes (tests)
-    cracks: int  # number of 5-10 cm cracks (closed by the rasteriser)
+    holes: np.ndarray  # (H, 3) centres of the open ceiling holes (tests)
+    cracks: np.ndarray  # (C, 2) xy centres of the wall cracks (tests)
+    crack_widths: np.ndarray  # (C,) their cut widths, m
 
 
 # footprint rectangles (x0, y0, x1, y1), m: two long tunnels joined by three cross-cuts, and
@@ -75,10 +87,18 @@ def leaky_tunnel_cloud(seed: int = 0) -> TunnelCloud:
                             np.tile(zs, len(ei))])
     # gaps: cracks of 5-10 cm across the walls (full height), a few open holes in the ceiling
     keep = np.ones(len(wall), dtype=bool)
-    wall_xy = np.column_stack([xs[ei], ys[ej]])
-    for c in rng.choice(len(wall_xy), N_CRACKS, replace=False):
-        w = rng.uniform(0.05, 0.10)
-        keep &= np.linalg.norm(wall[:, :2] - wall_xy[c], axis=1) > w / 2
+    centres = _crack_candidates(xs, ys, inside, edge, step)
+    cracks: list[np.ndarray] = []
+    widths: list[float] = []
+    for c in rng.permutation(len(centres)):
+        if len(cracks) == N_CRACKS:
+            break
+        if cracks and np.min(np.linalg.norm(np.asarray(cracks) - centres[c], axis=1)) < CRACK_MIN_GAP_M:
+            continue
+        w = float(rng.uniform(0.05, 0.10))
+        keep &= np.linalg.norm(wall[:, :2] - centres[c], axis=1) > w / 2 + 1e-9
+        cracks.append(centres[c])
+        widths.append(w)
     keep_c = np.ones(len(ceiling), dtype=bool)
     holes = []
     for c in rng.choice(len(ceiling), N_HOLES, replace=False):
@@ -89,4 +109,32 @@ def leaky_tunnel_cloud(seed: int = 0) -> TunnelCloud:
     bmin = np.array([r[:, 0].min() - BOX_MARGIN_M, r[:, 1].min() - BOX_MARGIN_M, 0.0])
     bmax = np.array([r[:, 2].max() + BOX_MARGIN_M, r[:, 3].max() + BOX_MARGIN_M, BOX_TOP_M])
     starts = np.array([[1.5, 1.2, 1.1]])
-    return TunnelCloud(points, bmin, bmax, starts, np.asarray(holes), N_CRACKS)
+    return TunnelCloud(points, bmin, bmax, starts, np.asarray(holes), np.asarray(cracks), np.asarray(widths))
+
+
+def _crack_candidates(xs: np.ndarray, ys: np.ndarray, inside: np.ndarray, edge: np.ndarray,
+                      step: float) -> np.ndarray:
+    """xy centres (N, 2) where a crack may go: midway between two neighbouring wall points that
+    share a ``CRACK_CELL_M`` cell of the box, on a straight stretch of outer wall (those two and
+    their neighbours along the wall each have exactly one outside 4-neighbour, and it lies in the
+    box's margin beyond the tunnels' footprint rectangle)."""
+    pad = np.pad(inside, 1)
+    n_out = 4 - (pad[:-2, 1:-1].astype(int) + pad[2:, 1:-1] + pad[1:-1, :-2] + pad[1:-1, 2:])
+    r = np.asarray(RECTS)
+    xx, yy = np.meshgrid(xs, ys, indexing="ij")
+    beyond = (xx < r[:, 0].min()) | (xx > r[:, 2].max()) | (yy < r[:, 1].min()) | (yy > r[:, 3].max())
+    pb = np.pad(beyond, 1)
+    near_margin = pb[:-2, 1:-1] | pb[2:, 1:-1] | pb[1:-1, :-2] | pb[1:-1, 2:]
+    straight = edge & (n_out == 1) & near_margin
+    per_cell = int(round(CRACK_CELL_M / step))  # wall points per cell along the wall (2)
+    # xs[0] - step / 2 and ys[0] - step / 2 are the box's lower corner: point 0 starts a cell
+    out = []
+    for axis, coords in ((0, xs), (1, ys)):
+        s = straight if axis == 0 else straight.T
+        for i in range(per_cell, s.shape[0] - 2 * per_cell, per_cell):  # the cell's first point
+            run = s[i - 1:i + per_cell + 1]  # the cell's points and one more on each side
+            for j in np.flatnonzero(run.all(axis=0)):
+                a = 0.5 * (coords[i] + coords[i + per_cell - 1])
+                b = ys[j] if axis == 0 else xs[j]
+                out.append((a, b) if axis == 0 else (b, a))
+    return np.asarray(out, dtype=float)
