@@ -100,7 +100,7 @@ def test_the_cache_folder_changes_with_any_kernel_source(tmp_path, monkeypatch):
     (pkg / "sub").mkdir(parents=True)
     (pkg / "a.py").write_text("from numba import njit\n@njit\ndef f(x):\n    return x\n")
     (pkg / "sub" / "b.py").write_text("from numba import njit\n@njit\ndef helper():\n    return 1\n")
-    (pkg / "c.py").write_text("from numba import njit  # calls kernels, defines none\nplain = 2\n")
+    (pkg / "c.py").write_text('"""Calls ``@njit`` kernels, defines none."""\nfrom numba import njit\nplain = 2\n')
     monkeypatch.setattr(compiled, "PACKAGE", pkg)
     assert [p.name for p in compiled.kernel_sources()] == ["a.py", "b.py"]
     key = compiled.source_key()

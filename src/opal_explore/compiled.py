@@ -26,6 +26,7 @@ import gc
 import hashlib
 import json
 import os
+import re
 import sys
 import tempfile
 import time
@@ -38,17 +39,22 @@ from numba.core import caching
 from opal_explore.paths import cache_dir
 
 PACKAGE = Path(__file__).resolve().parent
-DEFAULT_COMPILE_S = 40.0  # the first-run estimate when no earlier warm-up was timed (25-90 s seen on 2 cores)
+DEFAULT_COMPILE_S = 30.0  # the first-run estimate when no warm-up was timed here (20-75 s seen on 2 cores)
 WARM_FILE = "warm.json"  # written into a cache folder once every kernel in it is compiled
 
 CACHE_NOTE: str | None = None  # one line when the kernel cache is not the usual folder
 _state: dict[str, object] = {"loaded": set(), "dir": None, "unreported_s": 0.0}
 
 
+_DEFINES_KERNEL = re.compile(r"^\s*@njit\b", re.MULTILINE)
+
+
 def kernel_sources() -> list[Path]:
-    """The package's source files that define compiled kernels (``@njit``): what numba compiles
-    comes from these alone (Python code that calls a kernel is not part of it)."""
-    return sorted(p for p in PACKAGE.rglob("*.py") if "@njit" in p.read_text(encoding="utf-8"))
+    """The package's source files that define compiled kernels (a line decorated with njit):
+    what numba compiles comes from these alone (code that only calls a kernel is not part of
+    it, nor is this module, whose edits would otherwise recompile everything)."""
+    return sorted(p for p in PACKAGE.rglob("*.py")
+                  if _DEFINES_KERNEL.search(p.read_text(encoding="utf-8")))
 
 
 def source_key() -> str:
@@ -132,15 +138,15 @@ def cache_folder() -> Path:
 
 
 def expected_compile_s(cold: list[str]) -> float:
-    """How long compiling these parts took last time on this machine (any source version)."""
+    """How long compiling these parts took the last time on this machine (any source version)."""
     key = "+".join(cold)
-    times = []
+    latest = (-1.0, DEFAULT_COMPILE_S)
     for p in cache_folder().parent.glob(f"numba-*/{WARM_FILE}"):
         try:
-            times.append(float(json.loads(p.read_text())["times"][key]))
+            latest = max(latest, (p.stat().st_mtime, float(json.loads(p.read_text())["times"][key])))
         except (OSError, ValueError, KeyError, TypeError):
             continue
-    return max(times) if times else DEFAULT_COMPILE_S
+    return latest[1]
 
 
 # -- the warm-up ---------------------------------------------------------------------------------
