@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -125,9 +126,12 @@ def test_run_folder_holds_every_file(tmp_path, office_small, nfp_run):
 
 
 def test_opal_nfp_explores_complex_office():
+    """The first 50 m on FALCON's office (a mesh scene): the whole flight, >= 95 %, is
+    benchmarks/acceptance.py's (45 s, too long for the suite)."""
     scene = load_scene(SHARED / "complex_office.yaml")
-    mission, r = fly(scene, "opal-nfp@10")
+    cfg = Config()
+    mission, r = fly(scene, "opal-nfp@10", cfg=replace(cfg, sim=replace(cfg.sim, max_distance_m=50.0)))
     m = r.metrics
-    assert m["coverage_pct"] >= 95.0
+    assert m["coverage_pct"] >= 25.0 and m["pans"] >= 10 and 49.0 <= m["distance_m"] <= 51.0
     assert m["collisions"] == 0
     assert m["time_elapsed_s"] == pytest.approx(m["time_exec_s"] + m["time_pan_s"] + m["time_compute_s"], abs=1e-3)
