@@ -370,22 +370,25 @@ def _compile(cold: list[str], jobs: int, say: Callable[[str], None] | None) -> N
         from concurrent.futures import ProcessPoolExecutor
 
         child, mine = work
+        pool, future = None, None
         try:
             pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
             future = pool.submit(_run_job, child)
         except Exception as exc:  # noqa: BLE001 - no process could start: compile it all here
-            future = None
             if say is not None:
                 say(f"compiling in a second process failed ({type(exc).__name__}): compiling here")
-        _run_job(mine)
-        if future is not None:
-            try:
-                future.result()
-                return
-            except Exception as exc:  # noqa: BLE001 - e.g. no importable __main__ (stdin, REPL)
-                if say is not None:
-                    say(f"compiling in a second process failed ({type(exc).__name__}): compiling here")
-            finally:
+        try:
+            _run_job(mine)
+            if future is not None:
+                try:
+                    future.result()
+                    return
+                except Exception as exc:  # noqa: BLE001 - e.g. no importable __main__ (stdin, REPL)
+                    if say is not None:
+                        say(f"compiling in a second process failed ({type(exc).__name__}): "
+                            f"compiling here")
+        finally:
+            if pool is not None:
                 pool.shutdown()
         _run_job(child)
         return
