@@ -276,8 +276,8 @@ def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
             m = mission_mod.Mission(scene=scene, cfg=cfg, strategy=strategy,
                                     start_xyz=scene.starts[0], seed=0, method=method)
             m.run()
-            # the periodic re-plan's line-of-sight test (a tiny mission rarely gets to it)
-            segment_free(m.omap, scene.starts[0], scene.starts[0] + 0.2)
+        # the periodic re-plan's line-of-sight test (a tiny mission rarely gets to it)
+        segment_free(m.omap, scene.starts[0], scene.starts[0] + 0.2)
     finally:
         mission_mod.render_into_map = real
 
