@@ -2,21 +2,27 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-# the package and what a mission needs; then what the tests add (pytest, ruff, ray)
+PIP := $(BIN)/pip install -q --no-compile
+# the package and what a mission needs (demo); the package with what the tests add (pytest,
+# ruff, Ray, rerun, the model clients), in one pass. --no-compile: Python compiles the modules
+# it imports, when it first imports them, instead of pip compiling every file of every package
+# (half the install time, for Ray, pyarrow and the SDKs that the tests barely import).
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-dev
 
 .PHONY: setup demo test lint warmup clean
 
-$(STAMP): pyproject.toml
+$(VENV)/bin/python:
 	$(PY) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e .
+	$(PIP) --upgrade pip
+
+$(STAMP): pyproject.toml | $(VENV)/bin/python
+	$(PIP) -e .
 	touch $(STAMP)
 
-$(TEST_STAMP): $(STAMP)
-	$(BIN)/pip install -q -e '.[dev]'
-	touch $(TEST_STAMP)
+$(TEST_STAMP): pyproject.toml | $(VENV)/bin/python
+	$(PIP) -e '.[dev]'
+	touch $(STAMP) $(TEST_STAMP)
 
 setup: $(STAMP)
 
@@ -27,7 +33,8 @@ warmup: $(STAMP)
 demo: warmup
 	$(BIN)/opal explore --scene office-small --method opal-nfp@10 --start 0 --seed 0 --out runs/demo
 
-test: $(TEST_STAMP) warmup
+test: $(TEST_STAMP)
+	$(BIN)/opal warmup
 	$(BIN)/python -m pytest
 
 lint: $(TEST_STAMP)

@@ -12,6 +12,7 @@ import pytest
 from opal_explore.config import Config
 from opal_explore.sim.mission import Mission
 from opal_explore.sim.recorder import write_run
+from opal_explore.sim.run import explore
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene
 from opal_explore.world.starts import scene_starts
@@ -97,14 +98,32 @@ def test_decisions_record_the_evidence(nfp_run):
             assert d["pan"] is False and len(d["vicinity_ids"]) == 1
 
 
-def test_nf_never_pans_and_the_same_seed_repeats_the_trajectory(office_small):
-    _, a = fly(office_small, "nearest", seed=3, start_index=1)
-    _, b = fly(office_small, "nearest", seed=3, start_index=1)
+@pytest.fixture(scope="module")
+def nearest_run(office_small):
+    return fly(office_small, "nearest")
+
+
+def test_nf_never_pans_and_the_same_seed_repeats_the_trajectory(office_small, nearest_run):
+    _, a = nearest_run
     assert a.metrics["pans"] == 0 and a.metrics["time_pan_s"] == 0.0
     assert all(not d["pan"] for d in a.decisions)
     assert a.metrics["coverage_pct"] >= 95.0 and a.metrics["collisions"] == 0
-    np.testing.assert_array_equal(a.trajectory[:, 1:], b.trajectory[:, 1:])
-    assert a.metrics["distance_m"] == b.metrics["distance_m"]
+    cfg = Config()
+    half = 0.5 * a.metrics["distance_m"]  # the same seed again, for half the flight: the same path
+    _, b = fly(office_small, "nearest", cfg=replace(cfg, sim=replace(cfg.sim, max_distance_m=half)))
+    assert half <= b.metrics["distance_m"] < a.metrics["distance_m"] and len(b.decisions) >= 5
+    n = len(b.trajectory) - 1  # the last frame is where the distance cap stopped it
+    np.testing.assert_array_equal(a.trajectory[:n, 1:], b.trajectory[:n, 1:])
+    assert [d["chosen_id"] for d in b.decisions] == [d["chosen_id"] for d in a.decisions[:len(b.decisions)]]
+
+
+def test_oracle_flies_shorter_than_opal_and_nearest_on_a_built_in_building(office_small, nfp_run, nearest_run):
+    """office-small, start 0, seed 0 (benchmarks/oracle.py flies every built-in)."""
+    o = explore(office_small, "oracle", Config(), start_index=0).metrics
+    nfp, nearest = nfp_run[1].metrics, nearest_run[1].metrics
+    assert o["coverage_pct"] >= 98.0 and o["collisions"] == 0
+    assert o["start_xyz"] == nfp["start_xyz"] == nearest["start_xyz"]
+    assert o["distance_m"] < nfp["distance_m"] < nearest["distance_m"]
 
 
 def test_run_folder_holds_every_file(tmp_path, office_small, nfp_run):

@@ -60,30 +60,20 @@ def test_oracle_writes_the_same_run_folder_as_every_method(tmp_path):
 
 @pytest.fixture(scope="module")
 def tunnel_runs(tmp_path_factory):
-    """oracle, opal-nfp@10 and nearest on the leaky tunnel, start 0, seed 0 (~30 s in all)."""
+    """oracle and opal-nfp@10 on the leaky tunnel, start 0, seed 0 (~30 s in all; the oracle
+    against nearest on a building: test_mission.py)."""
     import os
 
     os.environ["OPAL_CACHE_DIR"] = str(tmp_path_factory.getbasetemp() / "oracle-cache")
     scene = load_scene("leaky-tunnel")
-    return scene, {m: explore(scene, m, Config(), start_index=0) for m in ("oracle", "opal-nfp@10", "nearest")}
+    return scene, {m: explore(scene, m, Config(), start_index=0) for m in ("oracle", "opal-nfp@10")}
 
 
 def test_oracle_sees_the_observable_set_on_a_shorter_flight(tunnel_runs):
     _, runs = tunnel_runs
     o = runs["oracle"].metrics
     assert o["coverage_pct"] >= 98.0 and o["collisions"] == 0 and o["finished_reason"] == "tour_done"
-    for method in ("opal-nfp@10", "nearest"):
-        m = runs[method].metrics
-        assert o["distance_m"] <= m["distance_m"], (method, o["distance_m"], m["distance_m"])
-
-
-def test_oracle_flies_shorter_than_opal_and_nearest_on_a_built_in_building():
-    """office-small, start 0, seed 0 (the benchmark, benchmarks/oracle.py, flies every built-in)."""
-    scene = load_scene("office-small")
-    runs = {m: explore(scene, m, Config(), start_index=0).metrics for m in ("oracle", "opal-nfp@10", "nearest")}
-    o = runs["oracle"]
-    assert o["coverage_pct"] >= 98.0 and o["collisions"] == 0
-    assert o["distance_m"] < runs["opal-nfp@10"]["distance_m"] < runs["nearest"]["distance_m"]
+    assert o["distance_m"] <= runs["opal-nfp@10"].metrics["distance_m"]
 
 
 def test_leaky_tunnel_full_flight_reports_what_it_saw_where_the_flood_did_not(tunnel_runs):

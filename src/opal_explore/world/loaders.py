@@ -9,10 +9,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import trimesh
 import yaml
 
 from opal_explore.errors import OpalInputError
@@ -26,6 +25,9 @@ YAML_SUFFIXES = (".yaml", ".yml")
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".glb")
 POINT_SUFFIXES = (".pcd", ".ply")
 SUPPORTED_SUFFIXES = (".yaml", ".yml", ".stl", ".obj", ".ply", ".glb", ".pcd")
+if TYPE_CHECKING:
+    import trimesh
+
 DEFAULT_GRAY = (180, 180, 180)  # colour of uncoloured parts of an otherwise coloured mesh
 
 
@@ -165,6 +167,8 @@ def _face_colors(mesh: trimesh.Trimesh) -> np.ndarray | None:
 
 def _mesh_parts(loaded: Any) -> tuple[list[tuple[trimesh.Trimesh, np.ndarray]], list[Any]]:
     """(mesh, node transform) pairs and point clouds of whatever trimesh returned."""
+    import trimesh
+
     if isinstance(loaded, trimesh.Trimesh):
         return [(loaded, np.eye(4))], []
     if isinstance(loaded, trimesh.PointCloud):
@@ -192,6 +196,8 @@ def read_geometry(path: Path, world_from_source: np.ndarray) -> Geometry:
     if suffix == ".pcd":
         pts, cols = read_pcd(path)
         return _checked_points(_apply(world_from_source, pts), cols, f"point cloud {path}")
+    import trimesh  # here, not at the top: it takes half a second to import
+
     try:
         loaded = trimesh.load(str(path), file_type=suffix[1:], process=False)
     except Exception as exc:  # noqa: BLE001 - trimesh raises many types for damaged files

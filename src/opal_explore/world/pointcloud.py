@@ -19,8 +19,6 @@ from pathlib import Path
 
 import numpy as np
 from numba import njit
-from scipy import ndimage
-from scipy.spatial import cKDTree
 
 from opal_explore.errors import OpalInputError
 from opal_explore.grid import GridSpec
@@ -255,6 +253,9 @@ def estimate_spacing(points: np.ndarray, sample: int = 20000, seed: int = 0) -> 
     pts = np.asarray(points, dtype=np.float64)
     if len(pts) < 2:
         return 0.0
+    # scipy's imports are lazy here: this module loads with every scene
+    from scipy.spatial import cKDTree
+
     tree = cKDTree(pts, balanced_tree=False, compact_nodes=False)
     rng = np.random.default_rng(seed)
     idx = rng.choice(len(pts), size=min(sample, len(pts)), replace=False)
@@ -354,6 +355,8 @@ def close_surface(occupied: np.ndarray) -> np.ndarray:
     surfaces on the boundary close too, and the result always contains the input."""
     pad = 2
     padded = np.pad(occupied, pad, mode="edge")
+    from scipy import ndimage
+
     closed = ndimage.binary_closing(padded, structure=np.ones((3, 3, 3), bool))
     closed = closed[pad:-pad, pad:-pad, pad:-pad]
     return closed | occupied

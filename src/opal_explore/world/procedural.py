@@ -20,12 +20,15 @@ from __future__ import annotations
 import colorsys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 import yaml
 
 from opal_explore.errors import OpalInputError
+
+if TYPE_CHECKING:
+    import trimesh  # imported where a mesh is built: it costs half a second at start-up
 
 WALL_COLORS = ((232, 228, 218), (220, 228, 236))  # per storey
 SLAB_COLOR = (128, 128, 128)
@@ -92,6 +95,8 @@ class _Boxes:
             self.rgb.append(tuple(int(c) for c in rgb))
 
     def mesh(self, shift: np.ndarray) -> trimesh.Trimesh:
+        import trimesh
+
         unit = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
         tv = np.asarray(unit.vertices) + 0.5  # unit cube [0, 1]^3
         tf = np.asarray(unit.faces)
