@@ -2,11 +2,9 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-PIP := $(BIN)/pip install -q --no-compile
+PIP := $(BIN)/pip install -q
 # the package and what a mission needs (demo); the package with what the tests add (pytest,
-# ruff, Ray, rerun, the model clients), in one pass. --no-compile: Python compiles the modules
-# it imports, when it first imports them, instead of pip compiling every file of every package
-# (half the install time, for Ray, pyarrow and the SDKs that the tests barely import).
+# ruff, Ray, rerun, the model clients), in one pass
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-dev
 

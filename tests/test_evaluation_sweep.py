@@ -2,11 +2,12 @@
 
 The fake runner has explore_metrics' signature and writes a small run folder with a synthetic
 curve.csv whose terminal distance depends on the method and the run, so that AUC and d_max
-can be computed by hand. Workers are spawned processes: the runner must live at module level.
+can be computed by hand. Workers are separate processes: the runner must live at module level.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -224,6 +225,35 @@ def test_a_sweep_killed_part_way_resumes_with_every_run_once_and_none_recomputed
     assert sorted((r["method"], int(r["run"])) for r in rows) == sorted((m, r) for m in METHODS for r in range(4))
     leftovers = [p for p in (out / "runs").rglob(".*")]
     assert leftovers == []
+
+
+def test_a_sweep_killed_alone_leaves_no_worker_running(tmp_path):
+    """Only the sweep process is killed, not its group: its workers (forks of the fork server)
+    notice within a second or two and end, and so does the server."""
+    out = tmp_path / "q"
+    log = tmp_path / "calls.jsonl"
+    env = {**os.environ, "FAKE_CALLS": str(log), "FAKE_SLEEP_S": "30"}  # both workers mid-run
+    proc = subprocess.Popen([sys.executable, "-c", _sweep_script(out)], env=env, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(calls(log)) < 2:
+            time.sleep(0.05)
+        assert len(calls(log)) == 2
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+        deadline = time.monotonic() + 10
+        alive = True
+        while alive and time.monotonic() < deadline:
+            try:
+                os.killpg(proc.pid, 0)  # anything left in the sweep's process group?
+            except ProcessLookupError:
+                alive = False
+            else:
+                time.sleep(0.1)
+        assert not alive, "workers outlived the sweep"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
 
 
 def test_model_methods_without_a_model_stop_the_sweep_before_it_starts_unless_skipped(tmp_path, monkeypatch):

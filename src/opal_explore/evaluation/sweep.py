@@ -99,12 +99,41 @@ def _single_thread_env() -> dict[str, str]:
 
 # ---------------------------------------------------------------- local process pool
 
+# What a worker imports before its first run: the fork server imports it once, and every worker
+# (a new one after a crash or a time limit too) starts as a fork of it, in milliseconds instead of
+# the second or two a fresh interpreter needs for numpy, numba and scipy.
+WORKER_PRELOAD = ("opal_explore.sim.run", "opal_explore.evaluation.sweep")
 
-def _watch_parent(parent_pid: int) -> None:
-    """End this worker when the sweep process dies (a killed sweep must not leave runs going)."""
+
+def _worker_context(runner: Runner):
+    """The multiprocessing context for pool workers: a fork server where the platform has one
+    (no fork of this process, which may hold threads, scenes and a model client), else spawn.
+    A runner defined in a script's ``__main__`` needs spawn, which imports the script in the
+    worker (the fork server does not)."""
+    import multiprocessing as mp
+
+    if "forkserver" not in mp.get_all_start_methods() or getattr(runner, "__module__", "") == "__main__":
+        return mp.get_context("spawn")
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(list(WORKER_PRELOAD))
+    return ctx
+
+
+
+def _watch_parent(sweep_pid: int) -> None:
+    """End this worker when the sweep process dies (a killed sweep must not leave runs going).
+    A worker forked by the fork server is the server's child, and the server ends with the
+    sweep, so a change of parent or a vanished sweep process both mean: stop."""
+    parent = os.getppid()
     while True:
-        if os.getppid() != parent_pid:
+        if os.getppid() != parent:
             os._exit(1)
+        try:
+            os.kill(sweep_pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except PermissionError:
+            pass
         time.sleep(0.5)
 
 
@@ -122,7 +151,13 @@ def _worker_main(conn, parent_pid: int) -> None:
             msg = conn.recv()
         except (EOFError, OSError):
             return
-        if msg[0] == "setup":
+        if msg[0] == "context":  # the sweep's environment, folder and import path of now
+            env, folder, path = msg[1], msg[2], msg[3]
+            os.environ.clear()
+            os.environ.update(env)
+            os.chdir(folder)
+            sys.path[:] = path
+        elif msg[0] == "setup":
             cfg, runner = msg[1], msg[2]
             conn.send(("setup_done",))
         elif msg[0] == "scene":
@@ -150,8 +185,8 @@ class _Worker:
 
 
 class ProcessPoolBackend:
-    """Long-lived worker processes (spawned), one run at a time each; kills a run past its time
-    limit and replaces a worker that died."""
+    """Long-lived worker processes (forks of a fork server), one run at a time each; kills a
+    run past its time limit and replaces a worker that died."""
 
     def __init__(self, workers: int, time_limit_s: float | None = None) -> None:
         if workers < 1:
@@ -174,15 +209,17 @@ class ProcessPoolBackend:
                 else:
                     os.environ[k] = v
         child_conn.close()
+        # a forked worker has the fork server's environment, folder and sys.path, which is
+        # this process's as it was when the server started: send today's (spawn does the same)
+        parent_conn.send(("context", {**os.environ, **_single_thread_env()}, os.getcwd(), list(sys.path)))
         parent_conn.send(("setup", cfg, runner))
         return _Worker(proc, parent_conn)
 
     def run(self, tasks: list[RunTask], scenes: Mapping[str, Scene], cfg: Config,
             runner: Runner) -> Iterator[TaskOutcome]:
-        import multiprocessing as mp
         from multiprocessing.connection import wait
 
-        ctx = mp.get_context("spawn")
+        ctx = _worker_context(runner)
         queue = deque(tasks)
         pool: list[_Worker] = []
         try:
