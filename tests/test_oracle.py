@@ -60,25 +60,25 @@ def test_oracle_writes_the_same_run_folder_as_every_method(tmp_path):
 
 @pytest.fixture(scope="module")
 def tunnel_runs(tmp_path_factory):
-    """oracle and opal-nfp@10 on the leaky tunnel, start 0, seed 0 (~30 s in all; the oracle
-    against nearest on a building: test_mission.py)."""
+    """oracle and nearest on the leaky tunnel, start 0, seed 0 (~20 s in all; the oracle against
+    OPAL-NFP10 and nearest on a building: test_mission.py)."""
     import os
 
     os.environ["OPAL_CACHE_DIR"] = str(tmp_path_factory.getbasetemp() / "oracle-cache")
     scene = load_scene("leaky-tunnel")
-    return scene, {m: explore(scene, m, Config(), start_index=0) for m in ("oracle", "opal-nfp@10")}
+    return scene, {m: explore(scene, m, Config(), start_index=0) for m in ("oracle", "nearest")}
 
 
 def test_oracle_sees_the_observable_set_on_a_shorter_flight(tunnel_runs):
     _, runs = tunnel_runs
     o = runs["oracle"].metrics
     assert o["coverage_pct"] >= 98.0 and o["collisions"] == 0 and o["finished_reason"] == "tour_done"
-    assert o["distance_m"] <= runs["opal-nfp@10"].metrics["distance_m"]
+    assert o["distance_m"] <= runs["nearest"].metrics["distance_m"]
 
 
 def test_leaky_tunnel_full_flight_reports_what_it_saw_where_the_flood_did_not(tunnel_runs):
     scene, runs = tunnel_runs
-    res = runs["opal-nfp@10"]
+    res = runs["nearest"]
     assert res.metrics["finished_reason"] == "no_reachable_frontier"  # flew it end to end
     assert res.metrics["coverage_pct"] >= 95.0
     known = res.omap.known_mask()
