@@ -95,12 +95,23 @@ def table(rows: list[dict]) -> str:
 
 
 def main() -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=__doc__.split("\n\n", 1)[1],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    only = ap.add_mutually_exclusive_group()
+    only.add_argument("--quick", action="store_true", help="the building's figures only")
+    only.add_argument("--scenes", action="store_true", help="the per-scene rows only")
+    ap.add_argument("--workers", type=int, default=1, help="missions in parallel (default 1)")
+    args = ap.parse_args()
+    if args.workers < 1:
+        ap.error(f"--workers {args.workers}: need at least 1")
     os.environ["OPAL_CACHE_DIR"] = tempfile.mkdtemp(prefix="opal_oracle_cache_")
-    workers = int(sys.argv[sys.argv.index("--workers") + 1]) if "--workers" in sys.argv else 1
-    b = {} if "--scenes" in sys.argv else building()
+    workers = args.workers
+    b = {} if args.scenes else building()
     print(f"40x40x4 m building: {json.dumps(b)}", file=sys.stderr)
     rows = []
-    if "--quick" not in sys.argv:
+    if not args.quick:
         jobs = [(s, m) for s in scene_names() for m in METHODS]
         with ProcessPoolExecutor(max_workers=workers) as pool:
             by = {(s, m): r for s, m, r in pool.map(_mission, jobs)}

@@ -125,6 +125,10 @@ def peak_rss_mb() -> float:
 
 
 def main() -> int:
+    import argparse
+
+    argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=__doc__.split("\n\n", 1)[1],
+                            formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     f = frame_ms()
     f_ms = f["fused"]
     print(f"  frame: {f_ms:.3f} ms fused (the mission's sensor), {f['separate']:.3f} ms as "
