@@ -126,8 +126,8 @@ def test_the_oracle_finding_no_viewpoint_is_one_line_and_exit_2(tmp_path, capsys
 
     real = ob.compute_observable
 
-    def no_poses(scene, cfg, start):
-        obs = real(scene, cfg, start)
+    def no_poses(scene, cfg, start, say=None):
+        obs = real(scene, cfg, start)  # (computed silently: the one line is the error's)
         return dataclasses.replace(obs, positions=np.zeros((0, 3)), gains=np.zeros(0, dtype=obs.gains.dtype))
 
     monkeypatch.setattr(ob, "compute_observable", no_poses)

@@ -44,11 +44,20 @@ def test_oracle_is_registered_and_needs_the_ground_truth():
         oracle.decide(None)  # type: ignore[arg-type]
 
 
-def test_oracle_writes_the_same_run_folder_as_every_method(tmp_path):
+def test_oracle_writes_the_same_run_folder_as_every_method(tmp_path, monkeypatch):
+    monkeypatch.setenv("OPAL_CACHE_DIR", str(tmp_path / "cache"))  # the observable set: computed here
     scene = closet_room()
     cfg = Config()
-    ro = explore(scene, "oracle", cfg, start_xyz=scene.starts[0], out=tmp_path / "o")
-    rn = explore(scene, "nearest", cfg, start_xyz=scene.starts[0], out=tmp_path / "n")
+    said: list[str] = []
+    ro = explore(scene, "oracle", cfg, start_xyz=scene.starts[0], out=tmp_path / "o", say=said.append)
+    assert said[0].startswith(f"observable set of {scene.name}: rendering ")
+    assert said[1].startswith(f"observable set of {scene.name}: {ro.metrics['observable_voxels']} voxels in ")
+    assert said[2] == f"oracle: choosing viewpoints and a tour on the ground truth of {scene.name}"
+    n_vp = ro.metrics["strategy"]["viewpoints"]
+    assert said[3].startswith(f"oracle: {n_vp} viewpoints, planned cover ") and len(said) == 4
+    said.clear()
+    rn = explore(scene, "nearest", cfg, start_xyz=scene.starts[0], out=tmp_path / "n", say=said.append)
+    assert said == []  # the same scene and settings: the set is cached, nothing to say
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == sorted(p.name for p in (tmp_path / "n").iterdir())
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert m["method"] == "oracle" and m["collisions"] == 0 and m["finished_reason"] == "tour_done"

@@ -336,7 +336,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
     if is_model_method(args.method):  # key, server and extra: checked before anything else
         from opal_explore.llm import open_client
 
-        open_client(cfg.llm, say=_say)
+        open_client(cfg.llm)  # fails here; its notes come once, from the mission's own client
     if args.live or args.web or args.rrd:
         from opal_explore.viz.rerun_log import require_rerun
 
@@ -369,8 +369,14 @@ def cmd_explore(args: argparse.Namespace) -> int:
             bar.set_postfix_str(f"{dist:6.1f} m, {t:6.1f} s sim", refresh=False)
             bar.update(0)
 
+    def say(line: str) -> None:  # above the bar, which stays at the bottom
+        if bar is not None:
+            bar.write(f"opal: {line}", file=sys.stderr)
+        else:
+            _say(line)
+
     result = explore(scene, args.method, cfg, start_index=start_index, start_xyz=start_xyz, seed=args.seed,
-                     out=out, progress=progress, observer=observer, selector=args.selector)
+                     out=out, progress=progress, observer=observer, selector=args.selector, say=say)
     if observer is not None:
         observer.close()
     if bar is not None:

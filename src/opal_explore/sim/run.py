@@ -54,8 +54,11 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
         from opal_explore.io import check_writable
 
         check_writable(out)
+    from opal_explore.world.observable import compute_observable
+
+    compute_observable(scene, cfg, start, say=say)  # the coverage denominator: said when computed
     if getattr(strategy, "reads_ground_truth", False):  # the oracle, by name: plans on the Scene
-        strategy.read_ground_truth(scene, cfg, start)
+        strategy.read_ground_truth(scene, cfg, start, say=say)
     mission = Mission(scene=scene, cfg=cfg, strategy=strategy, start_xyz=start, seed=seed,
                       start_index=index, method=strategy.name, progress=progress,
                       observer=observer)

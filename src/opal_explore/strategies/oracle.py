@@ -152,18 +152,21 @@ class GroundTruthOracle(Strategy):
 
     # -- before the flight --------------------------------------------------------------------
 
-    def read_ground_truth(self, scene, cfg, start_xyz) -> None:
-        """Choose the viewpoints and the tour (see the module docstring)."""
+    def read_ground_truth(self, scene, cfg, start_xyz, say=None) -> None:
+        """Choose the viewpoints and the tour (see the module docstring); ``say`` hears a line
+        before and after (planning takes seconds to minutes, before the mission's clock)."""
         from opal_explore.planning.search import GridPlanner
         from opal_explore.planning.tsp import solve_open_tour
         from opal_explore.world.observable import Panoramas, compute_observable, truth_map
 
         t0 = time.perf_counter()
         start = np.asarray(start_xyz, dtype=np.float64).reshape(3)
-        obs = compute_observable(scene, cfg, start)
+        obs = compute_observable(scene, cfg, start, say=say)
         t_obs = time.perf_counter() - t0
         if len(obs.positions) == 0:
             raise OpalInputError(f"scene {scene.name}: the oracle finds no viewpoint (no reachable pose)")
+        if say is not None:
+            say(f"oracle: choosing viewpoints and a tour on the ground truth of {scene.name}")
         oc = cfg.oracle
         pano = Panoramas(scene, replace(cfg, observable=replace(cfg.observable, ray_step_deg=oc.ray_step_deg)))
         t1 = time.perf_counter()
@@ -200,6 +203,9 @@ class GroundTruthOracle(Strategy):
                      "renders": renders, "observable_s": round(t_obs, 3), "cover_s": round(t_cover, 3),
                      "paths_s": round(t_paths, 3), "grid_dijkstras": n_grid, "tour_s": round(t_tour, 3),
                      "plan_s": round(time.perf_counter() - t0, 3)}
+        if say is not None:
+            say(f"oracle: {len(chosen)} viewpoints, planned cover {100.0 * planned:.1f} %, tour "
+                f"{tour.cost:.1f} m ({solver}), planned in {self.info['plan_s']:.1f} s")
 
     # -- in flight ----------------------------------------------------------------------------
 

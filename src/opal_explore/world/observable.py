@@ -48,6 +48,8 @@ from opal_explore.world.cache import cache_dir
 from opal_explore.world.scene import Scene
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from opal_explore.config import Config
     from opal_explore.mapping.occupancy import OccupancyMap
 
@@ -378,9 +380,11 @@ def _save(entry: ObservableSet, starts: np.ndarray) -> Path | None:
         compute_s=np.float64(entry.compute_s), settings=np.str_(json.dumps(entry.settings)))
 
 
-def compute_observable(scene: Scene, cfg: Config, start_xyz) -> ObservableSet:
+def compute_observable(scene: Scene, cfg: Config, start_xyz,
+                       say: Callable[[str], None] | None = None) -> ObservableSet:
     """The observable set of the start's reachable component, computed (about a minute on a
-    40 x 40 x 4 m building, see benchmarks/oracle.py) or loaded from the cache."""
+    40 x 40 x 4 m building, see benchmarks/oracle.py) or loaded from the cache. ``say`` hears
+    one line before a computation and one after it (nothing when the set is cached)."""
     start = _check_start(scene, start_xyz)
     key = _cache_key(scene, cfg)
     start_flat = int(scene.grid.flat(scene.grid.index_of(start))[0])
@@ -404,9 +408,14 @@ def compute_observable(scene: Scene, cfg: Config, start_xyz) -> ObservableSet:
             _save(entry, starts)
             return entry
     positions = sample_poses(reach, scene.grid, cfg.observable.pose_spacing_m)
+    if say is not None:
+        say(f"observable set of {scene.name}: rendering {len(positions)} panoramas from the start's "
+            f"region (first use of this scene and settings; cached in {_folder()})")
     seen = np.zeros(scene.grid.size, dtype=np.uint8)
     gains = Panoramas(scene, cfg).render_parallel(positions, seen)
     mask = seen.astype(bool).reshape(shape)
+    if say is not None:
+        say(f"observable set of {scene.name}: {int(mask.sum())} voxels in {time.perf_counter() - t0:.1f} s")
     entry = ObservableSet(mask, reach, positions, gains, time.perf_counter() - t0, False, key,
                           None, settings_of(cfg), DEFINITION, VERSION)
     starts = np.array([start_flat], dtype=np.int64)
