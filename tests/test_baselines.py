@@ -110,6 +110,24 @@ def test_fuel_tour_order_of_three_frontiers():
     assert d.record["tour_cost_s"] == pytest.approx(6.0 / 2.0, abs=0.05)  # 6.0 m at 2 m/s
 
 
+def test_fuel_in_flight_weighs_the_heading_change_of_the_first_leg():
+    """The same three clusters as above, asked in flight (a periodic re-plan) while flying +x at
+    2 m/s: turning back to x = -1.5 costs w_dir * pi = 4.7 s more (FUEL's computeCost), so the
+    tour now sweeps the side the drone is heading to first and ends at -1.5 (7.45 m, whether it
+    takes 1.2 or 3.0 first: the same length)."""
+    grid = GridSpec.from_bounds((-5, -3, 0), (6, 3, 2), 0.1)
+    omap = open_map(grid)
+    fronts = [frontier_at(1, (1.2, 0.05, 1.05)), frontier_at(2, (3.0, 0.05, 1.05)),
+              frontier_at(3, (-1.5, 0.05, 1.05))]
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder(fronts),
+               planner=GridPlanner(grid), cfg=Config(), in_flight=True, velocity=np.array([2.0, 0.0, 0.0]))
+    d = FuelStrategy().decide(b)
+    assert d.record["tour_ids"][-1] == 3 and d.target.frontier_id in (1, 2)
+    assert d.record["tour_cost_s"] == pytest.approx(7.45 / 2.0, abs=0.05)  # straight on: no turn
+    b.velocity = np.array([-2.0, 0.0, 0.0])  # flying -x: the far side first, as at rest
+    assert FuelStrategy().decide(b).record["tour_ids"] == [3, 1, 2]
+
+
 def _wall_case():
     """The drone at the origin, a wall at x = 1 with its only door at y = 5.5..6.5. Cluster 1's
     viewpoint is 2.5 m away behind the wall (path ~12 m, beyond the 8 m search bound), cluster

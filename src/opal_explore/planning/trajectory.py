@@ -604,7 +604,7 @@ def _assemble(t: np.ndarray, pos, vel, acc, s, yaw0: float, yaw_prof: _AnyYaw,
                       s=s, profile=profile, yaw_track=track)
 
 
-def _state_at(traj: Trajectory, t: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+def state_at(traj: Trajectory, t: float) -> tuple[np.ndarray, np.ndarray, float, float]:
     """(position, velocity, yaw, yaw rate) of a trajectory at time t: exact from its path and yaw
     profiles when it has them (see ``Trajectory.sample``), else interpolated from the samples."""
     t = min(max(float(t), float(traj.t[0])), float(traj.t[-1]))
@@ -669,7 +669,7 @@ def lead_point(traj: Trajectory, t_now: float, vehicle_cfg: VehicleConfig) -> np
     """Where a splice at ``t_now`` leaves the current heading: straight ahead along the current
     velocity by the braking distance v^2 / (2 a_max) plus a margin (for the corner blended
     there), so that the drone can stop at it; the current position when at rest."""
-    pos, vel, _, _ = _state_at(traj, t_now)
+    pos, vel, _, _ = state_at(traj, t_now)
     v = float(np.linalg.norm(vel))
     if v <= 1e-9:
         return pos
@@ -691,7 +691,7 @@ def continue_trajectory(traj: Trajectory, t_now: float, path, yaw_end: float,
     """
     if not math.isfinite(float(yaw_end)):
         raise OpalInputError(f"yaw_end must be a finite angle, got {yaw_end!r}")
-    p_now, vel, yaw_now, rate_now = _state_at(traj, t_now)
+    p_now, vel, yaw_now, rate_now = state_at(traj, t_now)
     v0 = float(np.linalg.norm(vel))
     p = _clean_waypoints(np.vstack([p_now, _clean_waypoints(path)]))
     if v0 > 1e-9:
@@ -746,7 +746,7 @@ def braking_trajectory(traj: Trajectory, t_now: float, vehicle_cfg: VehicleConfi
     their sampled positions.
     """
     t_now = min(max(float(t_now), float(traj.t[0])), float(traj.t[-1]))
-    p_now, _, yaw_now, rate_now = _state_at(traj, t_now)
+    p_now, _, yaw_now, rate_now = state_at(traj, t_now)
     _, yaw_acc_max = _yaw_limits(vehicle_cfg)
     yaw_prof = _YawProfile(0.0, 0.0, 0.0, 0.0, 0.0)
     if abs(rate_now) > 1e-12:

@@ -35,6 +35,7 @@ from opal_explore.planning.trajectory import (
     continue_trajectory,
     lead_point,
     pan_trajectory,
+    state_at,
     time_parametrize,
 )
 from opal_explore.sensing.camera import CameraModel
@@ -278,7 +279,7 @@ class Mission:
                 new = self._periodic_replan(traj, t_local, target)
                 if new is not None:
                     traj, t_local, m0 = new, 0.0, self.clock.motion_s
-                if self._redecide_switches(target):
+                if self._redecide_switches(target, traj, t_local):
                     self._brake(traj, t_local)
                     return "retarget"
 
@@ -338,7 +339,7 @@ class Mission:
         finally:
             self.clock.onboard_s += time.perf_counter() - t0
 
-    def _redecide_switches(self, target: Target) -> bool:
+    def _redecide_switches(self, target: Target, traj: Trajectory, t_local: float) -> bool:
         """Every ``strategy.redecide_period_s`` of motion (FUEL's periodic tour re-plan): ask the
         strategy again in flight; True when it now targets another frontier (the loop then brakes
         and decides). Timed as onboard work (``time_redecide_s``), like the re-plans."""
@@ -352,6 +353,7 @@ class Mission:
             self._refresh_frontiers()
             belief = self._belief()
             belief.in_flight = True
+            belief.velocity = state_at(traj, t_local)[1]  # FUEL's heading-change term reads it
             d = self.strategy.decide(belief)
             self.counts["redecisions_periodic"] += 1
             switch = d.action == "go" and d.target is not None and d.target.frontier_id != target.frontier_id

@@ -42,6 +42,7 @@ class Belief:
     trace: list[np.ndarray] = field(default_factory=list)  # recent positions, oldest first
     pan_frames: list[PanFrame] = field(default_factory=list)  # RGB frames of the last pan
     in_flight: bool = False  # a periodic re-decision while flying (see Strategy.redecide_period_s)
+    velocity: np.ndarray | None = None  # (3,) m/s in flight; None at rest (every decision but those)
     # the mission's log of map-change boxes (inclusive voxel index lo, hi), append-only: a strategy
     # that keeps map-derived state remembers how many it has consumed (None: unknown, rebuild)
     map_changes: list[tuple[np.ndarray, np.ndarray]] | None = None

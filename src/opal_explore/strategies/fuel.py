@@ -224,9 +224,11 @@ class FuelStrategy(Strategy):
             dyaw = np.abs((yaw[None, :] - yaw[:, None] + math.pi) % (2 * math.pi) - math.pi)
             cost[1:, 1:] = np.maximum(lengths / vcfg.v_max_mps, dyaw / math.radians(vcfg.yaw_rate_max_dps))
             np.fill_diagonal(cost, 0.0)
+            here, vel = belief.pose.xyz, belief.velocity  # in flight: the heading-change term
             for a, k in enumerate(reach, start=1):
-                cost[0, a] = planner_cost(row.length[vp_of[k]], yaw0, fronts[k].viewpoints[0].yaw, vcfg,
-                                          cfg.planner.w_dir)
+                vp = fronts[k].viewpoints[0]
+                cost[0, a] = planner_cost(row.length[vp_of[k]], yaw0, vp.yaw, vcfg, cfg.planner.w_dir,
+                                          velocity=vel, direction=vp.pos - here)
             tour = solve_open_tour(cost, cfg.tsp)
             self.counters[f"tsp_{tour.solver}"] += 1
             if tour.fallback:
@@ -273,7 +275,9 @@ class FuelStrategy(Strategy):
         yaws = [np.array([fronts[k].viewpoints[i].yaw for i in cands[k]], dtype=float) for k in layers]
         sl0 = row.cluster(layers[0])
         first = [row.length[i] if row.exact(i) else math.inf for i in range(sl0.start, sl0.stop)]
-        c0 = np.array([planner_cost(L, yaw0, y, vcfg, w_dir) for L, y in zip(first, yaws[0], strict=True)])
+        here, vel = belief.pose.xyz, belief.velocity
+        c0 = np.array([planner_cost(L, yaw0, y, vcfg, w_dir, velocity=vel, direction=p - here)
+                       for L, y, p in zip(first, yaws[0], pos[0], strict=True)])
         choice = refine_local(c0, pos, yaws, vcfg.v_max_mps, vcfg.yaw_rate_max_dps)
         f = fronts[layers[0]]
         pick = choice[0]
