@@ -119,7 +119,6 @@ def _worker_context(runner: Runner):
     return ctx
 
 
-
 def _watch_parent(sweep_pid: int) -> None:
     """End this worker when the sweep process dies (a killed sweep must not leave runs going).
     A worker forked by the fork server is the server's child, and the server ends with the
@@ -132,7 +131,7 @@ def _watch_parent(sweep_pid: int) -> None:
             os.kill(sweep_pid, 0)
         except ProcessLookupError:
             os._exit(1)
-        except PermissionError:
+        except PermissionError:  # alive, as another user's process: not ours to judge
             pass
         time.sleep(0.5)
 

@@ -21,13 +21,13 @@ from opal_explore.world.pointcloud import RASTER_VERSION, rasterize_points, read
 from opal_explore.world.scene import Scene
 from opal_explore.world.voxelize import voxelize_triangles
 
+if TYPE_CHECKING:
+    import trimesh  # imported where a mesh is read: it takes half a second to import
+
 YAML_SUFFIXES = (".yaml", ".yml")
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".glb")
 POINT_SUFFIXES = (".pcd", ".ply")
 SUPPORTED_SUFFIXES = (".yaml", ".yml", ".stl", ".obj", ".ply", ".glb", ".pcd")
-if TYPE_CHECKING:
-    import trimesh
-
 DEFAULT_GRAY = (180, 180, 180)  # colour of uncoloured parts of an otherwise coloured mesh
 
 
@@ -196,7 +196,7 @@ def read_geometry(path: Path, world_from_source: np.ndarray) -> Geometry:
     if suffix == ".pcd":
         pts, cols = read_pcd(path)
         return _checked_points(_apply(world_from_source, pts), cols, f"point cloud {path}")
-    import trimesh  # here, not at the top: it takes half a second to import
+    import trimesh
 
     try:
         loaded = trimesh.load(str(path), file_type=suffix[1:], process=False)
