@@ -101,6 +101,33 @@ def test_replay_of_the_run_folder_gives_the_same_decision_events(recorded, tmp_p
     assert "/world/drone/camera/depth" not in rows_by_entity(out2)
 
 
+def test_replay_sensing_again_grows_the_map_as_in_flight_with_a_slab_per_decision(recorded, tmp_path, capsys):
+    import re
+
+    import numpy as np
+
+    from opal_explore.io import load_map
+
+    run, rrd = recorded
+    plain, again = tmp_path / "plain.rrd", tmp_path / "again.rrd"
+    assert main(["replay", str(run), "--rrd", str(plain)]) == 0
+    capsys.readouterr()
+    assert main(["replay", str(run), "--rrd", str(again), "--resense"]) == 0
+    said = capsys.readouterr().out
+    n_frames = len((run / "trajectory.csv").read_text().splitlines()) - 1
+    m = re.search(r"sensed (\d+) frames again, final map differing from the run's in (\d+) voxel", said)
+    assert m and int(m.group(1)) == n_frames
+    _, state, _ = load_map(run / "map.npz")
+    known = int(np.count_nonzero(np.asarray(state) != 0))
+    assert int(m.group(2)) <= max(2, known // 1000)  # the same map, but for poses rounded in the csv
+    rows_plain, rows_again = rows_by_entity(plain), rows_by_entity(again)
+    assert rows_again["/slab"] == len(decisions(run)) and "/slab" not in rows_plain
+    assert rows_again["/world/map/occupied"] > rows_plain["/world/map/occupied"]  # grown, not only the end
+    code = main(["replay", str(run), "--rrd", str(tmp_path / "x.rrd"), "--resense", "--no-frames"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--resense" in err[0]
+
+
 def decisions(run: Path) -> list[dict]:
     return [json.loads(line) for line in (run / "decisions.jsonl").read_text().splitlines()]
 

@@ -103,6 +103,10 @@ def _parser() -> argparse.ArgumentParser:
                     "run folder names, when it is a built-in)")
     rp.add_argument("--no-frames", action="store_true", help="no depth and RGB frames (no scene needed)")
     rp.add_argument("--no-rgb", action="store_true", help="depth frames only")
+    rp.add_argument("--resense", action="store_true",
+                    help="sense every recorded pose again into a fresh map, so that the map grows as "
+                    "in flight and each decision shows its map slab (needs the scene; seconds per "
+                    "thousand frames)")
 
     s = sub.add_parser("scenes", help="list built-in scenes or generate a procedural building")
     ssub = s.add_subparsers(dest="scenes_command", metavar="SUBCOMMAND")
@@ -273,11 +277,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
         raise OpalInputError(f"{folder}: not a run folder (no metrics.json)")
     if not (args.live or args.web or args.rrd):
         raise OpalInputError("opal replay: say where to: --rrd FILE, --live or --live --web")
+    if args.resense and args.no_frames:
+        raise OpalInputError("opal replay: --resense senses the scene again: not with --no-frames")
     scene = None if args.no_frames else _replay_scene(folder, args.scene)
+    if args.resense and scene is None:
+        raise OpalInputError(f"opal replay --resense: give the run's scene (--scene FILE) for {folder}")
     rec = _open_watch(args, folder.name)
-    counts = replay_run(folder, rec, log_every=args.log_every, scene=scene, rgb=not args.no_rgb)
+    counts = replay_run(folder, rec, log_every=args.log_every, scene=scene, rgb=not args.no_rgb,
+                        resense=args.resense)
     print(f"replayed {folder}: {counts['frames']} frames, {counts['decisions']} decisions, "
           f"{counts['pans']} pans, {counts['depth_frames']} depth and {counts['rgb_frames']} RGB frames"
+          + (f"; sensed {counts['resensed_frames']} frames again, final map differing from the "
+             f"run's in {counts['resensed_voxels_differing']} voxel(s)" if args.resense else "")
           + (f" -> {args.rrd}" if args.rrd else ""))
     rec.disconnect() if not args.web else _wait_web(args, rec)
     return 0
