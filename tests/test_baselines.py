@@ -128,6 +128,26 @@ def test_fuel_in_flight_weighs_the_heading_change_of_the_first_leg():
     assert FuelStrategy().decide(b).record["tour_ids"] == [3, 1, 2]
 
 
+def test_fuel_takes_a_lesser_viewpoint_when_no_good_one_is_reachable():
+    """One cluster: its best viewpoint (coverage 40) lies behind a wall with no door, its other
+    (coverage 10, below FUEL's max_decay 0.8 of the best) in the open. FUEL's good viewpoints are
+    the best alone, unreachable; instead of ending the flight with a frontier left, the lesser
+    one stands in (seen on a generated two-storey building, where FUEL stopped at 93 %)."""
+    grid = GridSpec.from_bounds((-5, -3, 0), (6, 3, 2), 0.1)
+    omap = open_map(grid, wall_x=1.0)
+    best = Viewpoint(pos=np.array([2.55, 0.05, 1.05]), yaw=0.0, coverage=40)
+    lesser = Viewpoint(pos=np.array([-1.45, 0.05, 1.05]), yaw=0.0, coverage=10)
+    f = Frontier(id=7, cells=np.array([70], dtype=np.int64), average=np.array([2.0, 0.05, 1.05]),
+                 viewpoints=[best, lesser], tiny=False, bbox=(np.zeros(3, int), np.zeros(3, int)))
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder([f]),
+               planner=GridPlanner(grid), cfg=Config())
+    fuel = FuelStrategy()
+    d = fuel.decide(b)
+    assert d.action == "go" and d.target.frontier_id == 7
+    np.testing.assert_allclose(d.target.position, lesser.pos)
+    assert fuel.summary()["widened_to_all_viewpoints"] == 1
+
+
 def _wall_case():
     """The drone at the origin, a wall at x = 1 with its only door at y = 5.5..6.5. Cluster 1's
     viewpoint is 2.5 m away behind the wall (path ~12 m, beyond the 8 m search bound), cluster
