@@ -4,6 +4,10 @@ Each must finish with coverage >= 95 % of the observable set and zero collisions
 (coverage, distance, times, pans, collisions, wall time) and exits 1 if any run misses.
 
     python benchmarks/acceptance.py [--workers 2] [--methods opal-nfp@10,nearest] [--scenes ...] [--out DIR]
+    python benchmarks/acceptance.py --generated 21,22,23,24   # generated buildings instead
+
+``--generated SEEDS``: one building per seed (``opal scenes generate``), its footprint (12-30 m
+a side), storeys (1 or 2) and connector drawn from the seed: scenes nothing here was tuned on.
 """
 
 from __future__ import annotations
@@ -28,6 +32,25 @@ COLUMNS = ["scene", "method", "coverage_pct", "distance_m", "time_elapsed_s", "t
            "wall_s"]
 
 
+def generated_scenes(seeds: list[int], folder: str) -> list[str]:
+    """Scene YAMLs of one generated building per seed, written under ``folder``."""
+    import numpy as np
+
+    from opal_explore.world.procedural import generate_building, write_scene
+
+    paths = []
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        size = (float(rng.integers(12, 31)), float(rng.integers(12, 31)))
+        storeys = int(rng.integers(1, 3))
+        connector = str(rng.choice(["stairwell", "atrium"]))
+        spec = generate_building(seed, size_m=size, storeys=storeys, connector=connector)
+        paths.append(str(write_scene(spec, f"{folder}/building-s{seed}")))
+        print(f"  generated building-s{seed}: {size[0]:g} x {size[1]:g} m, {storeys} storey(s)"
+              + (f", {connector}" if storeys == 2 else ""), file=sys.stderr, flush=True)
+    return paths
+
+
 def _job(args):
     scene, method, out = args
     try:
@@ -42,9 +65,24 @@ def main() -> int:
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--scenes", default=None, help="comma-separated (default: shared scenes and every built-in)")
     ap.add_argument("--out", default=None, help="write each run folder under this folder")
+    ap.add_argument("--generated", default=None, metavar="SEEDS",
+                    help="comma-separated seeds: generated buildings instead of --scenes")
     args = ap.parse_args()
+    if args.workers < 1:
+        ap.error(f"--workers {args.workers}: need at least 1")
+    if args.generated and args.scenes:
+        ap.error("--generated and --scenes: one or the other")
+    scenes = args.scenes.split(",") if args.scenes else None
+    if args.generated:
+        import tempfile
+
+        try:
+            seeds = [int(v) for v in args.generated.split(",")]
+        except ValueError:
+            ap.error(f"--generated {args.generated!r}: comma-separated integer seeds")
+        scenes = generated_scenes(seeds, args.out or tempfile.mkdtemp(prefix="opal-generated-"))
     jobs = []
-    for scene in (args.scenes.split(",") if args.scenes else _scenes()):
+    for scene in scenes or _scenes():
         for method in args.methods.split(","):
             out = None
             if args.out:
