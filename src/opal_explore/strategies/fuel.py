@@ -259,8 +259,8 @@ class FuelStrategy(Strategy):
         row = PoseRow(belief, fronts, cands, fc.search_max_m)
         order, tour = self._tour(belief, fronts, keys, row, rec)
         self.counters["pose_searches"] += row.searches
-        wider = [list(range(min(len(f.viewpoints), fc.top_view_num))) for f in fronts]
-        if order is None and wider != cands:
+        wider = [list(range(min(len(f.viewpoints), fc.top_view_num))) for f in fronts] if order is None else cands
+        if wider != cands:
             # no good viewpoint of any cluster is reachable, but a cluster's lesser ones may be
             # (its best lies in a pocket of free space the drone cannot enter): rather than end the
             # flight, every viewpoint FUEL keeps (top_view_num) stands in
