@@ -181,6 +181,7 @@ class LlmConfig:
 @dataclass
 class SimConfig:
     frontier_period_s: float = 0.5  # frontier refresh and target checks while moving
+    near_end_s: float = 0.5  # decide again in flight this long before a target is reached (FUEL thresh_replan1)
     max_time_s: float = 3600.0  # simulated elapsed-time limit
     max_distance_m: float = 3000.0
     max_decisions: int = 5000

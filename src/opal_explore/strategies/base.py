@@ -41,8 +41,9 @@ class Belief:
     given_up: set[int] = field(default_factory=set)  # frontier ids reached repeatedly without effect
     trace: list[np.ndarray] = field(default_factory=list)  # recent positions, oldest first
     pan_frames: list[PanFrame] = field(default_factory=list)  # RGB frames of the last pan
-    in_flight: bool = False  # a periodic re-decision while flying (see Strategy.redecide_period_s)
-    velocity: np.ndarray | None = None  # (3,) m/s in flight; None at rest (every decision but those)
+    in_flight: bool = False  # a decision taken while flying (see Strategy.triggers)
+    velocity: np.ndarray | None = None  # (3,) m/s: the drone's velocity (zeros at rest)
+    trigger: str = ""  # what asked for this decision (start, near_end, covered, timer, ...)
     # the mission's log of map-change boxes (inclusive voxel index lo, hi), append-only: a strategy
     # that keeps map-derived state remembers how many it has consumed (None: unknown, rebuild)
     map_changes: list[tuple[np.ndarray, np.ndarray]] | None = None
@@ -60,6 +61,9 @@ class Target:
     path: np.ndarray | None = None  # (N, 3) grid path from the current pose, when known
     alternatives: list[tuple[np.ndarray, float]] = field(default_factory=list)  # next ranked viewpoints
     node: int | None = None  # tree node a relay returns to
+    # cells of further frontiers whose coverage also asks for a new decision in flight
+    # (FALCON: any frontier of the local tour 25 % covered); the target's own cells always count
+    watch: list[np.ndarray] = field(default_factory=list)
 
 
 @dataclass
@@ -70,6 +74,24 @@ class Decision:
     target: Target | None = None
     reason: str = ""  # for "finish"
     record: dict[str, Any] | None = None
+
+
+@dataclass(frozen=True)
+class ReplanTriggers:
+    """When the mission asks a strategy for a new decision while it flies (its original's FSM).
+
+    Every trigger is checked at the camera's frame ticks, on the simulated motion clock. With
+    ``in_flight`` the decision is taken without braking and its trajectory takes over ``lag_s``
+    after the tick, from the drone's state then (FUEL's ``replan_time``); without it the drone
+    brakes first and decides hovering."""
+
+    in_flight: bool = True
+    period_s: float = 0.0  # re-decide every this many seconds of flight (0: never)
+    near_end_s: float = 0.0  # re-decide when the flight to the target has less than this left
+    covered_fraction: float | None = None  # share of the target's cells gone (None: frontier.covered_fraction)
+    min_time_s: float = 0.0  # no covered check before this long on the trajectory (FUEL thresh_replan2)
+    truncate_m: float = 0.0  # re-decide after this much path on one plan (FALCON radius_far; 0: never)
+    lag_s: float = 0.1  # the new plan starts this long after the decision tick
 
 
 class Strategy(ABC):
@@ -85,11 +107,14 @@ class Strategy(ABC):
     def on_arrival(self, belief: Belief, target: Target) -> None:  # noqa: B027 - optional hook
         """Called when the drone reaches a target (before the next decision)."""
 
+    def triggers(self, cfg: Config) -> ReplanTriggers:
+        """When to decide again in flight (see :class:`ReplanTriggers`); the default asks when
+        the target is nearly reached or its frontier covered, in flight."""
+        return ReplanTriggers(near_end_s=cfg.sim.near_end_s)
+
     def redecide_period_s(self, cfg: Config) -> float:
-        """Motion time between re-decisions in flight (0: none). The mission asks the strategy
-        again at this period and switches (braking first) when the answer targets another
-        frontier; tour-based baselines use it for their periodic tour re-plan."""
-        return 0.0
+        """Deprecated spelling of ``triggers(cfg).period_s``."""
+        return self.triggers(cfg).period_s
 
     def prepare(self, cfg: Config, say=None) -> None:  # noqa: B027 - optional hook
         """Before the mission (sim.run.explore): open what the strategy needs beyond the belief,
