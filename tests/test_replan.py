@@ -33,6 +33,7 @@ def bump_mission(replan_period_s: float) -> Mission:
     scene = Scene(name="bump", grid=grid, occupied=occupied, starts=START[None, :])
     cfg = Config()
     cfg.planner.replan_period_s = replan_period_s
+    cfg.sim.near_end_s = 0.0  # fly to the goal: no decision in flight on the way
     m = Mission(scene=scene, cfg=cfg, strategy=make_strategy("nearest"), start_xyz=START)
     known = np.zeros(grid.shape, bool)
     known[5:35, 5:15, 5:15] = True  # x 0.5-3.5, y 0.5-1.5: the start of the straight way
@@ -49,7 +50,7 @@ def fly_to_goal(m: Mission) -> tuple[str, float]:
     """Fly the planned (known) way to the goal: why it stopped, and the planned length."""
     traj = m._trajectory_to(GOAL, 0.0, None)
     assert traj is not None and traj.length > STRAIGHT + 5.0
-    return m._execute(traj, Target(kind="relay", position=GOAL, yaw=0.0)), traj.length
+    return m._execute(traj, Target(kind="relay", position=GOAL, yaw=0.0))[0], traj.length
 
 
 @pytest.fixture(scope="module")

@@ -182,6 +182,9 @@ class LlmConfig:
 class SimConfig:
     frontier_period_s: float = 0.5  # frontier refresh and target checks while moving
     near_end_s: float = 0.5  # decide again in flight this long before a target is reached (FUEL thresh_replan1)
+    splice_tries: int = 4  # switch times tried along the current trajectory before braking instead
+    splice_step_s: float = 0.25  # between those switch times
+    stop_speed_mps: float = 0.1  # slower than this after flying faster counts as a stop
     max_time_s: float = 3600.0  # simulated elapsed-time limit
     max_distance_m: float = 3000.0
     max_decisions: int = 5000

@@ -42,7 +42,7 @@ from opal_explore.sensing.camera import CameraModel
 from opal_explore.sensing.raycast import render_rgb
 from opal_explore.sim.collision import CollisionChecker
 from opal_explore.sim.sensor import render_into_map
-from opal_explore.strategies.base import Belief, PanFrame, Strategy, Target
+from opal_explore.strategies.base import Belief, Decision, PanFrame, Strategy, Target
 from opal_explore.world.observable import compute_observable
 from opal_explore.world.scene import Scene
 
@@ -124,6 +124,32 @@ STATE_CODES = {"execute": 0, "pan": 1, "recover": 2}
 
 
 @dataclass
+class _Leg:
+    """What the in-flight triggers have asked already on the plan being flown."""
+
+    start_motion_s: float
+    start_distance_m: float
+    period_s: float
+    near_end_asked: bool = False
+    covered_asked: bool = False
+    truncate_asked: bool = False
+    next_timer_motion_s: float = math.inf
+
+    def __post_init__(self) -> None:
+        self.decided(self.start_motion_s, self.period_s)
+
+    def decided(self, motion_s: float, period_s: float) -> None:
+        """A decision was taken at ``motion_s``: the timer counts from there (FUEL's t_cur)."""
+        self.next_timer_motion_s = motion_s + period_s if period_s > 0 else math.inf
+
+
+def _same_target(a: Target, b: Target) -> bool:
+    """Whether a decision in flight keeps the target being flown to (nothing to re-plan)."""
+    return (a.kind == b.kind and a.frontier_id == b.frontier_id and a.node == b.node
+            and bool(np.linalg.norm(np.asarray(a.position, dtype=float) - np.asarray(b.position, dtype=float)) < 1e-6))
+
+
+@dataclass
 class Mission:
     scene: Scene
     cfg: Config
@@ -161,9 +187,11 @@ class Mission:
         self._epoch_ms: list[float] = []  # compute of each decision epoch (ms), for the per-decision median
         self._last_frontier_motion_s = 0.0
         self._next_replan_motion_s = math.inf  # motion time of the next periodic re-plan
-        self._redecide_period_s = float(self.strategy.redecide_period_s(cfg))
-        self._next_redecide_motion_s = math.inf  # motion time of the next re-decision in flight
-        self._redecide_s = 0.0  # wall time of the re-decisions in flight (onboard work)
+        self.triggers = self.strategy.triggers(cfg)
+        self._planning_in_flight_s = 0.0  # wall time of the decisions taken in flight (overlaps motion)
+        self._in_flight_triggers: dict[str, int] = {}  # decisions in flight by trigger
+        self._arrived_for: Target | None = None  # the target whose arrival was reported last
+        self._moving = False  # faster than sim.stop_speed_mps (for counting stops)
         self.decisions: list[dict[str, Any]] = []
         self.pan_positions: list[np.ndarray] = []
         self.given_up: set[int] = set()
@@ -174,8 +202,9 @@ class Mission:
         self._waypoints = np.zeros((0, 3))  # of the last trajectory planned (_trajectory_to)
         self.counts = {"pans": 0, "collisions": 0, "frames": 0, "replans": 0,
                        "replans_periodic": 0, "corner_fallbacks": 0, "look_arounds": 0,
-                       "decision_epochs": 0, "validation_fallbacks": 0,
-                       "redecisions_periodic": 0, "redecision_switches": 0}
+                       "decision_epochs": 0, "validation_fallbacks": 0, "stops": 0,
+                       "decisions_in_flight": 0, "in_flight_keeps": 0, "in_flight_switches": 0,
+                       "in_flight_stops": 0, "splice_failures": 0, "replans_in_flight": 0}
         self._colliding = False
 
     # -- sensing ------------------------------------------------------------------------------
@@ -232,7 +261,7 @@ class Mission:
     # -- motion -------------------------------------------------------------------------------
 
     def _advance(self, traj: Trajectory, t_from: float, t_to: float, state: str) -> None:
-        """Account motion over [t_from, t_to] of a trajectory: distance, clock, collisions."""
+        """Account motion over [t_from, t_to] of a trajectory: distance, clock, collisions, stops."""
         if t_to <= t_from:
             return
         i0 = int(np.searchsorted(traj.t, t_from, side="right"))
@@ -243,17 +272,27 @@ class Mission:
         if hits.any() and not self._colliding:
             self.counts["collisions"] += 1  # one event per entry into an obstacle
         self._colliding = bool(hits[-1])
+        self._count_stops(np.append(np.linalg.norm(traj.vel[i0:max(i0, i1)], axis=1),
+                                    float(np.linalg.norm(state_at(traj, t_to)[1]))))
         dt = t_to - t_from
         if state == "pan":
             self.clock.pan_s += dt
         else:
             self.clock.exec_s += dt
 
-    def _fly(self, traj: Trajectory, state: str, target: Target | None = None) -> str:
-        """Fly a trajectory, taking frames on the motion clock; toward a target, switch without
-        stopping to a shorter path when the periodic re-plan finds one. Returns why it stopped:
-        "arrived", "covered", "invalid", "blocked" (braked; re-plan to the same target), "limit",
-        "retarget" (braked: the periodic re-decision chose another frontier)."""
+    def _count_stops(self, speeds: np.ndarray) -> None:
+        """A stop is the drone's speed falling below ``sim.stop_speed_mps`` after it flew faster."""
+        slow = self.cfg.sim.stop_speed_mps
+        for v in speeds:
+            if v >= slow:
+                self._moving = True
+            elif self._moving:
+                self._moving = False
+                self.counts["stops"] += 1
+
+    def _fly(self, traj: Trajectory, state: str) -> str:
+        """Fly a trajectory without a target (a pan, a look-around, a braking manoeuvre), taking
+        frames on the motion clock. Returns "arrived" or "limit"."""
         t_local = 0.0
         m0 = self.clock.motion_s
         while True:
@@ -271,35 +310,94 @@ class Mission:
             self._frame(self.pose, state)
             if self._limit_reason() is not None:
                 return "limit"
-            if state == "execute" and target is not None:
-                why = self._check_target(traj, t_local, target)
-                if why is not None:
+
+    def _fly_to(self, traj: Trajectory, target: Target) -> tuple[str, Decision | None, Target]:
+        """Fly toward a target, taking frames on the motion clock and deciding again in flight on
+        the strategy's triggers (:class:`~opal_explore.strategies.base.ReplanTriggers`).
+
+        A decision in flight that names another target is spliced on ``lag_s`` after the tick
+        that asked for it, from the drone's state then (no braking); one that keeps the target
+        changes nothing. The flight ends with ``(why, pending)``: "arrived" (at rest at the
+        target), "limit", "blocked" (braked: re-plan to the same target from rest), or, braked,
+        a decision taken in flight that must be carried out from rest (``pending``: a pan, a
+        finish, or a target no splice could reach from the moving state). A strategy whose
+        triggers are not ``in_flight`` brakes first and returns the trigger's name."""
+        trig = self.triggers
+        t_local, m0 = 0.0, self.clock.motion_s
+        leg = _Leg(self.clock.motion_s, self.distance_m, trig.period_s)
+        self._next_replan_motion_s = self.clock.motion_s + self.cfg.planner.replan_period_s
+        switch: tuple[float, Trajectory, Target] | None = None
+        while True:
+            t_frame = self._next_frame_motion_s - m0
+            if switch is not None and switch[0] <= min(t_frame, traj.duration) + 1e-12:
+                self._advance(traj, t_local, switch[0], "execute")
+                _, traj, target = switch
+                switch, t_local, m0 = None, 0.0, self.clock.motion_s
+                leg = _Leg(self.clock.motion_s, self.distance_m, trig.period_s)
+                self._next_replan_motion_s = self.clock.motion_s + self.cfg.planner.replan_period_s
+                continue
+            if t_frame > traj.duration + 1e-9:
+                self._advance(traj, t_local, traj.duration, "execute")
+                p, yaw = traj.sample(traj.duration)
+                self.pose = Pose.from_xyz(p, yaw)
+                return "arrived", None, target
+            self._advance(traj, t_local, t_frame, "execute")
+            t_local = t_frame
+            p, yaw = traj.sample(t_local)
+            self.pose = Pose.from_xyz(p, yaw)
+            self._next_frame_motion_s += self._frame_dt
+            self._frame(self.pose, "execute")
+            if self._limit_reason() is not None:
+                return "limit", None, target
+            if switch is not None:  # a new plan is about to take over
+                continue
+            why = self._check_target(traj, t_local, target, leg)
+            if why == "blocked":
+                new = self._splice(traj, t_local, target) if trig.in_flight else None
+                if new is None:
                     self._brake(traj, t_local)
-                    return why
-                new = self._periodic_replan(traj, t_local, target)
-                if new is not None:
-                    traj, t_local, m0 = new, 0.0, self.clock.motion_s
-                if self._redecide_switches(target, traj, t_local):
-                    self._brake(traj, t_local)
-                    return "retarget"
+                    return "blocked", None, target
+                switch = (new[0], new[1], target)
+                self.counts["replans_in_flight"] += 1
+                continue
+            why = why or self._timed_trigger(traj, t_local, leg)
+            if why is None:
+                new_traj = self._periodic_replan(traj, t_local, target)
+                if new_traj is not None:
+                    traj, t_local, m0 = new_traj, 0.0, self.clock.motion_s
+                continue
+            if not trig.in_flight:
+                self._brake(traj, t_local)
+                return why, None, target
+            act, pending, switch = self._decide_in_flight(traj, t_local, target, why)
+            leg.decided(self.clock.motion_s, trig.period_s)
+            if act == "stop":
+                self._brake(traj, t_local)
+                return "in_flight_" + pending.action, pending, target
 
     def _brake(self, traj: Trajectory, t_local: float) -> None:
         brake = braking_trajectory(traj, t_local, self.cfg.vehicle, self.cfg.planner.traj_dt_s)
         if brake.duration > 0:
-            self._fly(brake, "execute", None)
+            self._fly(brake, "execute")
 
-    def _check_target(self, traj: Trajectory, t_local: float, target: Target) -> str | None:
-        """At the frontier period while flying: refresh frontiers, then test the target."""
+    def _check_target(self, traj: Trajectory, t_local: float, target: Target, leg: _Leg) -> str | None:
+        """At the frontier period while flying: refresh frontiers, then test the target: its
+        frontier (or one it watches) covered, the viewpoint no longer traversable, the path
+        ahead blocked."""
         if self.clock.motion_s - self._last_frontier_motion_s + 1e-9 < self.cfg.sim.frontier_period_s:
             return None
         self._last_frontier_motion_s = self.clock.motion_s
         t0 = time.perf_counter()
         try:
             self._refresh_frontiers()
-            if target.kind == "frontier" and target.cells is not None:
-                left = self.finder.frontier_fraction_left(target.cells)
-                if left <= 1.0 - self.cfg.frontier.covered_fraction:
-                    return "covered"
+            trig = self.triggers
+            if not leg.covered_asked and self.clock.motion_s - leg.start_motion_s + 1e-9 >= trig.min_time_s:
+                frac = self.cfg.frontier.covered_fraction if trig.covered_fraction is None else trig.covered_fraction
+                watched = ([target.cells] if target.kind == "frontier" and target.cells is not None else [])
+                for cells in watched + list(target.watch):
+                    if self.finder.frontier_fraction_left(cells) <= 1.0 - frac:
+                        leg.covered_asked = True
+                        return "covered"
             grid = self.scene.grid
             if not self.omap.traversable_flat(grid.flat(grid.index_of(target.position)))[0]:
                 return "invalid"
@@ -308,6 +406,117 @@ class Mission:
             return None
         finally:
             self.clock.onboard_s += time.perf_counter() - t0
+
+    def _timed_trigger(self, traj: Trajectory, t_local: float, leg: _Leg) -> str | None:
+        """The triggers read from the motion alone: the target nearly reached (translation time
+        left below ``near_end_s``), ``truncate_m`` of path flown on this plan, the period."""
+        trig = self.triggers
+        if trig.near_end_s > 0 and not leg.near_end_asked:
+            t_trans = traj.profile.duration if traj.profile is not None else traj.duration
+            if t_trans - t_local <= trig.near_end_s + 1e-9:
+                leg.near_end_asked = True
+                return "near_end"
+        if trig.truncate_m > 0 and not leg.truncate_asked and self.distance_m - leg.start_distance_m >= trig.truncate_m:
+            leg.truncate_asked = True
+            return "truncated"
+        if self.clock.motion_s + 1e-9 >= leg.next_timer_motion_s:
+            return "timer"
+        return None
+
+    def _decide_in_flight(self, traj: Trajectory, t_local: float, target: Target, trigger: str
+                          ) -> tuple[str, Decision | None, tuple[float, Trajectory, Target] | None]:
+        """Ask the strategy in flight (the belief holds the drone's velocity). Returns
+        ("keep", None, None) when it keeps the target, ("switch", None, (t, trajectory, target))
+        when a splice from the state at t takes over, ("stop", decision, None) when the drone
+        must brake and carry the decision out from rest. Its wall time is planning in flight:
+        it overlaps the motion and is not part of T_compute."""
+        t0 = time.perf_counter()
+        pose0, t_s = self.pose, self.clock.elapsed_s
+        self._refresh_frontiers()
+        if trigger == "near_end":
+            self._report_arrival(target)
+        belief = self._belief()
+        belief.in_flight, belief.trigger = True, trigger
+        belief.velocity = state_at(traj, t_local)[1]
+        d = self.strategy.decide(belief)
+        charged_s = self.strategy.take_charged_compute_s()
+        self.counts["decisions_in_flight"] += 1
+        self._in_flight_triggers[trigger] = self._in_flight_triggers.get(trigger, 0) + 1
+        act, pending, switch, note = "stop", d, None, d.action
+        if d.action == "go":
+            assert d.target is not None
+            if trigger != "invalid" and _same_target(d.target, target):
+                act, pending, note = "keep", None, "keep"
+            else:
+                t_sw = min(t_local + self.triggers.lag_s, traj.duration)
+                new = self._splice(traj, t_sw, d.target)
+                if new is not None:
+                    act, pending, switch, note = "switch", None, (new[0], new[1], d.target), "splice"
+                else:
+                    note = "splice_failed"
+                    self.counts["splice_failures"] += 1
+        self.counts[{"keep": "in_flight_keeps", "switch": "in_flight_switches", "stop": "in_flight_stops"}[act]] += 1
+        dt = time.perf_counter() - t0 + charged_s
+        self._planning_in_flight_s += dt
+        if d.record is not None and act != "keep":
+            rec = self._decision_record(d, dt, t_s, pose0, trigger)
+            rec["in_flight"] = True
+            rec["switch"] = note
+            if switch is not None:
+                rec["plan"] = np.round(self._waypoints, 3).tolist()
+            self._append_record(rec, switch[1] if switch is not None else None)
+        return act, pending, switch
+
+    def _splice(self, traj: Trajectory, t_sw: float, target: Target) -> tuple[float, Trajectory] | None:
+        """A trajectory from the moving state of ``traj`` at ``t_sw`` (or, when no splice fits
+        there, up to ``sim.splice_tries - 1`` later times ``sim.splice_step_s`` apart along
+        ``traj``) to the target or, as target validation does, its next ranked viewpoints:
+        straight ahead to the lead point (the braking distance), then the grid path. None
+        when none fits: the caller brakes and plans from rest."""
+        grid, pcfg, scfg = self.scene.grid, self.cfg.planner, self.cfg.sim
+        options = [(np.asarray(target.position, dtype=float), float(target.yaw))]
+        options += [(np.asarray(p, dtype=float), float(y)) for p, y in target.alternatives]
+        t0 = time.perf_counter()
+        try:
+            for k in range(scfg.splice_tries):
+                t_try = min(t_sw + k * scfg.splice_step_s, traj.duration)
+                here = state_at(traj, t_try)[0]
+                lead = lead_point(traj, t_try, self.cfg.vehicle)
+                if not (self.omap.traversable_flat(grid.flat(grid.index_of(lead)))[0]
+                        and segment_free(self.omap, here, lead, escape_radius_m=pcfg.escape_radius_m)):
+                    if t_try >= traj.duration:
+                        break
+                    continue
+                for i, (pos, yaw) in enumerate(options):
+                    if target.kind != "relay" and not self.omap.traversable_flat(grid.flat(grid.index_of(pos)))[0]:
+                        continue
+                    path = self._grid_path(lead, pos, None)
+                    if path is None:
+                        continue
+                    new = self._continue(traj, t_try, path, yaw)
+                    if new is None:
+                        continue
+                    if i > 0:
+                        self.counts["validation_fallbacks"] += 1
+                        target.position, target.yaw = pos, yaw
+                    self._waypoints = np.vstack([here[None, :], path])
+                    return t_try, new
+                break  # the lead was fine: no target fits from here
+            return None
+        finally:
+            self.clock.onboard_s += time.perf_counter() - t0
+
+    def _continue(self, traj: Trajectory, t_sw: float, path: np.ndarray, yaw: float) -> Trajectory | None:
+        """``continue_trajectory`` whose samples stay traversable: blended corners that cut into
+        the clearance are blended a quarter as much, then not at all (as ``fit_trajectory``)."""
+        pcfg = self.cfg.planner
+        for dev in (pcfg.corner_deviation_m, 0.25 * pcfg.corner_deviation_m, 0.0):
+            new = continue_trajectory(traj, t_sw, path, yaw, self.cfg.vehicle, replace(pcfg, corner_deviation_m=dev))
+            if new is None:
+                return None
+            if not self._path_blocked(new.pos):
+                return new
+        return None
 
     def _periodic_replan(self, traj: Trajectory, t_local: float, target: Target) -> Trajectory | None:
         """Every ``planner.replan_period_s`` of motion: search again to the same target from the
@@ -339,31 +548,6 @@ class Mission:
         finally:
             self.clock.onboard_s += time.perf_counter() - t0
 
-    def _redecide_switches(self, target: Target, traj: Trajectory, t_local: float) -> bool:
-        """Every ``strategy.redecide_period_s`` of motion (FUEL's periodic tour re-plan): ask the
-        strategy again in flight; True when it now targets another frontier (the loop then brakes
-        and decides). Timed as onboard work (``time_redecide_s``), like the re-plans."""
-        if self._redecide_period_s <= 0 or target.kind != "frontier":
-            return False
-        if self.clock.motion_s + 1e-9 < self._next_redecide_motion_s:
-            return False
-        self._next_redecide_motion_s = self.clock.motion_s + self._redecide_period_s
-        t0 = time.perf_counter()
-        try:
-            self._refresh_frontiers()
-            belief = self._belief()
-            belief.in_flight = True
-            belief.velocity = state_at(traj, t_local)[1]  # FUEL's heading-change term reads it
-            d = self.strategy.decide(belief)
-            self.counts["redecisions_periodic"] += 1
-            switch = d.action == "go" and d.target is not None and d.target.frontier_id != target.frontier_id
-            self.counts["redecision_switches"] += int(switch)
-            return switch
-        finally:
-            dt = time.perf_counter() - t0
-            self._redecide_s += dt
-            self.clock.onboard_s += dt
-
     def _path_blocked(self, rest: np.ndarray) -> bool:
         """The path ahead leaves traversable space. A drone inside the clearance may leave it
         through the planner's escape zone (FREE voxels near it with no OCCUPIED neighbour)."""
@@ -381,21 +565,22 @@ class Mission:
             ok |= flat == here
         return not bool(ok.all())
 
-    def _execute(self, traj: Trajectory, target: Target) -> str:
-        """Fly to a target; when the path ahead gets blocked, brake and plan again to the same
-        target from rest (a re-plan, not a new decision: timed as onboard work)."""
+    def _execute(self, traj: Trajectory, target: Target) -> tuple[str, Decision | None, Target]:
+        """Fly to a target (deciding in flight on the strategy's triggers); when the path ahead
+        gets blocked and no splice fits, brake and plan again to the same target from rest (a
+        re-plan, not a new decision: timed as onboard work). Returns why the flight ended, the
+        decision taken in flight that is still to be carried out (see :meth:`_fly_to`), and the
+        target flown last."""
         while True:
-            self._next_replan_motion_s = self.clock.motion_s + self.cfg.planner.replan_period_s
-            self._next_redecide_motion_s = self.clock.motion_s + self._redecide_period_s
-            why = self._fly(traj, "execute", target)
+            why, pending, target = self._fly_to(traj, target)
             if why != "blocked":
-                return why
+                return why, pending, target
             t0 = time.perf_counter()
             self.counts["replans"] += 1
             new = self._trajectory_to(target.position, target.yaw, None)
             self.clock.onboard_s += time.perf_counter() - t0
             if new is None:
-                return "invalid"
+                return "invalid", None, target
             traj = new
 
     def _grid_path(self, start: np.ndarray, goal: np.ndarray, path: np.ndarray | None) -> np.ndarray | None:
@@ -473,6 +658,26 @@ class Mission:
             frames.append(PanFrame(yaw=yaw, image=render_rgb(self.scene, self.camera, pose)))
         return frames
 
+    def _decision_record(self, decision: Decision, epoch_s: float, t_s: float, pose: Pose,
+                         trigger: str) -> dict[str, Any]:
+        """The decisions.jsonl entry of a decision: when, where, what asked for it, its evidence."""
+        assert decision.record is not None
+        return {"t": round(t_s, 4), "compute_ms": round(1000.0 * epoch_s, 3),
+                "pose": [round(pose.x, 4), round(pose.y, 4), round(pose.z, 4), round(wrap_angle(pose.yaw), 5)],
+                "trigger": trigger, **decision.record}
+
+    def _append_record(self, rec: dict[str, Any], traj: Trajectory | None) -> None:
+        self.decisions.append(rec)
+        if self.observer is not None:
+            self.observer.decision(self, rec, traj)
+
+    def _pan(self) -> None:
+        self.counts["pans"] += 1
+        self.pan_positions.append(self.pose.xyz)
+        if self.observer is not None:
+            self.observer.pan(self, self.pose.xyz)
+        self._turn_in_place("pan")
+
     def run(self) -> MissionResult:
         wall0 = time.perf_counter()
         t0 = time.perf_counter()
@@ -481,26 +686,27 @@ class Mission:
         self.clock.onboard_s += time.perf_counter() - t0
         trigger = "start"
         reason = None
+        pending: Decision | None = None  # decided in flight, carried out from rest after braking
         while reason is None:
             reason = self._limit_reason()
             if reason is not None:
                 break
-            self.counts["decision_epochs"] += 1
-            t_epoch = self.clock.elapsed_s
-            pose_epoch = self.pose
             c0 = time.perf_counter()
-            self._refresh_frontiers()
-            decision = self.strategy.decide(self._belief())
-            charged_s = self.strategy.take_charged_compute_s()  # replayed model answers' latency
+            t_epoch, pose_epoch = self.clock.elapsed_s, self.pose
+            fresh = pending is None
+            if pending is None:
+                self.counts["decision_epochs"] += 1
+                self._refresh_frontiers()
+                belief = self._belief()
+                belief.trigger = trigger
+                decision = self.strategy.decide(belief)
+                charged_s = self.strategy.take_charged_compute_s()  # replayed model answers' latency
+            else:
+                decision, pending, charged_s = pending, None, 0.0
             if decision.action == "pan":
-                epoch_s = time.perf_counter() - c0 + charged_s
-                self.clock.compute_s += epoch_s
-                self._epoch_ms.append(1000.0 * epoch_s)
-                self.counts["pans"] += 1
-                self.pan_positions.append(self.pose.xyz)
-                if self.observer is not None:
-                    self.observer.pan(self, self.pose.xyz)
-                self._turn_in_place("pan")
+                if fresh:  # a pan decided in flight was planning in flight
+                    self._charge_epoch(time.perf_counter() - c0 + charged_s)
+                self._pan()
                 trigger = "pan"
                 continue
             traj = None
@@ -510,20 +716,14 @@ class Mission:
                 if traj is None and decision.target.frontier_id is not None:
                     self.given_up.add(decision.target.frontier_id)
             epoch_s = time.perf_counter() - c0 + charged_s
-            self.clock.compute_s += epoch_s
-            self._epoch_ms.append(1000.0 * epoch_s)
-            if decision.record is not None:
-                rec = {"t": round(t_epoch, 4), "compute_ms": round(1000.0 * epoch_s, 3),
-                       "pose": [round(pose_epoch.x, 4), round(pose_epoch.y, 4), round(pose_epoch.z, 4),
-                                round(wrap_angle(pose_epoch.yaw), 5)],
-                       "trigger": trigger, **decision.record}
+            self._charge_epoch(epoch_s, count=fresh)  # a plan from rest is waited for either way
+            if fresh and decision.record is not None:
+                rec = self._decision_record(decision, epoch_s, t_epoch, pose_epoch, trigger)
                 if decision.action == "go" and traj is None:
                     rec["validation"] = "failed"
                 if traj is not None:  # the planned path: shortcut waypoints, a handful of points
                     rec["plan"] = np.round(self._waypoints, 3).tolist()
-                self.decisions.append(rec)
-                if self.observer is not None:
-                    self.observer.decision(self, rec, traj)
+                self._append_record(rec, traj)
             if decision.action == "finish":
                 if self._look_around_if_unseen():
                     trigger = "look_around"
@@ -533,15 +733,20 @@ class Mission:
             if traj is None:
                 trigger = "invalid"
                 continue
-            target = decision.target
-            assert target is not None
-            why = self._execute(traj, target)
+            assert decision.target is not None
+            why, pending, target = self._execute(traj, decision.target)
             if why == "arrived":
-                self._on_arrival(target)
+                self._report_arrival(target)
             trigger = why
         self._refresh_frontiers()
         wall = time.perf_counter() - wall0
         return self._result(reason, wall)
+
+    def _charge_epoch(self, epoch_s: float, count: bool = True) -> None:
+        """The drone hovers while it waits for this planning: T_compute (the paper's Sec. IV-D)."""
+        self.clock.compute_s += epoch_s
+        if count:
+            self._epoch_ms.append(1000.0 * epoch_s)
 
     def _look_around_if_unseen(self) -> bool:
         """Before finishing for want of a reachable frontier, turn once in place here (recovery)."""
@@ -554,6 +759,13 @@ class Mission:
         self.counts["look_arounds"] += 1
         self._turn_in_place("recover")
         return True
+
+    def _report_arrival(self, target: Target) -> None:
+        """The target is reached (at rest, or nearly, in flight): once per target."""
+        if self._arrived_for is target:
+            return
+        self._arrived_for = target
+        self._on_arrival(target)
 
     def _on_arrival(self, target: Target) -> None:
         self._refresh_frontiers()
@@ -600,9 +812,22 @@ class Mission:
             "frames": self.counts["frames"],
             "replans": self.counts["replans"],
             "replans_periodic": self.counts["replans_periodic"],
-            "redecisions_periodic": self.counts["redecisions_periodic"],
-            "redecision_switches": self.counts["redecision_switches"],
-            "time_redecide_s": round(self._redecide_s, 4),
+            "time_planning_s": round(c.compute_s + self._planning_in_flight_s, 4),
+            "time_planning_in_flight_s": round(self._planning_in_flight_s, 4),
+            "planning_in_flight_share": round(self._planning_in_flight_s / max(1e-12, c.compute_s + self._planning_in_flight_s), 4),
+            "decisions_in_flight": self.counts["decisions_in_flight"],
+            "decisions_in_flight_by_trigger": dict(sorted(self._in_flight_triggers.items())),
+            "in_flight_keeps": self.counts["in_flight_keeps"],
+            "in_flight_switches": self.counts["in_flight_switches"],
+            "in_flight_stops": self.counts["in_flight_stops"],
+            "splice_failures": self.counts["splice_failures"],
+            "replans_in_flight": self.counts["replans_in_flight"],
+            "stops": self.counts["stops"],
+            "stops_per_100m": round(100.0 * self.counts["stops"] / max(1e-9, self.distance_m), 3) if self.distance_m > 0 else 0.0,
+            "mean_flight_speed_mps": round(self.distance_m / c.exec_s, 4) if c.exec_s > 0 else 0.0,
+            "redecisions_periodic": self._in_flight_triggers.get("timer", 0),
+            "redecision_switches": self.counts["in_flight_switches"],
+            "time_redecide_s": round(self._planning_in_flight_s, 4),
             "corner_fallbacks": self.counts["corner_fallbacks"],
             "look_arounds": self.counts["look_arounds"],
             "validation_fallbacks": self.counts["validation_fallbacks"],

@@ -109,12 +109,16 @@ class Strategy(ABC):
 
     def triggers(self, cfg: Config) -> ReplanTriggers:
         """When to decide again in flight (see :class:`ReplanTriggers`); the default asks when
-        the target is nearly reached or its frontier covered, in flight."""
-        return ReplanTriggers(near_end_s=cfg.sim.near_end_s)
+        the target is nearly reached or its frontier covered, in flight (and at the period of
+        an older strategy's ``redecide_period_s``)."""
+        period = 0.0
+        if type(self).redecide_period_s is not Strategy.redecide_period_s:
+            period = float(self.redecide_period_s(cfg))
+        return ReplanTriggers(near_end_s=cfg.sim.near_end_s, period_s=period)
 
     def redecide_period_s(self, cfg: Config) -> float:
-        """Deprecated spelling of ``triggers(cfg).period_s``."""
-        return self.triggers(cfg).period_s
+        """The older spelling of ``triggers(cfg).period_s`` (a strategy may still override it)."""
+        return 0.0
 
     def prepare(self, cfg: Config, say=None) -> None:  # noqa: B027 - optional hook
         """Before the mission (sim.run.explore): open what the strategy needs beyond the belief,

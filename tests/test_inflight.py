@@ -1,0 +1,174 @@
+"""Decisions in flight (DESIGN.md "Decision epochs"): a method re-decides on its original's
+triggers while it flies; a new target is spliced on from the moving state, without braking, at a
+time the simulation fixes; the planning it takes overlaps the motion (not T_compute); a splice
+that cannot start from the current state brakes and plans from rest."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from opal_explore.config import Config
+from opal_explore.geometry import Pose
+from opal_explore.grid import GridSpec
+from opal_explore.mapping.occupancy import FREE
+from opal_explore.sim.mission import Mission
+from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy, Target
+
+START = np.array([1.0, 2.0, 1.0])
+A = np.array([11.0, 2.0, 1.0])  # straight ahead along y = 2
+B = np.array([9.0, 5.0, 1.0])  # off to the side: the in-flight decision's new target
+PERIOD_S = 1.5
+THINK_S = 0.2  # wall time each in-flight decision sleeps
+
+
+class Scripted(Strategy):
+    """Go to A from rest; at the first timer in flight, switch to B; then finish."""
+
+    name = "scripted"
+
+    def __init__(self, think_s: float = THINK_S) -> None:
+        self.beliefs: list[Belief] = []
+        self.think_s = think_s
+
+    def triggers(self, cfg: Config) -> ReplanTriggers:
+        return ReplanTriggers(period_s=PERIOD_S, near_end_s=0.0, lag_s=0.1)
+
+    def decide(self, belief: Belief) -> Decision:
+        self.beliefs.append(belief)
+        if belief.in_flight:
+            time.sleep(self.think_s)
+            return Decision("go", Target(kind="relay", position=B.copy(), yaw=math.pi / 2), record={"to": "B"})
+        if len(self.beliefs) == 1:
+            return Decision("go", Target(kind="relay", position=A.copy(), yaw=0.0), record={"to": "A"})
+        return Decision("finish", reason="done", record={"to": None})
+
+
+def hall_mission(strategy: Strategy) -> Mission:
+    """A 12 m x 7 m hall the robot already knows to be free."""
+    grid = GridSpec.from_bounds((0, 0, 0), (12, 7, 2), 0.1)
+    from opal_explore.world.scene import Scene
+
+    scene = Scene(name="hall", grid=grid, occupied=np.zeros(grid.shape, bool), starts=START[None, :])
+    m = Mission(scene=scene, cfg=Config(), strategy=strategy, start_xyz=START)
+    known = np.zeros(grid.shape, bool)
+    known[2:118, 2:68, 4:17] = True
+    m.omap.set_states(np.flatnonzero(known.ravel()), FREE)
+    m.pose = Pose.from_xyz(START, 0.0)
+    return m
+
+
+@pytest.fixture(scope="module")
+def switched():
+    strategy = Scripted()
+    m = hall_mission(strategy)
+    result = m.run()
+    return m, strategy, result
+
+
+def speeds(m: Mission) -> tuple[np.ndarray, np.ndarray]:
+    rows = np.asarray(m._traj)
+    dt = np.diff(rows[:, 0])
+    return rows[1:, 0], np.linalg.norm(np.diff(rows[:, 1:4], axis=0), axis=1) / np.where(dt > 0, dt, np.inf)
+
+
+def test_a_decision_in_flight_switches_target_without_stopping(switched):
+    m, strategy, result = switched
+    metrics = result.metrics
+    n = metrics["decisions_in_flight"]
+    assert n >= 2 and metrics["in_flight_switches"] == 1  # then the timer asked again: B kept
+    assert metrics["in_flight_keeps"] == n - 1 and metrics["decisions_in_flight_by_trigger"] == {"timer": n}
+    assert np.linalg.norm(m.pose.xyz - B) < 1e-6  # it flew to B, not A
+    in_flight = [b for b in strategy.beliefs if b.in_flight]
+    assert len(in_flight) == n and all(b.trigger == "timer" for b in in_flight)
+    v = np.linalg.norm(in_flight[0].velocity)
+    assert v > 1.5  # the belief holds the drone's velocity (cruising by then)
+    t, s = speeds(m)
+    t_switch = in_flight[0].t_s
+    around = (t > t_switch - 0.5) & (t < t_switch + 1.0)
+    assert around.sum() >= 10 and s[around].min() > 0.5  # no braking at the switch
+    assert metrics["stops"] == 1  # once, at B
+    assert metrics["collisions"] == 0
+
+
+def test_the_splice_takes_over_at_a_simulated_time_from_the_old_path(switched):
+    m, strategy, _ = switched
+    t_dec = next(b for b in strategy.beliefs if b.in_flight).t_s
+    rows = np.asarray(m._traj)
+    before = rows[rows[:, 0] <= t_dec + 0.1 + 1e-9]
+    assert np.allclose(before[:, 2], START[1], atol=1e-6)  # still on the straight way to A at the lag
+    after = rows[rows[:, 0] > t_dec + 1.0]
+    assert after[:, 2].max() > START[1] + 1.0  # then it turned toward B
+
+
+def test_in_flight_planning_is_not_waited_for(switched):
+    _, _, result = switched
+    mt = result.metrics
+    n = mt["decisions_in_flight"]
+    assert mt["time_planning_in_flight_s"] >= n * THINK_S
+    # the same flight thinking at once, then thinking slowly again, both in a process that has
+    # flown it before (the first flight also loaded the kernels)
+    quick = hall_mission(Scripted(think_s=0.0)).run().metrics
+    slow = hall_mission(Scripted()).run().metrics
+    assert quick["time_exec_s"] == slow["time_exec_s"] == mt["time_exec_s"]
+    assert slow["time_compute_s"] - quick["time_compute_s"] < 0.5 * n * THINK_S  # not waited for
+    assert quick["time_planning_in_flight_s"] < slow["time_planning_in_flight_s"] - 0.5 * n * THINK_S
+    assert mt["time_planning_s"] == pytest.approx(mt["time_compute_s"] + mt["time_planning_in_flight_s"], abs=2e-4)
+    assert 0.0 < mt["planning_in_flight_share"] <= 1.0
+    assert mt["mean_flight_speed_mps"] == pytest.approx(mt["distance_m"] / mt["time_exec_s"], rel=1e-3)
+
+
+def test_spliced_motion_stays_within_the_vehicle_limits(switched):
+    m, _, _ = switched
+    rows = np.asarray(m._traj)[1:]  # from the first frame in flight (the start frame precedes the decision)
+    dt = np.diff(rows[:, 0])
+    vel = np.diff(rows[:, 1:4], axis=0) / dt[:, None]
+    cfg = m.cfg.vehicle
+    assert np.linalg.norm(vel, axis=1).max() <= cfg.v_max_mps * 1.001
+    acc = np.linalg.norm(np.diff(vel, axis=0), axis=1) / dt[1:]
+    assert acc.max() <= cfg.a_max_mps2 * 1.001
+    assert (np.abs(np.diff(rows[:, 4])) / dt).max() <= math.radians(cfg.yaw_rate_max_dps) * 1.001
+
+
+def test_the_same_flight_repeats_whatever_the_wall_time(switched):
+    m, _, _ = switched
+    again = hall_mission(Scripted())
+    again.run()
+    np.testing.assert_array_equal(np.asarray(again._traj)[:, 1:], np.asarray(m._traj)[:, 1:])
+
+
+def test_a_splice_that_cannot_start_brakes_and_plans_from_rest(monkeypatch):
+    m = hall_mission(Scripted())
+    monkeypatch.setattr(m, "_splice", lambda traj, t_sw, target: None)
+    result = m.run()
+    mt = result.metrics
+    assert mt["splice_failures"] == 1 and mt["in_flight_switches"] == 0
+    assert mt["in_flight_stops"] == 1  # the failed splice; then B is flown from rest
+    rec = next(r for r in result.decisions if r.get("in_flight"))
+    assert rec["switch"] == "splice_failed" and rec["to"] == "B"
+    assert np.linalg.norm(m.pose.xyz - B) < 1e-6  # carried out from rest
+    assert mt["stops"] == 2 and mt["collisions"] == 0
+
+
+def test_a_lead_point_inside_a_wall_gives_no_splice():
+    m = hall_mission(Scripted())
+    m.cfg.sim.splice_tries = 1
+    # a wall 0.6 m ahead of a drone flying +x at full speed: the braking distance reaches into it
+    m.omap.set_states(np.flatnonzero(_box(m, (4.5, 0.2, 0.2), (4.7, 3.5, 1.8))), 2)
+    traj = m._trajectory_to(np.array([4.0, 2.0, 1.0]), 0.0, None)
+    assert traj is not None
+    fast = np.linalg.norm(traj.vel, axis=1) >= 0.99 * m.cfg.vehicle.v_max_mps
+    t_fast = float(traj.t[np.flatnonzero(fast)[-1]])  # the end of the cruise: 0.7 m to go
+    assert m._splice(traj, t_fast, Target(kind="relay", position=B.copy(), yaw=0.0)) is None
+    assert m._splice(traj, traj.duration, Target(kind="relay", position=B.copy(), yaw=0.0)) is not None
+
+
+def _box(m: Mission, lo, hi) -> np.ndarray:
+    grid = m.scene.grid
+    mask = np.zeros(grid.shape, bool)
+    i0, i1 = grid.index_of(np.array([lo]))[0], grid.index_of(np.array([hi]))[0]
+    mask[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1] = True
+    return mask.ravel()
