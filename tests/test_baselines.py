@@ -323,6 +323,7 @@ def test_baseline_short_mission_on_office_small(method):
     assert m["collisions"] == 0
     assert m["distance_m"] >= 12 and m["finished_reason"] == "distance_limit"
     assert m["coverage_pct"] > 15
-    assert m["strategy"]["decisions"] >= 2
-    if method == "fuel":
-        assert m["redecisions_periodic"] >= 1  # 12 m at 2 m/s outlasts the 1.5 s period
+    assert m["strategy"]["decisions"] >= 1  # at rest: the start
+    assert m["strategy"]["decisions"] + m["strategy"].get("redecisions", 0) >= 2  # then in flight
+    assert m["decisions_in_flight"] >= 1
+    assert sum(m["decisions_in_flight_by_trigger"].values()) == m["decisions_in_flight"]
