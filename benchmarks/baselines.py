@@ -1,19 +1,23 @@
-"""Baselines against OPAL-NFP10 on complex_office and octa_maze, all from one run (issue 9, "Speed").
+"""The baselines against OPAL-NFP10 and the oracle, over several starts (issue 16, "Measured").
 
-Prints per method and scene: distance, AUC (common d_max per scene), T_compute, compute per
-decision (the median over decision epochs of each epoch's compute, timed by the mission:
-metrics.json ``compute_per_decision_median_ms``), compute per metre and its ratio to
-OPAL-NFP10's in the same run (target: <= 3x), and distance / oracle distance where an
-``oracle`` method exists. Prints, never asserts.
+Flies every scene x method x start (start K with seed K) and prints, per scene and method, the
+medians over the starts of: coverage, distance, elapsed time, mean flight speed (distance /
+T_exec), stops per 100 m (speed below ``sim.stop_speed_mps`` after flying faster), AUC (common
+``d_max`` per scene), T_compute (hovering for decisions), compute per metre (all planning, hovering
+and in flight: ``time_planning_s`` / distance) and its ratio to OPAL-NFP10's in the same run,
+planning time in flight, and distance over the oracle's at the oracle's final coverage (each
+run's distance when it first reached the coverage the oracle run from the same start ended
+with). Then the issue's targets, each with the figures it rests on. Prints, never asserts.
 
-    python benchmarks/baselines.py [--workers 2] [--methods fuel,falcon,eden,opal-nfp@10] [--scenes ...]
-    python benchmarks/baselines.py --from DIR   # tabulate run folders DIR/<scene>/<method> (acceptance.py --out)
+    python benchmarks/baselines.py [--workers 2] [--starts 0,1,2] [--methods ...] [--scenes ...]
+    python benchmarks/baselines.py --from DIR   # tabulate run folders DIR/<scene>/<method>/<start>
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
@@ -21,92 +25,149 @@ from pathlib import Path
 
 from _common import run_mission, shared_scene
 
-METHODS = ["opal-nfp@10", "fuel", "falcon", "eden"]
-SCENES = [shared_scene("complex_office"), shared_scene("octa_maze")]
+METHODS = ["opal-nfp@10", "fuel", "falcon", "eden", "oracle"]
 REFERENCE = "opal-nfp@10"
+BASELINES = ("fuel", "falcon", "eden")
+
+
+def default_scenes() -> list[str]:
+    return ["office-small", "office-medium", shared_scene("complex_office"), shared_scene("octa_maze")]
+
+
+def _name(scene: str) -> str:
+    return Path(scene).stem if scene.endswith(".yaml") else scene
+
+
+def _folder(root: str, scene: str, method: str, start: int) -> Path:
+    return Path(root) / _name(scene) / method.replace("@", "_") / str(start)
 
 
 def _job(args):
-    scene, method, out = args
-    m = run_mission(scene, method, out=out)
-    curve = Path(out) / "curve.csv"
-    m["_curve"] = str(curve) if curve.is_file() else None
-    m["_out"] = out
-    return scene, method, m
+    scene, method, start, out = args
+    m = run_mission(scene, method, start_index=start, seed=start, out=out)
+    return scene, method, start, m
 
 
-def _decision_ms(m: dict, out: str) -> float:
-    """Median compute per decision epoch (ms): the mission's per-epoch timer, else the median of
-    decisions.jsonl's ``compute_ms`` (NaN when neither was recorded)."""
-    if "compute_per_decision_median_ms" in m:
-        return float(m["compute_per_decision_median_ms"])
-    p = Path(out) / "decisions.jsonl"
-    ms = [json.loads(line).get("compute_ms") for line in p.read_text().splitlines()] if p.is_file() else []
-    ms = sorted(v for v in ms if v is not None)
-    return float(ms[len(ms) // 2]) if ms else float("nan")
+def _read(root: str, scene: str, method: str, start: int):
+    p = _folder(root, scene, method, start) / "metrics.json"
+    return (scene, method, start, json.loads(p.read_text())) if p.is_file() else None
 
 
-def _from_folder(root: str, scene: str, method: str):
-    out = Path(root) / Path(scene).stem.removesuffix(".yaml") / method.replace("@", "_")
-    p = out / "metrics.json"
-    if not p.is_file():
-        return None
-    m = json.loads(p.read_text())
-    curve = out / "curve.csv"
-    m["_curve"] = str(curve) if curve.is_file() else None
-    m["_out"] = str(out)
-    return scene, method, m
+def _distance_at(curve, coverage: float) -> float:
+    """Distance at which a run first reached ``coverage`` (inf when it never did)."""
+    import numpy as np
+
+    hit = np.flatnonzero(curve[:, 2] >= coverage - 1e-9)
+    return float(curve[hit[0], 0]) if len(hit) else float("inf")
+
+
+def _med(values: list[float]) -> float:
+    vals = [v for v in values if v == v]
+    return statistics.median(vals) if vals else float("nan")
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=2, help="missions at once (default 2)")
+    ap.add_argument("--starts", default="0,1,2", help="start indices; start K flies with seed K (default 0,1,2)")
     ap.add_argument("--methods", default=",".join(METHODS))
-    ap.add_argument("--scenes", default=",".join(SCENES))
+    ap.add_argument("--scenes", default=None, help="comma-separated scene names or YAML files")
     ap.add_argument("--from", dest="from_dir", default=None, help="read run folders instead of flying")
+    ap.add_argument("--out", default=None, help="where the run folders go (default: a temporary folder)")
     args = ap.parse_args()
+    try:
+        starts = [int(s) for s in args.starts.split(",")]
+    except ValueError:
+        print(f"baselines.py: --starts takes start indices like 0,1,2, got {args.starts!r}", file=sys.stderr)
+        return 2
+    if args.workers < 1:
+        print("baselines.py: --workers must be at least 1", file=sys.stderr)
+        return 2
     from opal_explore.evaluation.metrics import coverage_auc, read_curve
 
+    scenes = args.scenes.split(",") if args.scenes else default_scenes()
     methods = args.methods.split(",")
-    if "oracle" not in methods:  # the yardstick of the distance / oracle column
-        methods.append("oracle")
+    root = args.from_dir or args.out or tempfile.mkdtemp(prefix="opal-baselines-")
     if args.from_dir:
-        tmp = args.from_dir
-        results = [r for s in args.scenes.split(",") for m in methods if (r := _from_folder(tmp, s, m))]
-        methods = [m for m in methods if any(r[1] == m for r in results)]
+        results = [r for s in scenes for m in methods for k in starts if (r := _read(root, s, m, k))]
     else:
-        tmp = tempfile.mkdtemp(prefix="opal-baselines-")
-        jobs = [(s, m, f"{tmp}/{Path(s).stem}/{m.replace('@', '_')}") for s in args.scenes.split(",") for m in methods]
+        jobs = [(s, m, k, str(_folder(root, s, m, k))) for s in scenes for m in methods for k in starts]
+        jobs.sort(key=lambda j: j[1] != "oracle")  # the oracle plans longest: first
+        results = []
         with ProcessPoolExecutor(max_workers=args.workers) as pool:
-            results = list(pool.map(_job, jobs))
-    by = {(s, m): r for s, m, r in results}
-    with_oracle = "oracle" in methods
-    print("| scene | method | coverage % | distance m | AUC %m | T_compute s | compute/decision ms | "
-          "compute/m s | vs opal-nfp@10 | redecisions |" + (" d / oracle |" if with_oracle else ""))
-    print("|---" * (10 + with_oracle) + "|")
-    for s in args.scenes.split(","):
-        here = [m for m in methods if (s, m) in by]
+            for i, r in enumerate(pool.map(_job, jobs), 1):
+                results.append(r)
+                print(f"[{i}/{len(jobs)}] {_name(r[0])} {r[1]} start {r[2]}: {r[3]['distance_m']:.1f} m, "
+                      f"{r[3]['coverage_pct']:.2f} %", file=sys.stderr, flush=True)
+    by = {(s, m, k): r for s, m, k, r in results}
+    curves = {key: read_curve(_folder(root, *key) / "curve.csv") for key in by
+              if (_folder(root, *key) / "curve.csv").is_file()}
+
+    cols = ["coverage %", "distance m", "elapsed s", "speed m/s", "stops/100 m", "AUC %m", "T_compute s",
+            "compute/m s", f"vs {REFERENCE}", "planning in flight s", "d / oracle @cov"]
+    print(f"medians over starts {args.starts}")
+    print("| scene | method | " + " | ".join(cols) + " |")
+    print("|---" * (2 + len(cols)) + "|")
+    summary: dict[tuple[str, str], dict[str, float]] = {}
+    for s in scenes:
+        here = [m for m in methods if any((s, m, k) in by for k in starts)]
         if not here:
             continue
-        d_max = max(by[(s, m)]["distance_m"] for m in here)
-        ref = by.get((s, REFERENCE))
-        ref_cpm = ref["time_compute_s"] / max(ref["distance_m"], 1e-9) if ref else None
-        oracle = by.get((s, "oracle"))
+        d_max = max(by[(s, m, k)]["distance_m"] for m in here for k in starts if (s, m, k) in by)
+        rows: dict[str, dict[str, list[float]]] = {}
         for m in here:
-            r = by[(s, m)]
-            c = read_curve(r["_curve"]) if r["_curve"] else None
-            auc = coverage_auc(c[:, 0], c[:, 2], d_max) if c is not None else float("nan")
-            cpm = r["time_compute_s"] / max(r["distance_m"], 1e-9)
-            per_dec = _decision_ms(r, r["_out"])
-            rel = f"{cpm / ref_cpm:.2f}x" if ref_cpm else "-"
-            row = (f"| {Path(s).stem} | {m} | {r['coverage_pct']:.1f} | {r['distance_m']:.1f} | {auc:.0f} | "
-                   f"{r['time_compute_s']:.2f} | {per_dec:.1f} | {cpm:.4f} | {rel} | "
-                   f"{r.get('redecisions_periodic', 0)} |")
-            if with_oracle:
-                row += f" {r['distance_m'] / oracle['distance_m']:.2f} |" if oracle else " - |"
-            print(row)
-    print(f"\nrun folders under {tmp}; compute per decision = median over decision epochs of the "
-          "epoch's compute (mission timer)")
+            acc: dict[str, list[float]] = {c: [] for c in cols}
+            for k in starts:
+                r = by.get((s, m, k))
+                if r is None:
+                    continue
+                c = curves.get((s, m, k))
+                acc["coverage %"].append(r["coverage_pct"])
+                acc["distance m"].append(r["distance_m"])
+                acc["elapsed s"].append(r["time_elapsed_s"])
+                acc["speed m/s"].append(r.get("mean_flight_speed_mps", r["distance_m"] / max(r["time_exec_s"], 1e-9)))
+                acc["stops/100 m"].append(r.get("stops_per_100m", float("nan")))
+                acc["AUC %m"].append(coverage_auc(c[:, 0], c[:, 2], d_max) if c is not None else float("nan"))
+                acc["T_compute s"].append(r["time_compute_s"])
+                planning = r.get("time_planning_s", r["time_compute_s"])  # hovering + in flight
+                acc["compute/m s"].append(planning / max(r["distance_m"], 1e-9))
+                acc["planning in flight s"].append(r.get("time_planning_in_flight_s", float("nan")))
+                o, oc = by.get((s, "oracle", k)), curves.get((s, "oracle", k))
+                if o is not None and c is not None and oc is not None:
+                    acc["d / oracle @cov"].append(_distance_at(c, o["coverage_pct"]) / max(o["distance_m"], 1e-9))
+            rows[m] = acc
+        ref_cpm = _med(rows[REFERENCE]["compute/m s"]) if REFERENCE in rows else float("nan")
+        for m, acc in rows.items():
+            med = {c: _med(v) for c, v in acc.items() if c != f"vs {REFERENCE}"}
+            med[f"vs {REFERENCE}"] = med["compute/m s"] / ref_cpm if ref_cpm > 0 else float("nan")
+            summary[(s, m)] = med
+            cells = [f"{med[c]:.2f}" if c in ("speed m/s", f"vs {REFERENCE}", "d / oracle @cov") else
+                     f"{med[c]:.4f}" if c == "compute/m s" else f"{med[c]:.1f}" for c in cols]
+            print(f"| {_name(s)} | {m} | " + " | ".join(cells) + " |")
+
+    print("\ntargets (issue 16):")
+    for s in scenes:
+        f, fa = summary.get((s, "fuel")), summary.get((s, "falcon"))
+        if f and fa:
+            ok = fa["distance m"] <= f["distance m"] and fa["elapsed s"] <= f["elapsed s"]
+            print(f"  {_name(s)}: falcon {fa['distance m']:.1f} m / {fa['elapsed s']:.1f} s vs fuel "
+                  f"{f['distance m']:.1f} m / {f['elapsed s']:.1f} s: {'met' if ok else 'NOT met'}")
+    for (s, m), med in summary.items():
+        if m not in BASELINES:
+            continue
+        fails = []
+        if not med["speed m/s"] >= 1.2:
+            fails.append(f"speed {med['speed m/s']:.2f} < 1.2 m/s")
+        if not med["stops/100 m"] <= 5:
+            fails.append(f"{med['stops/100 m']:.1f} stops/100 m > 5")
+        if not med[f"vs {REFERENCE}"] <= 3:
+            fails.append(f"compute/m {med[f'vs {REFERENCE}']:.2f}x of {REFERENCE} > 3x")
+        if not med["coverage %"] >= 95:
+            fails.append(f"coverage {med['coverage %']:.1f} % < 95 %")
+        print(f"  {_name(s)} {m}: " + ("all met" if not fails else "; ".join(fails)))
+    collisions = sum(r.get("collisions", 0) for r in by.values())
+    print(f"  collisions over all {len(by)} runs: {collisions}")
+    print(f"\nrun folders under {root}")
     return 0
 
 

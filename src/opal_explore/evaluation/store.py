@@ -50,10 +50,12 @@ LEAD_COLUMNS = (
     "scene", "method", "run", "status", "start_index", "start_xyz", "seed",
     "coverage_pct", "distance_m", "d_max_m", "auc_pct_m",
     "time_elapsed_s", "time_exec_s", "time_pan_s", "time_compute_s", "time_elapsed_minus_pan_s",
-    "time_onboard_s", "pans", "branch_points", "recoveries", "collisions", "finished_reason", "wall_s",
+    "time_onboard_s", "time_planning_s", "time_planning_in_flight_s", "mean_flight_speed_mps",
+    "stops_per_100m", "pans", "branch_points", "recoveries", "collisions", "finished_reason", "wall_s",
 )
 # Columns that depend on the machine's speed (measured wall time), not on the run's seed.
-WALL_COLUMNS = ("wall_s", "time_compute_s", "time_elapsed_s", "time_elapsed_minus_pan_s", "time_onboard_s")
+WALL_COLUMNS = ("wall_s", "time_compute_s", "time_elapsed_s", "time_elapsed_minus_pan_s", "time_onboard_s",
+                "time_planning_s", "time_planning_in_flight_s", "planning_in_flight_share", "time_redecide_s")
 REQUIRED_METRICS = ("distance_m", "coverage_pct", "time_elapsed_s", "time_exec_s", "time_pan_s",
                     "time_compute_s")
 STATUSES = ("done", "failed")
