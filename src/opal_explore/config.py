@@ -187,7 +187,7 @@ class SimConfig:
     stop_speed_mps: float = 0.1  # slower than this after flying faster counts as a stop
     max_time_s: float = 3600.0  # simulated elapsed-time limit
     max_distance_m: float = 3000.0
-    max_decisions: int = 5000
+    max_decisions: int = 5000  # decisions at rest and in flight
 
 
 @dataclass

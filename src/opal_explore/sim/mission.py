@@ -638,7 +638,7 @@ class Mission:
             return "time_limit"
         if self.distance_m >= s.max_distance_m:
             return "distance_limit"
-        if self.counts["decision_epochs"] >= s.max_decisions:
+        if self.counts["decision_epochs"] + self.counts["decisions_in_flight"] >= s.max_decisions:
             return "decision_limit"
         return None
 
