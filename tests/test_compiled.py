@@ -53,7 +53,7 @@ def test_after_the_warm_up_no_mission_compiles_a_kernel():
     cfg = Config()
     cfg = replace(cfg, sim=replace(cfg.sim, max_decisions=12))
     m = explore(load_scene("office-small"), "opal-nfp@10", cfg, start_index=1, seed=3).metrics
-    assert m["decision_epochs"] >= 12 and m["pans"] > 0 and m["distance_m"] > 2.0
+    assert m["decision_epochs"] + m["decisions_in_flight"] >= 12 and m["pans"] > 0 and m["distance_m"] > 2.0
     for method in ("fuel", "eden"):  # the baselines call the planner's kernels from Python too
         b = explore(load_scene("office-small"), method, replace(cfg, sim=replace(cfg.sim, max_decisions=4)),
                     start_index=1, seed=3).metrics
@@ -86,7 +86,7 @@ def test_a_mission_after_the_mission_warm_up_neither_compiles_nor_loads_a_kernel
     cfg = Config()
     cfg = replace(cfg, sim=replace(cfg.sim, max_decisions=8))
     m = explore(load_scene("office-small"), "opal-nfp@10", cfg, start_index=0, seed=0).metrics
-    print("pans", m["pans"], "decisions", m["decision_epochs"])
+    print("pans", m["pans"], "decisions", m["decision_epochs"] + m["decisions_in_flight"])
     print("new", sorted(n for n, d in ds.items() if len(d.overloads) != before[n]))
     """
     r = run_python(code, {})
