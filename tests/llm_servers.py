@@ -6,8 +6,13 @@ Each answers from a script, one step per generation request (the last step repea
     "valid-last" the same with the highest valid id
     "bad-id"     an id that is not in the list
     "malformed"  text that is no JSON
-    "500"        HTTP 500 (the client retries)
+    "500", "503" (any number) that HTTP status (the client retries 408, 429 and 5xx)
     "slow"       a valid answer after ``slow_s`` seconds (past the client's timeout)
+
+The servers know the models ``models`` (the OpenAI list, Gemini's models.get, generation: any
+other model is a 404); with ``list_models=False`` they have no model list or lookup at all (HTTP 404), like some
+local servers. A generation request whose prompt names no valid ids (the one-token probe of a
+client's check) is answered "OK" and takes no step of the script.
 
 Every request is recorded (path, headers, JSON body), so that tests can see what was sent.
 """
@@ -21,6 +26,7 @@ import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
+MODELS = ("fake", "fake-model", "fake-vlm", "gemini-fake")  # the models the test servers serve
 VALID_IDS = re.compile(r"Valid frontier IDs for this request are \[([0-9, ]*)\]")
 
 
@@ -33,9 +39,12 @@ def valid_ids(prompt: str) -> list[int]:
 class ScriptedServer:
     protocol = "?"
 
-    def __init__(self, script: list[str], slow_s: float = 2.0) -> None:
+    def __init__(self, script: list[str], slow_s: float = 2.0, models: tuple[str, ...] = MODELS,
+                 list_models: bool = True) -> None:
         self.script = list(script)
         self.slow_s = slow_s
+        self.models = tuple(models)
+        self.list_models = list_models
         self.requests: list[dict[str, Any]] = []  # every request, probes included
         self.generations = 0
         self._lock = threading.Lock()
@@ -78,7 +87,15 @@ class ScriptedServer:
 
     @property
     def generation_requests(self) -> list[dict[str, Any]]:
-        return [r for r in self.requests if r["method"] == "POST"]
+        """The generation requests of the selector's queries (probes not counted)."""
+        return [r for r in self.requests if r["method"] == "POST" and not self._is_probe(r["body"])]
+
+    @property
+    def probe_requests(self) -> list[dict[str, Any]]:
+        return [r for r in self.requests if r["method"] == "POST" and self._is_probe(r["body"])]
+
+    def _is_probe(self, body) -> bool:
+        return VALID_IDS.search(self.prompt_of(body)) is None
 
     def _step(self) -> str:
         with self._lock:
@@ -107,9 +124,15 @@ class ScriptedServer:
         return "```json\n" + json.dumps(obj) + "\n```"
 
     def _generate(self, h, body) -> None:
+        if self.model_of(h, body) not in self.models:
+            self._send(h, 404, {"error": {"code": 404, "message": "model not found", "status": "NOT_FOUND"}})
+            return
+        if self._is_probe(body):
+            self._send(h, 200, self.reply("OK"))
+            return
         step = self._step()
-        if step == "500":
-            self._send(h, 500, {"error": {"code": 500, "message": "internal", "status": "INTERNAL"}})
+        if step.isdigit():
+            self._send(h, int(step), {"error": {"code": int(step), "message": "scripted", "status": "SCRIPTED"}})
             return
         if step == "slow":
             time.sleep(self.slow_s)
@@ -117,6 +140,9 @@ class ScriptedServer:
 
     # protocol-specific
     def prompt_of(self, body) -> str:
+        raise NotImplementedError
+
+    def model_of(self, h, body) -> str:
         raise NotImplementedError
 
     def reply(self, text: str) -> dict:
@@ -141,6 +167,9 @@ class OpenAIServer(ScriptedServer):
     def prompt_of(self, body) -> str:
         return "\n".join(c["text"] for m in body["messages"] for c in m["content"] if c["type"] == "text")
 
+    def model_of(self, h, body) -> str:
+        return body.get("model", "")
+
     def images_of(self, body) -> list[bytes]:
         import base64
 
@@ -160,9 +189,9 @@ class OpenAIServer(ScriptedServer):
                 "usage": {"prompt_tokens": 120, "completion_tokens": 30, "total_tokens": 150}}
 
     def _probe(self, h) -> None:
-        if h.path.rstrip("/").endswith("/models"):
-            self._send(h, 200, {"object": "list", "data": [{"id": "fake", "object": "model", "created": 0,
-                                                            "owned_by": "test"}]})
+        if self.list_models and h.path.rstrip("/").endswith("/models"):
+            self._send(h, 200, {"object": "list", "data": [{"id": m, "object": "model", "created": 0,
+                                                            "owned_by": "test"} for m in self.models]})
         else:
             self._send(h, 404, {"error": {"message": "not found"}})
 
@@ -178,6 +207,9 @@ class GeminiServer(ScriptedServer):
 
     def prompt_of(self, body) -> str:
         return "\n".join(p["text"] for c in body["contents"] for p in c["parts"] if "text" in p)
+
+    def model_of(self, h, body) -> str:
+        return h.path.split("/models/", 1)[1].split(":", 1)[0] if "/models/" in h.path else ""
 
     def images_of(self, body) -> list[bytes]:
         import base64
@@ -199,8 +231,8 @@ class GeminiServer(ScriptedServer):
                 "modelVersion": "fake"}
 
     def _probe(self, h) -> None:
-        if "/models/" in h.path:
-            name = h.path.split("/models/", 1)[1].split("?")[0]
+        name = h.path.split("/models/", 1)[1].split("?")[0] if "/models/" in h.path else None
+        if self.list_models and name in self.models:
             self._send(h, 200, {"name": f"models/{name}", "displayName": name,
                                 "supportedGenerationMethods": ["generateContent"]})
         else:

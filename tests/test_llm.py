@@ -15,6 +15,7 @@ from llm_servers import GeminiServer, OpenAIServer, valid_ids
 from opal_explore.config import Config, LlmConfig
 from opal_explore.decision.llm_selector import LanguageModelSelector
 from opal_explore.decision.prompt import FrontierLine, parse_answer, prompt_text
+from opal_explore.decision.selectors import SelectionContext
 from opal_explore.decision.tree import SelectionTree
 from opal_explore.decision.vicinity import FrontierEval
 from opal_explore.errors import OpalInputError, OpalRunError
@@ -90,9 +91,14 @@ def _key(monkeypatch):
     monkeypatch.setenv("OPAL_TEST_KEY", KEY)
 
 
+def context(cfg: Config, pan_frames=None, tree=None) -> SelectionContext:
+    b = belief(cfg, pan_frames)
+    return SelectionContext(belief=b, r_v_m=3.5, tree=tree, pan_frames=b.pan_frames)
+
+
 def select(variant: str, cfg: Config, pan_frames=None, tree=None):
     sel = LanguageModelSelector(variant, client=open_client(cfg.llm))
-    s = sel.select(CANDIDATES, {"belief": belief(cfg, pan_frames), "r_v_m": 3.5, "tree": tree})
+    s = sel.select(CANDIDATES, context(cfg, pan_frames, tree))
     return sel, s
 
 
@@ -188,6 +194,14 @@ def test_each_bad_answer_falls_back_to_the_lowest_cost_choice_with_the_reason(pr
 
 
 @pytest.mark.parametrize("protocol", SERVERS)
+def test_http_503_then_success_is_retried_and_the_answer_is_used(protocol):
+    with SERVERS[protocol](["503", "valid-last"]) as srv:
+        _, s = select("l", llm_cfg(srv, retries=1))
+        assert len(srv.generation_requests) == 2
+    assert s.chosen_id == 8 and s.info["fallback"] is None and s.info["attempts"] == 2
+
+
+@pytest.mark.parametrize("protocol", SERVERS)
 def test_http_500_is_retried_and_the_next_answer_is_used(protocol):
     with SERVERS[protocol](["500", "500", "valid-last"]) as srv:
         _, s = select("l", llm_cfg(srv, retries=3))
@@ -241,22 +255,39 @@ def test_a_rerun_against_the_cache_sends_no_request_and_repeats_the_choice(proto
     os.environ.pop("OPAL_TEST_KEY")
     said = []
     client = open_client(cfg.llm, say=said.append)
-    s3 = LanguageModelSelector("v", client=client).select(CANDIDATES, {"belief": belief(cfg), "tree": None})
+    s3 = LanguageModelSelector("v", client=client).select(CANDIDATES, context(cfg))
     assert s3.chosen_id == 8 and s3.info["cached"] and "from the cache" in said[0]
-    # another model is another question: a miss, which without a server falls back
+    # the cache holds no answer of another model: that is no replay, and without key or server
+    # it stops before the mission (a mistyped model would otherwise fall back at every query)
     cfg.llm.model = "other-model"
-    s4 = LanguageModelSelector("v", client=open_client(cfg.llm)).select(CANDIDATES, {"belief": belief(cfg)})
-    assert s4.chosen_id == 3 and s4.info["fallback"].startswith("offline")
+    with pytest.raises(OpalInputError, match="OPAL_TEST_KEY is not set"):
+        open_client(cfg.llm)
     assert not any(KEY in p.read_text() for p in cache.rglob("*.json"))
 
 
-def test_a_timeout_is_cached_so_that_the_replay_takes_the_same_fallback(tmp_path):
-    with OpenAIServer(["slow", "valid-last"], slow_s=1.0) as srv:
-        cfg = llm_cfg(srv, timeout_s=0.3, cache_dir=str(tmp_path / "c"))
+@pytest.mark.parametrize("step", ["slow", "503", "429"])
+def test_a_transient_failure_is_not_cached_and_a_rerun_asks_again(tmp_path, step):
+    cache = tmp_path / "c"
+    with OpenAIServer([step, "valid-last"], slow_s=1.0) as srv:
+        cfg = llm_cfg(srv, timeout_s=0.3, retries=0, cache_dir=str(cache))
+        _, s1 = select("l", cfg)
+        assert s1.chosen_id == 3 and s1.info["fallback"].startswith("timeout" if step == "slow" else "http")
+        assert list(cache.glob("*/*.json")) == []  # nothing stored
+        _, s2 = select("l", cfg)  # the rerun asks again and gets the model's answer, stored
+        _, s3 = select("l", cfg)  # ... which a third run replays
+        assert len(srv.generation_requests) == 2
+    assert (s2.chosen_id, s2.info["fallback"], s2.info["cached"]) == (8, None, False)
+    assert (s3.chosen_id, s3.info["cached"]) == (8, True) and len(list(cache.glob("*/*.json"))) == 1
+
+
+@pytest.mark.parametrize("protocol", SERVERS)
+def test_a_permanent_error_is_cached_so_that_the_replay_takes_the_same_fallback(protocol, tmp_path):
+    with SERVERS[protocol](["400", "valid-last"]) as srv:
+        cfg = llm_cfg(srv, cache_dir=str(tmp_path / "c"))
         _, s1 = select("l", cfg)
         _, s2 = select("l", cfg)
-        assert len(srv.generation_requests) == 1
-    assert s1.info["fallback"].startswith("timeout") and s2.info["fallback"] == s1.info["fallback"]
+        assert len(srv.generation_requests) == 1  # a 400 is not retried, and is the server's answer
+    assert s1.info["fallback"] == "http: HTTP 400 from the server" == s2.info["fallback"]
     assert s2.chosen_id == s1.chosen_id == 3 and s2.info["cached"]
 
 
@@ -287,6 +318,78 @@ def test_a_missing_key_or_an_unreachable_server_is_one_line_of_bad_input(monkeyp
         # no key variable named and a server of one's own: no key needed, but it must answer
         with pytest.raises(OpalInputError, match=r"cannot reach the model server at http://127.0.0.1:9"):
             open_client(LlmConfig(provider=provider, base_url="http://127.0.0.1:9", timeout_s=2))
+
+
+@pytest.mark.parametrize("protocol", SERVERS)
+def test_a_mistyped_model_is_one_line_of_bad_input_before_any_query(protocol):
+    with SERVERS[protocol](["valid"]) as srv:
+        cfg = llm_cfg(srv).llm
+        cfg.model = "fake-modle"
+        with pytest.raises(OpalInputError, match=r"has no model 'fake-modle'.*check --llm-model") as exc:
+            open_client(cfg)
+        assert srv.generation_requests == []  # Gemini's lookup 404 is confirmed by a probe
+        assert len(srv.probe_requests) == (1 if protocol == "gemini" else 0)
+        cfg.model = "fake-model"
+        open_client(cfg)  # the right name passes
+    assert "\n" not in str(exc.value)
+    if protocol == "openai":  # the list says what the server has
+        assert "it lists fake, fake-model, fake-vlm, gemini-fake" in str(exc.value)
+
+
+def test_listed_names_match_ollamas_latest_tag_and_geminis_models_prefix():
+    from opal_explore.llm.base import model_listed
+
+    assert model_listed("qwen2.5vl", ["qwen2.5vl:latest", "llava:7b"])
+    assert model_listed("qwen2.5vl:latest", ["qwen2.5vl"]) and model_listed("gemini-x", ["models/gemini-x"])
+    assert not model_listed("llava", ["llava:7b"]) and not model_listed("qwen", ["qwen2.5vl:latest"])
+
+
+@pytest.mark.parametrize("protocol", SERVERS)
+def test_a_server_that_cannot_list_models_gets_a_one_token_probe(protocol):
+    said: list[str] = []
+    with SERVERS[protocol](["valid-last"], list_models=False) as srv:
+        open_client(llm_cfg(srv).llm, say=said.append)
+        (probe,) = srv.probe_requests
+        assert srv.generation_requests == []
+    body = probe["body"]
+    assert (body.get("max_tokens") or body["generationConfig"]["maxOutputTokens"]) == 1
+    assert len(said) == 1 and "lists no models; a one-token probe of 'fake-model' was answered" in said[0]
+
+    with SERVERS[protocol](["valid"], list_models=False, models=("another",)) as srv:
+        with pytest.raises(OpalInputError, match=r"has no model 'fake-model' \(a lookup and a one-token probe"):
+            open_client(llm_cfg(srv).llm)
+
+    class Refusing(SERVERS[protocol]):
+        def _generate(self, h, body):
+            self._send(h, 400, {"error": {"code": 400, "message": "bad request", "status": "INVALID_ARGUMENT"}})
+
+    with Refusing(["valid"], list_models=False) as srv:
+        with pytest.raises(OpalInputError, match=r"refused a probe of model 'fake-model' \(HTTP 400\)"):
+            open_client(llm_cfg(srv).llm)
+
+
+def test_a_server_failing_the_model_lookup_is_retried_then_bad_input():
+    class Flaky(OpenAIServer):
+        lookups = 0
+
+        def _probe(self, h):
+            Flaky.lookups += 1
+            if Flaky.lookups == 1:
+                self._send(h, 503, {"error": {"message": "loading"}})
+            else:
+                super()._probe(h)
+
+    with Flaky(["valid"]) as srv:
+        open_client(llm_cfg(srv, retries=1).llm)  # a 503, then the list
+    assert Flaky.lookups == 2
+
+    class Down(OpenAIServer):
+        def _probe(self, h):
+            self._send(h, 503, {"error": {"message": "loading"}})
+
+    with Down(["valid"]) as srv:
+        with pytest.raises(OpalInputError, match=r"failed the model lookup \(HTTP 503 from the server, 2 attempts\): try again later"):
+            open_client(llm_cfg(srv, retries=1).llm)
 
 
 def test_a_server_refusing_the_key_is_bad_input(monkeypatch):

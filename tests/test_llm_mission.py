@@ -78,6 +78,7 @@ def test_every_kind_of_bad_answer_is_a_recorded_fallback_and_the_run_finishes(of
         assert len(d["selector_info"]["images"]) == 1 + len(d["selector_info"]["frames"])
         assert json.loads((folder / "answer.json").read_text())["chosen_id"] == d["chosen_id"]
     assert json.loads((out / "metrics.json").read_text())["llm_fallbacks"] == 3
+    assert m["llm_fallback_share"] == round(3 / m["llm_queries"], 4) and m["llm_fallback_flag"] is True
     assert KEY not in all_text(out)
 
 
@@ -113,6 +114,12 @@ def test_bad_model_settings_stop_explore_before_the_mission_in_one_line(tmp_path
     assert main([*base, "--llm-provider", "openai", "--llm-base-url", "http://127.0.0.1:9/v1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot reach the model server at http://127.0.0.1:9/v1" in err[0]
+    with OpenAIServer(["valid"]) as srv:  # a mistyped model: one line, before the mission
+        assert main([*base, "--llm-provider", "openai", "--llm-base-url", srv.base_url,
+                     "--llm-model", "fake-vml"]) == 2
+        assert srv.generation_requests == []
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"the model server at {srv.base_url} has no model 'fake-vml'" in err[0]
     assert main([*base, "--selector", "test_llm_mission:HighestCostSelector"]) == 2
     assert "--selector replaces the local selector of opal-nf@R or opal-nfp@R" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
@@ -154,9 +161,121 @@ def test_a_selector_from_an_entry_point_and_bad_selector_names(tmp_path, monkeyp
 def test_on_error_fail_ends_the_run_with_exit_1_and_one_line(tmp_path, capsys):
     with OpenAIServer(["malformed"]) as srv:
         code = main(["explore", "--scene", "office-small", "--method", "opal-l@3.5", "--quiet",
-                     "--llm-provider", "openai", "--llm-base-url", srv.base_url, "--llm-on-error", "fail",
+                     "--llm-provider", "openai", "--llm-base-url", srv.base_url, "--llm-model", "fake",
+                     "--llm-on-error", "fail",
                      "--out", str(tmp_path / "f")])
         assert len(srv.generation_requests) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1 and len(err) == 1 and err[0].startswith("opal: run failed: model query 0 failed (malformed JSON")
     assert not (tmp_path / "f").exists()
+
+
+def test_a_run_whose_answers_mostly_fall_back_says_so_at_its_end(tmp_path, capsys):
+    with OpenAIServer(["valid-last", "bad-id"]) as srv:  # one answer, then ids outside the list
+        code = main(["explore", "--scene", "office-small", "--method", "opal-of@3.5", "--quiet",
+                     "--llm-provider", "openai", "--llm-base-url", srv.base_url, "--llm-model", "fake",
+                     "--set", "sim.max_decisions=10", "--out", str(tmp_path / "r")])
+    assert code == 0
+    m = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    assert m["llm_queries"] >= 2 and m["llm_fallbacks"] == m["llm_queries"] - 1
+    assert m["llm_fallback_share"] == round(m["llm_fallbacks"] / m["llm_queries"], 4) > 0.1
+    assert m["llm_fallback_flag"] is True
+    lines = [x for x in capsys.readouterr().out.splitlines() if "fell back to the NFP choice" in x]
+    assert lines == [f"  warning    {100 * m['llm_fallback_share']:.0f}% of the model's answers fell back to "
+                     f"the NFP choice ({m['llm_fallbacks']} of {m['llm_queries']}, above 10%): reasons in "
+                     "decisions.jsonl selector_info.fallback"]
+
+
+class FrameReadingSelector(Selector):
+    """A researcher's selector that asks for the pan frames: the candidate whose frame (nearest in
+    yaw to its bearing) sees farthest, by median depth; what it saw is kept in ``seen``."""
+
+    name = "deepest-view"
+    wants_pan_frames = True
+    seen: list[dict] = []  # the registry creates the instance: the test reads the class
+
+    def select(self, candidates, context):
+        import math
+
+        import numpy as np
+
+        frames, pose = context.pan_frames, context.belief.pose
+        assert context.r_v_m == 10.0 and context.tree is not None
+
+        def depth_toward(e) -> float:
+            dx, dy = e.frontier.average[0] - pose.x, e.frontier.average[1] - pose.y
+            bearing = math.atan2(dy, dx)
+            f = min(frames, key=lambda f: abs(math.remainder(f.yaw - bearing, 2 * math.pi)))
+            hit = f.depth[f.depth > 0]
+            return float(np.median(hit)) if hit.size else context.belief.cfg.camera.max_range_m
+
+        best = max(candidates, key=lambda e: (round(depth_toward(e), 1), e.cost, e.id))
+        FrameReadingSelector.seen.append({
+            "pose_yaw": pose.yaw, "yaws": [f.yaw for f in frames], "images": [f.image for f in frames],
+            "depths": [f.depth for f in frames], "chosen": best.id, "nfp": candidates[0].id})
+        return Selection(best.id, info={"depth_toward": {e.id: round(depth_toward(e), 2) for e in candidates}})
+
+
+class OutsideVSelector(Selector):
+    """Answers with an id that is never in V."""
+
+    name = "outside"
+
+    def select(self, candidates, context):
+        return Selection(max(e.id for e in candidates) + 1000)
+
+
+def test_a_selector_that_wants_pan_frames_gets_rgb_and_depth_and_its_choice_is_flown(tmp_path, capsys):
+    import math
+
+    import numpy as np
+
+    FrameReadingSelector.seen = []
+    out = tmp_path / "frames"
+    assert main(["explore", "--scene", "office-small", "--method", "opal-nfp@10", "--quiet", "--out", str(out),
+                 "--selector", "test_llm_mission:FrameReadingSelector", "--set", "sim.max_decisions=8"]) == 0
+    cfg = make_config()
+    cam = cfg.camera
+    decisions = [json.loads(x) for x in (out / "decisions.jsonl").read_text().splitlines()]
+    branch = [d for d in decisions if d.get("selector") == "deepest-view"]
+    seen = FrameReadingSelector.seen
+    assert branch and len(seen) == len(branch)
+    step = math.radians(cfg.opal.pan_rgb_step_deg)
+    for d, s in zip(branch, seen, strict=True):
+        assert d["pan"] is True
+        # twelve frames, 30 degrees apart from the pose the decision was taken at
+        assert len(s["yaws"]) == round(2 * math.pi / step) == 12
+        assert math.remainder(s["pose_yaw"] - d["pose"][3], 2 * math.pi) == pytest.approx(0.0, abs=1e-4)
+        for k, yaw in enumerate(s["yaws"]):
+            assert math.remainder(yaw - s["pose_yaw"] - k * step, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+        for img, depth in zip(s["images"], s["depths"], strict=True):
+            assert img.shape == (cam.rgb_height_px, cam.rgb_width_px, 3) and img.dtype == np.uint8
+            assert depth.shape == (cam.height_px, cam.width_px) and depth.dtype == np.float32
+            assert np.isfinite(depth).all() and depth.min() >= 0.0 and depth.max() <= cam.max_range_m + 1e-3
+        hits = np.concatenate([x[x > 0] for x in s["depths"]])
+        assert hits.size > 0 and hits.min() >= cam.min_range_m - 1e-3  # the office's walls, in range
+        # its choice was flown: recorded as chosen, and the planned path ends at that frontier's viewpoint
+        assert d["chosen_id"] == s["chosen"] and "selector_fallback" not in d
+        vp = next(f["viewpoint"] for f in d["frontiers"] if f["id"] == s["chosen"])
+        assert np.allclose(d["plan"][-1], vp[:3], atol=1e-3)
+    assert any(s["chosen"] != s["nfp"] for s in seen), "never another choice than NFP's: not a test"
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["selector_answers_outside_v"] == 0 and m["strategy"]["selector"] == "test_llm_mission:FrameReadingSelector"
+    assert "answered outside V" not in capsys.readouterr().out
+
+
+def test_answers_outside_v_fall_back_to_the_lowest_cost_and_are_counted(tmp_path, capsys):
+    out = tmp_path / "outside"
+    assert main(["explore", "--scene", "office-small", "--method", "opal-nf@10", "--quiet", "--out", str(out),
+                 "--selector", "test_llm_mission:OutsideVSelector", "--set", "sim.max_decisions=8"]) == 0
+    decisions = [json.loads(x) for x in (out / "decisions.jsonl").read_text().splitlines()]
+    branch = [d for d in decisions if d.get("selector") == "outside"]
+    assert branch
+    for d in branch:
+        assert d["selector_fallback"] == f"id {max(d['vicinity_ids']) + 1000} not in V"
+        assert d["chosen_id"] == d["vicinity_ids"][0]  # the lowest cost
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["selector_answers_outside_v"] == len(branch) >= 1
+    assert m["strategy"]["selector_answers_outside_v"] == len(branch)
+    assert (f"  warning    the selector answered outside V {len(branch)} times (the lowest cost was flown "
+            "instead; decisions.jsonl selector_fallback)") in capsys.readouterr().out.splitlines()

@@ -408,6 +408,13 @@ def cmd_explore(args: argparse.Namespace) -> int:
               f"({m['llm_cache_hits']} from the cache) · {m['llm_fallbacks']} fallbacks · "
               f"{m['llm_latency_s']:.1f} s latency · tokens {m['llm_prompt_tokens']} in, "
               f"{m['llm_completion_tokens']} out")
+    if m.get("llm_fallback_flag"):  # the run is partly OPAL-NFP: say so
+        print(f"  warning    {100 * m['llm_fallback_share']:.0f}% of the model's answers fell back to the "
+              f"NFP choice ({m['llm_fallbacks']} of {m['llm_queries']}, above "
+              f"{100 * cfg.llm.fallback_flag_share:g}%): reasons in decisions.jsonl selector_info.fallback")
+    if m.get("selector_answers_outside_v"):
+        print(f"  warning    the selector answered outside V {m['selector_answers_outside_v']} times "
+              "(the lowest cost was flown instead; decisions.jsonl selector_fallback)")
     print(f"  finished   {m['finished_reason']} · wall {m['wall_s']:.1f} s"
           + (f" (+ {m['compile_s']:.1f} s loading or compiling kernels)" if m.get("compile_s") else ""))
     print(f"  run folder {out}" + (f" · recording {args.rrd}" if args.rrd else ""))

@@ -176,6 +176,7 @@ class LlmConfig:
     max_output_tokens: int = 512
     cache_dir: str = ""  # answers on disk, keyed by model + prompt + images; empty: none (bench: OUT/llm-cache)
     on_error: str = "fallback"  # fallback: the NFP choice, reason recorded | fail: the run fails
+    fallback_flag_share: float = 0.10  # a run whose fallbacks / queries exceeds this is flagged (CLI, csv, report)
 
 
 @dataclass
@@ -276,6 +277,8 @@ class Config:
             raise OpalInputError(f"setting llm.on_error must be fallback or fail, got {llm.on_error!r}")
         if not llm.model.strip():
             raise OpalInputError("setting llm.model must name a model")
+        if not (math.isfinite(llm.fallback_flag_share) and 0 <= llm.fallback_flag_share <= 1):
+            raise OpalInputError(f"setting llm.fallback_flag_share must lie in [0, 1], got {llm.fallback_flag_share!r}")
         if not (math.isfinite(llm.timeout_s) and llm.timeout_s > 0):
             raise OpalInputError(f"setting llm.timeout_s must be a positive number, got {llm.timeout_s!r}")
         if llm.retries < 0 or not (math.isfinite(llm.backoff_s) and llm.backoff_s >= 0):

@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from opal_explore.config import LlmConfig
 from opal_explore.decision.pan import alignment_score, match_frontier_views
 from opal_explore.decision.prompt import VARIANTS, FrontierLine, parse_answer, prompt_text
-from opal_explore.decision.selectors import Selection, Selector
+from opal_explore.decision.selectors import Selection, SelectionContext, Selector
 from opal_explore.decision.vicinity import FrontierEval
 from opal_explore.errors import OpalRunError
 from opal_explore.geometry import wrap_angle
@@ -51,18 +52,19 @@ class LanguageModelSelector(Selector):
         self.counters: dict[str, Any] = {"queries": 0, "fallbacks": 0, "cache_hits": 0, "prompt_tokens": 0,
                                          "completion_tokens": 0, "latency_s": 0.0}
         self.evidence: dict[str, dict[str, bytes]] = {}  # folder name -> files, for the run folder
+        self.fallback_flag_share = LlmConfig.fallback_flag_share  # set from the settings (strategy.prepare)
         self._charge_s = 0.0
 
     # -- the request ----------------------------------------------------------------------------
 
-    def build_request(self, candidates: list[FrontierEval], context: dict[str, Any]):
+    def build_request(self, candidates: list[FrontierEval], context: SelectionContext):
         """``(ModelRequest, files, frame matches)`` for the candidates, as :meth:`select` sends it."""
-        belief = context["belief"]
+        belief = context.belief
         cfg = belief.cfg
         want = VARIANTS[self.variant]
         pan_xyz = belief.pose.xyz
         ordered = sorted(candidates, key=lambda e: e.id)
-        frames = list(belief.pan_frames or [])
+        frames = list(context.pan_frames or [])
         max_deg = cfg.opal.pan_match_max_deg
         matches = match_frontier_views(pan_xyz, {e.id: e.frontier.average for e in ordered},
                                        [f.yaw for f in frames], max_deg)
@@ -103,16 +105,16 @@ class LanguageModelSelector(Selector):
                            max_output_tokens=cfg.llm.max_output_tokens)
         return req, files, match_info
 
-    def slab(self, candidates: list[FrontierEval], context: dict[str, Any]):
+    def slab(self, candidates: list[FrontierEval], context: SelectionContext):
         """The map slab of this decision (``viz.topdown.map_slab``)."""
         from opal_explore.viz.topdown import map_slab
 
-        belief = context["belief"]
+        belief = context.belief
         o = belief.cfg.opal
         return map_slab(belief.omap.grid, belief.omap.state, belief.pose.xyz, belief.pose.yaw,
                         size_m=o.slab_size_m, px=o.slab_px, band_m=o.slab_band_m, trace=belief.trace,
                         candidates={e.id: (e.frontier.average, e.frontier.cells) for e in candidates},
-                        decision_points=decision_points(context.get("tree"), belief.frontiers))
+                        decision_points=decision_points(context.tree, belief.frontiers))
 
     def warm_up(self) -> None:
         """Load what the first query would otherwise load inside a decision epoch (Pillow, the
@@ -129,12 +131,12 @@ class LanguageModelSelector(Selector):
 
     # -- the choice -----------------------------------------------------------------------------
 
-    def select(self, candidates: list[FrontierEval], context: dict[str, Any]) -> Selection:
+    def select(self, candidates: list[FrontierEval], context: SelectionContext) -> Selection:
         if not candidates:
             raise ValueError("select() needs at least one candidate")
         if self.client is None:
             raise RuntimeError("the language-model selector has no client (strategy.prepare was not called)")
-        belief = context["belief"]
+        belief = context.belief
         nfp = min(candidates, key=lambda e: (e.cost, e.id))
         valid = sorted(e.id for e in candidates)
         request, files, match_info = self.build_request(candidates, context)
@@ -187,5 +189,8 @@ class LanguageModelSelector(Selector):
     def summary(self) -> dict[str, Any]:
         c = dict(self.counters)
         c["latency_s"] = round(c["latency_s"], 4)
+        share = c["fallbacks"] / c["queries"] if c["queries"] else 0.0
+        c["fallback_share"] = round(share, 4)
+        c["fallback_flag"] = share > self.fallback_flag_share  # a run that is partly OPAL-NFP
         return {"provider": getattr(self.client, "provider", None), "model": getattr(self.client, "model", None),
                 "variant": self.variant, **c}

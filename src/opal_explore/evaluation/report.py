@@ -138,6 +138,47 @@ class Table:
     reference: str
     blocks: list[tuple[MetricDef, list[TableRow]]]
     runs: dict[tuple[str, str], int]  # finished runs per (scene, method)
+    # (scene, method) whose model answers fell back too often in some run (FALLBACK_MARK on its values)
+    flagged: set[tuple[str, str]] = field(default_factory=set)
+
+
+FALLBACK_MARK = "†"  # a value of runs whose model answers fell back to NFP's choice too often
+
+
+@dataclass(frozen=True)
+class FallbackFlag:
+    """Finished runs of one (scene, method) whose fallback share (fallbacks / queries) exceeds
+    ``llm.fallback_flag_share``: ``flagged`` of ``runs``, and the largest share."""
+
+    flagged: int
+    runs: int
+    max_share: float
+
+
+def fallback_flags(results: Results, threshold: float) -> dict[tuple[str, str], FallbackFlag]:
+    """The (scene, method) pairs with a run whose model answers fell back more than ``threshold``
+    of the time (the share from ``llm_fallback_share``, else ``llm_fallbacks / llm_queries``)."""
+    shares: dict[tuple[str, str], list[float]] = {}
+    for r in results.done:
+        try:
+            share = float(r.get("llm_fallback_share") or "nan")
+            if not math.isfinite(share):
+                queries = float(r.get("llm_queries") or 0)
+                share = float(r.get("llm_fallbacks") or 0) / queries if queries > 0 else 0.0
+        except ValueError:
+            continue
+        shares.setdefault((r["scene"], r["method"]), []).append(share)
+    return {k: FallbackFlag(sum(x > threshold for x in v), len(v), max(v))
+            for k, v in shares.items() if any(x > threshold for x in v)}
+
+
+def fallback_threshold(definition: SweepDefinition) -> float:
+    from opal_explore.config import LlmConfig
+
+    try:
+        return float(definition.config.get("llm", {}).get("fallback_flag_share", LlmConfig.fallback_flag_share))
+    except (AttributeError, TypeError, ValueError):
+        return LlmConfig.fallback_flag_share
 
 
 def build_table(results: Results, reference: str, metrics: Sequence[str]) -> Table:
@@ -172,7 +213,8 @@ def build_table(results: Results, reference: str, metrics: Sequence[str]) -> Tab
         rows[0].metric = f"{mdef.label} ({mdef.unit}) {arrow}"
         blocks.append((mdef, rows))
     count = {k: v.n for k, v in results.stats("distance_m").items()}
-    return Table(scenes=scenes, reference=reference, blocks=blocks, runs=count)
+    flagged = set(fallback_flags(results, fallback_threshold(results.definition)))
+    return Table(scenes=scenes, reference=reference, blocks=blocks, runs=count, flagged=flagged)
 
 
 def _fmt(row: TableRow, mdef: MetricDef, v: float) -> str:
@@ -188,6 +230,8 @@ def _cells(table: Table) -> list[tuple[MetricDef, TableRow, list[str], str]]:
     for mdef, rows in table.blocks:
         for row in rows:
             cells = [_fmt(row, mdef, v) for v in row.values]
+            cells = [c + FALLBACK_MARK if (s, row.method) in table.flagged and c != "–" else c
+                     for s, c in zip(table.scenes, cells, strict=True)]
             avg = _fmt(row, mdef, row.average) if row.kind == "gain" else ""
             out.append((mdef, row, cells, avg))
     return out
@@ -252,7 +296,7 @@ def render_latex(table: Table, caption: str = "") -> str:
         metric = metric.replace("(%)", r"(\%)")
         quantity = (latex_method(row.method) if row.kind == "value"
                     else f"{latex_method(row.method)} gain/loss w.r.t. {ref}")
-        cells = [c.replace("%", r"\%").replace("–", "--") for c in cells]
+        cells = [c.replace("%", r"\%").replace("–", "--").replace(FALLBACK_MARK, r"$^{\dagger}$") for c in cells]
         cells = [rf"\textbf{{{c}}}" if row.kind == "value" and row.best[j] else c for j, c in enumerate(cells)]
         lines.append(" & ".join([metric, quantity, *cells, avg.replace("%", r"\%")]) + r" \\")
     lines += [r"\hline", r"\end{tabular}%", "}"]
@@ -290,6 +334,13 @@ def write_report(out: str | Path, reference: str | None = None, report_dir: str 
     failed = sum(1 for r in results.rows if r["status"] == "failed")
     if failed:
         notes.append(f"{failed} failed run(s) excluded (see results.csv)")
+    threshold = fallback_threshold(d)
+    flags = fallback_flags(results, threshold)
+    if flags:
+        notes.append(f"{FALLBACK_MARK} more than {100 * threshold:g} % of the model's answers fell back to "
+                     "the NFP choice (column llm_fallback_share of results.csv): " + "; ".join(
+                         f"{m} on {s} in {f.flagged} of {f.runs} runs (up to {100 * f.max_share:.0f} %)"
+                         for (s, m), f in sorted(flags.items(), key=lambda kv: (kv[0][1], kv[0][0]))))
     table_keys = check_metric_keys(d.table or DEFAULT_TABLE, "sweep.json")
     figure_keys = check_metric_keys(d.figures or DEFAULT_FIGURES, "sweep.json")
     folder = Path(report_dir) if report_dir is not None else Path(out) / "report"

@@ -420,6 +420,17 @@ def oracle_distances(done: Iterable[RunRecord]) -> dict[tuple[str, int | None], 
     return {k: sum(v) / len(v) for k, v in sums.items()}
 
 
+def fallback_share_fields(metrics: Mapping[str, Any], definition: SweepDefinition) -> dict[str, Any]:
+    """``llm_fallback_share`` (fallbacks / queries) and ``llm_fallback_flag`` (the share above the
+    sweep's ``llm.fallback_flag_share``) of a run whose metrics.json predates them."""
+    from opal_explore.config import LlmConfig
+
+    queries = int(metrics.get("llm_queries") or 0)
+    share = int(metrics.get("llm_fallbacks") or 0) / queries if queries else 0.0
+    threshold = (definition.config.get("llm") or {}).get("fallback_flag_share", LlmConfig.fallback_flag_share)
+    return {"llm_fallback_share": round(share, 4), "llm_fallback_flag": share > float(threshold)}
+
+
 def results_table(records: Mapping[tuple[str, str, int], RunRecord],
                   definition: SweepDefinition) -> tuple[list[str], list[list[Any]]]:
     """Header and rows of results.csv: AUC and d_max over the finished runs of each scene."""
@@ -446,6 +457,8 @@ def results_table(records: Mapping[tuple[str, str, int], RunRecord],
             # runs written before the observable set had a version used the 6-connected flood
             row.setdefault("observable_set_definition", LEGACY_OBSERVABLE[0])
             row.setdefault("observable_set_version", LEGACY_OBSERVABLE[1])
+            if "llm_queries" in row and "llm_fallback_share" not in row:  # runs from before the share
+                row.update(fallback_share_fields(row, definition))
             ref = oracle.get((rec.scene, run_start_index(rec.run))) or oracle.get((rec.scene, None))
             if ref:
                 row["distance_over_oracle"] = round(float(rec.metrics["distance_m"]) / ref, 4)

@@ -58,11 +58,12 @@ def open_client(llm: LlmConfig, say: Callable[[str], None] | None = None, check:
     """The client the settings describe, wrapped in the answer cache when ``cache_dir`` is set.
 
     Checked at once (``check``): the SDK is installed, the key variable is set, the server answers
-    (this last one not when the cache already holds answers: a replay sends no request at all).
-    A missing key or an unreachable server is an OpalInputError, unless the cache already holds
-    answers: then the run replays from the cache alone (``say`` tells so) and a question the
-    cache cannot answer falls back like any failed query."""
-    replay = bool(llm.cache_dir) and cache_has_entries(llm.cache_dir)
+    and has the model (these last two not when the cache already holds answers of this model: a
+    replay sends no request at all). A missing key, an unreachable server or a model the server
+    does not have is an OpalInputError, unless the cache already holds answers of the model: then
+    the run replays from the cache alone (``say`` tells so) and a question the cache cannot
+    answer falls back like any failed query."""
+    replay = bool(llm.cache_dir) and cache_has_entries(llm.cache_dir, llm.model)
     key, missing = _api_key(llm)
     inner: ModelClient | None = None
     if missing is not None:
@@ -73,14 +74,7 @@ def open_client(llm: LlmConfig, say: Callable[[str], None] | None = None, check:
     else:
         inner = make_provider_client(llm, key)
         if check and not replay:  # a replay sends nothing until the cache misses
-            try:
-                inner.check()
-            except OpalInputError as exc:
-                if not replay:
-                    raise
-                if say:
-                    say(f"{exc}; answering from the cache {llm.cache_dir} only")
-                inner = None
+            inner.check(say)
     if not llm.cache_dir:
         assert inner is not None
         return inner

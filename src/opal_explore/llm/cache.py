@@ -2,10 +2,12 @@
 
 The key is a SHA-256 over the model name, the sampling settings, the prompt text and the bytes of
 every image, in order. One JSON file per answer (``<dir>/<key[:2]>/<key>.json``, written
-atomically, so that parallel sweep workers can share the folder). What is stored is the final
-outcome of a query that reached the server: its reply (valid or not: the selector judges it), or
-its timeout, HTTP error or unreadable response after the retries, so that a rerun takes the same
-fallbacks too. A query that found no server at all is not stored.
+atomically, so that parallel sweep workers can share the folder). What is stored is the
+server's answer to a query: its reply (valid or not: the selector judges it), or a permanent
+error (an HTTP 4xx other than 408 and 429, a response the SDK cannot read), so that a rerun
+takes the same choices and the same fallbacks. A transient failure (a timeout, no connection,
+HTTP 408, 429 or 5xx after the retries) is not stored: a rerun asks again (and, with no server,
+falls back as ``offline``: the same NFP choice).
 """
 
 from __future__ import annotations
@@ -16,10 +18,9 @@ from pathlib import Path
 
 from opal_explore.errors import OpalInputError
 from opal_explore.io import atomic_write_json
-from opal_explore.llm.base import ModelClient, ModelError, ModelReply, ModelRequest
+from opal_explore.llm.base import ModelClient, ModelError, ModelReply, ModelRequest, transient
 
 CACHE_VERSION = 1
-STORED_ERRORS = ("timeout", "http", "reply")  # outcomes of a server that was reached
 
 
 def cache_key(model: str, request: ModelRequest) -> str:
@@ -35,9 +36,22 @@ def cache_key(model: str, request: ModelRequest) -> str:
     return h.hexdigest()
 
 
-def cache_has_entries(folder: str | Path) -> bool:
+def cache_has_entries(folder: str | Path, model: str | None = None) -> bool:
+    """The folder holds an answer (of ``model``, when given: another model's answers replay
+    nothing for this one)."""
     p = Path(folder)
-    return p.is_dir() and any(p.glob("*/*.json"))
+    if not p.is_dir():
+        return False
+    for f in p.glob("*/*.json"):
+        if model is None:
+            return True
+        try:
+            entry = json.loads(f.read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(entry, dict) and entry.get("model") == model and entry.get("version") == CACHE_VERSION:
+            return True
+    return False
 
 
 class CachedClient:
@@ -78,7 +92,7 @@ class CachedClient:
         try:
             reply = self.inner.complete(request)
         except ModelError as err:
-            if err.kind in STORED_ERRORS:
+            if not transient(err):  # the server's answer; a transient failure is asked again next time
                 self._write(path, {**base, "error": {"kind": err.kind, "message": str(err),
                                                      "status": err.status},
                                    "latency_s": err.latency_s, "attempts": err.attempts})
@@ -88,9 +102,9 @@ class CachedClient:
                            "latency_s": reply.latency_s, "attempts": reply.attempts})
         return reply
 
-    def check(self) -> None:
+    def check(self, say=None) -> None:
         if self.inner is not None:
-            self.inner.check()
+            self.inner.check(say)
 
     @staticmethod
     def _read(path: Path) -> dict | None:

@@ -56,8 +56,11 @@ class GeminiClient(HttpModelClient):
                           prompt_tokens=u.prompt_token_count if u else None,
                           completion_tokens=u.candidates_token_count if u else None)
 
-    def _probe(self) -> None:
+    def _models(self) -> tuple[bool | None, list[str]]:
+        # a 404 (no such model, or a proxy without models.get) leads to the one-token probe,
+        # which a model the server does not have fails too
         self._client.models.get(model=self.model)
+        return True, [self.model]
 
     def _error(self, exc: BaseException) -> ModelError:
         if isinstance(exc, self._errors.APIError):

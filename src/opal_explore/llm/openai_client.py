@@ -16,6 +16,7 @@ from opal_explore.llm.base import (
     ModelError,
     ModelReply,
     ModelRequest,
+    model_listed,
     sdk_error_kind,
 )
 
@@ -64,8 +65,11 @@ class OpenAIChatClient(HttpModelClient):
                           prompt_tokens=getattr(usage, "prompt_tokens", None) if usage else None,
                           completion_tokens=getattr(usage, "completion_tokens", None) if usage else None)
 
-    def _probe(self) -> None:
-        self._client.models.list()
+    def _models(self) -> tuple[bool | None, list[str]]:
+        ids = [str(m.id) for m in self._client.models.list()]
+        if not ids:
+            return None, []  # an empty list tells nothing (a server that lists no models)
+        return model_listed(self.model, ids), ids
 
     def _error(self, exc: BaseException) -> ModelError:
         o = self._openai

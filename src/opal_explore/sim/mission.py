@@ -39,7 +39,7 @@ from opal_explore.planning.trajectory import (
     time_parametrize,
 )
 from opal_explore.sensing.camera import CameraModel
-from opal_explore.sensing.raycast import render_rgb
+from opal_explore.sensing.raycast import render_depth, render_rgb
 from opal_explore.sim.collision import CollisionChecker
 from opal_explore.sim.sensor import render_into_map
 from opal_explore.strategies.base import Belief, PanFrame, Strategy, Target
@@ -50,11 +50,13 @@ TRACE_LEN = 600  # recent positions kept in the belief (the map slab draws them)
 
 
 def llm_metrics(llm: dict[str, Any] | None) -> dict[str, Any]:
-    """metrics.json's model fields: queries and fallbacks for every method (0 without a model);
+    """metrics.json's model fields: queries, fallbacks, the fallback share (fallbacks / queries) and
+    its flag (share above ``llm.fallback_flag_share``) for every method (0 without a model);
     provider, model, cache hits, tokens (where the server reports them) and latency with one."""
     if not llm:
-        return {"llm_queries": 0, "llm_fallbacks": 0}
+        return {"llm_queries": 0, "llm_fallbacks": 0, "llm_fallback_share": 0.0, "llm_fallback_flag": False}
     return {"llm_queries": llm["queries"], "llm_fallbacks": llm["fallbacks"],
+            "llm_fallback_share": llm["fallback_share"], "llm_fallback_flag": llm["fallback_flag"],
             "llm_provider": llm["provider"], "llm_model": llm["model"], "llm_cache_hits": llm["cache_hits"],
             "llm_prompt_tokens": llm["prompt_tokens"], "llm_completion_tokens": llm["completion_tokens"],
             "llm_latency_s": llm["latency_s"]}
@@ -464,13 +466,17 @@ class Mission:
             self._pan_frames = self._sample_pan_rgb()
 
     def _sample_pan_rgb(self) -> list[PanFrame]:
+        """Frames every ``opal.pan_rgb_step_deg`` of the pan: RGB, and depth when the strategy
+        wants it (``Strategy.wants_depth``: a selector with ``wants_pan_frames``)."""
         step = math.radians(self.cfg.opal.pan_rgb_step_deg)
         n = max(1, int(round(2 * math.pi / step)))
+        depth = self.strategy.wants_depth
         frames = []
         for k in range(n):
             yaw = self.pose.yaw + k * step
             pose = Pose(self.pose.x, self.pose.y, self.pose.z, yaw)
-            frames.append(PanFrame(yaw=yaw, image=render_rgb(self.scene, self.camera, pose)))
+            frames.append(PanFrame(yaw=yaw, image=render_rgb(self.scene, self.camera, pose),
+                                   depth=render_depth(self.scene, self.camera, pose) if depth else None))
         return frames
 
     def run(self) -> MissionResult:
@@ -607,6 +613,7 @@ class Mission:
             "look_arounds": self.counts["look_arounds"],
             "validation_fallbacks": self.counts["validation_fallbacks"],
             "given_up_frontiers": len(self.given_up),
+            "selector_answers_outside_v": summary.get("selector_answers_outside_v", 0),
             **llm_metrics(summary.get("llm")),
             "strategy": summary,
             "profile": self.cfg.profile,

@@ -22,10 +22,13 @@ from opal_explore.planning.search import GridPlanner
 
 @dataclass
 class PanFrame:
-    """An RGB frame sampled during a 360-degree pan, with the yaw it was taken at."""
+    """A frame sampled during a 360-degree pan, with the yaw it was taken at: the RGB image and,
+    when the strategy asks for it (``Strategy.wants_depth``), the depth camera's frame at the
+    same pose (``sensing.raycast.render_depth``)."""
 
     yaw: float
-    image: np.ndarray  # uint8 (H, W, 3)
+    image: np.ndarray  # uint8 (rgb_height_px, rgb_width_px, 3)
+    depth: np.ndarray | None = None  # float32 (height_px, width_px) z-depth, metres; 0: no hit in range
 
 
 @dataclass
@@ -40,7 +43,7 @@ class Belief:
     cfg: Config
     given_up: set[int] = field(default_factory=set)  # frontier ids reached repeatedly without effect
     trace: list[np.ndarray] = field(default_factory=list)  # recent positions, oldest first
-    pan_frames: list[PanFrame] = field(default_factory=list)  # RGB frames of the last pan
+    pan_frames: list[PanFrame] = field(default_factory=list)  # frames of the last pan (wants_rgb)
     in_flight: bool = False  # a decision taken while flying (see Strategy.triggers)
     velocity: np.ndarray | None = None  # (3,) m/s: the drone's velocity (zeros at rest)
     trigger: str = ""  # what asked for this decision (start, near_end, covered, timer, ...)
@@ -99,6 +102,7 @@ class Strategy(ABC):
 
     name: str = "strategy"
     wants_rgb: bool = False  # sample RGB frames during pans (language-model selectors)
+    wants_depth: bool = False  # with wants_rgb: a depth frame with each of them (a selector's wants_pan_frames)
 
     @abstractmethod
     def decide(self, belief: Belief) -> Decision:

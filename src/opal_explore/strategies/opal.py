@@ -17,7 +17,12 @@ from typing import Any
 import numpy as np
 
 from opal_explore.decision.llm_selector import LanguageModelSelector
-from opal_explore.decision.selectors import LowestCostSelector, Selector
+from opal_explore.decision.selectors import (
+    LowestCostSelector,
+    Selection,
+    SelectionContext,
+    Selector,
+)
 from opal_explore.decision.tree import SelectionTree
 from opal_explore.decision.vicinity import (
     FrontierEval,
@@ -27,6 +32,13 @@ from opal_explore.decision.vicinity import (
     vicinity_set,
 )
 from opal_explore.strategies.base import Belief, Decision, Strategy, Target
+
+
+def _same_id(fid: int, answer: object) -> bool:
+    """A selector's answer names frontier ``fid`` (an int, or a whole float; never a bool)."""
+    if isinstance(answer, bool) or not isinstance(answer, int | float | np.integer | np.floating):
+        return False
+    return float(answer) == fid
 
 
 def frontier_target(e: FrontierEval, field, grid) -> Target:
@@ -51,14 +63,18 @@ class OpalStrategy(Strategy):
         self.r_v_m = r_v_m
         self.pan = pan
         self.selector = selector or LowestCostSelector()
-        # the model selectors read the pan's RGB frames (V and OF attach them, L their alignment)
-        self.wants_rgb = isinstance(self.selector, LanguageModelSelector)
+        # the pan's frames: the model selectors read its RGB frames (V and OF attach them, L their
+        # alignment); a selector with wants_pan_frames gets RGB and depth frames
+        own = bool(getattr(self.selector, "wants_pan_frames", False))
+        self.wants_rgb = pan and (own or isinstance(self.selector, LanguageModelSelector))
+        self.wants_depth = pan and own
         self.selector_spec: str | None = None  # a researcher's selector, as --selector named it
         self.name = name or f"opal-{'nfp' if pan else 'nf'}@{'global' if r_v_m is None else f'{r_v_m:g}'}"
         self.tree = SelectionTree()
         self._pending_pan: dict[str, Any] | None = None  # set between a pan request and its selection
         self._arrived_node: int | None = None  # tree node the robot relayed back to
-        self.counters = {"branch_points": 0, "recoveries": 0, "relays": 0, "fallbacks": 0}
+        self.counters = {"branch_points": 0, "recoveries": 0, "relays": 0, "fallbacks": 0,
+                         "selector_answers_outside_v": 0}
 
     # -- the decision epoch -------------------------------------------------------------------
 
@@ -111,14 +127,18 @@ class OpalStrategy(Strategy):
 
     def _branch(self, v: list[FrontierEval], field, belief: Belief, rec: dict,
                 at_node: int | None) -> Decision:
-        context = {"belief": belief, "r_v_m": self.r_v_m, "tree": self.tree}
+        context = SelectionContext(belief=belief, r_v_m=self.r_v_m, tree=self.tree,
+                                   pan_frames=list(belief.pan_frames) if self.wants_rgb else [])
         sel = self.selector.select(v, context)
-        chosen = next((e for e in v if e.id == sel.chosen_id), None)
+        if not isinstance(sel, Selection):  # a researcher's selector may answer with anything
+            sel = Selection(chosen_id=getattr(sel, "chosen_id", sel), info={})
+        chosen = next((e for e in v if _same_id(e.id, sel.chosen_id)), None)
         if chosen is None:  # a selector must answer with an id from V; fall back to the lowest cost
-            rec["selector_fallback"] = f"id {sel.chosen_id} not in V"
+            rec["selector_fallback"] = f"id {sel.chosen_id!r} not in V"
+            self.counters["selector_answers_outside_v"] += 1
             chosen = v[0]
-        rec["selector"] = self.selector.name
-        rec["selector_info"] = sel.info or None
+        rec["selector"] = getattr(self.selector, "name", type(self.selector).__name__)
+        rec["selector_info"] = (sel.info if isinstance(sel.info, dict) else {"info": repr(sel.info)}) or None
         rec["chosen_id"] = chosen.id
         candidates = {e.id: e.frontier.cells for e in v}
         if at_node is not None:
@@ -205,6 +225,7 @@ class OpalStrategy(Strategy):
 
             self.selector.client = open_client(cfg.llm, say=say)
         if isinstance(self.selector, LanguageModelSelector):
+            self.selector.fallback_flag_share = cfg.llm.fallback_flag_share
             self.selector.warm_up()
 
     def take_charged_compute_s(self) -> float:
