@@ -466,3 +466,12 @@ def test_the_map_slab_draws_free_occupied_trace_pose_frontiers_and_decision_poin
     assert at((0.0, 7.9)) == topdown.SLAB_UNKNOWN or at((5.9, 5.9)) == topdown.SLAB_FREE
     # north up: +y is towards row 0
     assert view.to_pixel((0.0, 5.0))[0][1] < view.to_pixel((0.0, -5.0))[0][1]
+
+
+def test_a_long_model_list_names_the_closest_models():
+    many = tuple(f"model-{i:02d}" for i in range(20)) + ("fake-model",)
+    with OpenAIServer(["valid"], models=many) as srv:
+        cfg = llm_cfg(srv).llm
+        cfg.model = "fake-modle"
+        with pytest.raises(OpalInputError, match=r"\(it lists 21 models; the closest: fake-model\): check"):
+            open_client(cfg)

@@ -217,11 +217,15 @@ class FrameReadingSelector(Selector):
 
 
 class OutsideVSelector(Selector):
-    """Answers with an id that is never in V."""
+    """Answers with an id that is never in V, and every second time with a bare id (no Selection)."""
 
     name = "outside"
+    calls = 0
 
     def select(self, candidates, context):
+        OutsideVSelector.calls += 1
+        if OutsideVSelector.calls % 2 == 0:
+            return candidates[-1].id
         return Selection(max(e.id for e in candidates) + 1000)
 
 
@@ -266,16 +270,18 @@ def test_a_selector_that_wants_pan_frames_gets_rgb_and_depth_and_its_choice_is_f
 
 def test_answers_outside_v_fall_back_to_the_lowest_cost_and_are_counted(tmp_path, capsys):
     out = tmp_path / "outside"
+    OutsideVSelector.calls = 0
     assert main(["explore", "--scene", "office-small", "--method", "opal-nf@10", "--quiet", "--out", str(out),
                  "--selector", "test_llm_mission:OutsideVSelector", "--set", "sim.max_decisions=8"]) == 0
     decisions = [json.loads(x) for x in (out / "decisions.jsonl").read_text().splitlines()]
     branch = [d for d in decisions if d.get("selector") == "outside"]
     assert branch
-    for d in branch:
-        assert d["selector_fallback"] == f"id {max(d['vicinity_ids']) + 1000} not in V"
+    for i, d in enumerate(branch):
+        assert d["selector_fallback"] == (f"id {max(d['vicinity_ids']) + 1000} not in V" if i % 2 == 0
+                                          else f"answer {d['vicinity_ids'][-1]} is no Selection")
         assert d["chosen_id"] == d["vicinity_ids"][0]  # the lowest cost
     m = json.loads((out / "metrics.json").read_text())
-    assert m["selector_answers_outside_v"] == len(branch) >= 1
+    assert m["selector_answers_outside_v"] == len(branch) >= 2  # both kinds of answer
     assert m["strategy"]["selector_answers_outside_v"] == len(branch)
     assert (f"  warning    the selector answered outside V {len(branch)} times (the lowest cost was flown "
             "instead; decisions.jsonl selector_fallback)") in capsys.readouterr().out.splitlines()

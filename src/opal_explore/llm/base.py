@@ -9,6 +9,7 @@ No SDK is imported here: the decision layer may import this module.
 
 from __future__ import annotations
 
+import difflib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -192,8 +193,11 @@ class HttpModelClient:
             return
         if not found:
             listed = ""
-            if ids:
-                listed = f" (it lists {', '.join(sorted(ids)[:8])}{', ...' if len(ids) > 8 else ''})"
+            if 0 < len(ids) <= 8:
+                listed = f" (it lists {', '.join(sorted(ids))})"
+            elif ids:
+                close = difflib.get_close_matches(self.model, ids, n=3, cutoff=0.6)
+                listed = f" (it lists {len(ids)} models" + (f"; the closest: {', '.join(close)})" if close else ")")
             raise OpalInputError(f"the model server at {where} has no model {self.model!r}{listed}: "
                                  "check --llm-model")
 

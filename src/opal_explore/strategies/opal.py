@@ -129,12 +129,13 @@ class OpalStrategy(Strategy):
                 at_node: int | None) -> Decision:
         context = SelectionContext(belief=belief, r_v_m=self.r_v_m, tree=self.tree,
                                    pan_frames=list(belief.pan_frames) if self.wants_rgb else [])
-        sel = self.selector.select(v, context)
-        if not isinstance(sel, Selection):  # a researcher's selector may answer with anything
-            sel = Selection(chosen_id=getattr(sel, "chosen_id", sel), info={})
+        answer = self.selector.select(v, context)
+        sel = answer if isinstance(answer, Selection) else Selection(  # a researcher's may answer anything
+            chosen_id=getattr(answer, "chosen_id", None), info=getattr(answer, "info", None) or {})
         chosen = next((e for e in v if _same_id(e.id, sel.chosen_id)), None)
         if chosen is None:  # a selector must answer with an id from V; fall back to the lowest cost
-            rec["selector_fallback"] = f"id {sel.chosen_id!r} not in V"
+            rec["selector_fallback"] = (f"id {sel.chosen_id!r} not in V" if hasattr(answer, "chosen_id")
+                                        else f"answer {answer!r:.80} is no Selection")
             self.counters["selector_answers_outside_v"] += 1
             chosen = v[0]
         rec["selector"] = getattr(self.selector, "name", type(self.selector).__name__)
