@@ -112,3 +112,14 @@ def test_a_run_from_before_the_share_gets_it_in_results_csv():
     assert fallback_share_fields({"llm_queries": 8, "llm_fallbacks": 2}, d)["llm_fallback_flag"] is False
     assert fallback_share_fields({"llm_queries": 0, "llm_fallbacks": 0}, SweepDefinition(
         config={}, scenes={}, methods=[], runs=1)) == {"llm_fallback_share": 0.0, "llm_fallback_flag": False}
+
+
+def test_bench_counts_the_flagged_runs_of_results_csv(tmp_path):
+    from opal_explore.evaluation.sweep import _fallback_flagged
+    from opal_explore.io import write_csv
+
+    assert _fallback_flagged(tmp_path) == 0  # no results.csv yet
+    write_csv(tmp_path / "results.csv", ["scene", "method", "run", "status", "llm_fallback_flag", "error"],
+              [["a", "opal-v@3.5", 0, "done", "true", ""], ["a", "opal-v@3.5", 1, "done", "false", ""],
+               ["a", "opal-v@3.5", 2, "failed", "", "boom"], ["b", "opal-v@3.5", 0, "done", "true", ""]])
+    assert _fallback_flagged(tmp_path) == 2

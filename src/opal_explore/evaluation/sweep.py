@@ -514,6 +514,20 @@ def run_sweep(req: SweepRequest, runner: Runner = default_runner,
         store.unlock()
 
 
+def _fallback_flagged(out: Path) -> int:
+    """Finished runs of results.csv whose model answers fell back too often (llm_fallback_flag)."""
+    from opal_explore.evaluation.store import RESULTS_FILE, read_results_csv
+
+    path = Path(out) / RESULTS_FILE
+    if not path.is_file():
+        return 0
+    try:
+        rows = read_results_csv(path)
+    except OpalInputError:
+        return 0
+    return sum(1 for r in rows if r.get("status") == "done" and r.get("llm_fallback_flag") == "true")
+
+
 def _check_model_methods(req: SweepRequest, cfg: Config, runnable: tuple[str, ...], missing: dict[str, str],
                          say: Callable[[str], None]) -> tuple[str, ...]:
     """The language-model methods share one answer cache (``llm.cache_dir``, default
@@ -691,6 +705,10 @@ def cmd_bench(args: Any) -> int:
           + (" (--retry-failed reruns them)" if summary.failed else "")
           + f"; {summary.ran} flown now in {summary.wall_s:.0f} s")
     print(f"  results   {summary.out / 'results.csv'}")
+    flagged = _fallback_flagged(summary.out)
+    if flagged:
+        print(f"  warning   {flagged} model run(s) fell back to the NFP choice on more than "
+              "llm.fallback_flag_share of their queries (results.csv llm_fallback_flag; † in the report)")
     if summary.interrupted:
         print("  interrupted: rerun the same command to resume", file=sys.stderr)
         return 130

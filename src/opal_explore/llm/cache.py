@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 from opal_explore.errors import OpalInputError
@@ -102,7 +103,7 @@ class CachedClient:
                            "latency_s": reply.latency_s, "attempts": reply.attempts})
         return reply
 
-    def check(self, say=None) -> None:
+    def check(self, say: Callable[[str], None] | None = None) -> None:
         if self.inner is not None:
             self.inner.check(say)
 
