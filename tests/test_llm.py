@@ -26,6 +26,7 @@ from opal_explore.grid import GridSpec
 from opal_explore.io import encode_png
 from opal_explore.llm import open_client
 from opal_explore.llm.base import ModelRequest
+from opal_explore.llm.cache import cache_key
 from opal_explore.strategies.base import Belief, PanFrame
 from opal_explore.viz import topdown
 
@@ -475,3 +476,29 @@ def test_a_long_model_list_names_the_closest_models():
         cfg.model = "fake-modle"
         with pytest.raises(OpalInputError, match=r"\(it lists 21 models; the closest: fake-model\): check"):
             open_client(cfg)
+
+
+def test_a_transient_failure_stored_by_an_older_version_is_asked_again(tmp_path):
+    import json
+
+    from opal_explore.llm.cache import CACHE_VERSION, CachedClient
+
+    cache = tmp_path / "c"
+    with OpenAIServer(["valid-last"]) as srv:
+        cfg = llm_cfg(srv, cache_dir=str(cache))
+        req, _, _ = LanguageModelSelector("l").build_request(CANDIDATES, context(cfg))
+        path = CachedClient(None, cache, model="fake-model", provider="openai").path(cache_key("fake-model", req))
+        path.parent.mkdir(parents=True)
+        path.write_text(json.dumps({"version": CACHE_VERSION, "model": "fake-model", "provider": "openai",
+                                    "error": {"kind": "timeout", "message": "no answer within 30 s",
+                                              "status": None}, "latency_s": 30.0, "attempts": 1}))
+        # offline (no key, the cache holds the model's entry): the stored failure is replayed
+        os.environ.pop("OPAL_TEST_KEY")
+        cfg.llm.api_key_env = "OPAL_TEST_KEY"
+        s0 = LanguageModelSelector("l", client=open_client(cfg.llm)).select(CANDIDATES, context(cfg))
+        assert s0.info["fallback"].startswith("timeout") and s0.info["cached"] and srv.generation_requests == []
+        os.environ["OPAL_TEST_KEY"] = KEY
+        _, s1 = select("l", cfg)  # a client: asked again, and the answer replaces the failure
+        assert len(srv.generation_requests) == 1
+    assert (s1.chosen_id, s1.info["fallback"], s1.info["cached"]) == (8, None, False)
+    assert "text" in json.loads(path.read_text())

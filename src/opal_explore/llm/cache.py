@@ -7,7 +7,8 @@ server's answer to a query: its reply (valid or not: the selector judges it), or
 error (an HTTP 4xx other than 408 and 429, a response the SDK cannot read), so that a rerun
 takes the same choices and the same fallbacks. A transient failure (a timeout, no connection,
 HTTP 408, 429 or 5xx after the retries) is not stored: a rerun asks again (and, with no server,
-falls back as ``offline``: the same NFP choice).
+falls back as ``offline``: the same NFP choice). Such failures stored by an earlier version are
+asked again too when a client is there, and replayed as stored when not.
 """
 
 from __future__ import annotations
@@ -76,6 +77,9 @@ class CachedClient:
         key = cache_key(self.model, request)
         path = self.path(key)
         entry = self._read(path)
+        if entry is not None and "error" in entry and self.inner is not None and transient(
+                ModelError(entry["error"].get("kind", ""), "", entry["error"].get("status"))):
+            entry = None  # a transient failure stored by an older version: asked again (offline: replayed)
         if entry is not None:
             self.hits += 1
             if "error" in entry:
