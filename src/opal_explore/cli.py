@@ -15,7 +15,8 @@ from opal_explore.errors import OpalInputError, OpalRunError
 
 EXAMPLES = """examples:
   opal explore --scene office-small --method opal-nfp@10 --start 0 --seed 0 --out runs/demo
-  opal explore --scene ../shared/scenes/complex_office.yaml --method opal-nf@global --out runs/co
+  opal scenes fetch complex_office
+  opal explore --scene complex_office --method opal-nf@global --out runs/co
   opal scenes list
   opal scenes observable leaky-tunnel
   opal scenes generate --kind building --seed 3 --out scenes/b3
@@ -108,10 +109,21 @@ def _parser() -> argparse.ArgumentParser:
                     "in flight and each decision shows its map slab (needs the scene; seconds per "
                     "thousand frames)")
 
-    s = sub.add_parser("scenes", help="list built-in scenes or generate a procedural building")
+    s = sub.add_parser("scenes", help="list scenes, fetch the benchmark scenes, or generate a procedural building")
     ssub = s.add_subparsers(dest="scenes_command", metavar="SUBCOMMAND")
     ssub.required = True
-    ssub.add_parser("list", help="the built-in scenes")
+    ssub.add_parser("list", help="the built-in scenes and the benchmark scenes (fetched or not)")
+    fe = ssub.add_parser(
+        "fetch", help="download benchmark scenes into the user cache (sha256-checked), or import copies",
+        description="Download the public benchmark scenes (FALCON, FUEL, habitat-sim) from their "
+        "authors' repositories at pinned commits into the user cache, check each file's sha256 and "
+        "write its scene YAML; then 'opal explore --scene NAME' finds them. The files are not "
+        "redistributed with opal_explore. OPAL_SCENE_MIRROR=URL replaces https://raw.githubusercontent.com "
+        "(same OWNER/REPO/COMMIT/PATH layout).")
+    fe.add_argument("names", nargs="+", metavar="NAME", help="benchmark scene names (see 'opal scenes list'), or all")
+    fe.add_argument("--from", dest="from_dir", metavar="DIR", default=None,
+                    help="import copies you already have from DIR (looked up by file name, sha256-checked) "
+                    "instead of downloading; with 'all', the files DIR lacks are skipped")
     ob = ssub.add_parser("observable", help="the scene's observable set: size, how it was computed, "
                          "how long it took, and a top-down picture per storey beside its cache")
     ob.add_argument("scene", help="built-in scene name, scene YAML, or mesh/point-cloud file")
@@ -418,12 +430,27 @@ def cmd_explore(args: argparse.Namespace) -> int:
 
 def cmd_scenes_list(args: argparse.Namespace) -> int:
     from opal_explore.world.builtin import describe_builtin
+    from opal_explore.world.registry import REGISTRY, fetched_yaml, scenes_dir
 
     rows = describe_builtin()
     print(f"{'name':<22} {'size (m)':<16} {'storeys':<8} description")
     for r in rows:
         size = "x".join(f"{v:g}" for v in r["size_m"]) if not isinstance(r["size_m"], str) else r["size_m"]
         print(f"{r['name']:<22} {size:<16} {r['storeys']:<8} {r['description']}")
+    print(f"\nbenchmark scenes (opal scenes fetch NAME|all; cache {scenes_dir()})")
+    print(f"{'name':<22} {'size (m)':<16} {'status':<12} source")
+    for e in REGISTRY.values():
+        size = "x".join(f"{v:g}" for v in e.size_m())
+        status = "fetched" if fetched_yaml(e.name) else "not fetched"
+        how = "" if e.downloadable else " (import only: --from DIR)"
+        print(f"{e.name:<22} {size:<16} {status:<12} {e.repo}: {e.filename}{how}")
+    return 0
+
+
+def cmd_scenes_fetch(args: argparse.Namespace) -> int:
+    from opal_explore.world.registry import fetch_scenes
+
+    fetch_scenes(args.names, from_dir=args.from_dir, say=lambda line: print(line, flush=True))
     return 0
 
 
@@ -486,7 +513,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "explore":
             return cmd_explore(args)
         if args.command == "scenes":
-            return {"list": cmd_scenes_list, "generate": cmd_scenes_generate,
+            return {"list": cmd_scenes_list, "generate": cmd_scenes_generate, "fetch": cmd_scenes_fetch,
                     "observable": cmd_scenes_observable}[args.scenes_command](args)
         if args.command == "bench":
             from opal_explore.evaluation.sweep import cmd_bench

@@ -188,6 +188,18 @@ class SimConfig:
 
 
 @dataclass
+class SceneFetchConfig:
+    """Downloads of the public benchmark scenes (``opal scenes fetch``, world/registry.py). Not a
+    section of a mission's :class:`Config`: nothing here changes what a mission does."""
+
+    base_url: str = "https://raw.githubusercontent.com"  # files at BASE/OWNER/REPO/COMMIT/PATH
+    mirror_env: str = "OPAL_SCENE_MIRROR"  # environment variable that replaces base_url (mirrors, tests)
+    timeout_s: float = 30.0  # connect / read timeout of one download request
+    progress_after_s: float = 2.0  # a download still running after this long shows a progress bar
+    chunk_bytes: int = 65536  # download chunk size
+
+
+@dataclass
 class Config:
     profile: str = "falcon-sim"
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)

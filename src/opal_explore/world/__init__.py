@@ -19,6 +19,7 @@ from opal_explore.world.loaders import (
 )
 from opal_explore.world.observable import observable_set
 from opal_explore.world.procedural import BuildingSpec, generate_building, write_scene
+from opal_explore.world.registry import REGISTRY, fetched_yaml, not_fetched_message
 from opal_explore.world.scene import Scene
 from opal_explore.world.starts import (
     main_free_region,
@@ -44,8 +45,9 @@ __all__ = [
 
 
 def load_scene(spec: str | Path, resolution_m: float = 0.1) -> Scene:
-    """A Scene from a built-in name (``office-small``, ``builtin:office-small``), a scene YAML,
-    or a mesh / point-cloud file (bounds = its extent, name = its stem).
+    """A Scene from a built-in name (``office-small``, ``builtin:office-small``), the name of a
+    fetched benchmark scene (``complex_office``: ``opal scenes fetch``, world/registry.py), a
+    scene YAML, or a mesh / point-cloud file (bounds = its extent, name = its stem).
 
     Listed starts must lie in the bounds, in the main free region and at least the vehicle's
     body radius (``vehicle.body_radius_m``) from obstacles: scene files may place them closer
@@ -60,12 +62,18 @@ def load_scene(spec: str | Path, resolution_m: float = 0.1) -> Scene:
         scene = load_builtin(name, res)
     elif text.startswith("builtin:"):
         raise OpalInputError(f"unknown built-in scene {name!r} (built-in: {', '.join(builtin_names())})")
+    elif isinstance(spec, str) and text in REGISTRY and not Path(text).exists():
+        yaml_path = fetched_yaml(text)
+        if yaml_path is None:
+            raise OpalInputError(not_fetched_message(text))
+        scene = load_yaml_scene(yaml_path, res)
     else:
         path = Path(spec).expanduser()
         if not path.exists() and path.suffix.lower() not in SUPPORTED_SUFFIXES:
             raise OpalInputError(
-                f"unknown scene {text!r}: neither a built-in ({', '.join(builtin_names())}) nor an "
-                f"existing file ({' '.join(SUPPORTED_SUFFIXES)})")
+                f"unknown scene {text!r}: neither a built-in ({', '.join(builtin_names())}), nor a "
+                f"benchmark scene ({', '.join(REGISTRY)}: opal scenes fetch NAME), nor an existing "
+                f"file ({' '.join(SUPPORTED_SUFFIXES)})")
         if path.suffix.lower() in YAML_SUFFIXES:
             scene = load_yaml_scene(path, res)
         else:
