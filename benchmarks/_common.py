@@ -1,31 +1,22 @@
-"""Shared helpers of the benchmark scripts: scene paths and one mission run as plain data."""
+"""Helpers of the benchmark scripts: benchmark scenes from the user cache and one mission run as plain data."""
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _shared_scenes() -> Path:
-    """``OPAL_SHARED_SCENES``, else the first ``shared/scenes`` beside the checkout or a parent,
-    else the workspace's ``/work/shared/scenes`` (the FALCON scenes are read in place)."""
-    env = os.environ.get("OPAL_SHARED_SCENES")
-    if env:
-        return Path(env)
-    for c in [p / "shared" / "scenes" for p in REPO.parents] + [Path("/work/shared/scenes")]:
-        if (c / "complex_office.yaml").is_file():
-            return c
-    return REPO.parent / "shared" / "scenes"
-
-
-SHARED_SCENES = _shared_scenes()
-
-
 def shared_scene(name: str) -> str:
-    return str(SHARED_SCENES / f"{name}.yaml")
+    """The YAML of a benchmark scene fetched into the user cache (``opal scenes fetch NAME``,
+    world/registry.py); stops the script with the command that provides it when it is not there."""
+    from opal_explore.world.registry import fetched_yaml, not_fetched_message
+
+    path = fetched_yaml(name)
+    if path is None:
+        raise SystemExit(f"benchmarks: {not_fetched_message(name)}")
+    return str(path)
 
 
 def run_mission(scene_spec: str, method: str, start_index: int = 0, seed: int = 0,

@@ -2,7 +2,7 @@
 calls (render_depth, OccupancyMap.integrate) and fused (render_into_map, the mission's sensor).
 
 The project target: 160x120 rays, 5 m range, 0.1 m voxels, one core, median <= 2 ms, at the
-start of complex_office (read from ../shared/scenes; a synthetic 30x30x2 m office if the scene
+start of complex_office (fetched into the user cache: opal scenes fetch complex_office; a synthetic 30x30x2 m office if the scene
 loader is not available). Run: ``.venv/bin/python benchmarks/frame_speed.py [--turns 3]``.
 """
 
@@ -14,7 +14,6 @@ import time
 
 import numpy as np
 
-from _common import SHARED_SCENES
 from opal_explore.config import Config
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
@@ -23,7 +22,7 @@ from opal_explore.sensing import CameraModel, render_depth
 from opal_explore.sim.sensor import render_into_map
 from opal_explore.world.scene import Scene
 
-SCENE = SHARED_SCENES / "complex_office.yaml"
+SCENE = "complex_office"  # a fetched benchmark scene (load_scene resolves the name)
 
 
 def synthetic_office(resolution_m: float) -> Scene:
@@ -50,7 +49,7 @@ def load(resolution_m: float) -> Scene:
     try:
         from opal_explore.world import load_scene  # the world package may not be ready yet
         return load_scene(str(SCENE), resolution_m=resolution_m)
-    except (ImportError, AttributeError, OSError) as exc:
+    except (ImportError, AttributeError, OSError, ValueError) as exc:  # ValueError: not fetched
         print(f"complex_office not loadable ({exc.__class__.__name__}: {exc}); synthetic office")
         return synthetic_office(resolution_m)
 

@@ -1,27 +1,37 @@
-"""Where the FALCON benchmark scenes are: read in place, never copied into the repository.
+"""Where the tests find the public benchmark scenes: in the user cache, by name, as
+``opal scenes fetch`` put them there (world/registry.py); nothing outside the repository.
 
-``OPAL_SHARED_SCENES`` names the folder; otherwise the first ``shared/scenes`` beside the
-checkout or one of its parents (the workspace keeps them at ``../shared/scenes``), then the
-workspace's own ``/work/shared/scenes`` (for a clone made elsewhere, e.g. in /tmp).
+A test that needs one calls :func:`scene_yaml` or :func:`scene_file`, which skip the test with
+the command that provides the scene when it has not been fetched. The cache is looked up once,
+when the tests are collected: several test modules point ``OPAL_CACHE_DIR`` at a temporary
+folder while they run, and the scenes must still come from the cache the CLI uses.
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+import pytest
+
+from opal_explore.world.registry import REGISTRY, fetched_yaml, scenes_dir
+
+FETCHED: dict[str, Path | None] = {name: fetched_yaml(name) for name in REGISTRY}
+SCENES_DIR = scenes_dir()
 
 
-def find_shared_scenes() -> Path:
-    env = os.environ.get("OPAL_SHARED_SCENES")
-    if env:
-        return Path(env)
-    candidates = [p / "shared" / "scenes" for p in REPO.parents] + [Path("/work/shared/scenes")]
-    for c in candidates:
-        if (c / "complex_office.yaml").is_file():
-            return c
-    return REPO.parent / "shared" / "scenes"  # missing: the error names the expected place
+def skip_reason(name: str) -> str:
+    return (f"benchmark scene {name} is not in the user cache {SCENES_DIR}: run "
+            f"'opal scenes fetch {name}' (or 'opal scenes fetch --from DIR {name}')")
 
 
-SHARED = find_shared_scenes()
+def scene_yaml(name: str) -> Path:
+    """The fetched scene's YAML; skips the calling test when it has not been fetched."""
+    path = FETCHED[name]
+    if path is None:
+        pytest.skip(skip_reason(name))
+    return path
+
+
+def scene_file(name: str) -> Path:
+    """The fetched scene's mesh or point-cloud file; skips the test when it has not been fetched."""
+    return scene_yaml(name).parent / REGISTRY[name].filename

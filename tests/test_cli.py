@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from opal_explore.cli import main
-from shared_scenes import SHARED
+from shared_scenes import scene_yaml
 
 
 def run_cli(args, capsys):
@@ -43,7 +43,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, needle):
 
 def test_start_inside_an_obstacle_is_refused(tmp_path, capsys):
     # complex_office: the outer wall runs along x = 15 (inside the bounds' edge)
-    code, err = run_cli(["explore", "--scene", str(SHARED / "complex_office.yaml"), "--start-xyz", "0,0,0.02",
+    code, err = run_cli(["explore", "--scene", str(scene_yaml("complex_office")), "--start-xyz", "0,0,0.02",
                          "--out", str(tmp_path / "r"), "--quiet"], capsys)
     assert code == 2 and "start" in err and "Traceback" not in err
 

@@ -16,7 +16,7 @@ from opal_explore.sim.run import explore
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene
 from opal_explore.world.starts import scene_starts
-from shared_scenes import SHARED
+from shared_scenes import scene_yaml
 
 
 @pytest.fixture(scope="module")
@@ -147,7 +147,7 @@ def test_run_folder_holds_every_file(tmp_path, office_small, nfp_run):
 def test_opal_nfp_explores_complex_office():
     """The first 50 m on FALCON's office (a mesh scene): the whole flight, >= 95 %, is
     benchmarks/acceptance.py's (45 s, too long for the suite)."""
-    scene = load_scene(SHARED / "complex_office.yaml")
+    scene = load_scene(scene_yaml("complex_office"))
     cfg = Config()
     mission, r = fly(scene, "opal-nfp@10", cfg=replace(cfg, sim=replace(cfg.sim, max_distance_m=50.0)))
     m = r.metrics

@@ -26,7 +26,7 @@ from opal_explore.sensing.raycast import cast_pose
 from opal_explore.sim.sensor import render_into_map
 from opal_explore.world import load_scene
 from opal_explore.world.scene import Scene
-from shared_scenes import SHARED
+from shared_scenes import scene_yaml
 
 RES = 0.1
 CAM = CameraModel(CameraConfig())
@@ -240,7 +240,7 @@ def assert_integration_matches_plain_walk(scene: Scene, poses: list[Pose], seed:
 
 @pytest.fixture(scope="module")
 def office() -> Scene:
-    return load_scene(SHARED / "complex_office.yaml")
+    return load_scene(scene_yaml("complex_office"))
 
 
 def turn_poses(xyz, n: int) -> list[Pose]:
@@ -278,7 +278,9 @@ def test_sweep_integration_of_depths_off_the_rendered_ones_equals_the_plain_walk
     scene = random_world(23)
     poses = random_poses(scene, 30, 23)
     assert_integration_matches_plain_walk(scene, poses, 23, perturb=stretch, every=1)
-    office = load_scene(SHARED / "complex_office.yaml")
+
+
+def test_sweep_integration_of_depths_off_the_rendered_ones_equals_the_plain_walk_in_complex_office(office):
     poses = turn_poses(office.starts[0], 10)
     assert_integration_matches_plain_walk(office, poses, 24,
                                           perturb=lambda d, rng: stretch(garble(d, rng), rng),

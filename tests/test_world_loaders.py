@@ -14,7 +14,7 @@ from opal_explore.errors import OpalInputError
 from opal_explore.world import cache as cache_mod
 from opal_explore.world import load_scene, loaders, validate_start
 from opal_explore.world.pointcloud import write_pcd
-from shared_scenes import SHARED as SCENES
+from shared_scenes import scene_file, scene_yaml
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -50,7 +50,7 @@ def _yaml(path: Path, **over) -> Path:
 
 
 def test_complex_office_yaml_gives_a_30_by_30_by_2_box_with_walls_and_a_free_start():
-    scene = load_scene(SCENES / "complex_office.yaml")
+    scene = load_scene(scene_yaml("complex_office"))
     assert scene.name == "complex_office"
     np.testing.assert_allclose(scene.bounds_min, [-15, -15, 0])
     np.testing.assert_allclose(scene.bounds_max, [15, 15, 2])
@@ -67,12 +67,12 @@ def test_complex_office_yaml_gives_a_30_by_30_by_2_box_with_walls_and_a_free_sta
 
 
 def test_simple_room_glb_loads_with_colours_and_sampled_starts():
-    scene = load_scene(SCENES / "simple_room.glb")
+    scene = load_scene(scene_file("simple_room"))
     assert scene.name == "simple_room"
     assert scene.colors is not None and scene.colors[scene.occupied].any()
     assert scene.starts.shape == (1, 3)
     validate_start(scene, scene.starts[0], clearance_m=0.5)
-    via_yaml = load_scene(SCENES / "simple_room.yaml")
+    via_yaml = load_scene(scene_yaml("simple_room"))
     assert via_yaml.starts.shape == (1, 3)
     np.testing.assert_allclose(via_yaml.bounds_max - via_yaml.bounds_min, [10.4, 10.6, 2.1])
 
@@ -142,7 +142,7 @@ def test_bad_inputs_name_the_problem(tmp_path):
             load_scene(spec)
         assert "\n" not in str(info.value), spec
     with pytest.raises(OpalInputError, match="resolution must be a positive number"):
-        load_scene(SCENES / "simple_room.yaml", resolution_m=-0.1)
+        load_scene(_yaml(tmp_path / "ok.yaml"), resolution_m=-0.1)
 
 
 def test_unreadable_file_is_named(tmp_path):

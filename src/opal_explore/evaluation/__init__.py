@@ -27,7 +27,7 @@ def _bench_epilog() -> str:
         "server: checked before the sweep starts) they stop it; --skip-missing runs the rest.",
         "",
         "examples:",
-        "  opal bench --scenes office-small,../shared/scenes/complex_office.yaml \\",
+        "  opal bench --scenes office-small,complex_office \\",
         "             --methods opal-nfp@10,opal-nfp@3.5,nearest --runs 4 --workers 2 --out results/q",
         "  opal bench --experiment radius-sweep --skip-missing --out results/rs",
         "  opal bench --experiment radius-sweep --skip-missing --out results/rs   # resumes",

@@ -6,7 +6,7 @@ A user's own experiment is a YAML file with the same keys::
 
     name: my-study
     description: one line
-    scenes: [office-small, ../shared/scenes/complex_office.yaml]
+    scenes: [office-small, complex_office]
     methods: [opal-nfp@10, nearest]
     reference: nearest          # gains in tables and figures are against it
     runs: 50                    # run r uses start r mod 25 and seed r

@@ -33,7 +33,7 @@ DEFAULT_GRAY = (180, 180, 180)  # colour of uncoloured parts of an otherwise col
 
 @dataclass
 class SceneDescription:
-    """The content of a scene YAML (format of shared/scenes/README.md), checked."""
+    """The content of a scene YAML (format: docs/scenes.md), checked."""
 
     name: str
     source: Path  # absolute

@@ -67,7 +67,7 @@ class RegisteredScene:
         return f"{base.rstrip('/')}/{self.repo}/{self.commit}/{self.path}"
 
     def size_m(self) -> tuple[float, float, float]:
-        return tuple(round(b - a, 3) for a, b in zip(self.bounds_min, self.bounds_max))  # type: ignore[return-value]
+        return tuple(round(b - a, 3) for a, b in zip(self.bounds_min, self.bounds_max, strict=True))  # type: ignore[return-value]
 
 
 _FALCON_LICENCE = "FALCON's repository has no licence file: downloaded for you, not redistributed"
