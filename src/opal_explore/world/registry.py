@@ -181,7 +181,11 @@ def _progress(cfg: SceneFetchConfig, name: str):
     """A byte progress bar that shows itself only after ``cfg.progress_after_s`` (tqdm's delay)."""
     from tqdm import tqdm
 
-    return tqdm(total=0, unit="B", unit_scale=True, ncols=79, desc=name, leave=False,
+    class _Bar(tqdm):
+        def __bool__(self) -> bool:  # pooch tests the bar before each update; tqdm's truth is total > 0
+            return True
+
+    return _Bar(total=0, unit="B", unit_scale=True, ncols=79, desc=name, leave=False,
                 delay=cfg.progress_after_s)
 
 
