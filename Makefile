@@ -8,7 +8,7 @@ PIP := $(BIN)/pip install -q
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-dev
 
-.PHONY: setup demo test lint warmup clean
+.PHONY: setup demo test lint warmup dist clean
 
 $(VENV)/bin/python:
 	$(PY) -m venv $(VENV)
@@ -38,5 +38,11 @@ test: $(TEST_STAMP)
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check src tests benchmarks
 
+# the sdist and the wheel in dist/ (python -m build; the wheel carries the package data: the
+# experiments' YAML files)
+dist: $(TEST_STAMP)
+	rm -rf dist
+	$(BIN)/python -m build --outdir dist .
+
 clean:
-	rm -rf $(VENV) runs build *.egg-info src/*.egg-info
+	rm -rf $(VENV) runs build dist *.egg-info src/*.egg-info
