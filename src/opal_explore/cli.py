@@ -56,6 +56,9 @@ def _parser() -> argparse.ArgumentParser:
         prog="opal", description="OPAL aerial exploration in simulation: explore scenes with OPAL "
         "and baselines in one shared geometric stack.",
         epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from opal_explore import __version__
+
+    p.add_argument("--version", action="version", version=f"opal {__version__} (opal_explore)")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
