@@ -104,7 +104,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="log the trace, depth and RGB every N frames (default: %(default)s)")
     rp.add_argument("--scene", default=None,
                     help="the run's scene, to render depth and RGB frames (default: the scene the "
-                    "run folder names, when it is a built-in)")
+                    "run folder names, when it is a built-in or a fetched benchmark scene)")
     rp.add_argument("--no-frames", action="store_true", help="no depth and RGB frames (no scene needed)")
     rp.add_argument("--no-rgb", action="store_true", help="depth frames only")
     rp.add_argument("--resense", action="store_true",
@@ -318,14 +318,16 @@ def _replay_scene(folder: Path, spec: str | None):
     from opal_explore.config import make_config
     from opal_explore.world import load_scene
     from opal_explore.world.builtin import BUILTINS
+    from opal_explore.world.registry import fetched_yaml
 
     if spec is None:
         try:
             spec = str(json.loads((folder / "metrics.json").read_text()).get("scene", ""))
         except (OSError, ValueError) as exc:
             raise OpalInputError(f"{folder}/metrics.json: cannot read it ({exc})") from exc
-        if spec not in BUILTINS:
-            _say(f"scene {spec!r} is no built-in: no depth/RGB frames (give --scene FILE)")
+        if spec not in BUILTINS and fetched_yaml(spec) is None:
+            _say(f"scene {spec!r} is neither a built-in nor a fetched benchmark scene: no depth/RGB "
+                 "frames (give --scene FILE)")
             return None
     cfg_path = folder / "config.yaml"
     cfg = make_config(yaml_path=cfg_path) if cfg_path.exists() else make_config()
