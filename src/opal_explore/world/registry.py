@@ -185,6 +185,13 @@ def _progress(cfg: SceneFetchConfig, name: str):
         def __bool__(self) -> bool:  # pooch tests the bar before each update; tqdm's truth is total > 0
             return True
 
+        def reset(self, total: float | None = None) -> None:
+            """pooch resets the bar before its final update: tqdm's reset would draw it at once,
+            also for a download shorter than the delay (and close would leave it standing)."""
+            self.n = 0
+            if total is not None:
+                self.total = total
+
     return _Bar(total=0, unit="B", unit_scale=True, ncols=79, desc=name, leave=False,
                 delay=cfg.progress_after_s)
 
