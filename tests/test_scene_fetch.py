@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import http.server
+import json
 import re
 import shutil
 import socket
@@ -304,3 +305,14 @@ def test_fetched_yaml_is_what_load_scene_reads(served, room, env, monkeypatch):
     assert desc.source == (env / "room.stl").resolve()
     shutil.rmtree(env)
     assert registry.fetched_yaml("test_room") is None
+
+
+def test_opal_explore_flies_a_fetched_scene_by_name(served, room, env, tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(REGISTRY, "test_room", _entry(room))
+    assert main(["scenes", "fetch", "test_room"]) == 0
+    out = tmp_path / "run"
+    code = main(["explore", "--scene", "test_room", "--method", "nearest", "--out", str(out), "--quiet",
+                 "--set", "sim.max_distance_m=3"])
+    assert code == 0, capsys.readouterr().err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["scene"] == "test_room" and metrics["collisions"] == 0 and metrics["coverage_pct"] > 10
