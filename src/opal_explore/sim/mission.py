@@ -7,11 +7,15 @@ States: ``plan`` (a decision epoch, the drone hovers), ``pan`` (360-degree turn 
     T_elapsed = T_exec + T_pan + T_compute
 
 ``T_exec`` and ``T_pan`` are simulated from the trajectories; ``T_compute`` is the measured wall
-time of the decision epochs. Map integration and frontier updates during motion, and re-plans to
-the same target (when blocked: brake and plan from rest; every ``planner.replan_period_s``: splice
-a shorter path on without stopping), are timed apart as ``time_onboard_s``. Depth frames are
-taken on the *motion* clock (every 1/rate s of flight or pan), so no motion ever depends on wall
-time: a run is reproducible from its seed.
+time of the decision epochs the drone hovers for. A strategy also decides *in flight*, on its
+triggers (``Strategy.triggers``: a timer, the target nearly reached or its frontier covered, a
+long plan truncated): the new plan is spliced on from the moving state at a time the simulation
+fixes, and that planning overlaps the motion (``time_planning_in_flight_s``, not T_compute); a
+pan or a finish decided in flight brakes first. Map integration and frontier updates during
+motion, and re-plans to the same target (when blocked: a splice, else brake and plan from rest;
+every ``planner.replan_period_s``: splice a shorter path on without stopping), are timed apart as
+``time_onboard_s``. Depth frames are taken on the *motion* clock (every 1/rate s of flight or
+pan), so no motion ever depends on wall time: a run is reproducible from its seed.
 """
 
 from __future__ import annotations
