@@ -418,6 +418,10 @@ def cmd_explore(args: argparse.Namespace) -> int:
     print(f"  distance   {m['distance_m']:.1f} m")
     print(f"  time       {m['time_elapsed_s']:.1f} s elapsed = {m['time_exec_s']:.1f} exec + "
           f"{m['time_pan_s']:.1f} pan + {m['time_compute_s']:.2f} compute (onboard {m['time_onboard_s']:.1f} s)")
+    if "time_planning_s" in m:
+        print(f"  flight     {m['mean_flight_speed_mps']:.2f} m/s mean, {m['stops']} stops "
+              f"({m['stops_per_100m']:.1f} per 100 m); planning {m['time_planning_s']:.2f} s, "
+              f"{100 * m['planning_in_flight_share']:.0f} % of it in flight ({m['decisions_in_flight']} decisions)")
     print(f"  decisions  {m['decisions']} · branch points {m['branch_points']} · pans {m['pans']} · "
           f"recoveries {m['recoveries']} · collisions {m['collisions']}")
     if "llm_model" in m:
