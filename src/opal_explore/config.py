@@ -89,14 +89,20 @@ class OpalConfig:
     slab_band_m: float = 0.5  # the slab shows the map within this height of the robot (max over the band)
 
 
+TSP_SOLVERS = ("lkh", "ortools", "fast-tsp", "greedy")  # tsp.solver (planning/tsp.py)
+
+
 @dataclass
 class TspConfig:
     """The tour solver shared by the tour-based baselines (planning/tsp.py)."""
 
+    solver: str = "lkh"  # lkh (elkai; LKH is academic/non-commercial only) | ortools (extra [tsp],
+    #                      Apache-2.0) | fast-tsp (extra [tsp], MIT) | greedy; benchmarks/tours.py
     lkh_runs: int = 1  # LKH restarts per solve (elkai); bounds the solve time (elkai holds the GIL)
-    lkh_max_nodes: int = 150  # larger instances get the recorded greedy fallback instead of LKH
-    exact_max_nodes: int = 6  # up to this many nodes besides the depot: exact DP instead of LKH
-    cost_scale: float = 1000.0  # LKH takes integers: costs (s) are scaled by this (FUEL uses 100)
+    lkh_max_nodes: int = 150  # larger instances get the recorded greedy fallback instead of the solver
+    exact_max_nodes: int = 6  # up to this many nodes besides the depot: exact DP instead of the solver
+    cost_scale: float = 1000.0  # the solvers take integers: costs (s) are scaled by this (FUEL uses 100)
+    time_limit_ms: float = 20.0  # ortools' guided local search and fast-tsp stop after this wall time
 
 
 @dataclass
@@ -258,6 +264,11 @@ class Config:
             v = getattr(getattr(self, sec), key)
             if not (math.isfinite(v) and v >= 0):
                 raise OpalInputError(f"setting {name} must be a non-negative number, got {v!r}")
+        if self.tsp.solver not in TSP_SOLVERS:
+            raise OpalInputError(f"setting tsp.solver must be one of {', '.join(TSP_SOLVERS)}, "
+                                 f"got {self.tsp.solver!r}")
+        if not (math.isfinite(self.tsp.time_limit_ms) and self.tsp.time_limit_ms > 0):
+            raise OpalInputError(f"setting tsp.time_limit_ms must be a positive number, got {self.tsp.time_limit_ms!r}")
         for name in ("tsp.lkh_runs", "tsp.lkh_max_nodes", "fuel.refined_num", "fuel.top_view_num",
                      "falcon.zone_downsample"):
             sec, key = name.split(".")

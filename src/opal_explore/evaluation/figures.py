@@ -7,6 +7,10 @@
 * ``bars.png``: those panels stacked, (a), (b), ... as in the paper.
 * ``curves_<scene>.png``: coverage against distance per map, mean with a min-max band, every
   run held at its final value up to the map's d_max (``viz.curves``).
+* ``volume_<scene>.png``: explored volume (m³: the known part of the observable set, see
+  ``metrics.explored_volume_m3``) against elapsed time and against travelled distance, as
+  TARE, the CMU exploration environment and FALCON report it; drawn when the runs recorded
+  their observable-set size (``observable_voxels``).
 """
 
 from __future__ import annotations
@@ -20,9 +24,15 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from opal_explore.evaluation.metrics import METRICS, MetricDef, read_curve
+from opal_explore.evaluation.metrics import METRICS, MetricDef, read_curve, volume_curve_m3
 from opal_explore.io import atomic_write_bytes
-from opal_explore.viz.curves import DPI, METHOD_COLORS, coverage_curve_png
+from opal_explore.viz.curves import (
+    DPI,
+    METHOD_COLORS,
+    check_curves,
+    coverage_curve_png,
+    draw_curves,
+)
 
 if TYPE_CHECKING:
     from opal_explore.evaluation.report import Results, Stats
@@ -91,6 +101,34 @@ def bars_png(path: str | Path, results: Results, reference: str, metrics: Sequen
     _save(fig, Path(path))
 
 
+def _voxel_size_m(results: Results, row: dict[str, str]) -> float | None:
+    """A run's voxel edge: results.csv's voxel_size_m, else the sweep's map.resolution_m."""
+    for v in (row.get("voxel_size_m", ""), results.definition.config.get("map", {}).get("resolution_m")):
+        try:
+            f = float(v)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            continue
+        if f > 0:
+            return f
+    return None
+
+
+def volume_png(path: str | Path, scene: str, by_time: dict[str, list[tuple[np.ndarray, np.ndarray]]],
+               by_distance: dict[str, list[tuple[np.ndarray, np.ndarray]]], t_max: float | None = None,
+               d_max: float | None = None) -> None:
+    """Explored volume against elapsed time (left) and travelled distance (right), one map."""
+    t_runs, d_runs = check_curves(by_time), check_curves(by_distance)
+    top = max(float(y.max()) for runs in t_runs.values() for _, y in runs)
+    fig = Figure(figsize=(11.0, 3.8), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    left, right = fig.subplots(1, 2)
+    draw_curves(left, t_runs, "elapsed time (s)", "explored volume (m³)",
+                f"{scene}: explored volume vs time", x_max=t_max, y_max=top)
+    draw_curves(right, d_runs, "distance (m)", "explored volume (m³)",
+                f"{scene}: explored volume vs distance", x_max=d_max, y_max=top)
+    _save(fig, Path(path))
+
+
 def write_figures(results: Results, reference: str, metrics: Sequence[str], folder: str | Path,
                   panels: bool = False) -> list[Path]:
     """The report's figures into ``folder``: ``bars.png`` (one panel per metric, as the paper's
@@ -120,4 +158,33 @@ def write_figures(results: Results, reference: str, metrics: Sequence[str], fold
         coverage_curve_png(files[-1], ordered, xlabel="distance (m)",
                            title=f"{scene}: coverage vs distance (held to d_max = {d_max:.1f} m)",
                            x_max=d_max or None)
+        volume = _volume_curves(results, scene)
+        if volume is not None:
+            files.append(folder / f"volume_{scene}.png")
+            volume_png(files[-1], scene, volume[0], volume[1], d_max=d_max or None)
     return files
+
+
+def _volume_curves(results: Results, scene: str):
+    """Per method, (time, volume) and (distance, volume) runs of one map; None when a finished
+    run lacks its observable-set size or voxel size (runs written before either was recorded)."""
+    by_time: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    by_distance: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for r in results.done:
+        if r["scene"] != scene:
+            continue
+        voxel = _voxel_size_m(results, r)
+        try:
+            observable = float(r.get("observable_voxels", ""))
+        except ValueError:
+            return None
+        if voxel is None or not observable > 0:
+            return None
+        c = read_curve(results.out / "runs" / scene / r["method"] / r["run"] / "curve.csv")
+        v = volume_curve_m3(c[:, 2], observable, voxel)
+        by_time.setdefault(r["method"], []).append((c[:, 1], v))
+        by_distance.setdefault(r["method"], []).append((c[:, 0], v))
+    if not by_time:
+        return None
+    order = [m for m in results.methods if m in by_time]
+    return {m: by_time[m] for m in order}, {m: by_distance[m] for m in order}

@@ -129,6 +129,28 @@ def time_elapsed_minus_pan(metrics: Mapping[str, float]) -> float:
     return float(metrics["time_elapsed_s"]) - float(metrics["time_pan_s"])
 
 
+def explored_volume_m3(known_observable_voxels: float, voxel_size_m: float) -> float:
+    """Explored volume: the voxels of the observable set the belief map knows (free or occupied)
+    times the voxel volume, m³. The same set for every method of a map and start, so volumes
+    and their rates compare across methods (a map's voxels outside the observable set, seen
+    through a gap of a scan, do not count)."""
+    return float(known_observable_voxels) * float(voxel_size_m) ** 3
+
+
+def volume_curve_m3(coverage_pct, observable_voxels: float, voxel_size_m: float) -> np.ndarray:
+    """A coverage curve (% of the observable set) as explored volume, m³ (curve.csv's rows)."""
+    c = np.asarray(coverage_pct, dtype=np.float64)
+    return c / 100.0 * float(observable_voxels) * float(voxel_size_m) ** 3
+
+
+def volume_rate_m3ps(volume_m3: float, time_elapsed_s: float) -> float:
+    """Exploration efficiency: the final explored volume over T_elapsed, m³/s (TARE, FALCON);
+    NaN without elapsed time."""
+    if not (math.isfinite(volume_m3) and math.isfinite(time_elapsed_s)) or time_elapsed_s <= 0:
+        return math.nan
+    return float(volume_m3) / float(time_elapsed_s)
+
+
 def gain_pct(value: float, reference: float) -> float:
     """Relative change of a per-map mean against the reference's, in percent (Table I)."""
     if not (math.isfinite(value) and math.isfinite(reference)) or reference == 0:
@@ -165,9 +187,12 @@ METRICS: dict[str, MetricDef] = {m.key: m for m in (
     MetricDef("exec", "time_exec_s", "Flight time", "s", False, "ratio"),
     MetricDef("pan", "time_pan_s", "Pan time", "s", False, "ratio"),
     MetricDef("coverage", "coverage_pct", "Coverage", "%", True, "pct"),
+    MetricDef("volume", "explored_volume_m3", "Explored volume", "m³", True, "pct"),
+    MetricDef("efficiency", "volume_rate_m3ps", "Exploration efficiency", "m³/s", True, "pct"),
 )}
 DEFAULT_TABLE = ("auc", "distance", "compute", "elapsed", "elapsed_minus_pan")
 DEFAULT_FIGURES = ("auc", "distance", "elapsed", "elapsed_minus_pan", "compute")
+FIELD_TABLE = ("efficiency",)  # added to every table whose runs have it (the field's usual figure)
 
 
 def check_metric_keys(keys: Iterable[str], where: str) -> tuple[str, ...]:

@@ -5,8 +5,10 @@ but the reference its gain or loss against the reference computed on the per-map
 (``+9.3%``; elapsed times as a ratio, ``3.7x``), with an average column that is the mean of
 the per-map gains. Written as markdown, CSV and LaTeX, plus a long per-map summary
 (mean, std, min, max, n) of every metric. Figures in the style of Figs. 5 and 6
-(``figures.py``): per-map grouped bars relative to the reference, and coverage-versus-distance
-curves per map. Failed runs take no part.
+(``figures.py``): per-map grouped bars relative to the reference, coverage-versus-distance
+curves per map and the field's explored volume against time and distance. The table also
+carries the exploration efficiency (m³/s, ``FIELD_TABLE``) when the runs record it. Failed runs
+take no part.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.metrics import (
     DEFAULT_FIGURES,
     DEFAULT_TABLE,
+    FIELD_TABLE,
     METRICS,
     MetricDef,
     check_metric_keys,
@@ -291,6 +294,7 @@ def write_report(out: str | Path, reference: str | None = None, report_dir: str 
     if failed:
         notes.append(f"{failed} failed run(s) excluded (see results.csv)")
     table_keys = check_metric_keys(d.table or DEFAULT_TABLE, "sweep.json")
+    table_keys += tuple(k for k in FIELD_TABLE if k not in table_keys and results.stats(METRICS[k].column))
     figure_keys = check_metric_keys(d.figures or DEFAULT_FIGURES, "sweep.json")
     folder = Path(report_dir) if report_dir is not None else Path(out) / "report"
     try:

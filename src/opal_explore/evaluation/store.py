@@ -33,7 +33,14 @@ import numpy as np
 from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.experiments import canonical_method
-from opal_explore.evaluation.metrics import CurveSummary, curve_summary, d_max_per_scene, read_curve
+from opal_explore.evaluation.metrics import (
+    CurveSummary,
+    curve_summary,
+    d_max_per_scene,
+    explored_volume_m3,
+    read_curve,
+    volume_rate_m3ps,
+)
 from opal_explore.io import RunFolder, atomic_write_json, check_writable, to_jsonable, write_csv
 from opal_explore.world.scene import Scene
 
@@ -420,6 +427,25 @@ def oracle_distances(done: Iterable[RunRecord]) -> dict[tuple[str, int | None], 
     return {k: sum(v) / len(v) for k, v in sums.items()}
 
 
+def _volume_columns(metrics: Mapping[str, Any], definition: SweepDefinition) -> dict[str, float]:
+    """explored_volume_m3 and volume_rate_m3ps of a run (evaluation.metrics): from metrics.json,
+    else from its known observable voxels and the sweep's map.resolution_m (runs written before
+    the volume was recorded); nothing when the run has no known-voxel count."""
+    if "known_observable_voxels" not in metrics:
+        return {}
+    voxel = metrics.get("voxel_size_m") or definition.config.get("map", {}).get("resolution_m")
+    if not voxel:
+        return {}
+    volume = metrics.get("explored_volume_m3")
+    if volume is None:
+        volume = explored_volume_m3(metrics["known_observable_voxels"], voxel)
+    rate = volume_rate_m3ps(float(volume), float(metrics["time_elapsed_s"]))
+    out = {"voxel_size_m": float(voxel), "explored_volume_m3": round(float(volume), 4)}
+    if math.isfinite(rate):
+        out["volume_rate_m3ps"] = round(rate, 5)
+    return out
+
+
 def results_table(records: Mapping[tuple[str, str, int], RunRecord],
                   definition: SweepDefinition) -> tuple[list[str], list[list[Any]]]:
     """Header and rows of results.csv: AUC and d_max over the finished runs of each scene."""
@@ -443,6 +469,7 @@ def results_table(records: Mapping[tuple[str, str, int], RunRecord],
             row["auc_pct_m"] = round(rec.curve.auc(d_max[rec.scene]), 4)
             row["time_elapsed_minus_pan_s"] = round(float(rec.metrics["time_elapsed_s"])
                                                     - float(rec.metrics["time_pan_s"]), 4)
+            row.update(_volume_columns(rec.metrics, definition))
             # runs written before the observable set had a version used the 6-connected flood
             row.setdefault("observable_set_definition", LEGACY_OBSERVABLE[0])
             row.setdefault("observable_set_version", LEGACY_OBSERVABLE[1])

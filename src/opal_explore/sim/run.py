@@ -11,6 +11,7 @@ import numpy as np
 from opal_explore import compiled
 from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
+from opal_explore.planning.tsp import require_solver
 from opal_explore.sim.mission import Mission, MissionObserver, MissionResult
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene
@@ -45,6 +46,7 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
     ``selector`` (``module:Class`` or an entry point) replaces OPAL-NF/NFP's local selector; a
     model method's client is opened and checked before the scene loads (``say`` gets notes)."""
     strategy = make_strategy(method, selector=selector)  # before the scene: a typo fails at once
+    require_solver(cfg.tsp.solver)  # an optional tour solver's extra: one line before anything runs
     strategy.prepare(cfg, say=say)  # a model client: key, server and extra checked now
     compiled.warm_up(parts=compiled.MISSION_PARTS)  # nothing compiles inside the mission's clock
     if not isinstance(scene, Scene):
@@ -64,11 +66,24 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
                       observer=observer)
     result = mission.run()
     result.metrics["compile_s"] = round(compiled.take_compile_s(), 3)
+    result.metrics.update(field_metrics(result.metrics, scene.grid.resolution, cfg))
     if out is not None:
         from opal_explore.sim.recorder import write_run
 
         write_run(out, result, scene, cfg)
     return result
+
+
+def field_metrics(metrics: dict[str, Any], voxel_size_m: float, cfg: Config) -> dict[str, Any]:
+    """What the field's papers report beside coverage (evaluation.metrics): the explored volume
+    (known observable voxels × voxel³, m³) and its rate over T_elapsed (m³/s), and the tour
+    solver the run was configured with (``tsp.solver``; the strategy summary counts its solves)."""
+    from opal_explore.evaluation.metrics import explored_volume_m3, volume_rate_m3ps
+
+    volume = explored_volume_m3(metrics["known_observable_voxels"], voxel_size_m)
+    rate = volume_rate_m3ps(volume, float(metrics["time_elapsed_s"]))
+    return {"voxel_size_m": voxel_size_m, "explored_volume_m3": round(volume, 4),
+            "volume_rate_m3ps": round(rate, 5) if rate == rate else None, "tsp_solver": cfg.tsp.solver}
 
 
 def explore_metrics(scene: Scene | str | Path, method: str, cfg: Config, **kwargs: Any) -> dict[str, Any]:

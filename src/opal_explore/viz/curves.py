@@ -54,16 +54,8 @@ def hold_resample(x: np.ndarray, y: np.ndarray, grid: np.ndarray) -> np.ndarray:
     return np.interp(grid, x, y, left=y[0], right=y[-1])
 
 
-def coverage_curve_png(path: str | Path, curves: Mapping[str, Sequence[Run]],
-                       xlabel: str = "distance (m)", title: str = "",
-                       ylabel: str = "coverage (%)", x_max: float | None = None) -> None:
-    """Write the coverage-curve figure of one map to ``path`` (PNG).
-
-    ``curves`` maps a method name to its runs, each ``(x, coverage_percent)`` with ``x`` the
-    travelled distance (or elapsed time, with ``xlabel`` to match). Every run is held at its final
-    value up to ``x_max`` (default: the longest run over all methods). One run: its line; several:
-    the mean line over a min–max band. Methods keep the order of ``curves``.
-    """
+def check_curves(curves: Mapping[str, Sequence[Run]]) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+    """Every run of every method checked (OpalInputError naming the one that is wrong)."""
     if not curves:
         raise OpalInputError("no coverage curves to plot")
     checked: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
@@ -71,7 +63,13 @@ def coverage_curve_png(path: str | Path, curves: Mapping[str, Sequence[Run]],
         if len(runs) == 0:
             raise OpalInputError(f"curve {method!r} has no runs")
         checked[method] = [_check_run(method, n, run) for n, run in enumerate(runs)]
+    return checked
 
+
+def draw_curves(ax, checked: Mapping[str, Sequence[tuple[np.ndarray, np.ndarray]]], xlabel: str,
+                ylabel: str, title: str = "", x_max: float | None = None, y_max: float | None = None) -> None:
+    """One panel of held curves (see :func:`coverage_curve_png`) on the matplotlib axes ``ax``;
+    the y axis from 0 to ``y_max`` (default: the largest value, at least 100)."""
     x_end = max(float(x[-1]) for runs in checked.values() for x, _ in runs)
     x_start = min(0.0, min(float(x[0]) for runs in checked.values() for x, _ in runs))
     if x_max is None:
@@ -79,10 +77,6 @@ def coverage_curve_png(path: str | Path, curves: Mapping[str, Sequence[Run]],
     if not x_max > x_start:
         x_max = x_start + 1.0
     grid = np.linspace(x_start, x_max, GRID_POINTS)
-
-    fig = Figure(figsize=(6.0, 3.8), dpi=DPI, layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
     any_end = False
     for n, (method, runs) in enumerate(checked.items()):
         color = METHOD_COLORS[n % len(METHOD_COLORS)]
@@ -101,8 +95,9 @@ def coverage_curve_png(path: str | Path, curves: Mapping[str, Sequence[Run]],
         ax.plot([], [], ls="", marker="|", ms=7, mew=1.2, color="#555555", label="run ends (held after)")
 
     ax.set_xlim(x_start, x_max)
-    y_top = max(100.0, max(float(y.max()) for runs in checked.values() for _, y in runs))
-    ax.set_ylim(0.0, y_top * 1.02)
+    if y_max is None:
+        y_max = max(100.0, max(float(y.max()) for runs in checked.values() for _, y in runs))
+    ax.set_ylim(0.0, max(float(y_max), 1e-9) * 1.02)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     if title:
@@ -113,6 +108,21 @@ def coverage_curve_png(path: str | Path, curves: Mapping[str, Sequence[Run]],
         ax.spines[side].set_visible(False)
     ax.legend(loc="lower right", fontsize=8, frameon=True, framealpha=0.9, edgecolor="#cccccc")
 
+
+def coverage_curve_png(path: str | Path, curves: Mapping[str, Sequence[Run]],
+                       xlabel: str = "distance (m)", title: str = "",
+                       ylabel: str = "coverage (%)", x_max: float | None = None) -> None:
+    """Write the coverage-curve figure of one map to ``path`` (PNG).
+
+    ``curves`` maps a method name to its runs, each ``(x, coverage_percent)`` with ``x`` the
+    travelled distance (or elapsed time, with ``xlabel`` to match). Every run is held at its final
+    value up to ``x_max`` (default: the longest run over all methods). One run: its line; several:
+    the mean line over a min–max band. Methods keep the order of ``curves``.
+    """
+    checked = check_curves(curves)
+    fig = Figure(figsize=(6.0, 3.8), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    draw_curves(fig.add_subplot(), checked, xlabel, ylabel, title, x_max)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI, facecolor="white")
     atomic_write_bytes(path, buf.getvalue())
