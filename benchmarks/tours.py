@@ -86,7 +86,8 @@ def solvers(budgets_ms: list[float]):
     return out
 
 
-def compare(folder: Path, budgets_ms: list[float]) -> None:
+def compare(folder: Path, budgets_ms: list[float], repeats: int = 3) -> None:
+    """Every solver on every matrix, interleaved; the time of a solve is the best of ``repeats``."""
     from opal_explore.config import TspConfig
     from opal_explore.planning.tsp import _lkh_tour, tour_cost
 
@@ -100,19 +101,27 @@ def compare(folder: Path, budgets_ms: list[float]) -> None:
         if not mats:
             continue
         ref = [tour_cost(c, _lkh_tour(c, TspConfig())) for c in mats]
-        for label, solve in solvers(budgets_ms):
-            ratios, times, fails = [], [], 0
-            for c, r in zip(mats, ref, strict=True):
-                t0 = time.perf_counter()
-                try:
-                    order = solve(c)
-                except Exception:  # noqa: BLE001 - counted
-                    fails += 1
+        results: dict[str, tuple[list[float], list[float], list[int]]] = {}
+        for c, r in zip(mats, ref, strict=True):
+            for label, solve in solvers(budgets_ms):  # interleaved: the machine's load hits all alike
+                ratios, times, fails = results.setdefault(label, ([], [], [0]))
+                best_t, order = float("inf"), None
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    try:
+                        order = solve(c)
+                    except Exception:  # noqa: BLE001 - counted
+                        order = None
+                        break
+                    best_t = min(best_t, time.perf_counter() - t0)
+                if order is None:
+                    fails[0] += 1
                     continue
-                times.append(time.perf_counter() - t0)
+                times.append(best_t)
                 ratios.append(tour_cost(c, order) / r if r > 0 else 1.0)
+        for label, (ratios, times, fails) in results.items():
             everything.setdefault(label, []).extend(zip(ratios, times, strict=True))
-            table.append((f.stem.replace("__", " "), label, len(mats), ratios, times, fails))
+            table.append((f.stem.replace("__", " "), label, len(mats), ratios, times, fails[0]))
     print(f"\n{'mission':<22} {'solver':<20} {'n':>3} {'median/LKH':>11} {'max/LKH':>9} {'median ms':>10} fails")
     for mission, label, n, ratios, times, fails in table:
         med = statistics.median(ratios) if ratios else float("nan")
@@ -133,15 +142,16 @@ def main() -> None:
     ap.add_argument("--matrices", help="compare on the matrices in this folder (recorded before)")
     ap.add_argument("--per-mission", type=int, default=40, help="matrices kept per mission")
     ap.add_argument("--budgets-ms", default="5,20,50", help="time budgets of ortools gls and fast-tsp")
+    ap.add_argument("--repeats", type=int, default=3, help="solves per matrix and solver: the best time counts")
     args = ap.parse_args()
     budgets = [float(v) for v in args.budgets_ms.split(",") if v]
     if args.matrices:
-        compare(Path(args.matrices), budgets)
+        compare(Path(args.matrices), budgets, args.repeats)
         return
     with tempfile.TemporaryDirectory(prefix="opal-tours-") as tmp:
         folder = Path(args.record or tmp)
         record(folder, MISSIONS, args.per_mission)
-        compare(folder, budgets)
+        compare(folder, budgets, args.repeats)
 
 
 if __name__ == "__main__":

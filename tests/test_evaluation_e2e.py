@@ -29,7 +29,12 @@ def test_a_real_sweep_runs_resumes_and_reports(tmp_path):
         assert 0 < float(r["auc_pct_m"]) <= 100.0 * float(r["d_max_m"])
         assert float(r["time_elapsed_minus_pan_s"]) == pytest.approx(
             float(r["time_elapsed_s"]) - float(r["time_pan_s"]), abs=1e-3)
+        volume = metrics["known_observable_voxels"] * 0.1 ** 3  # the explored volume, m³
+        assert metrics["explored_volume_m3"] == pytest.approx(volume, abs=1e-3) and volume > 10
+        assert float(r["volume_rate_m3ps"]) == pytest.approx(volume / metrics["time_elapsed_s"], rel=1e-3)
+        assert r["tsp_solver"] == metrics["tsp_solver"] == "lkh"
     assert run_sweep(req, log=lambda s: None).ran == 0
     rep = write_report(out)
     assert "opal-nf@global gain/loss w.r.t. opal-nfp@10" in rep.markdown
     assert (rep.folder / "curves_office-small.png").is_file()
+    assert (rep.folder / "volume_office-small.png").is_file() and "Exploration efficiency (m³/s)" in rep.markdown

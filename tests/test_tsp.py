@@ -51,7 +51,10 @@ def test_each_solver_finds_the_optimal_open_tour_of_eight_nodes(solver, seed):
     """8 nodes (7 besides the depot), asymmetric: the solver's open tour from 0 visits every
     node once and costs what Held-Karp's does (to the integer rounding of the costs)."""
     c = asymmetric(8, seed)
-    cfg = TspConfig(solver=solver, exact_max_nodes=2, time_limit_ms=200.0)
+    # OR-Tools' guided local search needs about a second to be sure of 8 nodes (0.2 s missed the
+    # optimum by 0.3 % on seed 2); fast-tsp solves 2 x 8 symmetric nodes exactly
+    cfg = TspConfig(solver=solver, exact_max_nodes=2, time_limit_ms=1500.0 if solver == "ortools" else 50.0)
+    solve_open_tour(asymmetric(9, 9), cfg)  # warm: the first OR-Tools solve of a process loads its library
     t = solve_open_tour(c, cfg)
     assert t.solver == solver and t.fallback is None
     assert sorted(t.order) == list(range(1, 8))

@@ -175,6 +175,8 @@ def _ortools_tour(cost: np.ndarray, cfg: TspConfig, time_limit_s: float, guided:
         params.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
     params.time_limit.FromMicroseconds(max(1000, int(time_limit_s * 1e6)))
     solution = routing.SolveWithParameters(params)
+    if solution is None and guided:  # the limit ran out before the first tour (a loaded machine)
+        return _ortools_tour(cost, cfg, max(1.0, time_limit_s), guided=False)
     if solution is None:
         raise RuntimeError("OR-Tools found no tour")
     index, tour = routing.Start(0), []
