@@ -107,13 +107,13 @@ def compare(folder: Path, budgets_ms: list[float], repeats: int = 3) -> None:
                 ratios, times, fails = results.setdefault(label, ([], [], [0]))
                 best_t, order = float("inf"), None
                 for _ in range(repeats):
-                    t0 = time.perf_counter()
+                    t0 = time.process_time()  # CPU time: the machine's other jobs do not count
                     try:
                         order = solve(c)
                     except Exception:  # noqa: BLE001 - counted
                         order = None
                         break
-                    best_t = min(best_t, time.perf_counter() - t0)
+                    best_t = min(best_t, time.process_time() - t0)
                 if order is None:
                     fails[0] += 1
                     continue
@@ -122,18 +122,21 @@ def compare(folder: Path, budgets_ms: list[float], repeats: int = 3) -> None:
         for label, (ratios, times, fails) in results.items():
             everything.setdefault(label, []).extend(zip(ratios, times, strict=True))
             table.append((f.stem.replace("__", " "), label, len(mats), ratios, times, fails[0]))
-    print(f"\n{'mission':<22} {'solver':<20} {'n':>3} {'median/LKH':>11} {'max/LKH':>9} {'median ms':>10} fails")
-    for mission, label, n, ratios, times, fails in table:
-        med = statistics.median(ratios) if ratios else float("nan")
-        mx = max(ratios) if ratios else float("nan")
-        ms = 1000 * statistics.median(times) if times else float("nan")
-        print(f"{mission:<22} {label:<20} {n:>3} {med:>11.4f} {mx:>9.4f} {ms:>10.1f} {fails}")
-    print(f"\n{'all missions':<22} {'solver':<20} {'n':>3} {'median/LKH':>11} {'max/LKH':>9} {'median ms':>10}")
+    head = f"{'solver':<20} {'n':>3} {'median/LKH':>11} {'mean/LKH':>9} {'max/LKH':>9} {'>0.1% longer':>13} {'median CPU ms':>14}"
+    print(f"\n{'mission':<22} {head} fails")
+    for mission, label, _n, ratios, times, fails in table:
+        print(f"{mission:<22} {_row(label, ratios, times)} {fails}")
+    print(f"\n{'all missions':<22} {head}")
     for label, pairs in everything.items():
-        r = [p[0] for p in pairs]
-        t = [p[1] for p in pairs]
-        print(f"{'':<22} {label:<20} {len(r):>3} {statistics.median(r):>11.4f} {max(r):>9.4f} "
-              f"{1000 * statistics.median(t):>10.1f}")
+        print(f"{'':<22} {_row(label, [p[0] for p in pairs], [p[1] for p in pairs])}")
+
+
+def _row(label: str, ratios: list[float], times: list[float]) -> str:
+    if not ratios:
+        return f"{label:<20} {0:>3} (no tour)"
+    worse = 100.0 * sum(r > 1.001 for r in ratios) / len(ratios)
+    return (f"{label:<20} {len(ratios):>3} {statistics.median(ratios):>11.4f} {statistics.fmean(ratios):>9.4f} "
+            f"{max(ratios):>9.4f} {worse:>12.1f}% {1000 * statistics.median(times):>14.1f}")
 
 
 def main() -> None:

@@ -97,12 +97,13 @@ class TspConfig:
     """The tour solver shared by the tour-based baselines (planning/tsp.py)."""
 
     solver: str = "lkh"  # lkh (elkai; LKH is academic/non-commercial only) | ortools (extra [tsp],
-    #                      Apache-2.0) | fast-tsp (extra [tsp], MIT) | greedy; benchmarks/tours.py
+    #                      Apache-2.0) | fast-tsp (extra [tsp], MIT) | greedy; why lkh is the default:
+    #                      docs/benchmarks.md "Tour solvers" (benchmarks/tours.py)
     lkh_runs: int = 1  # LKH restarts per solve (elkai); bounds the solve time (elkai holds the GIL)
     lkh_max_nodes: int = 150  # larger instances get the recorded greedy fallback instead of the solver
     exact_max_nodes: int = 6  # up to this many nodes besides the depot: exact DP instead of the solver
     cost_scale: float = 1000.0  # the solvers take integers: costs (s) are scaled by this (FUEL uses 100)
-    time_limit_ms: float = 20.0  # ortools' guided local search and fast-tsp stop after this wall time
+    time_limit_ms: float = 50.0  # wall-clock budget of ortools' guided search and of fast-tsp per solve
 
 
 @dataclass
