@@ -119,3 +119,28 @@ def test_tsp_solver_setting_is_checked():
         make_config(sets=["tsp.solver=concorde"])
     with pytest.raises(OpalInputError, match="tsp.time_limit_ms"):
         make_config(sets=["tsp.time_limit_ms=0"])
+
+
+def test_a_mission_with_a_missing_solver_stops_before_the_scene_loads(monkeypatch):
+    from opal_explore.sim import run
+
+    monkeypatch.setitem(tsp.OPTIONAL_SOLVERS, "ortools", ("opal_no_such_module", "ortools", "tsp"))
+    monkeypatch.setattr(run, "load_scene", lambda *a, **k: pytest.fail("the scene was loaded"))
+    with pytest.raises(OpalInputError, match=r"tsp.solver = ortools needs the package ortools.*\[tsp\]"):
+        run.explore("office-small", "fuel", make_config(sets=["tsp.solver=ortools"]))
+
+
+@pytest.mark.parametrize("solver", SOLVERS[1:])
+def test_a_one_off_solve_with_a_timeout_gets_the_one_off_budget(solver, monkeypatch):
+    """The oracle's tour (``timeout_s``): the optional solvers search for
+    ``tsp.one_off_time_limit_ms``, capped by the timeout, not the per-decision budget."""
+    seen = []
+    name = "_ortools_tour" if solver == "ortools" else "_fast_tsp_tour"
+    real = getattr(tsp, name)
+    monkeypatch.setattr(tsp, name, lambda c, cfg, limit_s, **k: seen.append(limit_s) or real(c, cfg, limit_s, **k))
+    cfg = TspConfig(solver=solver, time_limit_ms=5.0, one_off_time_limit_ms=300.0)
+    t = solve_open_tour(asymmetric(30, 4), cfg, timeout_s=30.0)
+    assert t.solver == solver and sorted(t.order) == list(range(1, 30))
+    solve_open_tour(asymmetric(30, 4), cfg, timeout_s=0.1)
+    solve_open_tour(asymmetric(30, 4), cfg)
+    assert seen == pytest.approx([0.3, 0.1, 0.005])

@@ -104,6 +104,7 @@ class TspConfig:
     exact_max_nodes: int = 6  # up to this many nodes besides the depot: exact DP instead of the solver
     cost_scale: float = 1000.0  # the solvers take integers: costs (s) are scaled by this (FUEL uses 100)
     time_limit_ms: float = 50.0  # wall-clock budget of ortools' guided search and of fast-tsp per solve
+    one_off_time_limit_ms: float = 1000.0  # ... for a one-off solve with a timeout (the oracle's tour)
 
 
 @dataclass
@@ -268,8 +269,10 @@ class Config:
         if self.tsp.solver not in TSP_SOLVERS:
             raise OpalInputError(f"setting tsp.solver must be one of {', '.join(TSP_SOLVERS)}, "
                                  f"got {self.tsp.solver!r}")
-        if not (math.isfinite(self.tsp.time_limit_ms) and self.tsp.time_limit_ms > 0):
-            raise OpalInputError(f"setting tsp.time_limit_ms must be a positive number, got {self.tsp.time_limit_ms!r}")
+        for name in ("time_limit_ms", "one_off_time_limit_ms"):
+            v = getattr(self.tsp, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise OpalInputError(f"setting tsp.{name} must be a positive number, got {v!r}")
         for name in ("tsp.lkh_runs", "tsp.lkh_max_nodes", "fuel.refined_num", "fuel.top_view_num",
                      "falcon.zone_downsample"):
             sec, key = name.split(".")

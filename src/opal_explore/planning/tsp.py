@@ -20,7 +20,8 @@ A missing optional solver is bad input (one line naming the extra); any other so
 (an exception, a malformed tour) falls back to the greedy tour with the reason.
 A one-off large solve (the oracle's tour) passes ``timeout_s``: LKH then runs in a forked
 process that is stopped at the timeout (a fork costs milliseconds, too much for every decision);
-the other solvers stop by themselves within ``min(tsp.time_limit_ms, timeout_s)``.
+the other solvers then search for ``min(tsp.one_off_time_limit_ms, timeout_s)`` instead of
+``tsp.time_limit_ms``.
 """
 
 from __future__ import annotations
@@ -303,7 +304,7 @@ def solve_open_tour(cost: np.ndarray, cfg: TspConfig, use_lkh: bool = True,
     if n > cfg.lkh_max_nodes:
         reason = f"{n} nodes > tsp.lkh_max_nodes"
     else:
-        limit_s = cfg.time_limit_ms / 1000.0 if timeout_s is None else min(cfg.time_limit_ms / 1000.0, timeout_s)
+        limit_s = (cfg.time_limit_ms if timeout_s is None else min(cfg.one_off_time_limit_ms, 1000.0 * timeout_s)) / 1000.0
         try:
             if cfg.solver == "lkh":
                 order = _lkh_tour(c, cfg) if timeout_s is None else _lkh_tour_within(c, cfg, timeout_s)
