@@ -95,7 +95,8 @@ def test_the_report_tables_the_efficiency_and_draws_volume_against_time_and_dist
     rep = write_report(out)
     md = rep.markdown
     gain = 100.0 * (means["opal-nfp@10"] / means["fuel"] - 1.0)
-    assert f"| Exploration efficiency (m³/s) ↑ | fuel | **{means['fuel']:.1f}** |  |" in md
+    assert f"| Exploration efficiency (m³/s) ↑ | fuel | **{means['fuel']:.2f}** |  |" in md
+    assert f"|  | opal-nfp@10 | {means['opal-nfp@10']:.2f} |  |" in md
     assert f"|  | opal-nfp@10 gain/loss w.r.t. fuel | {gain:+.1f}% | {gain:+.1f}% |" in md
     png = rep.folder / "volume_map-1.png"
     assert png in rep.files and (rep.folder / "curves_map-1.png") in rep.files

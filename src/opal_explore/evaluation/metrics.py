@@ -175,6 +175,7 @@ class MetricDef:
     unit: str
     higher_is_better: bool
     gain: str  # "pct": relative change in %; "ratio": a multiple such as "3.7x"
+    decimals: int = 1  # of the values in the tables
 
 
 # Table I shows AUC, distance and computation as % gains and the elapsed time as a ratio.
@@ -188,7 +189,7 @@ METRICS: dict[str, MetricDef] = {m.key: m for m in (
     MetricDef("pan", "time_pan_s", "Pan time", "s", False, "ratio"),
     MetricDef("coverage", "coverage_pct", "Coverage", "%", True, "pct"),
     MetricDef("volume", "explored_volume_m3", "Explored volume", "m³", True, "pct"),
-    MetricDef("efficiency", "volume_rate_m3ps", "Exploration efficiency", "m³/s", True, "pct"),
+    MetricDef("efficiency", "volume_rate_m3ps", "Exploration efficiency", "m³/s", True, "pct", 2),
 )}
 DEFAULT_TABLE = ("auc", "distance", "compute", "elapsed", "elapsed_minus_pan")
 DEFAULT_FIGURES = ("auc", "distance", "elapsed", "elapsed_minus_pan", "compute")

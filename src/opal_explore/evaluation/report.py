@@ -182,7 +182,7 @@ def _fmt(row: TableRow, mdef: MetricDef, v: float) -> str:
     if not math.isfinite(v):
         return "–"
     if row.kind == "value":
-        return f"{v:.1f}"
+        return f"{v:.{mdef.decimals}f}"
     return f"{v:.1f}x" if mdef.gain == "ratio" else f"{v:+.1f}%"
 
 
