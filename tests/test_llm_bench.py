@@ -14,7 +14,7 @@ from opal_explore.evaluation.sweep import SweepRequest, run_sweep
 METHODS = ("opal-l@3.5", "opal-of@3.5")
 TIMED = ("wall_s", "time_compute_s", "time_elapsed_s", "time_elapsed_minus_pan_s", "time_onboard_s",
          "compute_per_decision_median_ms", "compile_s", "strategy.llm.latency_s", "llm_latency_s",
-         "strategy.llm.cache_hits", "llm_cache_hits")
+         "strategy.llm.cache_hits", "llm_cache_hits", "volume_rate_m3ps")
 
 
 def sweep(out, base_url: str, cache=None):

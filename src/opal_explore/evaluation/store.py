@@ -60,7 +60,8 @@ LEAD_COLUMNS = (
     "time_onboard_s", "pans", "branch_points", "recoveries", "collisions", "finished_reason", "wall_s",
 )
 # Columns that depend on the machine's speed (measured wall time), not on the run's seed.
-WALL_COLUMNS = ("wall_s", "time_compute_s", "time_elapsed_s", "time_elapsed_minus_pan_s", "time_onboard_s")
+WALL_COLUMNS = ("wall_s", "time_compute_s", "time_elapsed_s", "time_elapsed_minus_pan_s", "time_onboard_s",
+                "volume_rate_m3ps")  # the explored volume over T_elapsed, which holds T_compute
 REQUIRED_METRICS = ("distance_m", "coverage_pct", "time_elapsed_s", "time_exec_s", "time_pan_s",
                     "time_compute_s")
 STATUSES = ("done", "failed")
