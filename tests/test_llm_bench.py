@@ -8,13 +8,13 @@ import pytest
 
 from llm_servers import OpenAIServer
 from opal_explore.evaluation.report import write_report
-from opal_explore.evaluation.store import read_results_csv
+from opal_explore.evaluation.store import WALL_COLUMNS, read_results_csv
 from opal_explore.evaluation.sweep import SweepRequest, run_sweep
 
 METHODS = ("opal-l@3.5", "opal-of@3.5")
 TIMED = ("wall_s", "time_compute_s", "time_elapsed_s", "time_elapsed_minus_pan_s", "time_onboard_s",
          "compute_per_decision_median_ms", "compile_s", "strategy.llm.latency_s", "llm_latency_s",
-         "strategy.llm.cache_hits", "llm_cache_hits", "volume_rate_m3ps")
+         "strategy.llm.cache_hits", "llm_cache_hits")
 
 
 def sweep(out, base_url: str, cache=None):
@@ -47,7 +47,7 @@ def test_model_methods_share_one_cache_and_a_rerun_against_it_sends_nothing(tmp_
     rows_b = read_results_csv(tmp_path / "b" / "results.csv")
     assert len(list(cache.glob("*/*.json"))) == sent
     for ra, rb in zip(rows_a, rows_b, strict=True):
-        same = {k for k in ra if k not in TIMED and not k.startswith("llm.")}
+        same = {k for k in ra if k not in TIMED and k not in WALL_COLUMNS and not k.startswith("llm.")}
         assert {k: ra[k] for k in same} == {k: rb[k] for k in same}
         assert rb["llm_cache_hits"] == rb["llm_queries"] and ra["llm_cache_hits"] == "0"
         assert float(rb["llm_latency_s"]) == pytest.approx(float(ra["llm_latency_s"]), abs=1e-3)

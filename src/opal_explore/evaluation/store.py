@@ -60,11 +60,11 @@ LEAD_COLUMNS = (
     "time_onboard_s", "pans", "branch_points", "recoveries", "collisions", "finished_reason", "wall_s",
 )
 # Columns that depend on the machine's speed (measured wall time), not on the run's seed.
-WALL_COLUMNS = ("wall_s", "time_compute_s", "time_elapsed_s", "time_elapsed_minus_pan_s", "time_onboard_s",
-                "volume_rate_m3ps")  # the explored volume over T_elapsed, which holds T_compute
+WALL_COLUMNS = ("wall_s", "time_compute_s", "time_elapsed_s", "time_elapsed_minus_pan_s", "time_onboard_s")
 REQUIRED_METRICS = ("distance_m", "coverage_pct", "time_elapsed_s", "time_exec_s", "time_pan_s",
                     "time_compute_s")
 STATUSES = ("done", "failed")
+WALL_COLUMNS = (*WALL_COLUMNS, "volume_rate_m3ps")  # the explored volume over T_elapsed (holds T_compute)
 
 
 def run_seed(run: int) -> int:
@@ -411,23 +411,6 @@ def _cell(v: Any) -> Any:
     return v
 
 
-LEGACY_OBSERVABLE = ("flood6", 0)  # what a metrics.json without observable_set_* was divided by
-
-
-def oracle_distances(done: Iterable[RunRecord]) -> dict[tuple[str, int | None], float]:
-    """Mean oracle distance per (scene, start index), and per (scene, None) over all its starts:
-    the yardstick of ``distance_over_oracle`` (the same start when the sweep has it)."""
-    sums: dict[tuple[str, int | None], list[float]] = {}
-    for r in done:
-        if r.method != "oracle" or r.metrics is None:
-            continue
-        d = float(r.metrics["distance_m"])
-        if d > 0:
-            sums.setdefault((r.scene, run_start_index(r.run)), []).append(d)
-            sums.setdefault((r.scene, None), []).append(d)
-    return {k: sum(v) / len(v) for k, v in sums.items()}
-
-
 def _volume_columns(metrics: Mapping[str, Any], definition: SweepDefinition) -> dict[str, float]:
     """explored_volume_m3 and volume_rate_m3ps of a run (evaluation.metrics): from metrics.json,
     else from its known observable voxels and the sweep's map.resolution_m (runs written before
@@ -445,6 +428,23 @@ def _volume_columns(metrics: Mapping[str, Any], definition: SweepDefinition) -> 
     if math.isfinite(rate):
         out["volume_rate_m3ps"] = round(rate, 5)
     return out
+
+
+LEGACY_OBSERVABLE = ("flood6", 0)  # what a metrics.json without observable_set_* was divided by
+
+
+def oracle_distances(done: Iterable[RunRecord]) -> dict[tuple[str, int | None], float]:
+    """Mean oracle distance per (scene, start index), and per (scene, None) over all its starts:
+    the yardstick of ``distance_over_oracle`` (the same start when the sweep has it)."""
+    sums: dict[tuple[str, int | None], list[float]] = {}
+    for r in done:
+        if r.method != "oracle" or r.metrics is None:
+            continue
+        d = float(r.metrics["distance_m"])
+        if d > 0:
+            sums.setdefault((r.scene, run_start_index(r.run)), []).append(d)
+            sums.setdefault((r.scene, None), []).append(d)
+    return {k: sum(v) / len(v) for k, v in sums.items()}
 
 
 def results_table(records: Mapping[tuple[str, str, int], RunRecord],
