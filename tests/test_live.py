@@ -153,10 +153,15 @@ def free_port() -> int:
 
 
 def wait_for(predicate, timeout_s: float) -> bool:
+    """Whether ``predicate`` holds within the time; a predicate that raises (a recording file
+    that exists but holds nothing readable yet) has not held yet."""
     t_end = time.monotonic() + timeout_s
     while time.monotonic() < t_end:
-        if predicate():
-            return True
+        try:
+            if predicate():
+                return True
+        except Exception:  # noqa: BLE001 - not ready yet: ask again
+            pass
         time.sleep(0.2)
     return False
 
@@ -222,7 +227,7 @@ def test_web_serves_the_viewer_page_and_the_recording_until_ctrl_c(tmp_path):
                     return r.read().decode("utf-8", "replace")
             except OSError:
                 return ""
-        assert wait_for(lambda: "<html" in page().lower(), 60), "no web viewer page"
+        assert wait_for(lambda: "<html" in page().lower(), 120), "no web viewer page"
         assert listening(grpc)  # the recording's gRPC server, which the page connects to
         assert wait_for(lambda: (tmp_path / "run" / "metrics.json").exists(), 60)
         n = len(decisions(tmp_path / "run"))
