@@ -116,12 +116,38 @@ class FuelConfig:
 
 @dataclass
 class FalconConfig:
-    """FALCON-style coverage-path guidance (Zhang et al. 2024, hierarchical planner)."""
+    """FALCON's hierarchical planner (Zhang et al. 2024; HKUST-Aerial-Robotics/FALCON, package
+    falcon_planner). Files: hgrid.yaml = exploration_preprocessing/config/hgrid.yaml,
+    ff.yaml = exploration_preprocessing/config/frontier_finder.yaml, em.yaml =
+    exploration_manager/config/exploration_manager.yaml, hg.cpp =
+    exploration_preprocessing/src/hierarchical_grid.cpp, em.cpp =
+    exploration_manager/src/exploration_manager.cpp."""
 
-    cell_size_m: float = 5.0  # cells of the exploration box, at most this long on each side (FALCON)
-    zone_downsample: int = 2  # voxels per axis merged for the zone split (occupied if any is)
-    min_unknown_voxels: int = 500  # a zone enters the coverage tour with this many unknown (downsampled) voxels
-    replan_period_s: float = 0.0  # motion time between re-decisions in flight; 0: off (FALCON re-plans the path only)
+    # space decomposition
+    cell_size_max_m: float = 5.0  # cells at most this long on each side (hgrid.yaml cell_size_max)
+    zone_downsample: int = 2  # voxels per block side, one sample per block (hgrid.yaml ccl_step)
+    min_zone_samples: int = 10  # a zone of fewer blocks is dropped (hg.cpp getCCLCenters2D, num_voxels < 10)
+    min_unknown_share: float = 0.1  # an unknown zone needs this share of its cell's blocks (hgrid.yaml min_unknown_num_scale)
+    # coverage path and its costs
+    hybrid_search_radius_m: float = 15.0  # grid search within this, graph search beyond (em.yaml)
+    unknown_penalty_factor: float = 2.0  # cost factor on paths into unknown zones / through unknown (em.yaml)
+    far_cost_m: float = 1000.0  # added to costs beyond the search radius and from the drone to unknown zones (hg.cpp calculateCostMatrixSingleThread)
+    # local planner
+    sop_exact_max_frontiers: int = 10  # exact subset DP for the SOP up to this many frontiers, else LKH (ours)
+    refined_num: int = 7  # frontiers of the local tour refined (em.yaml refined_num)
+    refined_radius_m: float = 5.0  # ... stopping past this once two are in (em.yaml refined_radius)
+    max_decay: float = 0.8  # candidate viewpoints cover at least this share of the best one (em.yaml)
+    top_view_num: int = 15  # at most this many candidate viewpoints per frontier (em.yaml)
+    # recorded for reference; the shared frontier finder uses frontier.* (FUEL's numbers)
+    cluster_size_xy_m: float = 2.5  # FALCON's cluster split size (ff.yaml cluster_size_xy; shared: frontier.split_radius_m)
+    min_candidate_dist_m: float = 0.5  # FALCON's viewpoint candidate spacing (ff.yaml min_candidate_dist)
+    # re-planning (exploration_manager/src/exploration_fsm.cpp and em.yaml fsm/)
+    min_view_finish_fraction: float = 0.25  # a tour frontier this much covered asks for a re-plan (ff.yaml)
+    replan_thresh1_s: float = 0.05  # re-plan when the trajectory has less than this left (em.yaml fsm/replan_thresh1)
+    replan_thresh2_s: float = 0.2  # no covered check before this long on a trajectory (em.yaml fsm/replan_thresh2)
+    replan_thresh3_s: float = 3.0  # re-plan every this long (em.yaml fsm/replan_thresh3)
+    replan_duration_s: float = 0.1  # the new plan starts this long after the tick (em.yaml fsm/replan_duration_default)
+    radius_far_m: float = 7.0  # a plan is cut after this much path (em.cpp planTrajToView radius_far)
 
 
 @dataclass
@@ -226,7 +252,10 @@ class Config:
             "tsp.cost_scale": self.tsp.cost_scale,
             "fuel.refined_radius_m": self.fuel.refined_radius_m,
             "fuel.search_max_m": self.fuel.search_max_m,
-            "falcon.cell_size_m": self.falcon.cell_size_m,
+            "falcon.cell_size_max_m": self.falcon.cell_size_max_m,
+            "falcon.hybrid_search_radius_m": self.falcon.hybrid_search_radius_m,
+            "falcon.unknown_penalty_factor": self.falcon.unknown_penalty_factor,
+            "falcon.replan_thresh3_s": self.falcon.replan_thresh3_s,
             "eden.node_spacing_m": self.eden.node_spacing_m,
             "eden.region_size_m": self.eden.region_size_m,
             "observable.pose_spacing_m": self.observable.pose_spacing_m,
@@ -252,17 +281,23 @@ class Config:
             raise OpalInputError("setting map.clearance_m must not be negative")
         if not self.planner.replan_min_gain_m >= 0:
             raise OpalInputError("setting planner.replan_min_gain_m must not be negative")
-        for name in ("fuel.replan_period_s", "falcon.replan_period_s", "eden.replan_period_s",
+        for name in ("fuel.replan_period_s", "falcon.replan_thresh1_s", "falcon.replan_thresh2_s",
+                     "falcon.radius_far_m", "eden.replan_period_s",
                      "eden.lambda_e", "eden.acc_gain", "eden.yaw_gain"):
             sec, key = name.split(".")
             v = getattr(getattr(self, sec), key)
             if not (math.isfinite(v) and v >= 0):
                 raise OpalInputError(f"setting {name} must be a non-negative number, got {v!r}")
         for name in ("tsp.lkh_runs", "tsp.lkh_max_nodes", "fuel.refined_num", "fuel.top_view_num",
-                     "falcon.zone_downsample"):
+                     "falcon.zone_downsample", "falcon.refined_num", "falcon.top_view_num",
+                     "falcon.sop_exact_max_frontiers"):
             sec, key = name.split(".")
             if getattr(getattr(self, sec), key) < 1:
                 raise OpalInputError(f"setting {name} must be at least 1")
+        if not 0 <= self.falcon.max_decay <= 1 or not 0 <= self.falcon.min_unknown_share <= 1:
+            raise OpalInputError("settings falcon.max_decay and falcon.min_unknown_share must lie in [0, 1]")
+        if not 0 < self.falcon.min_view_finish_fraction <= 1:
+            raise OpalInputError("setting falcon.min_view_finish_fraction must lie in (0, 1]")
         if not 0 <= self.fuel.max_decay <= 1:
             raise OpalInputError("setting fuel.max_decay must lie in [0, 1]")
         if not 0 < self.oracle.cover_fraction <= 1 or not 0 <= self.oracle.finish_fraction <= 1:

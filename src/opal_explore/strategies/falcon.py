@@ -1,18 +1,37 @@
-"""FALCON-style coverage-path guidance (Zhang et al., 2024) on the shared stack.
+"""FALCON (Zhang et al., 2024) on the shared stack: coverage-path guidance and a local planner
+that ends at the next coverage-path node (docs/baselines.md, the falcon section).
 
 At every decision:
-1. Zones: the exploration box is split into cells of at most ``falcon.cell_size_m``; inside each
-   cell the space that is not occupied (free and unknown, on the map downsampled by
-   ``falcon.zone_downsample`` with a block occupied if any voxel is) is split into 6-connected
-   zones, so a wall through a cell makes two zones (one ``scipy.ndimage.label`` call over all
-   cells at once).
-2. Connectivity: zones touching across a cell face are neighbours, with the distance between
-   their centroids as edge length; path costs between zones are shortest paths on that graph.
-3. Coverage path: an open ATSP (LKH) from the drone's zone through every zone connected to it
-   that still holds unknown space (``falcon.min_unknown_voxels``) or a frontier.
-4. Inside the first zone along the path with a reachable frontier, its frontiers' best
-   viewpoints are ordered by a small open tour from the drone (exact first hop from one grid
-   search, straight-line hops after); fly to the first.
+1. Zones (``ZoneMap``, FALCON's ``getCCLCenters`` in 3-D): the box is cut into cells of at most
+   ``falcon.cell_size_max_m``; on blocks of ``falcon.zone_downsample`` voxels (one sample per
+   block, FALCON's ``ccl_step``), a block is free when all its voxels are known free, unknown when
+   none is occupied and some is unknown; inside each cell the free blocks and the unknown blocks
+   are split into connected zones of their own (6-connected). A zone of fewer than
+   ``falcon.min_zone_samples`` blocks is dropped, an unknown zone also when it holds less than
+   ``falcon.min_unknown_share`` of its cell's blocks. Each zone has a centre: its mean, snapped to
+   its nearest block. Kept incrementally: only the cells the mission's map-change boxes touch are
+   relabelled.
+2. Connectivity graph: zones touching across a face are neighbours (free-free, free-unknown
+   "portal", unknown-unknown); the edge cost is the grid path length between the two centres
+   inside the two zones (a search on blocks, 26-connected), cached by the (never reused) labels.
+3. Coverage-path nodes (FALCON's ``updateGridsFrontierInfo``): each frontier goes to the zone of
+   its best viewpoint (a free zone; else the nearest free zone centre of the viewpoint's cell;
+   else a node of its own cell at the viewpoints' mean); a free zone with frontiers is a node
+   at the mean of their viewpoints, snapped into the zone; an unknown zone connected to the
+   graph's part around the drone is a node at its centre.
+4. Coverage tour (``calculateCostMatrixSingleThread``, ``planExploreMotionHGrid``): an open ATSP
+   from the drone (planning/tsp.py). Drone -> free node: the grid path length (one search
+   bounded at ``falcon.hybrid_search_radius_m``), else ``far_cost_m`` + the distance; drone ->
+   unknown node: (``far_cost_m`` + distance) * ``unknown_penalty_factor``; node -> node: graph
+   shortest path, times the factor when either node is unknown.
+5. Local planner (``solveSOP``): the frontiers of the first node's zone (its cell's for an unknown
+   zone) and of the drone's cell, on a path from the drone that ends at the next node after it;
+   a frontier may instead be left for later along the coverage path at its cheapest insertion
+   cost (planning/sop.py, exact subset DP up to ``falcon.sop_exact_max_frontiers``).
+6. Refinement (``refineLocalTourHGrid``): the first ``refined_num`` frontiers of the local tour
+   (stopping past ``refined_radius_m`` once two are in), each with its viewpoints covering at
+   least ``max_decay`` of its best (``top_view_num`` at most), by a layered shortest path whose
+   last layer leads to the next coverage-path node; fly to the first refined viewpoint.
 """
 
 from __future__ import annotations
@@ -26,33 +45,41 @@ from scipy import ndimage
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from opal_explore.mapping.occupancy import OCCUPIED, UNKNOWN
+from opal_explore.config import Config
+from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
 from opal_explore.planning.cost import planner_cost
+from opal_explore.planning.sop import layered_path, solve_local_sop
 from opal_explore.planning.tsp import solve_open_tour
-from opal_explore.strategies.base import Belief, Decision, Strategy
+from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy
 from opal_explore.strategies.common import (
     begin_decision,
     finish,
-    flat_of,
+    flats_of,
     nearest_anywhere,
     viewpoint_target,
 )
+from opal_explore.strategies.fuel import good_viewpoints
+
+ZONE_FREE = 1
+ZONE_UNKNOWN = 2
 
 _CELL_STRUCTURE = np.zeros((3, 3, 3, 3), dtype=bool)
 _CELL_STRUCTURE[1] = ndimage.generate_binary_structure(3, 1)  # 6-connected inside a cell, never across
+_OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
+                     if (i, j, k) > (0, 0, 0)], dtype=np.int64)  # 13 half-neighbourhood offsets
 
 
-def zone_labels(open_space: np.ndarray, cell_vox: int) -> tuple[np.ndarray, int]:
-    """Label the connected zones of ``open_space`` (bool, 3D) inside each cell of ``cell_vox``
-    voxels a side: int32 labels (0 = occupied), zones never span two cells."""
+def zone_labels(mask: np.ndarray, cell_vox: int) -> tuple[np.ndarray, int]:
+    """Label the connected parts of ``mask`` (bool, 3D) inside each cell of ``cell_vox`` voxels a
+    side: int32 labels (0 = outside the mask), zones never span two cells."""
     c = int(cell_vox)
-    nx, ny, nz = (int(math.ceil(s / c)) for s in open_space.shape)
+    nx, ny, nz = (int(math.ceil(s / c)) for s in mask.shape)
     pad = np.zeros((nx * c, ny * c, nz * c), dtype=bool)
-    pad[: open_space.shape[0], : open_space.shape[1], : open_space.shape[2]] = open_space
+    pad[: mask.shape[0], : mask.shape[1], : mask.shape[2]] = mask
     cells = pad.reshape(nx, c, ny, c, nz, c).transpose(0, 2, 4, 1, 3, 5).reshape(nx * ny * nz, c, c, c)
     lab, n = ndimage.label(cells, structure=_CELL_STRUCTURE)
     lab = lab.reshape(nx, ny, nz, c, c, c).transpose(0, 3, 1, 4, 2, 5).reshape(nx * c, ny * c, nz * c)
-    return lab[: open_space.shape[0], : open_space.shape[1], : open_space.shape[2]].astype(np.int32), int(n)
+    return lab[: mask.shape[0], : mask.shape[1], : mask.shape[2]].astype(np.int32), int(n)
 
 
 def zone_adjacency(lab: np.ndarray) -> np.ndarray:
@@ -69,48 +96,92 @@ def zone_adjacency(lab: np.ndarray) -> np.ndarray:
     return np.unique(np.concatenate(pairs), axis=0)
 
 
-def downsample_open(state: np.ndarray, ds: int) -> tuple[np.ndarray, np.ndarray]:
-    """(open, unknown) on blocks of ``ds`` voxels: open = no OCCUPIED voxel in the block,
-    unknown = open and some voxel UNKNOWN."""
+def classify_blocks(state: np.ndarray, ds: int) -> tuple[np.ndarray, np.ndarray]:
+    """(free, unknown) on blocks of ``ds`` voxels: free = every voxel FREE; unknown = no voxel
+    OCCUPIED and some UNKNOWN (outside the box counts unknown)."""
     nx, ny, nz = (int(math.ceil(s / ds)) for s in state.shape)
-    pad = np.full((nx * ds, ny * ds, nz * ds), 0, dtype=np.uint8)  # outside the box counts unknown
+    pad = np.full((nx * ds, ny * ds, nz * ds), UNKNOWN, dtype=np.uint8)
     pad[: state.shape[0], : state.shape[1], : state.shape[2]] = state
     blocks = pad.reshape(nx, ds, ny, ds, nz, ds)
     occ = (blocks == OCCUPIED).any(axis=(1, 3, 5))
-    unk = (blocks == UNKNOWN).any(axis=(1, 3, 5))
-    return ~occ, ~occ & unk
+    free = (blocks == FREE).all(axis=(1, 3, 5))
+    unk = ~occ & ~free
+    return free, unk
+
+
+def grid_path_length(mask: np.ndarray, a: np.ndarray, b: np.ndarray, res: float) -> float:
+    """Shortest 26-connected path length (m, block centres, ``res`` per block) from block ``a`` to
+    block ``b`` through the True blocks of ``mask``; inf when none."""
+    shape = np.asarray(mask.shape)
+    ids = np.full(mask.shape, -1, dtype=np.int64)
+    nodes = np.flatnonzero(mask.ravel())
+    ids.ravel()[nodes] = np.arange(len(nodes))
+    ia, ib = ids[tuple(a)], ids[tuple(b)]
+    if ia < 0 or ib < 0:
+        return math.inf
+    if ia == ib:
+        return 0.0
+    rows, cols, wts = [], [], []
+    for off in _OFFSETS:
+        lo = np.maximum(0, -off)
+        hi = shape - np.maximum(0, off)
+        if np.any(hi <= lo):
+            continue
+        src = ids[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+        dst = ids[lo[0] + off[0]:hi[0] + off[0], lo[1] + off[1]:hi[1] + off[1], lo[2] + off[2]:hi[2] + off[2]]
+        m = (src >= 0) & (dst >= 0)
+        if m.any():
+            rows.append(src[m])
+            cols.append(dst[m])
+            wts.append(np.full(int(m.sum()), float(np.linalg.norm(off)) * res))
+    if not rows:
+        return math.inf
+    g = csr_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))),
+                   shape=(len(nodes), len(nodes)))
+    d = dijkstra(g, directed=False, indices=int(ia))
+    return float(d[ib])
 
 
 class ZoneMap:
-    """FALCON's zone decomposition, kept up to date incrementally: after a map change only the
-    cells the change box touches are relabelled (zones never span cells, so a cell's zones depend
-    on that cell's blocks alone), and only the faces around them are re-scanned for adjacency.
-    Labels are global and never reused; per-zone block counts, coordinate sums and unknown counts
-    are kept by label."""
+    """FALCON's free and unknown zones and their connectivity graph, kept up to date
+    incrementally: after a map change only the cells the change box touches are relabelled (a
+    zone never spans two cells, so a cell's zones depend on that cell's blocks alone), and only
+    the faces around them are re-scanned for adjacency. Labels are global and never reused; per
+    zone: kind (free / unknown), block count, coordinate sums, unknown count, centre block."""
 
-    def __init__(self, grid, ds: int, cell_size_m: float):
+    def __init__(self, grid, ds: int, cell_size_m: float, min_samples: int = 1,
+                 min_unknown_share: float = 0.0):
         self.grid = grid
         self.ds = int(ds)
         self.res = grid.resolution * self.ds
         self.cell = max(1, int(math.floor(cell_size_m / self.res + 1e-9)))  # cell side in blocks
         self.bshape = tuple(int(math.ceil(s / self.ds)) for s in grid.shape)
+        self.min_samples = int(min_samples)
+        self.min_unknown_share = float(min_unknown_share)
         self.lab = np.zeros(self.bshape, dtype=np.int32)
         self.unknown = np.zeros(self.bshape, dtype=bool)
         self.next_label = 1
-        self.count = np.zeros(1024, dtype=np.int64)
-        self.csum = np.zeros((1024, 3), dtype=float)
-        self.unk = np.zeros(1024, dtype=np.int64)
-        self.edges: set[tuple[int, int]] = set()
+        cap = 1024
+        self.kind = np.zeros(cap, dtype=np.int8)
+        self.count = np.zeros(cap, dtype=np.int64)
+        self.csum = np.zeros((cap, 3), dtype=float)
+        self.unk = np.zeros(cap, dtype=np.int64)
+        self.anchor = np.zeros((cap, 3), dtype=np.int64)  # centre block (mean snapped into the zone)
+        self.edges: dict[tuple[int, int], float] = {}  # (a < b) -> grid path length between centres, m
         self.consumed = 0  # map-change boxes already applied
         self.cells_relabelled = 0
+        self.edge_searches = 0
 
     def _grow(self, n: int) -> None:
         if n <= len(self.count):
             return
         cap = max(n, 2 * len(self.count))
-        self.count = np.concatenate([self.count, np.zeros(cap - len(self.count), dtype=np.int64)])
-        self.unk = np.concatenate([self.unk, np.zeros(cap - len(self.unk), dtype=np.int64)])
-        self.csum = np.concatenate([self.csum, np.zeros((cap - len(self.csum), 3))])
+
+        def more(a: np.ndarray) -> np.ndarray:
+            return np.concatenate([a, np.zeros((cap - len(a), *a.shape[1:]), dtype=a.dtype)])
+
+        self.kind, self.count, self.csum = more(self.kind), more(self.count), more(self.csum)
+        self.unk, self.anchor = more(self.unk), more(self.anchor)
 
     def sync(self, state3: np.ndarray, changes: list | None) -> None:
         """Bring the zones up to date with ``state3`` (the map's state, 3D); ``changes`` is the
@@ -137,7 +208,7 @@ class ZoneMap:
         b0 = c_lo * c
         b1 = np.minimum((c_hi + 1) * c, bsh)
         v0, v1 = b0 * ds, np.minimum(b1 * ds, np.asarray(state3.shape))
-        sub_open, sub_unk = downsample_open(state3[v0[0]:v1[0], v0[1]:v1[1], v0[2]:v1[2]], ds)
+        sub_free, sub_unk = classify_blocks(state3[v0[0]:v1[0], v0[1]:v1[1], v0[2]:v1[2]], ds)
         sl = tuple(slice(int(a), int(b)) for a, b in zip(b0, b1, strict=True))
         old = np.unique(self.lab[sl])
         old = old[old > 0]
@@ -145,33 +216,131 @@ class ZoneMap:
             self.count[old] = 0
             self.unk[old] = 0
             self.csum[old] = 0.0
+            self.kind[old] = 0
             dead = set(old.tolist())
-            self.edges = {e for e in self.edges if e[0] not in dead and e[1] not in dead}
-        sub_lab, n = zone_labels(sub_open, c)
-        base = self.next_label - 1
-        sub_lab = np.where(sub_lab > 0, sub_lab + base, 0).astype(np.int32)
-        self.next_label += n
-        self._grow(self.next_label)
-        self.lab[sl] = sub_lab
-        self.unknown[sl] = sub_unk
+            self.edges = {e: w for e, w in self.edges.items() if e[0] not in dead and e[1] not in dead}
+        sub_lab = np.zeros(sub_free.shape, dtype=np.int32)
+        for kind, mask in ((ZONE_FREE, sub_free), (ZONE_UNKNOWN, sub_unk)):
+            lab_k, n = zone_labels(mask, c)
+            base = self.next_label - 1
+            self.next_label += n
+            self._grow(self.next_label)
+            sub_lab = np.where(lab_k > 0, lab_k + base, sub_lab).astype(np.int32)
+            self.kind[base + 1: base + 1 + n] = kind
         flat = sub_lab.ravel()
         idx = np.flatnonzero(flat)
         labs = flat[idx]
         k = self.next_label
-        self.count[:k] += np.bincount(labs, minlength=k)[:k]
-        coords = np.stack(np.unravel_index(idx, sub_lab.shape), axis=1).astype(float) + b0[None, :]
+        coords = np.stack(np.unravel_index(idx, sub_lab.shape), axis=1).astype(np.int64) + b0[None, :]
+        cnt = np.bincount(labs, minlength=k)[:k]
+        # drop small zones, and unknown zones under their share of the cell's blocks
+        cell_of = coords // c
+        first = np.zeros(k, dtype=np.int64)
+        first[labs[::-1]] = np.arange(len(labs))[::-1]
+        present = np.flatnonzero(cnt)
+        cell_lo = cell_of[first[present]] * c
+        cell_blocks = np.prod(np.minimum(cell_lo + c, bsh) - cell_lo, axis=1)
+        drop = cnt[present] < self.min_samples
+        drop |= (self.kind[present] == ZONE_UNKNOWN) & (cnt[present] < self.min_unknown_share * cell_blocks)
+        dropped = present[drop]
+        if dropped.size:
+            gone = np.isin(labs, dropped)
+            flat = flat.copy()
+            flat[idx[gone]] = 0
+            sub_lab = flat.reshape(sub_lab.shape)
+            self.kind[dropped] = 0
+            keep = ~gone
+            idx, labs, coords = idx[keep], labs[keep], coords[keep]
+            cnt[dropped] = 0
+        self.lab[sl] = sub_lab
+        self.unknown[sl] = sub_unk
+        self.count[:k] += cnt
         for a in range(3):
-            self.csum[:k, a] += np.bincount(labs, weights=coords[:, a], minlength=k)[:k]
+            self.csum[:k, a] += np.bincount(labs, weights=coords[:, a].astype(float), minlength=k)[:k]
         self.unk[:k] += np.bincount(sub_lab[sub_unk & (sub_lab > 0)], minlength=k)[:k]
+        if len(labs):  # centre block: nearest to the mean, ties by global flat index
+            mean = self.csum[labs] / self.count[labs][:, None]
+            d2 = np.sum((coords - mean) ** 2, axis=1)
+            gflat = np.ravel_multi_index(tuple(coords.T), self.bshape)
+            order = np.lexsort((gflat, d2, labs))
+            ls = labs[order]
+            head = np.r_[True, ls[1:] != ls[:-1]]
+            self.anchor[ls[head]] = coords[order[head]]
         # faces inside the region and with its neighbours: scan the region grown by one block
         g0, g1 = np.maximum(b0 - 1, 0), np.minimum(b1 + 1, bsh)
         pairs = zone_adjacency(self.lab[tuple(slice(int(a), int(b)) for a, b in zip(g0, g1, strict=True))])
-        self.edges.update(map(tuple, pairs.tolist()))
+        for a, b in pairs.tolist():
+            if (a, b) not in self.edges:
+                self.edges[(a, b)] = self._edge_length(a, b)
         self.cells_relabelled += int(np.prod(c_hi - c_lo + 1))
+
+    def _edge_length(self, a: int, b: int) -> float:
+        """Grid path length (m) between the centres of zones ``a`` and ``b`` inside the two zones
+        (bounded to the box of their cells)."""
+        c = self.cell
+        bsh = np.asarray(self.bshape)
+        ca, cb = self.anchor[a] // c, self.anchor[b] // c
+        lo = np.minimum(ca, cb) * c
+        hi = np.minimum((np.maximum(ca, cb) + 1) * c, bsh)
+        sub = self.lab[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+        self.edge_searches += 1
+        d = grid_path_length((sub == a) | (sub == b), self.anchor[a] - lo, self.anchor[b] - lo, self.res)
+        if not math.isfinite(d):  # touching zones are connected; keep the straight line
+            d = float(np.linalg.norm(self.anchor[a] - self.anchor[b])) * self.res
+        return d
+
+    def live(self) -> np.ndarray:
+        lv = np.flatnonzero(self.count[: self.next_label])
+        return lv[lv > 0]
+
+    def centres(self, labels: np.ndarray) -> np.ndarray:
+        """World xyz of the zones' centre blocks."""
+        return (self.anchor[labels] + 0.5) * self.res + self.grid.origin_array
 
     def centroids(self, labels: np.ndarray) -> np.ndarray:
         cnt = np.maximum(self.count[labels], 1)[:, None]
         return (self.csum[labels] / cnt + 0.5) * self.res + self.grid.origin_array
+
+    def block_of(self, xyz) -> np.ndarray:
+        b = self.grid.index_of(np.asarray(xyz, dtype=float).reshape(-1, 3)) // self.ds
+        return np.clip(b, 0, np.asarray(self.bshape) - 1)
+
+    def cell_of(self, xyz) -> np.ndarray:
+        """Cell index (3 ints per point) of world points."""
+        return self.block_of(xyz) // self.cell
+
+    def snap(self, label: int, xyz) -> np.ndarray:
+        """The world centre of the zone's block nearest to ``xyz`` (FALCON's k-d tree snap)."""
+        c = self.cell
+        lo = (self.anchor[label] // c) * c
+        hi = np.minimum(lo + c, np.asarray(self.bshape))
+        sub = self.lab[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+        blocks = np.argwhere(sub == label) + lo
+        p = (np.asarray(xyz, dtype=float) - self.grid.origin_array) / self.res - 0.5
+        k = int(np.argmin(np.sum((blocks - p) ** 2, axis=1)))
+        return (blocks[k] + 0.5) * self.res + self.grid.origin_array
+
+
+def assign_frontiers(zm: ZoneMap, points: np.ndarray) -> list[int | None]:
+    """Free zone of each frontier viewpoint (FALCON assigns frontiers by viewpoint): the free zone
+    of its block, else the free zone of its cell with the nearest centre, else None."""
+    out: list[int | None] = []
+    blocks = zm.block_of(points)
+    live = zm.live()
+    free = live[zm.kind[live] == ZONE_FREE]
+    free_cells = zm.anchor[free] // zm.cell
+    for p, b in zip(points, blocks, strict=True):
+        z = int(zm.lab[b[0], b[1], b[2]])
+        if z > 0 and zm.kind[z] == ZONE_FREE:
+            out.append(z)
+            continue
+        same = free[np.all(free_cells == b // zm.cell, axis=1)]
+        if same.size:
+            d = np.linalg.norm(zm.centres(same) - p, axis=1)
+            out.append(int(same[int(np.argmin(d))]))
+        else:
+            out.append(None)
+    return out
 
 
 class FalconStrategy(Strategy):
@@ -181,106 +350,259 @@ class FalconStrategy(Strategy):
         self.counters: Counter[str] = Counter()
         self.zones: ZoneMap | None = None
 
-    def redecide_period_s(self, cfg) -> float:
-        return float(cfg.falcon.replan_period_s)
+    def triggers(self, cfg: Config) -> ReplanTriggers:
+        """FALCON's FSM (exploration_fsm.cpp): every replan_thresh3, when a tour frontier is
+        min_view_finish_fraction covered (after replan_thresh2 on the trajectory), when the
+        trajectory has less than replan_thresh1 left; plans cut at radius_far; in flight."""
+        fc = cfg.falcon
+        return ReplanTriggers(in_flight=True, period_s=fc.replan_thresh3_s, near_end_s=fc.replan_thresh1_s,
+                              covered_fraction=fc.min_view_finish_fraction, min_time_s=fc.replan_thresh2_s,
+                              truncate_m=fc.radius_far_m, lag_s=fc.replan_duration_s)
 
     def decide(self, belief: Belief) -> Decision:
         cfg = belief.cfg
-        fc, vcfg = cfg.falcon, cfg.vehicle
+        fc = cfg.falcon
         omap = belief.omap
         grid = omap.grid
         rec, fronts = begin_decision(self, belief)
         if not fronts:
             return finish(rec)
         if self.zones is None or belief.map_changes is None:
-            self.zones = ZoneMap(grid, int(fc.zone_downsample), fc.cell_size_m)
+            self.zones = ZoneMap(grid, int(fc.zone_downsample), fc.cell_size_max_m,
+                                 fc.min_zone_samples, fc.min_unknown_share)
         zm = self.zones
         zm.sync(omap.state.reshape(grid.shape), belief.map_changes)
-        ds = zm.ds
-        lab = zm.lab
-        # zone of each frontier: majority label of its cells' blocks
-        zone_of: dict[int, int] = {}
-        for f in fronts:
-            ijk = grid.unflat(f.cells) // ds
-            z = lab[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
-            z = z[z > 0]
-            if z.size:
-                vals, cnt = np.unique(z, return_counts=True)
-                zone_of[f.id] = int(vals[int(np.argmax(cnt))])
-        p = grid.index_of(belief.pose.xyz)[0] // ds
-        here = int(lab[p[0], p[1], p[2]])
-        if here == 0:
-            self.counters["unzoned"] += 1
-            return nearest_anywhere(belief, rec)
-        # zone graph on the live zones (compact indices): centroids, edges between touching zones
-        live = np.flatnonzero(zm.count[: zm.next_label])
-        live = live[live > 0]
-        n = len(live)
+        pos = np.asarray(belief.pose.xyz, dtype=float)
+        R = fc.hybrid_search_radius_m
+
+        # -- coverage-path nodes ------------------------------------------------------------------
+        best_vp = np.array([f.viewpoints[0].pos for f in fronts], dtype=float)
+        zone_of = assign_frontiers(zm, best_vp)
+        f_cell = [tuple(c) for c in zm.cell_of(best_vp).tolist()]
+        groups: dict[tuple, list[int]] = {}  # node key -> frontier indices
+        for k, z in enumerate(zone_of):
+            groups.setdefault(("z", z) if z is not None else ("c", f_cell[k]), []).append(k)
+        nodes: list[dict[str, Any]] = []
+        for key, ks in groups.items():
+            mean = best_vp[ks].mean(axis=0)
+            if key[0] == "z":
+                nodes.append({"kind": ZONE_FREE, "zone": key[1], "pos": zm.snap(key[1], mean), "fronts": ks})
+            else:  # FALCON's cell without a free zone: a node at the viewpoints' mean, no graph search
+                nodes.append({"kind": ZONE_FREE, "zone": None, "pos": mean, "fronts": ks})
+        live = zm.live()
         comp = np.full(zm.next_label, -1, dtype=np.int64)
-        comp[live] = np.arange(n)
-        cent = zm.centroids(live)
-        adj = np.array(sorted(zm.edges), dtype=np.int64).reshape(-1, 2)
-        adj = comp[adj]
-        adj = adj[(adj >= 0).all(axis=1)]
-        w = np.linalg.norm(cent[adj[:, 0]] - cent[adj[:, 1]], axis=1) if len(adj) else np.zeros(0)
-        mat = csr_matrix((w, (adj[:, 0], adj[:, 1])), shape=(n, n))
-        with_frontier = set(zone_of.values())
-        wanted = sorted({int(z) for z in live[zm.unk[live] >= fc.min_unknown_voxels]} | with_frontier)
-        wanted = [z for z in wanted if z != here]
-        d_all = dijkstra(mat, directed=False, indices=[int(comp[here]), *[int(comp[z]) for z in wanted]])
-        reach = [z for z in wanted if math.isfinite(d_all[0, comp[z]])]
-        rows = {here: 0, **{z: k + 1 for k, z in enumerate(wanted)}}
-        nodes = [here, *reach]
-        cols = comp[np.array(nodes, dtype=np.int64)]
-        cost = d_all[[rows[a] for a in nodes]][:, cols] / vcfg.v_max_mps
-        tour = solve_open_tour(cost, cfg.tsp)
+        comp[live] = np.arange(len(live))
+        e = np.array(list(zm.edges.keys()), dtype=np.int64).reshape(-1, 2)
+        w = np.array(list(zm.edges.values()), dtype=float)
+        ce = comp[e] if len(e) else e
+        ok = (ce >= 0).all(axis=1) if len(e) else np.zeros(0, dtype=bool)
+        graph = csr_matrix((np.maximum(w[ok], 1e-6), (ce[ok, 0], ce[ok, 1])), shape=(len(live), len(live)))
+        # unknown zones in the graph's part that holds the drone's zone or a free node
+        seeds = [int(comp[n["zone"]]) for n in nodes if n["zone"] is not None]
+        here_b = zm.block_of(pos)[0]
+        here = int(zm.lab[here_b[0], here_b[1], here_b[2]])
+        if here > 0:
+            seeds.append(int(comp[here]))
+        unknown = live[zm.kind[live] == ZONE_UNKNOWN]
+        if seeds and unknown.size:
+            reach = np.isfinite(dijkstra(graph, directed=False, indices=sorted(set(seeds)), unweighted=True)).any(axis=0)
+            for z in unknown[reach[comp[unknown]]]:
+                nodes.append({"kind": ZONE_UNKNOWN, "zone": int(z), "pos": zm.centres(np.array([z]))[0], "fronts": []})
+        rec.update({"zones": int(len(live)), "cp_nodes": len(nodes),
+                    "cp_free": sum(1 for n in nodes if n["kind"] == ZONE_FREE)})
+
+        # -- costs: one search from the drone to every viewpoint and free node ----------------------
+        cands = [good_viewpoints(f, fc.top_view_num, fc.max_decay) for f in fronts]
+        vp_all = np.array([fronts[k].viewpoints[i].pos for k, c in enumerate(cands) for i in c], dtype=float)
+        node_pos = np.array([n["pos"] for n in nodes], dtype=float)
+        field = belief.planner.distance_field(omap, pos, max_length_m=R,
+                                              targets=np.concatenate([flats_of(grid, vp_all), flats_of(grid, node_pos)]),
+                                              escape_radius_m=cfg.planner.escape_radius_m)
+        cp_cost = self._cp_matrix(zm, graph, comp, nodes, node_pos, pos, field, grid, fc)
+        tour = solve_open_tour(cp_cost, cfg.tsp)
         self.counters[f"tsp_{tour.solver}"] += 1
         if tour.fallback:
             self.counters["tsp_fallbacks"] += 1
             rec["tsp_fallback"] = tour.fallback
-        path = [here] + [nodes[a] for a in tour.order]
-        rec.update({"zones": n, "tour_zones": len(nodes), "tsp_solver": tour.solver})
-        by_zone: dict[int, list] = {}
-        for f in fronts:
-            if f.id in zone_of:
-                by_zone.setdefault(zone_of[f.id], []).append(f)
-        for rank, z in enumerate(zp for zp in path if zp in by_zone):
-            d = self._in_zone(belief, by_zone[z], rec)
-            if d is not None:
-                rec["zone_rank"] = rank
-                return d
-        self.counters["no_zone_target"] += 1
-        return nearest_anywhere(belief, rec)
+        cp = [a - 1 for a in tour.order]  # node indices along the coverage path
+        rec["cp_tour_kinds"] = [int(nodes[i]["kind"]) for i in cp[:8]]
 
-    def _in_zone(self, belief: Belief, fronts: list, rec: dict) -> Decision | None:
-        """Order the zone's frontiers by a small open tour from the drone; go to the first."""
-        cfg = belief.cfg
-        vcfg, w_dir = cfg.vehicle, cfg.planner.w_dir
+        # -- the local set: the first node's frontiers and the drone's cell's ----------------------
+        first = nodes[cp[0]]
+        first_cell = tuple(zm.cell_of(first["pos"])[0].tolist())
+        if first["kind"] == ZONE_FREE:
+            local = list(first["fronts"])
+        else:
+            local = [k for k in range(len(fronts)) if f_cell[k] == first_cell]
+        here_cell = tuple(zm.cell_of(pos)[0].tolist())
+        if here_cell != first_cell:
+            local += [k for k in range(len(fronts)) if f_cell[k] == here_cell and k not in local]
+        starts = np.concatenate([[0], np.cumsum([len(c) for c in cands])]).astype(np.int64)
+        vp_len = field.lengths(flats_of(grid, vp_all))
+        best_len = vp_len[starts[:-1]]
+        local = [k for k in local if math.isfinite(best_len[k])]
+        if not local:  # FALCON: the frontier nearest the first node that the drone can reach
+            reach = [k for k in range(len(fronts)) if math.isfinite(best_len[k])]
+            if not reach:
+                self.counters["nearest_fallback"] += 1
+                return nearest_anywhere(belief, rec)
+            local = [min(reach, key=lambda k: (float(np.linalg.norm(best_vp[k] - first["pos"])), k))]
+            self.counters["first_node_without_frontier"] += 1
+        # -- SOP: drone -> local frontiers -> the next coverage-path node ---------------------------
+        chain = cp[1:]
+        searches_before = self.counters["sop_searches"]  # later searches make the drone's field stale
+        order, deferred, solver = self._local_tour(belief, local, chain, nodes, node_pos, best_vp,
+                                                   best_len, cp_cost, fc)
+        self.counters[f"sop_{solver}"] += 1
+        rec.update({"local_tour_ids": [int(fronts[k].id) for k in order],
+                    "deferred_ids": [int(fronts[k].id) for k in deferred],
+                    "sop_solver": solver, "sop_end": None if not chain else int(nodes[chain[0]]["kind"])})
+        # -- refinement anchored to the next node ---------------------------------------------------
+        refined: list[int] = []
+        for k in order:
+            refined.append(k)
+            if len(refined) >= fc.refined_num:
+                break
+            if np.linalg.norm(best_vp[k] - pos) > fc.refined_radius_m and len(refined) >= 2:
+                break
+        end_pos = node_pos[chain[0]] if chain else None
+        choice = self._refine(belief, fronts, refined, cands, starts, vp_len, vp_all, end_pos)
+        k0 = refined[0]
+        i0 = cands[k0][choice[0]]
+        f = fronts[k0]
+        searches = self.counters["sop_searches"]
+        fresh = searches == searches_before and math.isfinite(vp_len[starts[k0] + choice[0]])
+        target = viewpoint_target(f, i0, field if fresh else None, grid)  # None: the mission searches
+        target.watch = [fronts[k].cells for k in order if k != k0]
+        rec.update({"chosen_id": int(f.id), "refined_ids": [int(fronts[k].id) for k in refined]})
+        return Decision(action="go", target=target, record=rec)
+
+    @staticmethod
+    def _cp_matrix(zm: ZoneMap, graph, comp, nodes, node_pos, pos, field, grid, fc) -> np.ndarray:
+        """FALCON's coverage-path cost matrix (metres), node 0 the drone, free return to it."""
+        n = len(nodes)
+        R, far, pen = fc.hybrid_search_radius_m, fc.far_cost_m, fc.unknown_penalty_factor
+        cost = np.zeros((n + 1, n + 1))
+        euclid0 = np.linalg.norm(node_pos - pos, axis=1)
+        lens = field.lengths(flats_of(grid, node_pos))
+        for i, nd in enumerate(nodes):
+            if nd["kind"] == ZONE_UNKNOWN:
+                cost[0, i + 1] = (far + euclid0[i]) * pen  # the next zone should not be unknown
+            elif euclid0[i] <= R and math.isfinite(lens[i]):
+                cost[0, i + 1] = max(float(lens[i]), 1e-3)
+            else:
+                cost[0, i + 1] = far + euclid0[i]
+        cg = [i for i, nd in enumerate(nodes) if nd["zone"] is not None]
+        d = np.full((n, n), np.inf)
+        if cg:
+            ids = [int(comp[nodes[i]["zone"]]) for i in cg]
+            dg = dijkstra(graph, directed=False, indices=ids)
+            sub = dg[:, ids]
+            d[np.ix_(cg, cg)] = sub
+        pair_e = np.linalg.norm(node_pos[:, None] - node_pos[None], axis=2)
+        d = np.where(np.isfinite(d), d, far + pair_e)
+        # two nodes in one zone (none here) or a node with its own zone: graph distance plus the
+        # offsets of the node positions from the zone centres
+        kinds = np.array([nd["kind"] for nd in nodes])
+        unk = (kinds[:, None] == ZONE_UNKNOWN) | (kinds[None, :] == ZONE_UNKNOWN)
+        d = np.where(unk, d * pen, d)
+        np.fill_diagonal(d, 0.0)
+        cost[1:, 1:] = np.maximum(d, 0.0)
+        return cost
+
+    def _local_tour(self, belief: Belief, local: list[int], chain: list[int], nodes, node_pos,
+                    best_vp, best_len, cp_cost, fc) -> tuple[list[int], list[int], str]:
+        """The SOP over the local frontiers, ending at the next coverage-path node (chain[0]);
+        returns (frontier indices before it, frontier indices deferred, solver)."""
+        R, far, pen = fc.hybrid_search_radius_m, fc.far_cost_m, fc.unknown_penalty_factor
+        m = len(local)
+        pts = best_vp[local]
+        ch = chain[: max(0, 12)]  # the coverage path beyond a dozen nodes does not change the choice
+        ch_pos = node_pos[ch] if ch else np.zeros((0, 3))
+        ch_free = np.array([nodes[j]["kind"] == ZONE_FREE for j in ch], dtype=bool)
         grid = belief.omap.grid
-        flats = [np.array([flat_of(grid, vp.pos) for vp in f.viewpoints], dtype=np.int64) for f in fronts]
-        field = belief.planner.distance_field(belief.omap, belief.pose.xyz, targets=np.concatenate(flats))
-        best: list[tuple[int, int, float]] = []  # (frontier index, viewpoint index, cost)
-        for k, (f, fl) in enumerate(zip(fronts, flats, strict=True)):
-            c = [planner_cost(L, belief.pose.yaw, vp.yaw, vcfg, w_dir)
-                 for L, vp in zip(field.lengths(fl), f.viewpoints, strict=True)]
-            i = int(np.argmin(c))
-            if math.isfinite(c[i]):
-                best.append((k, i, c[i]))
-        if not best:
-            return None
-        pts = np.array([fronts[k].viewpoints[i].pos for k, i, _ in best], dtype=float)
-        m = len(best) + 1
-        cost = np.zeros((m, m))
-        cost[0, 1:] = [c for _, _, c in best]
-        cost[1:, 1:] = np.linalg.norm(pts[:, None] - pts[None], axis=2) / vcfg.v_max_mps
-        order = solve_open_tour(cost, cfg.tsp).order
-        k, i, _ = best[order[0] - 1]
-        f = fronts[k]
-        rec.update({"zone_frontiers": [int(fronts[best[a - 1][0]].id) for a in order], "chosen_id": int(f.id)})
-        return Decision(action="go", target=viewpoint_target(f, i, field, grid), record=rec)
+        # frontier -> frontier and frontier -> chain node lengths: one bounded search per frontier
+        ff = np.zeros((m, m))
+        fc_len = np.zeros((m, len(ch)))
+        tgt_pts = np.concatenate([pts, ch_pos]) if len(ch) else pts
+        tgt = flats_of(grid, tgt_pts)
+        for a in range(m):
+            eu = np.linalg.norm(tgt_pts - pts[a], axis=1)
+            near = eu <= R
+            L = np.full(len(tgt_pts), np.inf)
+            if m > 1 or ch:
+                bound = min(R, 2.0 * float(eu[near].max(initial=0.0)) + 2.0)
+                fld = belief.planner.distance_field(belief.omap, pts[a], max_length_m=bound, targets=tgt[near],
+                                                    escape_radius_m=belief.cfg.planner.escape_radius_m)
+                self.counters["sop_searches"] += 1
+                L = fld.lengths(tgt)
+            # unreached within the radius: through unknown space (FALCON's computeCostUnknown, x factor)
+            c = np.where(np.isfinite(L), L, np.where(near, eu * pen, far + eu))
+            if len(ch):
+                cc = c[m:]
+                c_unknown = np.where(near[m:], eu[m:] * pen, far + eu[m:])
+                fc_len[a] = np.where(ch_free, cc, c_unknown)
+            ff[a] = c[:m]
+        ff = np.minimum(ff, ff.T)
+        np.fill_diagonal(ff, 0.0)
+        if not ch:  # the coverage path ends here: an open tour over the local frontiers
+            cost = np.zeros((m + 1, m + 1))
+            cost[0, 1:] = best_len[local]
+            cost[1:, 1:] = ff
+            t = solve_open_tour(cost, belief.cfg.tsp)
+            return [local[a - 1] for a in t.order], [], t.solver
+        # deferral: cheapest insertion of a frontier into the coverage path after the end node
+        defer = np.full(m, np.inf)
+        for j in range(len(ch)):
+            if j + 1 < len(ch):
+                seg = cp_cost[ch[j] + 1, ch[j + 1] + 1]
+                ins = fc_len[:, j] + fc_len[:, j + 1] - seg
+            else:
+                ins = fc_len[:, j]
+            defer = np.minimum(defer, np.maximum(ins, 0.0))
+        n = m + 2
+        cost = np.zeros((n, n))
+        end = n - 1
+        cost[0, 1:m + 1] = best_len[local]
+        cost[1:m + 1, 1:m + 1] = ff
+        cost[1:m + 1, end] = fc_len[:, 0]
+        cost[0, end] = cp_cost[0, ch[0] + 1]
+        dfull = np.concatenate([[0.0], defer, [0.0]])
+        sol = solve_local_sop(cost, end, dfull, belief.cfg.tsp, max_exact=int(fc.sop_exact_max_frontiers))
+        if sol.fallback:
+            self.counters["sop_fallbacks"] += 1
+        return [local[a - 1] for a in sol.order], [local[a - 1] for a in sol.deferred], sol.solver
+
+    @staticmethod
+    def _refine(belief: Belief, fronts, refined: list[int], cands, starts, vp_len, vp_all,
+                end_pos) -> list[int]:
+        """FALCON's refineLocalTourHGrid: per refined frontier one of its candidate viewpoints, by a
+        layered shortest path from the drone whose last layer leads to the next node."""
+        cfg = belief.cfg
+        vcfg, w_dir, far = cfg.vehicle, cfg.planner.w_dir, cfg.falcon.far_cost_m
+        v, yaw_rate = vcfg.v_max_mps, math.radians(vcfg.yaw_rate_max_dps)
+        pos = np.asarray(belief.pose.xyz, dtype=float)
+        layers_p = [vp_all[starts[k]:starts[k + 1]] for k in refined]
+        layers_y = [np.array([fronts[k].viewpoints[i].yaw for i in cands[k]]) for k in refined]
+        k0 = refined[0]
+        first = np.array([planner_cost(L, belief.pose.yaw, y, vcfg, w_dir, velocity=belief.velocity,
+                                       direction=p - pos)
+                          for L, y, p in zip(vp_len[starts[k0]:starts[k0 + 1]], layers_y[0], layers_p[0], strict=True)])
+        if not np.isfinite(first).any():
+            first = far + np.linalg.norm(layers_p[0] - pos, axis=1) / v
+        hops = []
+        for a in range(1, len(refined)):
+            d = np.linalg.norm(layers_p[a - 1][:, None] - layers_p[a][None], axis=2) / v
+            dy = np.abs((layers_y[a][None, :] - layers_y[a - 1][:, None] + math.pi) % (2 * math.pi) - math.pi)
+            hops.append(np.maximum(d, dy / yaw_rate))
+        last = (np.linalg.norm(layers_p[-1] - end_pos, axis=1) / v if end_pos is not None
+                else np.zeros(len(layers_p[-1])))
+        choice, _ = layered_path(first, hops, last)
+        return choice
 
     def summary(self) -> dict[str, Any]:
         out = {k: int(v) for k, v in sorted(self.counters.items())}
         if self.zones is not None:
             out["zone_cells_relabelled"] = self.zones.cells_relabelled
+            out["zone_edge_searches"] = self.zones.edge_searches
         return out

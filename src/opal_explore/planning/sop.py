@@ -1,0 +1,208 @@
+"""FALCON's local planner problem: a path from the drone through frontiers that ends at the next
+coverage-path node (a fixed end), with FALCON's option of leaving frontiers for later along the
+coverage path (its SOP puts the coverage-path nodes in a fixed order and lets every frontier go
+anywhere between them; the frontiers before the first of those nodes are the local tour).
+
+- :func:`solve_fixed_end_path`: the open path 0 -> every node -> ``end``. Exact Held-Karp over
+  subsets (vectorised over the last node) up to ``max_exact`` inner nodes, else LKH (elkai) on
+  the closed tour with the edge ``end -> 0`` forced (every other return to 0 costs a large
+  constant, ``end -> 0`` costs nothing), else a greedy path with or-opt moves.
+- :func:`solve_local_sop`: the relaxed SOP: choose the frontiers to visit before the end node
+  and their order; every frontier left out pays its cheapest insertion into the rest of the
+  coverage path (``defer``). Exact by the same subset DP (every subset's best fixed-end path is a
+  by-product of Held-Karp); beyond ``max_exact`` no frontier is deferred (a plain fixed-end path).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from opal_explore.config import TspConfig
+
+
+@dataclass
+class LocalPath:
+    order: list[int]  # inner nodes visited before the end, in order (node indices of the matrix)
+    cost: float  # 0 -> order -> end (+ the deferral costs of the nodes left out)
+    solver: str  # "trivial" | "exact" | "lkh" | "greedy"
+    deferred: list[int]  # inner nodes left for later along the coverage path
+    fallback: str | None = None
+
+
+def path_cost(cost: np.ndarray, order: list[int], end: int) -> float:
+    """Cost of 0 -> order[0] -> ... -> order[-1] -> end."""
+    seq = [0, *order, end]
+    return float(sum(cost[a, b] for a, b in zip(seq[:-1], seq[1:], strict=True)))
+
+
+def _held_karp(first: np.ndarray, pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """dp[mask, last]: cheapest path from the start through the inner nodes of ``mask`` ending at
+    ``last`` (inner node indices 0..m-1); parent[mask, last] the node before (-1: the start)."""
+    m = len(first)
+    size = 1 << m
+    dp = np.full((size, m), np.inf)
+    parent = np.full((size, m), -1, dtype=np.int64)
+    bits = 1 << np.arange(m)
+    dp[bits, np.arange(m)] = first
+    idx = np.arange(m)
+    for mask in range(1, size):
+        row = dp[mask]
+        if not np.isfinite(row).any():
+            continue
+        cand = row[:, None] + pair  # (last, next)
+        best_last = np.argmin(cand, axis=0)
+        best = cand[best_last, idx]
+        free = (mask & bits) == 0
+        if not free.any():
+            continue
+        nxt = idx[free]
+        new = mask | bits[nxt]
+        better = best[nxt] < dp[new, nxt] - 1e-12
+        if better.any():
+            nb = nxt[better]
+            dp[new[better], nb] = best[nb]
+            parent[new[better], nb] = best_last[nb]
+    return dp, parent
+
+
+def _trace(parent: np.ndarray, mask: int, last: int) -> list[int]:
+    order = []
+    while last != -1:
+        order.append(int(last))
+        prev = int(parent[mask, last])
+        mask &= ~(1 << last)
+        last = prev
+    return order[::-1]
+
+
+def _inner(cost: np.ndarray, end: int) -> list[int]:
+    return [k for k in range(1, cost.shape[0]) if k != end]
+
+
+def _greedy_fixed_end(cost: np.ndarray, end: int) -> list[int]:
+    left = set(_inner(cost, end))
+    order: list[int] = []
+    cur = 0
+    while left:
+        nxt = min(left, key=lambda j: (cost[cur, j], j))
+        order.append(nxt)
+        left.discard(nxt)
+        cur = nxt
+    best = path_cost(cost, order, end)
+    improved = True
+    passes = 0
+    while improved and passes < 4:
+        improved, passes = False, passes + 1
+        for i in range(len(order)):
+            rest = order[:i] + order[i + 1:]
+            for j in range(len(rest) + 1):
+                cand = rest[:j] + [order[i]] + rest[j:]
+                c = path_cost(cost, cand, end)
+                if c < best - 1e-12:
+                    best, order, improved = c, cand, True
+                    break
+            if improved:
+                break
+    return order
+
+
+def _lkh_fixed_end(cost: np.ndarray, end: int, cfg: TspConfig) -> list[int]:
+    import elkai  # optional at import time: a missing binding is a recorded fallback
+
+    m = np.array(cost, dtype=np.float64)
+    finite = m[np.isfinite(m)]
+    big = (float(np.abs(finite).max()) if finite.size else 1.0) * 10.0 + 1.0
+    m[~np.isfinite(m)] = big
+    m[:, 0] = big * m.shape[0]  # no way back to the start ...
+    m[end, 0] = 0.0  # ... but from the end: the closed tour is 0 -> ... -> end
+    ints = np.rint(m * cfg.cost_scale).astype(np.int64)
+    np.fill_diagonal(ints, 0)
+    tour = elkai.DistanceMatrix(ints.tolist()).solve_tsp(runs=int(cfg.lkh_runs))
+    if tour and tour[-1] == 0:
+        tour = tour[:-1]
+    if not tour or tour[0] != 0 or sorted(tour) != list(range(cost.shape[0])) or tour[-1] != end:
+        raise RuntimeError(f"LKH returned a malformed fixed-end tour {tour!r}")
+    return [int(v) for v in tour[1:-1]]
+
+
+def solve_fixed_end_path(cost: np.ndarray, end: int, cfg: TspConfig, max_exact: int = 10) -> LocalPath:
+    """The cheapest path 0 -> every other node -> ``end`` of the (n, n) cost matrix."""
+    c = np.asarray(cost, dtype=np.float64)
+    n = c.shape[0]
+    if c.ndim != 2 or c.shape[1] != n or not 0 < end < n:
+        raise ValueError(f"need a square matrix and 0 < end < n, got {c.shape} and end={end}")
+    inner = _inner(c, end)
+    if len(inner) <= 1:
+        return LocalPath(inner, path_cost(c, inner, end), "trivial", [])
+    if len(inner) <= max_exact:
+        ii = np.array(inner)
+        dp, parent = _held_karp(c[0, ii], c[np.ix_(ii, ii)])
+        full = (1 << len(inner)) - 1
+        tot = dp[full] + c[ii, end]
+        last = int(np.argmin(tot))
+        order = [inner[k] for k in _trace(parent, full, last)]
+        return LocalPath(order, path_cost(c, order, end), "exact", [])
+    reason = None
+    if n <= cfg.lkh_max_nodes:
+        try:
+            order = _lkh_fixed_end(c, end, cfg)
+            return LocalPath(order, path_cost(c, order, end), "lkh", [])
+        except Exception as exc:  # noqa: BLE001 - any LKH failure is a recorded fallback
+            reason = f"{type(exc).__name__}: {exc}"[:160]
+    else:
+        reason = f"{n} nodes > tsp.lkh_max_nodes"
+    order = _greedy_fixed_end(c, end)
+    return LocalPath(order, path_cost(c, order, end), "greedy", [], fallback=reason)
+
+
+def solve_local_sop(cost: np.ndarray, end: int, defer: np.ndarray, cfg: TspConfig,
+                    max_exact: int = 10) -> LocalPath:
+    """FALCON's local SOP, relaxed: node 0 the drone, ``end`` the next coverage-path node, the
+    other nodes frontiers; a frontier visited before ``end`` costs its hops, one left out costs
+    ``defer[node]`` (its cheapest insertion into the coverage path after ``end``; inf: it must be
+    visited now). At least one frontier is visited before ``end``. Exact up to ``max_exact``
+    frontiers; beyond, nothing is deferred (:func:`solve_fixed_end_path`)."""
+    c = np.asarray(cost, dtype=np.float64)
+    d = np.asarray(defer, dtype=np.float64)
+    inner = _inner(c, end)
+    if len(inner) == 0:
+        return LocalPath([], path_cost(c, [], end), "trivial", [])
+    if len(inner) > max_exact:
+        return solve_fixed_end_path(c, end, cfg, max_exact)
+    ii = np.array(inner)
+    dp, parent = _held_karp(c[0, ii], c[np.ix_(ii, ii)])
+    m = len(inner)
+    masks = np.arange(1, 1 << m)
+    bits = (masks[:, None] >> np.arange(m)[None, :]) & 1  # (masks, m)
+    defer_sum = np.where(bits == 0, d[ii][None, :], 0.0).sum(axis=1)  # inf when an undeferrable one is out
+    tot = dp[masks] + c[ii, end][None, :] + defer_sum[:, None]
+    flat = int(np.argmin(tot))
+    k, last = divmod(flat, m)
+    mask = int(masks[k])
+    if not np.isfinite(tot[k, last]):  # nothing finite: visit all in the DP's best order anyway
+        mask = (1 << m) - 1
+        last = int(np.argmin(dp[mask] + c[ii, end]))
+    order = [inner[j] for j in _trace(parent, mask, last)]
+    deferred = [inner[j] for j in range(m) if not mask & (1 << j)]
+    total = path_cost(c, order, end) + float(sum(d[j] for j in deferred))
+    return LocalPath(order, total, "exact", deferred)
+
+
+def layered_path(first: np.ndarray, hops: list[np.ndarray], last: np.ndarray) -> tuple[list[int], float]:
+    """Shortest path through layers (FALCON's ``refineLocalTourHGrid``, a Dijkstra on a layered
+    graph): ``first`` (k0,) from the drone to layer 0, ``hops[i]`` (k_i, k_{i+1}) between layers,
+    ``last`` (k_L,) from the last layer to the end node. Returns the chosen index per layer."""
+    acc = np.asarray(first, dtype=float)
+    back: list[np.ndarray] = []
+    for h in hops:
+        tot = acc[:, None] + np.asarray(h, dtype=float)
+        back.append(np.argmin(tot, axis=0))
+        acc = tot.min(axis=0)
+    acc = acc + np.asarray(last, dtype=float)
+    choice = [int(np.argmin(acc))]
+    total = float(acc[choice[0]])
+    for b in reversed(back):
+        choice.append(int(b[choice[-1]]))
+    return choice[::-1], total

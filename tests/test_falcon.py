@@ -1,0 +1,208 @@
+"""FALCON's pieces on small hand-made cases: the SOP / fixed-end path solvers against brute
+force, the layered refinement, zones (free / unknown, incremental == rebuild with centres and
+edge lengths), frontier-to-zone assignment by viewpoint, edge costs = grid path lengths, the
+unknown penalty in the coverage-path costs, the local tour ending at the next node, triggers."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from opal_explore.config import Config, TspConfig
+from opal_explore.grid import GridSpec
+from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
+from opal_explore.planning.sop import (
+    layered_path,
+    path_cost,
+    solve_fixed_end_path,
+    solve_local_sop,
+)
+from opal_explore.strategies.falcon import (
+    ZONE_FREE,
+    ZONE_UNKNOWN,
+    FalconStrategy,
+    ZoneMap,
+    assign_frontiers,
+    grid_path_length,
+)
+
+
+def _brute_fixed_end(cost: np.ndarray, end: int) -> float:
+    inner = [k for k in range(1, cost.shape[0]) if k != end]
+    return min(path_cost(cost, list(p), end) for p in itertools.permutations(inner))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fixed_end_path_is_optimal_against_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    n = 8  # drone, 6 frontiers, end
+    cost = rng.uniform(1.0, 10.0, size=(n, n))
+    np.fill_diagonal(cost, 0.0)
+    end = 4
+    sol = solve_fixed_end_path(cost, end, TspConfig())
+    assert sol.solver == "exact"
+    assert sorted(sol.order) == [k for k in range(1, n) if k != end]
+    assert sol.cost == pytest.approx(_brute_fixed_end(cost, end))
+    assert sol.cost == pytest.approx(path_cost(cost, sol.order, end))
+
+
+def test_fixed_end_path_lkh_ends_at_the_end_node():
+    """Beyond the exact size the LKH transformation still gives a path that ends at ``end``,
+    no worse than the greedy path."""
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(0, 20, size=(14, 2))
+    cost = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    sol = solve_fixed_end_path(cost, 13, TspConfig(), max_exact=4)
+    assert sol.solver in ("lkh", "greedy")
+    assert sorted(sol.order) == list(range(1, 13))
+    exact = solve_fixed_end_path(cost, 13, TspConfig(), max_exact=12)
+    assert sol.cost <= exact.cost * 1.05 + 1e-9
+
+
+def test_local_sop_defers_a_frontier_that_lies_on_the_later_coverage_path():
+    """Frontiers 1, 2 lie near the drone, frontier 3 near the coverage path after the end node:
+    the SOP visits 1, 2, then the end, and leaves 3 for later; with deferral forbidden it visits
+    all three; both optimal against brute force over subsets and orders."""
+    p = {0: (0, 0), 1: (1, 0), 2: (2, 0), 3: (8, 8), 4: (3, 0)}  # 4: the end node
+    xy = np.array([p[k] for k in range(5)], dtype=float)
+    cost = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+    defer = np.array([0.0, 5.0, 5.0, 0.5, 0.0])  # 3 costs 0.5 to insert later
+    sol = solve_local_sop(cost, 4, defer, TspConfig())
+    assert sol.order == [1, 2] and sol.deferred == [3]
+    best = math.inf
+    for r in range(1, 4):
+        for sub in itertools.permutations([1, 2, 3], r):
+            rest = [k for k in (1, 2, 3) if k not in sub]
+            best = min(best, path_cost(cost, list(sub), 4) + sum(defer[k] for k in rest))
+    assert sol.cost == pytest.approx(best)
+    strict = solve_local_sop(cost, 4, np.array([0, np.inf, np.inf, np.inf, 0]), TspConfig())
+    assert sorted(strict.order) == [1, 2, 3] and strict.deferred == []
+    assert strict.cost == pytest.approx(_brute_fixed_end(cost, 4))
+
+
+def test_layered_path_takes_the_viewpoint_that_leads_to_the_end():
+    """Two layers of two candidates; the first layer's cheaper candidate leads away from the end
+    node, so the chain through the dearer one wins."""
+    first = np.array([1.0, 1.5])
+    hops = [np.array([[5.0, 5.0], [1.0, 1.0]])]
+    last = np.array([0.2, 3.0])
+    choice, total = layered_path(first, hops, last)
+    assert choice == [1, 0] and total == pytest.approx(1.5 + 1.0 + 0.2)
+
+
+# -- zones ----------------------------------------------------------------------------------------
+
+
+def _room_state() -> tuple[GridSpec, np.ndarray]:
+    """A 4 x 2 x 0.4 m box at 0.1 m: x < 2 m known free, x >= 2 m unknown, a wall at x = 1 m
+    with a door at y in [1.4, 1.8)."""
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 20, 4))
+    state = np.full(grid.shape, UNKNOWN, dtype=np.uint8)
+    state[:20] = FREE
+    state[10:12, :, :] = OCCUPIED
+    state[10:12, 14:18, :] = FREE
+    return grid, state
+
+
+def test_zones_split_free_and_unknown_per_cell():
+    grid, state = _room_state()
+    zm = ZoneMap(grid, 2, 2.0)  # blocks of 0.2 m, cells of 10 blocks (2 m)
+    zm.sync(state, None)
+    live = zm.live()
+    kinds = {int(z): int(zm.kind[z]) for z in live}
+    # cell 0 (x < 2 m): the wall with its door leaves one free zone; cell 1 (x >= 2 m): one unknown
+    assert sorted(kinds.values()) == [ZONE_FREE, ZONE_UNKNOWN]
+    free = next(z for z, k in kinds.items() if k == ZONE_FREE)
+    unk = next(z for z, k in kinds.items() if k == ZONE_UNKNOWN)
+    assert zm.count[free] == 10 * 10 * 2 - 1 * 8 * 2  # 200 blocks minus the wall's 16
+    assert zm.count[unk] == 200 and zm.unk[unk] == 200
+    assert set(zm.edges) == {(min(free, unk), max(free, unk))}
+    # the free zone's centre is one of its blocks
+    a = zm.anchor[free]
+    assert zm.lab[a[0], a[1], a[2]] == free
+
+
+def test_unknown_zone_needs_its_share_of_the_cell():
+    grid, state = _room_state()
+    state[20:, :, :] = FREE
+    state[30:32, 0:2, :] = UNKNOWN  # a 2 x 2 x 4-voxel pocket = 1 x 1 x 2 blocks: 2 of 200
+    zm = ZoneMap(grid, 2, 2.0, min_samples=1, min_unknown_share=0.1)
+    zm.sync(state, None)
+    assert not any(zm.kind[z] == ZONE_UNKNOWN for z in zm.live())
+    zm2 = ZoneMap(grid, 2, 2.0, min_samples=1, min_unknown_share=0.0)
+    zm2.sync(state, None)
+    assert sum(zm2.kind[z] == ZONE_UNKNOWN for z in zm2.live()) == 1
+
+
+def test_edge_cost_is_the_grid_path_length_around_a_wall():
+    """Free blocks with a wall between the two centres: the path goes around the wall's end,
+    longer than the straight line; the edge of two touching zones holds that length."""
+    mask = np.ones((10, 10, 1), dtype=bool)
+    mask[5, 0:8, 0] = False  # wall at x = 5 from y = 0 to 7
+    d = grid_path_length(mask, np.array([2, 2, 0]), np.array([8, 2, 0]), 0.2)
+    straight = 6 * 0.2
+    assert d > straight + 0.5
+    # exact: (2,2) -> (4,7) -> (5,8) -> (6,7) -> (8,2)? the 26-connected optimum is 2 diagonals + rest
+    # lower bound: via the gap corner (5, 8): |(3, 6)| + |(3, 6)| in octile steps
+    octile = 2 * (3 * math.sqrt(2) + 3) * 0.2
+    assert d == pytest.approx(octile)
+    assert math.isinf(grid_path_length(mask, np.array([2, 2, 0]), np.array([5, 2, 0]), 0.2))
+
+
+def _view(zm: ZoneMap):
+    parts, by_label = {}, {}
+    flat = zm.lab.ravel()
+    for z in np.unique(flat[flat > 0]):
+        key = frozenset(np.flatnonzero(flat == z).tolist())
+        parts[key] = (int(zm.kind[z]), int(zm.unk[z]), tuple(zm.anchor[z].tolist()),
+                      tuple(np.round(zm.centroids(np.array([z]))[0], 6)))
+        by_label[int(z)] = key
+    edges = {frozenset((by_label[a], by_label[b])): round(w, 9) for (a, b), w in zm.edges.items()}
+    return parts, edges
+
+
+def test_incremental_zones_with_kinds_centres_and_edge_lengths_match_a_rebuild():
+    rng = np.random.default_rng(7)
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 30, 10))
+    state = rng.choice([UNKNOWN, FREE, FREE, FREE, OCCUPIED], size=grid.shape).astype(np.uint8)
+    state[:, :, :] = np.where(rng.random(grid.shape) < 0.85, FREE, state)
+    changes = [(np.zeros(3, dtype=np.int64), np.array(grid.shape) - 1)]
+    inc = ZoneMap(grid, 2, 1.0, min_samples=3, min_unknown_share=0.02)
+    inc.sync(state, changes)
+    for lo, hi in [((3, 4, 0), (8, 9, 9)), ((25, 0, 2), (39, 29, 6))]:
+        box = tuple(slice(a, b + 1) for a, b in zip(lo, hi, strict=True))
+        state[box] = rng.choice([UNKNOWN, FREE, OCCUPIED], size=state[box].shape)
+        changes.append((np.array(lo), np.array(hi)))
+        inc.sync(state, changes)
+    fresh = ZoneMap(grid, 2, 1.0, min_samples=3, min_unknown_share=0.02)
+    fresh.sync(state, None)
+    assert len(inc.edges) > 10
+    assert _view(inc) == _view(fresh)
+
+
+def test_frontiers_go_to_zones_by_their_viewpoint():
+    """A viewpoint in the free zone beyond the wall's door joins that zone; a viewpoint inside
+    the wall joins the free zone of its cell; one in an unknown cell without a free zone, none."""
+    grid, state = _room_state()
+    state[12:20, :, :] = FREE
+    state[10:12, 14:18, :] = OCCUPIED  # close the door: two free zones in cell 0
+    zm = ZoneMap(grid, 2, 2.0)
+    zm.sync(state, None)
+    left = int(zm.lab[2, 5, 0])
+    right = int(zm.lab[8, 5, 0])
+    assert left != right and zm.kind[left] == ZONE_FREE and zm.kind[right] == ZONE_FREE
+    pts = np.array([[0.3, 1.0, 0.2], [1.7, 1.0, 0.2], [3.0, 1.0, 0.2]])
+    assert assign_frontiers(zm, pts) == [left, right, None]
+
+
+# -- the strategy ---------------------------------------------------------------------------------
+
+
+def test_triggers_are_falcons_fsm():
+    t = FalconStrategy().triggers(Config())
+    assert (t.period_s, t.covered_fraction, t.truncate_m, t.near_end_s, t.min_time_s, t.lag_s) == (
+        3.0, 0.25, 7.0, 0.05, 0.2, 0.1)
+    assert t.in_flight and FalconStrategy().redecide_period_s(Config()) == 3.0
