@@ -14,6 +14,7 @@ import pytest
 from opal_explore.config import Config, TspConfig
 from opal_explore.grid import GridSpec
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
+from opal_explore.planning.block_search import block_path_length
 from opal_explore.planning.sop import (
     layered_path,
     path_cost,
@@ -26,7 +27,6 @@ from opal_explore.strategies.falcon import (
     FalconStrategy,
     ZoneMap,
     assign_frontiers,
-    grid_path_length,
 )
 
 
@@ -142,14 +142,14 @@ def test_edge_cost_is_the_grid_path_length_around_a_wall():
     longer than the straight line; the edge of two touching zones holds that length."""
     mask = np.ones((10, 10, 1), dtype=bool)
     mask[5, 0:8, 0] = False  # wall at x = 5 from y = 0 to 7
-    d = grid_path_length(mask, np.array([2, 2, 0]), np.array([8, 2, 0]), 0.2)
+    d = block_path_length(mask, np.array([2, 2, 0]), np.array([8, 2, 0]), 0.2)
     straight = 6 * 0.2
     assert d > straight + 0.5
     # exact: (2,2) -> (4,7) -> (5,8) -> (6,7) -> (8,2)? the 26-connected optimum is 2 diagonals + rest
     # lower bound: via the gap corner (5, 8): |(3, 6)| + |(3, 6)| in octile steps
     octile = 2 * (3 * math.sqrt(2) + 3) * 0.2
     assert d == pytest.approx(octile)
-    assert math.isinf(grid_path_length(mask, np.array([2, 2, 0]), np.array([5, 2, 0]), 0.2))
+    assert math.isinf(block_path_length(mask, np.array([2, 2, 0]), np.array([5, 2, 0]), 0.2))
 
 
 def _view(zm: ZoneMap):

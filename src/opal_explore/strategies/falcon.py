@@ -47,6 +47,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from opal_explore.config import Config
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
+from opal_explore.planning.block_search import block_path_length
 from opal_explore.planning.cost import planner_cost
 from opal_explore.planning.sop import layered_path, solve_local_sop
 from opal_explore.planning.tsp import solve_open_tour
@@ -65,8 +66,6 @@ ZONE_UNKNOWN = 2
 
 _CELL_STRUCTURE = np.zeros((3, 3, 3, 3), dtype=bool)
 _CELL_STRUCTURE[1] = ndimage.generate_binary_structure(3, 1)  # 6-connected inside a cell, never across
-_OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
-                     if (i, j, k) > (0, 0, 0)], dtype=np.int64)  # 13 half-neighbourhood offsets
 
 
 def zone_labels(mask: np.ndarray, cell_vox: int) -> tuple[np.ndarray, int]:
@@ -107,39 +106,6 @@ def classify_blocks(state: np.ndarray, ds: int) -> tuple[np.ndarray, np.ndarray]
     free = (blocks == FREE).all(axis=(1, 3, 5))
     unk = ~occ & ~free
     return free, unk
-
-
-def grid_path_length(mask: np.ndarray, a: np.ndarray, b: np.ndarray, res: float) -> float:
-    """Shortest 26-connected path length (m, block centres, ``res`` per block) from block ``a`` to
-    block ``b`` through the True blocks of ``mask``; inf when none."""
-    shape = np.asarray(mask.shape)
-    ids = np.full(mask.shape, -1, dtype=np.int64)
-    nodes = np.flatnonzero(mask.ravel())
-    ids.ravel()[nodes] = np.arange(len(nodes))
-    ia, ib = ids[tuple(a)], ids[tuple(b)]
-    if ia < 0 or ib < 0:
-        return math.inf
-    if ia == ib:
-        return 0.0
-    rows, cols, wts = [], [], []
-    for off in _OFFSETS:
-        lo = np.maximum(0, -off)
-        hi = shape - np.maximum(0, off)
-        if np.any(hi <= lo):
-            continue
-        src = ids[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
-        dst = ids[lo[0] + off[0]:hi[0] + off[0], lo[1] + off[1]:hi[1] + off[1], lo[2] + off[2]:hi[2] + off[2]]
-        m = (src >= 0) & (dst >= 0)
-        if m.any():
-            rows.append(src[m])
-            cols.append(dst[m])
-            wts.append(np.full(int(m.sum()), float(np.linalg.norm(off)) * res))
-    if not rows:
-        return math.inf
-    g = csr_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))),
-                   shape=(len(nodes), len(nodes)))
-    d = dijkstra(g, directed=False, indices=int(ia))
-    return float(d[ib])
 
 
 class ZoneMap:
@@ -283,8 +249,13 @@ class ZoneMap:
         lo = np.minimum(ca, cb) * c
         hi = np.minimum((np.maximum(ca, cb) + 1) * c, bsh)
         sub = self.lab[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+        mask = (sub == a) | (sub == b)
+        nz = np.nonzero(mask)
+        m0 = np.array([int(v.min()) for v in nz])  # the search stays in the two zones' box
+        m1 = np.array([int(v.max()) + 1 for v in nz])
         self.edge_searches += 1
-        d = grid_path_length((sub == a) | (sub == b), self.anchor[a] - lo, self.anchor[b] - lo, self.res)
+        d = block_path_length(mask[m0[0]:m1[0], m0[1]:m1[1], m0[2]:m1[2]], self.anchor[a] - lo - m0,
+                              self.anchor[b] - lo - m0, self.res)
         if not math.isfinite(d):  # touching zones are connected; keep the straight line
             d = float(np.linalg.norm(self.anchor[a] - self.anchor[b])) * self.res
         return d
