@@ -18,8 +18,8 @@ from opal_explore.planning.block_search import block_path_length
 from opal_explore.planning.sop import (
     layered_path,
     path_cost,
+    solve_chain_sop,
     solve_fixed_end_path,
-    solve_local_sop,
 )
 from opal_explore.strategies.falcon import (
     ZONE_FREE,
@@ -62,25 +62,65 @@ def test_fixed_end_path_lkh_ends_at_the_end_node():
     assert sol.cost <= exact.cost * 1.05 + 1e-9
 
 
-def test_local_sop_defers_a_frontier_that_lies_on_the_later_coverage_path():
-    """Frontiers 1, 2 lie near the drone, frontier 3 near the coverage path after the end node:
-    the SOP visits 1, 2, then the end, and leaves 3 for later; with deferral forbidden it visits
-    all three; both optimal against brute force over subsets and orders."""
-    p = {0: (0, 0), 1: (1, 0), 2: (2, 0), 3: (8, 8), 4: (3, 0)}  # 4: the end node
-    xy = np.array([p[k] for k in range(5)], dtype=float)
-    cost = np.linalg.norm(xy[:, None] - xy[None], axis=2)
-    defer = np.array([0.0, 5.0, 5.0, 0.5, 0.0])  # 3 costs 0.5 to insert later
-    sol = solve_local_sop(cost, 4, defer, TspConfig())
-    assert sol.order == [1, 2] and sol.deferred == [3]
-    best = math.inf
-    for r in range(1, 4):
-        for sub in itertools.permutations([1, 2, 3], r):
-            rest = [k for k in (1, 2, 3) if k not in sub]
-            best = min(best, path_cost(cost, list(sub), 4) + sum(defer[k] for k in rest))
+def _brute_chain(first, pair, fc, seg):
+    """Every frontier order and every placement of the chain nodes (in order) among them."""
+    m, L = fc.shape
+    best, arg = math.inf, None
+    for perm in itertools.permutations(range(m)):
+        for cuts in itertools.combinations_with_replacement(range(1, m + 1), L):
+            seq, ci = [], 0
+            for at in range(m + 1):
+                while ci < L and cuts[ci] == at:
+                    seq.append(("c", ci))
+                    ci += 1
+                if at < m:
+                    seq.append(("f", perm[at]))
+            c, prev = 0.0, ("d", 0)
+            for nd in seq:
+                if prev[0] == "d":
+                    c += first[nd[1]]
+                elif prev[0] == "f":
+                    c += pair[prev[1], nd[1]] if nd[0] == "f" else fc[prev[1], nd[1]]
+                else:
+                    c += fc[nd[1], prev[1]] if nd[0] == "f" else seg[prev[1]]
+                prev = nd
+            if c < best:
+                best, arg = c, seq
+    before = []
+    for nd in arg:
+        if nd[0] == "c":
+            break
+        before.append(nd[1])
+    after = [nd[1] for nd in arg if nd[0] == "f"][len(before):]
+    return best, before, after
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_chain_sop_is_optimal_against_brute_force(seed):
+    """Random points: the staged DP's cost, local tour (frontiers before the next node) and
+    deferred frontiers equal brute force over all orders and chain placements."""
+    rng = np.random.default_rng(seed)
+    m, L = 2 + seed % 3, 1 + seed % 3
+    P = rng.uniform(0, 10, size=(m + L + 1, 2))
+    D = np.linalg.norm(P[:, None] - P[None], axis=2)
+    first, pair, fc = D[0, 1:m + 1], D[1:m + 1, 1:m + 1], D[1:m + 1, m + 1:]
+    seg = np.array([D[m + 1 + k, m + 2 + k] for k in range(L - 1)])
+    sol = solve_chain_sop(first, pair, fc, seg)
+    best, before, after = _brute_chain(first, pair, fc, seg)
     assert sol.cost == pytest.approx(best)
-    strict = solve_local_sop(cost, 4, np.array([0, np.inf, np.inf, np.inf, 0]), TspConfig())
-    assert sorted(strict.order) == [1, 2, 3] and strict.deferred == []
-    assert strict.cost == pytest.approx(_brute_fixed_end(cost, 4))
+    assert sol.order == before and sol.deferred == after
+
+
+def test_chain_sop_leaves_a_frontier_by_the_later_coverage_path_for_later():
+    """Frontiers 0, 1 lie by the drone, frontier 2 beside the second chain node: the local tour
+    is 0, 1 and ends at the first chain node; 2 waits."""
+    xy = {"d": (0, 0), 0: (1, 0), 1: (2, 0), 2: (8, 7), "c1": (3, 0), "c2": (8, 8)}
+    d = {(a, b): math.dist(xy[a], xy[b]) for a in xy for b in xy}
+    first = np.array([d["d", k] for k in range(3)])
+    pair = np.array([[d[a, b] for b in range(3)] for a in range(3)])
+    fc = np.array([[d[k, "c1"], d[k, "c2"]] for k in range(3)])
+    sol = solve_chain_sop(first, pair, fc, np.array([d["c1", "c2"]]))
+    assert sol.order == [0, 1] and sol.deferred == [2]
 
 
 def test_layered_path_takes_the_viewpoint_that_leads_to_the_end():

@@ -134,6 +134,7 @@ class FalconConfig:
     far_cost_m: float = 1000.0  # added to costs beyond the search radius and from the drone to unknown zones (hg.cpp calculateCostMatrixSingleThread)
     # local planner
     sop_exact_max_frontiers: int = 10  # exact subset DP for the SOP up to this many frontiers, else LKH (ours)
+    sop_chain_max_nodes: int = 4  # the SOP sees this many coverage-path nodes after the first, open after (ours; FALCON: all)
     refined_num: int = 7  # frontiers of the local tour refined (em.yaml refined_num)
     refined_radius_m: float = 5.0  # ... stopping past this once two are in (em.yaml refined_radius)
     max_decay: float = 0.8  # candidate viewpoints cover at least this share of the best one (em.yaml)
@@ -290,7 +291,7 @@ class Config:
                 raise OpalInputError(f"setting {name} must be a non-negative number, got {v!r}")
         for name in ("tsp.lkh_runs", "tsp.lkh_max_nodes", "fuel.refined_num", "fuel.top_view_num",
                      "falcon.zone_downsample", "falcon.refined_num", "falcon.top_view_num",
-                     "falcon.sop_exact_max_frontiers"):
+                     "falcon.sop_exact_max_frontiers", "falcon.sop_chain_max_nodes"):
             sec, key = name.split(".")
             if getattr(getattr(self, sec), key) < 1:
                 raise OpalInputError(f"setting {name} must be at least 1")

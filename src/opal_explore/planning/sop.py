@@ -7,10 +7,10 @@ anywhere between them; the frontiers before the first of those nodes are the loc
   subsets (vectorised over the last node) up to ``max_exact`` inner nodes, else LKH (elkai) on
   the closed tour with the edge ``end -> 0`` forced (every other return to 0 costs a large
   constant, ``end -> 0`` costs nothing), else a greedy path with or-opt moves.
-- :func:`solve_local_sop`: the relaxed SOP: choose the frontiers to visit before the end node
-  and their order; every frontier left out pays its cheapest insertion into the rest of the
-  coverage path (``defer``). Exact by the same subset DP (every subset's best fixed-end path is a
-  by-product of Held-Karp); beyond ``max_exact`` no frontier is deferred (a plain fixed-end path).
+- :func:`solve_chain_sop`: FALCON's SOP, exact by a subset DP in stages: a path from the drone
+  through every frontier and the next coverage-path nodes in their order (open after the last
+  one given), at least one frontier first; the frontiers before the first node are the local
+  tour, the others are left for later along the coverage path.
 """
 
 from __future__ import annotations
@@ -157,39 +157,6 @@ def solve_fixed_end_path(cost: np.ndarray, end: int, cfg: TspConfig, max_exact: 
     return LocalPath(order, path_cost(c, order, end), "greedy", [], fallback=reason)
 
 
-def solve_local_sop(cost: np.ndarray, end: int, defer: np.ndarray, cfg: TspConfig,
-                    max_exact: int = 10) -> LocalPath:
-    """FALCON's local SOP, relaxed: node 0 the drone, ``end`` the next coverage-path node, the
-    other nodes frontiers; a frontier visited before ``end`` costs its hops, one left out costs
-    ``defer[node]`` (its cheapest insertion into the coverage path after ``end``; inf: it must be
-    visited now). At least one frontier is visited before ``end``. Exact up to ``max_exact``
-    frontiers; beyond, nothing is deferred (:func:`solve_fixed_end_path`)."""
-    c = np.asarray(cost, dtype=np.float64)
-    d = np.asarray(defer, dtype=np.float64)
-    inner = _inner(c, end)
-    if len(inner) == 0:
-        return LocalPath([], path_cost(c, [], end), "trivial", [])
-    if len(inner) > max_exact:
-        return solve_fixed_end_path(c, end, cfg, max_exact)
-    ii = np.array(inner)
-    dp, parent = _held_karp(c[0, ii], c[np.ix_(ii, ii)])
-    m = len(inner)
-    masks = np.arange(1, 1 << m)
-    bits = (masks[:, None] >> np.arange(m)[None, :]) & 1  # (masks, m)
-    defer_sum = np.where(bits == 0, d[ii][None, :], 0.0).sum(axis=1)  # inf when an undeferrable one is out
-    tot = dp[masks] + c[ii, end][None, :] + defer_sum[:, None]
-    flat = int(np.argmin(tot))
-    k, last = divmod(flat, m)
-    mask = int(masks[k])
-    if not np.isfinite(tot[k, last]):  # nothing finite: visit all in the DP's best order anyway
-        mask = (1 << m) - 1
-        last = int(np.argmin(dp[mask] + c[ii, end]))
-    order = [inner[j] for j in _trace(parent, mask, last)]
-    deferred = [inner[j] for j in range(m) if not mask & (1 << j)]
-    total = path_cost(c, order, end) + float(sum(d[j] for j in deferred))
-    return LocalPath(order, total, "exact", deferred)
-
-
 def layered_path(first: np.ndarray, hops: list[np.ndarray], last: np.ndarray) -> tuple[list[int], float]:
     """Shortest path through layers (FALCON's ``refineLocalTourHGrid``, a Dijkstra on a layered
     graph): ``first`` (k0,) from the drone to layer 0, ``hops[i]`` (k_i, k_{i+1}) between layers,
@@ -206,3 +173,105 @@ def layered_path(first: np.ndarray, hops: list[np.ndarray], last: np.ndarray) ->
     for b in reversed(back):
         choice.append(int(b[choice[-1]]))
     return choice[::-1], total
+
+
+def _hk_from(init: np.ndarray, pair_ext: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Held-Karp over subsets of m frontiers from given starting states: ``init`` (2^m, m + 1)
+    holds the cost of being at frontier j (columns 0..m-1) or at the stage's chain node (column
+    m) with the frontiers of ``mask`` visited; ``pair_ext`` (m + 1, m) the hop costs from a
+    frontier or the chain node (row m) to a frontier. Returns (dp, parent) with parent = the
+    previous column (-1: an initial state)."""
+    size, width = init.shape
+    m = width - 1
+    dp = init.copy()
+    parent = np.full((size, width), -1, dtype=np.int64)
+    bits = 1 << np.arange(m)
+    idx = np.arange(m)
+    for mask in range(size):
+        row = dp[mask]
+        if not np.isfinite(row).any():
+            continue
+        free = (mask & bits) == 0
+        if not free.any():
+            continue
+        cand = row[:, None] + pair_ext  # (from, next)
+        best_from = np.argmin(cand, axis=0)
+        best = cand[best_from, idx]
+        nxt = idx[free]
+        new = mask | bits[nxt]
+        better = best[nxt] < dp[new, nxt] - 1e-12
+        if better.any():
+            nb = nxt[better]
+            dp[new[better], nb] = best[nb]
+            parent[new[better], nb] = best_from[nb]
+    return dp, parent
+
+
+def solve_chain_sop(first: np.ndarray, pair: np.ndarray, f_chain: np.ndarray, seg: np.ndarray) -> LocalPath:
+    """FALCON's SOP, exact, over the coverage path truncated to its next L nodes: a path from the
+    drone through every frontier and the chain nodes C_1..C_L in their order, open after C_L;
+    at least one frontier before C_1. ``first`` (m,) drone -> frontier, ``pair`` (m, m),
+    ``f_chain`` (m, L) frontier <-> chain node, ``seg`` (L - 1,) C_k -> C_k+1. Returns the
+    frontiers before C_1 in order (indices 0..m-1) and the others as deferred."""
+    first = np.asarray(first, dtype=float)
+    pair = np.asarray(pair, dtype=float)
+    f_chain = np.asarray(f_chain, dtype=float).reshape(len(first), -1)
+    seg = np.asarray(seg, dtype=float).reshape(-1)
+    m, L = f_chain.shape
+    if m == 0 or L == 0:
+        raise ValueError("need at least one frontier and one chain node")
+    if m > 16:
+        raise ValueError(f"{m} frontiers: too many for the subset DP")
+    size = 1 << m
+    full = size - 1
+    bits = 1 << np.arange(m)
+    inf_col = np.full((1, m), np.inf)
+    # stage 0: from the drone
+    init = np.full((size, m + 1), np.inf)
+    init[bits, np.arange(m)] = first
+    stages = [_hk_from(init, np.vstack([pair, inf_col]))]
+    exits: list[np.ndarray] = []  # per stage: argmin column of the exit towards the next chain node
+    for s in range(1, L + 1):
+        dp, _ = stages[-1]
+        to_next = f_chain[:, s - 1]  # frontier -> C_s
+        via = dp[:, :m] + to_next[None, :]
+        node_col = dp[:, m] + (seg[s - 2] if s >= 2 else np.inf)  # C_{s-1} -> C_s directly
+        allv = np.concatenate([via, node_col[:, None]], axis=1)
+        if s == 1:
+            allv[0] = np.inf  # a frontier first
+        arg = np.argmin(allv, axis=1)
+        exits.append(arg)
+        init = np.full((size, m + 1), np.inf)
+        init[:, m] = allv[np.arange(size), arg]
+        stages.append(_hk_from(init, np.vstack([pair, f_chain[:, s - 1][None, :]])))
+    dp_last, _ = stages[-1]
+    last = int(np.argmin(dp_last[full]))
+    total = float(dp_last[full, last])
+    # trace back through the stages
+    mask = full
+    seqs: list[list[int]] = []
+    for s in range(L, -1, -1):
+        _, parent = stages[s]
+        seq: list[int] = []
+        col = last
+        while True:
+            if col == m:  # at the chain node that opened this stage
+                break
+            seq.append(col)
+            prev = int(parent[mask, col])
+            mask_prev = mask & ~(1 << col)
+            if prev == -1:
+                mask = mask_prev
+                col = -1
+                break
+            mask, col = mask_prev, prev
+        seqs.append(seq[::-1])
+        if s == 0:
+            break
+        last = int(exits[s - 1][mask])  # how stage s-1 left for C_s
+        if last == m and s - 1 == 0:
+            raise AssertionError("stage 0 cannot leave from a chain node")
+    seqs = seqs[::-1]
+    order = seqs[0]
+    deferred = [j for sq in seqs[1:] for j in sq]
+    return LocalPath(order, total, "exact", deferred)

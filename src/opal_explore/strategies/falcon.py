@@ -49,7 +49,7 @@ from opal_explore.config import Config
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
 from opal_explore.planning.block_search import block_path_length
 from opal_explore.planning.cost import planner_cost
-from opal_explore.planning.sop import layered_path, solve_local_sop
+from opal_explore.planning.sop import layered_path, solve_chain_sop, solve_fixed_end_path
 from opal_explore.planning.tsp import solve_open_tour
 from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy
 from opal_explore.strategies.common import (
@@ -126,6 +126,7 @@ class ZoneMap:
         self.min_unknown_share = float(min_unknown_share)
         self.lab = np.zeros(self.bshape, dtype=np.int32)
         self.unknown = np.zeros(self.bshape, dtype=bool)
+        self.free = np.zeros(self.bshape, dtype=bool)
         self.next_label = 1
         cap = 1024
         self.kind = np.zeros(cap, dtype=np.int8)
@@ -220,6 +221,7 @@ class ZoneMap:
             cnt[dropped] = 0
         self.lab[sl] = sub_lab
         self.unknown[sl] = sub_unk
+        self.free[sl] = sub_free
         self.count[:k] += cnt
         for a in range(3):
             self.csum[:k, a] += np.bincount(labs, weights=coords[:, a].astype(float), minlength=k)[:k]
@@ -259,6 +261,20 @@ class ZoneMap:
         if not math.isfinite(d):  # touching zones are connected; keep the straight line
             d = float(np.linalg.norm(self.anchor[a] - self.anchor[b])) * self.res
         return d
+
+    def path_length(self, p, q, through_unknown: bool) -> float:
+        """Grid path length (m) between world points ``p`` and ``q`` on the blocks (free ones, and
+        unknown ones when ``through_unknown``), searched inside the box of the two points grown
+        by one cell (FALCON's bounded A*); inf when none."""
+        a, b = self.block_of(np.stack([p, q]))
+        lo = np.maximum(np.minimum(a, b) - self.cell, 0)
+        hi = np.minimum(np.maximum(a, b) + self.cell + 1, np.asarray(self.bshape))
+        box = tuple(slice(int(x), int(y)) for x, y in zip(lo, hi, strict=True))
+        mask = self.free[box] | self.unknown[box] if through_unknown else self.free[box].copy()
+        mask[tuple(a - lo)] = True  # the end blocks themselves (a viewpoint next to a wall)
+        mask[tuple(b - lo)] = True
+        self.edge_searches += 1
+        return block_path_length(mask, a - lo, b - lo, self.res)
 
     def live(self) -> np.ndarray:
         lv = np.flatnonzero(self.count[: self.next_label])
@@ -471,10 +487,17 @@ class FalconStrategy(Strategy):
             sub = dg[:, ids]
             d[np.ix_(cg, cg)] = sub
         pair_e = np.linalg.norm(node_pos[:, None] - node_pos[None], axis=2)
-        d = np.where(np.isfinite(d), d, far + pair_e)
-        # two nodes in one zone (none here) or a node with its own zone: graph distance plus the
-        # offsets of the node positions from the zone centres
         kinds = np.array([nd["kind"] for nd in nodes])
+        # within the search radius a grid search between the node positions (FALCON's A*), the
+        # graph distance beyond it or when the search fails
+        for i in range(n):
+            for j in range(i + 1, n):
+                if pair_e[i, j] <= R:
+                    L = zm.path_length(node_pos[i], node_pos[j],
+                                       through_unknown=bool(kinds[i] == ZONE_UNKNOWN or kinds[j] == ZONE_UNKNOWN))
+                    if math.isfinite(L):
+                        d[i, j] = d[j, i] = L
+        d = np.where(np.isfinite(d), d, far + pair_e)
         unk = (kinds[:, None] == ZONE_UNKNOWN) | (kinds[None, :] == ZONE_UNKNOWN)
         d = np.where(unk, d * pen, d)
         np.fill_diagonal(d, 0.0)
@@ -488,7 +511,7 @@ class FalconStrategy(Strategy):
         R, far, pen = fc.hybrid_search_radius_m, fc.far_cost_m, fc.unknown_penalty_factor
         m = len(local)
         pts = best_vp[local]
-        ch = chain[: max(0, 12)]  # the coverage path beyond a dozen nodes does not change the choice
+        ch = chain[: fc.sop_chain_max_nodes]
         ch_pos = node_pos[ch] if ch else np.zeros((0, 3))
         ch_free = np.array([nodes[j]["kind"] == ZONE_FREE for j in ch], dtype=bool)
         grid = belief.omap.grid
@@ -522,27 +545,21 @@ class FalconStrategy(Strategy):
             cost[1:, 1:] = ff
             t = solve_open_tour(cost, belief.cfg.tsp)
             return [local[a - 1] for a in t.order], [], t.solver
-        # deferral: cheapest insertion of a frontier into the coverage path after the end node
-        defer = np.full(m, np.inf)
-        for j in range(len(ch)):
-            if j + 1 < len(ch):
-                seg = cp_cost[ch[j] + 1, ch[j + 1] + 1]
-                ins = fc_len[:, j] + fc_len[:, j + 1] - seg
-            else:
-                ins = fc_len[:, j]
-            defer = np.minimum(defer, np.maximum(ins, 0.0))
-        n = m + 2
-        cost = np.zeros((n, n))
-        end = n - 1
-        cost[0, 1:m + 1] = best_len[local]
-        cost[1:m + 1, 1:m + 1] = ff
-        cost[1:m + 1, end] = fc_len[:, 0]
-        cost[0, end] = cp_cost[0, ch[0] + 1]
-        dfull = np.concatenate([[0.0], defer, [0.0]])
-        sol = solve_local_sop(cost, end, dfull, belief.cfg.tsp, max_exact=int(fc.sop_exact_max_frontiers))
-        if sol.fallback:
-            self.counters["sop_fallbacks"] += 1
-        return [local[a - 1] for a in sol.order], [local[a - 1] for a in sol.deferred], sol.solver
+        if m <= fc.sop_exact_max_frontiers:  # the SOP, exact, over the next chain nodes
+            seg = np.array([cp_cost[ch[j] + 1, ch[j + 1] + 1] for j in range(len(ch) - 1)])
+            sol = solve_chain_sop(best_len[local], ff, fc_len, seg)
+        else:  # many frontiers: all before the next node, a fixed-end path (LKH)
+            n = m + 2
+            cost = np.zeros((n, n))
+            cost[0, 1:m + 1] = best_len[local]
+            cost[1:m + 1, 1:m + 1] = ff
+            cost[1:m + 1, n - 1] = fc_len[:, 0]
+            cost[0, n - 1] = cp_cost[0, ch[0] + 1]
+            sol = solve_fixed_end_path(cost, n - 1, belief.cfg.tsp, max_exact=0)
+            sol.order = [a - 1 for a in sol.order]
+            if sol.fallback:
+                self.counters["sop_fallbacks"] += 1
+        return [local[a] for a in sol.order], [local[a] for a in sol.deferred], sol.solver
 
     @staticmethod
     def _refine(belief: Belief, fronts, refined: list[int], cands, starts, vp_len, vp_all,
