@@ -246,3 +246,84 @@ def test_triggers_are_falcons_fsm():
     assert (t.period_s, t.covered_fraction, t.truncate_m, t.near_end_s, t.min_time_s, t.lag_s) == (
         3.0, 0.25, 7.0, 0.05, 0.2, 0.1)
     assert t.in_flight and FalconStrategy().redecide_period_s(Config()) == 3.0
+
+
+def test_cp_costs_use_grid_paths_and_the_unknown_penalty():
+    """Drone row: the searched length to a free node, (far + distance) * factor to an unknown
+    one; node to node: the grid path between the node positions within the search radius,
+    the connectivity graph's path beyond it, both times the factor into an unknown zone."""
+    from scipy.sparse import csr_matrix
+
+    grid, state = _room_state()
+    zm = ZoneMap(grid, 2, 2.0)
+    zm.sync(state, None)
+    live = zm.live()
+    free = int(next(z for z in live if zm.kind[z] == ZONE_FREE))
+    unk = int(next(z for z in live if zm.kind[z] == ZONE_UNKNOWN))
+    comp = np.full(zm.next_label, -1, dtype=np.int64)
+    comp[live] = np.arange(len(live))
+    (a, b), w = next(iter(zm.edges.items()))
+    graph = csr_matrix(([w], ([comp[a]], [comp[b]])), shape=(len(live), len(live)))
+    nodes = [{"kind": ZONE_FREE, "zone": free, "pos": zm.centres(np.array([free]))[0], "fronts": [0]},
+             {"kind": ZONE_UNKNOWN, "zone": unk, "pos": zm.centres(np.array([unk]))[0], "fronts": []}]
+    node_pos = np.array([n["pos"] for n in nodes])
+    pos = np.array([0.3, 0.3, 0.2])
+
+    class Field:
+        def lengths(self, flats):
+            return np.array([1.5, np.inf])[: len(flats)]
+
+    fc = Config().falcon
+    cost = FalconStrategy._cp_matrix(zm, graph, comp, nodes, node_pos, pos, Field(), grid, fc)
+    eu = float(np.linalg.norm(node_pos[1] - pos))
+    assert cost[0, 1] == pytest.approx(1.5)
+    assert cost[0, 2] == pytest.approx((1000.0 + eu) * 2.0)
+    L = zm.path_length(node_pos[0], node_pos[1], through_unknown=True)
+    assert L >= float(np.linalg.norm(node_pos[0] - node_pos[1])) - 1e-9
+    assert cost[1, 2] == pytest.approx(2.0 * L) and cost[2, 1] == pytest.approx(2.0 * L)
+    from dataclasses import replace
+
+    far = FalconStrategy._cp_matrix(zm, graph, comp, nodes, node_pos, pos, Field(), grid,
+                                    replace(fc, hybrid_search_radius_m=0.01))
+    assert far[1, 2] == pytest.approx(2.0 * w)  # the graph's edge length, times the factor
+
+
+def test_local_tour_covers_the_first_zone_and_ends_towards_the_next_node():
+    """A known 15 x 5 m hall in three 5 m cells; frontiers 1, 2 in the drone's cell, 3 in the
+    middle cell, 4 in the far one: the coverage path runs cell 0, 1, 2; the local tour is 1, 2
+    (ending at the middle cell's node), the drone flies to 1 and watches 2."""
+    from opal_explore.config import MapConfig
+    from opal_explore.frontiers.finder import Frontier
+    from opal_explore.frontiers.viewpoints import Viewpoint
+    from opal_explore.geometry import Pose
+    from opal_explore.mapping.occupancy import OccupancyMap
+    from opal_explore.planning.search import GridPlanner
+    from opal_explore.strategies.base import Belief
+
+    grid = GridSpec.from_bounds((0, 0, 0), (15, 5, 2), 0.1)
+    omap = OccupancyMap(grid, MapConfig())
+    omap.set_states(np.arange(grid.size), np.full(grid.size, FREE, dtype=np.uint8))
+
+    def frontier(fid, xyz):
+        vp = Viewpoint(pos=np.asarray(xyz, dtype=float), yaw=0.0, coverage=40)
+        return Frontier(id=fid, cells=np.array([fid * 10], dtype=np.int64), average=np.asarray(xyz, float),
+                        viewpoints=[vp], tiny=False, bbox=(np.zeros(3, int), np.zeros(3, int)))
+
+    class Finder:
+        def __init__(self, fr):
+            self.fr = fr
+
+        def active(self):
+            return list(self.fr)
+
+    fronts = [frontier(1, (2.05, 2.55, 1.05)), frontier(2, (4.05, 2.55, 1.05)),
+              frontier(3, (7.55, 2.55, 1.05)), frontier(4, (12.55, 2.55, 1.05))]
+    b = Belief(pose=Pose(0.55, 2.55, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder(fronts),
+               planner=GridPlanner(grid), cfg=Config())
+    s = FalconStrategy()
+    d = s.decide(b)
+    r = d.record
+    assert r["cp_nodes"] == 3 and r["cp_tour_kinds"] == [ZONE_FREE] * 3
+    assert r["local_tour_ids"] == [1, 2] and r["deferred_ids"] == [] and r["sop_end"] == ZONE_FREE
+    assert d.target.frontier_id == 1 and len(d.target.watch) == 1
+    np.testing.assert_array_equal(d.target.watch[0], fronts[1].cells)
