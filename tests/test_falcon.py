@@ -250,8 +250,9 @@ def test_triggers_are_falcons_fsm():
 
 def test_cp_costs_use_grid_paths_and_the_unknown_penalty():
     """Drone row: the searched length to a free node, (far + distance) * factor to an unknown
-    one; node to node: the grid path between the node positions within the search radius,
-    the connectivity graph's path beyond it, both times the factor into an unknown zone."""
+    one; free node to free node: the grid path between their positions within the search
+    radius; into an unknown node: the connectivity graph's path (grid-path edges) times the
+    factor."""
     from scipy.sparse import csr_matrix
 
     grid, state = _room_state()
@@ -278,14 +279,14 @@ def test_cp_costs_use_grid_paths_and_the_unknown_penalty():
     eu = float(np.linalg.norm(node_pos[1] - pos))
     assert cost[0, 1] == pytest.approx(1.5)
     assert cost[0, 2] == pytest.approx((1000.0 + eu) * 2.0)
-    L = zm.path_length(node_pos[0], node_pos[1], through_unknown=True)
-    assert L >= float(np.linalg.norm(node_pos[0] - node_pos[1])) - 1e-9
-    assert cost[1, 2] == pytest.approx(2.0 * L) and cost[2, 1] == pytest.approx(2.0 * L)
-    from dataclasses import replace
-
-    far = FalconStrategy._cp_matrix(zm, graph, comp, nodes, node_pos, pos, Field(), grid,
-                                    replace(fc, hybrid_search_radius_m=0.01))
-    assert far[1, 2] == pytest.approx(2.0 * w)  # the graph's edge length, times the factor
+    assert w >= float(np.linalg.norm(node_pos[0] - node_pos[1])) - 1e-9  # a grid path's length
+    assert cost[1, 2] == pytest.approx(2.0 * w) and cost[2, 1] == pytest.approx(2.0 * w)  # graph, x factor
+    # two free nodes within the search radius: the grid path between them, no factor
+    nodes2 = [{**nodes[0], "pos": np.array([0.3, 0.3, 0.1])}, {**nodes[0], "pos": np.array([1.7, 0.3, 0.1])}]
+    pos2 = np.array([n["pos"] for n in nodes2])
+    c2 = FalconStrategy._cp_matrix(zm, graph, comp, nodes2, pos2, pos, Field(), grid, fc)
+    assert c2[1, 2] == pytest.approx(zm.path_length(pos2[0], pos2[1], through_unknown=False))
+    assert c2[1, 2] > 2.5  # straight 1.4 m; around the wall, through the door at y 1.4 - 1.8 m
 
 
 def test_local_tour_covers_the_first_zone_and_ends_towards_the_next_node():

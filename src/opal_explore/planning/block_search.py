@@ -1,5 +1,6 @@
 """A point-to-point shortest path on a small boolean block grid (FALCON's connectivity-graph edge
-lengths, strategies/falcon.py): A* with the straight-line heuristic (admissible and consistent
+lengths, strategies/falcon.py): the straight segment when it stays inside, else A* with the
+straight-line heuristic (admissible and consistent
 for 26-connected moves that cost their length), stops at the goal."""
 
 from __future__ import annotations
@@ -54,12 +55,25 @@ def _block_dijkstra(mask, si, sj, sk, gi, gj, gk, res):  # pragma: no cover - co
     return np.inf
 
 
+def line_of_sight(mask: np.ndarray, a, b) -> bool:
+    """Do the blocks along the segment between the centres of blocks ``a`` and ``b`` (sampled
+    every half block) all lie in ``mask``?"""
+    pa, pb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    n = int(math.ceil(2.0 * float(np.linalg.norm(pb - pa)))) + 1
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    idx = np.rint(pa + t * (pb - pa)).astype(np.int64)
+    return bool(mask[idx[:, 0], idx[:, 1], idx[:, 2]].all())
+
+
 def block_path_length(mask: np.ndarray, a, b, res: float) -> float:
-    """Shortest 26-connected path length (m, ``res`` per block) from block ``a`` to block ``b``
-    through the True blocks of ``mask`` (3D bool); inf when there is none."""
+    """Path length (m, ``res`` per block) from block ``a`` to block ``b`` through the True blocks
+    of ``mask`` (3D bool): the straight segment when it stays in the mask, else the shortest
+    26-connected path; inf when there is none."""
     m = np.ascontiguousarray(mask, dtype=np.bool_)
     a = [int(v) for v in a]
     b = [int(v) for v in b]
     if not (m[a[0], a[1], a[2]] and m[b[0], b[1], b[2]]):
         return math.inf
+    if line_of_sight(m, a, b):
+        return float(np.linalg.norm(np.subtract(a, b))) * float(res)
     return float(_block_dijkstra(m, a[0], a[1], a[2], b[0], b[1], b[2], float(res)))

@@ -490,11 +490,11 @@ class FalconStrategy(Strategy):
         kinds = np.array([nd["kind"] for nd in nodes])
         # within the search radius a grid search between the node positions (FALCON's A*), the
         # graph distance beyond it or when the search fails
-        for i in range(n):
-            for j in range(i + 1, n):
+        free_nodes = [i for i in range(n) if kinds[i] == ZONE_FREE]
+        for x, i in enumerate(free_nodes):  # unknown nodes: the graph (their edges are grid paths)
+            for j in free_nodes[x + 1:]:
                 if pair_e[i, j] <= R:
-                    L = zm.path_length(node_pos[i], node_pos[j],
-                                       through_unknown=bool(kinds[i] == ZONE_UNKNOWN or kinds[j] == ZONE_UNKNOWN))
+                    L = zm.path_length(node_pos[i], node_pos[j], through_unknown=False)
                     if math.isfinite(L):
                         d[i, j] = d[j, i] = L
         d = np.where(np.isfinite(d), d, far + pair_e)
