@@ -22,8 +22,9 @@ At every decision:
 4. Coverage tour (``calculateCostMatrixSingleThread``, ``planExploreMotionHGrid``): an open ATSP
    from the drone (planning/tsp.py). Drone -> free node: the grid path length (one search
    bounded at ``falcon.hybrid_search_radius_m``), else ``far_cost_m`` + the distance; drone ->
-   unknown node: (``far_cost_m`` + distance) * ``unknown_penalty_factor``; node -> node: graph
-   shortest path, times the factor when either node is unknown.
+   unknown node: (``far_cost_m`` + distance) * ``unknown_penalty_factor``; free node <-> free
+   node within the radius: the block search between their positions; other pairs (and failed
+   searches): the graph's shortest path; times the factor when either node is unknown.
 5. Local planner (``solveSOP``): the frontiers of the first node's zone (its cell's for an unknown
    zone) and of the drone's cell, on a path from the drone that ends at the next node after it;
    a frontier may instead be left for later along the coverage path at its cheapest insertion
