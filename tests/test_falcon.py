@@ -1,0 +1,330 @@
+"""FALCON's pieces on small hand-made cases: the SOP / fixed-end path solvers against brute
+force, the layered refinement, zones (free / unknown, incremental == rebuild with centres and
+edge lengths), frontier-to-zone assignment by viewpoint, edge costs = grid path lengths, the
+unknown penalty in the coverage-path costs, the local tour ending at the next node, triggers."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from opal_explore.config import Config, TspConfig
+from opal_explore.grid import GridSpec
+from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
+from opal_explore.planning.block_search import block_path_length
+from opal_explore.planning.sop import (
+    layered_path,
+    path_cost,
+    solve_chain_sop,
+    solve_fixed_end_path,
+)
+from opal_explore.strategies.falcon import (
+    ZONE_FREE,
+    ZONE_UNKNOWN,
+    FalconStrategy,
+    ZoneMap,
+    assign_frontiers,
+)
+
+
+def _brute_fixed_end(cost: np.ndarray, end: int) -> float:
+    inner = [k for k in range(1, cost.shape[0]) if k != end]
+    return min(path_cost(cost, list(p), end) for p in itertools.permutations(inner))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fixed_end_path_is_optimal_against_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    n = 8  # drone, 6 frontiers, end
+    cost = rng.uniform(1.0, 10.0, size=(n, n))
+    np.fill_diagonal(cost, 0.0)
+    end = 4
+    sol = solve_fixed_end_path(cost, end, TspConfig())
+    assert sol.solver == "exact"
+    assert sorted(sol.order) == [k for k in range(1, n) if k != end]
+    assert sol.cost == pytest.approx(_brute_fixed_end(cost, end))
+    assert sol.cost == pytest.approx(path_cost(cost, sol.order, end))
+
+
+def test_fixed_end_path_lkh_ends_at_the_end_node():
+    """Beyond the exact size the LKH transformation still gives a path that ends at ``end``,
+    no worse than the greedy path."""
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(0, 20, size=(14, 2))
+    cost = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    sol = solve_fixed_end_path(cost, 13, TspConfig(), max_exact=4)
+    assert sol.solver in ("lkh", "greedy")
+    assert sorted(sol.order) == list(range(1, 13))
+    exact = solve_fixed_end_path(cost, 13, TspConfig(), max_exact=12)
+    assert sol.cost <= exact.cost * 1.05 + 1e-9
+
+
+def _brute_chain(first, pair, fc, seg):
+    """Every frontier order and every placement of the chain nodes (in order) among them."""
+    m, L = fc.shape
+    best, arg = math.inf, None
+    for perm in itertools.permutations(range(m)):
+        for cuts in itertools.combinations_with_replacement(range(1, m + 1), L):
+            seq, ci = [], 0
+            for at in range(m + 1):
+                while ci < L and cuts[ci] == at:
+                    seq.append(("c", ci))
+                    ci += 1
+                if at < m:
+                    seq.append(("f", perm[at]))
+            c, prev = 0.0, ("d", 0)
+            for nd in seq:
+                if prev[0] == "d":
+                    c += first[nd[1]]
+                elif prev[0] == "f":
+                    c += pair[prev[1], nd[1]] if nd[0] == "f" else fc[prev[1], nd[1]]
+                else:
+                    c += fc[nd[1], prev[1]] if nd[0] == "f" else seg[prev[1]]
+                prev = nd
+            if c < best:
+                best, arg = c, seq
+    before = []
+    for nd in arg:
+        if nd[0] == "c":
+            break
+        before.append(nd[1])
+    after = [nd[1] for nd in arg if nd[0] == "f"][len(before):]
+    return best, before, after
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_chain_sop_is_optimal_against_brute_force(seed):
+    """Random points: the staged DP's cost, local tour (frontiers before the next node) and
+    deferred frontiers equal brute force over all orders and chain placements."""
+    rng = np.random.default_rng(seed)
+    m, L = 2 + seed % 3, 1 + seed % 3
+    P = rng.uniform(0, 10, size=(m + L + 1, 2))
+    D = np.linalg.norm(P[:, None] - P[None], axis=2)
+    first, pair, fc = D[0, 1:m + 1], D[1:m + 1, 1:m + 1], D[1:m + 1, m + 1:]
+    seg = np.array([D[m + 1 + k, m + 2 + k] for k in range(L - 1)])
+    sol = solve_chain_sop(first, pair, fc, seg)
+    best, before, after = _brute_chain(first, pair, fc, seg)
+    assert sol.cost == pytest.approx(best)
+    assert sol.order == before and sol.deferred == after
+
+
+def test_chain_sop_leaves_a_frontier_by_the_later_coverage_path_for_later():
+    """Frontiers 0, 1 lie by the drone, frontier 2 beside the second chain node: the local tour
+    is 0, 1 and ends at the first chain node; 2 waits."""
+    xy = {"d": (0, 0), 0: (1, 0), 1: (2, 0), 2: (8, 7), "c1": (3, 0), "c2": (8, 8)}
+    d = {(a, b): math.dist(xy[a], xy[b]) for a in xy for b in xy}
+    first = np.array([d["d", k] for k in range(3)])
+    pair = np.array([[d[a, b] for b in range(3)] for a in range(3)])
+    fc = np.array([[d[k, "c1"], d[k, "c2"]] for k in range(3)])
+    sol = solve_chain_sop(first, pair, fc, np.array([d["c1", "c2"]]))
+    assert sol.order == [0, 1] and sol.deferred == [2]
+
+
+def test_layered_path_takes_the_viewpoint_that_leads_to_the_end():
+    """Two layers of two candidates; the first layer's cheaper candidate leads away from the end
+    node, so the chain through the dearer one wins."""
+    first = np.array([1.0, 1.5])
+    hops = [np.array([[5.0, 5.0], [1.0, 1.0]])]
+    last = np.array([0.2, 3.0])
+    choice, total = layered_path(first, hops, last)
+    assert choice == [1, 0] and total == pytest.approx(1.5 + 1.0 + 0.2)
+
+
+# -- zones ----------------------------------------------------------------------------------------
+
+
+def _room_state() -> tuple[GridSpec, np.ndarray]:
+    """A 4 x 2 x 0.4 m box at 0.1 m: x < 2 m known free, x >= 2 m unknown, a wall at x = 1 m
+    with a door at y in [1.4, 1.8)."""
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 20, 4))
+    state = np.full(grid.shape, UNKNOWN, dtype=np.uint8)
+    state[:20] = FREE
+    state[10:12, :, :] = OCCUPIED
+    state[10:12, 14:18, :] = FREE
+    return grid, state
+
+
+def test_zones_split_free_and_unknown_per_cell():
+    grid, state = _room_state()
+    zm = ZoneMap(grid, 2, 2.0)  # blocks of 0.2 m, cells of 10 blocks (2 m)
+    zm.sync(state, None)
+    live = zm.live()
+    kinds = {int(z): int(zm.kind[z]) for z in live}
+    # cell 0 (x < 2 m): the wall with its door leaves one free zone; cell 1 (x >= 2 m): one unknown
+    assert sorted(kinds.values()) == [ZONE_FREE, ZONE_UNKNOWN]
+    free = next(z for z, k in kinds.items() if k == ZONE_FREE)
+    unk = next(z for z, k in kinds.items() if k == ZONE_UNKNOWN)
+    assert zm.count[free] == 10 * 10 * 2 - 1 * 8 * 2  # 200 blocks minus the wall's 16
+    assert zm.count[unk] == 200 and zm.unk[unk] == 200
+    assert set(zm.edges) == {(min(free, unk), max(free, unk))}
+    # the free zone's centre is one of its blocks
+    a = zm.anchor[free]
+    assert zm.lab[a[0], a[1], a[2]] == free
+
+
+def test_unknown_zone_needs_its_share_of_the_cell():
+    grid, state = _room_state()
+    state[20:, :, :] = FREE
+    state[30:32, 0:2, :] = UNKNOWN  # a 2 x 2 x 4-voxel pocket = 1 x 1 x 2 blocks: 2 of 200
+    zm = ZoneMap(grid, 2, 2.0, min_samples=1, min_unknown_share=0.1)
+    zm.sync(state, None)
+    assert not any(zm.kind[z] == ZONE_UNKNOWN for z in zm.live())
+    zm2 = ZoneMap(grid, 2, 2.0, min_samples=1, min_unknown_share=0.0)
+    zm2.sync(state, None)
+    assert sum(zm2.kind[z] == ZONE_UNKNOWN for z in zm2.live()) == 1
+
+
+def test_edge_cost_is_the_grid_path_length_around_a_wall():
+    """Free blocks with a wall between the two centres: the path goes around the wall's end,
+    longer than the straight line; the edge of two touching zones holds that length."""
+    mask = np.ones((10, 10, 1), dtype=bool)
+    mask[5, 0:8, 0] = False  # wall at x = 5 from y = 0 to 7
+    d = block_path_length(mask, np.array([2, 2, 0]), np.array([8, 2, 0]), 0.2)
+    straight = 6 * 0.2
+    assert d > straight + 0.5
+    # exact: (2,2) -> (4,7) -> (5,8) -> (6,7) -> (8,2)? the 26-connected optimum is 2 diagonals + rest
+    # lower bound: via the gap corner (5, 8): |(3, 6)| + |(3, 6)| in octile steps
+    octile = 2 * (3 * math.sqrt(2) + 3) * 0.2
+    assert d == pytest.approx(octile)
+    assert math.isinf(block_path_length(mask, np.array([2, 2, 0]), np.array([5, 2, 0]), 0.2))
+
+
+def _view(zm: ZoneMap):
+    parts, by_label = {}, {}
+    flat = zm.lab.ravel()
+    for z in np.unique(flat[flat > 0]):
+        key = frozenset(np.flatnonzero(flat == z).tolist())
+        parts[key] = (int(zm.kind[z]), int(zm.unk[z]), tuple(zm.anchor[z].tolist()),
+                      tuple(np.round(zm.centroids(np.array([z]))[0], 6)))
+        by_label[int(z)] = key
+    edges = {frozenset((by_label[a], by_label[b])): round(w, 9) for (a, b), w in zm.edges.items()}
+    return parts, edges
+
+
+def test_incremental_zones_with_kinds_centres_and_edge_lengths_match_a_rebuild():
+    rng = np.random.default_rng(7)
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 30, 10))
+    state = rng.choice([UNKNOWN, FREE, FREE, FREE, OCCUPIED], size=grid.shape).astype(np.uint8)
+    state[:, :, :] = np.where(rng.random(grid.shape) < 0.85, FREE, state)
+    changes = [(np.zeros(3, dtype=np.int64), np.array(grid.shape) - 1)]
+    inc = ZoneMap(grid, 2, 1.0, min_samples=3, min_unknown_share=0.02)
+    inc.sync(state, changes)
+    for lo, hi in [((3, 4, 0), (8, 9, 9)), ((25, 0, 2), (39, 29, 6))]:
+        box = tuple(slice(a, b + 1) for a, b in zip(lo, hi, strict=True))
+        state[box] = rng.choice([UNKNOWN, FREE, OCCUPIED], size=state[box].shape)
+        changes.append((np.array(lo), np.array(hi)))
+        inc.sync(state, changes)
+    fresh = ZoneMap(grid, 2, 1.0, min_samples=3, min_unknown_share=0.02)
+    fresh.sync(state, None)
+    assert len(inc.edges) > 10
+    assert _view(inc) == _view(fresh)
+
+
+def test_frontiers_go_to_zones_by_their_viewpoint():
+    """A viewpoint in the free zone beyond the wall's door joins that zone; a viewpoint inside
+    the wall joins the free zone of its cell; one in an unknown cell without a free zone, none."""
+    grid, state = _room_state()
+    state[12:20, :, :] = FREE
+    state[10:12, 14:18, :] = OCCUPIED  # close the door: two free zones in cell 0
+    zm = ZoneMap(grid, 2, 2.0)
+    zm.sync(state, None)
+    left = int(zm.lab[2, 5, 0])
+    right = int(zm.lab[8, 5, 0])
+    assert left != right and zm.kind[left] == ZONE_FREE and zm.kind[right] == ZONE_FREE
+    pts = np.array([[0.3, 1.0, 0.2], [1.7, 1.0, 0.2], [3.0, 1.0, 0.2]])
+    assert assign_frontiers(zm, pts) == [left, right, None]
+
+
+# -- the strategy ---------------------------------------------------------------------------------
+
+
+def test_triggers_are_falcons_fsm():
+    t = FalconStrategy().triggers(Config())
+    assert (t.period_s, t.covered_fraction, t.truncate_m, t.near_end_s, t.min_time_s, t.lag_s) == (
+        3.0, 0.25, 7.0, 0.05, 0.2, 0.1)
+    assert t.in_flight and FalconStrategy().redecide_period_s(Config()) == 3.0
+
+
+def test_cp_costs_use_grid_paths_and_the_unknown_penalty():
+    """Drone row: the searched length to a free node, (far + distance) * factor to an unknown
+    one; free node to free node: the grid path between their positions within the search
+    radius; into an unknown node: the connectivity graph's path (grid-path edges) times the
+    factor."""
+    from scipy.sparse import csr_matrix
+
+    grid, state = _room_state()
+    zm = ZoneMap(grid, 2, 2.0)
+    zm.sync(state, None)
+    live = zm.live()
+    free = int(next(z for z in live if zm.kind[z] == ZONE_FREE))
+    unk = int(next(z for z in live if zm.kind[z] == ZONE_UNKNOWN))
+    comp = np.full(zm.next_label, -1, dtype=np.int64)
+    comp[live] = np.arange(len(live))
+    (a, b), w = next(iter(zm.edges.items()))
+    graph = csr_matrix(([w], ([comp[a]], [comp[b]])), shape=(len(live), len(live)))
+    nodes = [{"kind": ZONE_FREE, "zone": free, "pos": zm.centres(np.array([free]))[0], "fronts": [0]},
+             {"kind": ZONE_UNKNOWN, "zone": unk, "pos": zm.centres(np.array([unk]))[0], "fronts": []}]
+    node_pos = np.array([n["pos"] for n in nodes])
+    pos = np.array([0.3, 0.3, 0.2])
+
+    class Field:
+        def lengths(self, flats):
+            return np.array([1.5, np.inf])[: len(flats)]
+
+    fc = Config().falcon
+    cost = FalconStrategy._cp_matrix(zm, graph, comp, nodes, node_pos, pos, Field(), grid, fc)
+    eu = float(np.linalg.norm(node_pos[1] - pos))
+    assert cost[0, 1] == pytest.approx(1.5)
+    assert cost[0, 2] == pytest.approx((1000.0 + eu) * 2.0)
+    assert w >= float(np.linalg.norm(node_pos[0] - node_pos[1])) - 1e-9  # a grid path's length
+    assert cost[1, 2] == pytest.approx(2.0 * w) and cost[2, 1] == pytest.approx(2.0 * w)  # graph, x factor
+    # two free nodes within the search radius: the grid path between them, no factor
+    nodes2 = [{**nodes[0], "pos": np.array([0.3, 0.3, 0.1])}, {**nodes[0], "pos": np.array([1.7, 0.3, 0.1])}]
+    pos2 = np.array([n["pos"] for n in nodes2])
+    c2 = FalconStrategy._cp_matrix(zm, graph, comp, nodes2, pos2, pos, Field(), grid, fc)
+    assert c2[1, 2] == pytest.approx(zm.path_length(pos2[0], pos2[1], through_unknown=False))
+    assert c2[1, 2] > 2.5  # straight 1.4 m; around the wall, through the door at y 1.4 - 1.8 m
+
+
+def test_local_tour_covers_the_first_zone_and_ends_towards_the_next_node():
+    """A known 15 x 5 m hall in three 5 m cells; frontiers 1, 2 in the drone's cell, 3 in the
+    middle cell, 4 in the far one: the coverage path runs cell 0, 1, 2; the local tour is 1, 2
+    (ending at the middle cell's node), the drone flies to 1 and watches 2."""
+    from opal_explore.config import MapConfig
+    from opal_explore.frontiers.finder import Frontier
+    from opal_explore.frontiers.viewpoints import Viewpoint
+    from opal_explore.geometry import Pose
+    from opal_explore.mapping.occupancy import OccupancyMap
+    from opal_explore.planning.search import GridPlanner
+    from opal_explore.strategies.base import Belief
+
+    grid = GridSpec.from_bounds((0, 0, 0), (15, 5, 2), 0.1)
+    omap = OccupancyMap(grid, MapConfig())
+    omap.set_states(np.arange(grid.size), np.full(grid.size, FREE, dtype=np.uint8))
+
+    def frontier(fid, xyz):
+        vp = Viewpoint(pos=np.asarray(xyz, dtype=float), yaw=0.0, coverage=40)
+        return Frontier(id=fid, cells=np.array([fid * 10], dtype=np.int64), average=np.asarray(xyz, float),
+                        viewpoints=[vp], tiny=False, bbox=(np.zeros(3, int), np.zeros(3, int)))
+
+    class Finder:
+        def __init__(self, fr):
+            self.fr = fr
+
+        def active(self):
+            return list(self.fr)
+
+    fronts = [frontier(1, (2.05, 2.55, 1.05)), frontier(2, (4.05, 2.55, 1.05)),
+              frontier(3, (7.55, 2.55, 1.05)), frontier(4, (12.55, 2.55, 1.05))]
+    b = Belief(pose=Pose(0.55, 2.55, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder(fronts),
+               planner=GridPlanner(grid), cfg=Config())
+    s = FalconStrategy()
+    d = s.decide(b)
+    r = d.record
+    assert r["cp_nodes"] == 3 and r["cp_tour_kinds"] == [ZONE_FREE] * 3
+    assert r["local_tour_ids"] == [1, 2] and r["deferred_ids"] == [] and r["sop_end"] == ZONE_FREE
+    assert d.target.frontier_id == 1 and len(d.target.watch) == 1
+    np.testing.assert_array_equal(d.target.watch[0], fronts[1].cells)
