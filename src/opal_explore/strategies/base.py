@@ -121,8 +121,8 @@ class Strategy(ABC):
         return ReplanTriggers(near_end_s=cfg.sim.near_end_s, period_s=period)
 
     def redecide_period_s(self, cfg: Config) -> float:
-        """The older spelling of ``triggers(cfg).period_s`` (a strategy may still override it)."""
-        return 0.0
+        """``triggers(cfg).period_s`` (the older spelling; a strategy may still override it)."""
+        return self.triggers(cfg).period_s
 
     def prepare(self, cfg: Config, say=None) -> None:  # noqa: B027 - optional hook
         """Before the mission (sim.run.explore): open what the strategy needs beyond the belief,
