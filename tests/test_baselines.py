@@ -20,9 +20,25 @@ from opal_explore.planning.search import GridPlanner
 from opal_explore.planning.tsp import solve_open_tour, tour_cost
 from opal_explore.strategies.base import Belief
 from opal_explore.strategies.common import flat_of
-from opal_explore.strategies.eden import TopoGraph, local_scores, route_regions
+from opal_explore.strategies.eden import (
+    EdenStrategy,
+    TopoGraph,
+    local_scores,
+    lookahead_points,
+    route_regions,
+)
 from opal_explore.strategies.falcon import ZoneMap, zone_adjacency, zone_labels
-from opal_explore.strategies.fuel import LINE_OF_SIGHT, LOWER_BOUND, SEARCHED, FuelStrategy, PoseRow
+from opal_explore.strategies.fuel import (
+    LINE_OF_SIGHT,
+    LOWER_BOUND,
+    SEARCHED,
+    FuelStrategy,
+    PoseRow,
+    good_viewpoints,
+    hop_lengths,
+    refine_local,
+    top_viewpoint,
+)
 from opal_explore.strategies.registry import make_strategy
 
 
@@ -318,11 +334,141 @@ def test_baseline_settings_are_validated():
 def test_baseline_short_mission_on_office_small(method):
     from opal_explore.sim.run import explore_metrics
 
-    cfg = make_config(sets=["sim.max_distance_m=12"])
+    # fuel's legs here are about 1 m (13 decisions in 12 m): a 0.5 s period re-decides in flight
+    sets = ["sim.max_distance_m=12"] + (["fuel.replan_period_s=0.5"] if method == "fuel" else [])
+    cfg = make_config(sets=sets)
     m = explore_metrics("office-small", method, cfg, start_index=0, seed=0)
     assert m["collisions"] == 0
     assert m["distance_m"] >= 12 and m["finished_reason"] == "distance_limit"
     assert m["coverage_pct"] > 15
     assert m["strategy"]["decisions"] >= 2
     if method == "fuel":
-        assert m["redecisions_periodic"] >= 1  # 12 m at 2 m/s outlasts the 1.5 s period
+        assert m["redecisions_periodic"] >= 1
+
+
+# -- fuel: FUEL's candidate filters, refinement hops and FSM numbers -----------------------------
+
+
+def _cluster(fid: int, vps: list[tuple[tuple[float, float, float], int]]) -> Frontier:
+    views = [Viewpoint(pos=np.asarray(p, dtype=float), yaw=0.0, coverage=c) for p, c in vps]
+    return Frontier(id=fid, cells=np.array([fid * 10], dtype=np.int64), average=views[0].pos.copy(),
+                    viewpoints=views, tiny=False, bbox=(np.zeros(3, int), np.zeros(3, int)))
+
+
+def test_fuel_good_viewpoints_skip_the_near_ones_and_stop_at_the_decayed_coverage():
+    """FUEL's getViewpointsInfo: coverage must stay above int(0.8 * 50) = 40 (so 40 stops the
+    scan), viewpoints within 0.75 m of the drone are skipped unless none is left."""
+    here = np.array([0.0, 0.0, 1.0])
+    f = _cluster(1, [((0.5, 0.0, 1.0), 50), ((2.0, 0.0, 1.0), 45), ((0.2, 0.3, 1.0), 44),
+                     ((3.0, 0.0, 1.0), 41), ((4.0, 0.0, 1.0), 40), ((5.0, 0.0, 1.0), 39)])
+    assert good_viewpoints(f, 15, 0.8) == [0, 1, 2, 3]
+    assert good_viewpoints(f, 15, 0.8, here, 0.75) == [1, 3]
+    assert good_viewpoints(f, 1, 0.8, here, 0.75) == [1]
+    near = _cluster(2, [((0.5, 0.0, 1.0), 50), ((0.0, 0.6, 1.0), 45)])
+    assert good_viewpoints(near, 15, 0.8, here, 0.75) == [0, 1]  # all near: the limit is dropped
+    assert top_viewpoint(f, here, 0.75) == 1 and top_viewpoint(near, here, 0.75) == 0
+
+
+def test_fuel_refinement_hops_are_costed_by_grid_search():
+    """Cluster A has two equal viewpoints 1 m either side of the drone's line: a1 at y = -1 and a2
+    at y = +1 (both 2.0 m from the drone); the last cluster's one viewpoint b at (2, -2) lies
+    behind a wall at x = 1.5 that ends at y = 0.5. Straight lines pick a1 (2.24 m to b, a2 3.6 m);
+    the grid search knows both go round the wall's end, a1's (~4.9 m) longer than a2's (~3.9 m)."""
+    grid = GridSpec.from_bounds((-3, -4, 0), (5, 4, 2), 0.1)
+    omap = open_map(grid)
+    c = grid.center_of(grid.unflat(np.arange(grid.size)))
+    wall = (np.abs(c[:, 0] - 1.5) < 0.1) & (c[:, 1] < 0.5)
+    omap.set_states(np.flatnonzero(wall), OCCUPIED)
+    b = Belief(pose=Pose(-0.95, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder([]),
+               planner=GridPlanner(grid), cfg=Config())
+    a = np.array([[0.55, -0.95, 1.05], [0.55, 1.05, 1.05]])
+    dst = np.array([[2.55, -1.95, 1.05]])
+    straight = np.linalg.norm(a - dst, axis=1)
+    hops = hop_lengths(b, a, dst, 8.0)
+    assert hops[1, 0] > straight[1] - 1e-6 and hops[0, 0] > straight[0] + 2.0  # round the wall
+    assert hops[0, 0] > hops[1, 0]
+    far = hop_lengths(b, a, dst, 1.0)  # bounded at 1 m: neither found, the lower bounds
+    np.testing.assert_allclose(far[:, 0], straight)
+    pos, yaws = [a, dst], [np.zeros(2), np.zeros(1)]
+    first = np.array([2.0 / 2.0, 2.0 / 2.0])
+    assert refine_local(first, pos, yaws, 2.0, 90.0) == [0, 0]  # straight lines: a1
+    assert refine_local(first, pos, yaws, 2.0, 90.0, [hops]) == [1, 0]  # grid search: a2
+
+
+def test_fuel_and_eden_triggers_are_their_fsm_numbers_and_fuel_watches_every_cluster():
+    cfg = Config()
+    t = FuelStrategy().triggers(cfg)
+    assert (t.in_flight, t.period_s, t.near_end_s, t.covered_fraction, t.min_time_s, t.lag_s) == \
+        (True, 1.5, 0.5, 0.2, 0.5, 0.2)
+    assert FuelStrategy().redecide_period_s(cfg) == 1.5
+    e = EdenStrategy().triggers(cfg)
+    assert (e.in_flight, e.period_s, e.near_end_s, e.covered_fraction, e.lag_s) == (True, 1.25, 0.15, None, 0.1)
+    assert EdenStrategy().redecide_period_s(cfg) == 1.25
+    grid = GridSpec.from_bounds((-5, -3, 0), (6, 3, 2), 0.1)
+    fronts = [frontier_at(1, (1.2, 0.05, 1.05)), frontier_at(2, (3.0, 0.05, 1.05)),
+              frontier_at(3, (-1.5, 0.05, 1.05))]
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=open_map(grid), frontiers=Finder(fronts),
+               planner=GridPlanner(grid), cfg=cfg)
+    d = FuelStrategy().decide(b)
+    assert d.target.frontier_id == 3
+    assert sorted(int(w[0]) for w in d.target.watch) == [10, 20]  # the cells of clusters 1 and 2
+
+
+def test_fuel_refinement_skips_a_viewpoint_nearer_than_min_candidate_dist():
+    """One cluster, its best viewpoint 0.5 m from the drone, its second 2 m away: FUEL's
+    refinement does not consider the near one (min_candidate_dist 0.75 m); set to 0, it does."""
+    grid = GridSpec.from_bounds((-5, -3, 0), (6, 3, 2), 0.1)
+    f = _cluster(4, [((0.55, 0.05, 1.05), 50), ((2.05, 0.05, 1.05), 45)])
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=open_map(grid), frontiers=Finder([f]),
+               planner=GridPlanner(grid), cfg=Config())
+    assert FuelStrategy().decide(b).record["viewpoint_index"] == 1
+    b.cfg = make_config(sets=["fuel.min_candidate_dist_m=0"])
+    assert FuelStrategy().decide(b).record["viewpoint_index"] == 0
+
+
+# -- eden: the grid path's lookahead point, amp, the reached rule --------------------------------
+
+
+def test_eden_aims_the_turn_at_the_grid_path_lookahead_point():
+    """The drone at the origin, a wall at x = 1 with a door at y = 2..3; a viewpoint at (2, 0)
+    behind it: its grid path first heads to the door, so the point 2.4 m along it lies toward +y,
+    not toward +x where the viewpoint is. Flying +y, the turn onto that point is small."""
+    grid = GridSpec.from_bounds((-3, -3, 0), (5, 5, 2), 0.1)
+    omap = open_map(grid, wall_x=1.0, door_y=(2.0, 3.0))
+    planner = GridPlanner(grid)
+    here = np.array([0.05, 0.05, 1.05])
+    pts = np.array([[2.05, 0.05, 1.05], [-1.95, 0.05, 1.05], [0.05, 1.05, 1.05]])
+    flats = np.array([flat_of(grid, p) for p in pts], dtype=np.int64)
+    field = planner.distance_field(omap, here, targets=flats)
+    lengths = field.lengths(flats)
+    aim = lookahead_points(field, flats, pts, lengths, 2.4)
+    assert aim[0, 1] > 1.0 and aim[0, 0] < 1.0  # toward the door
+    assert abs(field.length(flat_of(grid, aim[0])) - 2.4) < 0.15  # 2.4 m along the path
+    np.testing.assert_allclose(aim[1:], pts[1:])  # straight paths of 2.0 and 1.0 m: the viewpoint
+    yt = np.zeros(3)
+    up = np.array([0.0, 1.0, 0.0])
+    s_aim = local_scores(lengths, aim - here, yt, up, 2.0, 3.0, 0.3, 0.5, 0.5, 1.75)
+    s_vp = local_scores(lengths, pts - here, yt, up, 2.0, 3.0, 0.3, 0.5, 0.5, 1.75)
+    assert s_aim[0] > s_vp[0]  # the path's direction is nearly the flight's
+    np.testing.assert_allclose(s_aim[1:], s_vp[1:])
+
+
+def test_eden_halves_short_paths_and_drops_a_reached_target():
+    """Two clusters in the open: one viewpoint 1.0 m away (a path under 1.8 m: half score), one
+    2.5 m away. Without amp the near one wins (exp(-0.3 * 0.5) > exp(-0.3 * 1.25)); with it
+    0.5 * 0.861 = 0.43 < 0.687, the far one. Having reached it (within 1.04 m, yaw within
+    0.25 rad), EDEN drops that viewpoint and turns to the other."""
+    grid = GridSpec.from_bounds((-5, -3, 0), (6, 3, 2), 0.1)
+    near, far = frontier_at(1, (1.05, 0.05, 1.05)), frontier_at(2, (-2.45, 0.05, 1.05))
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=open_map(grid), frontiers=Finder([near, far]),
+               planner=GridPlanner(grid), cfg=Config())
+    eden = EdenStrategy()
+    d = eden.decide(b)
+    assert d.target.frontier_id == 2
+    assert d.record["score"] == pytest.approx(math.exp(-0.3 * 2.5 / 2.0), abs=2e-3)
+    b.cfg = make_config(sets=["eden.short_path_factor=1"])
+    assert EdenStrategy().decide(b).target.frontier_id == 1
+    b.cfg = Config()
+    b.pose = Pose(-1.95, 0.05, 1.05, 0.1)  # 0.5 m from the target, yaw 0.1 rad off: reached
+    d2 = eden.decide(b)
+    assert eden.counters["reached_removed"] == 1 and d2.target.frontier_id == 1

@@ -11,6 +11,7 @@ from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
 from opal_explore.frontiers import FrontierFinder, downsample_cells
 from opal_explore.frontiers.kernels import evaluate_viewpoints
+from opal_explore.frontiers.viewpoints import ViewpointSampler
 from opal_explore.geometry import Pose, bearing, wrap_angle
 from opal_explore.grid import GridSpec
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN, OccupancyMap
@@ -189,15 +190,22 @@ def test_floor_level_cluster_gets_viewpoints_clamped_into_band():
     assert_good_viewpoints(finder, omap, grid, cfg, f)
 
 
-def test_dormant_cluster_wakes_up_with_same_id_when_its_surroundings_become_known():
-    grid, omap, finder, cfg = make((10.0, 6.0, 3.0))
+@pytest.mark.parametrize("through_unknown", [True, False])
+def test_dormant_cluster_wakes_up_with_same_id_when_its_surroundings_become_known(through_unknown):
+    """A slab of known space with nowhere to stand is dormant; free space appears 0.5 m from it,
+    unknown voxels in between. With rays through unknown voxels the slab's cells are seen from
+    there and it wakes with its id; with FUEL's rule (unknown voxels stop rays) the gap hides
+    them: it stays dormant, its id kept."""
+    cfg = Config()
+    cfg.frontier.coverage_through_unknown = through_unknown
+    grid, omap, finder, cfg = make((10.0, 6.0, 3.0), cfg)
     set_box(omap, finder, (40, 0, 0), (45, 59, 29), FREE)  # a 0.6 m slab: nowhere to stand
     slab = {f.id for f in finder.active()}
     assert slab and all(finder.get(i).dormant for i in slab)
     removed, added = set_box(omap, finder, (0, 0, 0), (34, 59, 29), FREE)  # space at x < 3.5 m
     assert not set(removed) & slab
     woke = [i for i in slab if not finder.get(i).dormant]
-    assert woke
+    assert bool(woke) == through_unknown
     for i in woke:
         assert_good_viewpoints(finder, omap, grid, cfg, finder.get(i))
 
@@ -213,8 +221,9 @@ def test_coverage_counts_cells_in_frustum_with_unblocked_rays():
     behind = np.array([[5.05, 2.05, 1.55]])  # farther than nothing, facing -x
     args = (grid.origin_array, grid.resolution)
 
-    def cover(st, c):
-        yaw, cov = evaluate_viewpoints((st, nx, ny, nz, *args), c, pts, idx, (0.1, 5.0, 1.0, 0.75), -1, 10)
+    def cover(st, c, unknown_blocks=False):
+        yaw, cov = evaluate_viewpoints((st, nx, ny, nz, *args), c, pts, idx, (0.1, 5.0, 1.0, 0.75), -1, 10,
+                                       unknown_blocks)
         return float(yaw[0]), int(cov[0])
 
     yaw, cov = cover(state, cam)
@@ -226,9 +235,42 @@ def test_coverage_counts_cells_in_frustum_with_unblocked_rays():
     assert cover(wall, cam)[1] == 0
     fog = state.copy()
     fog[box_flat(grid, (25, 0, 0), (25, ny - 1, nz - 1))] = UNKNOWN
-    assert cover(fog, cam)[1] == 25  # unknown voxels do not block
+    assert cover(fog, cam)[1] == 25  # the old rule: unknown voxels do not block
+    assert cover(fog, cam, unknown_blocks=True)[1] == 0  # FUEL's rule: they do
     far = np.array([[0.05, 2.05, 1.55]])  # 3.95 m: in range; limit range to 3.5 m
-    assert evaluate_viewpoints((state, nx, ny, nz, *args), far, pts, idx, (0.1, 3.5, 1.0, 0.75), -1, 10)[1][0] == 0
+    assert evaluate_viewpoints((state, nx, ny, nz, *args), far, pts, idx, (0.1, 3.5, 1.0, 0.75), -1, 10,
+                               True)[1][0] == 0
+
+
+def test_unknown_pocket_on_the_line_of_sight_hides_cells_with_the_fuel_rule():
+    """A viewpoint at x = 1.05 m looks along +x at a 5 x 5 patch of cells at x = 4.05 m (j 18..22,
+    k 13..17). An unknown pocket at i = 38 (x 3.8..3.9 m), j 18..19, every k: there every ray is
+    within 0.02 m of its target's own y (t >= 0.92), so the pocket lies on the rays to the 10 cells
+    with j 18 or 19 and on no other. Rays through unknown voxels: 25 cells; stopped there: 15."""
+    cfg = Config()
+    grid, omap, _, _ = make((6.0, 4.0, 3.0), cfg)
+    nx, ny, nz = grid.shape
+    state = np.full(grid.size, FREE, dtype=np.uint8)
+    state[box_flat(grid, (38, 18, 0), (38, 19, nz - 1))] = UNKNOWN
+    idx = np.array([(40, j, k) for j in range(18, 23) for k in range(13, 18)], dtype=np.int64)
+    pts, cam = grid.center_of(idx), np.array([[1.05, 2.05, 1.55]])
+    call = ((state, nx, ny, nz, grid.origin_array, grid.resolution), cam, pts, idx, (0.1, 5.0, 1.0, 0.75), -1, 10)
+    assert int(evaluate_viewpoints(*call, False)[1][0]) == 25
+    assert int(evaluate_viewpoints(*call, True)[1][0]) == 15
+    # through the sampler and its setting (the default is FUEL's rule): fewer cells seen, never more
+    omap.set_states(np.arange(grid.size, dtype=np.int64), FREE)
+    omap.set_states(box_flat(grid, (38, 18, 0), (38, 19, nz - 1)), UNKNOWN)
+    assert not Config().frontier.coverage_through_unknown
+    seen = {}
+    cfg.frontier.max_viewpoints = 10_000  # every candidate, not only the best (which avoid the pocket)
+    for through in (True, False):
+        cfg.frontier.coverage_through_unknown = through
+        vps = ViewpointSampler(grid, cfg.frontier, cfg.camera).viewpoints(omap, pts.mean(axis=0), grid.flat(idx))
+        seen[through] = {tuple(np.round(v.pos, 3)): v.coverage for v in vps}
+    assert seen[True] and max(seen[True].values()) == 25
+    common = set(seen[True]) & set(seen[False])
+    assert all(seen[False][p] <= seen[True][p] for p in common)
+    assert sum(seen[False].values()) < sum(seen[True].values())
 
 
 def test_pruned_viewpoint_ranking_equals_full_evaluation():
@@ -241,8 +283,8 @@ def test_pruned_viewpoint_ranking_equals_full_evaluation():
     phi = np.linspace(-math.pi, math.pi, 48, endpoint=False)
     cand = np.stack([3.0 + 2.0 * np.cos(phi), 3.0 + 2.0 * np.sin(phi), np.full(48, 1.5)], axis=1)
     args = ((state, nx, ny, nz, grid.origin_array, grid.resolution), cand, pts, idx, (0.1, 5.0, 1.0, 0.75))
-    _, full = evaluate_viewpoints(*args, -1, 48)
-    _, pruned = evaluate_viewpoints(*args, 15, 5)
+    _, full = evaluate_viewpoints(*args, -1, 48, True)
+    _, pruned = evaluate_viewpoints(*args, 15, 5, True)
     rank = lambda cov: [c for c in np.argsort(-cov, kind="stable") if cov[c] > 15][:5]  # noqa: E731
     assert rank(full) == rank(pruned) and len(rank(full)) == 5
     assert np.array_equal(full[rank(full)], pruned[rank(pruned)])

@@ -63,6 +63,8 @@ class FrontierConfig:
     viewpoint_angle_step_deg: float = 15.0
     min_viewpoint_coverage: int = 15  # keep candidates covering more than this many cells
     max_viewpoints: int = 15  # ranked viewpoints kept per cluster
+    coverage_through_unknown: bool = False  # coverage rays pass unknown voxels (the old rule); False:
+    #                                         unknown voxels stop them (FUEL/FALCON frontier_finder.cpp countVisibleCells)
     covered_fraction: float = 0.2  # a target is covered when this share of its cells left the frontier
     update_margin_m: float = 1.0  # the changed box grows by this before the rescan
 
@@ -104,6 +106,13 @@ class FuelConfig:
     """FUEL-style tour over the clusters (Zhou et al. 2021; FUEL's exploration_manager/launch/algorithm.xml)."""
 
     replan_period_s: float = 1.5  # motion time between tour re-plans in flight (fsm/thresh_replan3); 0: off
+    near_end_s: float = 0.5  # re-plan when the trajectory has less than this left (fsm/thresh_replan1)
+    covered_min_time_s: float = 0.5  # no covered-frontier re-plan before this long on a trajectory (fsm/thresh_replan2)
+    covered_fraction: float = 0.2  # any cluster with this share of its cells no longer frontier asks for a
+    #                                re-plan (frontier/min_view_finish_fraction; frontier_finder.cpp isFrontierCovered)
+    replan_lag_s: float = 0.2  # a plan made in flight starts this long after the decision (fsm/replan_time)
+    min_candidate_dist_m: float = 0.75  # viewpoints nearer the drone are skipped by the refinement and the
+    #                                     refinement radius (frontier/min_candidate_dist; getViewpointsInfo)
     refine_local: bool = True  # exploration/refine_local
     refined_num: int = 7  # clusters along the tour whose viewpoints are refined (exploration/refined_num)
     refined_radius_m: float = 5.0  # stop refining past this distance once 2 are in (exploration/refined_radius)
@@ -136,6 +145,15 @@ class EdenConfig:
     yaw_gain: float = 1.75  # weight of the yaw time |dyaw| / yaw_rate_max in t (MR_DTG/YawGain)
     h_thresh_m: float = 7.0  # local layer: regions within 0.8 * this of path join the first routed one (MR_DTG/H_thresh)
     replan_period_s: float = 1.25  # motion time between re-decisions in flight (Exp/replan_duration); 0: off
+    near_end_s: float = 0.15  # re-plan this long before the trajectory ends (eden.cpp: replan_t_ = min(
+    #                           replan_duration, duration - 0.15))
+    replan_lag_s: float = 0.1  # a plan made in flight starts this long after the decision (Exp/reach_out_t)
+    reach_m: float = 1.039  # a target within this distance of the drone ... (eden.cpp ViewPointsCheck:
+    reach_yaw_rad: float = 0.25  # ... and this yaw is reached: dropped, re-plan (|LowResMap/node_*| = |(0.6, 0.6, 0.6)|)
+    lookahead_m: float = 2.4  # the score's turn direction and radius aim at the grid path's point this far
+    #                           along (mr_dtg_plus_path_search.cpp FindFastExpTarget: path_temp[4], nodes of 0.6 m)
+    short_path_m: float = 1.8  # paths shorter (fewer than four 0.6 m nodes) score half (FindFastExpTarget: amp)
+    short_path_factor: float = 0.5  # ... this factor (amp)
 
 
 @dataclass
@@ -234,6 +252,7 @@ class Config:
             "oracle.tsp_timeout_s": self.oracle.tsp_timeout_s,
             "eden.lambda_a": self.eden.lambda_a,
             "eden.h_thresh_m": self.eden.h_thresh_m,
+            "fuel.covered_fraction": self.fuel.covered_fraction,
         }
         for name, value in positive.items():
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -253,6 +272,9 @@ class Config:
         if not self.planner.replan_min_gain_m >= 0:
             raise OpalInputError("setting planner.replan_min_gain_m must not be negative")
         for name in ("fuel.replan_period_s", "falcon.replan_period_s", "eden.replan_period_s",
+                     "fuel.near_end_s", "fuel.covered_min_time_s", "fuel.replan_lag_s", "fuel.min_candidate_dist_m",
+                     "eden.near_end_s", "eden.replan_lag_s", "eden.reach_m", "eden.reach_yaw_rad",
+                     "eden.lookahead_m", "eden.short_path_m", "eden.short_path_factor",
                      "eden.lambda_e", "eden.acc_gain", "eden.yaw_gain"):
             sec, key = name.split(".")
             v = getattr(getattr(self, sec), key)
@@ -263,6 +285,8 @@ class Config:
             sec, key = name.split(".")
             if getattr(getattr(self, sec), key) < 1:
                 raise OpalInputError(f"setting {name} must be at least 1")
+        if not self.fuel.covered_fraction <= 1:
+            raise OpalInputError("setting fuel.covered_fraction must lie in (0, 1]")
         if not 0 <= self.fuel.max_decay <= 1:
             raise OpalInputError("setting fuel.max_decay must lie in [0, 1]")
         if not 0 < self.oracle.cover_fraction <= 1 or not 0 <= self.oracle.finish_fraction <= 1:

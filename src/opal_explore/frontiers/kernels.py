@@ -188,9 +188,11 @@ def _axis_setup(p, o, res, cur, d):
 
 
 @njit(cache=True, nogil=True, no_cpython_wrapper=True)
-def _ray_blocked(state, nx, ny, nz, origin, res, p, target):
+def _ray_blocked(state, nx, ny, nz, origin, res, p, target, unknown_blocks):
     """True when the segment from world point ``p`` to the centre of voxel ``target`` passes an
-    OCCUPIED voxel (the start and end voxels excluded; unknown voxels do not block)."""
+    OCCUPIED voxel, or an UNKNOWN one when ``unknown_blocks`` (FUEL's and FALCON's
+    ``countVisibleCells``); the start voxel (the viewpoint) and the end voxel (the frontier cell,
+    known free) are not tested."""
     ti, tj, tk = target[0], target[1], target[2]
     ci = int(math.floor((p[0] - origin[0]) / res))
     cj = int(math.floor((p[1] - origin[1]) / res))
@@ -218,7 +220,8 @@ def _ray_blocked(state, nx, ny, nz, origin, res, p, target):
             return False
         if ci < 0 or ci >= nx or cj < 0 or cj >= ny or ck < 0 or ck >= nz:
             return False
-        if state[(ci * ny + cj) * nz + ck] == OCCUPIED:
+        v = state[(ci * ny + cj) * nz + ck]
+        if v == OCCUPIED or (unknown_blocks and v == UNKNOWN):
             return True
 
 
@@ -255,14 +258,15 @@ def _order_desc(values, top):
 
 
 @njit(cache=True, nogil=True)
-def evaluate_viewpoints(grid, cand, pts, pts_idx, cam, min_coverage, max_keep):
+def evaluate_viewpoints(grid, cand, pts, pts_idx, cam, min_coverage, max_keep, unknown_blocks):
     """Yaw and coverage of each candidate position ``cand`` (M, 3) for target cells ``pts`` (N, 3)
     (world centres, voxel indices ``pts_idx``) in the map ``grid = (state, nx, ny, nz, origin,
     resolution)``, with the camera ``cam = (min_range, max_range, tan_h, tan_v)``.
 
     The yaw is the mean bearing of the cells within range (FUEL: the camera faces the cluster);
     the coverage is the number of cells inside the level pinhole frustum at that yaw (and within
-    ``min_range..max_range``) whose ray from the candidate passes no OCCUPIED voxel.
+    ``min_range..max_range``) whose ray from the candidate passes no OCCUPIED voxel and, when
+    ``unknown_blocks``, no UNKNOWN voxel (FUEL's and FALCON's ``countVisibleCells``).
 
     Only the ranking matters, so rays are cast best-bound first: the frustum count (no rays) bounds
     the coverage; once ``max_keep`` candidates have an exact coverage above every remaining bound,
@@ -312,7 +316,7 @@ def evaluate_viewpoints(grid, cand, pts, pts_idx, cam, min_coverage, max_keep):
         count = 0
         for n in range(pts.shape[0]):
             if _in_frustum(p, cy, sn, pts[n], min_range, max_range, tan_h, tan_v) and \
-                    not _ray_blocked(state, nx, ny, nz, origin, res, p, pts_idx[n]):
+                    not _ray_blocked(state, nx, ny, nz, origin, res, p, pts_idx[n], unknown_blocks):
                 count += 1
         cover[c] = count
         # insert into the descending list of the best exact coverages

@@ -8,8 +8,10 @@ floor, through a table) the first traversable height within a few voxels is take
 must be inside the box and traversable in the map (FREE, no unknown or occupied voxel within the
 clearance, in the band). Its yaw is the mean bearing of the cluster's downsampled cells within
 camera range; its coverage is the number of those cells inside the level camera frustum at that
-yaw whose ray passes no occupied voxel (unknown voxels do not block). Candidates covering more
-than ``min_viewpoint_coverage`` cells are kept, best first, at most ``max_viewpoints``.
+yaw whose ray passes no occupied and no unknown voxel (FUEL's and FALCON's ``countVisibleCells``;
+``frontier.coverage_through_unknown`` lets rays pass unknown voxels, the rule before 2026-12-20).
+Candidates covering more than ``min_viewpoint_coverage`` cells are kept, best first, at most
+``max_viewpoints``.
 """
 
 from __future__ import annotations
@@ -100,7 +102,8 @@ class ViewpointSampler:
             (omap.state, nx, ny, nz, self.grid.origin_array, self.grid.resolution),
             np.ascontiguousarray(cand), t_pos, t_idx,
             (self.camera.min_range_m, self.camera.max_range_m, self.tan_h, self.tan_v),
-            self.cfg.min_viewpoint_coverage, self.cfg.max_viewpoints)
+            self.cfg.min_viewpoint_coverage, self.cfg.max_viewpoints,
+            not self.cfg.coverage_through_unknown)
         keep = np.flatnonzero(cover > self.cfg.min_viewpoint_coverage)
         keep = keep[np.argsort(-cover[keep], kind="stable")][: self.cfg.max_viewpoints]
         return [Viewpoint(cand[c].copy(), float(yaws[c]), int(cover[c])) for c in keep]

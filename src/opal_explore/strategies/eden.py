@@ -9,13 +9,17 @@ grid). Graph distances from the drone and between regions go to a fast approxima
 (nearest neighbour + or-opt, planning/tsp.py).
 
 Local layer (EDEN's ``FindFastExpTarget``): the viewpoints of the first region of the route and
-of every region within ``0.8 * eden.h_thresh_m`` of path are scored ``exp(-lambda_e * t)`` with
-``t = max(L / v1, yaw_gain * |dyaw| / yaw_rate_max) + a_cost`` (``GetGainExp1``), ``L`` the grid
-path length (one search from the pose), ``a_cost`` the time of the turn from the last flight
-direction onto the viewpoint (see :func:`local_scores`): a heading change costs time, so the
-drone keeps going the way it flies. As in EDEN there is no information-gain factor (its
-viewpoints all see enough). The strategy is asked again every ``eden.replan_period_s`` of
-flight (EDEN re-plans every ``Exp/replan_duration``). The graph is updated incrementally (new cells, nodes that stopped being traversable,
+of every region within ``0.8 * eden.h_thresh_m`` of path are scored ``amp * exp(-lambda_e * t)``
+with ``t = max(L / v1, yaw_gain * |dyaw| / yaw_rate_max) + a_cost`` (``GetGainExp1``), ``L`` the
+grid path length (one search from the pose), ``a_cost`` the time of the turn from the flight
+direction (``Belief.velocity``; at rest the last flight direction) onto the grid path's point
+``eden.lookahead_m`` along it (EDEN's ``path_temp[4]``; see :func:`local_scores`), ``amp``
+``eden.short_path_factor`` for paths under ``eden.short_path_m`` (fewer than four 0.6 m nodes),
+else 1: a heading change costs time, so the drone keeps going the way it flies. As in EDEN there
+is no information-gain factor (its viewpoints all see enough). A target viewpoint the drone came
+within ``eden.reach_m`` and ``eden.reach_yaw_rad`` of is removed (``ViewPointsCheck``). The
+strategy is asked again in flight by EDEN's FSM numbers (:meth:`EdenStrategy.triggers`). The
+graph is updated incrementally (new cells, nodes that stopped being traversable,
 blocked edges retried a few at a time every few decisions).
 """
 
@@ -33,7 +37,7 @@ from opal_explore.frontiers.finder import Frontier
 from opal_explore.grid import GridSpec
 from opal_explore.planning.search import segment_free
 from opal_explore.planning.tsp import solve_open_tour
-from opal_explore.strategies.base import Belief, Decision, Strategy
+from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy
 from opal_explore.strategies.common import (
     begin_decision,
     finish,
@@ -185,7 +189,8 @@ def local_scores(lengths: np.ndarray, offsets: np.ndarray, yaw_times: np.ndarray
     ``MultiDtgPlus::GetGainExp1``: ``t = max(L / v1, yaw_gain * t_yaw) + a_cost``. Hovering
     (``prev_dir`` None): ``a_cost = 0``, ``v1 = v_max``. Moving: the turn from the velocity to the
     viewpoint's direction is an arc of angle ``theta = 2 acos(d . v)`` through the viewpoint,
-    radius ``r = |offset| / sin(theta / 2)``, turned at ``omega = sqrt(a_max lambda_a / r)``:
+    radius ``r = |offset| / sin(theta / 2)`` (``offset``: from the drone to the grid path's point
+    ``eden.lookahead_m`` along, EDEN's ``path_temp[4]``), turned at ``omega = sqrt(a_max lambda_a / r)``:
     ``a_cost = acc_gain * theta / omega`` and ``v1 = min(r omega, v_max)``. There is no
     information-gain factor: EDEN's viewpoints all have enough gain, the score is time alone."""
     n = np.linalg.norm(offsets, axis=1)
@@ -206,15 +211,57 @@ def local_scores(lengths: np.ndarray, offsets: np.ndarray, yaw_times: np.ndarray
     return np.where(np.isfinite(lengths), out, 0.0)
 
 
+def _vp_key(fid: int, pos) -> tuple[int, tuple[float, float, float]]:
+    p = np.asarray(pos, dtype=float)
+    return int(fid), (round(float(p[0]), 3), round(float(p[1]), 3), round(float(p[2]), 3))
+
+
+def lookahead_points(field, flats: np.ndarray, pts: np.ndarray, lengths: np.ndarray, lookahead_m: float) -> np.ndarray:
+    """Per candidate, the point its grid path from the drone reaches ``lookahead_m`` along it (EDEN's
+    ``path_temp[4]``: the fifth node of the low-resolution path, nodes of 0.6 m), the candidate
+    itself when the path is shorter or unknown."""
+    out = np.array(pts, dtype=float, copy=True).reshape(-1, 3)
+    for n in range(len(out)):
+        if not (math.isfinite(lengths[n]) and lengths[n] > lookahead_m):
+            continue
+        idx = field.path_indices(int(flats[n]))
+        if idx is None:
+            continue
+        along = field.lengths(idx)
+        k = min(int(np.searchsorted(along, lookahead_m)), len(idx) - 1)  # lengths grow along the path
+        out[n] = field.grid.center_of(field.grid.unflat(idx[k:k + 1]))[0]
+    return out
+
+
+def moving_direction(belief: Belief, min_speed_mps: float = 0.01) -> np.ndarray | None:
+    """Unit direction of ``Belief.velocity`` when the drone moves (EDEN's ``vs``: ``|vs| < 0.01``
+    is hovering); at rest the last flight direction stands in, as the mission brakes before it
+    decides (see :func:`last_direction`)."""
+    v = belief.velocity
+    if v is not None:
+        n = float(np.linalg.norm(v))
+        if n >= min_speed_mps:
+            return np.asarray(v, dtype=float) / n
+    return last_direction(belief)
+
+
 class EdenStrategy(Strategy):
     name = "eden"
 
     def __init__(self) -> None:
         self.graph: TopoGraph | None = None
         self.counters: Counter[str] = Counter()
+        self._last: tuple[int, np.ndarray, float] | None = None  # last target: frontier id, position, yaw
+        self._reached: set[tuple[int, tuple[float, float, float]]] = set()  # viewpoints dropped as reached
 
-    def redecide_period_s(self, cfg) -> float:
-        return float(cfg.eden.replan_period_s)
+    def triggers(self, cfg) -> ReplanTriggers:
+        """EDEN's FSM (eden_fsm.cpp, eden.cpp): re-plan ``Exp/replan_duration`` after the
+        trajectory starts or 0.15 s before it ends, whichever is first, and when the target
+        viewpoint is seen (``ViewPointsCheck``: here its frontier covered, the default
+        ``frontier.covered_fraction``); a plan starts ``Exp/reach_out_t`` after the decision."""
+        ec = cfg.eden
+        return ReplanTriggers(in_flight=True, period_s=ec.replan_period_s, near_end_s=ec.near_end_s,
+                              lag_s=ec.replan_lag_s)
 
     def decide(self, belief: Belief) -> Decision:
         cfg = belief.cfg
@@ -222,6 +269,7 @@ class EdenStrategy(Strategy):
         grid = belief.omap.grid
         omap = belief.omap
         rec, fronts = begin_decision(self, belief)
+        self._check_reached(belief)
         if not fronts:
             return finish(rec)
         if self.graph is None:
@@ -272,6 +320,20 @@ class EdenStrategy(Strategy):
             return nearest_anywhere(belief, rec)
         return self._local(belief, [regions[keys[i]] for i in order], float(drone_to[order[0]]), rec)
 
+    def _check_reached(self, belief: Belief) -> None:
+        """EDEN's ``ViewPointsCheck``: the last target is reached when the drone is within
+        ``eden.reach_m`` of it with its yaw within ``eden.reach_yaw_rad``; a reached viewpoint is
+        removed (``RemoveVp``): never a candidate again."""
+        if self._last is None:
+            return
+        fid, pos, yaw = self._last
+        ec = belief.cfg.eden
+        dyaw = abs((yaw - belief.pose.yaw + math.pi) % (2 * math.pi) - math.pi)
+        if float(np.linalg.norm(pos - np.asarray(belief.pose.xyz, dtype=float))) < ec.reach_m and dyaw < ec.reach_yaw_rad:
+            self._reached.add(_vp_key(fid, pos))
+            self.counters["reached_removed"] += 1
+            self._last = None
+
     def _local(self, belief: Belief, routed: list[list[Frontier]], route_m: float, rec: dict) -> Decision:
         """EDEN's ``FindFastExpTarget``: the candidates are the viewpoints of the first region of
         the route and of every region whose nearest viewpoint is within ``0.8 * h_thresh_m`` of
@@ -279,8 +341,8 @@ class EdenStrategy(Strategy):
         cfg = belief.cfg
         ec, vcfg = cfg.eden, cfg.vehicle
         grid = belief.omap.grid
-        here = belief.pose.xyz
-        prev = last_direction(belief)
+        here = np.asarray(belief.pose.xyz, dtype=float)
+        prev = moving_direction(belief)
         ring = cfg.frontier.viewpoint_ring_max_m
         near_m = 0.8 * ec.h_thresh_m
         # regions that may lie within near_m of path (straight line is a lower bound)
@@ -288,27 +350,33 @@ class EdenStrategy(Strategy):
                 if min(float(np.linalg.norm(np.asarray(vp.pos) - here)) for f in reg for vp in f.viewpoints) <= near_m]
         for start in range(len(routed)):
             regs = [start] + [k for k in near if k != start]
-            cand = [(k, f, i) for k in regs for f in routed[k] for i in range(len(f.viewpoints))]
+            cand = [(k, f, i) for k in regs for f in routed[k] for i in range(len(f.viewpoints))
+                    if _vp_key(f.id, f.viewpoints[i].pos) not in self._reached]
+            if not cand:
+                continue
             pts = np.array([f.viewpoints[i].pos for _, f, i in cand], dtype=float)
             flats = np.array([flat_of(grid, p) for p in pts], dtype=np.int64)
             bound = max(2.0 * (route_m + ring) + 5.0, near_m) if start == 0 else None
             field = belief.planner.distance_field(belief.omap, here, max_length_m=bound, targets=flats)
             lengths = field.lengths(flats)
             region = np.array([k for k, _, _ in cand])
-            best_of = {k: float(np.min(lengths[region == k])) for k in regs}
+            best_of = {k: float(np.min(lengths[region == k], initial=np.inf)) for k in regs}
             ok = np.array([k == start or best_of[k] <= near_m for k in region])
             lengths = np.where(ok, lengths, np.inf)
             if not np.isfinite(lengths).any():
                 continue
             yt = np.array([yaw_time_s(belief.pose.yaw, f.viewpoints[i].yaw, vcfg.yaw_rate_max_dps)
                            for _, f, i in cand])
-            score = local_scores(lengths, pts - here, yt, prev, vcfg.v_max_mps, vcfg.a_max_mps2,
+            aim = lookahead_points(field, flats, pts, lengths, ec.lookahead_m)
+            score = local_scores(lengths, aim - here, yt, prev, vcfg.v_max_mps, vcfg.a_max_mps2,
                                  ec.lambda_e, ec.lambda_a, ec.acc_gain, ec.yaw_gain)
+            score = score * np.where(lengths < ec.short_path_m, ec.short_path_factor, 1.0)  # EDEN's amp
             j = int(np.argmax(score))
             _, f, i = cand[j]
             rec.update({"local_candidates": int(np.isfinite(lengths).sum()), "local_regions": len(regs),
                         "score": round(float(score[j]), 4), "chosen_id": int(f.id), "viewpoint_index": int(i),
                         "route_skip": start})
+            self._last = (int(f.id), np.asarray(f.viewpoints[i].pos, dtype=float).copy(), float(f.viewpoints[i].yaw))
             return Decision(action="go", target=viewpoint_target(f, i, field, grid), record=rec)
         self.counters["local_empty"] += 1
         return nearest_anywhere(belief, rec)

@@ -20,12 +20,18 @@ At every decision:
    move always rests on an exact cost; the other depot entries stay lower bounds, so with an
    optimal tour solver the first cluster is the one the exact depot row would give.
 3. Local refinement (FUEL's ``refineLocalTour``): for the first ``fuel.refined_num`` clusters
-   along the tour (stopping past ``fuel.refined_radius_m`` once two are in), choose one of each
-   cluster's good viewpoints (coverage >= ``max_decay`` of its best) minimising the chained cost;
-   the first hop from the pose costs above (a viewpoint with only a lower bound is left out), the
-   later hops by straight line.
-4. Fly to the first refined viewpoint. Re-decided when the target is covered, blocked, invalid
-   or reached, and every ``fuel.replan_period_s`` of flight (FUEL's periodic re-plan).
+   along the tour (stopping past ``fuel.refined_radius_m`` once two are in, measured to the best
+   viewpoint at least ``fuel.min_candidate_dist_m`` away: ``getTopViewpointsInfo``), choose one of
+   each cluster's good viewpoints (``getViewpointsInfo``: coverage above ``int(max_decay * best)``,
+   those nearer than ``fuel.min_candidate_dist_m`` to the drone skipped unless none is left; the
+   last cluster keeps only its first) minimising the chained cost; the first hop from the pose
+   costs as above, with the heading change from ``Belief.velocity`` (a viewpoint with only a lower
+   bound is left out), the later hops by line of sight, else a grid search bounded at
+   ``fuel.search_max_m``, else the lower bound (FUEL's ``ViewNode::searchPath``).
+4. Fly to the first refined viewpoint. Re-decided in flight by FUEL's FSM (:meth:`triggers`):
+   the trajectory nearly done (``fuel.near_end_s``), any cluster ``fuel.covered_fraction``
+   covered after ``fuel.covered_min_time_s`` on the trajectory (the target's cells and
+   ``Target.watch``: every other cluster's), every ``fuel.replan_period_s``.
 """
 
 from __future__ import annotations
@@ -38,9 +44,9 @@ import numpy as np
 
 from opal_explore.frontiers.finder import Frontier
 from opal_explore.planning.cost import planner_cost
-from opal_explore.planning.search import path_length, segment_free
+from opal_explore.planning.search import GridPlanner, path_length, segment_free
 from opal_explore.planning.tsp import solve_open_tour
-from opal_explore.strategies.base import Belief, Decision, Strategy
+from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy
 from opal_explore.strategies.common import (
     begin_decision,
     finish,
@@ -56,24 +62,52 @@ def _key(f: Frontier) -> PairKey:
     return f.id, (round(float(p[0]), 3), round(float(p[1]), 3), round(float(p[2]), 3))
 
 
-def good_viewpoints(f: Frontier, top_view_num: int, max_decay: float) -> list[int]:
-    """Indices of the viewpoints FUEL's refinement considers: the top ones with coverage at least
-    ``max_decay`` of the best (``getViewpointsInfo``)."""
-    best = f.viewpoints[0].coverage
-    return [i for i, vp in enumerate(f.viewpoints[:top_view_num]) if vp.coverage >= max_decay * best] or [0]
+def good_viewpoints(f: Frontier, top_view_num: int, max_decay: float, here: np.ndarray | None = None,
+                    min_dist_m: float = 0.0) -> list[int]:
+    """Indices of the viewpoints FUEL's refinement considers (``getViewpointsInfo``): in coverage
+    order, at most ``top_view_num``, stopping at the first whose coverage is not above
+    ``int(max_decay * best)``; viewpoints nearer than ``min_dist_m`` to ``here`` are skipped, unless
+    that leaves none (then the distance limit is ignored)."""
+    thresh = int(f.viewpoints[0].coverage * max_decay)
+
+    def scan(limit: bool) -> list[int]:
+        out: list[int] = []
+        for i, vp in enumerate(f.viewpoints):
+            if len(out) >= top_view_num or vp.coverage <= thresh:
+                break
+            if limit and float(np.linalg.norm(np.asarray(vp.pos, dtype=float) - here)) < min_dist_m:
+                continue
+            out.append(i)
+        return out
+
+    return (scan(True) if here is not None and min_dist_m > 0 else []) or scan(False) or [0]
+
+
+def top_viewpoint(f: Frontier, here: np.ndarray, min_dist_m: float) -> int:
+    """The cluster's viewpoint FUEL's ``getTopViewpointsInfo`` reports: the best one at least
+    ``min_dist_m`` from ``here``, else the best."""
+    for i, vp in enumerate(f.viewpoints):
+        if float(np.linalg.norm(np.asarray(vp.pos, dtype=float) - here)) >= min_dist_m:
+            return i
+    return 0
 
 
 def refine_local(first_cost: np.ndarray, positions: list[np.ndarray], yaws: list[np.ndarray],
-                 v_max: float, yaw_rate_dps: float) -> list[int]:
+                 v_max: float, yaw_rate_dps: float, hop_lengths: list[np.ndarray] | None = None) -> list[int]:
     """Layered shortest path (FUEL's ``refineLocalTour``): layer k holds candidate viewpoints of
-    the k-th cluster on the tour; ``first_cost`` holds the costs from the pose to layer 0; later
-    hops cost ``max(|p_a - p_b| / v_max, |dyaw| / yaw_rate)``. Returns the chosen index per layer."""
+    the k-th cluster on the tour; ``first_cost`` holds the costs from the pose to layer 0; the hop
+    from viewpoint a of layer k-1 to b of layer k costs ``max(L / v_max, |dyaw| / yaw_rate)``
+    (``ViewNode::computeCost`` at rest), ``L = hop_lengths[k-1][a, b]`` (straight lines when None).
+    Returns the chosen index per layer."""
     acc = np.asarray(first_cost, dtype=float)
     back: list[np.ndarray] = []
     for k in range(1, len(positions)):
-        d = np.linalg.norm(positions[k - 1][:, None, :] - positions[k][None, :, :], axis=2) / v_max
+        if hop_lengths is None:
+            length = np.linalg.norm(positions[k - 1][:, None, :] - positions[k][None, :, :], axis=2)
+        else:
+            length = hop_lengths[k - 1]
         dy = np.abs((yaws[k][None, :] - yaws[k - 1][:, None] + math.pi) % (2 * math.pi) - math.pi)
-        hop = np.maximum(d, dy / math.radians(yaw_rate_dps))
+        hop = np.maximum(length / v_max, dy / math.radians(yaw_rate_dps))
         tot = acc[:, None] + hop
         back.append(np.argmin(tot, axis=0))
         acc = tot.min(axis=0)
@@ -81,6 +115,35 @@ def refine_local(first_cost: np.ndarray, positions: list[np.ndarray], yaws: list
     for b in reversed(back):
         choice.append(int(b[choice[-1]]))
     return choice[::-1]
+
+
+def hop_lengths(belief: Belief, src: np.ndarray, dst: np.ndarray, bound_m: float,
+                counters: Counter[str] | None = None, planner: GridPlanner | None = None) -> np.ndarray:
+    """Path lengths (m) from each of ``src`` (A, 3) to each of ``dst`` (B, 3), as FUEL's
+    ``ViewNode::searchPath`` gives them: the straight length when the segment is traversable,
+    else a grid search bounded at ``bound_m`` (one bounded distance field per source, on
+    ``planner``, default the belief's), else the lower bound ``max(straight line, bound)``."""
+    planner = planner or belief.planner
+    esc = belief.cfg.planner.escape_radius_m
+    d = np.linalg.norm(src[:, None, :] - dst[None, :, :], axis=2)
+    out = np.maximum(d, bound_m)
+    flats = flats_of(belief.omap.grid, dst)
+    for a in range(len(src)):
+        rest = []
+        for b in range(len(dst)):
+            if d[a, b] < 1e-9 or segment_free(belief.omap, src[a], dst[b], escape_radius_m=esc):
+                out[a, b] = d[a, b]
+            elif d[a, b] <= bound_m:
+                rest.append(b)
+        if rest:
+            field = planner.distance_field(belief.omap, src[a], max_length_m=bound_m,
+                                           targets=flats[rest], escape_radius_m=esc)
+            got = field.lengths(flats[rest])
+            ok = np.isfinite(got)
+            out[a, np.asarray(rest)[ok]] = got[ok]
+            if counters is not None:
+                counters["hop_searches"] += 1
+    return out
 
 
 # how a length from the pose is known
@@ -158,10 +221,18 @@ class FuelStrategy(Strategy):
 
     def __init__(self) -> None:
         self._pairs: dict[tuple[PairKey, PairKey], float] = {}  # path length between best viewpoints
+        self._hop_planner: GridPlanner | None = None  # the refinement's hop searches (keeps the pose row's field)
         self.counters: Counter[str] = Counter()
 
-    def redecide_period_s(self, cfg) -> float:
-        return float(cfg.fuel.replan_period_s)
+    def triggers(self, cfg) -> ReplanTriggers:
+        """FUEL's FSM (fast_exploration_fsm.cpp, numbers from algorithm.xml): re-plan when the
+        trajectory has under ``thresh_replan1`` left, when any cluster is covered past
+        ``thresh_replan2`` (``isFrontierCovered``: the target's and every watched cluster's cells),
+        every ``thresh_replan3``; the new plan starts ``replan_time`` after the decision."""
+        fc = cfg.fuel
+        return ReplanTriggers(in_flight=True, period_s=fc.replan_period_s, near_end_s=fc.near_end_s,
+                              covered_fraction=fc.covered_fraction, min_time_s=fc.covered_min_time_s,
+                              lag_s=fc.replan_lag_s)
 
     # -- pair costs ---------------------------------------------------------------------------
 
@@ -255,49 +326,63 @@ class FuelStrategy(Strategy):
             return finish(rec)
         keys = [_key(f) for f in fronts]
         self._update_pairs(belief, fronts, keys)
-        cands = [good_viewpoints(f, fc.top_view_num, fc.max_decay) for f in fronts]
-        row = PoseRow(belief, fronts, cands, fc.search_max_m)
+        here = np.asarray(belief.pose.xyz, dtype=float)
+        near_m = fc.min_candidate_dist_m
+        cands = [good_viewpoints(f, fc.top_view_num, fc.max_decay, here, near_m) for f in fronts]
+        row_cands = [[0] + [i for i in c if i != 0] for c in cands]  # the tour's depot row: the best first
+        row = PoseRow(belief, fronts, row_cands, fc.search_max_m)
         order, tour = self._tour(belief, fronts, keys, row, rec)
         self.counters["pose_searches"] += row.searches
-        wider = [list(range(min(len(f.viewpoints), fc.top_view_num))) for f in fronts] if order is None else cands
-        if wider != cands:
+        if order is None:
             # no good viewpoint of any cluster is reachable, but a cluster's lesser ones may be
             # (its best lies in a pocket of free space the drone cannot enter): rather than end the
             # flight, every viewpoint FUEL keeps (top_view_num) stands in
-            self.counters["widened_to_all_viewpoints"] += 1
-            cands = wider
-            row = PoseRow(belief, fronts, cands, fc.search_max_m)
-            order, tour = self._tour(belief, fronts, keys, row, rec)
-            self.counters["pose_searches"] += row.searches
+            wider = [list(range(min(len(f.viewpoints), fc.top_view_num))) for f in fronts]
+            if wider != row_cands:
+                self.counters["widened_to_all_viewpoints"] += 1
+                cands = row_cands = wider
+                row = PoseRow(belief, fronts, row_cands, fc.search_max_m)
+                order, tour = self._tour(belief, fronts, keys, row, rec)
+                self.counters["pose_searches"] += row.searches
         if order is None:
             rec["clusters"] = len(fronts)
             return finish(rec)
         yaw0 = belief.pose.yaw
-        # local refinement of the first clusters along the tour
+        # local refinement of the first clusters along the tour (the radius test on the viewpoint
+        # getTopViewpointsInfo reports: the best one at least min_candidate_dist away)
         layers = [order[0]]
         if fc.refine_local:
             layers = []
             for k in order[: fc.refined_num]:
                 layers.append(k)
-                if np.linalg.norm(fronts[k].viewpoints[0].pos - belief.pose.xyz) > fc.refined_radius_m and len(layers) >= 2:
+                top = fronts[k].viewpoints[top_viewpoint(fronts[k], here, near_m)].pos
+                if np.linalg.norm(top - here) > fc.refined_radius_m and len(layers) >= 2:
                     break
-        pos = [np.array([fronts[k].viewpoints[i].pos for i in cands[k]], dtype=float) for k in layers]
-        yaws = [np.array([fronts[k].viewpoints[i].yaw for i in cands[k]], dtype=float) for k in layers]
+        layer_vps = [list(cands[k]) for k in layers]
+        if len(layers) > 1:  # FUEL keeps only the first viewpoint of the last cluster refined
+            layer_vps[-1] = layer_vps[-1][:1]
+        pos = [np.array([fronts[k].viewpoints[i].pos for i in vs], dtype=float) for k, vs in zip(layers, layer_vps, strict=True)]
+        yaws = [np.array([fronts[k].viewpoints[i].yaw for i in vs], dtype=float) for k, vs in zip(layers, layer_vps, strict=True)]
         sl0 = row.cluster(layers[0])
-        first = [row.length[i] if row.exact(i) else math.inf for i in range(sl0.start, sl0.stop)]
-        here, vel = belief.pose.xyz, belief.velocity
+        rows0 = [sl0.start + row_cands[layers[0]].index(i) for i in layer_vps[0]]
+        first = [row.length[r] if row.exact(r) else math.inf for r in rows0]
+        vel = belief.velocity  # FUEL's computeCost: the heading change from the velocity, first hop only
         c0 = np.array([planner_cost(L, yaw0, y, vcfg, w_dir, velocity=vel, direction=p - here)
                        for L, y, p in zip(first, yaws[0], pos[0], strict=True)])
-        choice = refine_local(c0, pos, yaws, vcfg.v_max_mps, vcfg.yaw_rate_max_dps)
+        if len(pos) > 1 and (self._hop_planner is None or self._hop_planner.grid is not grid):
+            self._hop_planner = GridPlanner(grid)
+        hops = [hop_lengths(belief, pos[k - 1], pos[k], fc.search_max_m, self.counters, self._hop_planner)
+                for k in range(1, len(pos))]
+        choice = refine_local(c0, pos, yaws, vcfg.v_max_mps, vcfg.yaw_rate_max_dps, hops)
         f = fronts[layers[0]]
         pick = choice[0]
         if not math.isfinite(c0[pick]):  # the refined viewpoint has no exact cost: best one that has
             pick = int(np.argmin(c0))
-        vp_index = cands[layers[0]][pick]
+        vp_index = layer_vps[0][pick]
         self.counters["refined_changes"] += int(vp_index != 0)
-        by_cost = [cands[layers[0]][i] for i in np.argsort(c0, kind="stable")]
+        by_cost = [layer_vps[0][i] for i in np.argsort(c0, kind="stable")]
         by_cost += [i for i in range(len(f.viewpoints)) if i not in by_cost]
-        field = row.path_field(sl0.start + pick)
+        field = row.path_field(rows0[pick])
         self.counters["target_without_path"] += int(field is None)
         rec.update({
             "clusters": len(fronts), "tour_ids": [int(fronts[k].id) for k in order[:12]],
@@ -305,7 +390,10 @@ class FuelStrategy(Strategy):
             "refined_ids": [int(fronts[k].id) for k in layers], "viewpoint_index": int(vp_index),
             "chosen_id": int(f.id), "pose_searches": row.searches,
         })
-        return Decision(action="go", target=viewpoint_target(f, vp_index, field, grid, order=by_cost), record=rec)
+        target = viewpoint_target(f, vp_index, field, grid, order=by_cost)
+        # FUEL's isFrontierCovered checks every cluster (dormant ones too), not only the target's
+        target.watch = [g.cells for g in belief.frontiers.active() if g.id != f.id]
+        return Decision(action="go", target=target, record=rec)
 
     def summary(self) -> dict[str, Any]:
         return {k: int(v) for k, v in sorted(self.counters.items())}
