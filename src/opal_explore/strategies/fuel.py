@@ -122,8 +122,12 @@ def hop_lengths(belief: Belief, src: np.ndarray, dst: np.ndarray, bound_m: float
     """Path lengths (m) from each of ``src`` (A, 3) to each of ``dst`` (B, 3), as FUEL's
     ``ViewNode::searchPath`` gives them: the straight length when the segment is traversable,
     else a grid search bounded at ``bound_m`` (one bounded distance field per source, on
-    ``planner``, default the belief's), else the lower bound ``max(straight line, bound)``."""
+    ``planner``, default the belief's), else the lower bound ``max(straight line, bound)``.
+    Grid path lengths between traversable voxels are symmetric, so the fields start from the
+    smaller side (the last refined cluster keeps one viewpoint: one field for that hop)."""
     planner = planner or belief.planner
+    if len(dst) < len(src):
+        return hop_lengths(belief, dst, src, bound_m, counters, planner).T
     esc = belief.cfg.planner.escape_radius_m
     d = np.linalg.norm(src[:, None, :] - dst[None, :, :], axis=2)
     out = np.maximum(d, bound_m)
