@@ -454,7 +454,7 @@ def test_eden_aims_the_turn_at_the_grid_path_lookahead_point():
 
 
 def test_eden_halves_short_paths_and_drops_a_reached_target():
-    """Two clusters in the open: one viewpoint 1.0 m away (a path under 1.8 m: half score), one
+    """Two clusters in the open: one viewpoint 1.0 m away (a path under 1.5 m: half score), one
     2.5 m away. Without amp the near one wins (exp(-0.3 * 0.5) > exp(-0.3 * 1.25)); with it
     0.5 * 0.861 = 0.43 < 0.687, the far one. Having reached it (within 1.04 m, yaw within
     0.25 rad), EDEN drops that viewpoint and turns to the other."""

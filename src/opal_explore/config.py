@@ -152,7 +152,8 @@ class EdenConfig:
     reach_yaw_rad: float = 0.25  # ... and this yaw is reached: dropped, re-plan (|LowResMap/node_*| = |(0.6, 0.6, 0.6)|)
     lookahead_m: float = 2.4  # the score's turn direction and radius aim at the grid path's point this far
     #                           along (mr_dtg_plus_path_search.cpp FindFastExpTarget: path_temp[4], nodes of 0.6 m)
-    short_path_m: float = 1.8  # paths shorter (fewer than four 0.6 m nodes) score half (FindFastExpTarget: amp)
+    short_path_m: float = 1.5  # paths shorter score half (FindFastExpTarget: amp, a path of fewer than four
+    #                            0.6 m nodes: at most two steps, under 2.5 steps of 0.6 m)
     short_path_factor: float = 0.5  # ... this factor (amp)
 
 
