@@ -90,7 +90,9 @@ def test_decisions_record_the_evidence(nfp_run):
             if f["id"] in d["vicinity_ids"]:
                 assert f["admissible"] is True and f["cost"] is not None
                 assert math.dist(f["average"], d["pose"][:3]) <= 10.0 + 1e-6
-        if d["gate"] == "branch":
+        if d["gate"] == "branch" and not d["vicinity_ids"]:  # the pan left V empty: recovery or finish
+            assert d["pan"] is True and (d["recovery_to"] is not None or d["chosen_id"] is None)
+        elif d["gate"] == "branch":
             assert d["pan"] is True and d["chosen_id"] in d["vicinity_ids"]
             costs = {f["id"]: f["cost"] for f in d["frontiers"] if f["id"] in d["vicinity_ids"]}
             assert costs[d["chosen_id"]] == min(costs.values())  # NFP: lowest planner cost in V
