@@ -1,40 +1,58 @@
-"""The observable set's and the oracle's speed, and the oracle distance against opal-nfp@10's.
+"""The observable set's and the oracle's speed, and the oracle against opal-nfp@10 and nearest
+at equal coverage.
 
     observable_first_s   observable set of a generated 40 x 40 x 4 m building (seed 7, as
                          perf.py), first use: nothing cached (target <= 60 s)
     observable_cached_s  the same set loaded from the cache in a fresh scene object (target < 1 s)
-    oracle_plan_s        the oracle's planning on that building: set cover, path lengths, LKH
-                         tour (target <= 120 s)
-    per scene            oracle, opal-nfp@10 and nearest distance and coverage from start 0,
-                         seed 0, ``distance / oracle distance`` of opal-nfp@10 and of nearest,
-                         and whether the oracle's distance is not longer than either (issue 8
-                         asks so on the built-in scenes), as a table
+    oracle_plan_s        the oracle's planning on that building: set cover, its local search,
+                         path lengths, LKH tours (target <= 120 s on 2 cores)
+    per scene and start  the oracle's distance and final coverage, and each method's distance
+                         when it first reached that coverage (curve.csv; "n/r": never), over the
+                         oracle's own distance to it; issue 16 asks that the oracle fly no
+                         farther than any method at equal coverage on every scene and start
 
-Usage: ``python benchmarks/oracle.py [--quick | --scenes] [--workers N]`` (``--quick``: the
-building only; ``--scenes``: the per-scene rows only; ``--workers``: missions in parallel, 1 by
-default). The cache folder is a fresh temporary one, so "first use" really is first.
+Rows: complex_office (starts 0-2), office-small, a generated 20 x 16 m building (seed 31) and
+office-medium (start 0). Usage: ``python benchmarks/oracle.py [--quick | --scenes]
+[--workers N] [--out DIR] [--rerun oracle]`` (``--quick``: the 40 x 40 m building only;
+``--scenes``: the per-scene rows only; ``--workers``: missions in parallel, 1 by default;
+``--out``: keep the run folders there and reuse a finished one, so that the baselines fly once;
+``--rerun``: methods flown again even when their folder holds a run). The observable-set cache
+is a fresh temporary folder for the building (so "first use" really is first) and the usual one
+for the rows.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
+import shutil
 import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 from _common import run_mission, shared_scene
 
-SHARED = ["complex_office", "octa_maze"]
 METHODS = ["oracle", "opal-nfp@10", "nearest"]
+# (scene, start index): a generated building is "building-<seed>" (20 x 16 m, one storey)
+ROWS = [("complex_office", 0), ("complex_office", 1), ("complex_office", 2), ("office-small", 0),
+        ("building-31", 0), ("office-medium", 0)]
 
 
-def scene_names() -> list[str]:
-    """The shared scenes above, then every built-in scene."""
-    from opal_explore.world.builtin import builtin_names
+def scene_spec(name: str, out: Path) -> str:
+    """A scene's spec for ``load_scene``: shared scenes by path, generated ones written once."""
+    if name in ("complex_office", "octa_maze", "simple_room"):
+        return shared_scene(name)
+    if name.startswith("building-"):
+        from opal_explore.world.procedural import generate_building, write_scene
 
-    return SHARED + list(builtin_names())
+        folder = out / "scenes" / name
+        if not folder.is_dir():
+            return str(write_scene(generate_building(seed=int(name.split("-")[1]), name=name), folder))
+        return str(next(folder.glob("*.yaml")))
+    return name
 
 
 def building() -> dict:
@@ -68,29 +86,60 @@ def building() -> dict:
             "oracle_plan_s": oracle.info["plan_s"], "oracle": oracle.info}
 
 
-def _mission(job: tuple[str, str]) -> tuple[str, str, dict]:
-    name, method = job
-    spec = shared_scene(name) if name in ("complex_office", "octa_maze", "simple_room") else name
-    return name, method, run_mission(spec, method)
+def _mission(job: tuple[str, str, int, str, bool]) -> tuple[tuple[str, str, int], dict]:
+    """One mission into OUT/<scene>/<method>/<start>, or the finished one found there."""
+    name, method, start, out, rerun = job
+    folder = Path(out) / name / method / str(start)
+    if rerun and folder.exists():
+        shutil.rmtree(folder)
+    if not (folder / "metrics.json").is_file():
+        if folder.exists():
+            shutil.rmtree(folder)
+        run_mission(scene_spec(name, Path(out)), method, start_index=start, out=str(folder))
+    return (name, method, start), json.loads((folder / "metrics.json").read_text())
 
 
-def scene_row(name: str, by: dict) -> dict:
-    o, n, g = by[(name, "oracle")], by[(name, "opal-nfp@10")], by[(name, "nearest")]
-    return {"scene": name, "oracle_m": o["distance_m"], "oracle_cov": o["coverage_pct"],
-            "oracle_plan_s": o["strategy"]["plan_s"], "viewpoints": o["strategy"]["viewpoints"],
-            "nfp10_m": n["distance_m"], "nfp10_cov": n["coverage_pct"],
-            "nearest_m": g["distance_m"], "nearest_cov": g["coverage_pct"],
-            "nfp10_over_oracle": round(n["distance_m"] / o["distance_m"], 3),
-            "nearest_over_oracle": round(g["distance_m"] / o["distance_m"], 3),
-            "oracle_not_longer": bool(o["distance_m"] <= min(n["distance_m"], g["distance_m"]))}
+def at_coverage(out: Path, key: tuple[str, str, int], coverage_pct: float) -> float:
+    """A run's distance when its curve first reached ``coverage_pct`` (nan: never)."""
+    from opal_explore.evaluation.metrics import distance_at_coverage, read_curve
+
+    curve = read_curve(out / key[0] / key[1] / str(key[2]) / "curve.csv")
+    return distance_at_coverage(curve[:, 0], curve[:, 2], coverage_pct)
+
+
+def scene_row(out: Path, name: str, start: int, by: dict) -> dict:
+    from opal_explore.evaluation.metrics import read_curve
+
+    o = by[(name, "oracle", start)]
+    curve = read_curve(out / name / "oracle" / str(start) / "curve.csv")
+    cov = float(curve[-1, 2])
+    o_at = at_coverage(out, (name, "oracle", start), cov)
+    row = {"scene": name, "start": start, "oracle_m": o["distance_m"], "oracle_cov": round(cov, 3),
+           "oracle_at_m": round(o_at, 2), "viewpoints": o["strategy"]["viewpoints"],
+           "oracle_plan_s": o["strategy"]["plan_s"]}
+    beaten = True
+    for m, tag in (("opal-nfp@10", "nfp10"), ("nearest", "nearest")):
+        d = at_coverage(out, (name, m, start), cov)
+        row[f"{tag}_m"] = by[(name, m, start)]["distance_m"]
+        row[f"{tag}_cov"] = by[(name, m, start)]["coverage_pct"]
+        row[f"{tag}_at_m"] = None if math.isnan(d) else round(d, 2)
+        row[f"{tag}_over_oracle"] = None if math.isnan(d) else round(d / o_at, 3)
+        beaten = beaten and (math.isnan(d) or o_at <= d)
+    row["oracle_not_longer"] = beaten
+    return row
 
 
 def table(rows: list[dict]) -> str:
-    head = ("| scene | oracle m | oracle cov % | viewpoints | opal-nfp@10 m | nearest m | nfp10 / oracle | "
-            "nearest / oracle | oracle not longer |\n" + "|---" * 9 + "|")
-    lines = [f"| {r['scene']} | {r['oracle_m']:.1f} | {r['oracle_cov']:.2f} | {r['viewpoints']} | "
-             f"{r['nfp10_m']:.1f} | {r['nearest_m']:.1f} | {r['nfp10_over_oracle']:.3f} | "
-             f"{r['nearest_over_oracle']:.3f} | {'yes' if r['oracle_not_longer'] else 'NO'} |" for r in rows]
+    def f(v, spec: str) -> str:
+        return "n/r" if v is None else format(v, spec)
+
+    head = ("| scene | start | oracle m | oracle cov % | oracle m at it | viewpoints | opal-nfp@10 m at it | "
+            "nearest m at it | nfp10 / oracle | nearest / oracle | oracle not longer |\n" + "|---" * 11 + "|")
+    lines = [f"| {r['scene']} | {r['start']} | {r['oracle_m']:.1f} | {r['oracle_cov']:.2f} | "
+             f"{r['oracle_at_m']:.1f} | {r['viewpoints']} | {f(r['nfp10_at_m'], '.1f')} | "
+             f"{f(r['nearest_at_m'], '.1f')} | {f(r['nfp10_over_oracle'], '.3f')} | "
+             f"{f(r['nearest_over_oracle'], '.3f')} | {'yes' if r['oracle_not_longer'] else 'NO'} |"
+             for r in rows]
     return "\n".join([head, *lines])
 
 
@@ -103,19 +152,35 @@ def main() -> None:
     only.add_argument("--quick", action="store_true", help="the building's figures only")
     only.add_argument("--scenes", action="store_true", help="the per-scene rows only")
     ap.add_argument("--workers", type=int, default=1, help="missions in parallel (default 1)")
+    ap.add_argument("--out", default="", help="keep the run folders here and reuse finished ones")
+    ap.add_argument("--fly-only", default="", help="comma-separated methods to fly, no table (e.g. the baselines first)")
+    ap.add_argument("--rerun", default="", help="comma-separated methods flown again (e.g. oracle)")
     args = ap.parse_args()
     if args.workers < 1:
         ap.error(f"--workers {args.workers}: need at least 1")
-    os.environ["OPAL_CACHE_DIR"] = tempfile.mkdtemp(prefix="opal_oracle_cache_")
     workers = args.workers
+    rerun = {m for m in args.rerun.split(",") if m}
+    user_cache = os.environ.get("OPAL_CACHE_DIR")
+    os.environ["OPAL_CACHE_DIR"] = tempfile.mkdtemp(prefix="opal_oracle_cache_")
     b = {} if args.scenes else building()
     print(f"40x40x4 m building: {json.dumps(b)}", file=sys.stderr)
     rows = []
     if not args.quick:
-        jobs = [(s, m) for s in scene_names() for m in METHODS]
+        out = Path(args.out or tempfile.mkdtemp(prefix="opal_oracle_runs_")).resolve()
+        out.mkdir(parents=True, exist_ok=True)
+        if user_cache is None:  # the rows use the usual cache (compiled kernels, observable sets)
+            os.environ.pop("OPAL_CACHE_DIR")
+        else:
+            os.environ["OPAL_CACHE_DIR"] = user_cache
+        for name in dict.fromkeys(n for n, _ in ROWS):
+            scene_spec(name, out)  # generated scenes written before the workers fork
+        fly = [m for m in args.fly_only.split(",") if m] or METHODS
+        jobs = [(s, m, k, str(out), m in rerun) for s, k in ROWS for m in fly]
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            by = {(s, m): r for s, m, r in pool.map(_mission, jobs)}
-        rows = [scene_row(s, by) for s in scene_names()]
+            by = dict(pool.map(_mission, jobs))
+        if args.fly_only:
+            return
+        rows = [scene_row(out, s, k, by) for s, k in ROWS]
         print(table(rows), file=sys.stderr)
     print(json.dumps({"observable_first_s": b.get("observable_first_s"),
                       "observable_cached_s": b.get("observable_cached_s"),

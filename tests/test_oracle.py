@@ -4,16 +4,18 @@ and ``distance_over_oracle`` in results.csv."""
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
 
 from opal_explore.config import Config, TspConfig
 from opal_explore.errors import OpalInputError
-from opal_explore.evaluation.metrics import CurveSummary
+from opal_explore.evaluation.metrics import curve_summary, distance_at_coverage
 from opal_explore.evaluation.store import RunRecord, SweepDefinition, results_table
 from opal_explore.planning.tsp import greedy_tour, solve_open_tour, tour_cost
 from opal_explore.sim.run import explore
+from opal_explore.strategies import oracle as oracle_mod
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene
 from opal_explore.world import observable as ob
@@ -64,6 +66,9 @@ def test_oracle_writes_the_same_run_folder_as_every_method(tmp_path, monkeypatch
     assert m["observable_set_definition"] == "camera-reach" and m["observable_set_version"] == ob.VERSION
     assert m["strategy"]["viewpoints"] >= 1 and m["strategy"]["tour_solver"] in ("lkh", "exact", "trivial")
     assert ro.metrics["coverage_pct"] >= 98.0
+    assert ro.metrics["coverage_pct"] >= 100.0 * cfg.oracle.cover_fraction
+    assert m["strategy"]["planned_cover_pct"] >= 100.0 * cfg.oracle.cover_fraction
+    assert m["strategy"]["tour_mst_bound_m"] <= m["strategy"]["planned_tour_m"] + 1e-6
     assert ro.metrics["observable_voxels"] == rn.metrics["observable_voxels"]
 
 
@@ -82,6 +87,7 @@ def test_oracle_sees_the_observable_set_on_a_shorter_flight(tunnel_runs):
     _, runs = tunnel_runs
     o = runs["oracle"].metrics
     assert o["coverage_pct"] >= 98.0 and o["collisions"] == 0 and o["finished_reason"] == "tour_done"
+    assert o["coverage_pct"] >= 100.0 * Config().oracle.cover_fraction
     assert o["distance_m"] <= runs["nearest"].metrics["distance_m"]
 
 
@@ -95,23 +101,67 @@ def test_leaky_tunnel_full_flight_reports_what_it_saw_where_the_flood_did_not(tu
     assert 100.0 * (known & old).sum() / old.sum() < 60.0  # the old denominator: the whole box
 
 
-def _record(scene: str, method: str, run: int, distance: float) -> RunRecord:
-    metrics = {"scene": scene, "method": method, "distance_m": distance, "coverage_pct": 90.0,
+def test_local_search_drops_the_viewpoint_the_others_already_see():
+    # four viewpoints on a line at x = 1, 2, 3 and 10 m from a start at 0; voxels 0..29
+    xs = {-1: 0.0, 0: 1.0, 1: 2.0, 2: 3.0, 3: 10.0}
+    panos = {-1: np.zeros(0, dtype=np.int64), 0: np.arange(0, 10), 1: np.arange(5, 15),
+             2: np.arange(10, 20), 3: np.arange(20, 30)}
+    counts = np.zeros(30, dtype=np.int32)
+    for v in panos.values():
+        counts[v] += 1
+
+    def dist(a: int, b: int) -> float:
+        return abs(xs[a] - xs[b])
+
+    order, seen, dropped = oracle_mod.drop_redundant([0, 1, 2, 3], dist, counts.copy(), panos, 30, 30.0, 2.0)
+    assert (order, seen, dropped) == ([0, 2, 3], 30, 1)  # viewpoint 1 sees only what 0 and 2 see
+    # a lower goal: then the far viewpoint goes too (10 voxels over a 7 m detour)
+    order, seen, dropped = oracle_mod.drop_redundant([0, 1, 2, 3], dist, counts.copy(), panos, 30, 20.0, 2.0)
+    assert (order, seen, dropped) == ([0, 2], 20, 2)
+
+
+def test_insertion_costs_put_a_pose_where_the_tour_grows_least():
+    # the tour start -> pose 0 (1 m); pose 1 lies 9 m beyond pose 0, pose 2 halfway between
+    rows = np.array([[1.0, 10.0, 0.5], [0.0, 9.0, 0.5]])
+    ins, where = oracle_mod.insertion_costs(rows, np.array([1.0]))
+    assert ins.tolist() == [0.0, 9.0, 0.0] and where.tolist() == [1, 1, 0]
+
+
+def _record(scene: str, method: str, run: int, d: list[float], c: list[float]) -> RunRecord:
+    metrics = {"scene": scene, "method": method, "distance_m": d[-1], "coverage_pct": c[-1],
                "time_elapsed_s": 1.0, "time_exec_s": 1.0, "time_pan_s": 0.0, "time_compute_s": 0.0}
-    return RunRecord(scene, method, run, "done", metrics=metrics,
-                     curve=CurveSummary(d_term_m=distance, c_final_pct=90.0, area_pct_m=10.0))
+    return RunRecord(scene, method, run, "done", metrics=metrics, curve=curve_summary(d, c, d[-1]))
 
 
-def test_results_report_distance_over_oracle_when_the_sweep_has_an_oracle_run():
-    recs = [_record("a", "oracle", 0, 40.0), _record("a", "nearest", 0, 60.0),
-            _record("a", "nearest", 1, 50.0), _record("b", "nearest", 0, 30.0)]
+def test_distance_at_coverage_interpolates_the_first_crossing():
+    d, c = [0.0, 10.0, 10.0, 30.0, 60.0], [0.0, 40.0, 50.0, 90.0, 99.0]
+    assert distance_at_coverage(d, c, 45.0) == 10.0  # inside a pan's vertical step
+    assert distance_at_coverage(d, c, 70.0) == 20.0
+    assert distance_at_coverage(d, c, 96.0) == pytest.approx(50.0)
+    assert distance_at_coverage(d, c, 0.0) == 0.0
+    assert math.isnan(distance_at_coverage(d, c, 99.5))
+
+
+def test_results_report_distance_over_oracle_at_the_oracles_final_coverage():
+    oracle = ([0.0, 10.0, 20.0, 40.0, 45.0], [0.0, 50.0, 80.0, 96.0, 96.0])  # 96 % first at 40 m
+    recs = [_record("a", "oracle", 0, *oracle),
+            _record("a", "nearest", 0, [0.0, 20.0, 30.0, 60.0], [0.0, 60.0, 90.0, 99.0]),  # 96 % at 50 m
+            _record("a", "nearest", 1, [0.0, 50.0], [0.0, 90.0]),  # never 96 %
+            _record("b", "nearest", 0, [0.0, 30.0], [0.0, 90.0])]
     definition = SweepDefinition(config={}, scenes={}, methods=["oracle", "nearest"], runs=2)
     header, rows = results_table({r.key: r for r in recs}, definition)
-    col = header.index("distance_over_oracle")
-    by = {(r[header.index("scene")], r[header.index("method")], r[header.index("run")]): r[col] for r in rows}
-    assert by[("a", "oracle", 0)] == 1.0
-    assert by[("a", "nearest", 0)] == 1.5
-    assert by[("a", "nearest", 1)] == 1.25  # start 1 has no oracle run: the scene's oracle mean
-    assert by[("b", "nearest", 0)] == ""  # no oracle run of that scene
+
+    def col(name: str) -> dict:
+        i = header.index(name)
+        return {(r[header.index("scene")], r[header.index("method")], r[header.index("run")]): r[i] for r in rows}
+
+    at, total = col("distance_over_oracle"), col("distance_total_over_oracle")
+    assert at[("a", "oracle", 0)] == 1.0 and total[("a", "oracle", 0)] == 1.0
+    assert at[("a", "nearest", 0)] == 1.25 and total[("a", "nearest", 0)] == round(60.0 / 45.0, 4)
+    assert col("distance_at_oracle_coverage_m")[("a", "nearest", 0)] == 50.0
+    assert col("oracle_coverage_pct")[("a", "nearest", 0)] == 96.0
+    # start 1 has no oracle run: the scene's oracle runs; it never reached 96 %: no ratio at it
+    assert at[("a", "nearest", 1)] == "" and total[("a", "nearest", 1)] == round(50.0 / 45.0, 4)
+    assert at[("b", "nearest", 0)] == "" and total[("b", "nearest", 0)] == ""  # no oracle of that scene
     defn = header.index("observable_set_definition")
     assert all(r[defn] == "flood6" for r in rows)  # metrics.json without the field: the old flood

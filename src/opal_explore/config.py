@@ -150,13 +150,19 @@ class ObservableConfig:
 class OracleConfig:
     """The ground-truth oracle (strategies/oracle.py): set cover of the observable set, LKH tour."""
 
-    cover_fraction: float = 0.95  # the planned tour's viewpoints see this share of the observable set
+    cover_fraction: float = 0.98  # the planned flight (viewpoints and legs' frames) sees this share of the observable set
     finish_fraction: float = 0.98  # after the tour, extra viewpoints until the map knows this share
     min_gain_voxels: int = 50  # ... or when the best viewpoint would add fewer voxels than this
-    ray_step_deg: float = 1.0  # panoramas of the set cover and of the in-flight check
+    ray_step_deg: float = 1.0  # panoramas of the simulated flight and of the in-flight check
+    cover_ray_step_deg: float = 2.0  # panoramas of the set cover's gains (4x fewer rays than 1 degree)
+    candidate_spacing_m: float = 2.0  # viewpoint candidates: the best-seeing sampled pose per cube of this size
     tsp_timeout_s: float = 30.0  # LKH's budget; beyond it (or on failure) a nearest-neighbour tour
-    lkh_runs: int = 4  # LKH restarts
+    lkh_runs: int = 4  # LKH restarts of the tours inside the local search
+    lkh_runs_final: int = 16  # LKH restarts of the final tour
     min_progress_m: float = 0.3  # a leg shorter than this toward an unseen viewpoint is no progress
+    stop_cost_m: float = 2.0  # a viewpoint's stop (its pan) as distance, in the tour-aware choice of viewpoints
+    leg_frame_spacing_m: float = 0.5  # the simulated flight: one forward frame per this much leg
+    local_search_rounds: int = 4  # tour, simulate, drop redundant viewpoints, top up: at most this often
 
 
 @dataclass
@@ -232,6 +238,9 @@ class Config:
             "observable.pose_spacing_m": self.observable.pose_spacing_m,
             "observable.ray_step_deg": self.observable.ray_step_deg,
             "oracle.tsp_timeout_s": self.oracle.tsp_timeout_s,
+            "oracle.leg_frame_spacing_m": self.oracle.leg_frame_spacing_m,
+            "oracle.candidate_spacing_m": self.oracle.candidate_spacing_m,
+            "oracle.cover_ray_step_deg": self.oracle.cover_ray_step_deg,
             "eden.lambda_a": self.eden.lambda_a,
             "eden.h_thresh_m": self.eden.h_thresh_m,
         }
@@ -259,7 +268,8 @@ class Config:
             if not (math.isfinite(v) and v >= 0):
                 raise OpalInputError(f"setting {name} must be a non-negative number, got {v!r}")
         for name in ("tsp.lkh_runs", "tsp.lkh_max_nodes", "fuel.refined_num", "fuel.top_view_num",
-                     "falcon.zone_downsample"):
+                     "falcon.zone_downsample", "oracle.lkh_runs", "oracle.lkh_runs_final",
+                     "oracle.local_search_rounds"):
             sec, key = name.split(".")
             if getattr(getattr(self, sec), key) < 1:
                 raise OpalInputError(f"setting {name} must be at least 1")
@@ -267,6 +277,8 @@ class Config:
             raise OpalInputError("setting fuel.max_decay must lie in [0, 1]")
         if not 0 < self.oracle.cover_fraction <= 1 or not 0 <= self.oracle.finish_fraction <= 1:
             raise OpalInputError("settings oracle.cover_fraction and oracle.finish_fraction must lie in (0, 1]")
+        if not (math.isfinite(self.oracle.stop_cost_m) and self.oracle.stop_cost_m >= 0):
+            raise OpalInputError(f"setting oracle.stop_cost_m must not be negative, got {self.oracle.stop_cost_m!r}")
         if not 0 < self.frontier.covered_fraction <= 1:
             raise OpalInputError("setting frontier.covered_fraction must lie in (0, 1]")
         llm = self.llm

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +62,15 @@ class CurveSummary:
     d_term_m: float  # terminal distance
     c_final_pct: float  # coverage at d_term (held up to d_max)
     area_pct_m: float  # integral of C from 0 to d_term
+    # the curve's (distance_m, coverage_pct) samples, for the distance at a given coverage
+    samples: np.ndarray | None = field(default=None, compare=False, repr=False)
+
+    def distance_at(self, coverage_pct: float) -> float:
+        """The distance at which the curve first reaches ``coverage_pct`` (nan when it never
+        does, or when the summary holds no samples)."""
+        if self.samples is None:
+            return math.nan
+        return distance_at_coverage(self.samples[:, 0], self.samples[:, 1], coverage_pct)
 
     def auc(self, d_max_m: float) -> float:
         """AUC up to ``d_max_m`` (>= d_term: the curve is held at its final value)."""
@@ -100,6 +109,24 @@ def coverage_auc(distance_m, coverage_pct, d_max_m: float) -> float:
     return float(area)
 
 
+def distance_at_coverage(distance_m, coverage_pct, target_pct: float) -> float:
+    """The first distance at which the piecewise-linear curve C(d) reaches ``target_pct`` (m);
+    nan when it never does. The yardstick of ``distance_over_oracle``: each method's distance
+    when it first knows as much as the oracle run knew at its end."""
+    d = np.asarray(distance_m, dtype=np.float64).ravel()
+    c = np.asarray(coverage_pct, dtype=np.float64).ravel()
+    if len(d) == 0 or len(d) != len(c):
+        raise ValueError(f"curve has {len(d)} distances and {len(c)} coverages")
+    hit = np.flatnonzero(c >= target_pct)
+    if len(hit) == 0:
+        return math.nan
+    i = int(hit[0])
+    if i == 0 or d[i] == d[i - 1]:
+        return float(d[i])
+    w = (target_pct - c[i - 1]) / (c[i] - c[i - 1])
+    return float(d[i - 1] + w * (d[i] - d[i - 1]))
+
+
 def curve_summary(distance_m, coverage_pct, terminal_distance_m: float | None = None) -> CurveSummary:
     """Terminal distance, final coverage and the area up to it of one run's curve.
 
@@ -113,7 +140,7 @@ def curve_summary(distance_m, coverage_pct, terminal_distance_m: float | None = 
     if terminal_distance_m is not None and math.isfinite(terminal_distance_m):
         d_term = max(d_term, float(terminal_distance_m))
     return CurveSummary(d_term_m=d_term, c_final_pct=float(c[-1]),
-                        area_pct_m=coverage_auc(d, c, d_term))
+                        area_pct_m=coverage_auc(d, c, d_term), samples=np.stack([d, c], axis=1))
 
 
 def d_max_per_scene(terminals: Iterable[tuple[str, float]]) -> dict[str, float]:
@@ -165,6 +192,10 @@ METRICS: dict[str, MetricDef] = {m.key: m for m in (
     MetricDef("exec", "time_exec_s", "Flight time", "s", False, "ratio"),
     MetricDef("pan", "time_pan_s", "Pan time", "s", False, "ratio"),
     MetricDef("coverage", "coverage_pct", "Coverage", "%", True, "pct"),
+    # with an oracle run of the scene (evaluation/store.py): at the oracle's final coverage
+    MetricDef("over_oracle", "distance_over_oracle", "Distance over oracle (at its coverage)", "x", False, "pct"),
+    MetricDef("total_over_oracle", "distance_total_over_oracle", "Distance over oracle (whole runs)", "x",
+              False, "pct"),
 )}
 DEFAULT_TABLE = ("auc", "distance", "compute", "elapsed", "elapsed_minus_pan")
 DEFAULT_FIGURES = ("auc", "distance", "elapsed", "elapsed_minus_pan", "compute")

@@ -274,6 +274,25 @@ class Report:
     wall_s: float
 
 
+def oracle_section(results: Results) -> str:
+    """Markdown: per map and method, the mean distance when the run first reached the oracle
+    run's final coverage over the oracle's distance to it (empty without oracle runs)."""
+    at = results.stats("distance_over_oracle")
+    total = results.stats("distance_total_over_oracle")
+    if not total:
+        return ""
+    lines = ["", "## Distance over the oracle at the oracle's final coverage", "",
+             "| map | method | at equal coverage | runs there / runs | whole runs |", "|---|---|---:|---:|---:|"]
+    for s in results.scenes:
+        for m in results.methods:
+            if (s, m) not in total:
+                continue
+            a = at.get((s, m))
+            lines.append(f"| {s} | {m} | {f'{a.mean:.3f}' if a else 'not reached'} | {a.n if a else 0} / "
+                         f"{total[(s, m)].n} | {total[(s, m)].mean:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
 def write_report(out: str | Path, reference: str | None = None, report_dir: str | Path | None = None,
                  figures: bool = True, panels: bool = False) -> Report:
     """Tables (md, csv, tex), the per-map summary and the figures into ``OUT/report/``."""
@@ -300,7 +319,7 @@ def write_report(out: str | Path, reference: str | None = None, report_dir: str 
 
     table = build_table(results, ref, table_keys)
     name = ", ".join(d.experiments) or "sweep"
-    md = f"# {name}: per-map comparison\n\n" + render_markdown(table, notes)
+    md = f"# {name}: per-map comparison\n\n" + render_markdown(table, notes) + oracle_section(results)
     files = [folder / "table.md", folder / "table.csv", folder / "table.tex", folder / "summary.csv"]
     atomic_write_text(files[0], md)
     atomic_write_text(files[1], render_csv(table))

@@ -406,18 +406,46 @@ def _cell(v: Any) -> Any:
 LEGACY_OBSERVABLE = ("flood6", 0)  # what a metrics.json without observable_set_* was divided by
 
 
-def oracle_distances(done: Iterable[RunRecord]) -> dict[tuple[str, int | None], float]:
-    """Mean oracle distance per (scene, start index), and per (scene, None) over all its starts:
-    the yardstick of ``distance_over_oracle`` (the same start when the sweep has it)."""
-    sums: dict[tuple[str, int | None], list[float]] = {}
+@dataclass(frozen=True)
+class OracleRef:
+    """One oracle run as the yardstick: its final coverage, its distance when it first reached
+    it (from curve.csv) and its whole distance."""
+
+    coverage_pct: float
+    distance_at_final_m: float
+    distance_m: float
+
+
+def oracle_refs(done: Iterable[RunRecord]) -> dict[tuple[str, int | None], list[OracleRef]]:
+    """The oracle runs per (scene, start index), and per (scene, None) over all its starts: the
+    yardsticks of ``distance_over_oracle`` (the same start when the sweep has it)."""
+    out: dict[tuple[str, int | None], list[OracleRef]] = {}
     for r in done:
-        if r.method != "oracle" or r.metrics is None:
+        if r.method != "oracle" or r.metrics is None or r.curve is None:
             continue
         d = float(r.metrics["distance_m"])
+        at = r.curve.distance_at(r.curve.c_final_pct)
+        ref = OracleRef(r.curve.c_final_pct, at if math.isfinite(at) else d, d)
         if d > 0:
-            sums.setdefault((r.scene, run_start_index(r.run)), []).append(d)
-            sums.setdefault((r.scene, None), []).append(d)
-    return {k: sum(v) / len(v) for k, v in sums.items()}
+            out.setdefault((r.scene, run_start_index(r.run)), []).append(ref)
+            out.setdefault((r.scene, None), []).append(ref)
+    return out
+
+
+def oracle_columns(rec: RunRecord, refs: list[OracleRef]) -> dict[str, Any]:
+    """``distance_over_oracle``: the run's distance when it first reached the oracle run's final
+    coverage over the oracle's distance to that coverage (mean over the oracle runs it is
+    compared with; empty when it never got there); ``distance_total_over_oracle``: the plain
+    ratio of whole distances; the coverage and the run's distance of that comparison."""
+    assert rec.metrics is not None and rec.curve is not None
+    d = float(rec.metrics["distance_m"])
+    at = [(rec.curve.distance_at(o.coverage_pct), o) for o in refs]
+    ratios = [a / o.distance_at_final_m for a, o in at if math.isfinite(a) and o.distance_at_final_m > 0]
+    reached = [a for a, _ in at if math.isfinite(a)]
+    return {"oracle_coverage_pct": round(sum(o.coverage_pct for o in refs) / len(refs), 4),
+            "distance_at_oracle_coverage_m": round(sum(reached) / len(reached), 4) if reached else None,
+            "distance_over_oracle": round(sum(ratios) / len(ratios), 4) if ratios else None,
+            "distance_total_over_oracle": round(d / (sum(o.distance_m for o in refs) / len(refs)), 4)}
 
 
 def results_table(records: Mapping[tuple[str, str, int], RunRecord],
@@ -430,7 +458,7 @@ def results_table(records: Mapping[tuple[str, str, int], RunRecord],
     ordered = sorted(records.values(), key=lambda r: (scene_order.get(r.scene, len(scene_order)), r.scene,
                                                       method_order.get(r.method, len(method_order)),
                                                       r.method, r.run))
-    oracle = oracle_distances(done)
+    oracle = oracle_refs(done)
     flat_rows: list[dict[str, Any]] = []
     extra: dict[str, None] = {}
     for rec in ordered:
@@ -446,9 +474,9 @@ def results_table(records: Mapping[tuple[str, str, int], RunRecord],
             # runs written before the observable set had a version used the 6-connected flood
             row.setdefault("observable_set_definition", LEGACY_OBSERVABLE[0])
             row.setdefault("observable_set_version", LEGACY_OBSERVABLE[1])
-            ref = oracle.get((rec.scene, run_start_index(rec.run))) or oracle.get((rec.scene, None))
-            if ref:
-                row["distance_over_oracle"] = round(float(rec.metrics["distance_m"]) / ref, 4)
+            refs = oracle.get((rec.scene, run_start_index(rec.run))) or oracle.get((rec.scene, None))
+            if refs:
+                row.update(oracle_columns(rec, refs))
         row.update({"scene": rec.scene, "method": rec.method, "run": rec.run, "status": rec.status,
                     "start_index": run_start_index(rec.run), "seed": run_seed(rec.run),
                     "error": rec.error or ""})

@@ -2,39 +2,46 @@
 
 Before the flight (:meth:`GroundTruthOracle.read_ground_truth`, called by ``sim.run.explore``):
 
-1. Viewpoints: the observable set's sampled poses (``world/observable.py``), each seeing its
-   panorama (every yaw, the camera's range and vertical field of view).
-2. Set cover, greedy and lazy: the start's panorama first (the drone pans there), then, while
-   less than ``oracle.cover_fraction`` of the observable set is seen, the pose whose panorama
-   adds most (a pose's gain only shrinks, so the observable set's cached gains are upper
-   bounds and only the best candidate is re-rendered, with rays every ``oracle.ray_step_deg``);
-   stop early when the best adds fewer than ``oracle.min_gain_voxels``.
-3. Tour: path lengths on the ground-truth free space with the planner's clearance: shortest
-   paths over the graph of the sampled poses (neighbouring cubes joined where the straight
-   segment is traversable on ``world.observable.truth_map``; scipy's Dijkstra), and a grid
-   Dijkstra of ``planning/search.py`` for a viewpoint that graph does not join; then an open
-   tour from the start by LKH (``planning/tsp.py``), a nearest-neighbour tour when LKH fails
-   or times out.
+1. Candidates: the observable set's sampled poses (``world/observable.py``), thinned to the
+   best-seeing one per cube of ``oracle.candidate_spacing_m``; each sees its panorama (every
+   yaw, the camera's range and vertical field of view), as at a viewpoint's pan.
+2. Path lengths on the ground-truth free space with the planner's clearance
+   (:class:`PathLengths`): rows over the graph of the sampled poses (neighbouring cubes joined
+   where the straight segment is traversable on ``world.observable.truth_map``; scipy's
+   Dijkstra), a grid Dijkstra of ``planning/search.py`` from the start and for a pose that
+   graph does not join.
+3. Tour-aware set cover (:func:`tour_aware_cover`): from the start's panorama, the candidate
+   that adds most voxels per metre of its cheapest insertion into the tour so far (plus
+   ``oracle.stop_cost_m`` per stop), lazy over upper bounds (a gain only shrinks), with rays
+   every ``oracle.cover_ray_step_deg``, until ``oracle.cover_fraction`` of the observable set
+   is seen.
+4. Local search on the simulated flight, at most ``oracle.local_search_rounds`` times: an open
+   LKH tour (``planning/tsp.py``); what that flight sees (:func:`simulate_flight`: the pans,
+   and forward frames every ``oracle.leg_frame_spacing_m`` along each leg's ground-truth path,
+   because the camera sees while flying); drop the viewpoints whose pan alone adds least per
+   metre of detour while the flight still sees the goal (:func:`drop_redundant`); top up by the
+   tour-aware cover where it falls short. The shortest tour that saw the goal is kept and
+   solved again with ``oracle.lkh_runs_final`` LKH runs.
 
 In flight it goes through the normal mission loop: a ``go`` to the next viewpoint, a ``pan``
 there. The mission plans on the robot's belief, so each leg goes to the farthest point of the
 ground-truth path that the belief map already reaches, facing along the path; the drone then
-sees further and the next decision goes on. The set cover does not know what the camera sees
-on the way, so before each leg the next viewpoint's panorama is rendered against what the map
-already knows: one that would add fewer than ``oracle.min_gain_voxels`` is skipped
-(``seen_on_the_way`` in metrics.json). A leg that makes no progress gets a look-around pan;
-still none, the viewpoint is skipped (``skipped_viewpoints``). When the tour is done and the
-map knows less than ``oracle.finish_fraction`` of the observable set (the oracle can tell), the
-pose that adds most to the map is appended (``extra_viewpoints``), until it does or no pose
-adds ``oracle.min_gain_voxels``: the planned cover stops at ``oracle.cover_fraction``,
-because the frames taken on the way see much of what the last, costliest viewpoints add.
+sees further and the next decision goes on. The simulation is not the flight, so before each
+leg the next viewpoint's panorama is rendered against what the map already knows: one that
+would add fewer than ``oracle.min_gain_voxels`` is skipped (``seen_on_the_way`` in
+metrics.json). A leg that makes no progress gets a look-around pan; still none, the viewpoint
+is skipped (``skipped_viewpoints``). When the tour is done and the map knows less than
+``oracle.finish_fraction`` of the observable set (the oracle can tell), the rest is planned
+again from where the drone is (tour-aware cover of what the map does not know, LKH tour) and
+appended (``extra_viewpoints``).
 """
 
 from __future__ import annotations
 
-import heapq
+import copy
 import math
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -44,39 +51,82 @@ from opal_explore.errors import OpalInputError
 from opal_explore.strategies.base import Belief, Decision, Strategy, Target
 
 ARRIVE_TOL_M = 0.05
-# thresholded lazy greedy: a re-rendered candidate is taken when its gain is at least this share
-# of the best upper bound left (the classic lazy greedy takes 1.0: ~7x more renders on a
-# 40 x 40 m building for a cover a few viewpoints smaller)
+# thresholded lazy greedy: a re-rendered candidate is taken when its gain per metre is at least
+# this share of the best upper bound left (the classic lazy greedy takes 1.0: ~7x more renders
+# on a 40 x 40 m building for a cover a few viewpoints smaller)
 ACCEPT_SHARE = 0.8
+MAX_REPLANS = 8  # in-flight re-plans of the rest after the tour (each appends a tour of extra viewpoints)
 
 
-def greedy_cover(obs, pano, start: np.ndarray, cover_fraction: float, min_gain: int
-                 ) -> tuple[list[int], float, int]:
-    """Indices into ``obs.positions`` chosen (in order of choice), the share of the observable
-    set that they and the start's panorama see, and the number of panorama renders."""
-    mask = obs.mask.ravel()
-    total = int(mask.sum())
-    covered = (~mask).astype(np.uint8)  # voxels outside the observable set count as covered
-    seen = int(pano.render(start[None, :], seen=covered, covered=covered)[0])
-    goal = cover_fraction * total
-    heap = [(-int(g), i) for i, g in enumerate(obs.gains)]
-    heapq.heapify(heap)
-    chosen: list[int] = []
-    renders = 1
-    while heap and seen < goal:
-        _, i = heapq.heappop(heap)
-        g = int(pano.render(obs.positions[i][None, :], covered=covered)[0])
-        renders += 1
-        if heap and g < ACCEPT_SHARE * -heap[0][0]:
-            heapq.heappush(heap, (-g, i))
-            continue
-        if g < min_gain:
-            break
-        pano.render(obs.positions[i][None, :], seen=covered, covered=covered)
-        renders += 1
-        seen += g
-        chosen.append(i)
-    return chosen, seen / max(1, total), renders
+def frustum_dirs(hfov_deg: float, vfov_deg: float, step_deg: float) -> np.ndarray:
+    """Unit rays (R, 3) of one level camera frame looking along +x: every ``step_deg`` over
+    ``|azimuth| <= hfov/2`` and ``|elevation| <= vfov/2``."""
+    el = np.radians(np.linspace(-vfov_deg / 2, vfov_deg / 2, max(2, int(math.ceil(vfov_deg / step_deg)) + 1)))
+    az = np.radians(np.linspace(-hfov_deg / 2, hfov_deg / 2, max(2, int(math.ceil(hfov_deg / step_deg)) + 1)))
+    ee, aa = np.meshgrid(el, az, indexing="ij")
+    d = np.stack([np.cos(ee) * np.cos(aa), np.cos(ee) * np.sin(aa), np.sin(ee)], axis=-1)
+    return np.ascontiguousarray(d.reshape(-1, 3))
+
+
+def leg_frames(path: np.ndarray, spacing_m: float, look_m: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Frame positions (F, 3) every ``spacing_m`` along a polyline after its first point, and
+    yaws facing ``look_m`` ahead along it (the camera's view while flying the leg)."""
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    at = np.concatenate([[0.0], np.cumsum(seg)])
+    total = float(at[-1])
+    if total < spacing_m:
+        return np.zeros((0, 3)), np.zeros(0)
+    s = np.arange(spacing_m, total + 1e-9, spacing_m)
+
+    def point(u: np.ndarray) -> np.ndarray:
+        return np.stack([np.interp(u, at, path[:, k]) for k in range(3)], axis=1)
+
+    here, ahead = point(s), point(np.minimum(s + look_m, total))
+    back = point(np.maximum(s - look_m, 0.0))
+    d = np.where((np.hypot(*(ahead - here)[:, :2].T) > 1e-6)[:, None], ahead - here, here - back)
+    return here, np.arctan2(d[:, 1], d[:, 0])
+
+
+class Sight:
+    """What the camera sees of the ground truth, as flat indices of observable voxels: a pose's
+    panorama (every yaw, as at a viewpoint's pan) and the forward frames along a leg."""
+
+    def __init__(self, scene, cfg, mask_flat: np.ndarray, ray_step_deg: float, frame_spacing_m: float):
+        from opal_explore.world.observable import panorama_dirs
+
+        self.grid = scene.grid
+        self.occ = np.ascontiguousarray(scene.occupied.ravel().astype(np.uint8))
+        self.shape = np.asarray(scene.grid.shape, dtype=np.int64)
+        self.s_max = cfg.camera.max_range_m / scene.grid.resolution
+        self.pano_dirs = panorama_dirs(cfg.camera.vfov_deg, ray_step_deg)
+        self.frame_dirs = frustum_dirs(cfg.camera.hfov_deg, cfg.camera.vfov_deg, ray_step_deg)
+        self.mask = mask_flat
+        self.spacing_m = frame_spacing_m
+        self._stamp = np.zeros(scene.grid.size, dtype=np.int32)
+        self._out = np.empty(scene.grid.size, dtype=np.int64)
+        self._tag = 0
+
+    def _walk(self, pts: np.ndarray, yaws: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+        from opal_explore.world.observable import sight_walk
+
+        if len(pts) == 0:
+            return np.zeros(0, dtype=np.int64)
+        self._tag += 1
+        if self._tag >= 2**31 - 1:
+            self._stamp[:] = 0
+            self._tag = 1
+        g = np.ascontiguousarray((np.atleast_2d(pts) - self.grid.origin_array) / self.grid.resolution)
+        n = sight_walk(self.occ, self.shape, g, np.ascontiguousarray(yaws, dtype=np.float64), dirs,
+                       self.s_max, self._stamp, self._tag, self._out)
+        idx = self._out[:n]
+        return idx[self.mask[idx]].copy()
+
+    def panorama(self, p: np.ndarray) -> np.ndarray:
+        return self._walk(np.asarray(p, dtype=np.float64).reshape(1, 3), np.zeros(1), self.pano_dirs)
+
+    def leg(self, path: np.ndarray) -> np.ndarray:
+        pts, yaws = leg_frames(path, self.spacing_m)
+        return self._walk(pts, yaws, self.frame_dirs)
 
 
 def pose_graph(truth, positions: np.ndarray, spacing_m: float):
@@ -106,31 +156,203 @@ def pose_graph(truth, positions: np.ndarray, spacing_m: float):
     return g + g.T
 
 
-def viewpoint_distances(truth, planner, positions: np.ndarray, chosen: list[int], start: np.ndarray,
-                        spacing_m: float, escape_radius_m: float) -> tuple[np.ndarray, int]:
-    """Symmetric path lengths (m) between the start (node 0) and the chosen poses, and how many
-    grid Dijkstras it took (the start's, and one per pose the pose graph leaves unjoined)."""
-    from scipy.sparse.csgraph import dijkstra
+class PathLengths:
+    """Path lengths (m) on the ground truth between a start and the sampled poses: rows over
+    the pose graph (scipy's Dijkstra), a grid Dijkstra (``planning/search.py``) for the start
+    and for a pose the graph leaves unjoined to most others; rows are cached."""
 
-    grid = truth.grid
-    pts = np.vstack([start[None, :], positions[chosen]]) if chosen else start[None, :]
-    n = len(pts)
-    dist = np.full((n, n), np.inf)
-    np.fill_diagonal(dist, 0.0)
-    n_grid = 0
-    if chosen:
-        graph = pose_graph(truth, positions, spacing_m)
-        d = dijkstra(graph, directed=False, indices=np.asarray(chosen))
-        dist[1:, 1:] = d[:, chosen]
-    flats = grid.flat(grid.index_of(pts))
-    for a in range(n):  # the start, and poses the graph does not join to the others
-        if a > 0 and np.isfinite(dist[a, 1:]).sum() >= 0.5 * (n - 1):
+    def __init__(self, truth, planner, positions: np.ndarray, start: np.ndarray, spacing_m: float,
+                 escape_radius_m: float):
+        self.truth, self.planner, self.positions = truth, planner, positions
+        self.escape_m = escape_radius_m
+        self.graph = pose_graph(truth, positions, spacing_m)
+        grid = truth.grid
+        self.flats = grid.flat(grid.index_of(positions))
+        self.start = start
+        self.n_grid = 0
+        self._rows: dict[int, np.ndarray] = {}
+        self.start_row = self._grid_row(start)
+
+    def from_here(self, p: np.ndarray) -> PathLengths:
+        """The same lengths with another start (the drone's position now); rows shared."""
+        other = copy.copy(self)
+        other.start = np.asarray(p, dtype=np.float64).reshape(3)
+        other.start_row = self._grid_row(other.start)
+        return other
+
+    def _grid_row(self, p: np.ndarray) -> np.ndarray:
+        field = self.planner.distance_field(self.truth, p, targets=self.flats, escape_radius_m=self.escape_m)
+        self.n_grid += 1
+        return field.lengths(self.flats)
+
+    def rows(self, idx) -> np.ndarray:
+        """(len(idx), P) path lengths from poses ``idx`` (-1: the start) to every pose."""
+        from scipy.sparse.csgraph import dijkstra
+
+        new = [int(i) for i in dict.fromkeys(idx) if i >= 0 and int(i) not in self._rows]
+        if new:
+            d = np.atleast_2d(dijkstra(self.graph, directed=False, indices=np.asarray(new)))
+            for i, row in zip(new, d, strict=True):
+                if np.isfinite(row).sum() < 0.5 * len(row):  # the graph does not join it
+                    row = np.minimum(row, self._grid_row(self.positions[i]))
+                self._rows[i] = row
+        return np.stack([self.start_row if i < 0 else self._rows[int(i)] for i in idx])
+
+    def matrix(self, chosen: list[int]) -> np.ndarray:
+        """Symmetric (n + 1, n + 1) path lengths between the start (node 0) and ``chosen``."""
+        nodes = [-1, *chosen]
+        r = self.rows(nodes)
+        start_col = self.start_row[chosen]
+        d = np.zeros((len(nodes), len(nodes)))
+        if chosen:
+            d[1:, 1:] = r[1:][:, chosen]
+            d[0, 1:] = start_col
+            d[1:, 0] = start_col
+        return np.minimum(d, d.T)
+
+
+def insertion_costs(rows: np.ndarray, seq_costs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per pose, the cheapest extra length of putting it into the open tour whose nodes have the
+    path-length rows ``rows`` (k, P) in order (``seq_costs`` (k - 1,): its legs), and where
+    (the index of the node it follows)."""
+    best = rows[-1].copy()  # appended after the last node
+    where = np.full(rows.shape[1], rows.shape[0] - 1)
+    if rows.shape[0] > 1:
+        ins = rows[:-1] + rows[1:] - seq_costs[:, None]
+        k = np.argmin(ins, axis=0)
+        v = ins[k, np.arange(ins.shape[1])]
+        better = v < best
+        best[better], where[better] = v[better], k[better]
+    return best, where
+
+
+def candidate_poses(positions: np.ndarray, gains: np.ndarray, origin: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Indices of the viewpoint candidates: per cube of ``spacing_m``, the sampled pose whose
+    panorama sees most (the neighbours of a chosen viewpoint would add little)."""
+    cube = np.floor((positions - origin) / spacing_m).astype(np.int64)
+    _, inv = np.unique(cube, axis=0, return_inverse=True)
+    order = np.lexsort((-gains, inv.ravel()))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = inv.ravel()[order][1:] != inv.ravel()[order][:-1]
+    return np.sort(order[first])
+
+
+def tour_aware_cover(pano, positions: np.ndarray, cand: np.ndarray, gains_ub: np.ndarray, lengths: PathLengths,
+                     seq: list[int], covered: np.ndarray, seen: int, goal: float, min_gain: int,
+                     stop_cost_m: float) -> tuple[list[int], int, int]:
+    """Grow the open tour ``seq`` (pose indices in visiting order, -1 the start) by the
+    candidate pose (``cand``) that adds most voxels per metre it lengthens the tour by
+    (cheapest insertion, plus ``stop_cost_m`` per stop), until ``seen`` reaches ``goal`` or no
+    candidate adds ``min_gain``. Lazy and thresholded (:data:`ACCEPT_SHARE`): ``gains_ub``
+    (len(cand),) are upper bounds (a pose's gain only shrinks); ``covered`` (uint8 flat) is
+    updated. Returns the new tour, what it sees, and the number of renders."""
+    seq = list(seq)
+    big = 1e9
+    renders = 0
+    rows = np.nan_to_num(lengths.rows(seq), posinf=big)
+    legs = rows[np.arange(len(seq) - 1), seq[1:]] if len(seq) > 1 else np.zeros(0)
+    rows_c = rows[:, cand]
+    ub = gains_ub.astype(np.float64)
+    while seen < goal:
+        ins, where = insertion_costs(rows_c, legs)
+        ratio = ub / (np.maximum(ins, 0.0) + stop_cost_m + 1e-9)
+        c = int(np.argmax(ratio))
+        if ub[c] < min_gain:
+            break
+        i = int(cand[c])
+        g = int(pano.render(positions[i][None, :], covered=covered)[0])
+        renders += 1
+        ub[c] = g
+        if g < min_gain:
+            ub[c] = 0.0
             continue
-        field = planner.distance_field(truth, pts[a], targets=flats, escape_radius_m=escape_radius_m)
-        dist[a] = np.minimum(dist[a], field.lengths(flats))
-        n_grid += 1
-    dist = np.minimum(dist, dist.T)
-    return dist, n_grid
+        ratio[c] = g / (max(ins[c], 0.0) + stop_cost_m + 1e-9)
+        if ratio[c] < ACCEPT_SHARE * float(np.max(ratio)):
+            continue
+        pano.render(positions[i][None, :], seen=covered, covered=covered)
+        renders += 1
+        seen += g
+        k = int(where[c]) + 1  # the new node's place in the tour
+        seq.insert(k, i)
+        row = np.nan_to_num(lengths.rows([i]), posinf=big)
+        rows = np.insert(rows, k, row[0], axis=0)
+        rows_c = rows[:, cand]
+        legs = rows[np.arange(len(seq) - 1), seq[1:]]
+        ub[c] = 0.0
+    return seq, seen, renders
+
+
+def simulate_flight(sight: Sight, truth, planner, positions: np.ndarray, start: np.ndarray,
+                    order: list[int], escape_radius_m: float, panos: dict, legs: dict
+                    ) -> tuple[np.ndarray, int]:
+    """Per observable voxel, how many of the flight's sights see it: the start's pan, each
+    leg's forward frames (ground-truth path from viewpoint to viewpoint) and each viewpoint's
+    pan, in tour order. ``panos`` and ``legs`` cache the sights (flat index arrays) by pose and
+    by (from, to) pose (-1: the start). Returns the counts (int32 flat) and how many voxels
+    some sight sees."""
+    counts = np.zeros(truth.grid.size, dtype=np.int32)
+    prev = -1
+
+    def where(i: int) -> np.ndarray:
+        return start if i < 0 else positions[i]
+
+    if -1 not in panos:
+        panos[-1] = sight.panorama(start)
+    counts[panos[-1]] += 1
+    for i in order:
+        if (prev, i) not in legs:
+            path = planner.search(truth, where(prev), where(i), escape_radius_m=escape_radius_m)
+            legs[(prev, i)] = (sight.leg(np.vstack([where(prev)[None, :], path, where(i)[None, :]]))
+                               if path is not None and len(path) else np.zeros(0, dtype=np.int64))
+        counts[legs[(prev, i)]] += 1
+        if i not in panos:
+            panos[i] = sight.panorama(positions[i])
+        counts[panos[i]] += 1
+        prev = i
+    return counts, int(np.count_nonzero(counts))
+
+
+def drop_redundant(order: list[int], dist: Callable[[int, int], float], counts: np.ndarray, panos: dict, seen: int,
+                   goal: float, stop_cost_m: float) -> tuple[list[int], int, int]:
+    """Local search over the set cover: drop the viewpoint whose pan alone sees fewest voxels
+    per metre its detour costs (plus ``stop_cost_m``), while what the flight sees stays at
+    ``goal``; ``dist(a, b)`` are path lengths between poses (-1 the start), ``counts`` is
+    updated in place. Returns the shorter order, what it sees and how many were dropped."""
+    order = list(order)
+    dropped = 0
+    while order:
+        seq = [-1, *order]
+        best, best_k, best_u = math.inf, -1, 0
+        for k in range(1, len(seq)):
+            u = int(np.count_nonzero(counts[panos[seq[k]]] == 1))
+            if seen - u < goal:
+                continue
+            if k + 1 < len(seq):
+                saving = dist(seq[k - 1], seq[k]) + dist(seq[k], seq[k + 1]) - dist(seq[k - 1], seq[k + 1])
+            else:
+                saving = dist(seq[k - 1], seq[k])
+            score = u / (max(saving, 0.0) + stop_cost_m)
+            if score < best:
+                best, best_k, best_u = score, k, u
+        if best_k < 0:
+            break
+        v = seq[best_k]
+        counts[panos[v]] -= 1
+        seen -= best_u
+        order.remove(v)
+        dropped += 1
+    return order, seen, dropped
+
+
+def mst_bound(dist: np.ndarray) -> float:
+    """A lower bound of any open tour from node 0 through every node of the symmetric
+    path-length matrix: the weight of its minimum spanning tree (scipy)."""
+    from scipy.sparse.csgraph import minimum_spanning_tree
+
+    if len(dist) < 2:
+        return 0.0
+    d = np.where(np.isfinite(dist), dist, 0.0)
+    return float(minimum_spanning_tree(np.maximum(d, 1e-9) * (1 - np.eye(len(d)))).sum())
 
 
 class GroundTruthOracle(Strategy):
@@ -169,43 +391,115 @@ class GroundTruthOracle(Strategy):
             say(f"oracle: choosing viewpoints and a tour on the ground truth of {scene.name}")
         oc = cfg.oracle
         pano = Panoramas(scene, replace(cfg, observable=replace(cfg.observable, ray_step_deg=oc.ray_step_deg)))
-        t1 = time.perf_counter()
-        chosen, planned, renders = greedy_cover(obs, pano, start, oc.cover_fraction, oc.min_gain_voxels)
-        t_cover = time.perf_counter() - t1
-        points = np.vstack([start[None, :], obs.positions[chosen]]) if chosen else start[None, :]
+        cover_pano = Panoramas(scene, replace(cfg, observable=replace(cfg.observable,
+                                                                      ray_step_deg=oc.cover_ray_step_deg)))
         truth = truth_map(scene, cfg)
         planner = GridPlanner(scene.grid)
+        escape = cfg.planner.escape_radius_m
         t2 = time.perf_counter()
-        dist, n_grid = viewpoint_distances(truth, planner, obs.positions, chosen, start,
-                                           cfg.observable.pose_spacing_m, cfg.planner.escape_radius_m)
+        lengths = PathLengths(truth, planner, obs.positions, start, cfg.observable.pose_spacing_m, escape)
         t_paths = time.perf_counter() - t2
+        mask = obs.mask.ravel()
+        total = max(1, int(mask.sum()))
+        goal = oc.cover_fraction * total
+        sight = Sight(scene, cfg, mask, oc.ray_step_deg, oc.leg_frame_spacing_m)
+        panos: dict[int, np.ndarray] = {}
+        legs: dict[tuple[int, int], np.ndarray] = {}
+
+        def tour_of(chosen: list[int], runs: int):
+            m = lengths.matrix(chosen)
+            tsp_cfg = replace(cfg.tsp, lkh_runs=runs, lkh_max_nodes=max(cfg.tsp.lkh_max_nodes, len(m)))
+            tour = solve_open_tour(m, tsp_cfg, timeout_s=oc.tsp_timeout_s)
+            at = {v: k + 1 for k, v in enumerate(chosen)} | {-1: 0}
+            return [chosen[k - 1] for k in tour.order], tour, (lambda a, b: float(m[at[a], at[b]]))
+
+        # 1. the tour-aware cover of the panoramas (the start's first)
+        t1 = time.perf_counter()
+        cand = candidate_poses(obs.positions, obs.gains, scene.grid.origin_array, oc.candidate_spacing_m)
+        covered = (~mask).astype(np.uint8)
+        seen = int(cover_pano.render(start[None, :], seen=covered, covered=covered)[0])
+        seq, seen, renders = tour_aware_cover(cover_pano, obs.positions, cand, obs.gains[cand], lengths, [-1],
+                                              covered, seen, goal, oc.min_gain_voxels, oc.stop_cost_m)
+        chosen, first = seq[1:], len(seq) - 1
+        # 2. local search on the simulated flight: tour, what its legs and pans see, drop the
+        # redundant viewpoints, top up where the flight falls short; keep the shortest tour that
+        # sees the goal (else the one that sees most)
+        best: tuple[float, float, list[int]] | None = None
+        dropped = added = rounds = 0
+        for _ in range(oc.local_search_rounds):
+            rounds += 1
+            order, tour, dist = tour_of(chosen, oc.lkh_runs)
+            counts, sim_seen = simulate_flight(sight, truth, planner, obs.positions, start, order, escape,
+                                               panos, legs)
+            key = (0.0 if sim_seen >= goal else goal - sim_seen, tour.cost)
+            if best is None or key < best[:2]:
+                best = (*key, order)
+            order, sim_seen, n_drop = drop_redundant(order, dist, counts, panos, sim_seen, goal, oc.stop_cost_m)
+            dropped += n_drop
+            n_before = len(order)
+            if sim_seen < goal:
+                covered = ((counts > 0) | ~mask).astype(np.uint8)
+                seq, sim_seen, r = tour_aware_cover(cover_pano, obs.positions, cand, obs.gains[cand], lengths,
+                                                    [-1, *order], covered, sim_seen, goal, oc.min_gain_voxels,
+                                                    oc.stop_cost_m)
+                renders += r
+                order = seq[1:]
+            added += len(order) - n_before
+            if n_drop == 0 and len(order) == n_before:
+                break
+            chosen = order
+        assert best is not None
+        t_cover = time.perf_counter() - t1
         t3 = time.perf_counter()
-        tsp_cfg = replace(cfg.tsp, lkh_runs=oc.lkh_runs, lkh_max_nodes=max(cfg.tsp.lkh_max_nodes, len(dist)))
-        tour = solve_open_tour(dist, tsp_cfg, timeout_s=oc.tsp_timeout_s)
-        order = [0, *tour.order]
+        order, tour, _ = tour_of(best[2], oc.lkh_runs_final)
+        counts, sim_seen = simulate_flight(sight, truth, planner, obs.positions, start, order, escape, panos, legs)
         solver = tour.solver if tour.fallback is None else f"greedy ({tour.fallback})"
         t_tour = time.perf_counter() - t3
-        self.tour = points[order]
+        points = np.vstack([start[None, :], obs.positions[order]])
+        self.tour = points
         self._truth, self._planner = truth, planner
-        self._escape_m = cfg.planner.escape_radius_m
+        self._lengths = lengths
+        self._escape_m = escape
         self._min_progress_m = oc.min_progress_m
         self._min_gain = oc.min_gain_voxels
+        self._stop_cost_m = oc.stop_cost_m
         self._pano = pano
-        self._unobservable = ~obs.mask.ravel()
-        self._obs_mask = obs.mask.ravel()
-        self._obs_total = max(1, int(obs.count))
+        self._unobservable = ~mask
+        self._obs_mask = mask
+        self._obs_total = total
         self._positions = obs.positions
+        self._gains = obs.gains
+        self._cand = cand
         self._finish = oc.finish_fraction
-        self._extra_heap = [(-int(g), i) for i, g in enumerate(obs.gains)]
-        heapq.heapify(self._extra_heap)
-        self.info = {"viewpoints": len(chosen), "planned_cover_pct": round(100.0 * planned, 3),
+        self._tsp_cfg = replace(cfg.tsp, lkh_runs=oc.lkh_runs)
+        self._tsp_timeout_s = oc.tsp_timeout_s
+        self._replans = 0
+        # the planned share of each kind of sight, and a lower bound of the tour (1-tree style:
+        # no open tour through the viewpoints is shorter than their minimum spanning tree)
+        legs_share = self._legs_share(counts, order, panos, legs)
+        self.info = {"viewpoints": len(order), "first_cover_viewpoints": first, "dropped_viewpoints": dropped,
+                     "added_viewpoints": added, "local_search_rounds": rounds,
+                     "planned_cover_pct": round(100.0 * sim_seen / total, 3),
+                     "planned_pans_only_pct": round(100.0 * legs_share[0], 3),
                      "tour_solver": solver, "planned_tour_m": round(tour.cost, 3),
+                     "tour_m_fewer_lkh_runs": round(best[1], 3),
+                     "tour_mst_bound_m": round(mst_bound(lengths.matrix(order)), 3),
                      "renders": renders, "observable_s": round(t_obs, 3), "cover_s": round(t_cover, 3),
-                     "paths_s": round(t_paths, 3), "grid_dijkstras": n_grid, "tour_s": round(t_tour, 3),
+                     "paths_s": round(t_paths, 3), "grid_dijkstras": lengths.n_grid, "tour_s": round(t_tour, 3),
                      "plan_s": round(time.perf_counter() - t0, 3)}
         if say is not None:
-            say(f"oracle: {len(chosen)} viewpoints, planned cover {100.0 * planned:.1f} %, tour "
+            say(f"oracle: {len(order)} viewpoints, planned cover {100.0 * sim_seen / total:.1f} %, tour "
                 f"{tour.cost:.1f} m ({solver}), planned in {self.info['plan_s']:.1f} s")
+
+    @staticmethod
+    def _legs_share(counts: np.ndarray, order: list[int], panos: dict, legs: dict) -> tuple[float, float]:
+        """The shares of the planned sight that the pans alone see, and that only the legs see."""
+        pans = np.zeros(counts.shape, dtype=bool)
+        for i in [-1, *order]:
+            pans[panos[i]] = True
+        n = max(1, int(np.count_nonzero(counts)))
+        p = int(np.count_nonzero(pans))
+        return p / n, 1.0 - p / n
 
     # -- in flight ----------------------------------------------------------------------------
 
@@ -243,26 +537,31 @@ class GroundTruthOracle(Strategy):
                         record={"method": self.name, "action": "finish", "reason": "tour_done"})
 
     def _extend(self, belief: Belief) -> bool:
-        """Append the pose that adds most to the map while it knows less than the finish share
-        (thresholded lazy greedy over upper bounds that stay valid: the map only grows)."""
+        """While the map knows less than the finish share: plan the rest again from here (the
+        tour-aware cover of what the map does not know, and its LKH tour) and append it."""
+        from opal_explore.planning.tsp import solve_open_tour
+
         known = (belief.omap.state != 0)
-        if (known & self._obs_mask).sum() >= self._finish * self._obs_total:
+        seen = int((known & self._obs_mask).sum())
+        goal = self._finish * self._obs_total
+        if seen >= goal or self._replans >= MAX_REPLANS:
             return False
+        self._replans += 1
         covered = (known | self._unobservable).astype(np.uint8)
-        heap = self._extra_heap
-        while heap:
-            _, i = heapq.heappop(heap)
-            g = int(self._pano.render(self._positions[i][None, :], covered=covered)[0])
-            if heap and g < ACCEPT_SHARE * -heap[0][0]:
-                heapq.heappush(heap, (-g, i))
-                continue
-            if g < self._min_gain:
-                return False
-            assert self.tour is not None
-            self.tour = np.vstack([self.tour, self._positions[i][None, :]])
-            self.counters["extra_viewpoints"] += 1
-            return True
-        return False
+        lengths = self._lengths.from_here(belief.pose.xyz)
+        cand = self._cand
+        seq, _, _ = tour_aware_cover(self._pano, self._positions, cand, self._gains[cand], lengths, [-1],
+                                     covered, seen, goal, self._min_gain, self._stop_cost_m)
+        chosen = seq[1:]
+        if not chosen:
+            return False
+        m = lengths.matrix(chosen)
+        tour = solve_open_tour(m, replace(self._tsp_cfg, lkh_max_nodes=max(self._tsp_cfg.lkh_max_nodes, len(m))),
+                               timeout_s=self._tsp_timeout_s)
+        assert self.tour is not None
+        self.tour = np.vstack([self.tour, self._positions[[chosen[k - 1] for k in tour.order]]])
+        self.counters["extra_viewpoints"] += len(chosen)
+        return True
 
     def _leg(self, belief: Belief, vp: np.ndarray) -> Decision | None:
         """Go to the farthest point of the ground-truth path to ``vp`` that the belief already
@@ -290,8 +589,9 @@ class GroundTruthOracle(Strategy):
                 and np.linalg.norm(self._last[1] - goal) < 1e-6):
             return None  # the same leg from the same pose again: the mission could not fly it
         self._last = (here.copy(), goal.copy())
-        if full:
-            yaw = belief.pose.yaw
+        if full:  # arrive facing along the path (the frames on the way look ahead)
+            back = path[-1] - path[max(0, len(path) - 4)]
+            yaw = math.atan2(back[1], back[0]) if np.hypot(back[0], back[1]) > 1e-9 else belief.pose.yaw
         else:
             ahead = path[min(j + 3, len(path) - 1)] - goal
             yaw = math.atan2(ahead[1], ahead[0]) if np.hypot(ahead[0], ahead[1]) > 1e-9 else belief.pose.yaw

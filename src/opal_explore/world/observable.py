@@ -131,6 +131,66 @@ def panorama_walk(occ, shape, pos_g, dirs, s_max, stamp, stamp_base, seen, write
         gains[p] = n
 
 
+@njit(cache=True, nogil=True)
+def sight_walk(occ, shape, pos_g, yaws, dirs, s_max, stamp, tag, out):
+    """The union of the voxels that the rays ``dirs`` (R, 3, at yaw 0) enter from every pose
+    ``pos_g`` (F, 3, grid coordinates) turned by its yaw ``yaws`` (F,): the voxel walk of
+    ``panorama_walk`` (stop in the first occupied voxel, past ``s_max`` voxel
+    units or out of the box). Writes them once each (``stamp`` == ``tag``) as flat indices into
+    ``out`` and returns how many (the oracle's sight of a pan or of a leg's frames, strategies/oracle.py)."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    n = 0
+    for p in range(pos_g.shape[0]):
+        gx, gy, gz = pos_g[p, 0], pos_g[p, 1], pos_g[p, 2]
+        i0, j0, k0 = int(math.floor(gx)), int(math.floor(gy)), int(math.floor(gz))
+        if i0 < 0 or j0 < 0 or k0 < 0 or i0 >= nx or j0 >= ny or k0 >= nz:
+            continue
+        cy, sy = math.cos(yaws[p]), math.sin(yaws[p])
+        for r in range(dirs.shape[0]):
+            dx = cy * dirs[r, 0] - sy * dirs[r, 1]
+            dy = sy * dirs[r, 0] + cy * dirs[r, 1]
+            dz = dirs[r, 2]
+            i, j, k = i0, j0, k0
+            si = 1 if dx > 0 else -1
+            sj = 1 if dy > 0 else -1
+            sk = 1 if dz > 0 else -1
+            tdx = abs(1.0 / dx) if dx != 0.0 else 1e30
+            tdy = abs(1.0 / dy) if dy != 0.0 else 1e30
+            tdz = abs(1.0 / dz) if dz != 0.0 else 1e30
+            tmx = ((i + 1 - gx) if dx > 0 else (gx - i)) * tdx if dx != 0.0 else 1e30
+            tmy = ((j + 1 - gy) if dy > 0 else (gy - j)) * tdy if dy != 0.0 else 1e30
+            tmz = ((k + 1 - gz) if dz > 0 else (gz - k)) * tdz if dz != 0.0 else 1e30
+            while True:
+                v = (i * ny + j) * nz + k
+                if stamp[v] != tag:
+                    stamp[v] = tag
+                    out[n] = v
+                    n += 1
+                if occ[v] != 0:
+                    break
+                if tmx < tmy and tmx < tmz:
+                    s = tmx
+                    tmx += tdx
+                    i += si
+                    if i < 0 or i >= nx:
+                        break
+                elif tmy < tmz:
+                    s = tmy
+                    tmy += tdy
+                    j += sj
+                    if j < 0 or j >= ny:
+                        break
+                else:
+                    s = tmz
+                    tmz += tdz
+                    k += sk
+                    if k < 0 or k >= nz:
+                        break
+                if s > s_max:
+                    break
+    return n
+
+
 # ---------------------------------------------------------------------------------------------
 # the pieces of the definition
 # ---------------------------------------------------------------------------------------------
