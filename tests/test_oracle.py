@@ -64,7 +64,7 @@ def test_oracle_writes_the_same_run_folder_as_every_method(tmp_path, monkeypatch
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert m["method"] == "oracle" and m["collisions"] == 0 and m["finished_reason"] == "tour_done"
     assert m["observable_set_definition"] == "camera-reach" and m["observable_set_version"] == ob.VERSION
-    assert m["strategy"]["viewpoints"] >= 1 and m["strategy"]["tour_solver"] in ("lkh", "exact", "trivial")
+    assert m["strategy"]["viewpoints"] >= 1 and m["strategy"]["tour_solver"].startswith(("lkh", "exact", "trivial"))
     assert ro.metrics["coverage_pct"] >= 98.0
     assert ro.metrics["coverage_pct"] >= 100.0 * cfg.oracle.cover_fraction
     assert m["strategy"]["planned_cover_pct"] >= 100.0 * cfg.oracle.cover_fraction

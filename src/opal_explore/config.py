@@ -154,13 +154,13 @@ class OracleConfig:
     finish_fraction: float = 0.98  # after the tour, extra viewpoints until the map knows this share
     min_gain_voxels: int = 50  # ... or when the best viewpoint would add fewer voxels than this
     ray_step_deg: float = 1.0  # panoramas of the simulated flight and of the in-flight check
-    cover_ray_step_deg: float = 2.0  # panoramas of the set cover's gains (4x fewer rays than 1 degree)
+    cover_ray_step_deg: float = 1.0  # panoramas of the set cover's gains
     candidate_spacing_m: float = 2.0  # viewpoint candidates: the best-seeing sampled pose per cube of this size
     tsp_timeout_s: float = 30.0  # LKH's budget; beyond it (or on failure) a nearest-neighbour tour
     lkh_runs: int = 4  # LKH restarts of the tours inside the local search
-    lkh_runs_final: int = 16  # LKH restarts of the final tour
+    lkh_runs_final: int = 8  # LKH restarts of the final tour
     min_progress_m: float = 0.3  # a leg shorter than this toward an unseen viewpoint is no progress
-    stop_cost_m: float = 2.0  # a viewpoint's stop (its pan) as distance, in the tour-aware choice of viewpoints
+    stop_cost_m: float = 10.0  # a viewpoint's stop (its pan) as distance, in the tour-aware choice of viewpoints
     leg_frame_spacing_m: float = 0.5  # the simulated flight: one forward frame per this much leg
     local_search_rounds: int = 4  # tour, simulate, drop redundant viewpoints, top up: at most this often
 

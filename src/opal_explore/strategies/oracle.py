@@ -424,7 +424,7 @@ class GroundTruthOracle(Strategy):
         # 2. local search on the simulated flight: tour, what its legs and pans see, drop the
         # redundant viewpoints, top up where the flight falls short; keep the shortest tour that
         # sees the goal (else the one that sees most)
-        best: tuple[float, float, list[int]] | None = None
+        best: tuple[float, float, list[int], str] | None = None
         dropped = added = rounds = 0
         for _ in range(oc.local_search_rounds):
             rounds += 1
@@ -433,7 +433,7 @@ class GroundTruthOracle(Strategy):
                                                panos, legs)
             key = (0.0 if sim_seen >= goal else goal - sim_seen, tour.cost)
             if best is None or key < best[:2]:
-                best = (*key, order)
+                best = (*key, order, tour.solver if tour.fallback is None else f"greedy ({tour.fallback})")
             order, sim_seen, n_drop = drop_redundant(order, dist, counts, panos, sim_seen, goal, oc.stop_cost_m)
             dropped += n_drop
             n_before = len(order)
@@ -452,8 +452,10 @@ class GroundTruthOracle(Strategy):
         t_cover = time.perf_counter() - t1
         t3 = time.perf_counter()
         order, tour, _ = tour_of(best[2], oc.lkh_runs_final)
+        solver, cost = tour.solver if tour.fallback is None else f"greedy ({tour.fallback})", tour.cost
+        if tour.fallback is not None or tour.cost > best[1]:  # keep the local search's tour
+            order, cost, solver = best[2], best[1], f"{best[3]} (final solve: {tour.fallback or 'longer'})"
         counts, sim_seen = simulate_flight(sight, truth, planner, obs.positions, start, order, escape, panos, legs)
-        solver = tour.solver if tour.fallback is None else f"greedy ({tour.fallback})"
         t_tour = time.perf_counter() - t3
         points = np.vstack([start[None, :], obs.positions[order]])
         self.tour = points
@@ -481,7 +483,7 @@ class GroundTruthOracle(Strategy):
                      "added_viewpoints": added, "local_search_rounds": rounds,
                      "planned_cover_pct": round(100.0 * sim_seen / total, 3),
                      "planned_pans_only_pct": round(100.0 * legs_share[0], 3),
-                     "tour_solver": solver, "planned_tour_m": round(tour.cost, 3),
+                     "tour_solver": solver, "planned_tour_m": round(cost, 3),
                      "tour_m_fewer_lkh_runs": round(best[1], 3),
                      "tour_mst_bound_m": round(mst_bound(lengths.matrix(order)), 3),
                      "renders": renders, "observable_s": round(t_obs, 3), "cover_s": round(t_cover, 3),
@@ -489,7 +491,7 @@ class GroundTruthOracle(Strategy):
                      "plan_s": round(time.perf_counter() - t0, 3)}
         if say is not None:
             say(f"oracle: {len(order)} viewpoints, planned cover {100.0 * sim_seen / total:.1f} %, tour "
-                f"{tour.cost:.1f} m ({solver}), planned in {self.info['plan_s']:.1f} s")
+                f"{cost:.1f} m ({solver}), planned in {self.info['plan_s']:.1f} s")
 
     @staticmethod
     def _legs_share(counts: np.ndarray, order: list[int], panos: dict, legs: dict) -> tuple[float, float]:
