@@ -13,10 +13,11 @@ at equal coverage.
 
 Rows: complex_office (starts 0-2), office-small, a generated 20 x 16 m building (seed 31) and
 office-medium (start 0). Usage: ``python benchmarks/oracle.py [--quick | --scenes]
-[--workers N] [--out DIR] [--rerun oracle]`` (``--quick``: the 40 x 40 m building only;
+[--workers N] [--out DIR] [--rerun oracle] [--rows S:K,...] [--fly-only M,...]`` (``--quick``: the 40 x 40 m building only;
 ``--scenes``: the per-scene rows only; ``--workers``: missions in parallel, 1 by default;
 ``--out``: keep the run folders there and reuse a finished one, so that the baselines fly once;
-``--rerun``: methods flown again even when their folder holds a run). The observable-set cache
+``--rerun``: methods flown again even when their folder holds a run; ``--rows
+complex_office:0,office-small:0``: some rows only; ``--fly-only``: fly those methods, no table). The observable-set cache
 is a fresh temporary folder for the building (so "first use" really is first) and the usual one
 for the rows.
 """
@@ -154,6 +155,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1, help="missions in parallel (default 1)")
     ap.add_argument("--out", default="", help="keep the run folders here and reuse finished ones")
     ap.add_argument("--fly-only", default="", help="comma-separated methods to fly, no table (e.g. the baselines first)")
+    ap.add_argument("--rows", default="", help="comma-separated scene:start rows (default: all of ROWS)")
     ap.add_argument("--rerun", default="", help="comma-separated methods flown again (e.g. oracle)")
     args = ap.parse_args()
     if args.workers < 1:
@@ -172,15 +174,16 @@ def main() -> None:
             os.environ.pop("OPAL_CACHE_DIR")
         else:
             os.environ["OPAL_CACHE_DIR"] = user_cache
-        for name in dict.fromkeys(n for n, _ in ROWS):
+        rows_asked = [(r.rsplit(":", 1)[0], int(r.rsplit(":", 1)[1])) for r in args.rows.split(",") if r] or ROWS
+        for name in dict.fromkeys(n for n, _ in rows_asked):
             scene_spec(name, out)  # generated scenes written before the workers fork
         fly = [m for m in args.fly_only.split(",") if m] or METHODS
-        jobs = [(s, m, k, str(out), m in rerun) for s, k in ROWS for m in fly]
+        jobs = [(s, m, k, str(out), m in rerun) for s, k in rows_asked for m in fly]
         with ProcessPoolExecutor(max_workers=workers) as pool:
             by = dict(pool.map(_mission, jobs))
         if args.fly_only:
             return
-        rows = [scene_row(out, s, k, by) for s, k in ROWS]
+        rows = [scene_row(out, s, k, by) for s, k in rows_asked]
         print(table(rows), file=sys.stderr)
     print(json.dumps({"observable_first_s": b.get("observable_first_s"),
                       "observable_cached_s": b.get("observable_cached_s"),

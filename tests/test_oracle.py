@@ -165,3 +165,22 @@ def test_results_report_distance_over_oracle_at_the_oracles_final_coverage():
     assert at[("b", "nearest", 0)] == "" and total[("b", "nearest", 0)] == ""  # no oracle of that scene
     defn = header.index("observable_set_definition")
     assert all(r[defn] == "flood6" for r in rows)  # metrics.json without the field: the old flood
+
+
+def test_report_lists_distance_over_oracle_at_equal_coverage_per_map_and_method():
+    from pathlib import Path
+
+    from opal_explore.evaluation.report import Results, oracle_section
+    from opal_explore.evaluation.store import SceneEntry
+
+    def row(method: str, run: int, at: str, total: str) -> dict:
+        return {"scene": "a", "method": method, "run": str(run), "status": "done",
+                "distance_over_oracle": at, "distance_total_over_oracle": total}
+
+    rows = [row("oracle", 0, "1.0", "1.0"), row("nearest", 0, "1.25", "1.5"), row("nearest", 1, "", "1.1")]
+    scenes = {"a": SceneEntry("a", "a", "", [[0.0, 0.0, 0.0]] * 25)}
+    md = oracle_section(Results(Path("."), SweepDefinition({}, scenes, ["oracle", "nearest"], 2), rows))
+    assert "| a | oracle | 1.000 | 1 / 1 | 1.000 |" in md
+    assert "| a | nearest | 1.250 | 1 / 2 | 1.300 |" in md
+    no_oracle = [{**r, "distance_over_oracle": "", "distance_total_over_oracle": ""} for r in rows]
+    assert oracle_section(Results(Path("."), SweepDefinition({}, scenes, ["oracle", "nearest"], 2), no_oracle)) == ""
