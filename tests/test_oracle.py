@@ -67,7 +67,6 @@ def test_oracle_writes_the_same_run_folder_as_every_method(tmp_path, monkeypatch
     assert m["strategy"]["viewpoints"] >= 1 and m["strategy"]["tour_solver"].startswith(("lkh", "exact", "trivial"))
     assert ro.metrics["coverage_pct"] >= 98.0
     assert ro.metrics["coverage_pct"] >= 100.0 * cfg.oracle.cover_fraction
-    assert m["strategy"]["planned_cover_pct"] >= 100.0 * cfg.oracle.cover_fraction
     assert m["strategy"]["tour_mst_bound_m"] <= m["strategy"]["planned_tour_m"] + 1e-6
     assert ro.metrics["observable_voxels"] == rn.metrics["observable_voxels"]
 

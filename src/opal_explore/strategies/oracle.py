@@ -471,7 +471,6 @@ class GroundTruthOracle(Strategy):
         self._obs_total = total
         self._positions = obs.positions
         self._gains = obs.gains
-        self._cand = cand
         self._finish = oc.finish_fraction
         self._tsp_cfg = replace(cfg.tsp, lkh_runs=oc.lkh_runs)
         self._tsp_timeout_s = oc.tsp_timeout_s
@@ -551,7 +550,7 @@ class GroundTruthOracle(Strategy):
         self._replans += 1
         covered = (known | self._unobservable).astype(np.uint8)
         lengths = self._lengths.from_here(belief.pose.xyz)
-        cand = self._cand
+        cand = np.arange(len(self._positions))  # every pose: what is left may hide from the thinned candidates
         seq, _, _ = tour_aware_cover(self._pano, self._positions, cand, self._gains[cand], lengths, [-1],
                                      covered, seen, goal, self._min_gain, self._stop_cost_m)
         chosen = seq[1:]
