@@ -172,3 +172,18 @@ def _box(m: Mission, lo, hi) -> np.ndarray:
     i0, i1 = grid.index_of(np.array([lo]))[0], grid.index_of(np.array([hi]))[0]
     mask[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1] = True
     return mask.ravel()
+
+
+def test_the_in_flight_settings_are_validated():
+    from opal_explore.config import make_config
+    from opal_explore.errors import OpalInputError
+
+    assert make_config().sim.decision_lag_s == 0.1 and make_config().sim.near_end_s == 0.5
+    for bad, name in (("sim.splice_tries=0", "sim.splice_tries"), ("sim.stop_speed_mps=0", "sim.stop_speed_mps"),
+                      ("sim.near_end_s=-1", "sim.near_end_s"), ("sim.decision_lag_s=-0.1", "sim.decision_lag_s")):
+        with pytest.raises(OpalInputError, match=name):
+            make_config(sets=[bad])
+    from opal_explore.strategies.registry import make_strategy
+
+    t = make_strategy("nearest").triggers(make_config(sets=["sim.decision_lag_s=0.3"]))
+    assert t.lag_s == 0.3 and t.near_end_s == 0.5 and t.period_s == 0.0 and t.in_flight

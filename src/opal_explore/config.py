@@ -243,6 +243,7 @@ class LlmConfig:
 class SimConfig:
     frontier_period_s: float = 0.5  # frontier refresh and target checks while moving
     near_end_s: float = 0.5  # decide again in flight this long before a target is reached (FUEL thresh_replan1)
+    decision_lag_s: float = 0.1  # a plan decided in flight takes over this long after the tick (one frame)
     splice_tries: int = 4  # switch times tried along the current trajectory before braking instead
     splice_step_s: float = 0.25  # between those switch times
     stop_speed_mps: float = 0.1  # slower than this after flying faster counts as a stop
@@ -317,6 +318,9 @@ class Config:
             "eden.lambda_a": self.eden.lambda_a,
             "eden.h_thresh_m": self.eden.h_thresh_m,
             "fuel.covered_fraction": self.fuel.covered_fraction,
+            "sim.splice_tries": self.sim.splice_tries,
+            "sim.splice_step_s": self.sim.splice_step_s,
+            "sim.stop_speed_mps": self.sim.stop_speed_mps,
         }
         for name, value in positive.items():
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -340,7 +344,7 @@ class Config:
                      "fuel.near_end_s", "fuel.covered_min_time_s", "fuel.replan_lag_s", "fuel.min_candidate_dist_m",
                      "eden.near_end_s", "eden.replan_lag_s", "eden.reach_m", "eden.reach_yaw_rad",
                      "eden.lookahead_m", "eden.short_path_m", "eden.short_path_factor",
-                     "eden.lambda_e", "eden.acc_gain", "eden.yaw_gain"):
+                     "eden.lambda_e", "eden.acc_gain", "eden.yaw_gain", "sim.near_end_s", "sim.decision_lag_s"):
             sec, key = name.split(".")
             v = getattr(getattr(self, sec), key)
             if not (math.isfinite(v) and v >= 0):

@@ -118,7 +118,7 @@ class Strategy(ABC):
         period = 0.0
         if type(self).redecide_period_s is not Strategy.redecide_period_s:
             period = float(self.redecide_period_s(cfg))
-        return ReplanTriggers(near_end_s=cfg.sim.near_end_s, period_s=period)
+        return ReplanTriggers(near_end_s=cfg.sim.near_end_s, period_s=period, lag_s=cfg.sim.decision_lag_s)
 
     def redecide_period_s(self, cfg: Config) -> float:
         """``triggers(cfg).period_s`` (the older spelling; a strategy may still override it)."""
