@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from opal_explore.config import TspConfig
+from opal_explore.planning.tsp import nearest_neighbour_order
 
 
 @dataclass
@@ -82,14 +83,7 @@ def _inner(cost: np.ndarray, end: int) -> list[int]:
 
 
 def _greedy_fixed_end(cost: np.ndarray, end: int) -> list[int]:
-    left = set(_inner(cost, end))
-    order: list[int] = []
-    cur = 0
-    while left:
-        nxt = min(left, key=lambda j: (cost[cur, j], j))
-        order.append(nxt)
-        left.discard(nxt)
-        cur = nxt
+    order = nearest_neighbour_order(cost, _inner(cost, end))
     best = path_cost(cost, order, end)
     improved = True
     passes = 0

@@ -55,10 +55,9 @@ def tour_cost(cost: np.ndarray, order: list[int]) -> float:
     return float(sum(cost[a, b] for a, b in zip(seq[:-1], seq[1:], strict=True)))
 
 
-def greedy_tour(cost: np.ndarray, improve: bool = True) -> list[int]:
-    """Nearest neighbour from the depot, then or-opt (move one node elsewhere) while it helps."""
-    n = cost.shape[0]
-    left = set(range(1, n))
+def nearest_neighbour_order(cost: np.ndarray, nodes) -> list[int]:
+    """``nodes`` in nearest-neighbour order from node 0 (ties to the lower index)."""
+    left = set(nodes)
     order: list[int] = []
     cur = 0
     while left:
@@ -66,6 +65,12 @@ def greedy_tour(cost: np.ndarray, improve: bool = True) -> list[int]:
         order.append(nxt)
         left.discard(nxt)
         cur = nxt
+    return order
+
+
+def greedy_tour(cost: np.ndarray, improve: bool = True) -> list[int]:
+    """Nearest neighbour from the depot, then or-opt (move one node elsewhere) while it helps."""
+    order = nearest_neighbour_order(cost, range(1, cost.shape[0]))
     if improve and len(order) > 2:
         order = _or_opt(cost, order)
     return order
