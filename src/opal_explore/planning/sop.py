@@ -40,32 +40,14 @@ def path_cost(cost: np.ndarray, order: list[int], end: int) -> float:
 
 def _held_karp(first: np.ndarray, pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """dp[mask, last]: cheapest path from the start through the inner nodes of ``mask`` ending at
-    ``last`` (inner node indices 0..m-1); parent[mask, last] the node before (-1: the start)."""
+    ``last`` (inner node indices 0..m-1); parent[mask, last] the node before (-1: the start).
+    :func:`_hk_from` with the single-node paths as its starting states and no chain node."""
     m = len(first)
-    size = 1 << m
-    dp = np.full((size, m), np.inf)
-    parent = np.full((size, m), -1, dtype=np.int64)
-    bits = 1 << np.arange(m)
-    dp[bits, np.arange(m)] = first
-    idx = np.arange(m)
-    for mask in range(1, size):
-        row = dp[mask]
-        if not np.isfinite(row).any():
-            continue
-        cand = row[:, None] + pair  # (last, next)
-        best_last = np.argmin(cand, axis=0)
-        best = cand[best_last, idx]
-        free = (mask & bits) == 0
-        if not free.any():
-            continue
-        nxt = idx[free]
-        new = mask | bits[nxt]
-        better = best[nxt] < dp[new, nxt] - 1e-12
-        if better.any():
-            nb = nxt[better]
-            dp[new[better], nb] = best[nb]
-            parent[new[better], nb] = best_last[nb]
-    return dp, parent
+    init = np.full((1 << m, m + 1), np.inf)
+    init[1 << np.arange(m), np.arange(m)] = first
+    pair_ext = np.vstack([np.asarray(pair, dtype=float), np.full((1, m), np.inf)])
+    dp, parent = _hk_from(init, pair_ext)
+    return dp[:, :m], parent[:, :m]
 
 
 def _trace(parent: np.ndarray, mask: int, last: int) -> list[int]:
