@@ -142,11 +142,11 @@ class _Leg:
     next_timer_motion_s: float = math.inf
 
     def __post_init__(self) -> None:
-        self.decided(self.start_motion_s, self.period_s)
+        self.decided(self.start_motion_s)
 
-    def decided(self, motion_s: float, period_s: float) -> None:
+    def decided(self, motion_s: float) -> None:
         """A decision was taken at ``motion_s``: the timer counts from there (FUEL's t_cur)."""
-        self.next_timer_motion_s = motion_s + period_s if period_s > 0 else math.inf
+        self.next_timer_motion_s = motion_s + self.period_s if self.period_s > 0 else math.inf
 
 
 def _same_target(a: Target, b: Target) -> bool:
@@ -330,8 +330,7 @@ class Mission:
         triggers are not ``in_flight`` brakes first and returns the trigger's name."""
         trig = self.triggers
         t_local, m0 = 0.0, self.clock.motion_s
-        leg = _Leg(self.clock.motion_s, self.distance_m, trig.period_s)
-        self._next_replan_motion_s = self.clock.motion_s + self.cfg.planner.replan_period_s
+        leg = self._new_leg()
         switch: tuple[float, Trajectory, Target] | None = None
         while True:
             t_frame = self._next_frame_motion_s - m0
@@ -339,8 +338,7 @@ class Mission:
                 self._advance(traj, t_local, switch[0], "execute")
                 _, traj, target = switch
                 switch, t_local, m0 = None, 0.0, self.clock.motion_s
-                leg = _Leg(self.clock.motion_s, self.distance_m, trig.period_s)
-                self._next_replan_motion_s = self.clock.motion_s + self.cfg.planner.replan_period_s
+                leg = self._new_leg()
                 continue
             if t_frame > traj.duration + 1e-9:
                 self._advance(traj, t_local, traj.duration, "execute")
@@ -376,10 +374,15 @@ class Mission:
                 self._brake(traj, t_local)
                 return why, None, target
             act, pending, switch = self._decide_in_flight(traj, t_local, target, why)
-            leg.decided(self.clock.motion_s, trig.period_s)
+            leg.decided(self.clock.motion_s)
             if act == "stop":
                 self._brake(traj, t_local)
                 return "in_flight_" + pending.action, pending, target
+
+    def _new_leg(self) -> _Leg:
+        """A plan starts now: its triggers' bookkeeping, and the periodic re-plan's clock."""
+        self._next_replan_motion_s = self.clock.motion_s + self.cfg.planner.replan_period_s
+        return _Leg(self.clock.motion_s, self.distance_m, self.triggers.period_s)
 
     def _brake(self, traj: Trajectory, t_local: float) -> None:
         brake = braking_trajectory(traj, t_local, self.cfg.vehicle, self.cfg.planner.traj_dt_s)
