@@ -43,8 +43,8 @@ def _folder(root: str, scene: str, method: str, start: int) -> Path:
 
 
 def _job(args):
-    scene, method, start, out = args
-    m = run_mission(scene, method, start_index=start, seed=start, out=out)
+    scene, method, start, out, sets = args
+    m = run_mission(scene, method, start_index=start, seed=start, sets=sets, out=out)
     return scene, method, start, m
 
 
@@ -74,6 +74,8 @@ def main() -> int:
     ap.add_argument("--scenes", default=None, help="comma-separated scene names or YAML files")
     ap.add_argument("--from", dest="from_dir", default=None, help="read run folders instead of flying")
     ap.add_argument("--out", default=None, help="where the run folders go (default: a temporary folder)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override one setting for every run (repeatable), as opal explore --set")
     args = ap.parse_args()
     try:
         starts = [int(s) for s in args.starts.split(",")]
@@ -91,7 +93,7 @@ def main() -> int:
     if args.from_dir:
         results = [r for s in scenes for m in methods for k in starts if (r := _read(root, s, m, k))]
     else:
-        jobs = [(s, m, k, str(_folder(root, s, m, k))) for s in scenes for m in methods for k in starts]
+        jobs = [(s, m, k, str(_folder(root, s, m, k)), args.sets) for s in scenes for m in methods for k in starts]
         jobs.sort(key=lambda j: j[1] != "oracle")  # the oracle plans longest: first
         results = []
         with ProcessPoolExecutor(max_workers=args.workers) as pool:
@@ -105,7 +107,7 @@ def main() -> int:
 
     cols = ["coverage %", "distance m", "elapsed s", "speed m/s", "stops/100 m", "AUC %m", "T_compute s",
             "compute/m s", f"vs {REFERENCE}", "planning in flight s", "d / oracle @cov"]
-    print(f"medians over starts {args.starts}")
+    print(f"medians over starts {args.starts}" + (f", with {' '.join(args.sets)}" if args.sets else ""))
     print("| scene | method | " + " | ".join(cols) + " |")
     print("|---" * (2 + len(cols)) + "|")
     summary: dict[tuple[str, str], dict[str, float]] = {}

@@ -65,17 +65,39 @@ def test_a_corner_blend_that_cuts_into_the_clearance_is_refitted():
     assert omap.traversable_flat(grid.flat(grid.index_of(dense))).all()
 
     def blocked(pos):
-        return not omap.traversable_flat(grid.flat(grid.index_of(pos))).all()
+        return ~omap.traversable_flat(grid.flat(grid.index_of(pos)))
 
     vcfg, pcfg = VehicleConfig(), PlannerConfig(corner_deviation_m=0.4)
     wide = time_parametrize(path, 0.0, 0.0, vcfg, pcfg)
-    assert blocked(wide.pos)  # the wide blend cuts into the wall end's clearance
+    assert blocked(wide.pos).any()  # the wide blend cuts into the wall end's clearance
     traj, fell_back = fit_trajectory(path, 0.0, 0.0, vcfg, pcfg, blocked)
-    assert fell_back and not blocked(traj.pos)
+    assert fell_back and not blocked(traj.pos).any()
     assert traj.duration < time_parametrize(path, 0.0, 0.0, vcfg, replace(pcfg, corner_deviation_m=0.0)).duration
     assert np.allclose(traj.pos[-1], path[-1]) and check_limits(traj, vcfg)["ok"]
     same, again = fit_trajectory(path, 0.0, 0.0, vcfg, PlannerConfig(corner_deviation_m=0.0), blocked)
-    assert not again and not blocked(same.pos)
+    assert not again and not blocked(same.pos).any()
+
+
+def test_only_the_corner_that_cuts_into_the_clearance_is_refitted():
+    from opal_explore.config import PlannerConfig, VehicleConfig
+    from opal_explore.planning.trajectory import time_parametrize
+    from opal_explore.sim.mission import fit_trajectory
+
+    omap = room_with_wall()
+    grid = omap.grid
+    # over the wall's end as above, then a second corner in the open at (5.2, 3.0)
+    path = np.array([[0.8, 3.0, 1.05], [3.05, 4.45, 1.05], [5.2, 3.0, 1.05], [5.2, 1.0, 1.05]])
+
+    def blocked(pos):
+        return ~omap.traversable_flat(grid.flat(grid.index_of(pos)))
+
+    vcfg, pcfg = VehicleConfig(), PlannerConfig(corner_deviation_m=0.4)
+    traj, fell_back = fit_trajectory(path, 0.0, 0.0, vcfg, pcfg, blocked)
+    dev = traj.profile.dev
+    assert fell_back and not blocked(traj.pos).any()
+    assert dev[1] < 0.4 and dev[2] == 0.4  # the wall-end corner refitted, the open one kept
+    both = time_parametrize(path, 0.0, 0.0, vcfg, pcfg, corner_dev=np.array([0.4, dev[1], dev[1], 0.4]))
+    assert traj.duration < both.duration - 0.05  # the open corner's wide arc is faster
 
 
 def test_the_escape_zone_keeps_the_body_off_known_walls():

@@ -187,3 +187,36 @@ def test_the_in_flight_settings_are_validated():
 
     t = make_strategy("nearest").triggers(make_config(sets=["sim.decision_lag_s=0.3"]))
     assert t.lag_s == 0.3 and t.near_end_s == 0.5 and t.period_s == 0.0 and t.in_flight
+
+
+class NearEnd(Scripted):
+    """Go to A; at the near-end decision in flight, switch to B; then finish."""
+
+    def __init__(self, before_braking: bool) -> None:
+        super().__init__(think_s=0.0)
+        self.before_braking = before_braking
+
+    def triggers(self, cfg: Config) -> ReplanTriggers:
+        return ReplanTriggers(near_end_s=0.5, near_end_before_braking=self.before_braking, lag_s=0.1)
+
+
+@pytest.mark.parametrize("before_braking", [True, False])
+def test_near_end_counts_back_from_the_end_or_from_where_the_braking_starts(before_braking):
+    strategy = NearEnd(before_braking)
+    m = hall_mission(strategy)
+    m.run()
+    asked = next(b for b in strategy.beliefs if b.in_flight)
+    assert asked.trigger == "near_end"
+    v = float(np.linalg.norm(asked.velocity))
+    left = float(np.linalg.norm(A - asked.pose.xyz))
+    vcfg = m.cfg.vehicle
+    brake_m = vcfg.v_max_mps**2 / (2 * vcfg.a_max_mps2)  # 10 m from rest: cruising at v_max
+    tick_m = vcfg.v_max_mps / m.cfg.camera.rate_hz  # triggers are checked at frame ticks
+    if before_braking:  # still cruising, 0.5 s of flight before the braking distance
+        assert v == pytest.approx(vcfg.v_max_mps, abs=1e-6)
+        assert brake_m + 0.5 * vcfg.v_max_mps <= left <= brake_m + 0.5 * vcfg.v_max_mps + tick_m + 1e-6
+    else:  # 0.5 s before rest: braking, at 1.5 m/s and 0.375 m from A
+        t_left = v / vcfg.a_max_mps2
+        assert 0.5 - 0.1 - 1e-6 <= t_left <= 0.5 + 1e-6
+        assert left == pytest.approx(v * v / (2 * vcfg.a_max_mps2), abs=1e-6)
+    assert m.counts["splice_failures"] == 0 and np.linalg.norm(m.pose.xyz - B) < 1e-6

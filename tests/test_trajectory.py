@@ -297,3 +297,12 @@ def test_an_infeasible_splice_is_refused():
     assert continue_trajectory(traj, 3.0, [here + [0.3, 0, 0], [2.0, 0, 1]], 0.0, SIM, PCFG) is None
     with pytest.raises(OpalInputError, match="ahead along the current velocity"):
         continue_trajectory(traj, 3.0, [here + [1.0, 0.5, 0], [2.0, 0, 1]], 0.0, SIM, PCFG)
+
+
+
+def test_the_final_braking_is_the_last_run_of_deceleration():
+    traj = time_parametrize([[0, 0, 1], [4, 0, 1]], 0.0, 0.0, SIM, PCFG)
+    assert traj.final_braking_s == pytest.approx(SIM.v_max_mps / SIM.a_max_mps2, abs=0.03)  # knots 5 cm apart
+    short = time_parametrize([[0, 0, 1], [0.5, 0, 1]], 0.0, 0.0, SIM, PCFG)  # no cruise: half of it brakes
+    assert short.final_braking_s == pytest.approx(0.5 * short.profile.duration, abs=0.02)
+    assert time_parametrize([[0, 0, 1]], 0.0, 1.0, SIM, PCFG).final_braking_s == 0.0  # a turn in place

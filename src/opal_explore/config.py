@@ -243,6 +243,7 @@ class LlmConfig:
 class SimConfig:
     frontier_period_s: float = 0.5  # frontier refresh and target checks while moving
     near_end_s: float = 0.5  # decide again in flight this long before a target is reached (FUEL thresh_replan1)
+    near_end_before_braking: bool = True  # methods that do not pan count near_end_s back from where the final braking starts
     decision_lag_s: float = 0.1  # a plan decided in flight takes over this long after the tick (one frame)
     splice_tries: int = 4  # switch times tried along the current trajectory before braking instead
     splice_step_s: float = 0.25  # between those switch times

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from opal_explore.config import TspConfig
-from opal_explore.planning.tsp import nearest_neighbour_order
+from opal_explore.planning.tsp import lkh_integers, nearest_neighbour_order
 
 
 @dataclass
@@ -93,8 +93,7 @@ def _lkh_fixed_end(cost: np.ndarray, end: int, cfg: TspConfig) -> list[int]:
     m[~np.isfinite(m)] = big
     m[:, 0] = big * m.shape[0]  # no way back to the start ...
     m[end, 0] = 0.0  # ... but from the end: the closed tour is 0 -> ... -> end
-    ints = np.rint(m * cfg.cost_scale).astype(np.int64)
-    np.fill_diagonal(ints, 0)
+    ints = lkh_integers(m, cfg.cost_scale)
     tour = elkai.DistanceMatrix(ints.tolist()).solve_tsp(runs=int(cfg.lkh_runs))
     if tour and tour[-1] == 0:
         tour = tour[:-1]

@@ -28,6 +28,7 @@ Yaw values are continuous (not wrapped), so a full pan reads ``yaw0 -> yaw0 + 2 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,6 +43,8 @@ _MIN_PIECE_INTERVALS = 2  # so that a piece between two stop points can still be
 _STOP_TURN_RAD = math.pi - math.radians(0.1)  # sharper turns stop at the corner instead of blending
 _STRAIGHT_RAD = 1e-6  # flatter corners need no arc
 _LEAD_MARGIN_M = 0.3  # a splice's lead point lies this far beyond the braking distance
+_REFIT_FACTOR = 0.25  # a corner blend that cuts into the clearance is refitted this much smaller
+_MIN_BLEND_M = 0.01  # below this a refitted corner stops at its waypoint instead
 _LINE, _ARC = 0, 1
 
 
@@ -70,6 +73,8 @@ class _Profile:
     ka: np.ndarray  # (M-1,) tangential acceleration per interval
     klim: np.ndarray  # (M-1,) tangential acceleration limit per interval
     kpiece: np.ndarray  # (M-1,) piece of each interval
+    corner: np.ndarray  # (P,) the waypoint an arc blends (-1 for lines)
+    dev: np.ndarray  # (N,) the corner deviation used at each waypoint (m)
 
     @property
     def duration(self) -> float:
@@ -93,6 +98,12 @@ class _Profile:
         vel = v[:, None] * tan
         acc = a[:, None] * tan + (v * v)[:, None] * curv
         return pos, vel, acc, s
+
+    def piece_at(self, t: np.ndarray) -> np.ndarray:
+        """The piece flown at times t (the last one after the last knot)."""
+        m = self.ks.shape[0]
+        i = np.clip(np.searchsorted(self.kt, np.asarray(t, dtype=np.float64), side="right") - 1, 0, m - 2)
+        return np.where(np.asarray(t) >= self.kt[-1], self.kpiece[-1], self.kpiece[i])
 
     def speed_at(self, t: float) -> tuple[int, float, float]:
         """(interval, s, v) at time t."""
@@ -174,20 +185,25 @@ def _clean_waypoints(waypoints) -> np.ndarray:
     return p[keep]
 
 
-def _build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: float = 0.0) -> _Profile:
+def _build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: float = 0.0,
+                   corner_dev: np.ndarray | None = None) -> _Profile:
     """Lines and blending arcs through waypoints p (N >= 2, no repeats), with the speed knots
-    from speed ``v0`` at p[0] (``kv[0] < v0`` when that speed cannot be braked in time) to rest."""
+    from speed ``v0`` at p[0] (``kv[0] < v0`` when that speed cannot be braked in time) to rest.
+    ``corner_dev`` (N,) caps each corner's deviation (default: ``planner.corner_deviation_m``
+    everywhere); a corner with 0 is a stop point."""
     v_max = float(vcfg.v_max_mps)
     a_max = float(vcfg.a_max_mps2)
     k = float(pcfg.corner_normal_acc_share)
     if not 0.0 < k < 1.0:
         raise OpalInputError(f"setting planner.corner_normal_acc_share must lie in (0, 1), got {k!r}")
     a_arc = math.sqrt(1.0 - k * k) * a_max
-    dev = float(pcfg.corner_deviation_m)
+    n = p.shape[0]
+    devs = np.full(n, float(pcfg.corner_deviation_m)) if corner_dev is None else np.asarray(corner_dev, dtype=float)
+    if devs.shape != (n,):
+        raise OpalInputError(f"corner_dev must have one value per waypoint ({n}), got shape {devs.shape}")
     seg = np.diff(p, axis=0)
     seg_len = np.linalg.norm(seg, axis=1)
     seg_dir = seg / seg_len[:, None]
-    n = p.shape[0]
 
     # corners: trim length, arc and stop flag
     trim = np.zeros(n)
@@ -199,6 +215,7 @@ def _build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: 
         theta = math.acos(float(np.clip(d_in @ d_out, -1.0, 1.0)))
         if theta < _STRAIGHT_RAD:
             continue
+        dev = float(devs[j])
         if theta > _STOP_TURN_RAD or dev <= 0:
             stop[j] = True
             continue
@@ -215,7 +232,7 @@ def _build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: 
         arcs.append((r, theta, center, -n_a, d_in.copy()))
 
     # pieces in order: line, (arc), line, ...
-    kinds, lens, p0s, ds_, cens, us, ws, rads, vlims, alims = [], [], [], [], [], [], [], [], [], []
+    kinds, lens, p0s, ds_, cens, us, ws, rads, vlims, alims, corners = [], [], [], [], [], [], [], [], [], [], []
     stop_after: list[bool] = []  # the junction after this piece is a stop point
     zero3 = np.zeros(3)
     for i in range(n - 1):
@@ -232,6 +249,7 @@ def _build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: 
             rads.append(0.0)
             vlims.append(v_max)
             alims.append(a_max)
+            corners.append(-1)
             stop_after.append(bool(stop[i + 1]))
         if i + 1 in arc_at:
             r, theta, center, u, w = arcs[arc_at[i + 1]]
@@ -245,6 +263,7 @@ def _build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: 
             rads.append(r)
             vlims.append(min(v_max, math.sqrt(k * a_max * r)))
             alims.append(a_arc)
+            corners.append(i + 1)
             stop_after.append(False)
     lens_a = np.asarray(lens)
     s0 = np.concatenate([[0.0], np.cumsum(lens_a)[:-1]])
@@ -273,7 +292,8 @@ def _build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: 
     return _Profile(kind=np.asarray(kinds, dtype=np.int64), s0=s0, length=lens_a,
                     p0=np.asarray(p0s), d=np.asarray(ds_), center=np.asarray(cens),
                     u=np.asarray(us), w=np.asarray(ws), radius=np.asarray(rads), ks=ks, kv=kv,
-                    kt=kt, ka=ka, klim=alim, kpiece=kpiece)
+                    kt=kt, ka=ka, klim=alim, kpiece=kpiece, corner=np.asarray(corners, dtype=np.int64),
+                    dev=devs)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -533,6 +553,18 @@ class Trajectory:
             return float(self.s[-1] - self.s[0])
         return float(np.sum(np.linalg.norm(np.diff(self.pos, axis=0), axis=1)))
 
+    @property
+    def final_braking_s(self) -> float:
+        """How long the translation's last deceleration lasts (the run of braking intervals
+        that ends at rest); 0 without a path profile."""
+        prof = self.profile
+        if prof is None:
+            return 0.0
+        i = prof.ka.shape[0]
+        while i > 0 and prof.ka[i - 1] < -1e-9:
+            i -= 1
+        return float(prof.kt[-1] - prof.kt[i])
+
     def length_after(self, t: float) -> float:
         """Path length (m) still to fly after time t."""
         if self.profile is not None:
@@ -627,12 +659,12 @@ def _hold(p: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 def time_parametrize(waypoints, yaw_start: float, yaw_end: float, vehicle_cfg: VehicleConfig,
-                     planner_cfg: PlannerConfig) -> Trajectory:
+                     planner_cfg: PlannerConfig, corner_dev: np.ndarray | None = None) -> Trajectory:
     """Rest-to-rest trajectory through ``waypoints`` (N, 3) from ``yaw_start`` to ``yaw_end``.
 
     Corners are blended (see the module docstring); v_max, a_max, the yaw rate and the yaw
     acceleration hold everywhere. Duration = max(translation, yaw turn). A single waypoint
-    gives a turn in place.
+    gives a turn in place. ``corner_dev``: per waypoint, see :func:`refit_corners`.
     """
     p = _clean_waypoints(waypoints)
     for name, val in (("yaw_start", yaw_start), ("yaw_end", yaw_end)):
@@ -640,7 +672,7 @@ def time_parametrize(waypoints, yaw_start: float, yaw_end: float, vehicle_cfg: V
             raise OpalInputError(f"{name} must be a finite angle, got {val!r}")
     rate_max, acc_max = _yaw_limits(vehicle_cfg)
     yaw_prof = _YawProfile.fastest(wrap_angle(float(yaw_end) - float(yaw_start)), rate_max, acc_max)
-    profile = _build_profile(p, vehicle_cfg, planner_cfg) if p.shape[0] >= 2 else None
+    profile = _build_profile(p, vehicle_cfg, planner_cfg, 0.0, corner_dev) if p.shape[0] >= 2 else None
     t_trans = profile.duration if profile is not None else 0.0
     duration = max(t_trans, yaw_prof.duration)
     yaw_prof = yaw_prof.stretched(t_trans)
@@ -665,6 +697,35 @@ def pan_trajectory(pos, yaw_start: float, vehicle_cfg: VehicleConfig, dt: float,
     return _assemble(t, *_hold(p, t), float(yaw_start), yaw_prof, None)
 
 
+def refit_corners(build: Callable[[np.ndarray | None], Trajectory | None],
+                  blocked: Callable[[np.ndarray], np.ndarray]) -> tuple[Trajectory | None, bool]:
+    """The trajectory ``build(corner_dev)`` whose samples ``blocked`` (a mask per sample) all
+    accept, and whether some corner had to blend less than the setting.
+
+    A blended corner cuts inside the polyline and so may enter the clearance the grid path kept.
+    Only the corners whose arcs hold blocked samples are refitted, each blending a quarter as
+    much, then (below 1 cm) stopping at its waypoint; the other corners keep their arcs, so a
+    door frame does not slow the turns in the open room around it. ``build(None)`` uses the
+    setting everywhere; None from ``build`` (an infeasible splice) is returned as is."""
+    traj = build(None)
+    fell_back = False
+    while traj is not None and traj.profile is not None:
+        mask = np.asarray(blocked(traj.pos), dtype=bool)
+        if not mask.any():
+            break
+        prof = traj.profile
+        hit = prof.corner[prof.piece_at(traj.t[mask])]
+        hit = np.unique(hit[hit >= 0])
+        hit = hit[prof.dev[hit] > 0]
+        if hit.size == 0:  # a line leaves the clearance: the polyline itself, not a blend
+            break
+        dev = prof.dev.copy()
+        dev[hit] = np.where(dev[hit] * _REFIT_FACTOR >= _MIN_BLEND_M, dev[hit] * _REFIT_FACTOR, 0.0)
+        fell_back = True
+        traj = build(dev)
+    return traj, fell_back
+
+
 def lead_point(traj: Trajectory, t_now: float, vehicle_cfg: VehicleConfig) -> np.ndarray:
     """Where a splice at ``t_now`` leaves the current heading: straight ahead along the current
     velocity by the braking distance v^2 / (2 a_max) plus a margin (for the corner blended
@@ -673,11 +734,16 @@ def lead_point(traj: Trajectory, t_now: float, vehicle_cfg: VehicleConfig) -> np
     v = float(np.linalg.norm(vel))
     if v <= 1e-9:
         return pos
-    return pos + vel / v * (v * v / (2.0 * float(vehicle_cfg.a_max_mps2)) + _LEAD_MARGIN_M)
+    return pos + vel / v * _lead_distance(v, vehicle_cfg)
+
+
+def _lead_distance(v: float, vehicle_cfg: VehicleConfig) -> float:
+    return v * v / (2.0 * float(vehicle_cfg.a_max_mps2)) + _LEAD_MARGIN_M
 
 
 def continue_trajectory(traj: Trajectory, t_now: float, path, yaw_end: float,
-                        vehicle_cfg: VehicleConfig, planner_cfg: PlannerConfig) -> Trajectory | None:
+                        vehicle_cfg: VehicleConfig, planner_cfg: PlannerConfig,
+                        corner_dev: np.ndarray | None = None) -> Trajectory | None:
     """Leave ``traj`` at ``t_now`` without stopping: from its state there (position, velocity,
     yaw, yaw rate, all continuous) through ``path`` (N, 3) to rest at ``path[-1]`` with ``yaw_end``.
 
@@ -688,6 +754,8 @@ def continue_trajectory(traj: Trajectory, t_now: float, path, yaw_end: float,
     over the translation when it is faster; when slower, the drone holds its final position
     until it is done. Starts at t = 0. Returns None when the current speed cannot be kept at the
     start (the first leg is too short to slow down for what follows): the splice is infeasible.
+    ``corner_dev``: per waypoint of the cleaned path with the current position first, see
+    :func:`refit_corners`.
     """
     if not math.isfinite(float(yaw_end)):
         raise OpalInputError(f"yaw_end must be a finite angle, got {yaw_end!r}")
@@ -701,7 +769,7 @@ def continue_trajectory(traj: Trajectory, t_now: float, path, yaw_end: float,
             raise OpalInputError("continue_trajectory: path[0] must lie ahead along the current velocity")
     profile = None
     if p.shape[0] >= 2:
-        profile = _build_profile(p, vehicle_cfg, planner_cfg, v0)
+        profile = _build_profile(p, vehicle_cfg, planner_cfg, v0, corner_dev)
         if profile.kv[0] < v0 * (1.0 - 1e-9):
             return None
     t_trans = profile.duration if profile is not None else 0.0
@@ -732,7 +800,8 @@ def _polyline_profile(points: np.ndarray, v0: float, a_lim: float) -> _Profile:
     return _Profile(kind=np.full(npc, _LINE, dtype=np.int64), s0=ks[:-1], length=lens, p0=pts[:-1],
                     d=seg / lens[:, None], center=z, u=z, w=z, radius=np.zeros(npc), ks=ks, kv=kv,
                     kt=np.zeros(npc + 1), ka=np.zeros(npc), klim=np.full(npc, a_lim),
-                    kpiece=np.arange(npc, dtype=np.int64))
+                    kpiece=np.arange(npc, dtype=np.int64), corner=np.full(npc, -1, dtype=np.int64),
+                    dev=np.zeros(npc + 1))
 
 
 def braking_trajectory(traj: Trajectory, t_now: float, vehicle_cfg: VehicleConfig,
@@ -799,7 +868,8 @@ def braking_trajectory(traj: Trajectory, t_now: float, vehicle_cfg: VehicleConfi
     kt, ka = _knot_times(ks_a, kv_a)
     brake = _Profile(kind=base.kind, s0=base.s0, length=base.length, p0=base.p0, d=base.d,
                      center=base.center, u=base.u, w=base.w, radius=base.radius, ks=ks_a, kv=kv_a,
-                     kt=kt, ka=ka, klim=np.asarray(klim), kpiece=np.asarray(kpiece, dtype=np.int64))
+                     kt=kt, ka=ka, klim=np.asarray(klim), kpiece=np.asarray(kpiece, dtype=np.int64),
+                     corner=base.corner, dev=base.dev)
     duration = max(brake.duration, yaw_prof.duration)
     t = _time_grid(duration, dt)
     pos, vel, acc, s = brake.state(t)

@@ -134,6 +134,19 @@ def integer_costs(cost: np.ndarray, scale: float) -> np.ndarray:
     finite = m[np.isfinite(m)]
     big = (float(finite.max()) if finite.size else 1.0) * 10.0 + 1.0
     m[~np.isfinite(m)] = big
+    return lkh_integers(m, scale)
+
+
+LKH_MAX_COST = 1_000_000  # LKH holds each cost times its precision (100) in a C int, and adds more for an ATSP
+
+
+def lkh_integers(m: np.ndarray, scale: float) -> np.ndarray:
+    """A finite cost matrix as the solvers' integers: times ``scale``, rounded, zero diagonal;
+    scaled down further when its largest entry would pass :data:`LKH_MAX_COST` (larger ones
+    overflow inside LKH, which then aborts the whole process)."""
+    top = float(np.abs(m).max()) if m.size else 0.0
+    if top * scale > LKH_MAX_COST:
+        scale = LKH_MAX_COST / top
     ints = np.rint(m * scale).astype(np.int64)
     np.fill_diagonal(ints, 0)
     return ints

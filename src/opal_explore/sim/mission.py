@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -39,6 +39,7 @@ from opal_explore.planning.trajectory import (
     continue_trajectory,
     lead_point,
     pan_trajectory,
+    refit_corners,
     state_at,
     time_parametrize,
 )
@@ -81,22 +82,16 @@ class MissionObserver(Protocol):
 
 
 def fit_trajectory(path: np.ndarray, yaw_start: float, yaw_end: float, vcfg, pcfg,
-                   blocked: Callable[[np.ndarray], bool]) -> tuple[Trajectory, bool]:
-    """The trajectory through the waypoints ``path`` whose samples ``blocked`` accepts, and
-    whether it had to blend less than ``planner.corner_deviation_m``.
-
-    A blended corner cuts up to the corner deviation inside the polyline and so may enter the
-    clearance that the grid path kept; the check in flight would then brake and re-plan the same
-    corner again and again. Such a trajectory is rebuilt blending a quarter as much, then
-    stopping at every corner (the shortcut polyline itself is traversable)."""
-    traj = time_parametrize(path, yaw_start, yaw_end, vcfg, pcfg)
-    if len(path) <= 2 or not blocked(traj.pos):
-        return traj, False
-    for dev in (0.25 * pcfg.corner_deviation_m, 0.0):
-        traj = time_parametrize(path, yaw_start, yaw_end, vcfg, replace(pcfg, corner_deviation_m=dev))
-        if not blocked(traj.pos):
-            break
-    return traj, True
+                   blocked: Callable[[np.ndarray], np.ndarray]) -> tuple[Trajectory, bool]:
+    """The trajectory through the waypoints ``path`` whose samples ``blocked`` (a mask per
+    sample) all accept, and whether some corner had to blend less than
+    ``planner.corner_deviation_m``: a blended corner that cuts into the clearance the grid path
+    kept would make the check in flight brake and re-plan the same corner again and again, so
+    that corner alone is refitted (:func:`~opal_explore.planning.trajectory.refit_corners`; the
+    shortcut polyline itself is traversable)."""
+    traj, fell_back = refit_corners(lambda dev: time_parametrize(path, yaw_start, yaw_end, vcfg, pcfg, dev), blocked)
+    assert traj is not None  # a rest-to-rest trajectory always exists
+    return traj, fell_back
 
 
 @dataclass
@@ -422,6 +417,8 @@ class Mission:
         trig = self.triggers
         if trig.near_end_s > 0 and not leg.near_end_asked:
             t_trans = traj.profile.duration if traj.profile is not None else traj.duration
+            if trig.near_end_before_braking:
+                t_trans -= traj.final_braking_s
             if t_trans - t_local <= trig.near_end_s + 1e-9:
                 leg.near_end_asked = True
                 return "near_end"
@@ -516,16 +513,14 @@ class Mission:
             self.clock.onboard_s += time.perf_counter() - t0
 
     def _continue(self, traj: Trajectory, t_sw: float, path: np.ndarray, yaw: float) -> Trajectory | None:
-        """``continue_trajectory`` whose samples stay traversable: blended corners that cut into
-        the clearance are blended a quarter as much, then not at all (as ``fit_trajectory``)."""
-        pcfg = self.cfg.planner
-        for dev in (pcfg.corner_deviation_m, 0.25 * pcfg.corner_deviation_m, 0.0):
-            new = continue_trajectory(traj, t_sw, path, yaw, self.cfg.vehicle, replace(pcfg, corner_deviation_m=dev))
-            if new is None:
-                return None
-            if not self._path_blocked(new.pos):
-                return new
-        return None
+        """``continue_trajectory`` whose samples stay traversable: a blended corner that cuts into
+        the clearance is refitted alone (as ``fit_trajectory``); None when no splice fits."""
+        vcfg, pcfg = self.cfg.vehicle, self.cfg.planner
+        new, _ = refit_corners(lambda dev: continue_trajectory(traj, t_sw, path, yaw, vcfg, pcfg, dev),
+                               self._blocked_mask)
+        if new is None or self._path_blocked(new.pos):
+            return None
+        return new
 
     def _periodic_replan(self, traj: Trajectory, t_local: float, target: Target) -> Trajectory | None:
         """Every ``planner.replan_period_s`` of motion: search again to the same target from the
@@ -558,10 +553,15 @@ class Mission:
             self.clock.onboard_s += time.perf_counter() - t0
 
     def _path_blocked(self, rest: np.ndarray) -> bool:
-        """The path ahead leaves traversable space. A drone inside the clearance may leave it
-        through the planner's escape zone (FREE voxels near it with no OCCUPIED neighbour)."""
+        """The path ahead leaves traversable space (see :meth:`_blocked_mask`)."""
+        return bool(self._blocked_mask(rest).any())
+
+    def _blocked_mask(self, rest: np.ndarray) -> np.ndarray:
+        """Which points of the path ahead lie outside traversable space. A drone inside the
+        clearance may leave it through the planner's escape zone (FREE voxels near it with no
+        OCCUPIED neighbour)."""
         if not len(rest):
-            return False
+            return np.zeros(0, dtype=bool)
         grid = self.scene.grid
         flat = grid.flat(grid.index_of(rest))
         ok = self.omap.traversable_flat(flat)
@@ -572,7 +572,7 @@ class Mission:
             if near.any():
                 ok[near] = escape_voxels(self.omap, flat[near])
             ok |= flat == here
-        return not bool(ok.all())
+        return ~ok
 
     def _execute(self, traj: Trajectory, target: Target) -> tuple[str, Decision | None, Target]:
         """Fly to a target (deciding in flight on the strategy's triggers); when the path ahead
@@ -613,7 +613,7 @@ class Mission:
             return None
         self._waypoints = path  # the decision record keeps the validated target's waypoints
         traj, fell_back = fit_trajectory(path, self.pose.yaw, yaw, self.cfg.vehicle, self.cfg.planner,
-                                         self._path_blocked)
+                                         self._blocked_mask)
         self.counts["corner_fallbacks"] += int(fell_back)
         return traj
 

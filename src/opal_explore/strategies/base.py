@@ -91,6 +91,7 @@ class ReplanTriggers:
     in_flight: bool = True
     period_s: float = 0.0  # re-decide every this many seconds of flight (0: never)
     near_end_s: float = 0.0  # re-decide when the flight to the target has less than this left
+    near_end_before_braking: bool = False  # count near_end_s back from where the final braking starts
     covered_fraction: float | None = None  # share of the target's cells gone (None: frontier.covered_fraction)
     min_time_s: float = 0.0  # no covered check before this long on the trajectory (FUEL thresh_replan2)
     truncate_m: float = 0.0  # re-decide after this much path on one plan (FALCON radius_far; 0: never)
@@ -118,7 +119,8 @@ class Strategy(ABC):
         period = 0.0
         if type(self).redecide_period_s is not Strategy.redecide_period_s:
             period = float(self.redecide_period_s(cfg))
-        return ReplanTriggers(near_end_s=cfg.sim.near_end_s, period_s=period, lag_s=cfg.sim.decision_lag_s)
+        return ReplanTriggers(near_end_s=cfg.sim.near_end_s, period_s=period, lag_s=cfg.sim.decision_lag_s,
+                              near_end_before_braking=cfg.sim.near_end_before_braking)
 
     def redecide_period_s(self, cfg: Config) -> float:
         """``triggers(cfg).period_s`` (the older spelling; a strategy may still override it)."""

@@ -12,6 +12,7 @@ At every decision epoch: reachable-vicinity filter (Eq. 1) -> decision gate on |
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -31,7 +32,7 @@ from opal_explore.decision.vicinity import (
     score_viewpoints,
     vicinity_set,
 )
-from opal_explore.strategies.base import Belief, Decision, Strategy, Target
+from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy, Target
 
 
 def _same_id(fid: int, answer: object) -> bool:
@@ -75,6 +76,12 @@ class OpalStrategy(Strategy):
         self._arrived_node: int | None = None  # tree node the robot relayed back to
         self.counters = {"branch_points": 0, "recoveries": 0, "relays": 0, "fallbacks": 0,
                          "selector_answers_outside_v": 0}
+
+    def triggers(self, cfg) -> ReplanTriggers:
+        """The default triggers, with near_end counted from the end itself: OPAL's gate reads the
+        vicinity where it would pan, at the viewpoint (Section III), not a braking distance
+        before it."""
+        return replace(super().triggers(cfg), near_end_before_braking=False)
 
     # -- the decision epoch -------------------------------------------------------------------
 
