@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 PIP := $(BIN)/pip install -q
 # the package and what a mission needs (demo); the package with what the tests add (pytest,
-# ruff, Ray, rerun, the model clients), in one pass
+# ruff, import-linter, Ray, rerun, the model clients), in one pass
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-dev
 
@@ -31,7 +31,10 @@ warmup: $(STAMP)
 demo: warmup
 	$(BIN)/opal explore --scene office-small --method opal-nfp@10 --start 0 --seed 0 --out runs/demo
 
+# the floors of docs/architecture.md first (import-linter, pyproject.toml [tool.importlinter]):
+# an import that points up fails before any test runs
 test: $(TEST_STAMP)
+	$(BIN)/lint-imports
 	$(BIN)/opal warmup
 	$(BIN)/python -m pytest
 

@@ -1,4 +1,4 @@
-"""The kernels' cache and warm-up (``opal_explore.compiled``): no mission compiles anything, the
+"""The kernels' cache and warm-up (``opal_explore.kernel_cache``, ``opal_explore.warmup``): no mission compiles anything, the
 cache folder follows the sources, and a cache that cannot be written costs no run."""
 
 from __future__ import annotations
@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 import opal_explore
-from opal_explore import compiled
+from opal_explore import kernel_cache
+from opal_explore import warmup as compiled
 from opal_explore.config import Config
 from opal_explore.sim.run import explore
 from opal_explore.world import load_scene
@@ -71,7 +72,7 @@ def test_a_mission_after_the_mission_warm_up_neither_compiles_nor_loads_a_kernel
     code = """
     from dataclasses import replace
     import numba, opal_explore
-    from opal_explore import compiled
+    from opal_explore import warmup as compiled
     from opal_explore.config import Config
     from opal_explore.sim.run import explore
     from opal_explore.world import load_scene
@@ -101,18 +102,18 @@ def test_the_cache_folder_changes_with_any_kernel_source(tmp_path, monkeypatch):
     (pkg / "a.py").write_text("from numba import njit\n@njit\ndef f(x):\n    return x\n")
     (pkg / "sub" / "b.py").write_text("from numba import njit\n@njit\ndef helper():\n    return 1\n")
     (pkg / "c.py").write_text('"""Calls ``@njit`` kernels, defines none."""\nfrom numba import njit\nplain = 2\n')
-    monkeypatch.setattr(compiled, "PACKAGE", pkg)
-    assert [p.name for p in compiled.kernel_sources()] == ["a.py", "b.py"]
-    key = compiled.source_key()
+    monkeypatch.setattr(kernel_cache, "PACKAGE", pkg)
+    assert [p.name for p in kernel_cache.kernel_sources()] == ["a.py", "b.py"]
+    key = kernel_cache.source_key()
     (pkg / "c.py").write_text("from numba import njit\nplain = 3\n")  # no kernel in it: same cache
-    assert compiled.source_key() == key
+    assert kernel_cache.source_key() == key
     (pkg / "sub" / "b.py").write_text("from numba import njit\n@njit\ndef helper():\n    return 2\n")  # an inlined helper edited
-    assert compiled.source_key() != key
+    assert kernel_cache.source_key() != key
 
 
 def test_the_package_cache_is_a_folder_named_by_the_sources():
-    folder = compiled.cache_folder()
-    assert folder.name == f"numba-{compiled.source_key()}"
+    folder = kernel_cache.cache_folder()
+    assert folder.name == f"numba-{kernel_cache.source_key()}"
     assert numba.config.CACHE_DIR == str(folder)
 
 
@@ -124,11 +125,11 @@ def run_python(code: str, env_extra: dict[str, str]) -> subprocess.CompletedProc
 
 SMALL_KERNEL = """
     import numpy as np
-    from opal_explore import compiled
+    from opal_explore import kernel_cache
     from opal_explore.frontiers import kernels
     cells = np.array([0, 1, 5], dtype=np.int64)
     out = kernels.downsample_flat(cells, 4, 4, 4, 2)
-    print("note:", compiled.CACHE_NOTE)
+    print("note:", kernel_cache.CACHE_NOTE)
     print("result:", sorted(int(v) for v in out))
 """
 
@@ -171,7 +172,7 @@ def test_a_cold_warm_up_says_so_before_it_compiles(monkeypatch):
     said: list[str] = []
     log: list = []
     _fake_parts(monkeypatch, {}, log)
-    monkeypatch.setattr(compiled, "CACHE_NOTE", "x")  # no warm.json written, one process
+    monkeypatch.setattr(kernel_cache, "CACHE_NOTE", "x")  # no warm.json written, one process
     took = compiled.warm_up(say=said.append)
     assert said[0] == "x" and said[1].startswith("compiling kernels (first run on this machine, ~")
     assert log == [("sensor", "extras"), ("mission",), "load sensor", "load mission", "load extras"]
@@ -182,7 +183,7 @@ def test_a_cold_warm_up_says_so_before_it_compiles(monkeypatch):
 def test_a_mission_warms_up_only_what_missions_use(monkeypatch):
     log: list = []
     _fake_parts(monkeypatch, {}, log)
-    monkeypatch.setattr(compiled, "CACHE_NOTE", "x")
+    monkeypatch.setattr(kernel_cache, "CACHE_NOTE", "x")
     compiled.warm_up(parts=("mission",))  # its tiny mission flies the real sensor
     assert log == [("sensor",), ("mission",), "load sensor", "load mission"]
     log.clear()
@@ -194,16 +195,16 @@ def test_a_warm_cache_warms_up_without_a_word(monkeypatch):
     said: list[str] = []
     log: list = []
     _fake_parts(monkeypatch, {"parts": list(compiled.PARTS)}, log)
-    monkeypatch.setattr(compiled, "CACHE_NOTE", None)
+    monkeypatch.setattr(kernel_cache, "CACHE_NOTE", None)
     compiled.warm_up(say=said.append)
     assert said == [] and log == ["load sensor", "load mission", "load extras"]
 
 
 def test_the_marker_lists_the_compiled_parts(monkeypatch, tmp_path):
     (tmp_path / "numba-x").mkdir()
-    monkeypatch.setitem(compiled._state, "dir", tmp_path / "numba-x")
+    monkeypatch.setitem(kernel_cache._state, "dir", tmp_path / "numba-x")
     monkeypatch.setitem(compiled._state, "loaded", set())
-    monkeypatch.setattr(compiled, "CACHE_NOTE", None)
+    monkeypatch.setattr(kernel_cache, "CACHE_NOTE", None)
     monkeypatch.setattr(compiled, "_compile", lambda cold, jobs, say: None)
     monkeypatch.setattr(compiled, "_load_part", lambda name: None)
     assert not compiled.is_warm(compiled.MISSION_PARTS)
@@ -233,8 +234,8 @@ def test_a_sweep_worker_compiles_in_its_own_process(monkeypatch, tmp_path):
 
     log: list = []
     _fake_parts(monkeypatch, {}, log)
-    monkeypatch.setitem(compiled._state, "dir", tmp_path)
-    monkeypatch.setattr(compiled, "CACHE_NOTE", None)
+    monkeypatch.setitem(kernel_cache._state, "dir", tmp_path)
+    monkeypatch.setattr(kernel_cache, "CACHE_NOTE", None)
     monkeypatch.setattr(compiled, "_marker", lambda: {})
     monkeypatch.setattr(multiprocessing.current_process(), "daemon", True)
     compiled.warm_up()

@@ -13,6 +13,7 @@ import pytest
 
 from llm_servers import GeminiServer, OpenAIServer, valid_ids
 from opal_explore.config import Config, LlmConfig
+from opal_explore.decision import slab as topdown
 from opal_explore.decision.llm_selector import LanguageModelSelector
 from opal_explore.decision.prompt import FrontierLine, parse_answer, prompt_text
 from opal_explore.decision.selectors import SelectionContext
@@ -28,7 +29,6 @@ from opal_explore.llm import open_client
 from opal_explore.llm.base import ModelRequest
 from opal_explore.llm.cache import cache_key
 from opal_explore.strategies.base import Belief, PanFrame
-from opal_explore.viz import topdown
 
 SERVERS = {"openai": OpenAIServer, "gemini": GeminiServer}
 KEY = "sk-test-DO-NOT-LEAK-1234"

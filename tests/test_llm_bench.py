@@ -116,7 +116,7 @@ def test_a_run_from_before_the_share_gets_it_in_results_csv():
 
 
 def test_bench_counts_the_flagged_runs_of_results_csv(tmp_path):
-    from opal_explore.evaluation.sweep import _fallback_flagged
+    from opal_explore.evaluation.sweep import fallback_flagged as _fallback_flagged
     from opal_explore.io import write_csv
 
     assert _fallback_flagged(tmp_path) == 0  # no results.csv yet

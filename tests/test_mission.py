@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from opal_explore.config import Config
+from opal_explore.run_folder import write_run
 from opal_explore.sim.mission import Mission
-from opal_explore.sim.recorder import write_run
 from opal_explore.sim.run import explore
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene

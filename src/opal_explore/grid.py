@@ -63,3 +63,13 @@ class GridSpec:
     def unflat(self, flat) -> np.ndarray:
         f = np.asarray(flat, dtype=np.int64)
         return np.stack(np.unravel_index(f, self.shape), axis=-1).astype(np.int64)
+
+    def shaped(self, state) -> np.ndarray:
+        """A per-voxel array (flat or grid-shaped) as ``shape``; OpalInputError when its size is
+        not the grid's (a map of another grid)."""
+        from opal_explore.errors import OpalInputError
+
+        s = np.asarray(state)
+        if s.size != self.size:
+            raise OpalInputError(f"map state has {s.size} voxels, grid {self.shape} has {self.size}")
+        return s.reshape(self.shape)

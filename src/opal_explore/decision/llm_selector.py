@@ -106,8 +106,8 @@ class LanguageModelSelector(Selector):
         return req, files, match_info
 
     def slab(self, candidates: list[FrontierEval], context: SelectionContext):
-        """The map slab of this decision (``viz.topdown.map_slab``)."""
-        from opal_explore.viz.topdown import map_slab
+        """The map slab of this decision (``decision.slab.map_slab``)."""
+        from opal_explore.decision.slab import map_slab
 
         belief = context.belief
         o = belief.cfg.opal
@@ -119,8 +119,8 @@ class LanguageModelSelector(Selector):
     def warm_up(self) -> None:
         """Load what the first query would otherwise load inside a decision epoch (Pillow, the
         label font, the PNG encoder): one-time costs are not the selector's T_compute."""
+        from opal_explore.decision.slab import map_slab
         from opal_explore.grid import GridSpec
-        from opal_explore.viz.topdown import map_slab
 
         grid = GridSpec.from_bounds((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), 0.5)
         img, _ = map_slab(grid, np.zeros(grid.size, np.uint8), (0.5, 0.5, 0.5), 0.0, size_m=1.0, px=32,

@@ -18,13 +18,13 @@ from __future__ import annotations
 import io
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from opal_explore.evaluation.metrics import METRICS, MetricDef, read_curve, volume_curve_m3
+from opal_explore.evaluation.results import Results, Stats
 from opal_explore.io import atomic_write_bytes
 from opal_explore.viz.curves import (
     DPI,
@@ -33,9 +33,6 @@ from opal_explore.viz.curves import (
     coverage_curve_png,
     draw_curves,
 )
-
-if TYPE_CHECKING:
-    from opal_explore.evaluation.report import Results, Stats
 
 
 def _bar_panel(ax, mdef: MetricDef, stats: dict[tuple[str, str], Stats], scenes: Sequence[str],

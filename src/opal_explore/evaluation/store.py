@@ -43,6 +43,7 @@ from opal_explore.evaluation.metrics import (
 )
 from opal_explore.io import RunFolder, atomic_write_json, check_writable, to_jsonable, write_csv
 from opal_explore.world.scene import Scene
+from opal_explore.world.starts import N_STARTS  # run r uses start r mod N_STARTS and seed r
 
 FORMAT_VERSION = 1
 SWEEP_FILE = "sweep.json"
@@ -50,7 +51,6 @@ RESULTS_FILE = "results.csv"
 RUNS_DIR = "runs"
 ERROR_FILE = "error.json"
 LOCK_FILE = ".lock"
-N_STARTS = 25  # the paper keeps 25 valid starts a map; run r uses start r mod 25 and seed r
 
 # results.csv: these first, then every other metrics.json field (nested ones as a.b), then error.
 LEAD_COLUMNS = (

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from opal_explore import compiled
+from opal_explore import warmup
 from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
 from opal_explore.planning.tsp import require_solver
@@ -16,9 +16,7 @@ from opal_explore.sim.mission import Mission, MissionObserver, MissionResult
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene
 from opal_explore.world.scene import Scene
-from opal_explore.world.starts import scene_starts, validate_start
-
-N_STARTS = 25  # the paper keeps 25 valid starts a map
+from opal_explore.world.starts import N_STARTS, scene_starts, validate_start
 
 
 def resolve_start(scene: Scene, cfg: Config, start_index: int | None = None,
@@ -48,7 +46,7 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
     strategy = make_strategy(method, selector=selector)  # before the scene: a typo fails at once
     require_solver(cfg.tsp.solver)  # an optional tour solver's extra: one line before anything runs
     strategy.prepare(cfg, say=say)  # a model client: key, server and extra checked now
-    compiled.warm_up(parts=compiled.MISSION_PARTS)  # nothing compiles inside the mission's clock
+    warmup.warm_up(parts=warmup.MISSION_PARTS)  # nothing compiles inside the mission's clock
     if not isinstance(scene, Scene):
         scene = load_scene(scene, resolution_m=cfg.map.resolution_m)
     start, index = resolve_start(scene, cfg, start_index, start_xyz)
@@ -65,10 +63,10 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
                       start_index=index, method=strategy.name, progress=progress,
                       observer=observer)
     result = mission.run()
-    result.metrics["compile_s"] = round(compiled.take_compile_s(), 3)
+    result.metrics["compile_s"] = round(warmup.take_compile_s(), 3)
     result.metrics.update(field_metrics(result.metrics, scene.grid.resolution, cfg))
     if out is not None:
-        from opal_explore.sim.recorder import write_run
+        from opal_explore.run_folder import write_run
 
         write_run(out, result, scene, cfg)
     return result

@@ -20,6 +20,7 @@ from opal_explore.errors import OpalInputError
 from opal_explore.world.scene import Scene
 
 SIX = ndimage.generate_binary_structure(3, 1)  # 6-connectivity
+N_STARTS = 25  # the paper keeps 25 valid starts a map (a sweep's run r starts at start r mod 25)
 
 
 def clearance_field(scene: Scene) -> np.ndarray:
@@ -171,7 +172,7 @@ def validate_start(scene: Scene, xyz, clearance_m: float = 0.5) -> np.ndarray:
     return p
 
 
-def scene_starts(scene: Scene, n: int = 25, seed: int = 0, clearance_m: float = 0.5) -> np.ndarray:
+def scene_starts(scene: Scene, n: int = N_STARTS, seed: int = 0, clearance_m: float = 0.5) -> np.ndarray:
     """(n, 3): the scene's listed starts first, then sampled ones up to ``n``."""
     listed = np.asarray(scene.starts, dtype=np.float64).reshape(-1, 3)[:n]
     extra = sample_starts(scene, n - len(listed), seed, clearance_m, exclude=listed)

@@ -1,147 +1,39 @@
-"""The compiled kernels' cache and warm-up: compilation is never the robot's compute.
+"""The warm-up: every kernel a mission uses is compiled before any mission clock starts.
 
-Every hot loop of the package is a numba kernel (``cache=True``). This module
+Compilation is never the robot's compute. :func:`warm_up` compiles or loads the kernels in parts
+(:data:`PARTS`): the cameras' ("sensor": the fused depth sweep into the map, RGB), the mission's
+("mission": scene loaders, frontiers, planner, trajectories, observable set and every method's
+decisions, through tiny missions with a stand-in sensor) and "extras" (the separate depth and
+hit renderers and the map integration of outside depth frames). On a cold cache the first two
+compile in two processes at once; then in this process a tiny mission loads them, so that no
+mission compiles or loads anything. ``opal warmup`` (run by ``make``) does all parts at install
+time; ``opal explore`` and ``opal bench`` do what their missions need before the first one, and
+a mission's ``compile_s`` in metrics.json says what it cost there, outside ``T_elapsed``.
 
-- keeps their cache in the user cache folder, in a subfolder named by a hash of the package's
-  kernel sources (:func:`configure_cache`, run when the package is imported, before any kernel
-  is defined). numba's own cache checks only the file a kernel is defined in, so an edit of a
-  helper it calls from another file would silently run old code; a new hash is a new cache.
-  A cache folder that cannot be written is replaced by a temporary one for the process, and
-  :data:`CACHE_NOTE` says so in one line;
-- compiles every kernel a mission uses before any mission clock starts (:func:`warm_up`), in
-  parts (:data:`PARTS`): the cameras' ("sensor": the fused depth sweep into the map, RGB), the
-  mission's ("mission": scene loaders, frontiers, planner, trajectories, observable set and
-  every method's decisions, through tiny missions with a stand-in sensor) and "extras" (the
-  separate depth and hit renderers and the map integration of outside depth frames). On a
-  cold cache the first two compile in two processes at once; then in this process a tiny
-  mission loads them, so that no mission compiles or loads anything. ``opal warmup`` (run by
-  ``make``) does all parts at install time; ``opal explore`` and ``opal bench`` do what their
-  missions need before the first one, and a mission's ``compile_s`` in metrics.json says what
-  it cost there, outside ``T_elapsed``.
+It flies tiny missions, so it sits on the top floor beside the CLI; where the kernels are cached
+is the bottom floor's (``kernel_cache``, configured when the package is imported).
 """
 
 from __future__ import annotations
 
 import gc
-import hashlib
 import json
-import os
-import re
-import sys
-import tempfile
 import time
 from collections.abc import Callable
-from pathlib import Path
 
-import numba
-from numba.core import caching
+from opal_explore import kernel_cache
 
-from opal_explore.paths import cache_dir
-
-PACKAGE = Path(__file__).resolve().parent
 DEFAULT_COMPILE_S = 30.0  # the first-run estimate when no warm-up was timed here (20-75 s seen on 2 cores)
 WARM_FILE = "warm.json"  # written into a cache folder once every kernel in it is compiled
 
-CACHE_NOTE: str | None = None  # one line when the kernel cache is not the usual folder
-_state: dict[str, object] = {"loaded": set(), "dir": None, "unreported_s": 0.0}
-
-
-_DEFINES_KERNEL = re.compile(r"^\s*@njit\b", re.MULTILINE)
-
-
-def kernel_sources() -> list[Path]:
-    """The package's source files that define compiled kernels (a line decorated with njit):
-    what numba compiles comes from these alone (code that only calls a kernel is not part of
-    it, nor is this module, whose edits would otherwise recompile everything)."""
-    return sorted(p for p in PACKAGE.rglob("*.py")
-                  if _DEFINES_KERNEL.search(p.read_text(encoding="utf-8")))
-
-
-def source_key() -> str:
-    """A hash of numba's version and every kernel source: the name of the cache subfolder."""
-    h = hashlib.sha256(f"numba {numba.__version__}; python {sys.version_info[:2]}".encode())
-    for p in kernel_sources():
-        h.update(p.relative_to(PACKAGE).as_posix().encode())
-        h.update(p.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def _writable(folder: Path) -> str | None:
-    """None if ``folder`` can be created and written, else why not (one line)."""
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        tempfile.TemporaryFile(dir=folder).close()
-    except OSError as exc:
-        return exc.strerror or type(exc).__name__
-    return None
-
-
-def configure_cache() -> Path:
-    """Point numba's cache at ``<root>/numba-<source key>`` and return it. The root is
-    ``$NUMBA_CACHE_DIR`` if set, else ``<user cache folder>/kernels``. Older subfolders of
-    the root are removed (they belong to other sources)."""
-    global CACHE_NOTE
-    user_root = os.environ.get("NUMBA_CACHE_DIR")
-    root = Path(user_root).expanduser() if user_root else cache_dir() / "kernels"
-    folder = root / f"numba-{source_key()}"
-    why = _writable(folder)
-    if why is not None:
-        folder = Path(tempfile.mkdtemp(prefix="opal-kernels-"))
-        CACHE_NOTE = (f"kernel cache {root} is not writable ({why}): compiling for this run only "
-                      f"(set NUMBA_CACHE_DIR to a writable folder to keep the kernels)")
-    else:
-        _prune(root, keep=folder)
-    numba.config.CACHE_DIR = str(folder)
-    _state["dir"] = folder
-    return folder
-
-
-def _prune(root: Path, keep: Path) -> None:
-    """Remove the root's other ``numba-*`` folders but the three most recently used."""
-    try:
-        old = sorted((p for p in root.glob("numba-*") if p != keep and p.is_dir()),
-                     key=lambda p: p.stat().st_mtime, reverse=True)
-    except OSError:
-        return
-    import shutil
-
-    for p in old[3:]:
-        shutil.rmtree(p, ignore_errors=True)
-
-
-def _guard_cache_writes() -> None:
-    """A cache write that fails (disk full, folder removed) costs the cache entry, not the run:
-    the kernel is still compiled in memory, and :data:`CACHE_NOTE` says so once."""
-    original = caching.Cache.save_overload
-    if getattr(original, "_opal_guarded", False):
-        return
-
-    def save_overload(self, sig, data):
-        global CACHE_NOTE
-        try:
-            return original(self, sig, data)
-        except OSError as exc:
-            if CACHE_NOTE is None:
-                CACHE_NOTE = (f"kernel cache {numba.config.CACHE_DIR} could not be written "
-                              f"({exc.strerror or exc}): kernels compiled for this run only")
-            return None
-
-    save_overload._opal_guarded = True  # type: ignore[attr-defined]
-    caching.Cache.save_overload = save_overload
-
-
-def cache_folder() -> Path:
-    """The folder the kernels are cached in (configured on import)."""
-    folder = _state["dir"]
-    assert isinstance(folder, Path)
-    return folder
+_state: dict[str, object] = {"loaded": set(), "unreported_s": 0.0}
 
 
 def expected_compile_s(cold: list[str]) -> float:
     """How long compiling these parts took the last time on this machine (any source version)."""
     key = "+".join(cold)
     latest = (-1.0, DEFAULT_COMPILE_S)
-    for p in cache_folder().parent.glob(f"numba-*/{WARM_FILE}"):
+    for p in kernel_cache.cache_folder().parent.glob(f"numba-*/{WARM_FILE}"):
         try:
             latest = max(latest, (p.stat().st_mtime, float(json.loads(p.read_text())["times"][key])))
         except (OSError, ValueError, KeyError, TypeError):
@@ -302,7 +194,7 @@ def _run_job(parts: tuple[str, ...]) -> float:
 
 def _marker() -> dict:
     try:
-        data = json.loads((cache_folder() / WARM_FILE).read_text())
+        data = json.loads((kernel_cache.cache_folder() / WARM_FILE).read_text())
     except (OSError, ValueError):
         return {}
     return data if isinstance(data, dict) and isinstance(data.get("parts"), list) else {}
@@ -327,12 +219,12 @@ def warm_up(say: Callable[[str], None] | None = None, jobs: int = 2,
     t0 = time.perf_counter()
     done = set(_marker().get("parts", []))
     cold = [p for p in wanted if p not in done]
-    if say is not None and CACHE_NOTE is not None:
-        say(CACHE_NOTE)
+    if say is not None and kernel_cache.CACHE_NOTE is not None:
+        say(kernel_cache.CACHE_NOTE)
     if cold:
         if say is not None:
             say(f"compiling kernels (first run on this machine, ~{expected_compile_s(cold):.0f} s; "
-                f"cached in {cache_folder().parent})")
+                f"cached in {kernel_cache.cache_folder().parent})")
         _compile(cold, jobs, say)
     for name in wanted:
         _load_part(name)
@@ -344,18 +236,24 @@ def warm_up(say: Callable[[str], None] | None = None, jobs: int = 2,
     took = time.perf_counter() - t0
     _state["loaded"] = set(_state["loaded"]) | set(wanted)  # type: ignore[arg-type]
     _state["unreported_s"] = float(_state["unreported_s"]) + took  # type: ignore[arg-type]
-    if cold and CACHE_NOTE is None:
-        from opal_explore.errors import OpalInputError
-        from opal_explore.io import atomic_write_json
-
-        times = dict(_marker().get("times", {}))
-        times["+".join(cold)] = round(took, 2)
-        try:
-            atomic_write_json(cache_folder() / WARM_FILE,
-                              {"parts": sorted(done | set(cold)), "times": times})
-        except (OSError, OpalInputError):  # a marker that cannot be kept: the next run warms up again
-            pass
+    if cold and kernel_cache.CACHE_NOTE is None:
+        _write_marker(sorted(done | set(cold)), "+".join(cold), took)
+        kernel_cache.prune_other_folders()  # a new folder was filled: the oldest others go
     return took
+
+
+def _write_marker(parts: list[str], key: str, took: float) -> None:
+    """warm.json: the parts compiled in this cache folder and what each warm-up took (the next
+    first-run message's estimate)."""
+    from opal_explore.errors import OpalInputError
+    from opal_explore.io import atomic_write_json
+
+    times = dict(_marker().get("times", {}))
+    times[key] = round(took, 2)
+    try:
+        atomic_write_json(kernel_cache.cache_folder() / WARM_FILE, {"parts": parts, "times": times})
+    except (OSError, OpalInputError):  # a marker that cannot be kept: the next run warms up again
+        pass
 
 
 def _compile(cold: list[str], jobs: int, say: Callable[[str], None] | None) -> None:
@@ -366,7 +264,7 @@ def _compile(cold: list[str], jobs: int, say: Callable[[str], None] | None) -> N
 
     work = [tuple(p for p in job if p in cold) for job in JOBS]
     work = [w for w in work if w]
-    if len(work) > 1 and jobs > 1 and CACHE_NOTE is None and not mp.current_process().daemon:
+    if len(work) > 1 and jobs > 1 and kernel_cache.CACHE_NOTE is None and not mp.current_process().daemon:
         from concurrent.futures import ProcessPoolExecutor
 
         child, mine = work
@@ -402,13 +300,3 @@ def take_compile_s() -> float:
     took = float(_state["unreported_s"])  # type: ignore[arg-type]
     _state["unreported_s"] = 0.0
     return took
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``opal warmup``: compile every kernel now (a fresh install does this once)."""
-    took = warm_up(say=lambda s: print(s, file=sys.stderr, flush=True))
-    print(f"kernels ready in {cache_folder()} ({took:.1f} s)")
-    return 0
-
-
-_guard_cache_writes()

@@ -1,5 +1,8 @@
 """Writes a mission's run folder atomically: nothing half-written is ever visible at ``out``.
 
+Above the simulator (it draws the top-down picture with ``viz.topdown``): the mission returns a
+``MissionResult`` and this writes it down.
+
     metrics.json     every number of the run (see Mission._result)
     curve.csv        distance_m,time_s,coverage_pct: one row per integrated frame
     trajectory.csv   t_s,x,y,z,yaw,state (0 execute, 1 pan, 2 recover): one row per frame
