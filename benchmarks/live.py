@@ -34,13 +34,13 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[])
     args = ap.parse_args()
 
-    from opal_explore import compiled
+    from opal_explore import warmup
     from opal_explore.config import make_config
     from opal_explore.sim.run import explore
     from opal_explore.viz.rerun_log import RerunLogger, open_stream
     from opal_explore.world import load_scene
 
-    compiled.warm_up()
+    warmup.warm_up()
     cfg = make_config(sets=args.set)
     scene = load_scene(args.scene, resolution_m=cfg.map.resolution_m)
     plain: list[float] = []
