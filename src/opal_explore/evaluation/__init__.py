@@ -5,8 +5,10 @@
     opal report results/rs                                                   # report.py
 
 ``metrics.py`` (AUC, gains), ``experiments.py`` (the paper's experiments as YAML),
-``store.py`` (the resumable result folder), ``sweep.py`` (scheduling and backends),
-``report.py`` (tables), ``figures.py`` (figures).
+``store.py`` (the resumable result folder), ``sweep.py`` (the request, scheduling, recording),
+``tasks.py`` (one run as a task), ``pool.py`` and ``ray_backend.py`` (the backends),
+``results.py`` (a sweep's checked results and statistics), ``report.py`` (tables),
+``figures.py`` (figures). The commands that drive them are ``cli/bench.py`` and ``cli/report.py``.
 """
 
 from __future__ import annotations
