@@ -31,7 +31,6 @@ and at the end, each log sending only what changed, from a logging thread beside
 frontiers, candidates, choice and planned path, final map) without simulating, and renders the
 depth and RGB frames again from the run's scene when it is given. rerun is the extra ``[viz]``.
 
-
 The package, one job a module: ``stream`` (where the recording goes), ``entities`` (paths,
 timelines, colours, blueprint), ``records`` (what one frame, pan or decision sends), ``tiles``
 (the map, frontiers and trace sent as they change), ``live`` (the observer and its thread),
