@@ -8,14 +8,15 @@ import math
 import numpy as np
 import pytest
 
-from opal_explore.config import Config, MapConfig, TspConfig, make_config
+from fakes import FakeFinder, frontier_at, open_map
+from opal_explore.config import Config, TspConfig, make_config
 from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.experiments import check_methods, load_experiment
 from opal_explore.frontiers.finder import Frontier
 from opal_explore.frontiers.viewpoints import Viewpoint
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
-from opal_explore.mapping.occupancy import FREE, OCCUPIED, OccupancyMap
+from opal_explore.mapping.occupancy import OCCUPIED
 from opal_explore.planning.search import GridPlanner
 from opal_explore.planning.tsp import solve_open_tour, tour_cost
 from opal_explore.strategies.base import Belief
@@ -40,35 +41,6 @@ from opal_explore.strategies.fuel import (
     top_viewpoint,
 )
 from opal_explore.strategies.registry import make_strategy
-
-
-class Finder:
-    def __init__(self, frontiers):
-        self.frontiers = frontiers
-
-    def active(self):
-        return sorted(self.frontiers, key=lambda f: f.id)
-
-
-def open_map(grid: GridSpec, wall_x: float | None = None, door_y: tuple[float, float] | None = None):
-    """A map that knows every voxel: free, with an optional wall at x = wall_x (a door in y)."""
-    omap = OccupancyMap(grid, MapConfig())
-    states = np.full(grid.size, FREE, dtype=np.uint8)
-    if wall_x is not None:
-        c = grid.center_of(grid.unflat(np.arange(grid.size)))
-        wall = np.abs(c[:, 0] - wall_x) < 0.1
-        if door_y is not None:
-            wall &= ~((c[:, 1] > door_y[0]) & (c[:, 1] < door_y[1]))
-        states[wall] = OCCUPIED
-    omap.set_states(np.arange(grid.size), states)
-    return omap
-
-
-def frontier_at(fid: int, vp_xyz, yaw: float = 0.0) -> Frontier:
-    vp = Viewpoint(pos=np.asarray(vp_xyz, dtype=float), yaw=yaw, coverage=40)
-    return Frontier(id=fid, cells=np.array([fid * 10], dtype=np.int64), average=np.asarray(vp_xyz, float),
-                    viewpoints=[vp], tiny=False, bbox=(np.zeros(3, int), np.zeros(3, int)))
-
 
 # -- tour solver ---------------------------------------------------------------------------------
 
@@ -118,7 +90,7 @@ def test_fuel_tour_order_of_three_frontiers():
     omap = open_map(grid)
     fronts = [frontier_at(1, (1.2, 0.05, 1.05)), frontier_at(2, (3.0, 0.05, 1.05)),
               frontier_at(3, (-1.5, 0.05, 1.05))]
-    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder(fronts),
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=FakeFinder(fronts),
                planner=GridPlanner(grid), cfg=Config())
     d = FuelStrategy().decide(b)
     assert d.record["tour_ids"] == [3, 1, 2]
@@ -135,7 +107,7 @@ def test_fuel_in_flight_weighs_the_heading_change_of_the_first_leg():
     omap = open_map(grid)
     fronts = [frontier_at(1, (1.2, 0.05, 1.05)), frontier_at(2, (3.0, 0.05, 1.05)),
               frontier_at(3, (-1.5, 0.05, 1.05))]
-    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder(fronts),
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=FakeFinder(fronts),
                planner=GridPlanner(grid), cfg=Config(), in_flight=True, velocity=np.array([2.0, 0.0, 0.0]))
     d = FuelStrategy().decide(b)
     assert d.record["tour_ids"][-1] == 3 and d.target.frontier_id in (1, 2)
@@ -155,7 +127,7 @@ def test_fuel_takes_a_lesser_viewpoint_when_no_good_one_is_reachable():
     lesser = Viewpoint(pos=np.array([-1.45, 0.05, 1.05]), yaw=0.0, coverage=10)
     f = Frontier(id=7, cells=np.array([70], dtype=np.int64), average=np.array([2.0, 0.05, 1.05]),
                  viewpoints=[best, lesser], tiny=False, bbox=(np.zeros(3, int), np.zeros(3, int)))
-    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder([f]),
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=FakeFinder([f]),
                planner=GridPlanner(grid), cfg=Config())
     fuel = FuelStrategy()
     d = fuel.decide(b)
@@ -171,7 +143,7 @@ def _wall_case():
     grid = GridSpec.from_bounds((-10, -3, 0), (6, 8, 2), 0.1)
     omap = open_map(grid, wall_x=1.0, door_y=(5.5, 6.5))
     fronts = [frontier_at(1, (2.55, 0.05, 1.05)), frontier_at(2, (-9.0, 0.05, 1.05))]
-    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder(fronts),
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=FakeFinder(fronts),
                planner=GridPlanner(grid), cfg=Config())
     return b, fronts
 
@@ -380,7 +352,7 @@ def test_fuel_refinement_hops_are_costed_by_grid_search():
     c = grid.center_of(grid.unflat(np.arange(grid.size)))
     wall = (np.abs(c[:, 0] - 1.5) < 0.1) & (c[:, 1] < 0.5)
     omap.set_states(np.flatnonzero(wall), OCCUPIED)
-    b = Belief(pose=Pose(-0.95, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder([]),
+    b = Belief(pose=Pose(-0.95, 0.05, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=FakeFinder([]),
                planner=GridPlanner(grid), cfg=Config())
     a = np.array([[0.55, -0.95, 1.05], [0.55, 1.05, 1.05]])
     dst = np.array([[2.55, -1.95, 1.05]])
@@ -408,7 +380,7 @@ def test_fuel_and_eden_triggers_are_their_fsm_numbers_and_fuel_watches_every_clu
     grid = GridSpec.from_bounds((-5, -3, 0), (6, 3, 2), 0.1)
     fronts = [frontier_at(1, (1.2, 0.05, 1.05)), frontier_at(2, (3.0, 0.05, 1.05)),
               frontier_at(3, (-1.5, 0.05, 1.05))]
-    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=open_map(grid), frontiers=Finder(fronts),
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=open_map(grid), frontiers=FakeFinder(fronts),
                planner=GridPlanner(grid), cfg=cfg)
     d = FuelStrategy().decide(b)
     assert d.target.frontier_id == 3
@@ -420,7 +392,7 @@ def test_fuel_refinement_skips_a_viewpoint_nearer_than_min_candidate_dist():
     refinement does not consider the near one (min_candidate_dist 0.75 m); set to 0, it does."""
     grid = GridSpec.from_bounds((-5, -3, 0), (6, 3, 2), 0.1)
     f = _cluster(4, [((0.55, 0.05, 1.05), 50), ((2.05, 0.05, 1.05), 45)])
-    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=open_map(grid), frontiers=Finder([f]),
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=open_map(grid), frontiers=FakeFinder([f]),
                planner=GridPlanner(grid), cfg=Config())
     assert FuelStrategy().decide(b).record["viewpoint_index"] == 1
     b.cfg = make_config(sets=["fuel.min_candidate_dist_m=0"])
@@ -461,7 +433,7 @@ def test_eden_halves_short_paths_and_drops_a_reached_target():
     0.25 rad), EDEN drops that viewpoint and turns to the other."""
     grid = GridSpec.from_bounds((-5, -3, 0), (6, 3, 2), 0.1)
     near, far = frontier_at(1, (1.05, 0.05, 1.05)), frontier_at(2, (-2.45, 0.05, 1.05))
-    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=open_map(grid), frontiers=Finder([near, far]),
+    b = Belief(pose=Pose(0.05, 0.05, 1.05, 0.0), t_s=0.0, omap=open_map(grid), frontiers=FakeFinder([near, far]),
                planner=GridPlanner(grid), cfg=Config())
     eden = EdenStrategy()
     d = eden.decide(b)

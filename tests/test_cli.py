@@ -48,11 +48,20 @@ def test_start_inside_an_obstacle_is_refused(tmp_path, capsys):
     assert code == 2 and "start" in err and "Traceback" not in err
 
 
-def test_bad_scene_yaml_names_the_key(tmp_path, capsys):
+IDENTITY = "world_from_source: [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n"
+
+
+@pytest.mark.parametrize(("lines", "says"), [
+    ("", "missing key 'world_from_source'"),  # the keys are checked in the file's reading order
+    (IDENTITY, "missing key 'bounds'"),
+    (IDENTITY + "bounds: {min: [0, 0, 0], max: [1, 1, 1]}\n", "source file {folder}/missing.stl does not exist"),
+])
+def test_bad_scene_yaml_names_what_is_wrong(tmp_path, capsys, lines, says):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("name: x\nsource: missing.stl\n")
+    bad.write_text("name: x\nsource: missing.stl\n" + lines)
     code, err = run_cli(["explore", "--scene", str(bad), "--out", str(tmp_path / "r"), "--quiet"], capsys)
-    assert code == 2 and ("bounds" in err or "world_from_source" in err or "missing.stl" in err)
+    assert code == 2
+    assert err == f"opal: error: scene YAML {bad}: {says.format(folder=tmp_path)}\n"
 
 
 def test_help_explains_methods():

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from fakes import FakeFinder
 from opal_explore.config import Config
 from opal_explore.decision.pan import match_frontier_views
 from opal_explore.decision.tree import SelectionTree
@@ -56,18 +57,6 @@ class FakePlanner:
     def distance_field(self, omap, start, max_length_m=None, targets=None, **group_stop):
         self.calls.append(max_length_m)
         return FakeField(start, self.reachable, max_length_m)
-
-
-class FakeFinder:
-    def __init__(self, frontiers: list[Frontier]):
-        self.frontiers = frontiers
-
-    def active(self):
-        return sorted(self.frontiers, key=lambda f: f.id)
-
-    def overlapping_ids(self, cells) -> set[int]:
-        cells = set(np.asarray(cells).tolist())
-        return {f.id for f in self.frontiers if cells & set(f.cells.tolist())}
 
 
 class FakeMap:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from fake_sweep import fake_runner, request
 from opal_explore.evaluation.store import WALL_COLUMNS, read_results_csv
 from opal_explore.evaluation.sweep import run_sweep
 
@@ -21,8 +22,6 @@ def _without_wall_times(rows: list[dict[str, str]]) -> list[dict[str, str]]:
 
 
 def test_ray_backend_gives_the_same_results_as_the_process_pool(tmp_path, monkeypatch):
-    from test_evaluation_sweep import fake_runner, request
-
     monkeypatch.setenv("FAKE_FAIL", "opal-nf@global:1")
     pool = run_sweep(request(tmp_path / "pool", runs=3, workers=2), runner=fake_runner, log=lambda s: None)
     path = os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])

@@ -1,8 +1,8 @@
 """The sweep harness with an injected fake runner: resumable, extendable, failures recorded.
 
-The fake runner has explore_metrics' signature and writes a small run folder with a synthetic
-curve.csv whose terminal distance depends on the method and the run, so that AUC and d_max
-can be computed by hand. Workers are separate processes: the runner must live at module level.
+The fake runner (tests/fake_sweep.py) has explore_metrics' signature and writes a small run
+folder with a synthetic curve.csv whose terminal distance depends on the method and the run, so
+that AUC and d_max can be computed by hand.
 """
 
 from __future__ import annotations
@@ -18,65 +18,12 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
+from fake_sweep import METHODS, SCENE, fake_runner, fake_terminal, request
 from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.store import N_STARTS, read_results_csv
-from opal_explore.evaluation.sweep import SweepRequest, run_sweep
-from opal_explore.io import RunFolder, atomic_write_json, write_csv
-
-SCENE = "office-small"
-METHODS = ("opal-nfp@10", "opal-nf@global")
-
-
-def fake_terminal(method: str, seed: int) -> float:
-    return 10.0 + 2.0 * (seed % 3) + (5.0 if method.startswith("opal-nfp") else 0.0)
-
-
-def fake_curve(method: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Coverage rising linearly from 10 % to 90 % over the run's distance."""
-    d = np.linspace(0.0, fake_terminal(method, seed), 11)
-    return d, 10.0 + 80.0 * d / d[-1]
-
-
-def _log_call(method: str, seed: int, start_xyz) -> None:
-    log = os.environ.get("FAKE_CALLS")
-    if log:
-        with open(log, "a") as f:
-            f.write(json.dumps({"method": method, "seed": seed, "start": [float(v) for v in start_xyz]}) + "\n")
-
-
-def fake_runner(scene, method, cfg, *, start_index=None, start_xyz=None, seed=0, out=None, progress=None):
-    _log_call(method, seed, start_xyz)
-    if os.environ.get("FAKE_SLEEP_S"):
-        time.sleep(float(os.environ["FAKE_SLEEP_S"]))
-    fail = os.environ.get("FAKE_FAIL")  # "method:seed"
-    if fail and fail == f"{method}:{seed}":
-        raise RuntimeError(f"boom in {method} run {seed}")
-    d, c = fake_curve(method, seed)
-    metrics = {"scene": scene.name, "method": method, "start_index": None,
-               "start_xyz": [float(v) for v in start_xyz], "seed": seed, "coverage_pct": float(c[-1]),
-               "distance_m": float(d[-1]), "time_elapsed_s": 100.0 + seed, "time_exec_s": 60.0 + seed,
-               "time_pan_s": 30.0, "time_compute_s": 10.0, "time_onboard_s": 5.0, "pans": 3,
-               "branch_points": 3, "recoveries": 0, "collisions": 0, "finished_reason": "no_frontier",
-               "wall_s": time.perf_counter() % 1.0, "strategy": {"tree_nodes": 3}}
-    with RunFolder(out) as stage:
-        atomic_write_json(Path(stage) / "metrics.json", metrics)
-        if os.environ.get("FAKE_HANG") == f"{method}:{seed}":  # killed mid-write
-            time.sleep(60)
-        if os.environ.get("FAKE_DIE") == f"{method}:{seed}":
-            os._exit(3)
-        write_csv(Path(stage) / "curve.csv", ["distance_m", "time_s", "coverage_pct"],
-                  [(f"{a:.4f}", f"{a:.4f}", f"{b:.4f}") for a, b in zip(d, c, strict=True)])
-    return metrics
-
-
-def request(out: Path, **kw) -> SweepRequest:
-    base = {"scenes": (SCENE,), "methods": METHODS, "runs": 3, "workers": 1, "progress": False,
-            "time_limit_s": 60.0}
-    base.update(kw)
-    return SweepRequest(out=out, **base)
+from opal_explore.evaluation.sweep import run_sweep
 
 
 def rows_of(out: Path) -> list[dict[str, str]]:
@@ -190,7 +137,7 @@ def _sweep_script(out: Path) -> str:
     return (
         "import sys\n"
         f"sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
-        "from test_evaluation_sweep import fake_runner, request\n"
+        "from fake_sweep import fake_runner, request\n"
         "from opal_explore.evaluation.sweep import run_sweep\n"
         "from pathlib import Path\n"
         f"run_sweep(request(Path({str(out)!r}), runs=4, workers=2), runner=fake_runner, log=lambda s: None)\n"

@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from fakes import FakeFinder, frontier_at, open_map
 from opal_explore.config import Config, TspConfig
 from opal_explore.grid import GridSpec
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
@@ -293,33 +294,15 @@ def test_local_tour_covers_the_first_zone_and_ends_towards_the_next_node():
     """A known 15 x 5 m hall in three 5 m cells; frontiers 1, 2 in the drone's cell, 3 in the
     middle cell, 4 in the far one: the coverage path runs cell 0, 1, 2; the local tour is 1, 2
     (ending at the middle cell's node), the drone flies to 1 and watches 2."""
-    from opal_explore.config import MapConfig
-    from opal_explore.frontiers.finder import Frontier
-    from opal_explore.frontiers.viewpoints import Viewpoint
     from opal_explore.geometry import Pose
-    from opal_explore.mapping.occupancy import OccupancyMap
     from opal_explore.planning.search import GridPlanner
     from opal_explore.strategies.base import Belief
 
     grid = GridSpec.from_bounds((0, 0, 0), (15, 5, 2), 0.1)
-    omap = OccupancyMap(grid, MapConfig())
-    omap.set_states(np.arange(grid.size), np.full(grid.size, FREE, dtype=np.uint8))
-
-    def frontier(fid, xyz):
-        vp = Viewpoint(pos=np.asarray(xyz, dtype=float), yaw=0.0, coverage=40)
-        return Frontier(id=fid, cells=np.array([fid * 10], dtype=np.int64), average=np.asarray(xyz, float),
-                        viewpoints=[vp], tiny=False, bbox=(np.zeros(3, int), np.zeros(3, int)))
-
-    class Finder:
-        def __init__(self, fr):
-            self.fr = fr
-
-        def active(self):
-            return list(self.fr)
-
-    fronts = [frontier(1, (2.05, 2.55, 1.05)), frontier(2, (4.05, 2.55, 1.05)),
-              frontier(3, (7.55, 2.55, 1.05)), frontier(4, (12.55, 2.55, 1.05))]
-    b = Belief(pose=Pose(0.55, 2.55, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder(fronts),
+    omap = open_map(grid)
+    fronts = [frontier_at(1, (2.05, 2.55, 1.05)), frontier_at(2, (4.05, 2.55, 1.05)),
+              frontier_at(3, (7.55, 2.55, 1.05)), frontier_at(4, (12.55, 2.55, 1.05))]
+    b = Belief(pose=Pose(0.55, 2.55, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=FakeFinder(fronts),
                planner=GridPlanner(grid), cfg=Config())
     s = FalconStrategy()
     d = s.decide(b)

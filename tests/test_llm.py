@@ -11,6 +11,7 @@ import os
 import numpy as np
 import pytest
 
+from fakes import FakeFinder
 from llm_servers import GeminiServer, OpenAIServer, valid_ids
 from opal_explore.config import Config, LlmConfig
 from opal_explore.decision.llm_selector import LanguageModelSelector
@@ -42,15 +43,6 @@ class FakeMap:
         self.state = np.zeros(GRID.size, np.uint8)
 
 
-class FakeFinder:
-    def __init__(self, cells_by_id):
-        self.cells_by_id = cells_by_id
-
-    def overlapping_ids(self, cells):
-        cells = set(np.asarray(cells).tolist())
-        return {fid for fid, c in self.cells_by_id.items() if cells & set(c.tolist())}
-
-
 def candidate(fid: int, xy, cost: float) -> FrontierEval:
     avg = np.array([xy[0], xy[1], 1.0])
     cells = GRID.flat(GRID.index_of(avg[None, :]))
@@ -74,7 +66,7 @@ CANDIDATES = [candidate(5, (0.0 + 3 * math.cos(math.radians(95)), 3 * math.sin(m
 
 
 def belief(cfg: Config, pan_frames=None) -> Belief:
-    finder = FakeFinder({e.id: e.frontier.cells for e in CANDIDATES})
+    finder = FakeFinder([e.frontier for e in CANDIDATES])
     return Belief(pose=Pose(0.0, 0.0, 1.0, 0.0), t_s=12.0, omap=FakeMap(), frontiers=finder, planner=None,
                   cfg=cfg, trace=[np.array([-2.0, -1.0, 1.0]), np.array([0.0, 0.0, 1.0])],
                   pan_frames=frames() if pan_frames is None else pan_frames)
@@ -448,7 +440,7 @@ def test_the_map_slab_draws_free_occupied_trace_pose_frontiers_and_decision_poin
     cand = {e.id: (e.frontier.average, e.frontier.cells) for e in CANDIDATES}
     from opal_explore.decision.llm_selector import decision_points
 
-    pts = decision_points(tree, FakeFinder({e.id: e.frontier.cells for e in CANDIDATES}))
+    pts = decision_points(tree, FakeFinder([e.frontier for e in CANDIDATES]))
     assert [a for _, a in pts] == [True, False]
     img, view = topdown.map_slab(GRID, omap.state, (0.0, 0.0, 1.0), 0.0, size_m=12.0, px=480, band_m=0.5,
                                  trace=[(-4.0, -0.5, 1.0), (-1.0, -0.5, 1.0)], candidates=cand,

@@ -14,14 +14,8 @@ from opal_explore.config import make_config
 from opal_explore.decision.selectors import Selection, Selector
 from opal_explore.sim.run import explore
 from opal_explore.strategies.registry import load_selector
-from opal_explore.world import load_scene
 
 KEY = "sk-mission-SECRET-9876"
-
-
-@pytest.fixture(scope="module")
-def office_small():
-    return load_scene("office-small")
 
 
 class HighestCostSelector(Selector):

@@ -10,18 +10,12 @@ import numpy as np
 import pytest
 
 from opal_explore.config import Config
-from opal_explore.sim.mission import Mission
+from opal_explore.sim.mission import STATE_CODES, Mission, MissionResult
 from opal_explore.sim.recorder import write_run
-from opal_explore.sim.run import explore
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene
 from opal_explore.world.starts import scene_starts
 from shared_scenes import scene_yaml
-
-
-@pytest.fixture(scope="module")
-def office_small():
-    return load_scene("office-small")
 
 
 def fly(scene, method: str, seed: int = 0, start_index: int = 0, cfg: Config | None = None):
@@ -42,15 +36,43 @@ def test_opal_nfp_explores_office_small(nfp_run):
     m = r.metrics
     assert m["coverage_pct"] >= 95.0
     assert m["collisions"] == 0
-    assert m["finished_reason"] in ("no_reachable_frontier",)
+    assert m["finished_reason"] == "no_reachable_frontier"
     assert m["pans"] >= 1 and m["pans"] == sum(d["pan"] for d in r.decisions)
     assert m["time_pan_s"] == pytest.approx(5.0 * m["pans"], rel=0.02)  # 360 deg at 90 deg/s, 90 deg/s^2
 
 
-def test_time_accounting_adds_up(nfp_run):
-    m = nfp_run[1].metrics
-    assert m["time_elapsed_s"] == pytest.approx(m["time_exec_s"] + m["time_pan_s"] + m["time_compute_s"], abs=1e-3)
-    assert m["time_compute_s"] > 0 and m["time_onboard_s"] > 0
+def check_time_accounting(r: MissionResult) -> None:
+    """T_elapsed = T_exec + T_pan + T_compute (the paper's Sec. IV-D), witnessed apart from the
+    mission's clock: by the camera, which takes a frame every 1 / rate_hz s of motion (frame k,
+    the start's being 0, after k / rate_hz s of flight and pans), and by the decisions' records.
+    Whatever a frame's time stamp holds beyond its motion is hovering: it starts at 0, never
+    shrinks, grows only across decisions taken at rest, and by at least their recorded time."""
+    m, traj = r.metrics, r.trajectory
+    frame_s = 1.0 / Config().camera.rate_hz
+    n = len(traj)
+    assert n == m["frames"] == len(r.curve)
+    motion = m["time_exec_s"] + m["time_pan_s"]
+    assert (n - 1) * frame_s - 1e-3 <= motion < n * frame_s + 1e-3  # no motion lost, none counted twice
+    pan_frames = int((traj[:, 5] == STATE_CODES["pan"]).sum())
+    assert m["time_pan_s"] == pytest.approx(pan_frames * frame_s, abs=m["pans"] * frame_s + 1e-3)
+    hover = traj[:, 0] - np.arange(n) * frame_s
+    rises = np.diff(hover)
+    assert hover[0] == 0.0 and rises.min() >= -1e-6
+    # planning in flight overlaps the motion: the stamps rise past the motion only at rest
+    assert int((rises > 1e-6).sum()) <= m["decision_epochs"] + m["in_flight_stops"]
+    at_rest = [d for d in r.decisions if not d.get("in_flight")]
+    assert len(at_rest) <= m["decision_epochs"]
+    waited = sum(d["compute_ms"] for d in at_rest) / 1000.0
+    assert waited > 0 and m["time_compute_s"] >= waited - 1e-3  # every decision at rest is waited for
+    last = traj[-1, 0]
+    after = sum(d["compute_ms"] for d in at_rest if d["t"] >= round(last, 4)) / 1000.0
+    assert m["time_compute_s"] == pytest.approx(hover[-1] + after, abs=0.01)  # the last frame, then the last decisions
+    assert m["time_elapsed_s"] == pytest.approx(last + (motion - (n - 1) * frame_s) + after, abs=0.01)
+
+
+def test_elapsed_time_is_the_motion_the_frames_witness_plus_the_hovering_for_decisions(nfp_run):
+    check_time_accounting(nfp_run[1])
+    assert nfp_run[1].metrics["time_onboard_s"] > 0
 
 
 def test_curve_is_monotone_and_ends_at_the_final_coverage(nfp_run):
@@ -119,15 +141,6 @@ def test_nf_never_pans_and_the_same_seed_repeats_the_trajectory(office_small, ne
     assert [d["chosen_id"] for d in b.decisions] == [d["chosen_id"] for d in a.decisions[:len(b.decisions)]]
 
 
-def test_oracle_flies_shorter_than_opal_and_nearest_on_a_built_in_building(office_small, nfp_run, nearest_run):
-    """office-small, start 0, seed 0 (benchmarks/oracle.py flies every built-in)."""
-    o = explore(office_small, "oracle", Config(), start_index=0).metrics
-    nfp, nearest = nfp_run[1].metrics, nearest_run[1].metrics
-    assert o["coverage_pct"] >= 98.0 and o["collisions"] == 0
-    assert o["start_xyz"] == nfp["start_xyz"] == nearest["start_xyz"]
-    assert o["distance_m"] < nfp["distance_m"] < nearest["distance_m"]
-
-
 def test_run_folder_holds_every_file(tmp_path, office_small, nfp_run):
     mission, r = nfp_run
     out = write_run(tmp_path / "run", r, office_small, mission.cfg)
@@ -155,4 +168,4 @@ def test_opal_nfp_explores_complex_office():
     m = r.metrics
     assert m["coverage_pct"] >= 25.0 and m["pans"] >= 10 and 49.0 <= m["distance_m"] <= 51.0
     assert m["collisions"] == 0
-    assert m["time_elapsed_s"] == pytest.approx(m["time_exec_s"] + m["time_pan_s"] + m["time_compute_s"], abs=1e-3)
+    check_time_accounting(r)

@@ -11,29 +11,12 @@ from scipy import ndimage
 from opal_explore.cli import main
 from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
-from opal_explore.grid import GridSpec
 from opal_explore.world import load_scene
 from opal_explore.world import observable as ob
 from opal_explore.world.scene import Scene
+from shared_scenes import closet_room
 
-
-@pytest.fixture(autouse=True)
-def _own_cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("OPAL_CACHE_DIR", str(tmp_path / "cache"))
-
-
-def closet_room() -> Scene:
-    """A 5 x 4 x 2.5 m room; a 1 m doorway into a closet sealed otherwise; in the closet's far
-    wall a 0.2 m slot into a sealed space beyond (too narrow to fly through)."""
-    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (80, 40, 25))
-    occ = np.zeros(grid.shape, dtype=bool)
-    occ[:, :, 0] = occ[:, :, -1] = True  # floor, ceiling
-    occ[0, :, :] = occ[-1, :, :] = occ[:, 0, :] = occ[:, -1, :] = True
-    occ[50, :, :] = True  # wall room | closet, with a doorway
-    occ[50, 15:25, 1:21] = False
-    occ[65, :, :] = True  # wall closet | beyond, with a slot
-    occ[65, 18:20, 8:14] = False
-    return Scene("closet-room", grid, occ, starts=np.array([[2.0, 2.0, 1.2]]))
+pytestmark = pytest.mark.usefixtures("own_cache")
 
 
 def reference_reachable(scene: Scene, cfg: Config, start) -> np.ndarray:

@@ -19,12 +19,9 @@ from opal_explore.strategies import oracle as oracle_mod
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene
 from opal_explore.world import observable as ob
-from test_observable import closet_room
+from shared_scenes import closet_room
 
-
-@pytest.fixture(autouse=True)
-def _own_cache(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("OPAL_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "oracle-cache"))
+pytestmark = pytest.mark.usefixtures("module_cache")  # the observable sets: computed once here
 
 
 def test_open_tour_starts_at_the_start_beats_nearest_neighbour_and_falls_back():
@@ -72,12 +69,8 @@ def test_oracle_writes_the_same_run_folder_as_every_method(tmp_path, monkeypatch
 
 
 @pytest.fixture(scope="module")
-def tunnel_runs(tmp_path_factory):
-    """oracle and nearest on the leaky tunnel, start 0, seed 0 (~20 s in all; the oracle against
-    OPAL-NFP10 and nearest on a building: test_mission.py)."""
-    import os
-
-    os.environ["OPAL_CACHE_DIR"] = str(tmp_path_factory.getbasetemp() / "oracle-cache")
+def tunnel_runs(module_cache):
+    """oracle and nearest on the leaky tunnel, start 0, seed 0 (~20 s in all)."""
     scene = load_scene("leaky-tunnel")
     return scene, {m: explore(scene, m, Config(), start_index=0) for m in ("oracle", "nearest")}
 

@@ -19,9 +19,7 @@ from shared_scenes import scene_file, scene_yaml
 REPO = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(autouse=True)
-def _cache_dir(tmp_path, monkeypatch):
-    monkeypatch.setenv("OPAL_CACHE_DIR", str(tmp_path / "cache"))
+pytestmark = pytest.mark.usefixtures("own_cache")
 
 
 def _room_mesh(path: Path, size=(3.0, 2.0, 2.0)) -> Path:

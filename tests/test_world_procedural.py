@@ -16,11 +16,7 @@ SIX = ndimage.generate_binary_structure(3, 1)
 CLEARANCE_M = 0.3
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _cache_dir(tmp_path_factory):
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("OPAL_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))
-        yield
+pytestmark = pytest.mark.usefixtures("module_cache")
 
 
 def _voxels(spec: BuildingSpec) -> tuple[GridSpec, np.ndarray, np.ndarray]:

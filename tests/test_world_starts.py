@@ -19,12 +19,7 @@ from opal_explore.world import (
 )
 from opal_explore.world.observable import flood_observable_set
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _cache_dir(tmp_path_factory):
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("OPAL_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))
-        yield
+pytestmark = pytest.mark.usefixtures("module_cache")
 
 
 def _room_with_sealed_box() -> Scene:
