@@ -11,7 +11,6 @@ import pytest
 from fakes import FakeFinder, frontier_at, open_map
 from opal_explore.config import Config, TspConfig, make_config
 from opal_explore.errors import OpalInputError
-from opal_explore.evaluation.experiments import check_methods, load_experiment
 from opal_explore.frontiers.finder import Frontier
 from opal_explore.frontiers.viewpoints import Viewpoint
 from opal_explore.geometry import Pose
@@ -285,11 +284,6 @@ def test_baselines_are_known_methods_and_reject_settings_they_lack():
         assert make_strategy(name).name == name
     with pytest.raises(OpalInputError, match="no radius"):
         make_strategy("eden@10")
-    for exp in ("eden-vs-nfp10", "radius-sweep"):
-        e = load_experiment(exp)
-        runnable, missing = check_methods(e.methods)
-        assert not missing and set(runnable) == set(e.methods)
-    assert load_experiment("eden-vs-nfp10").reference == "eden"
 
 
 def test_baseline_settings_are_validated():
@@ -368,15 +362,20 @@ def test_fuel_refinement_hops_are_costed_by_grid_search():
     assert refine_local(first, pos, yaws, 2.0, 90.0, [hops]) == [1, 0]  # grid search: a2
 
 
-def test_fuel_and_eden_triggers_are_their_fsm_numbers_and_fuel_watches_every_cluster():
-    cfg = Config()
+def test_fuel_and_eden_triggers_follow_their_settings_and_fuel_watches_every_cluster():
+    """Each FSM number comes from its own setting (distinct values here, so none is read for
+    another); EDEN watches no cluster of its own: its covered rule is the frontier's."""
+    cfg = make_config(sets=["fuel.replan_period_s=1.1", "fuel.near_end_s=0.3", "fuel.covered_fraction=0.35",
+                            "fuel.covered_min_time_s=0.7", "fuel.replan_lag_s=0.15", "eden.replan_period_s=1.3",
+                            "eden.near_end_s=0.25", "eden.replan_lag_s=0.05"])
     t = FuelStrategy().triggers(cfg)
     assert (t.in_flight, t.period_s, t.near_end_s, t.covered_fraction, t.min_time_s, t.lag_s) == \
-        (True, 1.5, 0.5, 0.2, 0.5, 0.2)
-    assert FuelStrategy().redecide_period_s(cfg) == 1.5
+        (True, 1.1, 0.3, 0.35, 0.7, 0.15)
+    assert FuelStrategy().redecide_period_s(cfg) == 1.1
     e = EdenStrategy().triggers(cfg)
-    assert (e.in_flight, e.period_s, e.near_end_s, e.covered_fraction, e.lag_s) == (True, 1.25, 0.15, None, 0.1)
-    assert EdenStrategy().redecide_period_s(cfg) == 1.25
+    assert (e.in_flight, e.period_s, e.near_end_s, e.covered_fraction, e.lag_s) == (True, 1.3, 0.25, None, 0.05)
+    assert EdenStrategy().redecide_period_s(cfg) == 1.3
+    cfg = Config()
     grid = GridSpec.from_bounds((-5, -3, 0), (6, 3, 2), 0.1)
     fronts = [frontier_at(1, (1.2, 0.05, 1.05)), frontier_at(2, (3.0, 0.05, 1.05)),
               frontier_at(3, (-1.5, 0.05, 1.05))]

@@ -45,7 +45,7 @@ def test_start_inside_an_obstacle_is_refused(tmp_path, capsys):
     # complex_office: the outer wall runs along x = 15 (inside the bounds' edge)
     code, err = run_cli(["explore", "--scene", str(scene_yaml("complex_office")), "--start-xyz", "0,0,0.02",
                          "--out", str(tmp_path / "r"), "--quiet"], capsys)
-    assert code == 2 and "start" in err and "Traceback" not in err
+    assert code == 2 and err == "opal: error: start (0.00, 0.00, 0.02) is inside an obstacle\n"
 
 
 IDENTITY = "world_from_source: [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n"

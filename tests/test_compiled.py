@@ -37,8 +37,9 @@ def package_dispatchers() -> dict[str, numba.core.registry.CPUDispatcher]:
     return found
 
 
-def test_after_the_warm_up_no_mission_compiles_a_kernel():
+def test_after_the_warm_up_no_mission_compiles_a_kernel(monkeypatch):
     compiled.warm_up()
+    compiled.take_compile_s()  # whatever this process spent warming up, reported: none is left
     kernels = package_dispatchers()
     assert len(kernels) > 40
     # the kernels Python calls are compiled or loaded (helpers they call come with them)
@@ -54,14 +55,19 @@ def test_after_the_warm_up_no_mission_compiles_a_kernel():
     cfg = replace(cfg, sim=replace(cfg.sim, max_decisions=12))
     m = explore(load_scene("office-small"), "opal-nfp@10", cfg, start_index=1, seed=3).metrics
     assert m["decision_epochs"] + m["decisions_in_flight"] >= 12 and m["pans"] > 0 and m["distance_m"] > 2.0
+    assert m["compile_s"] == 0.0  # warm already: the mission waited for no kernel
+    # a warm-up no mission has reported yet (this process's first) is the next mission's compile_s
+    monkeypatch.setitem(compiled._state, "unreported_s", 1.25)
+    reported = []
     for method in ("fuel", "eden"):  # the baselines call the planner's kernels from Python too
         b = explore(load_scene("office-small"), method, replace(cfg, sim=replace(cfg.sim, max_decisions=4)),
                     start_index=1, seed=3).metrics
         assert b["distance_m"] > 1.0
+        reported.append(b["compile_s"])
+    assert reported == [1.25, 0.0]  # once, by the first mission after it
     after = compiled_here()
     grown = {n: after[n] - before[n] for n in kernels if after[n] != before[n]}
     assert grown == {}, f"compiled inside a mission: {grown}"
-    assert m["compile_s"] >= 0.0
 
 
 def test_a_mission_after_the_mission_warm_up_neither_compiles_nor_loads_a_kernel():
@@ -175,7 +181,7 @@ def test_a_cold_warm_up_says_so_before_it_compiles(monkeypatch):
     took = compiled.warm_up(say=said.append)
     assert said[0] == "x" and said[1].startswith("compiling kernels (first run on this machine, ~")
     assert log == [("sensor", "extras"), ("mission",), "load sensor", "load mission", "load extras"]
-    assert took >= 0.0 and compiled.warm_up(say=said.append) == 0.0  # once per process
+    assert compiled.warm_up(say=said.append) == 0.0 and log[5:] == []  # once per process: nothing run again
     assert compiled.take_compile_s() == pytest.approx(took) and compiled.take_compile_s() == 0.0
 
 

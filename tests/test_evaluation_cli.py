@@ -9,7 +9,10 @@ import pytest
 
 from opal_explore.cli import main
 from opal_explore.errors import OpalInputError
-from opal_explore.evaluation.experiments import check_methods, experiment_names, load_experiment
+from opal_explore.evaluation.experiments import experiment_names, load_experiment
+from opal_explore.evaluation.store import N_STARTS
+from opal_explore.strategies.registry import make_strategy
+from opal_explore.world import builtin_names
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -51,22 +54,21 @@ def test_an_output_folder_of_another_sweep_is_refused_and_left_untouched(tmp_pat
     assert (out / "sweep.json").read_text() == "{\"format_version\": 1, \"scenes\": 3}"
 
 
-def test_the_papers_three_experiments_ship_and_name_their_methods():
-    assert experiment_names() == ["eden-vs-nfp10", "lm-vs-geometric", "radius-sweep"]
-    lm = load_experiment("lm-vs-geometric")
-    assert lm.methods == ("opal-nf@global", "opal-nfp@global", "opal-nfp@3.5", "opal-v@3.5", "opal-of@3.5",
-                          "opal-l@3.5")
-    assert lm.reference == "opal-nf@global" and lm.runs == 50
-    rs = load_experiment("radius-sweep")
-    assert rs.methods == ("opal-nfp@3.5", "opal-nfp@5", "opal-nfp@10", "opal-nfp@global", "eden", "falcon")
-    assert rs.reference == "eden" and "compute" in rs.figures
-    t1 = load_experiment("eden-vs-nfp10")
-    assert t1.methods == ("eden", "opal-nfp@10") and t1.table == ("auc", "distance", "compute", "elapsed")
-    # The baselines (issue 9) and the model selectors (issue 10) exist: every method is known
-    # (whether a model can be used is checked when the sweep starts)
-    for exp in (rs, lm, t1):
-        runnable, missing = check_methods(exp.methods)
-        assert runnable == exp.methods and not missing
+def test_the_papers_three_experiments_ship_and_each_can_be_swept():
+    """Each built-in experiment names its place in the paper (Fig. 5, Fig. 6, Table I), and a
+    sweep of it can start as it is: its scenes are built-in buildings, every method builds a
+    strategy, every start of a scene is flown equally often (run r flies start r mod N_STARTS),
+    and its tables and figures compare against the method it names as the reference."""
+    exps = [load_experiment(name) for name in experiment_names()]
+    assert sorted(e.paper.rsplit(", ", 1)[-1] for e in exps) == ["Fig. 5", "Fig. 6", "Table I"]
+    for e in exps:
+        assert set(e.scenes) <= set(builtin_names()), e.name
+        assert [make_strategy(m).name for m in e.methods] == list(e.methods), e.name
+        assert e.runs % N_STARTS == 0 and e.reference in e.methods, e.name
+    # Fig. 5 holds the decision scaffold fixed: every model selector at the radius of an NFP run
+    lm = next(e for e in exps if e.paper.endswith("Fig. 5"))
+    radius = {m.split("@")[1] for m in lm.methods if m.startswith(("opal-v@", "opal-of@", "opal-l@"))}
+    assert len(radius) == 1 and f"opal-nfp@{radius.pop()}" in lm.methods
 
 
 def test_an_experiment_file_is_checked_and_its_scene_paths_are_relative_to_it(tmp_path):

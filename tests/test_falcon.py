@@ -57,7 +57,7 @@ def test_fixed_end_path_lkh_ends_at_the_end_node():
     pts = rng.uniform(0, 20, size=(14, 2))
     cost = np.linalg.norm(pts[:, None] - pts[None], axis=2)
     sol = solve_fixed_end_path(cost, 13, TspConfig(), max_exact=4)
-    assert sol.solver in ("lkh", "greedy")
+    assert sol.solver == "lkh" and sol.fallback is None
     assert sorted(sol.order) == list(range(1, 13))
     exact = solve_fixed_end_path(cost, 13, TspConfig(), max_exact=12)
     assert sol.cost <= exact.cost * 1.05 + 1e-9

@@ -345,7 +345,7 @@ def test_a_server_that_cannot_list_models_gets_a_one_token_probe(protocol):
         (probe,) = srv.probe_requests
         assert srv.generation_requests == []
     body = probe["body"]
-    assert (body.get("max_tokens") or body["generationConfig"]["maxOutputTokens"]) == 1
+    assert (body["max_tokens"] if protocol == "openai" else body["generationConfig"]["maxOutputTokens"]) == 1
     assert len(said) == 1 and "lists no models; a one-token probe of 'fake-model' was answered" in said[0]
 
     with SERVERS[protocol](["valid"], list_models=False, models=("another",)) as srv:
@@ -434,6 +434,8 @@ def test_the_map_slab_draws_free_occupied_trace_pose_frontiers_and_decision_poin
     s = omap.state.reshape(GRID.shape)
     s[:, :, 5:15] = 1  # free around the drone's height
     s[GRID.index_of([[2.0, 0, 1]])[0][0], :, 5:15] = 2  # a wall along y at x = 2 m
+    lo, hi = GRID.index_of([[4.0, -5.0, 0.0], [5.0, -4.0, 0.0]])
+    s[lo[0]:hi[0], lo[1]:hi[1], :] = 0  # an unknown square metre at x 4-5 m, y -5 to -4 m
     tree = SelectionTree()
     tree.add_branch((-3.0, 3.0, 1.0), {3: CANDIDATES[1].frontier.cells}, 3)  # overlaps frontier 3: active
     tree.add_branch((-3.0, -3.0, 1.0), {99: np.array([7], np.int64)}, 99)  # nothing open: exhausted
@@ -456,7 +458,7 @@ def test_the_map_slab_draws_free_occupied_trace_pose_frontiers_and_decision_poin
     assert at((-2.5, -0.5)) == topdown.SLAB_TRACE
     assert at((3.0, 0.0)) == topdown.SLAB_FRONTIER  # frontier 3's average
     assert at((-3.0, 3.0)) == topdown.SLAB_ACTIVE and at((-3.0, -3.0)) == topdown.SLAB_EXHAUSTED
-    assert at((0.0, 7.9)) == topdown.SLAB_UNKNOWN or at((5.9, 5.9)) == topdown.SLAB_FREE
+    assert at((4.5, -4.5)) == topdown.SLAB_UNKNOWN and at((5.9, 5.9)) == topdown.SLAB_FREE
     # north up: +y is towards row 0
     assert view.to_pixel((0.0, 5.0))[0][1] < view.to_pixel((0.0, -5.0))[0][1]
 

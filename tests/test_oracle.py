@@ -61,7 +61,9 @@ def test_oracle_writes_the_same_run_folder_as_every_method(tmp_path, monkeypatch
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert m["method"] == "oracle" and m["collisions"] == 0 and m["finished_reason"] == "tour_done"
     assert m["observable_set_definition"] == "camera-reach" and m["observable_set_version"] == ob.VERSION
-    assert m["strategy"]["viewpoints"] >= 1 and m["strategy"]["tour_solver"].startswith(("lkh", "exact", "trivial"))
+    n_vp = m["strategy"]["viewpoints"]
+    assert n_vp >= 1  # the solver the settings pick for that many nodes, with no fallback
+    assert m["strategy"]["tour_solver"] == ("exact" if n_vp <= cfg.tsp.exact_max_nodes else cfg.tsp.solver)
     assert ro.metrics["coverage_pct"] >= 98.0
     assert ro.metrics["coverage_pct"] >= 100.0 * cfg.oracle.cover_fraction
     assert m["strategy"]["tour_mst_bound_m"] <= m["strategy"]["planned_tour_m"] + 1e-6
@@ -75,12 +77,12 @@ def tunnel_runs(module_cache):
     return scene, {m: explore(scene, m, Config(), start_index=0) for m in ("oracle", "nearest")}
 
 
-def test_oracle_sees_the_observable_set_on_a_shorter_flight(tunnel_runs):
+def test_oracle_sees_the_observable_set_of_the_leaky_tunnel(tunnel_runs):
+    """Its whole tour, no collision (how far it flies against the other methods: benchmarks/oracle.py)."""
     _, runs = tunnel_runs
     o = runs["oracle"].metrics
     assert o["coverage_pct"] >= 98.0 and o["collisions"] == 0 and o["finished_reason"] == "tour_done"
     assert o["coverage_pct"] >= 100.0 * Config().oracle.cover_fraction
-    assert o["distance_m"] <= runs["nearest"].metrics["distance_m"]
 
 
 def test_leaky_tunnel_full_flight_reports_what_it_saw_where_the_flood_did_not(tunnel_runs):

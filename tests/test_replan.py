@@ -100,8 +100,7 @@ def test_the_replan_does_not_depend_on_wall_time(with_and_without):
 
 
 def test_replan_settings_are_validated():
-    assert make_config("falcon-sim").planner.replan_period_s == 3.0
-    assert make_config("falcon-real").planner.replan_period_s == 3.0
+    assert make_config("falcon-real", sets=["planner.replan_period_s=2"]).planner.replan_period_s == 2.0
     with pytest.raises(OpalInputError, match="planner.replan_period_s"):
         make_config(sets=["planner.replan_period_s=0"])
     with pytest.raises(OpalInputError, match="planner.replan_min_gain_m"):

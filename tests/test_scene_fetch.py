@@ -179,8 +179,9 @@ def test_a_download_cut_short_never_counts_as_fetched(tmp_path, room, env, monke
         code, _, err = _cli(["scenes", "fetch", "test_room"], capsys)
     finally:
         srv.close()
-    assert code == 2 and "cannot download" in err and "--from DIR" in err
-    assert "ChunkedEncodingError" in err or "IncompleteRead" in err or "cannot connect" in err
+    assert code == 2  # the server was reached: a broken transfer, not "cannot connect"
+    assert err == (f"opal: error: cannot download {srv.url}/{REPO_NAME}/{COMMIT}/{PATH}: ChunkedEncodingError; "
+                   "or import a copy you have: opal scenes fetch --from DIR test_room\n")
     assert list(env.iterdir()) == []
 
 
@@ -201,7 +202,7 @@ def test_no_network_exits_2_with_the_url_and_the_from_alternative(room, env, mon
     line = err.strip()
     assert "\n" not in line and f"{base}/{REPO_NAME}/{COMMIT}/{PATH}" in line
     assert "opal scenes fetch --from DIR test_room" in line
-    assert not env.exists() or list(env.iterdir()) == []
+    assert list(env.iterdir()) == []  # the scene folder is made before the download: left empty
 
 
 def test_from_dir_imports_by_base_name_checks_the_hash_and_needs_no_network(tmp_path, room, env, monkeypatch,

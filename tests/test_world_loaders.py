@@ -181,7 +181,7 @@ def test_voxels_are_cached_in_the_user_cache_never_beside_the_scene(tmp_path, mo
     entries[0].write_bytes(b"corrupt")  # a damaged entry is recomputed and rewritten
     third = load_scene(yaml_path)
     np.testing.assert_array_equal(third.occupied, first.occupied)
-    assert cache_mod.load_entry(entries[0].stem) is not None
+    np.testing.assert_array_equal(cache_mod.load_entry(entries[0].stem).occupied, first.occupied)  # rewritten whole
     load_scene(yaml_path, resolution_m=0.2)  # another resolution is another entry
     assert len(list((tmp_path / "cache" / "voxels").iterdir())) == 2
 
