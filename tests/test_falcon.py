@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from fakes import FakeFinder, frontier_at, open_map
-from opal_explore.config import Config, TspConfig
+from opal_explore.config import Config, TspConfig, make_config
 from opal_explore.grid import GridSpec
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
 from opal_explore.planning.block_search import block_path_length
@@ -242,11 +242,15 @@ def test_frontiers_go_to_zones_by_their_viewpoint():
 # -- the strategy ---------------------------------------------------------------------------------
 
 
-def test_triggers_are_falcons_fsm():
-    t = FalconStrategy().triggers(Config())
+def test_triggers_follow_falcons_fsm_settings():
+    """Each trigger from its own setting (distinct values, so none is read for another)."""
+    cfg = make_config(sets=["falcon.replan_thresh3_s=2.5", "falcon.min_view_finish_fraction=0.3",
+                            "falcon.radius_far_m=6", "falcon.replan_thresh1_s=0.08", "falcon.replan_thresh2_s=0.4",
+                            "falcon.replan_duration_s=0.15"])
+    t = FalconStrategy().triggers(cfg)
     assert (t.period_s, t.covered_fraction, t.truncate_m, t.near_end_s, t.min_time_s, t.lag_s) == (
-        3.0, 0.25, 7.0, 0.05, 0.2, 0.1)
-    assert t.in_flight and FalconStrategy().redecide_period_s(Config()) == 3.0
+        2.5, 0.3, 6.0, 0.08, 0.4, 0.15)
+    assert t.in_flight and FalconStrategy().redecide_period_s(cfg) == 2.5
 
 
 def test_cp_costs_use_grid_paths_and_the_unknown_penalty():

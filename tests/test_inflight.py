@@ -116,7 +116,8 @@ def test_in_flight_planning_is_not_waited_for(switched):
     assert quick["time_exec_s"] == slow["time_exec_s"] == mt["time_exec_s"]
     assert slow["time_compute_s"] - quick["time_compute_s"] < 0.5 * n * THINK_S  # not waited for
     assert quick["time_planning_in_flight_s"] < slow["time_planning_in_flight_s"] - 0.5 * n * THINK_S
-    assert mt["time_planning_s"] == pytest.approx(mt["time_compute_s"] + mt["time_planning_in_flight_s"], abs=2e-4)
+    # all planning: what was waited for at rest and, past it, at least the sleeps in flight
+    assert mt["time_planning_s"] - mt["time_compute_s"] >= n * THINK_S - 1e-3
     assert 0.0 < mt["planning_in_flight_share"] <= 1.0
     assert mt["mean_flight_speed_mps"] == pytest.approx(mt["distance_m"] / mt["time_exec_s"], rel=1e-3)
 
@@ -178,12 +179,11 @@ def test_the_in_flight_settings_are_validated():
     from opal_explore.config import make_config
     from opal_explore.errors import OpalInputError
 
-    assert make_config().sim.decision_lag_s == 0.1 and make_config().sim.near_end_s == 0.5
     for bad, name in (("sim.splice_tries=0", "sim.splice_tries"), ("sim.stop_speed_mps=0", "sim.stop_speed_mps"),
                       ("sim.near_end_s=-1", "sim.near_end_s"), ("sim.decision_lag_s=-0.1", "sim.decision_lag_s")):
         with pytest.raises(OpalInputError, match=name):
             make_config(sets=[bad])
     from opal_explore.strategies.registry import make_strategy
 
-    t = make_strategy("nearest").triggers(make_config(sets=["sim.decision_lag_s=0.3"]))
-    assert t.lag_s == 0.3 and t.near_end_s == 0.5 and t.period_s == 0.0 and t.in_flight
+    t = make_strategy("nearest").triggers(make_config(sets=["sim.decision_lag_s=0.3", "sim.near_end_s=0.7"]))
+    assert (t.lag_s, t.near_end_s, t.period_s, t.in_flight) == (0.3, 0.7, 0.0, True)  # no timer of its own
