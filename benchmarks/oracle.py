@@ -1,5 +1,5 @@
 """The observable set's and the oracle's speed, and the oracle against opal-nfp@10 and nearest
-at equal coverage.
+at equal coverage and in total distance.
 
     observable_first_s   observable set of a generated 40 x 40 x 4 m building (seed 7, as
                          perf.py), first use: nothing cached (target <= 60 s)
@@ -9,10 +9,13 @@ at equal coverage.
     per scene and start  the oracle's distance and final coverage, and each method's distance
                          when it first reached that coverage (curve.csv; "n/r": never), over the
                          oracle's own distance to it; issue 16 asks that the oracle fly no
-                         farther than any method at equal coverage on every scene and start
+                         farther than any method at equal coverage on every scene and start;
+                         and whether the whole flights rank oracle < opal-nfp@10 < nearest
+                         (the ranking the paper's figures show; printed here, never a test)
 
-Rows: complex_office (starts 0-2), office-small, a generated 20 x 16 m building (seed 31) and
-office-medium (start 0). Usage: ``python benchmarks/oracle.py [--quick | --scenes]
+Rows: complex_office and office-small (starts 0-2), the leaky tunnel (starts 0, 1), a generated
+20 x 16 m building (seed 31) and office-medium (start 0). After the table, how many rows hold
+each comparison. Usage: ``python benchmarks/oracle.py [--quick | --scenes]
 [--workers N] [--out DIR] [--rerun oracle] [--rows S:K,...] [--fly-only M,...]`` (``--quick``: the 40 x 40 m building only;
 ``--scenes``: the per-scene rows only; ``--workers``: missions in parallel, 1 by default;
 ``--out``: keep the run folders there and reuse a finished one, so that the baselines fly once;
@@ -39,6 +42,7 @@ from _common import run_mission, shared_scene
 METHODS = ["oracle", "opal-nfp@10", "nearest"]
 # (scene, start index): a generated building is "building-<seed>" (20 x 16 m, one storey)
 ROWS = [("complex_office", 0), ("complex_office", 1), ("complex_office", 2), ("office-small", 0),
+        ("office-small", 1), ("office-small", 2), ("leaky-tunnel", 0), ("leaky-tunnel", 1),
         ("building-31", 0), ("office-medium", 0)]
 
 
@@ -127,6 +131,7 @@ def scene_row(out: Path, name: str, start: int, by: dict) -> dict:
         row[f"{tag}_over_oracle"] = None if math.isnan(d) else round(d / o_at, 3)
         beaten = beaten and (math.isnan(d) or o_at <= d)
     row["oracle_not_longer"] = beaten
+    row["ranked"] = o["distance_m"] < row["nfp10_m"] < row["nearest_m"]  # whole flights, whatever they covered
     return row
 
 
@@ -135,13 +140,17 @@ def table(rows: list[dict]) -> str:
         return "n/r" if v is None else format(v, spec)
 
     head = ("| scene | start | oracle m | oracle cov % | oracle m at it | viewpoints | opal-nfp@10 m at it | "
-            "nearest m at it | nfp10 / oracle | nearest / oracle | oracle not longer |\n" + "|---" * 11 + "|")
+            "nearest m at it | nfp10 / oracle | nearest / oracle | oracle not longer | "
+            "total m: oracle < nfp10 < nearest |\n" + "|---" * 12 + "|")
     lines = [f"| {r['scene']} | {r['start']} | {r['oracle_m']:.1f} | {r['oracle_cov']:.2f} | "
              f"{r['oracle_at_m']:.1f} | {r['viewpoints']} | {f(r['nfp10_at_m'], '.1f')} | "
              f"{f(r['nearest_at_m'], '.1f')} | {f(r['nfp10_over_oracle'], '.3f')} | "
-             f"{f(r['nearest_over_oracle'], '.3f')} | {'yes' if r['oracle_not_longer'] else 'NO'} |"
+             f"{f(r['nearest_over_oracle'], '.3f')} | {'yes' if r['oracle_not_longer'] else 'NO'} | "
+             f"{r['oracle_m']:.1f} / {r['nfp10_m']:.1f} / {r['nearest_m']:.1f} {'yes' if r['ranked'] else 'NO'} |"
              for r in rows]
-    return "\n".join([head, *lines])
+    held = (f"oracle not longer at equal coverage on {sum(r['oracle_not_longer'] for r in rows)} of {len(rows)} rows; "
+            f"total distance oracle < opal-nfp@10 < nearest on {sum(r['ranked'] for r in rows)} of {len(rows)}")
+    return "\n".join([head, *lines, "", held])
 
 
 def main() -> None:
