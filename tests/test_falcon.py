@@ -11,7 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from opal_explore.config import Config, TspConfig
+from fakes import FakeFinder, frontier_at, open_map
+from opal_explore.config import Config, TspConfig, make_config
 from opal_explore.grid import GridSpec
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
 from opal_explore.planning.block_search import block_path_length
@@ -56,7 +57,7 @@ def test_fixed_end_path_lkh_ends_at_the_end_node():
     pts = rng.uniform(0, 20, size=(14, 2))
     cost = np.linalg.norm(pts[:, None] - pts[None], axis=2)
     sol = solve_fixed_end_path(cost, 13, TspConfig(), max_exact=4)
-    assert sol.solver in ("lkh", "greedy")
+    assert sol.solver == "lkh" and sol.fallback is None
     assert sorted(sol.order) == list(range(1, 13))
     exact = solve_fixed_end_path(cost, 13, TspConfig(), max_exact=12)
     assert sol.cost <= exact.cost * 1.05 + 1e-9
@@ -241,11 +242,15 @@ def test_frontiers_go_to_zones_by_their_viewpoint():
 # -- the strategy ---------------------------------------------------------------------------------
 
 
-def test_triggers_are_falcons_fsm():
-    t = FalconStrategy().triggers(Config())
+def test_triggers_follow_falcons_fsm_settings():
+    """Each trigger from its own setting (distinct values, so none is read for another)."""
+    cfg = make_config(sets=["falcon.replan_thresh3_s=2.5", "falcon.min_view_finish_fraction=0.3",
+                            "falcon.radius_far_m=6", "falcon.replan_thresh1_s=0.08", "falcon.replan_thresh2_s=0.4",
+                            "falcon.replan_duration_s=0.15"])
+    t = FalconStrategy().triggers(cfg)
     assert (t.period_s, t.covered_fraction, t.truncate_m, t.near_end_s, t.min_time_s, t.lag_s) == (
-        3.0, 0.25, 7.0, 0.05, 0.2, 0.1)
-    assert t.in_flight and FalconStrategy().redecide_period_s(Config()) == 3.0
+        2.5, 0.3, 6.0, 0.08, 0.4, 0.15)
+    assert t.in_flight and FalconStrategy().redecide_period_s(cfg) == 2.5
 
 
 def test_cp_costs_use_grid_paths_and_the_unknown_penalty():
@@ -293,33 +298,15 @@ def test_local_tour_covers_the_first_zone_and_ends_towards_the_next_node():
     """A known 15 x 5 m hall in three 5 m cells; frontiers 1, 2 in the drone's cell, 3 in the
     middle cell, 4 in the far one: the coverage path runs cell 0, 1, 2; the local tour is 1, 2
     (ending at the middle cell's node), the drone flies to 1 and watches 2."""
-    from opal_explore.config import MapConfig
-    from opal_explore.frontiers.finder import Frontier
-    from opal_explore.frontiers.viewpoints import Viewpoint
     from opal_explore.geometry import Pose
-    from opal_explore.mapping.occupancy import OccupancyMap
     from opal_explore.planning.search import GridPlanner
     from opal_explore.strategies.base import Belief
 
     grid = GridSpec.from_bounds((0, 0, 0), (15, 5, 2), 0.1)
-    omap = OccupancyMap(grid, MapConfig())
-    omap.set_states(np.arange(grid.size), np.full(grid.size, FREE, dtype=np.uint8))
-
-    def frontier(fid, xyz):
-        vp = Viewpoint(pos=np.asarray(xyz, dtype=float), yaw=0.0, coverage=40)
-        return Frontier(id=fid, cells=np.array([fid * 10], dtype=np.int64), average=np.asarray(xyz, float),
-                        viewpoints=[vp], tiny=False, bbox=(np.zeros(3, int), np.zeros(3, int)))
-
-    class Finder:
-        def __init__(self, fr):
-            self.fr = fr
-
-        def active(self):
-            return list(self.fr)
-
-    fronts = [frontier(1, (2.05, 2.55, 1.05)), frontier(2, (4.05, 2.55, 1.05)),
-              frontier(3, (7.55, 2.55, 1.05)), frontier(4, (12.55, 2.55, 1.05))]
-    b = Belief(pose=Pose(0.55, 2.55, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=Finder(fronts),
+    omap = open_map(grid)
+    fronts = [frontier_at(1, (2.05, 2.55, 1.05)), frontier_at(2, (4.05, 2.55, 1.05)),
+              frontier_at(3, (7.55, 2.55, 1.05)), frontier_at(4, (12.55, 2.55, 1.05))]
+    b = Belief(pose=Pose(0.55, 2.55, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=FakeFinder(fronts),
                planner=GridPlanner(grid), cfg=Config())
     s = FalconStrategy()
     d = s.decide(b)

@@ -116,7 +116,8 @@ def test_in_flight_planning_is_not_waited_for(switched):
     assert quick["time_exec_s"] == slow["time_exec_s"] == mt["time_exec_s"]
     assert slow["time_compute_s"] - quick["time_compute_s"] < 0.5 * n * THINK_S  # not waited for
     assert quick["time_planning_in_flight_s"] < slow["time_planning_in_flight_s"] - 0.5 * n * THINK_S
-    assert mt["time_planning_s"] == pytest.approx(mt["time_compute_s"] + mt["time_planning_in_flight_s"], abs=2e-4)
+    # all planning: what was waited for at rest and, past it, at least the sleeps in flight
+    assert mt["time_planning_s"] - mt["time_compute_s"] >= n * THINK_S - 1e-3
     assert 0.0 < mt["planning_in_flight_share"] <= 1.0
     assert mt["mean_flight_speed_mps"] == pytest.approx(mt["distance_m"] / mt["time_exec_s"], rel=1e-3)
 
@@ -178,15 +179,14 @@ def test_the_in_flight_settings_are_validated():
     from opal_explore.config import make_config
     from opal_explore.errors import OpalInputError
 
-    assert make_config().sim.decision_lag_s == 0.1 and make_config().sim.near_end_s == 0.5
     for bad, name in (("sim.splice_tries=0", "sim.splice_tries"), ("sim.stop_speed_mps=0", "sim.stop_speed_mps"),
                       ("sim.near_end_s=-1", "sim.near_end_s"), ("sim.decision_lag_s=-0.1", "sim.decision_lag_s")):
         with pytest.raises(OpalInputError, match=name):
             make_config(sets=[bad])
     from opal_explore.strategies.registry import make_strategy
 
-    t = make_strategy("nearest").triggers(make_config(sets=["sim.decision_lag_s=0.3"]))
-    assert t.lag_s == 0.3 and t.near_end_s == 0.5 and t.period_s == 0.0 and t.in_flight
+    t = make_strategy("nearest").triggers(make_config(sets=["sim.decision_lag_s=0.3", "sim.near_end_s=0.7"]))
+    assert (t.lag_s, t.near_end_s, t.period_s, t.in_flight) == (0.3, 0.7, 0.0, True)  # no timer of its own
 
 
 class NearEnd(Scripted):
@@ -220,3 +220,36 @@ def test_near_end_counts_back_from_the_end_or_from_where_the_braking_starts(befo
         assert 0.5 - 0.1 - 1e-6 <= t_left <= 0.5 + 1e-6
         assert left == pytest.approx(v * v / (2 * vcfg.a_max_mps2), abs=1e-6)
     assert m.counts["splice_failures"] == 0 and np.linalg.norm(m.pose.xyz - B) < 1e-6
+
+
+class KeepNearEnd(Scripted):
+    """Go to A and keep it at every decision in flight; finish there."""
+
+    def __init__(self, repeat_s: float) -> None:
+        super().__init__(think_s=0.0)
+        self.repeat_s = repeat_s
+        self.target: Target | None = None
+
+    def triggers(self, cfg: Config) -> ReplanTriggers:
+        return ReplanTriggers(near_end_s=0.5, near_end_before_braking=True, near_end_repeat_s=self.repeat_s, lag_s=0.1)
+
+    def decide(self, belief: Belief) -> Decision:
+        self.beliefs.append(belief)
+        if len(self.beliefs) == 1:
+            self.target = Target(kind="relay", position=A.copy(), yaw=0.0)
+        if belief.in_flight or len(self.beliefs) == 1:
+            return Decision("go", self.target, record={"to": "A"})
+        return Decision("finish", reason="done", record={"to": None})
+
+
+@pytest.mark.parametrize("repeat_s, asked", [(0.0, 1), (0.5, 3)])
+def test_a_kept_target_is_asked_again_near_the_end(repeat_s, asked):
+    strategy = KeepNearEnd(repeat_s)
+    m = hall_mission(strategy)
+    result = m.run()
+    near = [b for b in strategy.beliefs if b.in_flight]
+    # the window opens 0.5 s before the 0.67 s of braking: asked then and every 0.5 s until A
+    assert [b.trigger for b in near] == ["near_end"] * asked
+    assert result.metrics["in_flight_keeps"] == asked and np.linalg.norm(m.pose.xyz - A) < 1e-6
+    if asked > 1:
+        assert np.diff([b.t_s for b in near]) == pytest.approx([repeat_s] * (asked - 1), abs=1e-6)

@@ -244,6 +244,7 @@ class SimConfig:
     frontier_period_s: float = 0.5  # frontier refresh and target checks while moving
     near_end_s: float = 0.5  # decide again in flight this long before a target is reached (FUEL thresh_replan1)
     near_end_before_braking: bool = True  # methods that do not pan count near_end_s back from where the final braking starts
+    near_end_repeat_s: float = 0.5  # ... and, having kept the target, ask again this often until it is reached
     decision_lag_s: float = 0.1  # a plan decided in flight takes over this long after the tick (one frame)
     splice_tries: int = 4  # switch times tried along the current trajectory before braking instead
     splice_step_s: float = 0.25  # between those switch times
@@ -345,7 +346,8 @@ class Config:
                      "fuel.near_end_s", "fuel.covered_min_time_s", "fuel.replan_lag_s", "fuel.min_candidate_dist_m",
                      "eden.near_end_s", "eden.replan_lag_s", "eden.reach_m", "eden.reach_yaw_rad",
                      "eden.lookahead_m", "eden.short_path_m", "eden.short_path_factor",
-                     "eden.lambda_e", "eden.acc_gain", "eden.yaw_gain", "sim.near_end_s", "sim.decision_lag_s"):
+                     "eden.lambda_e", "eden.acc_gain", "eden.yaw_gain", "sim.near_end_s", "sim.decision_lag_s",
+                     "sim.near_end_repeat_s"):
             sec, key = name.split(".")
             v = getattr(getattr(self, sec), key)
             if not (math.isfinite(v) and v >= 0):

@@ -132,6 +132,7 @@ class _Leg:
     start_distance_m: float
     period_s: float
     near_end_asked: bool = False
+    near_end_again_motion_s: float = math.inf  # after a keep: near_end asks again from then
     covered_asked: bool = False
     truncate_asked: bool = False
     next_timer_motion_s: float = math.inf
@@ -415,12 +416,14 @@ class Mission:
         """The triggers read from the motion alone: the target nearly reached (translation time
         left below ``near_end_s``), ``truncate_m`` of path flown on this plan, the period."""
         trig = self.triggers
-        if trig.near_end_s > 0 and not leg.near_end_asked:
+        now = self.clock.motion_s
+        if trig.near_end_s > 0 and (not leg.near_end_asked or now + 1e-9 >= leg.near_end_again_motion_s):
             t_trans = traj.profile.duration if traj.profile is not None else traj.duration
             if trig.near_end_before_braking:
                 t_trans -= traj.final_braking_s
             if t_trans - t_local <= trig.near_end_s + 1e-9:
                 leg.near_end_asked = True
+                leg.near_end_again_motion_s = now + trig.near_end_repeat_s if trig.near_end_repeat_s > 0 else math.inf
                 return "near_end"
         if trig.truncate_m > 0 and not leg.truncate_asked and self.distance_m - leg.start_distance_m >= trig.truncate_m:
             leg.truncate_asked = True

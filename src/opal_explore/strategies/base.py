@@ -92,10 +92,18 @@ class ReplanTriggers:
     period_s: float = 0.0  # re-decide every this many seconds of flight (0: never)
     near_end_s: float = 0.0  # re-decide when the flight to the target has less than this left
     near_end_before_braking: bool = False  # count near_end_s back from where the final braking starts
+    near_end_repeat_s: float = 0.0  # after a keep, ask near_end again this often until the end (0: once a plan)
     covered_fraction: float | None = None  # share of the target's cells gone (None: frontier.covered_fraction)
     min_time_s: float = 0.0  # no covered check before this long on the trajectory (FUEL thresh_replan2)
     truncate_m: float = 0.0  # re-decide after this much path on one plan (FALCON radius_far; 0: never)
     lag_s: float = 0.1  # the new plan starts this long after the decision tick
+
+
+def near_end_flight(cfg: Config) -> dict[str, Any]:
+    """The near-end settings of the methods that do not pan (``sim.near_end_before_braking``,
+    ``sim.near_end_repeat_s``), as ``ReplanTriggers`` keywords."""
+    return {"near_end_before_braking": cfg.sim.near_end_before_braking,
+            "near_end_repeat_s": cfg.sim.near_end_repeat_s}
 
 
 class Strategy(ABC):
@@ -120,7 +128,7 @@ class Strategy(ABC):
         if type(self).redecide_period_s is not Strategy.redecide_period_s:
             period = float(self.redecide_period_s(cfg))
         return ReplanTriggers(near_end_s=cfg.sim.near_end_s, period_s=period, lag_s=cfg.sim.decision_lag_s,
-                              near_end_before_braking=cfg.sim.near_end_before_braking)
+                              **near_end_flight(cfg))
 
     def redecide_period_s(self, cfg: Config) -> float:
         """``triggers(cfg).period_s`` (the older spelling; a strategy may still override it)."""

@@ -37,7 +37,7 @@ from opal_explore.frontiers.finder import Frontier
 from opal_explore.grid import GridSpec
 from opal_explore.planning.search import segment_free
 from opal_explore.planning.tsp import solve_open_tour
-from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy
+from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy, near_end_flight
 from opal_explore.strategies.common import (
     begin_decision,
     finish,
@@ -261,7 +261,7 @@ class EdenStrategy(Strategy):
         ``frontier.covered_fraction``); a plan starts ``Exp/reach_out_t`` after the decision."""
         ec = cfg.eden
         return ReplanTriggers(in_flight=True, period_s=ec.replan_period_s, near_end_s=ec.near_end_s,
-                              lag_s=ec.replan_lag_s, near_end_before_braking=cfg.sim.near_end_before_braking)
+                              lag_s=ec.replan_lag_s, **near_end_flight(cfg))
 
     def decide(self, belief: Belief) -> Decision:
         cfg = belief.cfg

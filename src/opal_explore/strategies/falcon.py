@@ -52,7 +52,7 @@ from opal_explore.planning.block_search import block_path_length
 from opal_explore.planning.cost import planner_cost
 from opal_explore.planning.sop import layered_path, solve_chain_sop, solve_fixed_end_path
 from opal_explore.planning.tsp import solve_open_tour
-from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy
+from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy, near_end_flight
 from opal_explore.strategies.common import (
     begin_decision,
     finish,
@@ -346,7 +346,7 @@ class FalconStrategy(Strategy):
         return ReplanTriggers(in_flight=True, period_s=fc.replan_thresh3_s, near_end_s=fc.replan_thresh1_s,
                               covered_fraction=fc.min_view_finish_fraction, min_time_s=fc.replan_thresh2_s,
                               truncate_m=fc.radius_far_m, lag_s=fc.replan_duration_s,
-                              near_end_before_braking=cfg.sim.near_end_before_braking)
+                              **near_end_flight(cfg))
 
     def decide(self, belief: Belief) -> Decision:
         cfg = belief.cfg

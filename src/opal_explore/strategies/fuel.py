@@ -46,7 +46,7 @@ from opal_explore.frontiers.finder import Frontier
 from opal_explore.planning.cost import planner_cost
 from opal_explore.planning.search import GridPlanner, path_length, segment_free
 from opal_explore.planning.tsp import solve_open_tour
-from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy
+from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy, near_end_flight
 from opal_explore.strategies.common import (
     begin_decision,
     finish,
@@ -236,7 +236,7 @@ class FuelStrategy(Strategy):
         fc = cfg.fuel
         return ReplanTriggers(in_flight=True, period_s=fc.replan_period_s, near_end_s=fc.near_end_s,
                               covered_fraction=fc.covered_fraction, min_time_s=fc.covered_min_time_s,
-                              lag_s=fc.replan_lag_s, near_end_before_braking=cfg.sim.near_end_before_braking)
+                              lag_s=fc.replan_lag_s, **near_end_flight(cfg))
 
     # -- pair costs ---------------------------------------------------------------------------
 

@@ -81,7 +81,7 @@ class OpalStrategy(Strategy):
         """The default triggers, with near_end counted from the end itself: OPAL's gate reads the
         vicinity where it would pan, at the viewpoint (Section III), not a braking distance
         before it."""
-        return replace(super().triggers(cfg), near_end_before_braking=False)
+        return replace(super().triggers(cfg), near_end_before_braking=False, near_end_repeat_s=0.0)
 
     # -- the decision epoch -------------------------------------------------------------------
 
