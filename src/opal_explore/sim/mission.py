@@ -414,7 +414,9 @@ class Mission:
 
     def _timed_trigger(self, traj: Trajectory, t_local: float, leg: _Leg) -> str | None:
         """The triggers read from the motion alone: the target nearly reached (translation time
-        left below ``near_end_s``), ``truncate_m`` of path flown on this plan, the period."""
+        left below ``near_end_s``, counted from where the final braking starts with
+        ``near_end_before_braking``; asked again every ``near_end_repeat_s`` after a keep),
+        ``truncate_m`` of path flown on this plan, the period."""
         trig = self.triggers
         now = self.clock.motion_s
         if trig.near_end_s > 0 and (not leg.near_end_asked or now + 1e-9 >= leg.near_end_again_motion_s):
