@@ -115,6 +115,7 @@ class FuelConfig:
 
     replan_period_s: float = 1.5  # motion time between tour re-plans in flight (fsm/thresh_replan3); 0: off
     near_end_s: float = 0.5  # re-plan when the trajectory has less than this left (fsm/thresh_replan1)
+    near_end_before_braking: bool = True  # ... counted from where our braking starts (FUEL's B-spline still flies there)
     covered_min_time_s: float = 0.5  # no covered-frontier re-plan before this long on a trajectory (fsm/thresh_replan2)
     covered_fraction: float = 0.2  # any cluster with this share of its cells no longer frontier asks for a
     #                                re-plan (frontier/min_view_finish_fraction; frontier_finder.cpp isFrontierCovered)
@@ -162,6 +163,7 @@ class FalconConfig:
     # re-planning (exploration_manager/src/exploration_fsm.cpp and em.yaml fsm/)
     min_view_finish_fraction: float = 0.25  # a tour frontier this much covered asks for a re-plan (ff.yaml)
     replan_thresh1_s: float = 0.05  # re-plan when the trajectory has less than this left (em.yaml fsm/replan_thresh1)
+    near_end_before_braking: bool = False  # 0.05 s before the end is the arrival, in FALCON too
     replan_thresh2_s: float = 0.2  # no covered check before this long on a trajectory (em.yaml fsm/replan_thresh2)
     replan_thresh3_s: float = 3.0  # re-plan every this long (em.yaml fsm/replan_thresh3)
     replan_duration_s: float = 0.1  # the new plan starts this long after the tick (em.yaml fsm/replan_duration_default)
@@ -182,6 +184,7 @@ class EdenConfig:
     replan_period_s: float = 1.25  # motion time between re-decisions in flight (Exp/replan_duration); 0: off
     near_end_s: float = 0.15  # re-plan this long before the trajectory ends (eden.cpp: replan_t_ = min(
     #                           replan_duration, duration - 0.15))
+    near_end_before_braking: bool = False  # 0.15 s before the end is the arrival, in EDEN too
     replan_lag_s: float = 0.1  # a plan made in flight starts this long after the decision (Exp/reach_out_t)
     reach_m: float = 1.039  # a target within this distance of the drone ... (eden.cpp ViewPointsCheck:
     reach_yaw_rad: float = 0.25  # ... and this yaw is reached: dropped, re-plan (|LowResMap/node_*| = |(0.6, 0.6, 0.6)|)
@@ -243,8 +246,8 @@ class LlmConfig:
 class SimConfig:
     frontier_period_s: float = 0.5  # frontier refresh and target checks while moving
     near_end_s: float = 0.5  # decide again in flight this long before a target is reached (FUEL thresh_replan1)
-    near_end_before_braking: bool = True  # methods that do not pan count near_end_s back from where the final braking starts
-    near_end_repeat_s: float = 0.5  # ... and, having kept the target, ask again this often until it is reached
+    near_end_before_braking: bool = True  # nearest and the oracle count near_end_s back from where the final braking starts
+    near_end_repeat_s: float = 0.5  # ... and, so counted, having kept the target, ask again this often until it is reached
     decision_lag_s: float = 0.1  # a plan decided in flight takes over this long after the tick (one frame)
     splice_tries: int = 4  # switch times tried along the current trajectory before braking instead
     splice_step_s: float = 0.25  # between those switch times

@@ -99,11 +99,12 @@ class ReplanTriggers:
     lag_s: float = 0.1  # the new plan starts this long after the decision tick
 
 
-def near_end_flight(cfg: Config) -> dict[str, Any]:
-    """The near-end settings of the methods that do not pan (``sim.near_end_before_braking``,
-    ``sim.near_end_repeat_s``), as ``ReplanTriggers`` keywords."""
-    return {"near_end_before_braking": cfg.sim.near_end_before_braking,
-            "near_end_repeat_s": cfg.sim.near_end_repeat_s}
+def near_end_flight(cfg: Config, before_braking: bool) -> dict[str, Any]:
+    """``ReplanTriggers`` keywords for a near end counted back from where the final braking
+    starts (``before_braking``), then asked again every ``sim.near_end_repeat_s`` after a keep
+    (an original's FSM re-plans on every tick inside its window); else once, from the end."""
+    return {"near_end_before_braking": bool(before_braking),
+            "near_end_repeat_s": cfg.sim.near_end_repeat_s if before_braking else 0.0}
 
 
 class Strategy(ABC):
@@ -128,7 +129,7 @@ class Strategy(ABC):
         if type(self).redecide_period_s is not Strategy.redecide_period_s:
             period = float(self.redecide_period_s(cfg))
         return ReplanTriggers(near_end_s=cfg.sim.near_end_s, period_s=period, lag_s=cfg.sim.decision_lag_s,
-                              **near_end_flight(cfg))
+                              **near_end_flight(cfg, cfg.sim.near_end_before_braking))
 
     def redecide_period_s(self, cfg: Config) -> float:
         """``triggers(cfg).period_s`` (the older spelling; a strategy may still override it)."""

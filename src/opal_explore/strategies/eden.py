@@ -261,7 +261,7 @@ class EdenStrategy(Strategy):
         ``frontier.covered_fraction``); a plan starts ``Exp/reach_out_t`` after the decision."""
         ec = cfg.eden
         return ReplanTriggers(in_flight=True, period_s=ec.replan_period_s, near_end_s=ec.near_end_s,
-                              lag_s=ec.replan_lag_s, **near_end_flight(cfg))
+                              lag_s=ec.replan_lag_s, **near_end_flight(cfg, ec.near_end_before_braking))
 
     def decide(self, belief: Belief) -> Decision:
         cfg = belief.cfg

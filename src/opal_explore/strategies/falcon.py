@@ -346,7 +346,7 @@ class FalconStrategy(Strategy):
         return ReplanTriggers(in_flight=True, period_s=fc.replan_thresh3_s, near_end_s=fc.replan_thresh1_s,
                               covered_fraction=fc.min_view_finish_fraction, min_time_s=fc.replan_thresh2_s,
                               truncate_m=fc.radius_far_m, lag_s=fc.replan_duration_s,
-                              **near_end_flight(cfg))
+                              **near_end_flight(cfg, fc.near_end_before_braking))
 
     def decide(self, belief: Belief) -> Decision:
         cfg = belief.cfg

@@ -236,7 +236,7 @@ class FuelStrategy(Strategy):
         fc = cfg.fuel
         return ReplanTriggers(in_flight=True, period_s=fc.replan_period_s, near_end_s=fc.near_end_s,
                               covered_fraction=fc.covered_fraction, min_time_s=fc.covered_min_time_s,
-                              lag_s=fc.replan_lag_s, **near_end_flight(cfg))
+                              lag_s=fc.replan_lag_s, **near_end_flight(cfg, fc.near_end_before_braking))
 
     # -- pair costs ---------------------------------------------------------------------------
 
