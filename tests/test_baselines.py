@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from fakes import FakeFinder, frontier_at, open_map
+from opal_explore.belief import Belief
 from opal_explore.config import Config, TspConfig, make_config
 from opal_explore.errors import OpalInputError
 from opal_explore.frontiers.finder import Frontier
@@ -18,7 +19,6 @@ from opal_explore.grid import GridSpec
 from opal_explore.mapping.occupancy import OCCUPIED
 from opal_explore.planning.search import GridPlanner
 from opal_explore.planning.tsp import solve_open_tour, tour_cost
-from opal_explore.strategies.base import Belief
 from opal_explore.strategies.common import flat_of
 from opal_explore.strategies.eden import (
     EdenStrategy,

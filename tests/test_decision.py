@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from fakes import FakeFinder
+from opal_explore.belief import Belief
 from opal_explore.config import Config
 from opal_explore.decision.pan import match_frontier_views
 from opal_explore.decision.tree import SelectionTree
@@ -16,7 +17,6 @@ from opal_explore.frontiers.finder import Frontier
 from opal_explore.frontiers.viewpoints import Viewpoint
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
-from opal_explore.strategies.base import Belief
 from opal_explore.strategies.opal import OpalStrategy
 from opal_explore.strategies.registry import make_strategy
 

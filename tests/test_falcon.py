@@ -298,9 +298,9 @@ def test_local_tour_covers_the_first_zone_and_ends_towards_the_next_node():
     """A known 15 x 5 m hall in three 5 m cells; frontiers 1, 2 in the drone's cell, 3 in the
     middle cell, 4 in the far one: the coverage path runs cell 0, 1, 2; the local tour is 1, 2
     (ending at the middle cell's node), the drone flies to 1 and watches 2."""
+    from opal_explore.belief import Belief
     from opal_explore.geometry import Pose
     from opal_explore.planning.search import GridPlanner
-    from opal_explore.strategies.base import Belief
 
     grid = GridSpec.from_bounds((0, 0, 0), (15, 5, 2), 0.1)
     omap = open_map(grid)

@@ -11,12 +11,13 @@ import time
 import numpy as np
 import pytest
 
+from opal_explore.belief import Belief, Decision, ReplanTriggers, Target
 from opal_explore.config import Config
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping.occupancy import FREE
 from opal_explore.sim.mission import Mission
-from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy, Target
+from opal_explore.strategies.base import Strategy
 
 START = np.array([1.0, 2.0, 1.0])
 A = np.array([11.0, 2.0, 1.0])  # straight ahead along y = 2

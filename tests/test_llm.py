@@ -13,6 +13,7 @@ import pytest
 
 from fakes import FakeFinder
 from llm_servers import GeminiServer, OpenAIServer, valid_ids
+from opal_explore.belief import Belief, PanFrame
 from opal_explore.config import Config, LlmConfig
 from opal_explore.decision import slab as topdown
 from opal_explore.decision.llm_selector import LanguageModelSelector
@@ -29,7 +30,6 @@ from opal_explore.io import encode_png
 from opal_explore.llm import open_client
 from opal_explore.llm.base import ModelRequest
 from opal_explore.llm.cache import cache_key
-from opal_explore.strategies.base import Belief, PanFrame
 
 SERVERS = {"openai": OpenAIServer, "gemini": GeminiServer}
 KEY = "sk-test-DO-NOT-LEAK-1234"

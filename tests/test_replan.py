@@ -8,13 +8,13 @@ import math
 import numpy as np
 import pytest
 
+from opal_explore.belief import Target
 from opal_explore.config import Config, make_config
 from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping.occupancy import FREE
 from opal_explore.sim.mission import Mission
-from opal_explore.strategies.base import Target
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world.scene import Scene
 

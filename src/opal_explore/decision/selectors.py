@@ -13,9 +13,9 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any
 
+from opal_explore.belief import Belief, PanFrame
 from opal_explore.decision.tree import SelectionTree
 from opal_explore.decision.vicinity import FrontierEval
-from opal_explore.strategies.base import Belief, PanFrame
 
 
 @dataclass

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from opal_explore.belief import Belief
 from opal_explore.frontiers.finder import Frontier
 from opal_explore.planning.cost import planner_cost
-from opal_explore.strategies.base import Belief
 
 
 @dataclass

@@ -28,6 +28,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from opal_explore.belief import Belief, Decision, PanFrame, Target
 from opal_explore.config import Config
 from opal_explore.frontiers.finder import FrontierFinder
 from opal_explore.geometry import Pose, wrap_angle
@@ -47,7 +48,7 @@ from opal_explore.sensing.camera import CameraModel
 from opal_explore.sensing.raycast import render_depth, render_rgb
 from opal_explore.sim.collision import CollisionChecker
 from opal_explore.sim.sensor import render_into_map
-from opal_explore.strategies.base import Belief, Decision, PanFrame, Strategy, Target
+from opal_explore.strategies.base import Strategy
 from opal_explore.world.observable import compute_observable
 from opal_explore.world.scene import Scene
 

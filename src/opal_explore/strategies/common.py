@@ -8,10 +8,10 @@ from typing import Any
 
 import numpy as np
 
+from opal_explore.belief import Belief, Decision, Target
 from opal_explore.decision.vicinity import evaluate_frontiers
 from opal_explore.frontiers.finder import Frontier
 from opal_explore.grid import GridSpec
-from opal_explore.strategies.base import Belief, Decision, Target
 
 
 def flat_of(grid: GridSpec, pos) -> int:

@@ -33,11 +33,12 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from opal_explore.belief import Belief, Decision, ReplanTriggers
 from opal_explore.frontiers.finder import Frontier
 from opal_explore.grid import GridSpec
 from opal_explore.planning.search import segment_free
 from opal_explore.planning.tsp import solve_open_tour
-from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy, near_end_flight
+from opal_explore.strategies.base import Strategy, near_end_flight
 from opal_explore.strategies.common import (
     begin_decision,
     finish,

@@ -46,13 +46,14 @@ from scipy import ndimage
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from opal_explore.belief import Belief, Decision, ReplanTriggers
 from opal_explore.config import Config
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
 from opal_explore.planning.block_search import block_path_length
 from opal_explore.planning.cost import planner_cost
 from opal_explore.planning.sop import layered_path, solve_chain_sop, solve_fixed_end_path
 from opal_explore.planning.tsp import solve_open_tour
-from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy, near_end_flight
+from opal_explore.strategies.base import Strategy, near_end_flight
 from opal_explore.strategies.common import (
     begin_decision,
     finish,

@@ -42,11 +42,12 @@ from typing import Any
 
 import numpy as np
 
+from opal_explore.belief import Belief, Decision, ReplanTriggers
 from opal_explore.frontiers.finder import Frontier
 from opal_explore.planning.cost import planner_cost
 from opal_explore.planning.search import GridPlanner, path_length, segment_free
 from opal_explore.planning.tsp import solve_open_tour
-from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy, near_end_flight
+from opal_explore.strategies.base import Strategy, near_end_flight
 from opal_explore.strategies.common import (
     begin_decision,
     finish,

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from opal_explore.belief import Belief, Decision, ReplanTriggers, Target
 from opal_explore.decision.llm_selector import LanguageModelSelector
 from opal_explore.decision.selectors import (
     LowestCostSelector,
@@ -32,7 +33,7 @@ from opal_explore.decision.vicinity import (
     score_viewpoints,
     vicinity_set,
 )
-from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy, Target
+from opal_explore.strategies.base import Strategy
 
 
 def _same_id(fid: int, answer: object) -> bool:

@@ -47,8 +47,9 @@ from typing import Any
 
 import numpy as np
 
+from opal_explore.belief import Belief, Decision, Target
 from opal_explore.errors import OpalInputError
-from opal_explore.strategies.base import Belief, Decision, Strategy, Target
+from opal_explore.strategies.base import Strategy
 
 ARRIVE_TOL_M = 0.05
 # thresholded lazy greedy: a re-rendered candidate is taken when its gain per metre is at least
