@@ -14,11 +14,12 @@ import time
 
 import numpy as np
 
+from opal_explore.camera import CameraModel
 from opal_explore.config import Config
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping import OccupancyMap
-from opal_explore.sensing import CameraModel, render_depth
+from opal_explore.sensing import render_depth
 from opal_explore.sim.sensor import render_into_map
 from opal_explore.world.scene import Scene
 

@@ -62,9 +62,9 @@ def scene_spec(name: str, out: Path) -> str:
 
 def building() -> dict:
     from opal_explore.config import Config
+    from opal_explore.observable import compute_observable
     from opal_explore.strategies.oracle import GroundTruthOracle
     from opal_explore.world import load_scene
-    from opal_explore.world.observable import compute_observable
     from opal_explore.world.procedural import generate_building, write_scene
 
     cfg = Config()

@@ -61,10 +61,10 @@ def frame_ms() -> dict[str, float]:
     turns; each fused frame followed by Embree casting the same 160x120 rays from the same
     pose at the scene's source mesh (first hit, distances), so that ``over_embree`` (median
     over median) compares two ways of doing the same work in the same seconds of the machine."""
+    from opal_explore.camera import CameraModel
     from opal_explore.config import Config
     from opal_explore.geometry import Pose
     from opal_explore.mapping.occupancy import OccupancyMap
-    from opal_explore.sensing.camera import CameraModel
     from opal_explore.sensing.raycast import render_depth
     from opal_explore.sim.sensor import render_into_map
     from opal_explore.world import load_scene

@@ -131,7 +131,7 @@ def test_the_oracle_finding_no_viewpoint_is_one_line_and_exit_2(tmp_path, capsys
 
     import numpy as np
 
-    from opal_explore.world import observable as ob
+    from opal_explore import observable as ob
 
     real = ob.compute_observable
 

@@ -309,7 +309,7 @@ def test_incremental_frames_match_from_scratch_finder():
     occ[40, :35] = True  # inner wall with a door at y > 3.5 m
     occ[20:23, 20:23, :8] = True  # a box
     scene = Scene("two-rooms", grid, occ)
-    from opal_explore.sensing.camera import CameraModel
+    from opal_explore.camera import CameraModel
     from opal_explore.sensing.raycast import render_depth
 
     camera = CameraModel(cfg.camera)

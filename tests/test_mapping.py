@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from opal_explore.camera import CameraModel
 from opal_explore.config import CameraConfig, MapConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping import FREE, OCCUPIED, UNKNOWN, OccupancyMap
 from opal_explore.mapping.occupancy import clearance_ball, logit
-from opal_explore.sensing import CameraModel, render_depth
+from opal_explore.sensing import render_depth
 from opal_explore.world.scene import Scene
 
 RES = 0.1

@@ -1,4 +1,4 @@
-"""The observable set from the camera's reach (world/observable.py), its cache, and its CLI."""
+"""The observable set from the camera's reach (observable.py), its cache, and its CLI."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from opal_explore import observable as ob
 from opal_explore.cli import main
 from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
 from opal_explore.world import load_scene
-from opal_explore.world import observable as ob
 from opal_explore.world.scene import Scene
 from shared_scenes import closet_room
 

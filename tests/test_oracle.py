@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from opal_explore import observable as ob
 from opal_explore.config import Config, TspConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.metrics import curve_summary, distance_at_coverage
@@ -18,7 +19,6 @@ from opal_explore.sim.run import explore
 from opal_explore.strategies import oracle as oracle_mod
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene
-from opal_explore.world import observable as ob
 from shared_scenes import closet_room
 
 pytestmark = pytest.mark.usefixtures("module_cache")  # the observable sets: computed once here

@@ -5,11 +5,12 @@ import math
 import numpy as np
 import pytest
 
+from opal_explore.camera import CameraModel
 from opal_explore.config import CameraConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
-from opal_explore.sensing import CameraModel, render_depth, render_hits, render_rgb
+from opal_explore.sensing import render_depth, render_hits, render_rgb
 from opal_explore.sensing.raycast import CODE_OCCUPIED, cast_pose, cast_rays, ray_code
 from opal_explore.world.scene import Scene
 

@@ -15,13 +15,14 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from opal_explore.camera import CameraModel
 from opal_explore.config import CameraConfig, MapConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping import OccupancyMap, kernels
 from opal_explore.raywalk import HIT_INSET_VOX, sweep_work
-from opal_explore.sensing import CameraModel, render_depth, render_hits
+from opal_explore.sensing import render_depth, render_hits
 from opal_explore.sensing.raycast import cast_pose
 from opal_explore.sim.sensor import render_into_map
 from opal_explore.world import load_scene

@@ -8,16 +8,15 @@ from scipy import ndimage
 
 from opal_explore.errors import OpalInputError
 from opal_explore.grid import GridSpec
+from opal_explore.observable import flood_observable_set, observable_set
 from opal_explore.world import (
     Scene,
     load_scene,
     main_free_region,
-    observable_set,
     sample_starts,
     scene_starts,
     validate_start,
 )
-from opal_explore.world.observable import flood_observable_set
 
 pytestmark = pytest.mark.usefixtures("module_cache")
 

@@ -194,7 +194,7 @@ class EdenConfig:
 
 @dataclass
 class ObservableConfig:
-    """How the observable set (coverage's denominator) samples the camera's reach (world/observable.py)."""
+    """How the observable set (coverage's denominator) samples the camera's reach (observable.py)."""
 
     pose_spacing_m: float = 1.0  # one reachable pose per cube of this edge (lattice of sampled positions)
     ray_step_deg: float = 1.0  # angular step of the panoramic rays, in azimuth and in elevation

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 
@@ -23,8 +23,11 @@ class Pose(NamedTuple):
         return cls(float(xyz[0]), float(xyz[1]), float(xyz[2]), float(yaw))
 
 
-def wrap_angle(a: float) -> float:
-    """Angle wrapped into [-pi, pi)."""
+AngleT = TypeVar("AngleT", float, np.ndarray)
+
+
+def wrap_angle(a: AngleT) -> AngleT:
+    """Angle wrapped into [-pi, pi) (element-wise for an array of angles)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 

@@ -73,3 +73,21 @@ class GridSpec:
         if s.size != self.size:
             raise OpalInputError(f"map state has {s.size} voxels, grid {self.shape} has {self.size}")
         return s.reshape(self.shape)
+
+
+def block_view(a: np.ndarray, c: int, fill=0, dtype=None) -> np.ndarray:
+    """``a`` (3D) as blocks of ``c`` voxels a side: padded with ``fill`` up to whole blocks and
+    viewed as ``(nx, c, ny, c, nz, c)`` with ``nx = ceil(shape[0] / c)`` (and so on), so that
+    block ``(i, j, k)`` is ``[i, :, j, :, k, :]`` and a reduction over axes ``(1, 3, 5)`` gives
+    one value a block. ``dtype`` defaults to ``a``'s."""
+    c = int(c)
+    nx, ny, nz = (int(math.ceil(s / c)) for s in a.shape)
+    pad = np.full((nx * c, ny * c, nz * c), fill, dtype=a.dtype if dtype is None else dtype)
+    pad[: a.shape[0], : a.shape[1], : a.shape[2]] = a
+    return pad.reshape(nx, c, ny, c, nz, c)
+
+
+# the 13 offsets of the 26-neighbourhood after (0, 0, 0) in lexicographic order: with their
+# negatives they are all 26, so that a loop over them meets each pair of neighbours once
+HALF_NEIGHBOURS: tuple[tuple[int, int, int], ...] = tuple(
+    (a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if (a, b, c) > (0, 0, 0))

@@ -77,10 +77,11 @@ JOBS = (("sensor", "extras"), ("mission",))
 def _warm_sensor() -> None:
     """The fused sensor (depth rendered and integrated in one sweep) and the RGB camera (the
     language-model selectors' pan frames, recordings)."""
+    from opal_explore.camera import CameraModel
     from opal_explore.config import Config
     from opal_explore.geometry import Pose
     from opal_explore.mapping.occupancy import OccupancyMap
-    from opal_explore.sensing import CameraModel, render_rgb
+    from opal_explore.sensing import render_rgb
     from opal_explore.sim.sensor import render_into_map
 
     cfg = Config()
@@ -108,10 +109,11 @@ def _warm_clouds() -> None:
 def _warm_integration() -> None:
     """The depth and hit renderers and the map integration of a depth frame from elsewhere
     (``OccupancyMap.integrate``)."""
+    from opal_explore.camera import CameraModel
     from opal_explore.config import Config
     from opal_explore.geometry import Pose
     from opal_explore.mapping.occupancy import OccupancyMap
-    from opal_explore.sensing import CameraModel, render_depth, render_hits
+    from opal_explore.sensing import render_depth, render_hits
 
     cfg = Config()
     scene = _tiny_scene()

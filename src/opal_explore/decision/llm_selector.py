@@ -21,7 +21,7 @@ from opal_explore.config import LlmConfig
 from opal_explore.decision.pan import alignment_score, match_frontier_views
 from opal_explore.decision.prompt import VARIANTS, FrontierLine, parse_answer, prompt_text
 from opal_explore.decision.selectors import Selection, SelectionContext, Selector
-from opal_explore.decision.vicinity import FrontierEval
+from opal_explore.decision.vicinity import FrontierEval, lowest_cost
 from opal_explore.errors import OpalRunError
 from opal_explore.geometry import wrap_angle
 from opal_explore.io import encode_png
@@ -137,7 +137,7 @@ class LanguageModelSelector(Selector):
         if self.client is None:
             raise RuntimeError("the language-model selector has no client (strategy.prepare was not called)")
         belief = context.belief
-        nfp = min(candidates, key=lambda e: (e.cost, e.id))
+        nfp = lowest_cost(candidates)
         valid = sorted(e.id for e in candidates)
         request, files, match_info = self.build_request(candidates, context)
         n = self.counters["queries"]

@@ -15,7 +15,7 @@ from typing import Any
 
 from opal_explore.belief import Belief, PanFrame
 from opal_explore.decision.tree import SelectionTree
-from opal_explore.decision.vicinity import FrontierEval
+from opal_explore.decision.vicinity import FrontierEval, lowest_cost
 
 
 @dataclass
@@ -73,5 +73,5 @@ class LowestCostSelector(Selector):
     def select(self, candidates: list[FrontierEval], context: SelectionContext) -> Selection:
         if not candidates:
             raise ValueError("select() needs at least one candidate")
-        best = min(candidates, key=lambda e: (e.cost, e.id))
+        best = lowest_cost(candidates)
         return Selection(chosen_id=best.id)

@@ -11,6 +11,7 @@ unknown space) and the grid search finds a path to it from the current pose. Onl
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -135,11 +136,24 @@ def score_viewpoints(e: FrontierEval, field, yaw: float, vcfg, w_dir: float, gri
         e.admissible, e.cost = True, best
 
 
+def _cost_then_id(e: FrontierEval) -> tuple[float | None, int]:
+    return (e.cost, e.id)
+
+
+def by_cost(evals: Iterable[FrontierEval]) -> list[FrontierEval]:
+    """The evaluated frontiers lowest planner cost first, ties by the lower id: the one order of
+    every lowest-cost choice (NF/NFP, V, the fallbacks), so that they all agree on a tie."""
+    return sorted(evals, key=_cost_then_id)
+
+
+def lowest_cost(evals: Iterable[FrontierEval]) -> FrontierEval:
+    """The first of :func:`by_cost` (``evals`` not empty)."""
+    return min(evals, key=_cost_then_id)
+
+
 def vicinity_set(evals: list[FrontierEval]) -> list[FrontierEval]:
     """Eq. 1: the evaluated frontiers inside r_v with q_t(f) = 1, lowest cost first (ties by id)."""
-    v = [e for e in evals if e.in_radius and e.admissible]
-    v.sort(key=lambda e: (e.cost, e.id))
-    return v
+    return by_cost(e for e in evals if e.in_radius and e.admissible)
 
 
 def decision_gate(n_vicinity: int) -> str:

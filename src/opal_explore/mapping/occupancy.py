@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from opal_explore.camera import CameraModel
 from opal_explore.config import MapConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
@@ -22,7 +23,6 @@ from opal_explore.grid import GridSpec
 from opal_explore.mapping import kernels
 from opal_explore.mapping.kernels import FREE, OCCUPIED, UNKNOWN, MapArrays, MapModel
 from opal_explore.raywalk import HIT_INSET_VOX, sweep_work
-from opal_explore.sensing.camera import CameraModel
 
 __all__ = ["FREE", "OCCUPIED", "UNKNOWN", "OccupancyMap", "Update", "clearance_ball", "logit"]
 

@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 from scipy import ndimage
 
+from opal_explore.camera import CameraModel
 from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.raywalk import (
@@ -42,7 +43,6 @@ from opal_explore.raywalk import (
     touch,
     trim_run,
 )
-from opal_explore.sensing.camera import CameraModel
 from opal_explore.world.scene import Scene
 
 CODE_OCCUPIED = 255  # ray_code of an occupied voxel

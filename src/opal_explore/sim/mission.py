@@ -29,10 +29,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from opal_explore.belief import Belief, Decision, PanFrame, Target
+from opal_explore.camera import CameraModel
 from opal_explore.config import Config
 from opal_explore.frontiers.finder import FrontierFinder
 from opal_explore.geometry import Pose, wrap_angle
 from opal_explore.mapping.occupancy import OccupancyMap
+from opal_explore.observable import compute_observable
 from opal_explore.planning.search import GridPlanner, escape_voxels, segment_free, shortcut
 from opal_explore.planning.trajectory import (
     Trajectory,
@@ -44,12 +46,10 @@ from opal_explore.planning.trajectory import (
     state_at,
     time_parametrize,
 )
-from opal_explore.sensing.camera import CameraModel
 from opal_explore.sensing.raycast import render_depth, render_rgb
 from opal_explore.sim.collision import CollisionChecker
 from opal_explore.sim.sensor import render_into_map
 from opal_explore.strategies.base import Strategy
-from opal_explore.world.observable import compute_observable
 from opal_explore.world.scene import Scene
 
 TRACE_LEN = 600  # recent positions kept in the belief (the map slab draws them)

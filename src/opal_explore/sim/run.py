@@ -54,7 +54,7 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
         from opal_explore.io import check_writable
 
         check_writable(out)
-    from opal_explore.world.observable import compute_observable
+    from opal_explore.observable import compute_observable
 
     compute_observable(scene, cfg, start, say=say)  # the coverage denominator: said when computed
     if getattr(strategy, "reads_ground_truth", False):  # the oracle, by name: plans on the Scene

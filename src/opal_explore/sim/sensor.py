@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from opal_explore.camera import CameraModel
 from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.mapping.occupancy import OccupancyMap, Update
-from opal_explore.sensing.camera import CameraModel
 from opal_explore.sensing.raycast import cast_pose
 from opal_explore.world.scene import Scene
 

@@ -9,8 +9,9 @@ from typing import Any
 import numpy as np
 
 from opal_explore.belief import Belief, Decision, Target
-from opal_explore.decision.vicinity import evaluate_frontiers
+from opal_explore.decision.vicinity import by_cost, evaluate_frontiers
 from opal_explore.frontiers.finder import Frontier
+from opal_explore.geometry import wrap_angle
 from opal_explore.grid import GridSpec
 
 
@@ -56,7 +57,7 @@ def viewpoint_target(f: Frontier, index: int, field, grid: GridSpec, order: list
 def nearest_anywhere(belief: Belief, rec: dict) -> Decision:
     """The admissible frontier with the lowest planner cost anywhere (one search), else finish."""
     evals, field = evaluate_frontiers(belief, None)
-    reach = sorted((e for e in evals if e.admissible), key=lambda e: (e.cost, e.id))
+    reach = by_cost(e for e in evals if e.admissible)
     if not reach:
         return finish(rec)
     best = reach[0]
@@ -83,5 +84,5 @@ def last_direction(belief: Belief, min_step_m: float = 0.3) -> np.ndarray | None
 
 
 def yaw_time_s(yaw_from: float, yaw_to: float, yaw_rate_max_dps: float) -> float:
-    d = (float(yaw_to) - float(yaw_from) + math.pi) % (2 * math.pi) - math.pi
+    d = wrap_angle(float(yaw_to) - float(yaw_from))
     return abs(d) / math.radians(yaw_rate_max_dps)

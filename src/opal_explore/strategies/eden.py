@@ -35,7 +35,8 @@ from scipy.sparse.csgraph import dijkstra
 
 from opal_explore.belief import Belief, Decision, ReplanTriggers
 from opal_explore.frontiers.finder import Frontier
-from opal_explore.grid import GridSpec
+from opal_explore.geometry import wrap_angle
+from opal_explore.grid import HALF_NEIGHBOURS, GridSpec, block_view
 from opal_explore.planning.search import segment_free
 from opal_explore.planning.tsp import solve_open_tour
 from opal_explore.strategies.base import Strategy, near_end_flight
@@ -51,7 +52,6 @@ from opal_explore.strategies.common import (
 
 _RETRY_EVERY = 4  # decisions between re-checks of edges that were blocked
 _RETRY_PAIRS = 8  # blocked pairs re-checked then
-_NEIGHBOURS = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if (a, b, c) > (0, 0, 0)]
 
 
 class TopoGraph:
@@ -60,7 +60,6 @@ class TopoGraph:
     def __init__(self, grid: GridSpec, spacing_m: float):
         self.grid = grid
         self.c = max(1, int(round(spacing_m / grid.resolution)))  # cell side in voxels
-        self.ncell = tuple(int(math.ceil(s / self.c)) for s in grid.shape)
         self.node_cell: dict[tuple[int, int, int], int] = {}
         self.pos: dict[int, np.ndarray] = {}
         self.flat: dict[int, int] = {}
@@ -81,16 +80,13 @@ class TopoGraph:
                 self._remove(int(i))
         mask = omap.traversable_mask()
         c = self.c
-        nx, ny, nz = self.ncell
-        pad = np.zeros((nx * c, ny * c, nz * c), dtype=bool)
-        pad[: mask.shape[0], : mask.shape[1], : mask.shape[2]] = mask
-        anyc = pad.reshape(nx, c, ny, c, nz, c).any(axis=(1, 3, 5))
+        blocks = block_view(mask, c, fill=False, dtype=bool)
+        anyc = blocks.any(axis=(1, 3, 5))
         new: list[int] = []
         for cell in map(tuple, np.argwhere(anyc)):
             if cell in self.node_cell:
                 continue
-            block = pad[cell[0] * c:(cell[0] + 1) * c, cell[1] * c:(cell[1] + 1) * c, cell[2] * c:(cell[2] + 1) * c]
-            local = np.argwhere(block)
+            local = np.argwhere(blocks[cell[0], :, cell[1], :, cell[2], :])
             centre = (np.minimum(np.array(cell) * c + c / 2.0, np.array(mask.shape)) - np.array(cell) * c) - 0.5
             best = local[int(np.argmin(np.sum((local - centre) ** 2, axis=1)))] + np.array(cell) * c
             nid = self._next_id
@@ -104,7 +100,7 @@ class TopoGraph:
         todo: dict[int, set[int]] = {}
         for nid in new:
             cc = cell_of[nid]
-            for d in _NEIGHBOURS:
+            for d in HALF_NEIGHBOURS:
                 for sgn in (1, -1):
                     other = self.node_cell.get((cc[0] + sgn * d[0], cc[1] + sgn * d[1], cc[2] + sgn * d[2]))
                     if other is not None:
@@ -329,7 +325,7 @@ class EdenStrategy(Strategy):
             return
         fid, pos, yaw = self._last
         ec = belief.cfg.eden
-        dyaw = abs((yaw - belief.pose.yaw + math.pi) % (2 * math.pi) - math.pi)
+        dyaw = abs(wrap_angle(yaw - belief.pose.yaw))
         if float(np.linalg.norm(pos - np.asarray(belief.pose.xyz, dtype=float))) < ec.reach_m and dyaw < ec.reach_yaw_rad:
             self._reached.add(_vp_key(fid, pos))
             self.counters["reached_removed"] += 1

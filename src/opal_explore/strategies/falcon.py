@@ -48,6 +48,8 @@ from scipy.sparse.csgraph import dijkstra
 
 from opal_explore.belief import Belief, Decision, ReplanTriggers
 from opal_explore.config import Config
+from opal_explore.geometry import wrap_angle
+from opal_explore.grid import block_view
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
 from opal_explore.planning.block_search import block_path_length
 from opal_explore.planning.cost import planner_cost
@@ -74,10 +76,9 @@ def zone_labels(mask: np.ndarray, cell_vox: int) -> tuple[np.ndarray, int]:
     """Label the connected parts of ``mask`` (bool, 3D) inside each cell of ``cell_vox`` voxels a
     side: int32 labels (0 = outside the mask), zones never span two cells."""
     c = int(cell_vox)
-    nx, ny, nz = (int(math.ceil(s / c)) for s in mask.shape)
-    pad = np.zeros((nx * c, ny * c, nz * c), dtype=bool)
-    pad[: mask.shape[0], : mask.shape[1], : mask.shape[2]] = mask
-    cells = pad.reshape(nx, c, ny, c, nz, c).transpose(0, 2, 4, 1, 3, 5).reshape(nx * ny * nz, c, c, c)
+    blocks = block_view(mask, c, fill=False, dtype=bool)
+    nx, ny, nz = blocks.shape[0::2]
+    cells = blocks.transpose(0, 2, 4, 1, 3, 5).reshape(nx * ny * nz, c, c, c)
     lab, n = ndimage.label(cells, structure=_CELL_STRUCTURE)
     lab = lab.reshape(nx, ny, nz, c, c, c).transpose(0, 3, 1, 4, 2, 5).reshape(nx * c, ny * c, nz * c)
     return lab[: mask.shape[0], : mask.shape[1], : mask.shape[2]].astype(np.int32), int(n)
@@ -100,10 +101,7 @@ def zone_adjacency(lab: np.ndarray) -> np.ndarray:
 def classify_blocks(state: np.ndarray, ds: int) -> tuple[np.ndarray, np.ndarray]:
     """(free, unknown) on blocks of ``ds`` voxels: free = every voxel FREE; unknown = no voxel
     OCCUPIED and some UNKNOWN (outside the box counts unknown)."""
-    nx, ny, nz = (int(math.ceil(s / ds)) for s in state.shape)
-    pad = np.full((nx * ds, ny * ds, nz * ds), UNKNOWN, dtype=np.uint8)
-    pad[: state.shape[0], : state.shape[1], : state.shape[2]] = state
-    blocks = pad.reshape(nx, ds, ny, ds, nz, ds)
+    blocks = block_view(state, ds, fill=UNKNOWN, dtype=np.uint8)
     occ = (blocks == OCCUPIED).any(axis=(1, 3, 5))
     free = (blocks == FREE).all(axis=(1, 3, 5))
     unk = ~occ & ~free
@@ -584,7 +582,7 @@ class FalconStrategy(Strategy):
         hops = []
         for a in range(1, len(refined)):
             d = np.linalg.norm(layers_p[a - 1][:, None] - layers_p[a][None], axis=2) / v
-            dy = np.abs((layers_y[a][None, :] - layers_y[a - 1][:, None] + math.pi) % (2 * math.pi) - math.pi)
+            dy = np.abs(wrap_angle(layers_y[a][None, :] - layers_y[a - 1][:, None]))
             hops.append(np.maximum(d, dy / yaw_rate))
         last = (np.linalg.norm(layers_p[-1] - end_pos, axis=1) / v if end_pos is not None
                 else np.zeros(len(layers_p[-1])))

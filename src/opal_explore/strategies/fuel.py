@@ -44,6 +44,7 @@ import numpy as np
 
 from opal_explore.belief import Belief, Decision, ReplanTriggers
 from opal_explore.frontiers.finder import Frontier
+from opal_explore.geometry import wrap_angle
 from opal_explore.planning.cost import planner_cost
 from opal_explore.planning.search import GridPlanner, path_length, segment_free
 from opal_explore.planning.tsp import solve_open_tour
@@ -107,7 +108,7 @@ def refine_local(first_cost: np.ndarray, positions: list[np.ndarray], yaws: list
             length = np.linalg.norm(positions[k - 1][:, None, :] - positions[k][None, :, :], axis=2)
         else:
             length = hop_lengths[k - 1]
-        dy = np.abs((yaws[k][None, :] - yaws[k - 1][:, None] + math.pi) % (2 * math.pi) - math.pi)
+        dy = np.abs(wrap_angle(yaws[k][None, :] - yaws[k - 1][:, None]))
         hop = np.maximum(length / v_max, dy / math.radians(yaw_rate_dps))
         tot = acc[:, None] + hop
         back.append(np.argmin(tot, axis=0))
@@ -297,7 +298,7 @@ class FuelStrategy(Strategy):
             pairs = self._pairs
             lengths = np.array([[0.0 if k == m else pairs[(keys[k], keys[m])] for m in reach] for k in reach])
             yaw = np.array([fronts[k].viewpoints[0].yaw for k in reach], dtype=float)
-            dyaw = np.abs((yaw[None, :] - yaw[:, None] + math.pi) % (2 * math.pi) - math.pi)
+            dyaw = np.abs(wrap_angle(yaw[None, :] - yaw[:, None]))
             cost[1:, 1:] = np.maximum(lengths / vcfg.v_max_mps, dyaw / math.radians(vcfg.yaw_rate_max_dps))
             np.fill_diagonal(cost, 0.0)
             here, vel = belief.pose.xyz, belief.velocity  # in flight: the heading-change term

@@ -28,6 +28,7 @@ from opal_explore.decision.selectors import (
 from opal_explore.decision.tree import SelectionTree
 from opal_explore.decision.vicinity import (
     FrontierEval,
+    by_cost,
     decision_gate,
     evaluate_frontiers,
     score_viewpoints,
@@ -192,7 +193,7 @@ class OpalStrategy(Strategy):
             target = Target(kind="relay", position=node.position.copy(), yaw=belief.pose.yaw,
                             path=field.path(flat), node=nid)
             return Decision(action="go", target=target, record=rec)
-        reach = sorted((e for e in evals if e.admissible), key=lambda e: (e.cost, e.id))
+        reach = by_cost(e for e in evals if e.admissible)
         if not reach:
             self._tree_fields(rec)
             return Decision(action="finish", reason="no_reachable_frontier", record=rec)

@@ -2,12 +2,12 @@
 
 Before the flight (:meth:`GroundTruthOracle.read_ground_truth`, called by ``sim.run.explore``):
 
-1. Candidates: the observable set's sampled poses (``world/observable.py``), thinned to the
+1. Candidates: the observable set's sampled poses (``opal_explore/observable.py``), thinned to the
    best-seeing one per cube of ``oracle.candidate_spacing_m``; each sees its panorama (every
    yaw, the camera's range and vertical field of view), as at a viewpoint's pan.
 2. Path lengths on the ground-truth free space with the planner's clearance
    (:class:`PathLengths`): rows over the graph of the sampled poses (neighbouring cubes joined
-   where the straight segment is traversable on ``world.observable.truth_map``; scipy's
+   where the straight segment is traversable on ``observable.truth_map``; scipy's
    Dijkstra), a grid Dijkstra of ``planning/search.py`` from the start and for a pose that
    graph does not join.
 3. Tour-aware set cover (:func:`tour_aware_cover`): from the start's panorama, the candidate
@@ -49,6 +49,7 @@ import numpy as np
 
 from opal_explore.belief import Belief, Decision, Target
 from opal_explore.errors import OpalInputError
+from opal_explore.grid import HALF_NEIGHBOURS
 from opal_explore.strategies.base import Strategy
 
 ARRIVE_TOL_M = 0.05
@@ -93,7 +94,7 @@ class Sight:
     panorama (every yaw, as at a viewpoint's pan) and the forward frames along a leg."""
 
     def __init__(self, scene, cfg, mask_flat: np.ndarray, ray_step_deg: float, frame_spacing_m: float):
-        from opal_explore.world.observable import panorama_dirs
+        from opal_explore.observable import panorama_dirs
 
         self.grid = scene.grid
         self.occ = np.ascontiguousarray(scene.occupied.ravel().astype(np.uint8))
@@ -108,7 +109,7 @@ class Sight:
         self._tag = 0
 
     def _walk(self, pts: np.ndarray, yaws: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        from opal_explore.world.observable import sight_walk
+        from opal_explore.observable import sight_walk
 
         if len(pts) == 0:
             return np.zeros(0, dtype=np.int64)
@@ -141,10 +142,8 @@ def pose_graph(truth, positions: np.ndarray, spacing_m: float):
     cube = np.floor((positions - truth.grid.origin_array) / b).astype(np.int64)
     index = {tuple(c): i for i, c in enumerate(cube)}
     rows, cols, lens = [], [], []
-    offsets = [(di, dj, dk) for di in (-1, 0, 1) for dj in (-1, 0, 1) for dk in (-1, 0, 1)
-               if (di, dj, dk) > (0, 0, 0)]
     for i, c in enumerate(cube):
-        for o in offsets:
+        for o in HALF_NEIGHBOURS:
             j = index.get((c[0] + o[0], c[1] + o[1], c[2] + o[2]))
             if j is None:
                 continue
@@ -378,9 +377,9 @@ class GroundTruthOracle(Strategy):
     def read_ground_truth(self, scene, cfg, start_xyz, say=None) -> None:
         """Choose the viewpoints and the tour (see the module docstring); ``say`` hears a line
         before and after (planning takes seconds to minutes, before the mission's clock)."""
+        from opal_explore.observable import Panoramas, compute_observable, truth_map
         from opal_explore.planning.search import GridPlanner
         from opal_explore.planning.tsp import solve_open_tour
-        from opal_explore.world.observable import Panoramas, compute_observable, truth_map
 
         t0 = time.perf_counter()
         start = np.asarray(start_xyz, dtype=np.float64).reshape(3)

@@ -17,7 +17,6 @@ from opal_explore.world.loaders import (
     load_file_scene,
     load_yaml_scene,
 )
-from opal_explore.world.observable import observable_set
 from opal_explore.world.procedural import BuildingSpec, generate_building, write_scene
 from opal_explore.world.registry import REGISTRY, fetched_yaml, not_fetched_message
 from opal_explore.world.scene import Scene
@@ -36,7 +35,6 @@ __all__ = [
     "generate_building",
     "load_scene",
     "main_free_region",
-    "observable_set",
     "sample_starts",
     "scene_starts",
     "validate_start",

@@ -22,7 +22,7 @@ class Scene:
     starts: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (K, 3) world xyz
     source: str = ""  # file path or "builtin:NAME"
     # derived ground-truth arrays (observable set, main free region, clearance), filled lazily
-    # by world.observable / world.starts and keyed by what they depend on
+    # by opal_explore.observable / world.starts and keyed by what they depend on
     cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @property

@@ -165,8 +165,8 @@ class _Renderer:
     """Depth and RGB frames of the run's scene at recorded poses (the run's camera settings)."""
 
     def __init__(self, folder: Path, scene: Scene, grid: GridSpec) -> None:
+        from opal_explore.camera import CameraModel
         from opal_explore.config import make_config
-        from opal_explore.sensing.camera import CameraModel
 
         g = scene.grid
         if tuple(g.shape) != tuple(grid.shape) or not np.allclose(g.origin_array, grid.origin_array) \

@@ -2,6 +2,11 @@
 
 Coverage, the coverage-distance AUC and the oracle all divide by this set (DESIGN.md).
 
+A yardstick of evaluation, not ground truth itself: it reads the Scene and judges it with the
+map's traversable rule and the planner's search, so it stands above ``mapping`` and ``planning``
+and below the simulator (the mission's coverage divides by it) and the oracle (which plans on
+it; no other strategy may import it).
+
 Definition ``camera-reach``, version :data:`VERSION`:
 
 1. *Reachable positions*: ground-truth free voxels that keep the planner's clearance (the
@@ -42,16 +47,16 @@ import numpy as np
 from numba import njit
 from scipy import ndimage
 
+from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
 from opal_explore.io import cache_savez
+from opal_explore.mapping.occupancy import FREE, OCCUPIED, OccupancyMap
+from opal_explore.planning.search import GridPlanner
 from opal_explore.world.cache import cache_dir
 from opal_explore.world.scene import Scene
 
 if TYPE_CHECKING:
     from collections.abc import Callable
-
-    from opal_explore.config import Config
-    from opal_explore.mapping.occupancy import OccupancyMap
 
 DEFINITION = "camera-reach"
 VERSION = 1  # bump whenever what counts as observable changes: older caches are recomputed
@@ -216,8 +221,6 @@ def truth_map(scene: Scene, cfg: Config) -> OccupancyMap:
     """An OccupancyMap that knows the whole ground truth (every voxel FREE or OCCUPIED): its
     traversable voxels are the free space that keeps the planner's clearance. Kept in
     ``scene.cache``. The oracle plans on it; no other strategy may."""
-    from opal_explore.mapping.occupancy import FREE, OCCUPIED, OccupancyMap
-
     key = ("truth_map", cfg.map.clearance_m, cfg.map.resolution_m)
     cached = scene.cache.get(key)
     if cached is not None and cached[0] is scene.occupied:
@@ -231,8 +234,6 @@ def truth_map(scene: Scene, cfg: Config) -> OccupancyMap:
 
 def reachable_voxels(scene: Scene, cfg: Config, start_xyz) -> np.ndarray:
     """bool (grid.shape): traversable ground-truth voxels the planner reaches from the start."""
-    from opal_explore.planning.search import GridPlanner
-
     start = _check_start(scene, start_xyz)
     omap = truth_map(scene, cfg)
     trav = np.flatnonzero(omap.traversable_mask().ravel())
@@ -487,8 +488,6 @@ def compute_observable(scene: Scene, cfg: Config, start_xyz,
 def observable_set(scene: Scene, cfg: Config | None = None, start_xyz=None) -> np.ndarray:
     """bool (grid.shape): the observable set (``camera-reach``) of the start's component; the
     start defaults to the scene's first start, the settings to the defaults."""
-    from opal_explore.config import Config
-
     if start_xyz is None:
         if len(scene.starts) == 0:
             raise OpalInputError(f"scene {scene.name} has no starts: the observable set is undefined")

@@ -4,6 +4,9 @@ Body frame: x forward, y left, z up; the camera sits at the body origin and flie
 of pixel ``(r, c)`` is ``[1, -u, -v]`` with ``u = tan(hfov/2)·(2(c+0.5)/W − 1)`` and
 ``v = tan(vfov/2)·(2(r+0.5)/H − 1)`` (row 0 at the top), so a z-depth ``d`` is the point
 ``p + R(yaw)·ray·d``.
+
+Both the renderer (``sensing``) and the map integration (``mapping``) cast these rays, so the
+model sits below both, beside ``world``: the robot's map needs no ground truth to know its camera.
 """
 
 from __future__ import annotations
