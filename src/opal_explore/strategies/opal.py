@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from opal_explore.belief import Belief, Decision, ReplanTriggers, Target
 from opal_explore.decision.llm_selector import LanguageModelSelector
 from opal_explore.decision.selectors import (
     LowestCostSelector,
@@ -27,12 +28,13 @@ from opal_explore.decision.selectors import (
 from opal_explore.decision.tree import SelectionTree
 from opal_explore.decision.vicinity import (
     FrontierEval,
+    by_cost,
     decision_gate,
     evaluate_frontiers,
     score_viewpoints,
     vicinity_set,
 )
-from opal_explore.strategies.base import Belief, Decision, ReplanTriggers, Strategy, Target
+from opal_explore.strategies.base import Strategy
 
 
 def _same_id(fid: int, answer: object) -> bool:
@@ -191,7 +193,7 @@ class OpalStrategy(Strategy):
             target = Target(kind="relay", position=node.position.copy(), yaw=belief.pose.yaw,
                             path=field.path(flat), node=nid)
             return Decision(action="go", target=target, record=rec)
-        reach = sorted((e for e in evals if e.admissible), key=lambda e: (e.cost, e.id))
+        reach = by_cost(e for e in evals if e.admissible)
         if not reach:
             self._tree_fields(rec)
             return Decision(action="finish", reason="no_reachable_frontier", record=rec)
