@@ -512,6 +512,8 @@ def sweep_rays(code, shape, g, yaw, cam, fresh, sw, out, rec):
                         hit_hi[r] = s_hi
                     else:
                         ifb[r] = True
+            if n_iv == 0:  # every row has stopped, hit or gone to the plain walk: no cell
+                break  # beyond holds a row (half a frame's cells in an office)
         if integrate:  # the map: each row's voxels in the cell it stops in
             for row in range(height):
                 r = c * height + row
@@ -534,8 +536,10 @@ def sweep_rays(code, shape, g, yaw, cam, fresh, sw, out, rec):
                 base = (c_i[q] * ny + c_j[q]) * nz
                 k1 = ent_k[r]
                 sz = 1 if k2 >= k1 else -1
-                for kk in range(k1, k2 + sz, sz):
+                kk = k1
+                for _ in range(abs(k2 - k1) + 1):  # not range(k1, k2 + sz, sz): a division
                     n_t = touch(base + kk, is_hit and kk == k2, mark, touched, n_t)
+                    kk += sz
     for row in range(height):  # the rest by the plain walk (its jumps change no bit of it)
         for c in range(width):
             r = c * height + row

@@ -26,7 +26,7 @@ def render_into_map(scene: Scene, camera: CameraModel, pose: Pose, omap: Occupan
     """The depth frame ``(H, W)`` float32 seen from ``pose``, integrated into ``omap``; returns
     ``(depth, update)``. The map must lie on the scene's grid."""
     grid, mg = scene.grid, omap.grid
-    if (tuple(mg.shape) != tuple(grid.shape) or mg.resolution != grid.resolution
+    if mg is not grid and (tuple(mg.shape) != tuple(grid.shape) or mg.resolution != grid.resolution
             or not np.array_equal(mg.origin_array, grid.origin_array)):
         raise OpalInputError(f"the map's grid ({tuple(mg.shape)} voxels of {mg.resolution} m "
                              f"at {mg.origin_array.tolist()}) is not the scene's")
