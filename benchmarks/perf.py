@@ -9,7 +9,9 @@
     compute_s_per_m   T_compute / distance of opal-nfp@10 on complex_office
     realtime_factor   T_elapsed / wall_s of that run
     peak_rss_mb       peak resident memory of a whole opal-nfp@10 mission on a generated
-                      40 x 40 x 4 m building at 0.1 m (in a fresh process)
+                      40 x 40 x 4 m building at 0.1 m, in a fresh process, from the scene
+                      loaded, kernels warm and the observable set ready (Linux; elsewhere the
+                      process's whole peak); peak_process_mb the whole process, set-up included
 
 Targets: frame_ms <= 2, frame_over_embree <= 0.5 (must not grow), compute_s_per_m <= 0.03, realtime_factor >= 20, peak_rss_mb <= 1500.
 Numba kernels are compiled (or loaded from cache) before anything is timed.
@@ -20,7 +22,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -105,23 +106,65 @@ def frame_ms() -> dict[str, float]:
     return med
 
 
-def peak_rss_mb() -> float:
-    """A whole mission on a generated 40 x 40 x 4 m building, in a child process."""
+PEAK_CHILD = """\
+import json, resource, sys
+sys.path.insert(0, sys.argv[1])
+from opal_explore import compiled
+from opal_explore.config import make_config
+from opal_explore.sim.run import explore_metrics, resolve_start
+from opal_explore.world import load_scene
+from opal_explore.world.observable import compute_observable
+from opal_explore.world.procedural import generate_building, write_scene
+
+def peak_mb():  # the high-water mark of this process's resident memory (Linux), else None
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(l.split()[1]) for l in f if l.startswith("VmHWM")) / 1024.0
+    except (OSError, StopIteration):
+        return None
+
+def main():
+    cfg = make_config()
+    spec = generate_building(seed=7, size_m=(40.0, 40.0), storeys=1, storey_height_m=4.0)
+    scene = load_scene(write_scene(spec, sys.argv[2]), resolution_m=cfg.map.resolution_m)
+    compile_s = compiled.warm_up(parts=compiled.MISSION_PARTS)  # kernels compiled or loaded
+    compute_observable(scene, cfg, resolve_start(scene, cfg, 0)[0])  # computed or loaded
+    setup_mb = peak_mb()
+    try:  # reset the high-water mark: what follows is the mission alone
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        reset = True
+    except OSError:
+        reset = False
+    m = explore_metrics(scene, "opal-nfp@10", cfg, start_index=0, seed=0)
+    out = {k: m[k] for k in ("coverage_pct", "distance_m", "time_elapsed_s", "wall_s")}
+    out.update(setup_mb=setup_mb, mission_mb=peak_mb() if reset else None, warm_up_s=compile_s,
+               process_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+    print(json.dumps(out))
+
+if __name__ == "__main__":
+    main()
+"""
+
+
+def peak_rss_mb() -> dict[str, float | None]:
+    """Peak resident memory of a whole opal-nfp@10 mission on a generated 40 x 40 x 4 m
+    building, in a fresh process: ``mission_mb`` the mission alone (the scene loaded, kernels
+    warm, the observable set computed or loaded, before the peak is reset), ``process_mb``
+    the process's whole peak, ``setup_mb`` the peak before the mission.
+
+    The whole-process peak is what varied (602 against 890 MB on 2026-12-20): a process that
+    compiles the kernels (a cold or pruned kernel cache) holds LLVM's ~300 MB at its peak, one
+    that loads them does not. The mission's own peak does not depend on that."""
     with tempfile.TemporaryDirectory() as tmp:
-        code = (
-            "import sys, json; sys.path.insert(0, sys.argv[1])\n"
-            "from opal_explore.world.procedural import generate_building, write_scene\n"
-            "from _common import run_mission\n"
-            "spec = generate_building(seed=7, size_m=(40.0, 40.0), storeys=1, storey_height_m=4.0)\n"
-            "path = write_scene(spec, sys.argv[2])\n"
-            "m = run_mission(str(path), 'opal-nfp@10')\n"
-            "print(json.dumps({k: m[k] for k in ('coverage_pct', 'distance_m', 'time_elapsed_s', 'wall_s')}))\n"
-        )
-        out = subprocess.run([sys.executable, "-c", code, str(REPO / "benchmarks"), tmp], check=True,
-                             capture_output=True, text=True)
-        rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # KiB on Linux
-        print(f"  40x40x4 m building opal-nfp@10: {out.stdout.strip()}", file=sys.stderr)
-        return rss / 1024.0
+        out = subprocess.run([sys.executable, "-c", PEAK_CHILD, str(REPO / "benchmarks"), tmp],
+                             check=True, capture_output=True, text=True)
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    print(f"  40x40x4 m building opal-nfp@10: {res['coverage_pct']:.1f}% {res['distance_m']:.1f} m, "
+          f"wall {res['wall_s']:.1f} s; peak memory: mission {res['mission_mb'] or float('nan'):.0f} MB, "
+          f"setup {res['setup_mb'] or float('nan'):.0f} MB (warm-up {res['warm_up_s']:.1f} s), "
+          f"whole process {res['process_mb']:.0f} MB", file=sys.stderr)
+    return res
 
 
 def main() -> int:
@@ -140,13 +183,15 @@ def main() -> int:
     print(f"  complex_office opal-nfp@10: {m['coverage_pct']:.1f}% {m['distance_m']:.1f} m, "
           f"compute {m['time_compute_s']:.2f} s, elapsed {m['time_elapsed_s']:.1f} s, wall {m['wall_s']:.1f} s",
           file=sys.stderr)
-    rss = peak_rss_mb()
+    peak = peak_rss_mb()
+    rss = peak["mission_mb"] if peak["mission_mb"] is not None else peak["process_mb"]
     out = {
         "frame_ms": round(f_ms, 3),
         "frame_over_embree": round(f["over_embree"], 3),
         "compute_s_per_m": round(m["time_compute_s"] / max(m["distance_m"], 1e-9), 4),
         "realtime_factor": round(m["time_elapsed_s"] / max(m["wall_s"], 1e-9), 2),
         "peak_rss_mb": round(rss, 1),
+        "peak_process_mb": round(peak["process_mb"], 1),
         "complex_office_coverage_pct": m["coverage_pct"],
         "complex_office_distance_m": m["distance_m"],
         "targets": {"frame_ms": 2.0, "frame_over_embree": 0.5, "compute_s_per_m": 0.03, "realtime_factor": 20.0, "peak_rss_mb": 1500.0},

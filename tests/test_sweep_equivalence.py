@@ -4,7 +4,8 @@ The renderer (:func:`sweep_rays`), the map integration (:func:`kernels.integrate
 the two fused (:func:`render_into_map`, the simulator's sensor) sweep image columns instead of
 walking rays; all claim the plain walk's result exactly (:func:`cast_rays`,
 :func:`kernels.integrate_frame_plain`). These tests compare them on many seeded poses — random ones, poses on voxel faces, edges and corners, along the axes, near
-walls and on or beyond the box boundary — in a random voxel world and in complex_office.
+walls and on or beyond the box boundary — in a random voxel world, in complex_office and in
+built-in scenes; grids higher than 64 voxels (no bit masks, :func:`ray_bits`) too.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from opal_explore.grid import GridSpec
 from opal_explore.mapping import OccupancyMap, kernels
 from opal_explore.raywalk import HIT_INSET_VOX, sweep_work
 from opal_explore.sensing import CameraModel, render_depth, render_hits
-from opal_explore.sensing.raycast import cast_pose
+from opal_explore.sensing.raycast import BITS_MAX_NZ, cast_pose, ray_bits
 from opal_explore.sim.sensor import render_into_map
 from opal_explore.world import load_scene
 from opal_explore.world.scene import Scene
@@ -32,11 +33,11 @@ RES = 0.1
 CAM = CameraModel(CameraConfig())
 
 
-def random_world(seed: int) -> Scene:
-    """Floor, ceiling, slabs, pillars and boxes on a grid of 0.1 m voxels, as the other tests
-    build scenes."""
+def random_world(seed: int, top_m: float = 3.0) -> Scene:
+    """Floor, ceiling, slabs, pillars and boxes on a grid of 0.1 m voxels up to ``top_m``, as
+    the other tests build scenes."""
     rng = np.random.default_rng(seed)
-    grid = GridSpec.from_bounds([-1.0, 0.5, 0.0], [7.0, 8.5, 3.0], RES)
+    grid = GridSpec.from_bounds([-1.0, 0.5, 0.0], [7.0, 8.5, top_m], RES)
     n = np.asarray(grid.shape)
     occ = np.zeros(grid.shape, dtype=bool)
     occ[:, :, 0] = True
@@ -323,3 +324,37 @@ def test_finishing_a_fused_frame_after_another_sweep_is_refused():
     render_depth(scene, CAM, b)  # the camera's sweep state is now b's
     with pytest.raises(RuntimeError, match="another pose"):
         omap.finish_swept(CAM, a, depth, 0)
+
+
+def test_ray_bits_hold_the_occupied_voxels_of_each_grid_column():
+    scene = random_world(15)
+    nx, ny, nz = scene.grid.shape
+    bits = ray_bits(scene)
+    got = ((bits[:, None] >> np.arange(nz, dtype=np.uint64)) & np.uint64(1)).astype(bool)
+    assert np.array_equal(got.reshape(nx, ny, nz), scene.occupied)
+    tall = random_world(15, top_m=6.6)
+    assert tall.grid.shape[2] > BITS_MAX_NZ and ray_bits(tall).size == 0
+
+
+def test_sweeps_that_scan_the_ray_code_equal_the_plain_walk():
+    """Without bit masks (grids higher than BITS_MAX_NZ voxels, or a low grid whose masks are
+    taken away) the sweeps find a span's occupied voxels by scanning the ray code."""
+    tall = random_world(16, top_m=6.6)
+    poses = random_poses(tall, 30, 16)
+    assert_render_matches_plain_walk(tall, poses)
+    assert_fused_matches_plain_walk(tall, poses)
+    low = random_world(17)
+    low.cache["sensing.ray_bits"] = (low.occupied, np.zeros(0, dtype=np.uint64))
+    poses = random_poses(low, 30, 17)
+    assert_render_matches_plain_walk(low, poses)
+    assert_fused_matches_plain_walk(low, poses)
+
+
+@pytest.mark.parametrize("name", ["office-small", "two-storey", "leaky-tunnel"])
+def test_fused_render_and_integration_equal_the_plain_walk_in_built_in_scenes(name):
+    """Depth frames and maps the same as the plain walks' in the built-in scenes (two-storey is
+    60 voxels high: the bit masks' widest use), at the scene's starts and at random poses."""
+    scene = load_scene(name)
+    poses = turn_poses(scene.starts[0], 12) + random_poses(scene, 24, 41)
+    assert_render_matches_plain_walk(scene, poses)
+    assert_fused_matches_plain_walk(scene, poses)

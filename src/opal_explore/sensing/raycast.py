@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 from numba import njit
+from numba.cpython.unsafe.numbers import leading_zeros
 from scipy import ndimage
 
 from opal_explore.errors import OpalInputError
@@ -49,6 +50,11 @@ CODE_OCCUPIED = 255  # ray_code of an occupied voxel
 # A jump still steps through the walk's events (axis by axis, without looking at voxels), so it
 # is only worth it for long free runs.
 JUMP_MIN_VOX = 6
+
+# Grids up to this many voxels high also get their occupied voxels as one bit mask per grid column
+# (:func:`ray_bits`), so that the sweeps find a span's occupied voxels without scanning it.
+BITS_MAX_NZ = 64
+U1 = np.uint64(1)
 
 BACKGROUND_RGB = (24, 24, 32)  # where an RGB ray hits nothing before leaving the box
 NEUTRAL_RGB = (150, 150, 150)  # voxels without a colour
@@ -176,6 +182,38 @@ def cast_rays(code, shape, g, yaw, unit_dirs, s_range, out):
 # ---------------------------------------------------------------------------------------------
 # Column sweeps of the renderer (the shared machinery and its contract: ``raywalk.py``).
 
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
+def top_bit(m, lo, hi):
+    """The highest set bit of ``m`` (uint64) from ``lo`` to ``hi`` (0 <= lo <= hi < 64), -1 if
+    none."""
+    y = m & (((U1 << np.uint64(hi)) - U1 + (U1 << np.uint64(hi))) & ~((U1 << np.uint64(lo)) - U1))
+    if y == np.uint64(0):
+        return np.int64(-1)
+    return 63 - np.int64(leading_zeros(y))
+
+
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
+def occupied_run(code, bits, col, base, kk, k_bot):
+    """The next run of occupied voxels of grid column ``col`` (flat start ``base``) at or below
+    k index ``kk`` and down to ``k_bot``: ``(b, a)``, its top and bottom k, ``b = -1`` if none.
+    From the column's bit mask (:func:`ray_bits`) when there is one, else by scanning ``code``."""
+    if bits.shape[0] > 0:
+        m = bits[col]
+        b = top_bit(m, k_bot, kk)
+        if b < 0:
+            return np.int64(-1), np.int64(0)
+        f = top_bit(~m, k_bot, b)  # the highest free voxel below the run
+        return b, f + 1 if f >= 0 else k_bot
+    while kk >= k_bot and code[base + kk] != CODE_OCCUPIED:
+        kk -= 1
+    if kk < k_bot:
+        return np.int64(-1), np.int64(0)
+    b = kk
+    while kk >= k_bot and code[base + kk] == CODE_OCCUPIED:
+        kk -= 1
+    return b, kk + 1
+
+
 @njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def hit_in_cell(code, base, r, q, k1, k2, k0, s_min, sw):
     """The first occupied voxel of ray ``r`` in cell ``q`` of its path, from k index ``k1``
@@ -211,12 +249,13 @@ def hit_in_cell(code, base, r, q, k1, k2, k0, s_min, sw):
 
 
 @njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
-def sweep_run(code, base, q, lo, hi, c, height, width, k0, s_min, sw, out, n_nv):
+def sweep_run(code, bits, col, base, q, lo, hi, c, height, width, k0, s_min, sw, out, n_nv):
     """Rows ``lo..hi`` (consecutive, less than a voxel apart, crossing cell ``q`` of image
     column ``c``): record the rows that hit something in the cell and append the runs of rows
     that go on to ``nv_lo, nv_hi``; returns the new number of runs. Undecidable rows go to the
     plain walk (``fallback``). ``out``: :func:`sweep_rays`' ``s_hit_out, flat_out, face_out``;
-    the hits also go to ``sw.hit_*, sw.ent_*``.
+    the hits also go to ``sw.hit_*, sw.ent_*``. ``bits``: :func:`ray_bits` of the scene, ``col``
+    the cell's grid column (``base = col * nz``).
 
     Only rows near an occupied voxel of the span are looked at one by one: for each run of
     occupied voxels, from the first row whose range may reach it to the last, and beyond them
@@ -235,13 +274,10 @@ def sweep_run(code, base, q, lo, hi, c, height, width, k0, s_min, sw, out, n_nv)
     n_win = 0  # windows of rows to look at, top to bottom
     kk = k_top
     while kk >= k_bot:
-        if code[base + kk] != CODE_OCCUPIED:
-            kk -= 1
-            continue
-        b = kk  # a run of occupied voxels, b down to a
-        while kk >= k_bot and code[base + kk] == CODE_OCCUPIED:
-            kk -= 1
-        a = kk + 1
+        b, a = occupied_run(code, bits, col, base, kk, k_bot)  # a run of occupied voxels
+        if b < 0:
+            break
+        kk = a - 1
         if a == k_bot and b < k_top:  # the bottom rows reach it: walk up from hi
             w1 = hi
             w0 = hi
@@ -361,10 +397,11 @@ def touch_run(lo, hi, q, c, height, k0, single, base, sw, mark, touched, n_t):
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def sweep_rays(code, shape, g, yaw, cam, fresh, sw, out, rec):
+def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
     """:func:`cast_rays` by column sweeps: the plain walk's hit voxel and face for every ray,
     its parameter within 1e-12 (see the section's comment), from grid coordinates ``g = (gx,
-    gy, gz)`` at ``yaw = (cos, sin)`` on a grid of ``shape = (nx, ny, nz)``.
+    gy, gz)`` at ``yaw = (cos, sin)`` on a grid of ``shape = (nx, ny, nz)``; ``code`` and
+    ``bits`` are :func:`ray_code` and :func:`ray_bits` of the scene.
 
     ``cam = (slope_step, height, width, s_min, s_max, ray_norms, depth_scale)``: the camera's
     column slopes, image size, range (voxel units), each pixel's ray norm and ``resolution /
@@ -444,7 +481,8 @@ def sweep_rays(code, shape, g, yaw, cam, fresh, sw, out, rec):
         lam_rep = math.sqrt(dirs[0, rep] ** 2 + dirs[1, rep] ** 2)
         pos = 0
         for q in range(q_top + 1):
-            base = (c_i[q] * ny + c_j[q]) * nz
+            col = c_i[q] * ny + c_j[q]
+            base = col * nz
             p0 = pos
             while pos < n_live and q_dead[order[pos]] == q:
                 pos += 1
@@ -469,8 +507,8 @@ def sweep_rays(code, shape, g, yaw, cam, fresh, sw, out, rec):
                         p += 1
                     while cur <= end:  # rows more than a voxel apart here (single): a run each
                         last = cur if single else end
-                        n_nv = sweep_run(code, base, q, cur, last, c, height, width, k0, s_min,
-                                         sw, hits, n_nv)
+                        n_nv = sweep_run(code, bits, col, base, q, cur, last, c, height, width,
+                                         k0, s_min, sw, hits, n_nv)
                         cur = last + 1
                     cur = nxt
             for a in range(n_nv):
@@ -582,6 +620,24 @@ def ray_code(scene: Scene) -> np.ndarray:
     return code
 
 
+def ray_bits(scene: Scene) -> np.ndarray:
+    """Flat uint64 ``(nx * ny,)``: per grid column ``(i, j)`` of the scene its occupied voxels,
+    bit k for voxel k, kept in ``scene.cache`` as :func:`ray_code` is. Empty for grids higher than
+    :data:`BITS_MAX_NZ` voxels (the sweeps then scan :func:`ray_code`)."""
+    cache = scene.cache
+    cached = cache.get("sensing.ray_bits")
+    if cached is not None and cached[0] is scene.occupied:
+        return cached[1]
+    nx, ny, nz = (int(n) for n in scene.grid.shape)
+    bits = np.zeros(nx * ny if nz <= BITS_MAX_NZ else 0, dtype=np.uint64)
+    if bits.size:
+        occ = np.asarray(scene.occupied, dtype=bool).reshape(nx * ny, nz)
+        for k in range(nz):  # a slice at a time: no (nx, ny, nz) uint64 temporary
+            bits |= occ[:, k].astype(np.uint64) << np.uint64(k)
+    cache["sensing.ray_bits"] = (scene.occupied, bits)
+    return bits
+
+
 _NO_RECORD = (np.zeros(1, dtype=np.uint8), np.zeros(1, dtype=np.int64), 0.0)  # sweeps alone
 
 
@@ -615,7 +671,7 @@ def cast_pose(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: floa
     mark, touched, s_hit_max = _NO_RECORD if record is None else record
     cam = (camera.column_slope_step, camera.height_px, camera.width_px, min_range_m / res,
            max_range_m / res, camera.ray_norms, w.depth_scale(res, camera.ray_norms))
-    n_t = sweep_rays(code, shape, gt, yaw, cam, fresh, w.arrays, (s_hit, flat, face, depth.reshape(-1)),
+    n_t = sweep_rays(code, ray_bits(scene), shape, gt, yaw, cam, fresh, w.arrays, (s_hit, flat, face, depth.reshape(-1)),
                      (record is not None, 1.0 / res, float(s_hit_max), mark, touched))
     w.stops_key = w.pose_key + (max_range_m / res,)
     return s_hit, flat, face, depth, int(n_t)
