@@ -13,7 +13,7 @@
                       loaded, kernels warm and the observable set ready (Linux; elsewhere the
                       process's whole peak); peak_process_mb the whole process, set-up included
 
-Targets: frame_ms <= 2, frame_over_embree <= 0.5 (must not grow), compute_s_per_m <= 0.03, realtime_factor >= 20, peak_rss_mb <= 1500.
+Targets: frame_ms <= 2, frame_over_embree <= 0.5 (must not grow), compute_s_per_m <= 0.03, realtime_factor >= 20, peak_rss_mb <= 1000 (issue 19).
 Numba kernels are compiled (or loaded from cache) before anything is timed.
 """
 
@@ -194,7 +194,7 @@ def main() -> int:
         "peak_process_mb": round(peak["process_mb"], 1),
         "complex_office_coverage_pct": m["coverage_pct"],
         "complex_office_distance_m": m["distance_m"],
-        "targets": {"frame_ms": 2.0, "frame_over_embree": 0.5, "compute_s_per_m": 0.03, "realtime_factor": 20.0, "peak_rss_mb": 1500.0},
+        "targets": {"frame_ms": 2.0, "frame_over_embree": 0.5, "compute_s_per_m": 0.03, "realtime_factor": 20.0, "peak_rss_mb": 1000.0},
     }
     print(json.dumps(out))
     return 0
