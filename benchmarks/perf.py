@@ -153,9 +153,12 @@ def peak_rss_mb() -> dict[str, float | None]:
     warm, the observable set computed or loaded, before the peak is reset), ``process_mb``
     the process's whole peak, ``setup_mb`` the peak before the mission.
 
-    The whole-process peak is what varied (602 against 890 MB on 2026-12-20): a process that
-    compiles the kernels (a cold or pruned kernel cache) holds LLVM's ~300 MB at its peak, one
-    that loads them does not. The mission's own peak does not depend on that."""
+    What made the old figure vary (602 against 890 MB on 2026-12-20) is the observable set,
+    the coverage denominator: the first run on a machine computes it (``compute_observable``,
+    not cached yet: ~930 MB at its peak), later runs load it from the user cache (~620 MB).
+    The mission itself peaked at ~650 MB either way, and compiling the kernels (a cold
+    cache: ~330 MB in each of the two compiling processes) stays below both. So the mission's
+    peak is measured from a reset after that set-up; the set-up's is printed beside it."""
     with tempfile.TemporaryDirectory() as tmp:
         out = subprocess.run([sys.executable, "-c", PEAK_CHILD, str(REPO / "benchmarks"), tmp],
                              check=True, capture_output=True, text=True)
