@@ -9,9 +9,10 @@
     compute_s_per_m   T_compute / distance of opal-nfp@10 on complex_office
     realtime_factor   T_elapsed / wall_s of that run
     peak_rss_mb       peak resident memory of a whole opal-nfp@10 mission on a generated
-                      40 x 40 x 4 m building at 0.1 m, in a fresh process, from the scene
-                      loaded, kernels warm and the observable set ready (Linux; elsewhere the
-                      process's whole peak); peak_process_mb the whole process, set-up included
+                      40 x 40 x 4 m building at 0.1 m, in a fresh process whose kernels and
+                      observable set are cached (a first process fills the caches), from the
+                      scene loaded (Linux; elsewhere the process's whole peak);
+                      peak_process_mb the whole process, the loading included
 
 Targets: frame_ms <= 2, frame_over_embree <= 0.5 (must not grow), compute_s_per_m <= 0.03, realtime_factor >= 20, peak_rss_mb <= 1000 (issue 19).
 Numba kernels are compiled (or loaded from cache) before anything is timed.
@@ -127,9 +128,12 @@ def main():
     cfg = make_config()
     spec = generate_building(seed=7, size_m=(40.0, 40.0), storeys=1, storey_height_m=4.0)
     scene = load_scene(write_scene(spec, sys.argv[2]), resolution_m=cfg.map.resolution_m)
-    compile_s = compiled.warm_up(parts=compiled.MISSION_PARTS)  # kernels compiled or loaded
-    compute_observable(scene, cfg, resolve_start(scene, cfg, 0)[0])  # computed or loaded
-    setup_mb = peak_mb()
+    warm_up_s = compiled.warm_up(parts=compiled.MISSION_PARTS)  # kernels compiled or loaded
+    obs = compute_observable(scene, cfg, resolve_start(scene, cfg, 0)[0])  # computed or loaded
+    setup_mb = peak_mb() or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    if sys.argv[3] == "prepare":  # the caches filled: the measured process only loads them
+        print(json.dumps({"setup_mb": setup_mb, "warm_up_s": warm_up_s}))
+        return
     try:  # reset the high-water mark: what follows is the mission alone
         with open("/proc/self/clear_refs", "w") as f:
             f.write("5")
@@ -138,8 +142,11 @@ def main():
         reset = False
     m = explore_metrics(scene, "opal-nfp@10", cfg, start_index=0, seed=0)
     out = {k: m[k] for k in ("coverage_pct", "distance_m", "time_elapsed_s", "wall_s")}
-    out.update(setup_mb=setup_mb, mission_mb=peak_mb() if reset else None, warm_up_s=compile_s,
-               process_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+    mission_mb = peak_mb() if reset else None
+    whole_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # reset too
+    out.update(setup_mb=setup_mb, mission_mb=mission_mb, warm_up_s=warm_up_s,
+               observable_from_cache=bool(obs.from_cache),
+               process_mb=max(setup_mb, mission_mb or 0.0, whole_mb))
     print(json.dumps(out))
 
 if __name__ == "__main__":
@@ -149,24 +156,29 @@ if __name__ == "__main__":
 
 def peak_rss_mb() -> dict[str, float | None]:
     """Peak resident memory of a whole opal-nfp@10 mission on a generated 40 x 40 x 4 m
-    building, in a fresh process: ``mission_mb`` the mission alone (the scene loaded, kernels
-    warm, the observable set computed or loaded, before the peak is reset), ``process_mb``
-    the process's whole peak, ``setup_mb`` the peak before the mission.
+    building, in a fresh process whose kernels and observable set are cached (a first process
+    fills the caches, computing what is not there): ``mission_mb`` the mission alone (reset
+    after the scene, the kernels and the observable set are loaded), ``setup_mb`` the peak of
+    that loading, ``process_mb`` the larger; ``prepare_mb`` the first process's peak.
 
     What made the old figure vary (602 against 890 MB on 2026-12-20) is the observable set,
-    the coverage denominator: the first run on a machine computes it (``compute_observable``,
-    not cached yet: ~930 MB at its peak), later runs load it from the user cache (~620 MB).
-    The mission itself peaked at ~650 MB either way, and compiling the kernels (a cold
-    cache: ~330 MB in each of the two compiling processes) stays below both. So the mission's
-    peak is measured from a reset after that set-up; the set-up's is printed beside it."""
+    the coverage denominator: a process that computes it (the first run on a machine) peaks at
+    ~930 MB doing so and keeps ~150 MB more resident while it flies (~800 MB against ~650 MB
+    when the set is loaded from the user cache). Compiling the kernels (a cold cache: ~330 MB
+    in each of the two compiling processes) stays below both."""
     with tempfile.TemporaryDirectory() as tmp:
-        out = subprocess.run([sys.executable, "-c", PEAK_CHILD, str(REPO / "benchmarks"), tmp],
-                             check=True, capture_output=True, text=True)
-    res = json.loads(out.stdout.strip().splitlines()[-1])
+        runs = {}
+        for mode in ("prepare", "measure"):
+            out = subprocess.run([sys.executable, "-c", PEAK_CHILD, str(REPO / "benchmarks"), tmp,
+                                  mode], check=True, capture_output=True, text=True)
+            runs[mode] = json.loads(out.stdout.strip().splitlines()[-1])
+    res = runs["measure"]
+    res["prepare_mb"] = runs["prepare"]["setup_mb"]
+    cached = "" if res["observable_from_cache"] else " (observable set NOT cached: computed again)"
     print(f"  40x40x4 m building opal-nfp@10: {res['coverage_pct']:.1f}% {res['distance_m']:.1f} m, "
           f"wall {res['wall_s']:.1f} s; peak memory: mission {res['mission_mb'] or float('nan'):.0f} MB, "
-          f"setup {res['setup_mb'] or float('nan'):.0f} MB (warm-up {res['warm_up_s']:.1f} s), "
-          f"whole process {res['process_mb']:.0f} MB", file=sys.stderr)
+          f"loading {res['setup_mb']:.0f} MB{cached}; the cache-filling process "
+          f"{res['prepare_mb']:.0f} MB", file=sys.stderr)
     return res
 
 
