@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numba import njit
@@ -553,7 +554,7 @@ class Trajectory:
             return float(self.s[-1] - self.s[0])
         return float(np.sum(np.linalg.norm(np.diff(self.pos, axis=0), axis=1)))
 
-    @property
+    @cached_property
     def final_braking_s(self) -> float:
         """How long the translation's last deceleration lasts (the run of braking intervals
         that ends at rest); 0 without a path profile."""
@@ -715,8 +716,7 @@ def refit_corners(build: Callable[[np.ndarray | None], Trajectory | None],
             break
         prof = traj.profile
         hit = prof.corner[prof.piece_at(traj.t[mask])]
-        hit = np.unique(hit[hit >= 0])
-        hit = hit[prof.dev[hit] > 0]
+        hit = np.unique(hit[hit >= 0])  # an arc's corner has a deviation above 0
         if hit.size == 0:  # a line leaves the clearance: the polyline itself, not a blend
             break
         dev = prof.dev.copy()
@@ -734,11 +734,7 @@ def lead_point(traj: Trajectory, t_now: float, vehicle_cfg: VehicleConfig) -> np
     v = float(np.linalg.norm(vel))
     if v <= 1e-9:
         return pos
-    return pos + vel / v * _lead_distance(v, vehicle_cfg)
-
-
-def _lead_distance(v: float, vehicle_cfg: VehicleConfig) -> float:
-    return v * v / (2.0 * float(vehicle_cfg.a_max_mps2)) + _LEAD_MARGIN_M
+    return pos + vel / v * (v * v / (2.0 * float(vehicle_cfg.a_max_mps2)) + _LEAD_MARGIN_M)
 
 
 def continue_trajectory(traj: Trajectory, t_now: float, path, yaw_end: float,
