@@ -311,6 +311,25 @@ def test_baseline_short_mission_on_office_small(method):
     assert m["strategy"]["decisions"] + m["strategy"].get("redecisions", 0) >= 2  # then in flight
     assert m["decisions_in_flight"] >= 1
     assert sum(m["decisions_in_flight_by_trigger"].values()) == m["decisions_in_flight"]
+    assert m["kernels_compiled_in_mission"] == 0  # the warm-up compiled them all before
+
+
+def test_mission_counts_kernels_compiled_on_its_clock_not_those_loaded():
+    from numba import njit
+    from numba.core import event as numba_event
+
+    from opal_explore.planning.block_search import block_path_length
+    from opal_explore.sim.mission import _CompileCounter
+
+    wall = np.ones((3, 3, 1), dtype=bool)
+    wall[1, :2, 0] = False
+    block_path_length(wall, (0, 0, 0), (2, 0, 0), 1.0)  # compiled by the warm-up: loaded
+    counter = _CompileCounter()
+    with numba_event.install_listener("numba:compile", counter):
+        assert block_path_length(wall, (0, 0, 0), (2, 0, 0), 1.0) == pytest.approx(2 + 2 * 2 ** 0.5)  # round the wall
+        assert counter.compiled == 0
+        assert njit(lambda x: x + 1)(1) == 2
+    assert counter.compiled == 1
 
 
 # -- fuel: FUEL's candidate filters, refinement hops and FSM numbers -----------------------------

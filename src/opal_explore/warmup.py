@@ -145,6 +145,7 @@ def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
     import numpy as np
 
     from opal_explore.config import Config
+    from opal_explore.planning.block_search import block_path_length
     from opal_explore.planning.search import segment_free
     from opal_explore.sim import mission as mission_mod
     from opal_explore.strategies.registry import BASELINES, make_strategy
@@ -170,8 +171,12 @@ def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
             m = mission_mod.Mission(scene=scene, cfg=cfg, strategy=strategy,
                                     start_xyz=scene.starts[0], seed=0, method=method)
             m.run()
-        # the periodic re-plan's line-of-sight test (a tiny mission rarely gets to it)
+        # the periodic re-plan's line-of-sight test and FALCON's zone-to-zone search round a
+        # wall (a tiny mission rarely gets to either)
         segment_free(m.omap, scene.starts[0], scene.starts[0] + 0.2)
+        wall = np.ones((3, 3, 1), dtype=bool)
+        wall[1, :2, 0] = False
+        block_path_length(wall, (0, 0, 0), (2, 0, 0), 1.0)
     finally:
         mission_mod.render_into_map = real
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
+from numba.core import event as numba_event
 
 from opal_explore.belief import Belief, Decision, PanFrame, Target
 from opal_explore.camera import CameraModel
@@ -144,6 +145,19 @@ class _Leg:
     def decided(self, motion_s: float) -> None:
         """A decision was taken at ``motion_s``: the timer counts from there (FUEL's t_cur)."""
         self.next_timer_motion_s = motion_s + self.period_s if self.period_s > 0 else math.inf
+
+
+class _CompileCounter(numba_event.Listener):
+    """Counts numba compilations (a kernel loaded from the cache is not one)."""
+
+    def __init__(self) -> None:
+        self.compiled = 0
+
+    def on_start(self, event: numba_event.Event) -> None:
+        self.compiled += 1
+
+    def on_end(self, event: numba_event.Event) -> None:
+        pass
 
 
 def _same_target(a: Target, b: Target) -> bool:
@@ -698,6 +712,15 @@ class Mission:
         self._turn_in_place("pan")
 
     def run(self) -> MissionResult:
+        """Fly the mission to its end. Kernels compiled on its clock (none should be: the warm-up
+        compiles them first) are counted as ``kernels_compiled_in_mission`` in metrics.json."""
+        counter = _CompileCounter()
+        with numba_event.install_listener("numba:compile", counter):
+            result = self._run()
+        result.metrics["kernels_compiled_in_mission"] = counter.compiled
+        return result
+
+    def _run(self) -> MissionResult:
         wall0 = time.perf_counter()
         t0 = time.perf_counter()
         self._absorb(self.omap.mark_free_sphere(self.pose.xyz, self.cfg.map.start_free_radius_m))
