@@ -118,14 +118,45 @@ def test_the_time_grid_is_uniform_and_ends_exactly_at_the_end():
     assert traj.t[0] == 0.0 and traj.t[-1] == traj.duration
 
 
-def test_a_long_turn_holds_position_after_the_translation():
+def test_a_long_turn_slows_the_translation_to_end_with_it():
+    # the yaw trapezoid at 90 deg/s and 90 deg/s^2: pi / (pi/2) + 1 s, the 0.3 m alone 0.63 s
+    t_yaw = (math.pi - 1e-3) / (math.pi / 2) + 1.0
     traj = time_parametrize([[0, 0, 1], [0.3, 0, 1]], 0.0, math.pi - 1e-3, SIM, PCFG)
-    # the yaw trapezoid at 90 deg/s and 90 deg/s^2: pi / (pi/2) + 1 s
+    assert traj.duration == pytest.approx(t_yaw, abs=1e-6)
+    assert traj.profile.duration == pytest.approx(t_yaw, rel=1e-6)  # the translation as long
+    moving = (traj.t > 0.2) & (traj.t < traj.duration - 0.2)
+    speed = np.linalg.norm(traj.vel, axis=1)
+    assert speed[moving].min() > 0.03 and speed.max() < 0.3  # a slow 0.3 m, not a dash and a wait
+    assert traj.yaw_rate.max() == pytest.approx(math.pi / 2, rel=1e-3)
+    assert_within_limits(traj, SIM)
+
+
+def test_a_long_turn_holds_position_after_the_translation_without_slow_for_yaw():
+    pcfg = PlannerConfig(slow_for_yaw=False)
+    traj = time_parametrize([[0, 0, 1], [0.3, 0, 1]], 0.0, math.pi - 1e-3, SIM, pcfg)
     assert traj.duration == pytest.approx((math.pi - 1e-3) / (math.pi / 2) + 1.0, abs=1e-9)
     late = traj.t > 1.0
     assert np.allclose(traj.pos[late], [0.3, 0, 1]) and np.allclose(traj.vel[late], 0.0)
     assert traj.yaw_rate.max() == pytest.approx(math.pi / 2)
     assert_within_limits(traj, SIM)
+
+
+def test_a_splice_with_a_long_turn_brakes_to_a_slower_cruise_instead_of_waiting():
+    traj = time_parametrize([[0, 0, 1], [6, 0, 1]], 0.0, 0.0, SIM, PCFG)
+    t_now = 2.0  # cruising at 2 m/s
+    here = traj.sample(t_now)[0]
+    goal = here + [2.5, 0.0, 0.0]
+    new = continue_trajectory(traj, t_now, [lead_point(traj, t_now, SIM), goal], math.pi - 1e-3, SIM, PCFG)
+    assert new is not None
+    assert new.profile.duration == pytest.approx(new.duration, rel=1e-6)  # no wait at the end
+    speed = np.linalg.norm(new.vel, axis=1)
+    assert speed[0] == pytest.approx(2.0, abs=1e-6)
+    assert speed[(new.t > 1.0) & (new.t < new.duration - 0.5)].min() > 0.1
+    fast = continue_trajectory(traj, t_now, [lead_point(traj, t_now, SIM), goal], math.pi - 1e-3, SIM,
+                               PlannerConfig(slow_for_yaw=False))
+    assert fast.duration == pytest.approx(new.duration, abs=0.06)  # the same turn either way
+    assert fast.profile.duration < new.profile.duration - 1.0
+    assert_within_limits(new, SIM)
 
 
 def test_a_short_turn_is_stretched_over_the_translation():

@@ -78,6 +78,8 @@ class PlannerConfig:
     corner_normal_acc_share: float = 0.7  # k: centripetal share of a_max on blended corners (v <= sqrt(k a_max r))
     replan_period_s: float = 3.0  # motion time between re-plans to the same target (FALCON; FUEL uses 1.5)
     replan_min_gain_m: float = 0.5  # a re-planned path replaces the current one only when this much shorter
+    slow_for_yaw: bool = True  # a turn that outlasts the translation slows the translation to end with it
+    #                            (FUEL's and FALCON's time_lb); False: hold the end position until the yaw is done
 
 
 @dataclass
@@ -252,6 +254,7 @@ class SimConfig:
     splice_tries: int = 4  # switch times tried along the current trajectory before braking instead
     splice_step_s: float = 0.25  # between those switch times
     stop_speed_mps: float = 0.1  # slower than this after flying faster counts as a stop
+    stop_end_window_s: float = 0.25  # a stop this close (s) to the end of a plan's translation is its arrival (stops_by_cause)
     max_time_s: float = 3600.0  # simulated elapsed-time limit
     max_distance_m: float = 3000.0
     max_decisions: int = 5000  # decisions at rest and in flight

@@ -12,9 +12,11 @@ A waypoint path becomes a rest-to-rest trajectory in three steps:
    A forward and a backward pass over a fine discretisation of ``s`` give the knot speeds;
    between knots the tangential acceleration is constant, so the limits hold between samples too.
 3. Yaw: a rest-to-rest trapezoid (or triangle) along the shortest wrap, at the yaw-rate and
-   yaw-acceleration limits. When it needs longer than the translation, the drone holds its
-   final position until the yaw is done; otherwise the profile is stretched in time over the
-   translation (rates scale by 1/c, accelerations by 1/c^2).
+   yaw-acceleration limits, stretched in time over the translation (rates scale by 1/c,
+   accelerations by 1/c^2). When the turn needs longer than the translation, the translation is
+   slowed to last as long (``planner.slow_for_yaw``, FUEL's and FALCON's ``time_lb``): the
+   largest cruise speed cap that makes it so, found by bisection, with a moving start braking
+   down to the cap. Without that setting the drone holds its final position until the yaw is done.
 
 ``continue_trajectory`` splices a new path onto a moving drone (the periodic re-plan to the same
 target): it starts from the current speed instead of rest, straight ahead along the current
@@ -46,6 +48,8 @@ _STRAIGHT_RAD = 1e-6  # flatter corners need no arc
 _LEAD_MARGIN_M = 0.3  # a splice's lead point lies this far beyond the braking distance
 _REFIT_FACTOR = 0.25  # a corner blend that cuts into the clearance is refitted this much smaller
 _MIN_BLEND_M = 0.01  # below this a refitted corner stops at its waypoint instead
+_SLOW_CAP_MIN_MPS = 1e-3  # the slowest cruise a yaw-limited translation is slowed to
+_SLOW_CAP_ITERATIONS = 30  # bisection steps for that cap (to ~2e-9 of v_max)
 _LINE, _ARC = 0, 1
 
 
@@ -164,6 +168,33 @@ def _speed_passes(ds, vlim, alim, v0):
     return v
 
 
+def _slowed_speeds(ks: np.ndarray, vlim: np.ndarray, alim: np.ndarray, v0: float, min_duration: float,
+                   kv: np.ndarray, kt: np.ndarray, ka: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Knot speeds, times and accelerations under the largest speed cap whose profile lasts at
+    least ``min_duration`` (bisection; a start faster than the cap brakes down to it at the
+    smallest acceleration limit, so the limits still hold). The given fastest profile when even
+    a crawl is quicker (a near-zero path)."""
+    ds = np.diff(ks)
+    brake = np.sqrt(np.maximum(v0 * v0 - 2.0 * float(alim.min()) * ks, 0.0))
+
+    def capped(cap: float) -> tuple[np.ndarray, ...]:
+        v = _speed_passes(ds, np.minimum(vlim, np.maximum(cap, brake)), alim, v0)
+        return (v, *_knot_times(ks, v))
+
+    lo, hi = _SLOW_CAP_MIN_MPS, float(vlim.max())
+    slow = capped(lo)
+    if slow[1][-1] < min_duration:
+        return kv, kt, ka
+    for _ in range(_SLOW_CAP_ITERATIONS):
+        mid = 0.5 * (lo + hi)
+        trial = capped(mid)
+        if trial[1][-1] >= min_duration:
+            lo, slow = mid, trial
+        else:
+            hi = mid
+    return slow
+
+
 def _knot_times(ks: np.ndarray, kv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Times at the knots and the constant tangential acceleration of each interval."""
     ds = np.diff(ks)
@@ -187,11 +218,12 @@ def _clean_waypoints(waypoints) -> np.ndarray:
 
 
 def _build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: float = 0.0,
-                   corner_dev: np.ndarray | None = None) -> _Profile:
+                   corner_dev: np.ndarray | None = None, min_duration: float = 0.0) -> _Profile:
     """Lines and blending arcs through waypoints p (N >= 2, no repeats), with the speed knots
     from speed ``v0`` at p[0] (``kv[0] < v0`` when that speed cannot be braked in time) to rest.
     ``corner_dev`` (N,) caps each corner's deviation (default: ``planner.corner_deviation_m``
-    everywhere); a corner with 0 is a stop point."""
+    everywhere); a corner with 0 is a stop point. A profile faster than ``min_duration`` is
+    slowed to it (:func:`_slowed_speeds`)."""
     v_max = float(vcfg.v_max_mps)
     a_max = float(vcfg.a_max_mps2)
     k = float(pcfg.corner_normal_acc_share)
@@ -290,6 +322,8 @@ def _build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: 
     kpiece = np.concatenate(pc_parts)
     kv = _speed_passes(np.diff(ks), vlim, alim, float(v0))
     kt, ka = _knot_times(ks, kv)
+    if kt[-1] < min_duration:
+        kv, kt, ka = _slowed_speeds(ks, vlim, alim, float(v0), min_duration, kv, kt, ka)
     return _Profile(kind=np.asarray(kinds, dtype=np.int64), s0=s0, length=lens_a,
                     p0=np.asarray(p0s), d=np.asarray(ds_), center=np.asarray(cens),
                     u=np.asarray(us), w=np.asarray(ws), radius=np.asarray(rads), ks=ks, kv=kv,
@@ -673,7 +707,8 @@ def time_parametrize(waypoints, yaw_start: float, yaw_end: float, vehicle_cfg: V
             raise OpalInputError(f"{name} must be a finite angle, got {val!r}")
     rate_max, acc_max = _yaw_limits(vehicle_cfg)
     yaw_prof = _YawProfile.fastest(wrap_angle(float(yaw_end) - float(yaw_start)), rate_max, acc_max)
-    profile = _build_profile(p, vehicle_cfg, planner_cfg, 0.0, corner_dev) if p.shape[0] >= 2 else None
+    t_lb = yaw_prof.duration if planner_cfg.slow_for_yaw else 0.0
+    profile = _build_profile(p, vehicle_cfg, planner_cfg, 0.0, corner_dev, t_lb) if p.shape[0] >= 2 else None
     t_trans = profile.duration if profile is not None else 0.0
     duration = max(t_trans, yaw_prof.duration)
     yaw_prof = yaw_prof.stretched(t_trans)
@@ -747,8 +782,8 @@ def continue_trajectory(traj: Trajectory, t_now: float, path, yaw_end: float,
     OpalInputError): :func:`lead_point` gives one far enough to stop at. Corners
     are blended as in :func:`time_parametrize`; v_max, a_max and the yaw limits hold everywhere.
     The yaw goes from the current yaw and rate to ``yaw_end`` (shortest wrap) at rest, stretched
-    over the translation when it is faster; when slower, the drone holds its final position
-    until it is done. Starts at t = 0. Returns None when the current speed cannot be kept at the
+    over the translation when it is faster; when slower, the translation is slowed to match
+    (``planner.slow_for_yaw``; else the drone holds its final position until it is done). Starts at t = 0. Returns None when the current speed cannot be kept at the
     start (the first leg is too short to slow down for what follows): the splice is infeasible.
     ``corner_dev``: per waypoint of the cleaned path with the current position first, see
     :func:`refit_corners`.
@@ -763,15 +798,17 @@ def continue_trajectory(traj: Trajectory, t_now: float, path, yaw_end: float,
         n = float(np.linalg.norm(first))
         if n == 0.0 or float(first @ vel) / (n * v0) < 1.0 - 1e-9:
             raise OpalInputError("continue_trajectory: path[0] must lie ahead along the current velocity")
+    rate_max, acc_max = _yaw_limits(vehicle_cfg)
+    delta = wrap_angle(float(yaw_end) - yaw_now)
+    t_yaw = _ContinuedYaw.shortest_duration(delta, rate_now, rate_max, acc_max)
     profile = None
     if p.shape[0] >= 2:
-        profile = _build_profile(p, vehicle_cfg, planner_cfg, v0, corner_dev)
+        profile = _build_profile(p, vehicle_cfg, planner_cfg, v0, corner_dev,
+                                 t_yaw if planner_cfg.slow_for_yaw else 0.0)
         if profile.kv[0] < v0 * (1.0 - 1e-9):
             return None
     t_trans = profile.duration if profile is not None else 0.0
-    rate_max, acc_max = _yaw_limits(vehicle_cfg)
-    delta = wrap_angle(float(yaw_end) - yaw_now)
-    duration = max(t_trans, _ContinuedYaw.shortest_duration(delta, rate_now, rate_max, acc_max))
+    duration = max(t_trans, t_yaw)
     yaw_prof = _ContinuedYaw.solve(delta, rate_now, duration, rate_max, acc_max)
     assert yaw_prof is not None  # duration is at least the shortest one
     t = _time_grid(duration, planner_cfg.traj_dt_s)

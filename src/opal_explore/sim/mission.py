@@ -209,6 +209,8 @@ class Mission:
         self._in_flight_triggers: dict[str, int] = {}  # decisions in flight by trigger
         self._arrived_for: Target | None = None  # the target whose arrival was reported last
         self._moving = False  # faster than sim.stop_speed_mps (for counting stops)
+        self._braking = False  # flying a braking manoeuvre (a stop then is a "brake")
+        self._stop_causes = {"arrival": 0, "reversal": 0, "brake": 0}
         self.decisions: list[dict[str, Any]] = []
         self.pan_positions: list[np.ndarray] = []
         self.given_up: set[int] = set()
@@ -290,22 +292,33 @@ class Mission:
             self.counts["collisions"] += 1  # one event per entry into an obstacle
         self._colliding = bool(hits[-1])
         self._count_stops(np.append(np.linalg.norm(traj.vel[i0:max(i0, i1)], axis=1),
-                                    float(np.linalg.norm(state_at(traj, t_to)[1]))))
+                                    float(np.linalg.norm(state_at(traj, t_to)[1]))),
+                          np.append(traj.t[i0:max(i0, i1)], t_to), traj, state)
         dt = t_to - t_from
         if state == "pan":
             self.clock.pan_s += dt
         else:
             self.clock.exec_s += dt
 
-    def _count_stops(self, speeds: np.ndarray) -> None:
-        """A stop is the drone's speed falling below ``sim.stop_speed_mps`` after it flew faster."""
+    def _count_stops(self, speeds: np.ndarray, times: np.ndarray, traj: Trajectory, state: str) -> None:
+        """A stop is the drone's speed falling below ``sim.stop_speed_mps`` after it flew faster,
+        counted by cause: "arrival" (the end of a plan, where it comes to rest), "reversal" (a
+        stop point inside a plan: the path turns back, and the time-optimal way round is through
+        rest) or "brake" (a braking manoeuvre: the path ahead blocked, a pan or a finish decided
+        in flight)."""
         slow = self.cfg.sim.stop_speed_mps
-        for v in speeds:
+        t_end = traj.profile.duration if traj.profile is not None else traj.duration
+        for v, t in zip(speeds, times, strict=True):
             if v >= slow:
                 self._moving = True
             elif self._moving:
                 self._moving = False
                 self.counts["stops"] += 1
+                if state != "execute" or self._braking:
+                    cause = "brake"
+                else:
+                    cause = "arrival" if t >= t_end - self.cfg.sim.stop_end_window_s else "reversal"
+                self._stop_causes[cause] += 1
 
     def _fly(self, traj: Trajectory, state: str) -> str:
         """Fly a trajectory without a target (a pan, a look-around, a braking manoeuvre), taking
@@ -398,7 +411,11 @@ class Mission:
     def _brake(self, traj: Trajectory, t_local: float) -> None:
         brake = braking_trajectory(traj, t_local, self.cfg.vehicle, self.cfg.planner.traj_dt_s)
         if brake.duration > 0:
-            self._fly(brake, "execute")
+            self._braking = True
+            try:
+                self._fly(brake, "execute")
+            finally:
+                self._braking = False
 
     def _check_target(self, traj: Trajectory, t_local: float, target: Target, leg: _Leg) -> str | None:
         """At the frontier period while flying: refresh frontiers, then test the target: its
@@ -865,6 +882,7 @@ class Mission:
             "splice_failures": self.counts["splice_failures"],
             "replans_in_flight": self.counts["replans_in_flight"],
             "stops": self.counts["stops"],
+            "stops_by_cause": dict(self._stop_causes),
             "stops_per_100m": round(100.0 * self.counts["stops"] / max(1e-9, self.distance_m), 3) if self.distance_m > 0 else 0.0,
             "mean_flight_speed_mps": round(self.distance_m / c.exec_s, 4) if c.exec_s > 0 else 0.0,
             "redecisions_periodic": self._in_flight_triggers.get("timer", 0),
