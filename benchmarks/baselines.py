@@ -147,6 +147,18 @@ def main() -> int:
                      f"{med[c]:.4f}" if c == "compute/m s" else f"{med[c]:.1f}" for c in cols]
             print(f"| {_name(s)} | {m} | " + " | ".join(cells) + " |")
 
+    causes = ("arrival", "reversal", "brake")
+    print("\nstops per 100 m by cause (medians; arrival: a plan's end, reversal: a path that turns"
+          " back, brake: the path blocked, a pan or a finish)")
+    print("| scene | method | " + " | ".join(causes) + " |")
+    print("|---" * (2 + len(causes)) + "|")
+    for s in scenes:
+        for m in methods:
+            runs = [by[(s, m, k)] for k in starts if (s, m, k) in by and "stops_by_cause" in by[(s, m, k)]]
+            if runs:
+                per = [_med([100.0 * r["stops_by_cause"][c] / max(r["distance_m"], 1e-9) for r in runs]) for c in causes]
+                print(f"| {_name(s)} | {m} | " + " | ".join(f"{v:.1f}" for v in per) + " |")
+
     print("\ntargets (issue 16):")
     for s in scenes:
         f, fa = summary.get((s, "fuel")), summary.get((s, "falcon"))
@@ -169,6 +181,10 @@ def main() -> int:
         print(f"  {_name(s)} {m}: " + ("all met" if not fails else "; ".join(fails)))
     collisions = sum(r.get("collisions", 0) for r in by.values())
     print(f"  collisions over all {len(by)} runs: {collisions}")
+    compiled = sum(r.get("kernels_compiled_in_mission", 0) for r in by.values())
+    if compiled:
+        print(f"  WARNING: {compiled} kernels compiled inside mission clocks (the warm-up misses them): "
+              "T_compute is inflated")
     print(f"\nrun folders under {root}")
     return 0
 

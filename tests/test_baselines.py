@@ -385,11 +385,12 @@ def test_fuel_and_eden_triggers_follow_their_settings_and_fuel_watches_every_clu
     """Each FSM number comes from its own setting (distinct values here, so none is read for
     another); EDEN watches no cluster of its own: its covered rule is the frontier's."""
     cfg = make_config(sets=["fuel.replan_period_s=1.1", "fuel.near_end_s=0.3", "fuel.covered_fraction=0.35",
-                            "fuel.covered_min_time_s=0.7", "fuel.replan_lag_s=0.15", "eden.replan_period_s=1.3",
+                            "fuel.covered_min_time_s=0.7", "fuel.replan_lag_s=0.15", "fuel.radius_far_m=4.5",
+                            "eden.replan_period_s=1.3",
                             "eden.near_end_s=0.25", "eden.replan_lag_s=0.05"])
     t = FuelStrategy().triggers(cfg)
-    assert (t.in_flight, t.period_s, t.near_end_s, t.covered_fraction, t.min_time_s, t.lag_s) == \
-        (True, 1.1, 0.3, 0.35, 0.7, 0.15)
+    assert (t.in_flight, t.period_s, t.near_end_s, t.covered_fraction, t.min_time_s, t.lag_s, t.truncate_m) == \
+        (True, 1.1, 0.3, 0.35, 0.7, 0.15, 4.5)
     assert FuelStrategy().redecide_period_s(cfg) == 1.1
     e = EdenStrategy().triggers(cfg)
     assert (e.in_flight, e.period_s, e.near_end_s, e.covered_fraction, e.lag_s) == (True, 1.3, 0.25, None, 0.05)

@@ -122,6 +122,7 @@ class FuelConfig:
     covered_fraction: float = 0.2  # any cluster with this share of its cells no longer frontier asks for a
     #                                re-plan (frontier/min_view_finish_fraction; frontier_finder.cpp isFrontierCovered)
     replan_lag_s: float = 0.2  # a plan made in flight starts this long after the decision (fsm/replan_time)
+    radius_far_m: float = 5.0  # re-decide after this much path on one plan (planExploreMotion's radius_far cut)
     min_candidate_dist_m: float = 0.75  # viewpoints nearer the drone are skipped by the refinement and the
     #                                     refinement radius (frontier/min_candidate_dist; getViewpointsInfo)
     refine_local: bool = True  # exploration/refine_local

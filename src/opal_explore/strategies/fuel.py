@@ -234,10 +234,13 @@ class FuelStrategy(Strategy):
         """FUEL's FSM (fast_exploration_fsm.cpp, numbers from algorithm.xml): re-plan when the
         trajectory has under ``thresh_replan1`` left, when any cluster is covered past
         ``thresh_replan2`` (``isFrontierCovered``: the target's and every watched cluster's cells),
-        every ``thresh_replan3``; the new plan starts ``replan_time`` after the decision."""
+        every ``thresh_replan3``; the new plan starts ``replan_time`` after the decision. A path
+        longer than ``radius_far`` is flown as its first 5 m (``planExploreMotion``): here a
+        re-decision after that much path on one plan."""
         fc = cfg.fuel
         return ReplanTriggers(in_flight=True, period_s=fc.replan_period_s, near_end_s=fc.near_end_s,
                               covered_fraction=fc.covered_fraction, min_time_s=fc.covered_min_time_s,
+                              truncate_m=fc.radius_far_m,
                               lag_s=fc.replan_lag_s, **near_end_flight(cfg, fc.near_end_before_braking))
 
     # -- pair costs ---------------------------------------------------------------------------
