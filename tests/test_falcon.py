@@ -254,10 +254,10 @@ def test_triggers_follow_falcons_fsm_settings():
 
 
 def test_cp_costs_use_grid_paths_and_the_unknown_penalty():
-    """Drone row: the searched length to a free node, (far + distance) * factor to an unknown
-    one; free node to free node: the grid path between their positions within the search
-    radius; into an unknown node: the connectivity graph's path (grid-path edges) times the
-    factor."""
+    """FALCON's seconds: drone row the searched length / v_max + |dz| / z_speed to a free node,
+    (far + distance) * factor to an unknown one; free node to free node: the grid path between
+    their positions within the search radius; into an unknown node: the connectivity graph's
+    path (grid-path edges) in seconds, times the factor."""
     from scipy.sparse import csr_matrix
 
     grid, state = _room_state()
@@ -279,19 +279,24 @@ def test_cp_costs_use_grid_paths_and_the_unknown_penalty():
         def lengths(self, flats):
             return np.array([1.5, np.inf])[: len(flats)]
 
-    fc = Config().falcon
-    cost = FalconStrategy._cp_matrix(zm, graph, comp, nodes, node_pos, pos, Field(), grid, fc)
+    cfg = Config()  # 2 m/s, z at 1 m/s
+    cost = FalconStrategy._cp_matrix(zm, graph, comp, nodes, node_pos, pos, Field(), grid, cfg, None)
     eu = float(np.linalg.norm(node_pos[1] - pos))
-    assert cost[0, 1] == pytest.approx(1.5)
+    assert cost[0, 1] == pytest.approx(1.5 / 2.0 + abs(node_pos[0][2] - pos[2]))
     assert cost[0, 2] == pytest.approx((1000.0 + eu) * 2.0)
     assert w >= float(np.linalg.norm(node_pos[0] - node_pos[1])) - 1e-9  # a grid path's length
-    assert cost[1, 2] == pytest.approx(2.0 * w) and cost[2, 1] == pytest.approx(2.0 * w)  # graph, x factor
+    t_graph = w / 2.0 + abs(node_pos[0][2] - node_pos[1][2])
+    assert cost[1, 2] == pytest.approx(2.0 * t_graph) and cost[2, 1] == pytest.approx(2.0 * t_graph)  # x factor
+    # flying away from the free node at 2 m/s adds FALCON's velocity change: 2 * 2 / 3 s
+    away = -2.0 * (node_pos[0] - pos) / np.linalg.norm(node_pos[0] - pos)
+    moving = FalconStrategy._cp_matrix(zm, graph, comp, nodes, node_pos, pos, Field(), grid, cfg, away)
+    assert moving[0, 1] == pytest.approx(cost[0, 1] + 4.0 / 3.0)
     # two free nodes within the search radius: the grid path between them, no factor
     nodes2 = [{**nodes[0], "pos": np.array([0.3, 0.3, 0.1])}, {**nodes[0], "pos": np.array([1.7, 0.3, 0.1])}]
     pos2 = np.array([n["pos"] for n in nodes2])
-    c2 = FalconStrategy._cp_matrix(zm, graph, comp, nodes2, pos2, pos, Field(), grid, fc)
-    assert c2[1, 2] == pytest.approx(zm.path_length(pos2[0], pos2[1], through_unknown=False))
-    assert c2[1, 2] > 2.5  # straight 1.4 m; around the wall, through the door at y 1.4 - 1.8 m
+    c2 = FalconStrategy._cp_matrix(zm, graph, comp, nodes2, pos2, pos, Field(), grid, cfg, None)
+    assert c2[1, 2] == pytest.approx(zm.path_length(pos2[0], pos2[1], through_unknown=False) / 2.0)
+    assert c2[1, 2] > 2.5 / 2.0  # straight 1.4 m; around the wall, through the door at y 1.4 - 1.8 m
 
 
 def test_local_tour_covers_the_first_zone_and_ends_towards_the_next_node():

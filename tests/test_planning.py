@@ -488,6 +488,28 @@ def test_planner_cost_on_hand_computed_examples():
     assert planner_cost(1.0, 0.0, math.pi, real, 1.5) == pytest.approx(3.0)
 
 
+def test_falcon_path_cost_on_hand_computed_examples():
+    from opal_explore.planning.cost import falcon_path_cost
+
+    v = VehicleConfig()  # 2 m/s, 3 m/s^2, 90 deg/s, 90 deg/s^2
+    # 4 m at 2 m/s, no turn, hovering: 2 s
+    assert falcon_path_cost(4.0, 0.0, 0.0, 0.0, v, 1.0) == pytest.approx(2.0)
+    # 1 m rising 0.5 m: 0.5 + 0.5 s; a half turn: 1 s to full rate over pi/4, then 3 pi/4 at pi/2: 2.5 s
+    assert falcon_path_cost(1.0, 0.5, 0.0, math.pi, v, 1.0) == pytest.approx(2.5)
+    # a small turn (under pi/4) accelerates only: sqrt(2 * 0.5 / (pi/2))
+    assert falcon_path_cost(0.0, 0.0, 0.0, 0.5, v, 1.0) == pytest.approx(math.sqrt(1.0 / (math.pi / 2)))
+    # flying at 2 m/s against the path: (2 - 2)^2 / 12 + 2 * 2 / 3
+    c = falcon_path_cost(4.0, 0.0, 0.0, 0.0, v, 1.0, velocity=[-2.0, 0, 0], direction=[1.0, 0, 0])
+    assert c == pytest.approx(2.0 + 4.0 / 3.0)
+    # across it at 1 m/s: (2 - 0)^2 / 12; along it at 1 m/s: (2 - 1)^2 / 12 (rows of directions)
+    c = falcon_path_cost(np.array([1.0, 2.0]), 0.0, 0.0, 0.0, v, 1.0, velocity=[0, 1.0, 0],
+                         direction=np.array([[1.0, 0, 0], [0, 3.0, 0]]))
+    assert c == pytest.approx([0.5 + 4.0 / 12.0, 1.0 + 1.0 / 12.0])
+    # hovering: no velocity term; an unreachable pair stays unreachable
+    assert falcon_path_cost(4.0, 0.0, 0.0, 0.0, v, 1.0, velocity=[1e-4, 0, 0], direction=[-1.0, 0, 0]) == pytest.approx(2.0)
+    assert falcon_path_cost(math.inf, 0.0, 0.0, math.pi, v, 1.0) == math.inf
+
+
 def test_planner_cost_rejects_a_negative_length():
     with pytest.raises(OpalInputError, match="path length"):
         planner_cost(-1.0, 0.0, 0.0, VehicleConfig(), 1.5)

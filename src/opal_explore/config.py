@@ -153,6 +153,7 @@ class FalconConfig:
     hybrid_search_radius_m: float = 15.0  # grid search within this, graph search beyond (em.yaml)
     unknown_penalty_factor: float = 2.0  # cost factor on paths into unknown zones / through unknown (em.yaml)
     far_cost_m: float = 1000.0  # added to costs beyond the search radius and from the drone to unknown zones (hg.cpp calculateCostMatrixSingleThread)
+    z_speed_mps: float = 1.0  # a path's height change costs |dz| / this (pathfinding path_cost_evaluator.cpp computePathCost, "max z velocity")
     # local planner
     sop_exact_max_frontiers: int = 10  # exact subset DP for the SOP up to this many frontiers, else LKH (ours)
     sop_chain_max_nodes: int = 4  # the SOP sees this many coverage-path nodes after the first, open after (ours; FALCON: all)

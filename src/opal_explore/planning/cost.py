@@ -38,3 +38,36 @@ def planner_cost(length_m: float, yaw_from: float, yaw_to: float, vehicle_cfg: V
     t_pos = length_m / vehicle_cfg.v_max_mps + w_dir * heading_change(velocity, direction)
     t_yaw = abs(wrap_angle(float(yaw_to) - float(yaw_from))) / math.radians(vehicle_cfg.yaw_rate_max_dps)
     return max(t_pos, t_yaw)
+
+
+def falcon_yaw_time(delta_rad, yaw_rate_max: float, yaw_acc_max: float) -> np.ndarray:
+    """FALCON's yaw term (``PathCostEvaluator::computePathCost``): the time to turn by
+    ``|wrap(delta)|`` at ``yaw_acc_max`` up to ``yaw_rate_max``, then at that rate (rad/s, rad/s^2)."""
+    diff = np.abs(wrap_angle(np.asarray(delta_rad, dtype=np.float64)))
+    knee = 0.5 * yaw_rate_max * yaw_rate_max / yaw_acc_max
+    return np.where(diff < knee, np.sqrt(2.0 * diff / yaw_acc_max),
+                    yaw_rate_max / yaw_acc_max + (diff - knee) / yaw_rate_max)
+
+
+def falcon_path_cost(length_m, dz_m, yaw_from, yaw_to, vehicle_cfg: VehicleConfig, z_speed_mps: float,
+                     velocity=None, direction=None) -> np.ndarray:
+    """FALCON's path cost in seconds (pathfinding ``PathCostEvaluator::computePathCost``), broadcast
+    over arrays: ``max(L / v_max + velocity change + |dz| / z_speed, yaw time)``. The velocity
+    change, when the drone moves faster than 1 mm/s, is ``(v_max - |v_c|)^2 / (2 v_max a_max)``,
+    plus ``2 |v_c| / a_max`` when ``v_c < 0``, with ``v_c`` the velocity along ``direction`` (the
+    path's first step; rows of an (N, 3) array, or one vector). FALCON adds the same term at every
+    corner of the grid path and sums the path's height changes; here the lengths come from distance
+    fields without their paths, so corners are left out and ``dz_m`` is the ends' height
+    difference (a lower bound). inf stays inf."""
+    vm, am = float(vehicle_cfg.v_max_mps), float(vehicle_cfg.a_max_mps2)
+    pos = np.asarray(length_m, dtype=np.float64) / vm + np.abs(np.asarray(dz_m, dtype=np.float64)) / z_speed_mps
+    if velocity is not None and direction is not None:
+        v = np.asarray(velocity, dtype=np.float64).reshape(3)
+        if float(np.linalg.norm(v)) > _HOVER_MPS:
+            d = np.asarray(direction, dtype=np.float64)
+            n = np.linalg.norm(d, axis=-1)
+            vc = np.where(n > 1e-9, (d @ v) / np.where(n > 1e-9, n, 1.0), 0.0)
+            pos = pos + (vm - np.abs(vc)) ** 2 / (2.0 * vm * am) + np.where(vc < 0, 2.0 * np.abs(vc) / am, 0.0)
+    yaw = falcon_yaw_time(np.asarray(yaw_to, dtype=np.float64) - np.asarray(yaw_from, dtype=np.float64),
+                          math.radians(vehicle_cfg.yaw_rate_max_dps), math.radians(vehicle_cfg.yaw_acc_max_dps2))
+    return np.maximum(pos, yaw)

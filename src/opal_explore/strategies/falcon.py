@@ -48,11 +48,10 @@ from scipy.sparse.csgraph import dijkstra
 
 from opal_explore.belief import Belief, Decision, ReplanTriggers
 from opal_explore.config import Config
-from opal_explore.geometry import wrap_angle
 from opal_explore.grid import block_view
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
 from opal_explore.planning.block_search import block_path_length
-from opal_explore.planning.cost import planner_cost
+from opal_explore.planning.cost import falcon_path_cost
 from opal_explore.planning.sop import layered_path, solve_chain_sop, solve_fixed_end_path
 from opal_explore.planning.tsp import solve_open_tour
 from opal_explore.strategies.base import Strategy, near_end_flight
@@ -406,7 +405,7 @@ class FalconStrategy(Strategy):
         field = belief.planner.distance_field(omap, pos, max_length_m=R,
                                               targets=np.concatenate([flats_of(grid, vp_all), flats_of(grid, node_pos)]),
                                               escape_radius_m=cfg.planner.escape_radius_m)
-        cp_cost = self._cp_matrix(zm, graph, comp, nodes, node_pos, pos, field, grid, fc)
+        cp_cost = self._cp_matrix(zm, graph, comp, nodes, node_pos, pos, field, grid, cfg, belief.velocity)
         tour = solve_open_tour(cp_cost, cfg.tsp)
         self.counters[f"tsp_{tour.solver}"] += 1
         if tour.fallback:
@@ -439,8 +438,9 @@ class FalconStrategy(Strategy):
         # -- SOP: drone -> local frontiers -> the next coverage-path node ---------------------------
         chain = cp[1:]
         searches_before = self.counters["sop_searches"]  # later searches make the drone's field stale
-        order, deferred, solver = self._local_tour(belief, local, chain, nodes, node_pos, best_vp,
-                                                   best_len, cp_cost, fc)
+        best_yaw = np.array([f.viewpoints[0].yaw for f in fronts], dtype=float)
+        order, deferred, solver = self._local_tour(belief, local, cp, nodes, node_pos, best_vp, best_yaw,
+                                                   best_len, cp_cost)
         self.counters[f"sop_{solver}"] += 1
         rec.update({"local_tour_ids": [int(fronts[k].id) for k in order],
                     "deferred_ids": [int(fronts[k].id) for k in deferred],
@@ -466,18 +466,24 @@ class FalconStrategy(Strategy):
         return Decision(action="go", target=target, record=rec)
 
     @staticmethod
-    def _cp_matrix(zm: ZoneMap, graph, comp, nodes, node_pos, pos, field, grid, fc) -> np.ndarray:
-        """FALCON's coverage-path cost matrix (metres), node 0 the drone, free return to it."""
+    def _cp_matrix(zm: ZoneMap, graph, comp, nodes, node_pos, pos, field, grid, cfg: Config,
+                   velocity) -> np.ndarray:
+        """FALCON's coverage-path cost matrix, node 0 the drone, free return to it: searched pairs
+        in FALCON's seconds (``falcon_path_cost``, no yaw: FALCON passes 0 and 0), the drone's row
+        with its velocity (``getAStarCostYaw``); pairs out of reach ``far_cost_m`` + distance."""
+        fc, vcfg = cfg.falcon, cfg.vehicle
         n = len(nodes)
         R, far, pen = fc.hybrid_search_radius_m, fc.far_cost_m, fc.unknown_penalty_factor
         cost = np.zeros((n + 1, n + 1))
         euclid0 = np.linalg.norm(node_pos - pos, axis=1)
         lens = field.lengths(flats_of(grid, node_pos))
+        t0 = falcon_path_cost(lens, node_pos[:, 2] - pos[2], 0.0, 0.0, vcfg, fc.z_speed_mps,
+                              velocity=velocity, direction=node_pos - pos)
         for i, nd in enumerate(nodes):
             if nd["kind"] == ZONE_UNKNOWN:
                 cost[0, i + 1] = (far + euclid0[i]) * pen  # the next zone should not be unknown
             elif euclid0[i] <= R and math.isfinite(lens[i]):
-                cost[0, i + 1] = max(float(lens[i]), 1e-3)
+                cost[0, i + 1] = max(float(t0[i]), 1e-3)
             else:
                 cost[0, i + 1] = far + euclid0[i]
         cg = [i for i, nd in enumerate(nodes) if nd["zone"] is not None]
@@ -498,24 +504,36 @@ class FalconStrategy(Strategy):
                     L = zm.path_length(node_pos[i], node_pos[j], through_unknown=False)
                     if math.isfinite(L):
                         d[i, j] = d[j, i] = L
-        d = np.where(np.isfinite(d), d, far + pair_e)
+        dz = node_pos[:, None, 2] - node_pos[None, :, 2]
+        d = np.where(np.isfinite(d), falcon_path_cost(d, dz, 0.0, 0.0, vcfg, fc.z_speed_mps), far + pair_e)
         unk = (kinds[:, None] == ZONE_UNKNOWN) | (kinds[None, :] == ZONE_UNKNOWN)
         d = np.where(unk, d * pen, d)
         np.fill_diagonal(d, 0.0)
         cost[1:, 1:] = np.maximum(d, 0.0)
         return cost
 
-    def _local_tour(self, belief: Belief, local: list[int], chain: list[int], nodes, node_pos,
-                    best_vp, best_len, cp_cost, fc) -> tuple[list[int], list[int], str]:
-        """The SOP over the local frontiers, ending at the next coverage-path node (chain[0]);
-        returns (frontier indices before it, frontier indices deferred, solver)."""
+    def _local_tour(self, belief: Belief, local: list[int], cp: list[int], nodes, node_pos,
+                    best_vp, best_yaw, best_len, cp_cost) -> tuple[list[int], list[int], str]:
+        """The SOP over the local frontiers, ending at the next coverage-path node (cp[1]), in
+        FALCON's seconds (``falcon_path_cost``: the viewpoints' yaws, a node's yaw the coverage
+        path's direction there, no velocity: em.cpp ``planExploreMotionHGrid``); returns (frontier
+        indices before it, frontier indices deferred, solver)."""
+        cfg = belief.cfg
+        fc, vcfg = cfg.falcon, cfg.vehicle
         R, far, pen = fc.hybrid_search_radius_m, fc.far_cost_m, fc.unknown_penalty_factor
         m = len(local)
         pts = best_vp[local]
-        ch = chain[: fc.sop_chain_max_nodes]
+        ch = cp[1:][: fc.sop_chain_max_nodes]
         ch_pos = node_pos[ch] if ch else np.zeros((0, 3))
         ch_free = np.array([nodes[j]["kind"] == ZONE_FREE for j in ch], dtype=bool)
+        tour_pos = node_pos[cp]
+        heading = np.diff(tour_pos, axis=0)  # the coverage path's direction at each node after the first
+        yaw_cp = np.arctan2(heading[:, 1], heading[:, 0])[: len(ch)]
+        yaw_to = np.concatenate([best_yaw[local], yaw_cp])
         grid = belief.omap.grid
+        pos = np.asarray(belief.pose.xyz, dtype=float)
+        best_cost = falcon_path_cost(best_len[local], pts[:, 2] - pos[2], belief.pose.yaw, best_yaw[local],
+                                     vcfg, fc.z_speed_mps)
         # frontier -> frontier and frontier -> chain node lengths: one bounded search per frontier
         ff = np.zeros((m, m))
         fc_len = np.zeros((m, len(ch)))
@@ -531,28 +549,30 @@ class FalconStrategy(Strategy):
                                                     escape_radius_m=belief.cfg.planner.escape_radius_m)
                 self.counters["sop_searches"] += 1
                 L = fld.lengths(tgt)
+            dz = tgt_pts[:, 2] - pts[a, 2]
+            t_known = falcon_path_cost(L, dz, best_yaw[local[a]], yaw_to, vcfg, fc.z_speed_mps)
             # unreached within the radius: through unknown space (FALCON's computeCostUnknown, x factor)
-            c = np.where(np.isfinite(L), L, np.where(near, eu * pen, far + eu))
+            t_unknown = np.where(near, falcon_path_cost(eu, dz, best_yaw[local[a]], yaw_to, vcfg, fc.z_speed_mps) * pen,
+                                 far + eu)
+            c = np.where(np.isfinite(L), t_known, t_unknown)
             if len(ch):
-                cc = c[m:]
-                c_unknown = np.where(near[m:], eu[m:] * pen, far + eu[m:])
-                fc_len[a] = np.where(ch_free, cc, c_unknown)
+                fc_len[a] = np.where(ch_free, c[m:], t_unknown[m:])
             ff[a] = c[:m]
         ff = np.minimum(ff, ff.T)
         np.fill_diagonal(ff, 0.0)
         if not ch:  # the coverage path ends here: an open tour over the local frontiers
             cost = np.zeros((m + 1, m + 1))
-            cost[0, 1:] = best_len[local]
+            cost[0, 1:] = best_cost
             cost[1:, 1:] = ff
             t = solve_open_tour(cost, belief.cfg.tsp)
             return [local[a - 1] for a in t.order], [], t.solver
         if m <= fc.sop_exact_max_frontiers:  # the SOP, exact, over the next chain nodes
             seg = np.array([cp_cost[ch[j] + 1, ch[j + 1] + 1] for j in range(len(ch) - 1)])
-            sol = solve_chain_sop(best_len[local], ff, fc_len, seg)
+            sol = solve_chain_sop(best_cost, ff, fc_len, seg)
         else:  # many frontiers: all before the next node, a fixed-end path (LKH)
             n = m + 2
             cost = np.zeros((n, n))
-            cost[0, 1:m + 1] = best_len[local]
+            cost[0, 1:m + 1] = best_cost
             cost[1:m + 1, 1:m + 1] = ff
             cost[1:m + 1, n - 1] = fc_len[:, 0]
             cost[0, n - 1] = cp_cost[0, ch[0] + 1]
@@ -566,26 +586,32 @@ class FalconStrategy(Strategy):
     def _refine(belief: Belief, fronts, refined: list[int], cands, starts, vp_len, vp_all,
                 end_pos) -> list[int]:
         """FALCON's refineLocalTourHGrid: per refined frontier one of its candidate viewpoints, by a
-        layered shortest path from the drone whose last layer leads to the next node."""
+        layered shortest path from the drone whose last layer leads to the next node, every edge
+        in FALCON's seconds (``falcon_path_cost``): the first with the searched length and the
+        drone's velocity, the later ones straight (FALCON: A* through unknown space), the last to
+        the node without a yaw term (FALCON's there turns to yaw 0 of the world frame: a
+        frame-dependent cost, left out)."""
         cfg = belief.cfg
-        vcfg, w_dir, far = cfg.vehicle, cfg.planner.w_dir, cfg.falcon.far_cost_m
-        v, yaw_rate = vcfg.v_max_mps, math.radians(vcfg.yaw_rate_max_dps)
+        vcfg, zs, far = cfg.vehicle, cfg.falcon.z_speed_mps, cfg.falcon.far_cost_m
+        v = vcfg.v_max_mps
         pos = np.asarray(belief.pose.xyz, dtype=float)
         layers_p = [vp_all[starts[k]:starts[k + 1]] for k in refined]
         layers_y = [np.array([fronts[k].viewpoints[i].yaw for i in cands[k]]) for k in refined]
         k0 = refined[0]
-        first = np.array([planner_cost(L, belief.pose.yaw, y, vcfg, w_dir, velocity=belief.velocity,
-                                       direction=p - pos)
-                          for L, y, p in zip(vp_len[starts[k0]:starts[k0 + 1]], layers_y[0], layers_p[0], strict=True)])
+        p0 = layers_p[0]
+        first = falcon_path_cost(vp_len[starts[k0]:starts[k0 + 1]], p0[:, 2] - pos[2], belief.pose.yaw, layers_y[0],
+                                 vcfg, zs, velocity=belief.velocity, direction=p0 - pos)
         if not np.isfinite(first).any():
-            first = far + np.linalg.norm(layers_p[0] - pos, axis=1) / v
+            first = far + np.linalg.norm(p0 - pos, axis=1) / v
         hops = []
         for a in range(1, len(refined)):
-            d = np.linalg.norm(layers_p[a - 1][:, None] - layers_p[a][None], axis=2) / v
-            dy = np.abs(wrap_angle(layers_y[a][None, :] - layers_y[a - 1][:, None]))
-            hops.append(np.maximum(d, dy / yaw_rate))
-        last = (np.linalg.norm(layers_p[-1] - end_pos, axis=1) / v if end_pos is not None
-                else np.zeros(len(layers_p[-1])))
+            pa, pb = layers_p[a - 1], layers_p[a]
+            d = np.linalg.norm(pa[:, None] - pb[None], axis=2)
+            hops.append(falcon_path_cost(d, pb[None, :, 2] - pa[:, None, 2], layers_y[a - 1][:, None],
+                                         layers_y[a][None, :], vcfg, zs))
+        pl = layers_p[-1]
+        last = (falcon_path_cost(np.linalg.norm(pl - end_pos, axis=1), end_pos[2] - pl[:, 2], 0.0, 0.0, vcfg, zs)
+                if end_pos is not None else np.zeros(len(pl)))
         choice, _ = layered_path(first, hops, last)
         return choice
 
