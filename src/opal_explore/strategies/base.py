@@ -10,6 +10,7 @@ The types it reads and answers (``Belief``, ``Decision``, ``Target``, ``ReplanTr
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections import Counter
 from typing import Any
 
 from opal_explore.belief import Belief, Decision, ReplanTriggers, Target
@@ -70,3 +71,23 @@ class Strategy(ABC):
     def summary(self) -> dict[str, Any]:
         """Strategy-specific counters for metrics.json."""
         return {}
+
+
+class CountingStrategy(Strategy):
+    """A strategy that counts its work in ``counters`` (metrics.json's ``strategy``, sorted);
+    ``count_tour`` keeps the tour solver's bookkeeping (which solver, fallbacks) in one place."""
+
+    def __init__(self) -> None:
+        self.counters: Counter[str] = Counter()
+
+    def count_tour(self, tour, rec: dict[str, Any] | None = None) -> None:
+        """Count a solved tour (``planning.tsp.Tour``): its solver, and a fallback with its reason
+        (also in the decision record ``rec``, when given)."""
+        self.counters[f"tsp_{tour.solver}"] += 1
+        if tour.fallback:
+            self.counters["tsp_fallbacks"] += 1
+            if rec is not None:
+                rec["tsp_fallback"] = tour.fallback
+
+    def summary(self) -> dict[str, Any]:
+        return {k: int(v) for k, v in sorted(self.counters.items())}

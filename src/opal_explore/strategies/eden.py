@@ -26,7 +26,6 @@ blocked edges retried a few at a time every few decisions).
 from __future__ import annotations
 
 import math
-from collections import Counter
 from typing import Any
 
 import numpy as np
@@ -39,7 +38,7 @@ from opal_explore.geometry import wrap_angle
 from opal_explore.grid import HALF_NEIGHBOURS, GridSpec, block_view
 from opal_explore.planning.search import segment_free
 from opal_explore.planning.tsp import solve_open_tour
-from opal_explore.strategies.base import Strategy, near_end_flight
+from opal_explore.strategies.base import CountingStrategy, near_end_flight
 from opal_explore.strategies.common import (
     begin_decision,
     finish,
@@ -242,12 +241,12 @@ def moving_direction(belief: Belief, min_speed_mps: float = 0.01) -> np.ndarray 
     return last_direction(belief)
 
 
-class EdenStrategy(Strategy):
+class EdenStrategy(CountingStrategy):
     name = "eden"
 
     def __init__(self) -> None:
+        super().__init__()
         self.graph: TopoGraph | None = None
-        self.counters: Counter[str] = Counter()
         self._last: tuple[int, np.ndarray, float] | None = None  # last target: frontier id, position, yaw
         self._reached: set[tuple[int, tuple[float, float, float]]] = set()  # viewpoints dropped as reached
 
@@ -379,7 +378,7 @@ class EdenStrategy(Strategy):
         return nearest_anywhere(belief, rec)
 
     def summary(self) -> dict[str, Any]:
-        out = {k: int(v) for k, v in sorted(self.counters.items())}
+        out = super().summary()
         if self.graph is not None:
             out["graph_nodes"] = len(self.graph.pos)
             out["graph_edges"] = sum(len(v) for v in self.graph.edges.values()) // 2

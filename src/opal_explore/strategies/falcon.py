@@ -38,7 +38,6 @@ At every decision:
 from __future__ import annotations
 
 import math
-from collections import Counter
 from typing import Any
 
 import numpy as np
@@ -54,7 +53,7 @@ from opal_explore.planning.block_search import block_path_length
 from opal_explore.planning.cost import falcon_path_cost
 from opal_explore.planning.sop import layered_path, solve_chain_sop, solve_fixed_end_path
 from opal_explore.planning.tsp import solve_open_tour
-from opal_explore.strategies.base import Strategy, near_end_flight
+from opal_explore.strategies.base import CountingStrategy, near_end_flight
 from opal_explore.strategies.common import (
     begin_decision,
     finish,
@@ -329,11 +328,11 @@ def assign_frontiers(zm: ZoneMap, points: np.ndarray) -> list[int | None]:
     return out
 
 
-class FalconStrategy(Strategy):
+class FalconStrategy(CountingStrategy):
     name = "falcon"
 
     def __init__(self) -> None:
-        self.counters: Counter[str] = Counter()
+        super().__init__()
         self.zones: ZoneMap | None = None
 
     def triggers(self, cfg: Config) -> ReplanTriggers:
@@ -407,10 +406,7 @@ class FalconStrategy(Strategy):
                                               escape_radius_m=cfg.planner.escape_radius_m)
         cp_cost = self._cp_matrix(zm, graph, comp, nodes, node_pos, pos, field, grid, cfg, belief.velocity)
         tour = solve_open_tour(cp_cost, cfg.tsp)
-        self.counters[f"tsp_{tour.solver}"] += 1
-        if tour.fallback:
-            self.counters["tsp_fallbacks"] += 1
-            rec["tsp_fallback"] = tour.fallback
+        self.count_tour(tour, rec)
         cp = [a - 1 for a in tour.order]  # node indices along the coverage path
         rec["cp_tour_kinds"] = [int(nodes[i]["kind"]) for i in cp[:8]]
 
@@ -616,7 +612,7 @@ class FalconStrategy(Strategy):
         return choice
 
     def summary(self) -> dict[str, Any]:
-        out = {k: int(v) for k, v in sorted(self.counters.items())}
+        out = super().summary()
         if self.zones is not None:
             out["zone_cells_relabelled"] = self.zones.cells_relabelled
             out["zone_edge_searches"] = self.zones.edge_searches

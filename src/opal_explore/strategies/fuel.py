@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from typing import Any
 
 import numpy as np
 
@@ -48,7 +47,7 @@ from opal_explore.geometry import wrap_angle
 from opal_explore.planning.cost import planner_cost
 from opal_explore.planning.search import GridPlanner, path_length, segment_free
 from opal_explore.planning.tsp import solve_open_tour
-from opal_explore.strategies.base import Strategy, near_end_flight
+from opal_explore.strategies.base import CountingStrategy, near_end_flight
 from opal_explore.strategies.common import (
     begin_decision,
     finish,
@@ -222,13 +221,13 @@ class PoseRow:
         return self.field if self.kind[i] == SEARCHED and self.source[i] == self.searches else None
 
 
-class FuelStrategy(Strategy):
+class FuelStrategy(CountingStrategy):
     name = "fuel"
 
     def __init__(self) -> None:
+        super().__init__()
         self._pairs: dict[tuple[PairKey, PairKey], float] = {}  # path length between best viewpoints
         self._hop_planner: GridPlanner | None = None  # the refinement's hop searches (keeps the pose row's field)
-        self.counters: Counter[str] = Counter()
 
     def triggers(self, cfg) -> ReplanTriggers:
         """FUEL's FSM (fast_exploration_fsm.cpp, numbers from algorithm.xml): re-plan when the
@@ -310,10 +309,7 @@ class FuelStrategy(Strategy):
                 cost[0, a] = planner_cost(row.length[vp_of[k]], yaw0, vp.yaw, vcfg, cfg.planner.w_dir,
                                           velocity=vel, direction=vp.pos - here)
             tour = solve_open_tour(cost, cfg.tsp)
-            self.counters[f"tsp_{tour.solver}"] += 1
-            if tour.fallback:
-                self.counters["tsp_fallbacks"] += 1
-                rec["tsp_fallback"] = tour.fallback
+            self.count_tour(tour, rec)
             order = [reach[a - 1] for a in tour.order]
             if row.exact(vp_of[order[0]]):
                 return order, tour
@@ -404,5 +400,3 @@ class FuelStrategy(Strategy):
         target.watch = [g.cells for g in belief.frontiers.active() if g.id != f.id]
         return Decision(action="go", target=target, record=rec)
 
-    def summary(self) -> dict[str, Any]:
-        return {k: int(v) for k, v in sorted(self.counters.items())}
