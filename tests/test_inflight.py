@@ -24,6 +24,7 @@ A = np.array([11.0, 2.0, 1.0])  # straight ahead along y = 2
 B = np.array([9.0, 5.0, 1.0])  # off to the side: the in-flight decision's new target
 PERIOD_S = 1.5
 THINK_S = 0.2  # wall time each in-flight decision sleeps
+SLOW_THINK_S = 1.0  # ... in the comparison of thinking at once and thinking slowly
 
 
 class Scripted(Strategy):
@@ -112,11 +113,13 @@ def test_in_flight_planning_is_not_waited_for(switched):
     assert mt["time_planning_in_flight_s"] >= n * THINK_S
     # the same flight thinking at once, then thinking slowly again, both in a process that has
     # flown it before (the first flight also loaded the kernels)
+    # (thinking 1 s a decision there, so that the wall-time noise of the decisions at rest on a
+    # loaded machine stays far below what waiting would add)
     quick = hall_mission(Scripted(think_s=0.0)).run().metrics
-    slow = hall_mission(Scripted()).run().metrics
+    slow = hall_mission(Scripted(think_s=SLOW_THINK_S)).run().metrics
     assert quick["time_exec_s"] == slow["time_exec_s"] == mt["time_exec_s"]
-    assert slow["time_compute_s"] - quick["time_compute_s"] < 0.5 * n * THINK_S  # not waited for
-    assert quick["time_planning_in_flight_s"] < slow["time_planning_in_flight_s"] - 0.5 * n * THINK_S
+    assert slow["time_compute_s"] - quick["time_compute_s"] < 0.5 * n * SLOW_THINK_S  # not waited for
+    assert quick["time_planning_in_flight_s"] < slow["time_planning_in_flight_s"] - 0.5 * n * SLOW_THINK_S
     # all planning: what was waited for at rest and, past it, at least the sleeps in flight
     assert mt["time_planning_s"] - mt["time_compute_s"] >= n * THINK_S - 1e-3
     assert 0.0 < mt["planning_in_flight_share"] <= 1.0

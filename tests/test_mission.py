@@ -111,7 +111,7 @@ def test_decisions_record_the_evidence(nfp_run):
         for f in d["frontiers"]:
             if f["id"] in d["vicinity_ids"]:
                 assert f["admissible"] is True and f["cost"] is not None
-                assert math.dist(f["average"], d["pose"][:3]) <= 10.0 + 1e-6
+                assert math.dist(f["average"], d["pose"][:3]) <= 10.0 + 2e-3  # both rounded to 1 mm or finer
         if d["gate"] == "branch" and not d["vicinity_ids"]:  # the pan left V empty: recovery or finish
             assert d["pan"] is True and (d["recovery_to"] is not None or d["chosen_id"] is None)
         elif d["gate"] == "branch":
