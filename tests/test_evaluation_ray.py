@@ -43,3 +43,24 @@ def test_ray_backend_gives_the_same_results_as_the_process_pool(tmp_path, monkey
         assert sorted(p.name for p in run.iterdir()) == sorted(p.name for p in twin.iterdir())
         if (run / "curve.csv").exists():
             assert (run / "curve.csv").read_bytes() == (twin / "curve.csv").read_bytes()
+
+
+def test_a_ray_address_that_does_not_answer_is_one_line_exit_2_before_anything_is_written(tmp_path, capsys):
+    import socket
+
+    from opal_explore.cli import main
+
+    with socket.socket() as s:  # a loopback port nobody listens on (bound, then freed)
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "q"
+    code = main(["bench", "--quiet", "--scenes", "office-small", "--methods", "opal-nfp@10", "--out", str(out),
+                 "--backend", "ray", "--address", f"127.0.0.1:{port}"])
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if ln]
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith("opal: error: --address 127.0.0.1:") and f"no Ray cluster answers at 127.0.0.1:{port}" in err[0]
+    assert not out.exists()
+    code = main(["bench", "--quiet", "--scenes", "office-small", "--methods", "opal-nfp@10", "--out", str(out),
+                 "--backend", "ray", "--address", "nohost"])
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if ln]
+    assert code == 2 and len(err) == 1 and "expected HOST:PORT" in err[0], err

@@ -270,6 +270,25 @@ class SceneFetchConfig:
 
 
 @dataclass
+class ScheduleConfig:
+    """How a sweep orders its runs and foresees its end (``evaluation/schedule.py``), and how
+    its Ray backend meets a cluster. Not a section of a mission's :class:`Config`: nothing here
+    changes what a run does. The cost model: one mission's wall seconds on one quiet core =
+    the method's factor × the scene's free volume (m³: voxels not occupied in the exploration
+    box); the factors are medians of wall_s / free volume over measured runs (docs/benchmarks.md,
+    2026-12-20), and a sweep rescales them by what its own finished runs took."""
+
+    opal_s_per_m3: float = 0.030  # OPAL without a model (opal-nf@R, opal-nfp@R, nearest)
+    model_s_per_m3: float = 0.060  # OPAL with a model selector (opal-v/of/l@R): the answers' latency on top
+    eden_s_per_m3: float = 0.030
+    falcon_s_per_m3: float = 0.060
+    fuel_s_per_m3: float = 0.120
+    oracle_s_per_m3: float = 0.060  # planning on the observable set before the flight included
+    ray_probe_timeout_s: float = 5.0  # a Ray address that does not accept a connection this long: exit 2
+    ray_node_lost_retries: int = 2  # a run whose Ray node or worker died goes to another this often
+
+
+@dataclass
 class Config:
     profile: str = "falcon-sim"
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)

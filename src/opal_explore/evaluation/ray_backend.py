@@ -1,10 +1,20 @@
 """The Ray backend of a sweep: the same runs as Ray tasks (one CPU each) on a local instance or
-a cluster; run folders come back as bytes, so workers need no shared file system."""
+a cluster; run folders come back as bytes, so workers need no shared file system.
+
+A cluster address is checked when the backend is made, before the sweep writes anything: an
+address that does not accept a connection within ``ScheduleConfig.ray_probe_timeout_s`` is one
+line and exit 2 (``ray.init`` itself would wait minutes). A run whose node or worker process
+died (``NodeDiedError``, ``WorkerCrashedError``: a node stopped or lost mid-sweep) goes to the
+cluster again, up to ``ray_node_lost_retries`` times, then it is recorded as failed (rerun with
+``--retry-failed``); nothing of a lost attempt reaches the store, since a run folder comes back
+only with a finished run, so a run is never recorded twice."""
 
 from __future__ import annotations
 
 import contextlib
+import os
 import shutil
+import socket
 import tempfile
 import time
 from collections import deque
@@ -12,7 +22,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from opal_explore.config import Config
+from opal_explore.config import Config, ScheduleConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.tasks import Runner, RunTask, TaskOutcome, execute, single_thread_env
 from opal_explore.world.scene import Scene
@@ -48,7 +58,7 @@ class RayBackend:
     """The same runs as Ray tasks (one CPU each) on a local instance or a cluster (``address``)."""
 
     def __init__(self, address: str | None = None, workers: int | None = None,
-                 time_limit_s: float | None = None) -> None:
+                 time_limit_s: float | None = None, schedule: ScheduleConfig | None = None) -> None:
         import importlib.util
 
         if importlib.util.find_spec("ray") is None:
@@ -56,7 +66,11 @@ class RayBackend:
         self.address = address
         self.workers = workers
         self.time_limit_s = time_limit_s
+        self.schedule = schedule or ScheduleConfig()
         self.startup_s = 0.0
+        self.capacity: int | None = workers  # runs at once: the cluster's CPUs once connected
+        self.retried = 0  # runs sent again after their node or worker was lost
+        probe_address(address, self.schedule.ray_probe_timeout_s)
 
     def run(self, tasks: list[RunTask], scenes: Mapping[str, Scene], cfg: Config,
             runner: Runner) -> Iterator[TaskOutcome]:
@@ -76,12 +90,14 @@ class RayBackend:
         remote = ray.remote(num_cpus=1, max_retries=0)(_ray_execute)
         refs = {name: ray.put(scene) for name, scene in scenes.items()}
         cfg_ref, runner_ref = ray.put(cfg), ray.put(runner)
-        capacity = self.workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self.capacity = self.workers or _cluster_cpus()
+        lost = (ray.exceptions.NodeDiedError, ray.exceptions.WorkerCrashedError)
         queue = deque(tasks)
+        attempts: dict[RunTask, int] = {}
         inflight: dict[Any, tuple[RunTask, float]] = {}
         try:
             while queue or inflight:
-                while queue and len(inflight) < capacity:
+                while queue and len(inflight) < self.capacity:
                     task = queue.popleft()
                     ref = remote.remote(task, [task.scene, refs[task.scene]], cfg_ref, runner_ref)
                     deadline = time.monotonic() + self.time_limit_s if self.time_limit_s else float("inf")
@@ -94,6 +110,12 @@ class RayBackend:
                     try:
                         yield ray.get(ref)
                     except ray.exceptions.RayError as exc:
+                        if isinstance(exc, lost) and attempts.get(task, 0) < self.schedule.ray_node_lost_retries:
+                            attempts[task] = attempts.get(task, 0) + 1
+                            self.retried += 1
+                            queue.appendleft(task)  # to another worker, first in line
+                            self.capacity = self.workers or _cluster_cpus()
+                            continue
                         text = str(exc).strip().splitlines()
                         yield TaskOutcome(task, "failed", kind="worker_died",
                                           error=f"Ray: {type(exc).__name__}: {text[0] if text else ''}")
@@ -111,3 +133,53 @@ class RayBackend:
                     ray.cancel(ref, force=True)
             if started_here:
                 ray.shutdown()
+
+
+def _cluster_cpus() -> int:
+    """CPUs of the cluster's live nodes (a node lost a moment ago may still be listed)."""
+    import ray
+
+    alive = [n for n in ray.nodes() if n.get("Alive")]
+    cpus = sum(float(n.get("Resources", {}).get("CPU", 0.0)) for n in alive) if alive else \
+        float(ray.cluster_resources().get("CPU", 1))
+    return max(1, int(cpus))
+
+
+def _host_port(address: str) -> tuple[str, int] | None:
+    """``host:port`` of a cluster address (``ray://`` client addresses too), None if none."""
+    text = address.split("://", 1)[-1].rstrip("/")
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit():
+        return None
+    return host.strip("[]") or "127.0.0.1", int(port)
+
+
+def probe_address(address: str | None, timeout_s: float) -> None:
+    """OpalInputError (one line) when the Ray cluster the sweep would join does not answer: its
+    address (``auto``: the one Ray finds, from ``RAY_ADDRESS`` or the last ``ray start``) does
+    not accept a connection within ``timeout_s``. No address and no ``RAY_ADDRESS``: a local
+    instance starts, nothing to check."""
+    given = address or os.environ.get("RAY_ADDRESS") or None
+    if given is None or given == "local":
+        return
+    where = given
+    if given == "auto":
+        try:
+            from ray._private.services import canonicalize_bootstrap_address
+
+            where = canonicalize_bootstrap_address("auto") or ""
+        except Exception as exc:  # no cluster found (ConnectionError), or Ray's internals moved
+            text = str(exc).strip().splitlines()
+            raise OpalInputError(f"--address auto: no running Ray cluster found "
+                                 f"({text[0] if text else type(exc).__name__}); start one with 'ray start "
+                                 "--head' or give its address") from exc
+    hp = _host_port(where)
+    if hp is None:
+        raise OpalInputError(f"--address {given!r}: expected HOST:PORT (or ray://HOST:PORT, or auto)")
+    try:
+        with socket.create_connection(hp, timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise OpalInputError(f"--address {given}: no Ray cluster answers at {hp[0]}:{hp[1]} "
+                             f"({exc.strerror or type(exc).__name__}, {timeout_s:g} s): is 'ray start --head' "
+                             "running there, and the port open?") from exc

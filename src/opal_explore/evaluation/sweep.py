@@ -29,6 +29,7 @@ from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.experiments import Experiment, canonical_method, check_methods, dedupe
 from opal_explore.evaluation.pool import ProcessPoolBackend
 from opal_explore.evaluation.ray_backend import RayBackend
+from opal_explore.evaluation.schedule import StudyClock, estimate_seconds, format_eta, longest_first
 from opal_explore.evaluation.store import (
     ResultStore,
     RunRecord,
@@ -89,6 +90,7 @@ class SweepSummary:
     left_out: dict[str, str]  # methods skipped as missing -> reason
     wall_s: float = 0.0
     interrupted: bool = False
+    retried: int = 0  # runs sent again after their Ray node or worker was lost (each recorded once)
     # harness accounting (benchmarks/sweep.py): seconds
     setup_s: float = 0.0  # parent: scenes, starts, store checks before the first run
     store_s: float = 0.0  # parent: recording finished runs and rewriting results.csv
@@ -215,6 +217,8 @@ def _run_locked(req: SweepRequest, runner: Runner, say: Callable[[str], None], s
 
     scenes = {name: scene for name, (_, scene) in loaded.items()}
     pending = _pending(req, store, definition, scenes, runnable, records)
+    estimates = estimate_seconds(pending, scenes, records)
+    pending = longest_first(pending, estimates)
     keys = {(s, m, r) for s in scenes for m in runnable for r in range(req.runs)}
     total = len(keys)
 
@@ -237,7 +241,7 @@ def _run_locked(req: SweepRequest, runner: Runner, say: Callable[[str], None], s
     if pending and runner is default_runner and not warmup.is_warm():
         warmup.warm_up(say=say)  # once here, two processes at once; the workers then load them
     if pending:
-        _fly(req, backend, pending, scenes, cfg, runner, store, definition, records, summary, counts, say)
+        _fly(req, backend, pending, estimates, scenes, cfg, runner, store, definition, records, summary, counts, say)
     summary.done, summary.failed = counts()
     summary.wall_s = time.perf_counter() - t_start
     summary.parent_cpu_s = time.process_time() - cpu_start
@@ -284,19 +288,27 @@ def _pending(req: SweepRequest, store: ResultStore, definition: SweepDefinition,
     return pending
 
 
-def _fly(req: SweepRequest, backend: Any, pending: list[RunTask], scenes: dict[str, Scene], cfg: Config,
-         runner: Runner, store: ResultStore, definition: SweepDefinition, records: dict,
-         summary: SweepSummary, counts: Callable[[], tuple[int, int]], say: Callable[[str], None]) -> None:
-    """Run the pending tasks on the backend, recording each outcome as it comes (results.csv
-    rewritten each time); Ctrl-C stops the sweep with what is recorded kept."""
+def _fly(req: SweepRequest, backend: Any, pending: list[RunTask], estimates: dict[tuple[str, str, int], float],
+         scenes: dict[str, Scene], cfg: Config, runner: Runner, store: ResultStore, definition: SweepDefinition,
+         records: dict, summary: SweepSummary, counts: Callable[[], tuple[int, int]],
+         say: Callable[[str], None]) -> None:
+    """Run the pending tasks on the backend (in the order given: longest first), recording each
+    outcome as it comes (results.csv rewritten each time); the progress bar shows the ETA of
+    ``schedule.StudyClock``. Ctrl-C stops the sweep with what is recorded kept."""
+    clock = StudyClock(estimates, getattr(backend, "workers", None) or 1)
+
+    def status() -> str:
+        d, f = counts()
+        workers = getattr(backend, "capacity", None) or getattr(backend, "workers", None)
+        return f"{d} done, {f} failed, {format_eta(clock.eta_s(workers))}"
+
     bar = None
     if req.progress:
         from tqdm import tqdm
 
         done0, failed0 = counts()
-        bar = tqdm(total=summary.total, initial=done0 + failed0, desc=f"{done0} done, {failed0} failed",
-                   unit="run", mininterval=0.5,
-                   bar_format="runs {n}/{total} |{bar}| {desc} [{elapsed}<{remaining}]")
+        bar = tqdm(total=summary.total, initial=done0 + failed0, desc=status(), unit="run", mininterval=0.5,
+                   bar_format="runs {n}/{total} |{bar}| {desc} [{elapsed}]")
     try:
         with contextlib.closing(backend.run(pending, scenes, cfg, runner)) as outcomes:
             for outcome in outcomes:
@@ -308,11 +320,11 @@ def _fly(req: SweepRequest, backend: Any, pending: list[RunTask], scenes: dict[s
                 summary.ran += 1
                 summary.runner_s += outcome.runner_s
                 summary.worker_overhead_s += max(0.0, outcome.task_s - outcome.runner_s)
+                clock.finished(rec.key, outcome.runner_s)
                 if rec.status == "failed":
                     say(f"run failed: {rec.scene} / {rec.method} / run {rec.run}: {rec.error}")
                 if bar is not None:
-                    d, f = counts()
-                    bar.set_description_str(f"{d} done, {f} failed", refresh=False)
+                    bar.set_description_str(status(), refresh=False)
                     bar.update(1)
     except KeyboardInterrupt:
         summary.interrupted = True
@@ -320,6 +332,9 @@ def _fly(req: SweepRequest, backend: Any, pending: list[RunTask], scenes: dict[s
         if bar is not None:
             bar.close()
         summary.worker_startup_s = backend.startup_s
+        summary.retried = getattr(backend, "retried", 0)
+        if summary.retried:
+            say(f"{summary.retried} run(s) sent to another worker after their Ray node or worker was lost")
 
 
 def _record(store: ResultStore, outcome: TaskOutcome) -> RunRecord:

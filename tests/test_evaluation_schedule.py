@@ -1,0 +1,102 @@
+"""A sweep's order and its ETA (evaluation/schedule.py, issue 19 item 4): longest missions first
+within each run index, the cost model rescaled by measured runs, and the clock's arithmetic."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fake_sweep import fake_runner, request
+from opal_explore.config import ScheduleConfig
+from opal_explore.evaluation import schedule
+from opal_explore.evaluation.schedule import (
+    StudyClock,
+    estimate_seconds,
+    format_eta,
+    free_volume_m3,
+    longest_first,
+    method_factor,
+)
+from opal_explore.evaluation.store import RunRecord
+from opal_explore.evaluation.sweep import run_sweep
+from opal_explore.evaluation.tasks import RunTask
+from opal_explore.grid import GridSpec
+from opal_explore.world.scene import Scene
+
+
+def _scene(name: str, free_voxels: int) -> Scene:
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (10, 10, 10))
+    occupied = np.ones(grid.shape, dtype=bool)
+    occupied.reshape(-1)[:free_voxels] = False
+    return Scene(name=name, grid=grid, occupied=occupied, colors=None, starts=np.zeros((1, 3)), source="test")
+
+
+def _task(scene: str, method: str, run: int) -> RunTask:
+    return RunTask(scene=scene, method=method, run=run, start_index=run, start_xyz=(0.0, 0.0, 0.0), seed=run,
+                   out="/nowhere")
+
+
+def test_free_volume_and_the_method_factors():
+    assert free_volume_m3(_scene("a", 400)) == pytest.approx(0.4)  # 400 voxels of 1 litre
+    cfg = ScheduleConfig()
+    assert method_factor("opal-nfp@10", cfg) == method_factor("opal-nf@global", cfg) == cfg.opal_s_per_m3
+    assert method_factor("opal-v@3.5", cfg) == cfg.model_s_per_m3
+    assert method_factor("falcon", cfg) == cfg.falcon_s_per_m3
+    assert method_factor("eden", cfg) == cfg.eden_s_per_m3
+    assert method_factor("oracle", cfg) == cfg.oracle_s_per_m3
+
+
+def test_estimates_follow_the_model_and_are_rescaled_by_measured_runs():
+    cfg = ScheduleConfig(opal_s_per_m3=10.0, falcon_s_per_m3=30.0)
+    scenes = {"big": _scene("big", 800), "small": _scene("small", 200)}
+    tasks = [_task(s, m, r) for r in range(2) for s in scenes for m in ("opal-nfp@10", "falcon")]
+    est = estimate_seconds(tasks, scenes, {}, cfg)
+    assert est[("big", "opal-nfp@10", 0)] == pytest.approx(8.0)  # 10 s/m³ × 0.8 m³
+    assert est[("small", "falcon", 1)] == pytest.approx(6.0)  # 30 s/m³ × 0.2 m³
+    # Measured: big/opal-nfp@10 took 16 and 20 s (twice and 2.5 times the model): that cell gets the
+    # median of its runs, the others the model times the median ratio (2.25).
+    records = {("big", "opal-nfp@10", r): RunRecord("big", "opal-nfp@10", r, "done", metrics={"wall_s": w})
+               for r, w in ((5, 16.0), (6, 20.0))}
+    records[("big", "falcon", 7)] = RunRecord("big", "falcon", 7, "failed", error="boom")  # not a measure
+    est = estimate_seconds(tasks, scenes, records, cfg)
+    assert est[("big", "opal-nfp@10", 0)] == pytest.approx(18.0)
+    assert est[("small", "falcon", 0)] == pytest.approx(6.0 * 2.25)
+    assert est[("big", "falcon", 1)] == pytest.approx(24.0 * 2.25)
+
+
+def test_longest_first_within_each_run_index():
+    tasks = [_task("s", m, r) for r in range(2) for m in ("a", "b", "c")]
+    est = {("s", "a", 0): 1.0, ("s", "b", 0): 5.0, ("s", "c", 0): 3.0,
+           ("s", "a", 1): 2.0, ("s", "b", 1): 2.0, ("s", "c", 1): 9.0}
+    order = [(t.method, t.run) for t in longest_first(tasks, est)]
+    assert order == [("b", 0), ("c", 0), ("a", 0), ("c", 1), ("a", 1), ("b", 1)]  # ties keep their order
+
+
+def test_the_clock_rescales_the_work_left_by_the_finished_runs(monkeypatch):
+    now = [100.0]
+    monkeypatch.setattr(schedule.time, "monotonic", lambda: now[0])
+    clock = StudyClock({("s", "a", 0): 40.0, ("s", "b", 0): 20.0, ("s", "c", 0): 20.0}, workers=2)
+    assert clock.eta_s() == pytest.approx(40.0)  # 80 s of work on 2 workers
+    now[0] += 30.0
+    clock.finished(("s", "c", 0), 30.0)  # took 1.5 times its estimate
+    assert clock.ratio == pytest.approx(1.5)
+    assert clock.eta_s() == pytest.approx(1.5 * 80.0 / 2 - 30.0)
+    assert clock.eta_s(workers=1) == pytest.approx(1.5 * 80.0 - 30.0)
+    now[0] += 1000.0
+    assert clock.eta_s() == 0.0
+    assert format_eta(125.0).startswith("ETA 2m05s (") and format_eta(7300).startswith("ETA 2h01m (")
+
+
+def test_a_sweep_flies_the_longest_missions_of_each_run_first(tmp_path, monkeypatch):
+    log = tmp_path / "calls.jsonl"
+    monkeypatch.setenv("FAKE_CALLS", str(log))
+    # falcon's factor is above OPAL's: on the same scene its runs go first
+    assert method_factor("falcon", ScheduleConfig()) > method_factor("opal-nfp@10", ScheduleConfig())
+    summary = run_sweep(request(tmp_path / "q", methods=("opal-nfp@10", "falcon"), runs=2, workers=1),
+                        runner=fake_runner, log=lambda s: None)
+    assert (summary.done, summary.failed) == (4, 0)
+    calls = [json.loads(line) for line in log.read_text().splitlines()]
+    assert [(c["method"], c["seed"]) for c in calls] == [("falcon", 0), ("opal-nfp@10", 0),
+                                                         ("falcon", 1), ("opal-nfp@10", 1)]
