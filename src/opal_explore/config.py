@@ -280,9 +280,9 @@ class ScheduleConfig:
 
     opal_s_per_m3: float = 0.030  # OPAL without a model (opal-nf@R, opal-nfp@R, nearest)
     model_s_per_m3: float = 0.060  # OPAL with a model selector (opal-v/of/l@R): the answers' latency on top
-    eden_s_per_m3: float = 0.030
-    falcon_s_per_m3: float = 0.060
-    fuel_s_per_m3: float = 0.120
+    eden_s_per_m3: float = 0.020
+    falcon_s_per_m3: float = 0.040
+    fuel_s_per_m3: float = 0.080
     oracle_s_per_m3: float = 0.060  # planning on the observable set before the flight included
     ray_probe_timeout_s: float = 5.0  # a Ray address that does not accept a connection this long: exit 2
     ray_node_lost_retries: int = 2  # a run whose Ray node or worker died goes to another this often
