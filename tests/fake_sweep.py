@@ -5,7 +5,9 @@ AUC and d_max can be computed by hand). Sweep workers are separate processes and
 import it by name: the runner must live at module level in a module of its own, not in a test.
 
 Environment switches: FAKE_CALLS (a file each call is logged to), FAKE_SLEEP_S, FAKE_FAIL,
-FAKE_HANG, FAKE_DIE ("method:seed": raise, hang mid-write, or kill the worker on that run).
+FAKE_HANG, FAKE_DIE ("method:seed": raise, hang mid-write, or kill the worker on that run),
+FAKE_DIE_ONCE ("method:seed:FLAGFILE": kill the worker on that run unless FLAGFILE exists, which
+the dying call creates: the run's next attempt finishes).
 """
 
 from __future__ import annotations
@@ -60,6 +62,10 @@ def fake_runner(scene, method, cfg, *, start_index=None, start_xyz=None, seed=0,
         if os.environ.get("FAKE_HANG") == f"{method}:{seed}":  # killed mid-write
             time.sleep(60)
         if os.environ.get("FAKE_DIE") == f"{method}:{seed}":
+            os._exit(3)
+        once = os.environ.get("FAKE_DIE_ONCE", "").split(":", 2)
+        if once[:2] == [method, str(seed)] and not Path(once[2]).exists():
+            Path(once[2]).touch()
             os._exit(3)
         write_csv(Path(stage) / "curve.csv", ["distance_m", "time_s", "coverage_pct"],
                   [(f"{a:.4f}", f"{a:.4f}", f"{b:.4f}") for a, b in zip(d, c, strict=True)])

@@ -45,6 +45,22 @@ def test_ray_backend_gives_the_same_results_as_the_process_pool(tmp_path, monkey
             assert (run / "curve.csv").read_bytes() == (twin / "curve.csv").read_bytes()
 
 
+def test_a_run_whose_ray_worker_died_is_sent_again_and_recorded_once(tmp_path):
+    flag = tmp_path / "died-once"
+    path = os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": path, "FAKE_DIE_ONCE": f"opal-nf@global:1:{flag}"}})
+    try:
+        summary = run_sweep(request(tmp_path / "ray", runs=3, backend="ray"), runner=fake_runner, log=lambda s: None)
+    finally:
+        ray.shutdown()
+    assert flag.exists()  # the worker did die mid-run
+    assert (summary.done, summary.failed, summary.retried, summary.ran) == (6, 0, 1, 6)
+    rows = read_results_csv(tmp_path / "ray" / "results.csv")
+    assert sorted((r["method"], r["run"], r["status"]) for r in rows) == sorted(
+        (m, str(k), "done") for m in ("opal-nfp@10", "opal-nf@global") for k in range(3))
+
+
 def test_a_ray_address_that_does_not_answer_is_one_line_exit_2_before_anything_is_written(tmp_path, capsys):
     import socket
 

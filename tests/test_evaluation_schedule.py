@@ -92,11 +92,11 @@ def test_the_clock_rescales_the_work_left_by_the_finished_runs(monkeypatch):
 def test_a_sweep_flies_the_longest_missions_of_each_run_first(tmp_path, monkeypatch):
     log = tmp_path / "calls.jsonl"
     monkeypatch.setenv("FAKE_CALLS", str(log))
-    # falcon's factor is above OPAL's: on the same scene its runs go first
-    assert method_factor("falcon", ScheduleConfig()) > method_factor("opal-nfp@10", ScheduleConfig())
-    summary = run_sweep(request(tmp_path / "q", methods=("opal-nfp@10", "falcon"), runs=2, workers=1),
+    # OPAL's factor is above EDEN's (its pans): on the same scene its runs go first
+    assert method_factor("opal-nfp@10", ScheduleConfig()) > method_factor("eden", ScheduleConfig())
+    summary = run_sweep(request(tmp_path / "q", methods=("eden", "opal-nfp@10"), runs=2, workers=1),
                         runner=fake_runner, log=lambda s: None)
     assert (summary.done, summary.failed) == (4, 0)
     calls = [json.loads(line) for line in log.read_text().splitlines()]
-    assert [(c["method"], c["seed"]) for c in calls] == [("falcon", 0), ("opal-nfp@10", 0),
-                                                         ("falcon", 1), ("opal-nfp@10", 1)]
+    assert [(c["method"], c["seed"]) for c in calls] == [("opal-nfp@10", 0), ("eden", 0),
+                                                         ("opal-nfp@10", 1), ("eden", 1)]
