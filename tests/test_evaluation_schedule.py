@@ -74,18 +74,24 @@ def test_longest_first_within_each_run_index():
     assert order == [("b", 0), ("c", 0), ("a", 0), ("c", 1), ("a", 1), ("b", 1)]  # ties keep their order
 
 
-def test_the_clock_rescales_the_work_left_by_the_finished_runs(monkeypatch):
+def test_the_clock_lays_the_runs_left_on_the_workers(monkeypatch):
     now = [100.0]
     monkeypatch.setattr(schedule.time, "monotonic", lambda: now[0])
-    clock = StudyClock({("s", "a", 0): 40.0, ("s", "b", 0): 20.0, ("s", "c", 0): 20.0}, workers=2)
-    assert clock.eta_s() == pytest.approx(40.0)  # 80 s of work on 2 workers
-    now[0] += 30.0
-    clock.finished(("s", "c", 0), 30.0)  # took 1.5 times its estimate
+    order = [("s", "a", 0), ("s", "b", 0), ("s", "c", 0), ("s", "d", 0)]
+    est = dict(zip(order, (40.0, 30.0, 20.0, 10.0), strict=True))
+    clock = StudyClock(order, est, workers=2)
+    # a and b start; c goes to b's worker at 30 s, d to a's at 40 s: the last ends at 50 s
+    assert clock.eta_s() == pytest.approx(50.0)
+    now[0] += 45.0  # b finished late, at 45 s (1.5 times its estimate); c starts now
+    clock.finished(("s", "b", 0), 45.0)
     assert clock.ratio == pytest.approx(1.5)
-    assert clock.eta_s() == pytest.approx(1.5 * 80.0 / 2 - 30.0)
-    assert clock.eta_s(workers=1) == pytest.approx(1.5 * 80.0 - 30.0)
-    now[0] += 1000.0
-    assert clock.eta_s() == 0.0
+    # a is late (60 s expected, 45 s gone: 15 s left), then d (15 s): 30 s; c: 30 s
+    assert clock.eta_s() == pytest.approx(30.0)
+    assert clock.eta_s(workers=1) == pytest.approx(30.0)  # both in flight already
+    now[0] += 1000.0  # everything in flight overdue: d is left to fly, on the first worker free
+    assert clock.eta_s() == pytest.approx(15.0)
+    clock.finished(("s", "a", 0), 1045.0)
+    assert clock.eta_s() == pytest.approx(clock.ratio * 10.0)  # d started at once, nothing gone yet
     assert format_eta(125.0).startswith("ETA 2m05s (") and format_eta(7300).startswith("ETA 2h01m (")
 
 

@@ -18,8 +18,11 @@ ratio (the machine's speed today). The ETA does the same with the runs that fini
 
 from __future__ import annotations
 
+import contextlib
+import heapq
 import statistics
 import time
+from collections import deque
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -86,35 +89,54 @@ def longest_first(tasks: list[RunTask], estimates: Mapping[Key, float]) -> list[
 
 
 class StudyClock:
-    """The ETA of a sweep: the estimated work left, rescaled by how the finished runs compared
-    with their estimates, over the workers (the longest-first order packs them nearly evenly).
+    """The ETA of a sweep: its remaining runs laid out on the workers as the backends hand them
+    out (in order, each to the first worker free), at the estimated durations rescaled by how
+    the finished runs compared with theirs.
 
-    ``eta_s = max(0, ratio · Σ estimates / W − elapsed)``, ``ratio`` = Σ runner seconds of the
-    finished runs / Σ of their estimates (1 before the first), ``elapsed`` since the clock began
-    (the first runs' start): every worker is taken as busy since then, so the runs in flight
-    count as far along as they are without the sweep knowing when each began."""
+    The clock follows the dispatch: the first W runs start when it starts, and each finished run
+    frees its worker for the next in the order. A run in flight is expected to end ``ratio ·
+    estimate`` after its start (or now, when it is already late), ``ratio`` = Σ runner seconds
+    of the finished runs / Σ of their estimates (1 before the first); the queue is then dealt to
+    the earliest free worker, and the ETA is when the last one ends."""
 
-    def __init__(self, estimates: Mapping[Key, float], workers: int) -> None:
+    def __init__(self, order: Iterable[Key], estimates: Mapping[Key, float], workers: int) -> None:
         self.estimates = dict(estimates)
         self.workers = max(1, workers)
-        self.t0 = time.monotonic()
+        self.queue: deque[Key] = deque(order)
+        self.running: dict[Key, float] = {}  # key -> when it started (time.monotonic)
         self._est_done = 0.0
         self._actual_done = 0.0
+        self._fill(self.workers)
 
-    def finished(self, key: Key, runner_s: float) -> None:
+    def _fill(self, workers: int) -> None:
+        now = time.monotonic()
+        while self.queue and len(self.running) < workers:
+            self.running[self.queue.popleft()] = now
+
+    def finished(self, key: Key, runner_s: float, workers: int | None = None) -> None:
+        """A run ended (done or failed) after ``runner_s`` seconds in its worker."""
+        if self.running.pop(key, None) is None:
+            with contextlib.suppress(ValueError):
+                self.queue.remove(key)  # ended before the clock saw it start
         est = self.estimates.get(key, 0.0)
         if est > 0 and runner_s > 0:
             self._est_done += est
             self._actual_done += runner_s
+        self._fill(max(1, workers or self.workers))
 
     @property
     def ratio(self) -> float:
         return self._actual_done / self._est_done if self._est_done > 0 else 1.0
 
     def eta_s(self, workers: int | None = None) -> float:
-        w = max(1, min(workers or self.workers, len(self.estimates)))
-        total = self.ratio * sum(self.estimates.values()) / w
-        return max(0.0, total - (time.monotonic() - self.t0))
+        w = max(1, workers or self.workers)
+        now, r = time.monotonic(), self.ratio
+        free = [max(0.0, r * self.estimates.get(k, 0.0) - (now - t)) for k, t in self.running.items()]
+        free += [0.0] * max(0, w - len(free))
+        heapq.heapify(free)
+        for k in self.queue:
+            heapq.heappush(free, heapq.heappop(free) + r * self.estimates.get(k, 0.0))
+        return max(free) if free else 0.0
 
 
 def format_eta(seconds: float) -> str:

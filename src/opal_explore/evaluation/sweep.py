@@ -234,7 +234,9 @@ def _run_locked(req: SweepRequest, runner: Runner, say: Callable[[str], None], s
     say(f"sweep {req.out}: {len(scenes)} scenes x {len(runnable)} methods x {req.runs} runs = {total} runs; "
         f"{done0} done, {failed0} failed before; {len(pending)} to run"
         + (f" on {min(workers, len(pending))} workers" if workers and pending else "")
-        + (" on Ray" if req.backend == "ray" and pending else ""))
+        + (" on Ray" if req.backend == "ray" and pending else "")
+        + (f", longest first: about {sum(estimates.values()) / 60.0:.0f} min of missions (estimated)"
+           if pending else ""))
 
     summary = SweepSummary(out=req.out, total=total, done=done0, failed=failed0, ran=0, left_out=dict(missing),
                            setup_s=setup_s)
@@ -295,12 +297,14 @@ def _fly(req: SweepRequest, backend: Any, pending: list[RunTask], estimates: dic
     """Run the pending tasks on the backend (in the order given: longest first), recording each
     outcome as it comes (results.csv rewritten each time); the progress bar shows the ETA of
     ``schedule.StudyClock``. Ctrl-C stops the sweep with what is recorded kept."""
-    clock = StudyClock(estimates, getattr(backend, "workers", None) or 1)
+    def workers() -> int:
+        return getattr(backend, "capacity", None) or getattr(backend, "workers", None) or 1
+
+    clock = StudyClock([(t.scene, t.method, t.run) for t in pending], estimates, workers())
 
     def status() -> str:
         d, f = counts()
-        workers = getattr(backend, "capacity", None) or getattr(backend, "workers", None)
-        return f"{d} done, {f} failed, {format_eta(clock.eta_s(workers))}"
+        return f"{d} done, {f} failed, {format_eta(clock.eta_s(workers()))}"
 
     bar = None
     if req.progress:
@@ -320,7 +324,7 @@ def _fly(req: SweepRequest, backend: Any, pending: list[RunTask], estimates: dic
                 summary.ran += 1
                 summary.runner_s += outcome.runner_s
                 summary.worker_overhead_s += max(0.0, outcome.task_s - outcome.runner_s)
-                clock.finished(rec.key, outcome.runner_s)
+                clock.finished(rec.key, outcome.runner_s, workers())
                 if rec.status == "failed":
                     say(f"run failed: {rec.scene} / {rec.method} / run {rec.run}: {rec.error}")
                 if bar is not None:
