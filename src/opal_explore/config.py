@@ -277,14 +277,14 @@ class ScheduleConfig:
     the method's factor × the scene's free volume (m³: voxels not occupied in the exploration
     box). OPAL's factor is office-small's quiet 8.9 s over its 301 m³; the others keep the
     ratios of the medians of wall_s / free volume measured on office-small and simple_room
-    (2026-12-20, 24 runs, docs/benchmarks.md): EDEN 0.53 and FALCON 0.82 of OPAL's; FUEL
+    (2026-12-20, 24 runs, docs/benchmarks.md): EDEN 0.57 and FALCON 0.91 of OPAL's; FUEL
     (twice FALCON), the oracle and the model selectors are guesses. A sweep rescales them by
     what its own finished runs took."""
 
     opal_s_per_m3: float = 0.030  # OPAL without a model (opal-nf@R, opal-nfp@R, nearest)
     model_s_per_m3: float = 0.060  # OPAL with a model selector (opal-v/of/l@R): the answers' latency on top
-    eden_s_per_m3: float = 0.016
-    falcon_s_per_m3: float = 0.025
+    eden_s_per_m3: float = 0.017
+    falcon_s_per_m3: float = 0.027
     fuel_s_per_m3: float = 0.050
     oracle_s_per_m3: float = 0.060  # its flight is OPAL-like; planning on the observable set comes first
     ray_probe_timeout_s: float = 5.0  # a Ray address that does not accept a connection this long: exit 2
