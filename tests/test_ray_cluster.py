@@ -4,7 +4,7 @@ ports; a sweep through the CLI (``opal bench --backend ray --address``) of tiny 
 second node killed while it flies a run. The sweep must finish with every run done exactly once
 (its lost run sent to the head node), and a second invocation must find nothing to do.
 
-Opt-in (``pytest -m cluster``; about two minutes on a loaded 2-core machine): two Ray nodes
+Opt-in (``pytest -m cluster``; 67 s and about 3 min on the loaded 2-core machine): two Ray nodes
 start in 20-40 s and each Ray worker loads the kernels before its first mission.
 
 Only processes this test started are stopped: the two ``ray start --block`` processes (each in
