@@ -7,6 +7,11 @@ of pixel ``(r, c)`` is ``[1, -u, -v]`` with ``u = tan(hfov/2)·(2(c+0.5)/W − 1
 
 Both the renderer (``sensing``) and the map integration (``mapping``) cast these rays, so the
 model sits below both, beside ``world``: the robot's map needs no ground truth to know its camera.
+
+A turn in place sees, over its frames, a cylinder around one centre: :class:`CylinderSector` is
+a slice of it (columns a fixed azimuth step apart, each column the rays of a pinhole's centre
+column), with the attributes the column sweeps read, so that the renderer and the map sweep it
+as they sweep a frame (``sim.sensor.TurnSensor``).
 """
 
 from __future__ import annotations
@@ -101,6 +106,26 @@ class CameraModel:
     def n_rays(self) -> int:
         return self.width_px * self.height_px
 
+    def panorama_rows(self, oversample: int) -> np.ndarray:
+        """((H - 1) * oversample + 1,) the ``v`` of the rows of a turn's cylinder
+        (:class:`CylinderSector`): from the image's top row to its bottom row, ``oversample``
+        times as dense (the image's own rows among them), so that the cylinder sees no higher
+        and no lower than the frames."""
+        m = int(oversample)
+        edge = self._tan_half_v * (1.0 - 1.0 / self.height_px)
+        return np.linspace(-edge, edge, (self.height_px - 1) * m + 1)
+
+    def panorama_step_rad(self, oversample: int) -> float:
+        """Azimuth step of a turn's cylinder: the angle between the image's two centre columns
+        (the widest between neighbours) over ``oversample``, rounded down so that a whole number
+        of columns makes 360 degrees."""
+        step = 2.0 * math.atan(self._tan_half_h / self.width_px) / int(oversample)
+        return 2.0 * math.pi / math.ceil(2.0 * math.pi / step - 1e-9)
+
+    def edge_bearing_rad(self) -> float:
+        """Bearing of the outermost pixel columns' centres from the optical axis (either side)."""
+        return float(abs(self.pixel_bearings()[0]))
+
     def world_rays(self, yaw: float) -> np.ndarray:
         """(H*W, 3) rays ``R(yaw)·[1, -u, -v]`` in the world frame (not normalised)."""
         return self.ray_dirs @ yaw_matrix(yaw).T
@@ -137,6 +162,46 @@ class CameraModel:
         inside = ((z > 0.0) & (col >= 0.0) & (col < self.width_px) & (row >= 0.0)
                   & (row < self.height_px) & (dist >= self.min_range_m) & (dist <= self.max_range_m))
         return row, col, z, inside
+
+
+def cylinder_rays(n_cols: int, col_step_rad: float, v: np.ndarray) -> np.ndarray:
+    """Body-frame rays (H*n_cols, 3) of a cylinder sector, row-major: column ``c`` at bearing
+    ``(c + 0.5 - n_cols / 2) * col_step_rad`` (counter-clockwise, centred on the x axis), row
+    ``r`` the ray ``[cos b, sin b, -v[r]]`` (a pinhole's centre column turned by ``b``, so a
+    z-depth ``d`` is again the point ``p + R(yaw)·ray·d``, the horizontal distance times 1)."""
+    b = (np.arange(n_cols) + 0.5 - 0.5 * n_cols) * col_step_rad
+    vv, bb = np.meshgrid(np.asarray(v, dtype=np.float64), b, indexing="ij")
+    rays = np.empty((vv.size, 3), dtype=np.float64)
+    rays[:, 0] = np.cos(bb).ravel()
+    rays[:, 1] = np.sin(bb).ravel()
+    rays[:, 2] = -vv.ravel()
+    return rays
+
+
+class CylinderSector:
+    """``n_cols`` columns of the cylinder a turn in place covers, ``col_step_rad`` apart in
+    azimuth, centred on the body x axis, with the rows of ``camera``'s centre column
+    ``oversample`` times as dense (``camera.panorama_rows``). It has what the column sweeps read
+    of a :class:`CameraModel` (``unit_dirs``, ``ray_norms``, ``column_slope_step``, size, range),
+    so ``sim.sensor.render_into_map`` renders and integrates it like a frame. At most 90 degrees
+    wide: every column must look forward for the sweeps."""
+
+    def __init__(self, camera: CameraModel, n_cols: int, col_step_rad: float, oversample: int):
+        if n_cols < 1 or n_cols * col_step_rad > math.pi / 2 + 1e-12:
+            raise ValueError(f"a cylinder sector of {n_cols} columns {col_step_rad} rad apart")
+        v = camera.panorama_rows(oversample)
+        self.width_px = int(n_cols)
+        self.height_px = len(v)
+        self.min_range_m = camera.min_range_m
+        self.max_range_m = camera.max_range_m
+        self.ray_dirs = cylinder_rays(self.width_px, col_step_rad, v)
+        self.ray_norms = np.linalg.norm(self.ray_dirs, axis=1)
+        self.unit_dirs = np.ascontiguousarray(self.ray_dirs / self.ray_norms[:, None])
+        self.column_slope_step = column_slope_steps(self.unit_dirs, self.height_px, self.width_px)
+
+    @property
+    def n_rays(self) -> int:
+        return self.width_px * self.height_px
 
 
 def pose_xyz(pose: Pose) -> np.ndarray:

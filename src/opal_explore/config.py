@@ -255,6 +255,10 @@ class SimConfig:
     max_time_s: float = 3600.0  # simulated elapsed-time limit
     max_distance_m: float = 3000.0
     max_decisions: int = 5000  # decisions at rest and in flight
+    pan_panorama: bool = False  # a turn in place (pan, look-around) senses the cylinder its frames cover,
+    #                             each ray once, not every frame (sim.sensor.TurnSensor; docs/decisions.md)
+    panorama_col_oversample: int = 3  # the cylinder's columns per pinhole centre column step (azimuth)
+    panorama_row_oversample: int = 2  # and its rows per pinhole row step (elevation)
 
 
 @dataclass
@@ -326,6 +330,8 @@ class Config:
             "sim.splice_tries": self.sim.splice_tries,
             "sim.splice_step_s": self.sim.splice_step_s,
             "sim.stop_speed_mps": self.sim.stop_speed_mps,
+            "sim.panorama_col_oversample": self.sim.panorama_col_oversample,
+            "sim.panorama_row_oversample": self.sim.panorama_row_oversample,
         }
         for name, value in positive.items():
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):

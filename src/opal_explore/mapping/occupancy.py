@@ -118,7 +118,6 @@ class OccupancyMap:
         self._mark = np.zeros(size, dtype=np.uint8)
         # touched and newly-known voxels of one frame (frame_buffers), for one camera
         self._buffers: tuple[np.ndarray, np.ndarray] = (np.empty(0, dtype=np.int64),) * 2
-        self._buffers_key: tuple[int, float] | None = None
 
     # ------------------------------------------------------------------ queries
 
@@ -209,12 +208,11 @@ class OccupancyMap:
 
     def _frame_arrays(self, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
         """``(touched, newly)`` scratch of one frame, sized for ``camera``."""
-        key = (camera.n_rays, camera.max_range_m / self.grid.resolution)
-        if self._buffers_key != key:
-            per_ray = 5 + int(math.ceil(math.sqrt(3.0) * (key[1] + 1.0)))
-            cap = min(self.grid.size, camera.n_rays * per_ray)
-            self._buffers = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64))
-            self._buffers_key = key
+        s_max = camera.max_range_m / self.grid.resolution
+        per_ray = 5 + int(math.ceil(math.sqrt(3.0) * (s_max + 1.0)))
+        cap = min(self.grid.size, camera.n_rays * per_ray)
+        if self._buffers[0].shape[0] < cap:  # kept while large enough: cameras of a turn's
+            self._buffers = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64))  # sectors
         return self._buffers
 
     def frame_buffers(self, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:

@@ -48,7 +48,7 @@ from opal_explore.planning.trajectory import (
 )
 from opal_explore.sensing.raycast import render_depth, render_rgb
 from opal_explore.sim.collision import CollisionChecker
-from opal_explore.sim.sensor import render_into_map
+from opal_explore.sim.sensor import TurnSensor, render_into_map
 from opal_explore.strategies.base import Strategy
 from opal_explore.world.scene import Scene
 
@@ -207,8 +207,13 @@ class Mission:
                        "replans_periodic": 0, "corner_fallbacks": 0, "look_arounds": 0,
                        "decision_epochs": 0, "validation_fallbacks": 0, "stops": 0,
                        "decisions_in_flight": 0, "in_flight_keeps": 0, "in_flight_switches": 0,
-                       "in_flight_stops": 0, "splice_failures": 0, "replans_in_flight": 0}
+                       "in_flight_stops": 0, "splice_failures": 0, "replans_in_flight": 0,
+                       "frames_unchanged": 0}
         self._colliding = False
+        self._turn = (TurnSensor(self.camera, cfg.sim.panorama_col_oversample, cfg.sim.panorama_row_oversample)
+                      if cfg.sim.pan_panorama else None)
+        self._sensed: tuple[Pose, np.ndarray | None] | None = None  # the last pose sensed, its depth frame
+        self._rays_cast = 0  # rays rendered into the map
 
     # -- sensing ------------------------------------------------------------------------------
 
@@ -235,11 +240,21 @@ class Mission:
     def coverage_pct(self) -> float:
         return 100.0 * self._observable_known / max(1, self._observable_total)
 
-    def _frame(self, pose: Pose, state: str) -> None:
-        """Render a depth frame at the pose, integrate it, record curve and trajectory rows."""
+    def _frame(self, pose: Pose, state: str, turn: TurnSensor | None = None) -> None:
+        """Render a depth frame at the pose, integrate it, record curve and trajectory rows. A
+        frame at the pose sensed last is not rendered again (it would add no known voxel); one of
+        a turn in place with ``turn`` adds what it sees beyond the turn's earlier frames."""
         t0 = time.perf_counter()
-        depth, update = render_into_map(self.scene, self.camera, pose, self.omap)
-        self._absorb(update)
+        if self._sensed is not None and self._sensed[0] == pose:
+            self.counts["frames_unchanged"] += 1
+        else:
+            update = turn.sense(self.scene, pose, self.omap) if turn is not None else None
+            depth = None
+            if update is None:
+                depth, update = render_into_map(self.scene, self.camera, pose, self.omap)
+                self._rays_cast += self.camera.n_rays
+            self._absorb(update)
+            self._sensed = (pose, depth)
         self.clock.onboard_s += time.perf_counter() - t0
         self.counts["frames"] += 1
         t = self.clock.elapsed_s
@@ -251,6 +266,10 @@ class Mission:
         if self.progress is not None:
             self.progress(self.coverage_pct, self.distance_m, t)
         if self.observer is not None:
+            depth = self._sensed[1]
+            if depth is None:  # a turn's frame: the observer sees the camera's (outside the clocks)
+                depth = render_depth(self.scene, self.camera, pose)
+                self._sensed = (pose, depth)
             self.observer.frame(self, pose, state, depth)
 
     def _refresh_frontiers(self) -> None:
@@ -298,6 +317,9 @@ class Mission:
         frames on the motion clock. Returns "arrived" or "limit"."""
         t_local = 0.0
         m0 = self.clock.motion_s
+        turn = self._turn if state in ("pan", "recover") else None  # turns in place
+        if turn is not None:
+            turn.reset()
         while True:
             t_frame = self._next_frame_motion_s - m0
             if t_frame > traj.duration + 1e-9:
@@ -310,7 +332,7 @@ class Mission:
             p, yaw = traj.sample(t_local)
             self.pose = Pose.from_xyz(p, yaw)
             self._next_frame_motion_s += self._frame_dt
-            self._frame(self.pose, state)
+            self._frame(self.pose, state, turn)
             if self._limit_reason() is not None:
                 return "limit"
 
@@ -829,6 +851,8 @@ class Mission:
             "decision_epochs": self.counts["decision_epochs"],
             "compute_per_decision_median_ms": round(float(np.median(self._epoch_ms)), 3) if self._epoch_ms else 0.0,
             "frames": self.counts["frames"],
+            "frames_unchanged": self.counts["frames_unchanged"],
+            "rays_cast": self._rays_cast + (self._turn.rays_cast if self._turn is not None else 0),
             "replans": self.counts["replans"],
             "replans_periodic": self.counts["replans_periodic"],
             "time_planning_s": round(c.compute_s + self._planning_in_flight_s, 4),
