@@ -5,7 +5,9 @@ after a warm-up (kernels compiled or loaded, the panorama's sector cameras built
 interleaved; prints the medians, their ratio (panorama over frames), the rays each way and how
 far the known/unknown map of the panorama is from the frames' (voxels that differ, % of the
 frames' known voxels; the same pan's frames started 4.5 degrees later beside it: the frames'
-own spread). The pans start on an empty map (the take-off sphere only), the hardest case.
+own spread), and how far the log-odds move (median |difference| over the voxels both know, the
+share of those free in one map and occupied in the other, the median log-odds of the free voxels
+each way). The pans start on an empty map (the take-off sphere only), the hardest case.
 
 ``--flights``: opal-nfp@10 (``--method``) missions on ``--scenes`` x ``--starts``, frames and
 panorama with seed 0 and frames with seed 1 (the spread of two seeds of one method), one JSON line
@@ -82,7 +84,7 @@ def timing(args: argparse.Namespace) -> None:
     for base, poses in zip(bases, pans, strict=True):  # warm-up: every sector camera built, caches filled
         frames_way(copy.deepcopy(base), poses)
         panorama_way(copy.deepcopy(base), poses, sensor)
-    t_frames, t_pano, diffs, spread = [], [], [], []
+    t_frames, t_pano, diffs, spread, dl, flips, free_sat = [], [], [], [], [], [], []
     rays0 = sensor.rays_cast
     for rep in range(args.repeats):
         for base, poses in zip(bases, pans, strict=True):
@@ -99,6 +101,10 @@ def timing(args: argparse.Namespace) -> None:
             if rep == 0:
                 ka, kb = a.state != 0, b.state != 0
                 diffs.append(100.0 * float((ka != kb).sum()) / float(ka.sum()))
+                both = ka & kb
+                dl.append(float(np.median(np.abs(a.logodds[both] - b.logodds[both]))))
+                flips.append(100.0 * float((a.state[both] != b.state[both]).sum()) / float(both.sum()))
+                free_sat.append((float(np.median(a.logodds[a.state == 1])), float(np.median(b.logodds[b.state == 1]))))
                 c = copy.deepcopy(base)
                 frames_way(c, [Pose(q.x, q.y, q.z, q.yaw + math.radians(4.5)) for q in poses])
                 spread.append(100.0 * float((ka != (c.state != 0)).sum()) / float(ka.sum()))
@@ -113,6 +119,9 @@ def timing(args: argparse.Namespace) -> None:
         "rays_frames": len(pans[0]) * cam.n_rays, "rays_panorama": int(rays_pano),
         "known_differ_pct": [round(d, 3) for d in diffs],
         "frames_4p5deg_later_differ_pct": [round(d, 3) for d in spread],
+        "logodds_abs_diff_median": [round(d, 3) for d in dl],
+        "free_occupied_differ_pct": [round(d, 3) for d in flips],
+        "free_logodds_median_frames_panorama": [[round(x, 3) for x in f] for f in free_sat],
     }))
 
 
