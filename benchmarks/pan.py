@@ -10,8 +10,9 @@ share of those free in one map and occupied in the other, the median log-odds of
 each way). The pans start on an empty map (the take-off sphere only), the hardest case.
 
 ``--flights``: opal-nfp@10 (``--method``) missions on ``--scenes`` x ``--starts``, frames and
-panorama with seed 0 and frames with seed 1 (the spread of two seeds of one method), one JSON line
-per mission (``--out`` appends them to a file and skips the missions it holds), then a table.
+panorama (weighted, and with ``sim.panorama_weighted=false``) with seed 0 and frames with seed 1
+(the spread of two seeds of one method), one JSON line per mission (``--out`` appends them to a
+file and skips the missions it holds; ``--variants`` picks some), then a table.
 
 Run: ``.venv/bin/python benchmarks/pan.py [--scene office-small] [--repeats 5]``.
 """
@@ -34,7 +35,9 @@ from _common import run_mission
 FLIGHT_KEYS = ("distance_m", "pans", "coverage_pct", "decisions", "frames", "frames_unchanged",
                "rays_cast", "time_elapsed_s", "time_onboard_s", "wall_s", "collisions",
                "finished_reason")
-VARIANTS = {"frames": (0, False), "panorama": (0, True), "frames-seed1": (1, False)}
+VARIANTS = {"frames": (0, []), "panorama": (0, ["sim.pan_panorama=true"]),
+            "panorama-unweighted": (0, ["sim.pan_panorama=true", "sim.panorama_weighted=false"]),
+            "frames-seed1": (1, [])}
 
 
 def pan_poses(cfg, xyz, yaw0: float):
@@ -53,7 +56,7 @@ def timing(args: argparse.Namespace) -> None:
     from opal_explore.config import make_config
     from opal_explore.geometry import Pose
     from opal_explore.mapping import OccupancyMap
-    from opal_explore.sim.sensor import TurnSensor, render_into_map
+    from opal_explore.sim.sensor import TurnSensor, render_into_map, turn_weight
     from opal_explore.warmup import warm_up
     from opal_explore.world import load_scene
     from opal_explore.world.starts import sample_starts
@@ -74,7 +77,8 @@ def timing(args: argparse.Namespace) -> None:
         for q in poses:
             sensor.sense(scene, q, omap)
 
-    sensor = TurnSensor(cam, s.panorama_col_oversample, s.panorama_row_oversample)
+    weight = turn_weight(cam, cfg.vehicle.yaw_rate_max_dps, cfg.camera.rate_hz) if s.panorama_weighted else 1.0
+    sensor = TurnSensor(cam, s.panorama_col_oversample, s.panorama_row_oversample, weight)
     bases, pans = [], []
     for p in starts:
         base = OccupancyMap(scene.grid, cfg.map)
@@ -114,6 +118,7 @@ def timing(args: argparse.Namespace) -> None:
         "scene": args.scene, "positions": len(pans), "repeats": args.repeats,
         "frames_per_pan": len(pans[0]),
         "oversample": [s.panorama_col_oversample, s.panorama_row_oversample],
+        "weight": round(weight, 3),
         "pan_frames_ms": round(1e3 * med_f, 2), "pan_panorama_ms": round(1e3 * med_p, 2),
         "panorama_over_frames": round(med_p / med_f, 3),
         "rays_frames": len(pans[0]) * cam.n_rays, "rays_panorama": int(rays_pano),
@@ -135,10 +140,10 @@ def flights(args: argparse.Namespace) -> None:
     rows = list(done.values())
     for scene in args.scenes:  # built-in or fetched scene names
         for start in args.starts:
-            for variant, (seed, pano) in VARIANTS.items():
-                if (scene, start, variant) in done:
+            for variant, (seed, extra) in VARIANTS.items():
+                if (scene, start, variant) in done or variant not in args.variants:
                     continue
-                sets = list(args.set) + (["sim.pan_panorama=true"] if pano else [])
+                sets = list(args.set) + extra
                 m = run_mission(scene, args.method, start_index=start, seed=seed, sets=sets)
                 r = {"scene": scene, "start": start, "variant": variant, "method": args.method,
                      **{k: m[k] for k in FLIGHT_KEYS}}
@@ -147,8 +152,8 @@ def flights(args: argparse.Namespace) -> None:
                 if out is not None:
                     with out.open("a") as f:
                         f.write(json.dumps(r) + "\n")
-    print("| scene | start | frames: m / pans / % / decisions | panorama | frames, seed 1 |")
-    print("|---|---|---|---|---|")
+    print("| scene | start | frames: m / pans / % / decisions | panorama | panorama, unweighted | frames, seed 1 |")
+    print("|---|---|---|---|---|---|")
     by = {(r["scene"], r["start"], r["variant"]): r for r in rows}
     for scene in args.scenes:
         for start in args.starts:
@@ -171,6 +176,7 @@ def main() -> None:
     ap.add_argument("--scenes", nargs="+", default=["office-small", "office-medium", "complex_office"])
     ap.add_argument("--starts", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--out", default=None)
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     args = ap.parse_args()
     if args.flights:
         flights(args)

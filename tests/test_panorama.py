@@ -18,7 +18,7 @@ from opal_explore.planning.trajectory import Trajectory, pan_trajectory
 from opal_explore.sensing import render_depth
 from opal_explore.sim import mission as mission_mod
 from opal_explore.sim.mission import Mission
-from opal_explore.sim.sensor import TurnSensor, render_into_map
+from opal_explore.sim.sensor import TurnSensor, render_into_map, turn_weight
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world.starts import sample_starts, scene_starts
 
@@ -33,7 +33,27 @@ def pan_poses(xyz, yaw0: float) -> list[Pose]:
 
 
 def turn_sensor(cam: CameraModel) -> TurnSensor:
-    return TurnSensor(cam, CFG.sim.panorama_col_oversample, CFG.sim.panorama_row_oversample)
+    return TurnSensor(cam, CFG.sim.panorama_col_oversample, CFG.sim.panorama_row_oversample,
+                      turn_weight(cam, CFG.vehicle.yaw_rate_max_dps, CFG.camera.rate_hz))
+
+
+def test_a_weighted_update_is_that_many_updates(office_small):
+    """An update of weight w moves the log-odds as w frames in a row do (clamped once: they all
+    move the same way); the states and the known voxels are the same."""
+    cam = CameraModel(CFG.camera)
+    p = scene_starts(office_small, n=1, seed=0)[0]
+    pose = Pose.from_xyz(p, 0.7)
+    depth = render_depth(office_small, cam, pose)
+    once, six = OccupancyMap(office_small.grid, CFG.map), OccupancyMap(office_small.grid, CFG.map)
+    once.set_update_weight(6.0)
+    once.integrate(cam, pose, depth)
+    once.set_update_weight(1.0)
+    for _ in range(6):
+        six.integrate(cam, pose, depth)
+    assert np.array_equal(once.state, six.state) and np.array_equal(once.blocked, six.blocked)
+    assert np.allclose(once.logodds, six.logodds, rtol=0, atol=1e-6)
+    assert (once.logodds == np.float32(once.l_min)).sum() > 1000  # six misses: the free ones saturate
+    assert turn_weight(cam, 90.0, 10.0) == pytest.approx(9.96, abs=0.01)  # a pan's frames see an azimuth ten times
 
 
 def test_the_cylinder_sees_as_high_and_as_low_as_the_frames():
@@ -140,6 +160,9 @@ def test_the_panorama_knows_the_frames_map(office_small):
         assert abs(int(kb.sum()) - n) <= 0.005 * n
         differ, spread = int((ka != kb).sum()), int((ka != kc).sum())
         assert differ <= 0.006 * n and differ <= 3.5 * spread
+        both = ka & kb  # weighted, the log-odds end where the frames' do
+        assert np.median(np.abs(frames.logodds[both] - pano.logodds[both])) == 0.0
+        assert (frames.state[both] != pano.state[both]).sum() <= 0.001 * n
         checked += 1
     assert checked >= 5
 

@@ -259,6 +259,8 @@ class SimConfig:
     #                             each ray once, not every frame (sim.sensor.TurnSensor; docs/decisions.md)
     panorama_col_oversample: int = 3  # the cylinder's columns per pinhole centre column step (azimuth)
     panorama_row_oversample: int = 2  # and its rows per pinhole row step (elevation)
+    panorama_weighted: bool = True  # a panorama ray's update counts for the frames of a turn at the yaw-rate
+    #                                 limit that see its azimuth (about 10), so the log-odds end where the frames' do
 
 
 @dataclass

@@ -61,7 +61,9 @@ class MapArrays(NamedTuple):
 
 
 class MapModel(NamedTuple):
-    """The sensor model's log-odds (FUEL's), the clearance ball's radius (voxels) and the grid."""
+    """The sensor model's log-odds (FUEL's), the clearance ball's radius (voxels), the grid, and
+    how many observations one update stands for (``weight``: 1 for a frame; a turn's panorama
+    casts each ray once for the frames that would have seen it, ``sim.sensor.TurnSensor``)."""
 
     l_hit: float
     l_miss: float
@@ -72,6 +74,7 @@ class MapModel(NamedTuple):
     nx: int
     ny: int
     nz: int
+    weight: float
 
 
 @njit(cache=True, nogil=True, _nrt=False)
@@ -202,11 +205,12 @@ def set_voxel(v, new_logodds, new_state, ma, mm, shift):
 @njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def fuel_update(known, lo, hit, mm):
     """FUEL's log-odds update of one voxel: ``(new log-odds, new state)``; a voxel seen for the
-    first time starts at ``l_occ``."""
+    first time starts at ``l_occ``. ``mm.weight`` updates of one kind at once: clamped once,
+    as clamping after each of them would (they all move the same way)."""
     l_hit, l_miss, l_min, l_max, l_occ = mm.l_hit, mm.l_miss, mm.l_min, mm.l_max, mm.l_occ
     if not known:
         lo = l_occ
-    lo = min(max(lo + (l_hit if hit else l_miss), l_min), l_max)
+    lo = min(max(lo + (l_hit if hit else l_miss) * mm.weight, l_min), l_max)
     return lo, (OCCUPIED if lo > l_occ else FREE)
 
 

@@ -103,7 +103,7 @@ class OccupancyMap:
         self._run_flat = (runs[:, 0] * ny + runs[:, 1]) * nz
         self._radius = int(np.abs(ball).max()) if len(ball) else 0
         self.model = MapModel(self.l_hit, self.l_miss, self.l_min, self.l_max, self.l_occ,
-                              self._radius, nx, ny, nz)
+                              self._radius, nx, ny, nz, 1.0)
         self.ball_size = len(ball)
         # the contract's uint8 holds balls up to 255 voxels (clearance < 4 voxels); wider balls
         # need uint16 so that a count never wraps
@@ -200,6 +200,11 @@ class OccupancyMap:
             touched, self.arrays(box, newly), self.model)
         self.n_known += int(n_new)
         return self._update(box, newly[:n_new].copy())
+
+    def set_update_weight(self, weight: float) -> None:
+        """How many observations each later update stands for (1: a frame's; see
+        ``kernels.MapModel``): a turn's panorama casts once what its frames saw several times."""
+        self.model = self.model._replace(weight=float(weight))
 
     def s_hit_max(self, camera: CameraModel) -> float:
         """Longest ray (voxel units) whose depth still counts as a hit: the range plus the inset

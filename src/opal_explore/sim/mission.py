@@ -48,7 +48,7 @@ from opal_explore.planning.trajectory import (
 )
 from opal_explore.sensing.raycast import render_depth, render_rgb
 from opal_explore.sim.collision import CollisionChecker
-from opal_explore.sim.sensor import TurnSensor, render_into_map
+from opal_explore.sim.sensor import TurnSensor, render_into_map, turn_weight
 from opal_explore.strategies.base import Strategy
 from opal_explore.world.scene import Scene
 
@@ -210,8 +210,10 @@ class Mission:
                        "in_flight_stops": 0, "splice_failures": 0, "replans_in_flight": 0,
                        "frames_unchanged": 0}
         self._colliding = False
-        self._turn = (TurnSensor(self.camera, cfg.sim.panorama_col_oversample, cfg.sim.panorama_row_oversample)
-                      if cfg.sim.pan_panorama else None)
+        weight = (turn_weight(self.camera, cfg.vehicle.yaw_rate_max_dps, cfg.camera.rate_hz)
+                  if cfg.sim.panorama_weighted else 1.0)
+        self._turn = (TurnSensor(self.camera, cfg.sim.panorama_col_oversample, cfg.sim.panorama_row_oversample,
+                                 weight) if cfg.sim.pan_panorama else None)
         self._sensed: tuple[Pose, np.ndarray | None] | None = None  # the last pose sensed, its depth frame
         self._rays_cast = 0  # rays rendered into the map
 

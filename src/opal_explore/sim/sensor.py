@@ -48,6 +48,12 @@ def render_into_map(scene: Scene, camera: CameraModel | CylinderSector, pose: Po
 CENTRE_TOL_M = 1e-6  # a turn's frames lie this close to its first (a trajectory's samples differ in the last bits)
 
 
+def turn_weight(camera: CameraModel, yaw_rate_dps: float, rate_hz: float) -> float:
+    """How many frames of a turn at ``yaw_rate_dps`` see one azimuth: the frame's width in
+    bearing over the turn between two frames."""
+    return 2.0 * camera.edge_bearing_rad() / (math.radians(yaw_rate_dps) / rate_hz)
+
+
 def merge_updates(updates: list[Update], n_known: int) -> Update:
     """One :class:`Update` for several applied one after the other (boxes joined)."""
     boxes = [(u.box_lo, u.box_hi) for u in updates if u.box_lo is not None]
@@ -67,10 +73,14 @@ class TurnSensor:
     (``render_into_map``, the same map rules) the columns of the frame that no earlier frame of
     the turn covered, at most the whole circle once; :meth:`reset` starts a new turn. A frame away
     from the turn's centre is not the turn's: ``sense`` returns None and the caller senses it as a
-    frame. Deterministic: what is cast depends on the poses alone."""
+    frame. Each update counts ``weight`` times (the frames that would have seen the voxel: a
+    frame updates a voxel once, a pan's frames about ten times). Deterministic: what is cast
+    depends on the poses alone."""
 
-    def __init__(self, camera: CameraModel, col_oversample: int, row_oversample: int):
+    def __init__(self, camera: CameraModel, col_oversample: int, row_oversample: int,
+                 weight: float = 1.0):
         self.camera = camera
+        self.weight = float(weight)  # observations each update stands for (OccupancyMap.set_update_weight)
         self.row_oversample = int(row_oversample)
         self.step = camera.panorama_step_rad(int(col_oversample))
         self.n_full = int(round(2.0 * math.pi / self.step))
@@ -123,13 +133,17 @@ class TurnSensor:
                 spans.append((bottom, self._lo - 1))
                 self._lo = bottom
         updates = []
-        for a, b in spans:
-            while a <= b:
-                e = min(b, a + self.max_chunk - 1)
-                sec = self._sector(e - a + 1)
-                yaw = self._yaw0 + 0.5 * (a + e) * self.step
-                _, upd = render_into_map(scene, sec, Pose(pose.x, pose.y, pose.z, yaw), omap)
-                self.rays_cast += sec.n_rays
-                updates.append(upd)
-                a = e + 1
+        omap.set_update_weight(self.weight)
+        try:
+            for a, b in spans:
+                while a <= b:
+                    e = min(b, a + self.max_chunk - 1)
+                    sec = self._sector(e - a + 1)
+                    yaw = self._yaw0 + 0.5 * (a + e) * self.step
+                    _, upd = render_into_map(scene, sec, Pose(pose.x, pose.y, pose.z, yaw), omap)
+                    self.rays_cast += sec.n_rays
+                    updates.append(upd)
+                    a = e + 1
+        finally:
+            omap.set_update_weight(1.0)
         return merge_updates(updates, omap.n_known)
