@@ -67,8 +67,8 @@ class TurnSensor:
     """The depth frames of one turn in place, sensed as the cylinder they cover around its centre.
 
     A frame at yaw ``psi`` sees the bearings ``psi ± camera.edge_bearing_rad()``; the cylinder's
-    columns lie ``camera.panorama_step_rad(oversample)`` apart in azimuth (a pinhole's centre
-    step over ``oversample``), its rows are the centre column's, ``oversample`` times as dense,
+    columns lie ``camera.panorama_step_rad(col_oversample)`` apart in azimuth (a pinhole's centre
+    step over ``col_oversample``), its rows are the image's, ``row_oversample`` times as dense,
     over the same vertical field of view, to the same range. :meth:`sense` renders and integrates
     (``render_into_map``, the same map rules) the columns of the frame that no earlier frame of
     the turn covered, at most the whole circle once; :meth:`reset` starts a new turn. A frame away
