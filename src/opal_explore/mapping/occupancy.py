@@ -103,7 +103,7 @@ class OccupancyMap:
         self._run_flat = (runs[:, 0] * ny + runs[:, 1]) * nz
         self._radius = int(np.abs(ball).max()) if len(ball) else 0
         self.model = MapModel(self.l_hit, self.l_miss, self.l_min, self.l_max, self.l_occ,
-                              self._radius, nx, ny, nz)
+                              self._radius, nx, ny, nz, 1.0)
         self.ball_size = len(ball)
         # the contract's uint8 holds balls up to 255 voxels (clearance < 4 voxels); wider balls
         # need uint16 so that a count never wraps
@@ -118,7 +118,6 @@ class OccupancyMap:
         self._mark = np.zeros(size, dtype=np.uint8)
         # touched and newly-known voxels of one frame (frame_buffers), for one camera
         self._buffers: tuple[np.ndarray, np.ndarray] = (np.empty(0, dtype=np.int64),) * 2
-        self._buffers_key: tuple[int, float] | None = None
 
     # ------------------------------------------------------------------ queries
 
@@ -202,6 +201,11 @@ class OccupancyMap:
         self.n_known += int(n_new)
         return self._update(box, newly[:n_new].copy())
 
+    def set_update_weight(self, weight: float) -> None:
+        """How many observations each later update stands for (1: a frame's; see
+        ``kernels.MapModel``): a turn's panorama casts once what its frames saw several times."""
+        self.model = self.model._replace(weight=float(weight))
+
     def s_hit_max(self, camera: CameraModel) -> float:
         """Longest ray (voxel units) whose depth still counts as a hit: the range plus the inset
         a rendered depth carries (:data:`HIT_INSET_VOX`) and a margin for its float32 rounding."""
@@ -209,12 +213,11 @@ class OccupancyMap:
 
     def _frame_arrays(self, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
         """``(touched, newly)`` scratch of one frame, sized for ``camera``."""
-        key = (camera.n_rays, camera.max_range_m / self.grid.resolution)
-        if self._buffers_key != key:
-            per_ray = 5 + int(math.ceil(math.sqrt(3.0) * (key[1] + 1.0)))
-            cap = min(self.grid.size, camera.n_rays * per_ray)
-            self._buffers = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64))
-            self._buffers_key = key
+        s_max = camera.max_range_m / self.grid.resolution
+        per_ray = 5 + int(math.ceil(math.sqrt(3.0) * (s_max + 1.0)))
+        cap = min(self.grid.size, camera.n_rays * per_ray)
+        if self._buffers[0].shape[0] < cap:  # kept while large enough: cameras of a turn's
+            self._buffers = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64))  # sectors
         return self._buffers
 
     def frame_buffers(self, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
