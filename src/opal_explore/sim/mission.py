@@ -388,6 +388,22 @@ class Mission:
                 switch, t_local, m0 = None, 0.0, self.clock.motion_s
                 leg = self._new_leg()
                 continue
+            t_near = self._near_end_at(traj, leg) if switch is None and trig.in_flight else math.inf
+            if t_local + 1e-9 < t_near < min(t_frame, traj.duration) - 1e-9:
+                # a near-end window shorter than a frame period (FALCON's 0.05 s) falls between
+                # two ticks: ask at its start, as the originals' 100 Hz FSMs do (no frame taken)
+                self._advance(traj, t_local, t_near, "execute")
+                t_local = t_near
+                p, yaw = traj.sample(t_local)
+                self.pose = Pose.from_xyz(p, yaw)
+                why = self._timed_trigger(traj, t_local, leg)
+                if why is not None:
+                    act, pending, switch = self._decide_in_flight(traj, t_local, target, why)
+                    leg.decided(self.clock.motion_s)
+                    if act == "stop":
+                        self._brake(traj, t_local)
+                        return "in_flight_" + pending.action, pending, target
+                continue
             if t_frame > traj.duration + 1e-9:
                 self._advance(traj, t_local, traj.duration, "execute")
                 p, yaw = traj.sample(traj.duration)
@@ -467,6 +483,17 @@ class Mission:
             return None
         finally:
             self.clock.onboard_s += time.perf_counter() - t0
+
+    def _near_end_at(self, traj: Trajectory, leg: _Leg) -> float:
+        """The local time at which the near-end window opens on this plan, if it has not been
+        asked yet (inf otherwise, or without one)."""
+        trig = self.triggers
+        if trig.near_end_s <= 0 or leg.near_end_asked:
+            return math.inf
+        t_trans = traj.profile.duration if traj.profile is not None else traj.duration
+        if trig.near_end_before_braking:
+            t_trans -= traj.final_braking_s
+        return max(0.0, t_trans - trig.near_end_s)
 
     def _timed_trigger(self, traj: Trajectory, t_local: float, leg: _Leg) -> str | None:
         """The triggers read from the motion alone: the target nearly reached (translation time
