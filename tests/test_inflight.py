@@ -196,12 +196,13 @@ def test_the_in_flight_settings_are_validated():
 class NearEnd(Scripted):
     """Go to A; at the near-end decision in flight, switch to B; then finish."""
 
-    def __init__(self, before_braking: bool) -> None:
+    def __init__(self, before_braking: bool, near_end_s: float = 0.5) -> None:
         super().__init__(think_s=0.0)
         self.before_braking = before_braking
+        self.near_end_s = near_end_s
 
     def triggers(self, cfg: Config) -> ReplanTriggers:
-        return ReplanTriggers(near_end_s=0.5, near_end_before_braking=self.before_braking, lag_s=0.1)
+        return ReplanTriggers(near_end_s=self.near_end_s, near_end_before_braking=self.before_braking, lag_s=0.1)
 
 
 @pytest.mark.parametrize("before_braking", [True, False])
@@ -215,15 +216,30 @@ def test_near_end_counts_back_from_the_end_or_from_where_the_braking_starts(befo
     left = float(np.linalg.norm(A - asked.pose.xyz))
     vcfg = m.cfg.vehicle
     brake_m = vcfg.v_max_mps**2 / (2 * vcfg.a_max_mps2)  # 10 m from rest: cruising at v_max
-    tick_m = vcfg.v_max_mps / m.cfg.camera.rate_hz  # triggers are checked at frame ticks
     if before_braking:  # still cruising, 0.5 s of flight before the braking distance
         assert v == pytest.approx(vcfg.v_max_mps, abs=1e-6)
-        assert brake_m + 0.5 * vcfg.v_max_mps <= left <= brake_m + 0.5 * vcfg.v_max_mps + tick_m + 1e-6
+        # asked as the window opens (the braking starts on a speed knot: at most one knot early)
+        assert brake_m + 0.5 * vcfg.v_max_mps - 1e-6 <= left <= brake_m + 0.5 * vcfg.v_max_mps + 0.05 + 1e-6
     else:  # 0.5 s before rest: braking, at 1.5 m/s and 0.375 m from A
-        t_left = v / vcfg.a_max_mps2
-        assert 0.5 - 0.1 - 1e-6 <= t_left <= 0.5 + 1e-6
+        assert v / vcfg.a_max_mps2 == pytest.approx(0.5, abs=1e-6)
         assert left == pytest.approx(v * v / (2 * vcfg.a_max_mps2), abs=1e-6)
     assert m.counts["splice_failures"] == 0 and np.linalg.norm(m.pose.xyz - B) < 1e-6
+
+
+def test_a_near_end_window_shorter_than_a_frame_period_is_not_missed():
+    """FALCON's 0.05 s: the 10 Hz frame ticks would step over it (the drone would arrive and
+    decide at rest); it is asked as it opens, in flight, 0.05 s before rest."""
+    strategy = NearEnd(before_braking=False, near_end_s=0.05)
+    m = hall_mission(strategy)
+    result = m.run()
+    asked = [b for b in strategy.beliefs if b.in_flight]
+    assert [b.trigger for b in asked] == ["near_end", "near_end"]  # near A (switch to B), near B (keep)
+    v = float(np.linalg.norm(asked[0].velocity))
+    assert v / m.cfg.vehicle.a_max_mps2 == pytest.approx(0.05, abs=1e-6)
+    at_rest = [b for b in strategy.beliefs if not b.in_flight]
+    assert [b.trigger for b in at_rest] == ["start", "arrived", "look_around"]  # none at A
+    assert np.linalg.norm(at_rest[1].pose.xyz - B) < 1e-6
+    assert result.metrics["decision_epochs"] == 3
 
 
 class KeepNearEnd(Scripted):

@@ -388,10 +388,10 @@ class Mission:
                 switch, t_local, m0 = None, 0.0, self.clock.motion_s
                 leg = self._new_leg()
                 continue
-            t_near = self._near_end_at(traj, leg) if switch is None and trig.in_flight else math.inf
+            t_near = self._near_end_at(traj, leg, t_local) if switch is None and trig.in_flight else math.inf
             if t_local + 1e-9 < t_near < min(t_frame, traj.duration) - 1e-9:
-                # a near-end window shorter than a frame period (FALCON's 0.05 s) falls between
-                # two ticks: ask at its start, as the originals' 100 Hz FSMs do (no frame taken)
+                # near-end asks happen when due, between frame ticks (FALCON's 0.05 s window is
+                # shorter than a frame period), as in the originals' 100 Hz FSMs (no frame taken)
                 self._advance(traj, t_local, t_near, "execute")
                 t_local = t_near
                 p, yaw = traj.sample(t_local)
@@ -484,12 +484,14 @@ class Mission:
         finally:
             self.clock.onboard_s += time.perf_counter() - t0
 
-    def _near_end_at(self, traj: Trajectory, leg: _Leg) -> float:
-        """The local time at which the near-end window opens on this plan, if it has not been
-        asked yet (inf otherwise, or without one)."""
+    def _near_end_at(self, traj: Trajectory, leg: _Leg, t_local: float) -> float:
+        """The local time of the next near-end ask on this plan: where its window opens, or,
+        asked and kept, ``near_end_repeat_s`` after the last ask (inf when none is due)."""
         trig = self.triggers
-        if trig.near_end_s <= 0 or leg.near_end_asked:
+        if trig.near_end_s <= 0:
             return math.inf
+        if leg.near_end_asked:
+            return t_local + leg.near_end_again_motion_s - self.clock.motion_s
         t_trans = traj.profile.duration if traj.profile is not None else traj.duration
         if trig.near_end_before_braking:
             t_trans -= traj.final_braking_s
