@@ -20,7 +20,8 @@ from opal_explore.planning import (
     segment_free,
     shortcut,
 )
-from opal_explore.planning.search import _compact, _octile_key, best_per_group
+from opal_explore.planning.search import best_per_group
+from opal_explore.planning.search_kernel import compact, octile_key
 
 RES = 0.1
 SQ2, SQ3 = math.sqrt(2.0), math.sqrt(3.0)
@@ -136,13 +137,13 @@ def test_octile_heuristic_is_consistent_and_exact_on_an_empty_grid():
     w = {1: 1000, 2: 1414, 3: 1732}
     for d in np.ndindex(7, 7, 7):
         d = np.array(d) - 3
-        h = _octile_key(*d)
+        h = octile_key(*d)
         for s in steps:
             s = s - 1
             n = int(np.abs(s).sum())
             if n:
-                assert h <= w[n] + _octile_key(*(d - s))
-    assert _octile_key(3, 2, 1) == 1732 + 1414 + 1000
+                assert h <= w[n] + octile_key(*(d - s))
+    assert octile_key(3, 2, 1) == 1732 + 1414 + 1000
 
 
 # ------------------------------------------------------------------------------ paths
@@ -370,7 +371,7 @@ def test_queue_compaction_drops_stale_entries_and_keeps_bucket_order():
     ent_next = np.array([1, -1, 3, 4, 5, -1, -1, -1], dtype=np.int32)
     head = np.full(4096, -1, dtype=np.int32)
     head[5], head[7] = 0, 2
-    n = _compact(ent_vox, ent_next, head, key, 1, 1, False, 0, 0, 0)
+    n = compact(ent_vox, ent_next, head, key, 1, 1, False, 0, 0, 0)
 
     def bucket(b):
         out, e = [], head[b]

@@ -145,7 +145,7 @@ def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
     import numpy as np
 
     from opal_explore.config import Config
-    from opal_explore.planning.search import segment_free
+    from opal_explore.planning.sight import segment_free
     from opal_explore.sim import mission as mission_mod
     from opal_explore.strategies.registry import BASELINES, make_strategy
 

@@ -136,7 +136,7 @@ def pose_graph(truth, positions: np.ndarray, spacing_m: float):
     joined, with their Euclidean distance, where the segment between them is traversable."""
     from scipy.sparse import coo_matrix
 
-    from opal_explore.planning.search import segment_free
+    from opal_explore.planning.sight import segment_free
 
     b = spacing_m
     cube = np.floor((positions - truth.grid.origin_array) / b).astype(np.int64)
