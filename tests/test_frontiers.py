@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from opal_explore.config import Config
+from opal_explore.config import CameraConfig, Config, FrontierConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.frontiers import FrontierFinder, downsample_cells
 from opal_explore.frontiers.kernels import evaluate_viewpoints
@@ -196,8 +197,7 @@ def test_dormant_cluster_wakes_up_with_same_id_when_its_surroundings_become_know
     unknown voxels in between. With rays through unknown voxels the slab's cells are seen from
     there and it wakes with its id; with FUEL's rule (unknown voxels stop rays) the gap hides
     them: it stays dormant, its id kept."""
-    cfg = Config()
-    cfg.frontier.coverage_through_unknown = through_unknown
+    cfg = Config(frontier=FrontierConfig(coverage_through_unknown=through_unknown))
     grid, omap, finder, cfg = make((10.0, 6.0, 3.0), cfg)
     set_box(omap, finder, (40, 0, 0), (45, 59, 29), FREE)  # a 0.6 m slab: nowhere to stand
     slab = {f.id for f in finder.active()}
@@ -262,10 +262,9 @@ def test_unknown_pocket_on_the_line_of_sight_hides_cells_with_the_fuel_rule():
     omap.set_states(box_flat(grid, (38, 18, 0), (38, 19, nz - 1)), UNKNOWN)
     assert not Config().frontier.coverage_through_unknown
     seen = {}
-    cfg.frontier.max_viewpoints = 10_000  # every candidate, not only the best (which avoid the pocket)
-    for through in (True, False):
-        cfg.frontier.coverage_through_unknown = through
-        vps = ViewpointSampler(grid, cfg.frontier, cfg.camera).viewpoints(omap, pts.mean(axis=0), grid.flat(idx))
+    for through in (True, False):  # every candidate, not only the best (which avoid the pocket)
+        fcfg = replace(cfg.frontier, max_viewpoints=10_000, coverage_through_unknown=through)
+        vps = ViewpointSampler(grid, fcfg, cfg.camera).viewpoints(omap, pts.mean(axis=0), grid.flat(idx))
         seen[through] = {tuple(np.round(v.pos, 3)): v.coverage for v in vps}
     assert seen[True] and max(seen[True].values()) == 25
     common = set(seen[True]) & set(seen[False])
@@ -300,8 +299,7 @@ def test_downsample_keeps_one_member_cell_per_block():
 
 
 def test_incremental_frames_match_from_scratch_finder():
-    cfg = Config()
-    cfg.camera.width_px, cfg.camera.height_px = 64, 48
+    cfg = Config(camera=CameraConfig(width_px=64, height_px=48))
     grid = GridSpec.from_bounds((0, 0, 0), (8.0, 6.0, 3.0), 0.1)
     occ = np.zeros(grid.shape, dtype=bool)
     occ[:, :, 0] = occ[:, :, -1] = True  # floor, ceiling
@@ -352,8 +350,7 @@ def test_update_without_state_change_changes_nothing():
 
 
 def test_bad_settings_and_boxes_raise_input_errors():
-    cfg = Config()
-    cfg.frontier.viewpoint_ring_min_m = 3.0
+    cfg = Config(frontier=FrontierConfig(viewpoint_ring_min_m=3.0))
     grid = GridSpec.from_bounds((0, 0, 0), (2, 2, 2), 0.1)
     with pytest.raises(OpalInputError, match="viewpoint_ring_min_m"):
         FrontierFinder(grid, cfg.frontier, cfg.camera, cfg.map)

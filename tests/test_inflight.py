@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -157,7 +158,7 @@ def test_a_splice_that_cannot_start_brakes_and_plans_from_rest(monkeypatch):
 
 def test_a_lead_point_inside_a_wall_gives_no_splice():
     m = hall_mission(Scripted())
-    m.cfg.sim.splice_tries = 1
+    m.cfg = replace(m.cfg, sim=replace(m.cfg.sim, splice_tries=1))
     # a wall 0.6 m ahead of a drone flying +x at full speed: the braking distance reaches into it
     m.omap.set_states(np.flatnonzero(_box(m, (4.5, 0.2, 0.2), (4.7, 3.5, 1.8))), 2)
     traj = m._trajectory_to(np.array([4.0, 2.0, 1.0]), 0.0, None)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import math
 import os
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -73,10 +74,9 @@ def belief(cfg: Config, pan_frames=None) -> Belief:
 
 
 def llm_cfg(server, tmp_path=None, **kw) -> Config:
-    cfg = Config()
-    cfg.llm = LlmConfig(provider=server.protocol, model="fake-model", base_url=server.base_url,
-                        api_key_env="OPAL_TEST_KEY", timeout_s=kw.pop("timeout_s", 1.0), backoff_s=0.01, **kw)
-    return cfg
+    return Config(llm=LlmConfig(provider=server.protocol, model="fake-model", base_url=server.base_url,
+                                api_key_env="OPAL_TEST_KEY", timeout_s=kw.pop("timeout_s", 1.0), backoff_s=0.01,
+                                **kw))
 
 
 @pytest.fixture(autouse=True)
@@ -244,7 +244,7 @@ def test_a_rerun_against_the_cache_sends_no_request_and_repeats_the_choice(proto
     assert sel2.take_charged_compute_s() == pytest.approx(s1.info["latency_s"], abs=1e-4)
     assert sel2.take_charged_compute_s() == 0.0  # taken once
     # no server at all, and no key: the replay needs neither
-    cfg.llm.base_url = f"http://127.0.0.1:{port}"
+    cfg = replace(cfg, llm=replace(cfg.llm, base_url=f"http://127.0.0.1:{port}"))
     os.environ.pop("OPAL_TEST_KEY")
     said = []
     client = open_client(cfg.llm, say=said.append)
@@ -252,7 +252,7 @@ def test_a_rerun_against_the_cache_sends_no_request_and_repeats_the_choice(proto
     assert s3.chosen_id == 8 and s3.info["cached"] and "from the cache" in said[0]
     # the cache holds no answer of another model: that is no replay, and without key or server
     # it stops before the mission (a mistyped model would otherwise fall back at every query)
-    cfg.llm.model = "other-model"
+    cfg = replace(cfg, llm=replace(cfg.llm, model="other-model"))
     with pytest.raises(OpalInputError, match="OPAL_TEST_KEY is not set"):
         open_client(cfg.llm)
     assert not any(KEY in p.read_text() for p in cache.rglob("*.json"))
@@ -317,12 +317,10 @@ def test_a_missing_key_or_an_unreachable_server_is_one_line_of_bad_input(monkeyp
 def test_a_mistyped_model_is_one_line_of_bad_input_before_any_query(protocol):
     with SERVERS[protocol](["valid"]) as srv:
         cfg = llm_cfg(srv).llm
-        cfg.model = "fake-modle"
         with pytest.raises(OpalInputError, match=r"has no model 'fake-modle'.*check --llm-model") as exc:
-            open_client(cfg)
+            open_client(replace(cfg, model="fake-modle"))
         assert srv.generation_requests == []  # Gemini's lookup 404 is confirmed by a probe
         assert len(srv.probe_requests) == (1 if protocol == "gemini" else 0)
-        cfg.model = "fake-model"
         open_client(cfg)  # the right name passes
     assert "\n" not in str(exc.value)
     if protocol == "openai":  # the list says what the server has
@@ -467,9 +465,8 @@ def test_a_long_model_list_names_the_closest_models():
     many = tuple(f"model-{i:02d}" for i in range(20)) + ("fake-model",)
     with OpenAIServer(["valid"], models=many) as srv:
         cfg = llm_cfg(srv).llm
-        cfg.model = "fake-modle"
         with pytest.raises(OpalInputError, match=r"\(it lists 21 models; the closest: fake-model\): check"):
-            open_client(cfg)
+            open_client(replace(cfg, model="fake-modle"))
 
 
 def test_a_transient_failure_stored_by_an_older_version_is_asked_again(tmp_path):
@@ -488,7 +485,6 @@ def test_a_transient_failure_stored_by_an_older_version_is_asked_again(tmp_path)
                                               "status": None}, "latency_s": 30.0, "attempts": 1}))
         # offline (no key, the cache holds the model's entry): the stored failure is replayed
         os.environ.pop("OPAL_TEST_KEY")
-        cfg.llm.api_key_env = "OPAL_TEST_KEY"
         s0 = LanguageModelSelector("l", client=open_client(cfg.llm)).select(CANDIDATES, context(cfg))
         assert s0.info["fallback"].startswith("timeout") and s0.info["cached"] and srv.generation_requests == []
         os.environ["OPAL_TEST_KEY"] = KEY

@@ -10,7 +10,7 @@ from scipy import ndimage
 
 from opal_explore import observable as ob
 from opal_explore.cli import main
-from opal_explore.config import Config
+from opal_explore.config import Config, ObservableConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.world import load_scene
 from opal_explore.world.scene import Scene
@@ -63,8 +63,7 @@ def reference_seen(scene: Scene, poses: np.ndarray, dirs: np.ndarray, range_m: f
 
 def test_observable_set_is_what_the_camera_sees_from_reachable_poses():
     scene = closet_room()
-    cfg = Config()
-    cfg.observable.ray_step_deg = 6.0  # a coarse panorama keeps the reference walk short
+    cfg = Config(observable=ObservableConfig(ray_step_deg=6.0))  # a coarse panorama keeps the reference walk short
     obs = ob.compute_observable(scene, cfg, scene.starts[0])
     np.testing.assert_array_equal(obs.reachable, reference_reachable(scene, cfg, scene.starts[0]))
     dirs = ob.panorama_dirs(cfg.camera.vfov_deg, cfg.observable.ray_step_deg)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from opal_explore.belief import Target
-from opal_explore.config import Config, make_config
+from opal_explore.config import Config, PlannerConfig, SimConfig, make_config
 from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
@@ -31,9 +31,8 @@ def bump_mission(replan_period_s: float) -> Mission:
     occupied = np.zeros(grid.shape, bool)
     occupied[45:65, 25:40, :] = True  # the block: x 4.5-6.5 m, y 2.5-4.0 m
     scene = Scene(name="bump", grid=grid, occupied=occupied, starts=START[None, :])
-    cfg = Config()
-    cfg.planner.replan_period_s = replan_period_s
-    cfg.sim.near_end_s = 0.0  # fly to the goal: no decision in flight on the way
+    cfg = Config(planner=PlannerConfig(replan_period_s=replan_period_s),
+                 sim=SimConfig(near_end_s=0.0))  # fly to the goal: no decision in flight on the way
     m = Mission(scene=scene, cfg=cfg, strategy=make_strategy("nearest"), start_xyz=START)
     known = np.zeros(grid.shape, bool)
     known[5:35, 5:15, 5:15] = True  # x 0.5-3.5, y 0.5-1.5: the start of the straight way

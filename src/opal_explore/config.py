@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, get_type_hints
@@ -18,7 +19,7 @@ import yaml
 from opal_explore.errors import OpalInputError
 
 
-@dataclass
+@dataclass(frozen=True)
 class VehicleConfig:
     v_max_mps: float = 2.0
     a_max_mps2: float = 3.0
@@ -27,7 +28,7 @@ class VehicleConfig:
     body_radius_m: float = 0.1  # sphere checked against the ground truth for collisions
 
 
-@dataclass
+@dataclass(frozen=True)
 class CameraConfig:
     hfov_deg: float = 90.0
     vfov_deg: float = 73.7
@@ -40,7 +41,7 @@ class CameraConfig:
     rgb_height_px: int = 120
 
 
-@dataclass
+@dataclass(frozen=True)
 class MapConfig:
     resolution_m: float = 0.1
     p_hit: float = 0.65  # FUEL's sensor model
@@ -52,7 +53,7 @@ class MapConfig:
     start_free_radius_m: float = 0.1  # the drone's own body space is known free at take-off
 
 
-@dataclass
+@dataclass(frozen=True)
 class FrontierConfig:
     min_cluster_cells: int = 100  # smaller clusters are kept as "tiny": never targets
     split_radius_m: float = 2.0  # split a cluster whose downsampled cells lie farther in xy
@@ -69,7 +70,7 @@ class FrontierConfig:
     update_margin_m: float = 1.0  # the changed box grows by this before the rescan
 
 
-@dataclass
+@dataclass(frozen=True)
 class PlannerConfig:
     w_dir: float = 1.5  # FUEL's weight of the heading change in the planner cost
     corner_deviation_m: float = 0.08  # largest distance a blended corner may cut from the grid path
@@ -78,9 +79,11 @@ class PlannerConfig:
     corner_normal_acc_share: float = 0.7  # k: centripetal share of a_max on blended corners (v <= sqrt(k a_max r))
     replan_period_s: float = 3.0  # motion time between re-plans to the same target (FALCON; FUEL uses 1.5)
     replan_min_gain_m: float = 0.5  # a re-planned path replaces the current one only when this much shorter
+    last_direction_min_step_m: float = 0.3  # the baselines' last flight direction spans at least this much of
+    #                                         the recent trace (strategies/common.last_direction)
 
 
-@dataclass
+@dataclass(frozen=True)
 class OpalConfig:
     pan_match_max_deg: float = 45.0  # frontier-view match threshold (Sec. III-C)
     pan_rgb_step_deg: float = 30.0  # RGB frames are sampled every this many degrees of a pan
@@ -89,12 +92,14 @@ class OpalConfig:
     slab_size_m: float = 12.0  # side of the top-down map slab, centred on the robot
     slab_px: int = 480  # the slab image's side in pixels
     slab_band_m: float = 0.5  # the slab shows the map within this height of the robot (max over the band)
+    relay_reach_voxels: int = 2  # a relay node nearer than this many voxels is reached: with nothing
+    #                              admissible around it, it is exhausted (recovery, strategies/opal.py)
 
 
 TSP_SOLVERS = ("lkh", "ortools", "fast-tsp", "greedy")  # tsp.solver (planning/tsp.py)
 
 
-@dataclass
+@dataclass(frozen=True)
 class TspConfig:
     """The tour solver shared by the tour-based baselines (planning/tsp.py)."""
 
@@ -109,7 +114,7 @@ class TspConfig:
     one_off_time_limit_ms: float = 1000.0  # ... for a one-off solve with a timeout (the oracle's tour)
 
 
-@dataclass
+@dataclass(frozen=True)
 class FuelConfig:
     """FUEL-style tour over the clusters (Zhou et al. 2021; FUEL's exploration_manager/launch/algorithm.xml)."""
 
@@ -132,7 +137,7 @@ class FuelConfig:
     #                             (FUEL: A* with a 1 ms limit, astar/max_search_time, and a fallback cost)
 
 
-@dataclass
+@dataclass(frozen=True)
 class FalconConfig:
     """FALCON's hierarchical planner (Zhang et al. 2024; HKUST-Aerial-Robotics/FALCON, package
     falcon_planner). Files: hgrid.yaml = exploration_preprocessing/config/hgrid.yaml,
@@ -170,7 +175,7 @@ class FalconConfig:
     radius_far_m: float = 7.0  # a plan is cut after this much path (em.cpp planTrajToView radius_far)
 
 
-@dataclass
+@dataclass(frozen=True)
 class EdenConfig:
     """EDEN-style dual layer (EDEN/Exploration/eden/resource/eden_sim_classical_office_low.yaml)."""
 
@@ -195,7 +200,7 @@ class EdenConfig:
     short_path_factor: float = 0.5  # ... this factor (amp)
 
 
-@dataclass
+@dataclass(frozen=True)
 class ObservableConfig:
     """How the observable set (coverage's denominator) samples the camera's reach (observable.py)."""
 
@@ -203,7 +208,7 @@ class ObservableConfig:
     ray_step_deg: float = 1.0  # angular step of the panoramic rays, in azimuth and in elevation
 
 
-@dataclass
+@dataclass(frozen=True)
 class OracleConfig:
     """The ground-truth oracle (strategies/oracle.py): set cover of the observable set, LKH tour."""
 
@@ -220,9 +225,16 @@ class OracleConfig:
     stop_cost_m: float = 10.0  # a viewpoint's stop (its pan) as distance, in the tour-aware choice of viewpoints
     leg_frame_spacing_m: float = 0.5  # the simulated flight: one forward frame per this much leg
     local_search_rounds: int = 4  # tour, simulate, drop redundant viewpoints, top up: at most this often
+    cover_accept_share: float = 0.8  # thresholded lazy greedy: a re-rendered candidate is taken when its gain per
+    #                                  metre is at least this share of the best upper bound left (the classic lazy
+    #                                  greedy takes 1.0: ~7x more renders on a 40 x 40 m building for a cover a few
+    #                                  viewpoints smaller)
+    leg_look_m: float = 1.0  # the simulated flight's forward frames face this far ahead along the leg
+    arrive_tol_m: float = 0.05  # in flight: a viewpoint this close is reached (its pan follows)
+    max_replans: int = 8  # in-flight re-plans of the rest after the tour (each appends a tour of extra viewpoints)
 
 
-@dataclass
+@dataclass(frozen=True)
 class LlmConfig:
     """The language-model selectors' client (opal-v/of/l@R): ``llm/`` and ``decision/llm_selector.py``.
 
@@ -242,7 +254,7 @@ class LlmConfig:
     fallback_flag_share: float = 0.10  # a run whose fallbacks / queries exceeds this is flagged (CLI, csv, report)
 
 
-@dataclass
+@dataclass(frozen=True)
 class SimConfig:
     frontier_period_s: float = 0.5  # frontier refresh and target checks while moving
     near_end_s: float = 0.5  # decide again in flight this long before a target is reached (FUEL thresh_replan1)
@@ -257,7 +269,7 @@ class SimConfig:
     max_decisions: int = 5000  # decisions at rest and in flight
 
 
-@dataclass
+@dataclass(frozen=True)
 class SceneFetchConfig:
     """Downloads of the public benchmark scenes (``opal scenes fetch``, world/registry.py). Not a
     section of a mission's :class:`Config`: nothing here changes what a mission does."""
@@ -269,7 +281,7 @@ class SceneFetchConfig:
     chunk_bytes: int = 65536  # download chunk size
 
 
-@dataclass
+@dataclass(frozen=True)
 class Config:
     profile: str = "falcon-sim"
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
@@ -291,7 +303,15 @@ class Config:
         return dataclasses.asdict(self)
 
     def validate(self) -> None:
-        """Reject settings no mission can run with, naming the setting."""
+        """Reject settings no mission can run with, naming the setting (the first wrong one, in
+        the order of the checks below)."""
+        self._check_positive()
+        self._check_sensor_and_map()
+        self._check_flight_and_tours()
+        self._check_llm_and_opal()
+
+    def _check_positive(self) -> None:
+        """The settings that must be positive numbers."""
         positive = {
             "vehicle.v_max_mps": self.vehicle.v_max_mps,
             "vehicle.a_max_mps2": self.vehicle.a_max_mps2,
@@ -330,6 +350,9 @@ class Config:
         for name, value in positive.items():
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise OpalInputError(f"setting {name} must be a positive number, got {value!r}")
+
+    def _check_sensor_and_map(self) -> None:
+        """The camera's field of view and range, the sensor model, the clearance, the re-plan gain."""
         if not 0 < self.camera.hfov_deg < 180 or not 0 < self.camera.vfov_deg < 180:
             raise OpalInputError("settings camera.hfov_deg and camera.vfov_deg must lie in (0, 180)")
         if self.camera.min_range_m >= self.camera.max_range_m:
@@ -344,6 +367,9 @@ class Config:
             raise OpalInputError("setting map.clearance_m must not be negative")
         if not self.planner.replan_min_gain_m >= 0:
             raise OpalInputError("setting planner.replan_min_gain_m must not be negative")
+
+    def _check_flight_and_tours(self) -> None:
+        """Non-negative times and distances of the flight, the tour solver, counts, shares."""
         for name in ("fuel.replan_period_s", "falcon.replan_thresh1_s", "falcon.replan_thresh2_s",
                      "falcon.radius_far_m", "eden.replan_period_s",
                      "fuel.near_end_s", "fuel.covered_min_time_s", "fuel.replan_lag_s", "fuel.min_candidate_dist_m",
@@ -383,6 +409,9 @@ class Config:
             raise OpalInputError(f"setting oracle.stop_cost_m must not be negative, got {self.oracle.stop_cost_m!r}")
         if not 0 < self.frontier.covered_fraction <= 1:
             raise OpalInputError("setting frontier.covered_fraction must lie in (0, 1]")
+
+    def _check_llm_and_opal(self) -> None:
+        """The model client's settings and OPAL's pan."""
         llm = self.llm
         if llm.provider not in ("gemini", "openai"):
             raise OpalInputError(f"setting llm.provider must be gemini or openai, got {llm.provider!r}")
@@ -403,6 +432,15 @@ class Config:
         if not 0 < self.opal.pan_rgb_step_deg <= 360 or not 0 < self.opal.pan_match_max_deg <= 180:
             raise OpalInputError("settings opal.pan_rgb_step_deg must lie in (0, 360] and "
                                  "opal.pan_match_max_deg in (0, 180]")
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask where the OS has one, else the
+    machine's count): thread pools and worker counts are sized by the machine, never by a constant."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # no affinity masks (macOS, Windows)
+        return max(1, os.cpu_count() or 1)
 
 
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
@@ -449,10 +487,12 @@ def _coerce(value: Any, typ: Any, name: str) -> Any:
 
 
 def apply_overrides(cfg: Config, overrides: dict[str, Any], where: str = "override") -> Config:
-    """Apply a nested mapping ``{section: {key: value}}`` (as a YAML file holds it) in place."""
+    """``cfg`` with a nested mapping ``{section: {key: value}}`` (as a YAML file holds it)
+    applied: a new config (the dataclasses are frozen: a mission's settings never change under it)."""
     sections = _sections()
     if not isinstance(overrides, dict):
         raise OpalInputError(f"{where}: expected a mapping of sections, got {type(overrides).__name__}")
+    changed: dict[str, Any] = {}
     for sec_name, values in overrides.items():
         if sec_name == "profile":
             continue
@@ -460,14 +500,16 @@ def apply_overrides(cfg: Config, overrides: dict[str, Any], where: str = "overri
             raise OpalInputError(f"{where}: unknown config section {sec_name!r} (known: {', '.join(sections)})")
         if not isinstance(values, dict):
             raise OpalInputError(f"{where}: section {sec_name!r} must be a mapping")
-        section = getattr(cfg, sec_name)
+        section = changed.get(sec_name, getattr(cfg, sec_name))
         hints = get_type_hints(type(section))
+        coerced = {}
         for key, value in values.items():
             if key not in hints:
                 known = ", ".join(hints)
                 raise OpalInputError(f"{where}: unknown setting {sec_name}.{key} (known: {known})")
-            setattr(section, key, _coerce(value, hints[key], f"{sec_name}.{key}"))
-    return cfg
+            coerced[key] = _coerce(value, hints[key], f"{sec_name}.{key}")
+        changed[sec_name] = dataclasses.replace(section, **coerced)
+    return dataclasses.replace(cfg, **changed) if changed else cfg
 
 
 def parse_set(items: list[str] | None) -> dict[str, dict[str, Any]]:
@@ -500,11 +542,10 @@ def make_config(profile: str = "falcon-sim", yaml_path: str | Path | None = None
         profile = data.get("profile", profile)
     if profile not in PROFILES:
         raise OpalInputError(f"unknown profile {profile!r} (known: {', '.join(PROFILES)})")
-    cfg.profile = profile
-    apply_overrides(cfg, PROFILES[profile], where=f"profile {profile}")
+    cfg = apply_overrides(dataclasses.replace(cfg, profile=profile), PROFILES[profile], where=f"profile {profile}")
     if data:
-        apply_overrides(cfg, data, where=f"config file {yaml_path}")
-    apply_overrides(cfg, parse_set(sets), where="--set")
+        cfg = apply_overrides(cfg, data, where=f"config file {yaml_path}")
+    cfg = apply_overrides(cfg, parse_set(sets), where="--set")
     cfg.validate()
     return cfg
 

@@ -47,7 +47,7 @@ import numpy as np
 from numba import njit
 from scipy import ndimage
 
-from opal_explore.config import Config
+from opal_explore.config import Config, usable_cpus
 from opal_explore.errors import OpalInputError
 from opal_explore.io import cache_savez
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, OccupancyMap
@@ -64,7 +64,6 @@ LEGACY_DEFINITION = "flood6"
 LEGACY_VERSION = 0
 
 SIX = ndimage.generate_binary_structure(3, 1)
-N_THREADS = 2
 _CHUNK = 32  # poses per work item of the panorama threads
 
 
@@ -316,7 +315,8 @@ class Panoramas:
         return gains
 
     def render_parallel(self, positions: np.ndarray, seen: np.ndarray) -> np.ndarray:
-        """:meth:`render` of many poses on :data:`N_THREADS` threads (the kernel releases the GIL)."""
+        """:meth:`render` of many poses on one thread per usable CPU (``config.usable_cpus``; the
+        kernel releases the GIL)."""
         g = self._grid_coords(positions)
         gains = np.zeros(len(g), dtype=np.int64)
         zero = np.zeros(1, dtype=np.uint8)
@@ -328,7 +328,7 @@ class Panoramas:
                           self._tags(hi - lo), seen, True, zero, part)
             gains[lo:hi] = part
 
-        with ThreadPoolExecutor(N_THREADS) as pool:
+        with ThreadPoolExecutor(usable_cpus()) as pool:
             list(pool.map(work, range(0, len(g), _CHUNK)))
         return gains
 

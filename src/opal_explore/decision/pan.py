@@ -1,7 +1,8 @@
 """Frontier-view match (paper Sec. III-C): pair each frontier with the pan frame facing it.
 
 Each frontier gets the RGB frame whose yaw is closest to the frontier's bearing from the pan pose
-(smallest wrapped angular error); matches beyond ``max_error_deg`` (45 degrees) are discarded.
+(smallest wrapped angular error); matches beyond ``max_error_deg`` (``opal.pan_match_max_deg``,
+45 degrees) are discarded.
 """
 
 from __future__ import annotations
@@ -10,11 +11,12 @@ import math
 
 import numpy as np
 
+from opal_explore.config import OpalConfig
 from opal_explore.geometry import bearing, wrap_angle
 
 
 def match_frontier_views(pan_xyz, frontier_averages: dict[int, np.ndarray], frame_yaws: list[float],
-                         max_error_deg: float = 45.0) -> dict[int, tuple[int, float]]:
+                         max_error_deg: float = OpalConfig.pan_match_max_deg) -> dict[int, tuple[int, float]]:
     """``{frontier id: (frame index, yaw error in degrees)}`` for the frontiers with a match."""
     out: dict[int, tuple[int, float]] = {}
     if not frame_yaws:
@@ -30,6 +32,6 @@ def match_frontier_views(pan_xyz, frontier_averages: dict[int, np.ndarray], fram
     return out
 
 
-def alignment_score(err_deg: float, max_error_deg: float = 45.0) -> float:
+def alignment_score(err_deg: float, max_error_deg: float = OpalConfig.pan_match_max_deg) -> float:
     """1 when the frame looks straight at the frontier, 0 at the match threshold."""
     return max(0.0, 1.0 - err_deg / max_error_deg)

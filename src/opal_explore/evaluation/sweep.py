@@ -15,16 +15,15 @@ processes) and ``ray_backend.py``; ``opal bench`` is ``cli/bench.py``.
 from __future__ import annotations
 
 import contextlib
-import os
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from opal_explore import warmup
-from opal_explore.config import Config, make_config
+from opal_explore.config import Config, make_config, usable_cpus
 from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.experiments import Experiment, canonical_method, check_methods, dedupe
 from opal_explore.evaluation.pool import ProcessPoolBackend
@@ -127,7 +126,7 @@ def run_sweep(req: SweepRequest, runner: Runner = default_runner,
     cpu_start = time.process_time()
     runnable, missing = check_methods(dedupe(canonical_method(m) for m in req.methods))
     cfg = make_config(req.profile, req.config_path, list(req.sets))
-    runnable = _check_model_methods(req, cfg, runnable, missing, say)
+    cfg, runnable = _check_model_methods(req, cfg, runnable, missing, say)
     if missing and not req.skip_missing:
         by_reason: dict[str, list[str]] = {}
         for m, why in missing.items():
@@ -138,7 +137,7 @@ def run_sweep(req: SweepRequest, runner: Runner = default_runner,
     if not runnable:
         raise OpalInputError("none of the methods can run in this version: nothing to do")
 
-    workers = req.workers or os.cpu_count() or 1
+    workers = req.workers or usable_cpus()
     limit = req.time_limit_s if req.time_limit_s else None
     if req.backend == "process":
         backend: Any = ProcessPoolBackend(workers, time_limit_s=limit)
@@ -172,17 +171,18 @@ def fallback_flagged(out: Path) -> int:
 
 
 def _check_model_methods(req: SweepRequest, cfg: Config, runnable: tuple[str, ...], missing: dict[str, str],
-                         say: Callable[[str], None]) -> tuple[str, ...]:
+                         say: Callable[[str], None]) -> tuple[Config, tuple[str, ...]]:
     """The language-model methods share one answer cache (``llm.cache_dir``, default
     ``OUT/llm-cache``) and are checked once here (extra, key, server): when the model cannot be
-    used they are missing, with the reason. Returns the methods left runnable."""
+    used they are missing, with the reason. Returns the settings (with that cache folder) and
+    the methods left runnable."""
     from opal_explore.strategies.registry import is_model_method
 
     model = [m for m in runnable if is_model_method(m)]
     if not model:
-        return runnable
+        return cfg, runnable
     if not cfg.llm.cache_dir:
-        cfg.llm.cache_dir = str((req.out / "llm-cache").expanduser().resolve())
+        cfg = replace(cfg, llm=replace(cfg.llm, cache_dir=str((req.out / "llm-cache").expanduser().resolve())))
     from opal_explore.llm import open_client
 
     try:
@@ -190,8 +190,8 @@ def _check_model_methods(req: SweepRequest, cfg: Config, runnable: tuple[str, ..
     except OpalInputError as exc:
         for m in model:
             missing[m] = str(exc)
-        return tuple(m for m in runnable if m not in model)
-    return runnable
+        return cfg, tuple(m for m in runnable if m not in model)
+    return cfg, runnable
 
 
 def _run_locked(req: SweepRequest, runner: Runner, say: Callable[[str], None], store: ResultStore,

@@ -68,9 +68,12 @@ def nearest_anywhere(belief: Belief, rec: dict) -> Decision:
                                                          belief.omap.grid), record=rec)
 
 
-def last_direction(belief: Belief, min_step_m: float = 0.3) -> np.ndarray | None:
-    """Unit xy-z direction of the last flight (from the recent trace), None when hovering since
-    the start. The drone brakes before every decision, so this stands in for its velocity."""
+def last_direction(belief: Belief, min_step_m: float | None = None) -> np.ndarray | None:
+    """Unit xy-z direction of the last flight (from the recent trace, over at least
+    ``min_step_m``, default ``planner.last_direction_min_step_m``), None when hovering since the
+    start. The drone brakes before every decision, so this stands in for its velocity."""
+    if min_step_m is None:
+        min_step_m = belief.cfg.planner.last_direction_min_step_m
     tr = belief.trace
     if len(tr) < 2:
         return None

@@ -183,7 +183,7 @@ class OpalStrategy(Strategy):
             if nid is None:
                 break
             node = self.tree.nodes[nid]
-            if np.linalg.norm(node.position - here) < 2 * grid.resolution:
+            if np.linalg.norm(node.position - here) < belief.cfg.opal.relay_reach_voxels * grid.resolution:
                 node.exhausted = True  # standing on it with nothing admissible nearby
                 continue
             self.counters["relays"] += 1

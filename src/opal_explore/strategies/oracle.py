@@ -52,13 +52,6 @@ from opal_explore.errors import OpalInputError
 from opal_explore.grid import HALF_NEIGHBOURS
 from opal_explore.strategies.base import Strategy
 
-ARRIVE_TOL_M = 0.05
-# thresholded lazy greedy: a re-rendered candidate is taken when its gain per metre is at least
-# this share of the best upper bound left (the classic lazy greedy takes 1.0: ~7x more renders
-# on a 40 x 40 m building for a cover a few viewpoints smaller)
-ACCEPT_SHARE = 0.8
-MAX_REPLANS = 8  # in-flight re-plans of the rest after the tour (each appends a tour of extra viewpoints)
-
 
 def frustum_dirs(hfov_deg: float, vfov_deg: float, step_deg: float) -> np.ndarray:
     """Unit rays (R, 3) of one level camera frame looking along +x: every ``step_deg`` over
@@ -70,7 +63,7 @@ def frustum_dirs(hfov_deg: float, vfov_deg: float, step_deg: float) -> np.ndarra
     return np.ascontiguousarray(d.reshape(-1, 3))
 
 
-def leg_frames(path: np.ndarray, spacing_m: float, look_m: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def leg_frames(path: np.ndarray, spacing_m: float, look_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Frame positions (F, 3) every ``spacing_m`` along a polyline after its first point, and
     yaws facing ``look_m`` ahead along it (the camera's view while flying the leg)."""
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
@@ -104,6 +97,7 @@ class Sight:
         self.frame_dirs = frustum_dirs(cfg.camera.hfov_deg, cfg.camera.vfov_deg, ray_step_deg)
         self.mask = mask_flat
         self.spacing_m = frame_spacing_m
+        self.look_m = cfg.oracle.leg_look_m
         self._stamp = np.zeros(scene.grid.size, dtype=np.int32)
         self._out = np.empty(scene.grid.size, dtype=np.int64)
         self._tag = 0
@@ -127,7 +121,7 @@ class Sight:
         return self._walk(np.asarray(p, dtype=np.float64).reshape(1, 3), np.zeros(1), self.pano_dirs)
 
     def leg(self, path: np.ndarray) -> np.ndarray:
-        pts, yaws = leg_frames(path, self.spacing_m)
+        pts, yaws = leg_frames(path, self.spacing_m, self.look_m)
         return self._walk(pts, yaws, self.frame_dirs)
 
 
@@ -239,11 +233,11 @@ def candidate_poses(positions: np.ndarray, gains: np.ndarray, origin: np.ndarray
 
 def tour_aware_cover(pano, positions: np.ndarray, cand: np.ndarray, gains_ub: np.ndarray, lengths: PathLengths,
                      seq: list[int], covered: np.ndarray, seen: int, goal: float, min_gain: int,
-                     stop_cost_m: float) -> tuple[list[int], int, int]:
+                     stop_cost_m: float, accept_share: float) -> tuple[list[int], int, int]:
     """Grow the open tour ``seq`` (pose indices in visiting order, -1 the start) by the
     candidate pose (``cand``) that adds most voxels per metre it lengthens the tour by
     (cheapest insertion, plus ``stop_cost_m`` per stop), until ``seen`` reaches ``goal`` or no
-    candidate adds ``min_gain``. Lazy and thresholded (:data:`ACCEPT_SHARE`): ``gains_ub``
+    candidate adds ``min_gain``. Lazy and thresholded (``accept_share``, ``oracle.cover_accept_share``): ``gains_ub``
     (len(cand),) are upper bounds (a pose's gain only shrinks); ``covered`` (uint8 flat) is
     updated. Returns the new tour, what it sees, and the number of renders."""
     seq = list(seq)
@@ -267,7 +261,7 @@ def tour_aware_cover(pano, positions: np.ndarray, cand: np.ndarray, gains_ub: np
             ub[c] = 0.0
             continue
         ratio[c] = g / (max(ins[c], 0.0) + stop_cost_m + 1e-9)
-        if ratio[c] < ACCEPT_SHARE * float(np.max(ratio)):
+        if ratio[c] < accept_share * float(np.max(ratio)):
             continue
         pano.render(positions[i][None, :], seen=covered, covered=covered)
         renders += 1
@@ -355,6 +349,90 @@ def mst_bound(dist: np.ndarray) -> float:
     return float(minimum_spanning_tree(np.maximum(d, 1e-9) * (1 - np.eye(len(d)))).sum())
 
 
+class _FlightPlan:
+    """The oracle's plan while it is made: the tour-aware cover, the local search on the simulated
+    flight (what its legs and pans see, memoised in ``panos`` and ``legs``) and the final tour."""
+
+    def __init__(self, cfg, obs, sight: Sight, truth, planner, lengths: PathLengths, start: np.ndarray,
+                 mask: np.ndarray, goal: float):
+        self.cfg, self.oc = cfg, cfg.oracle
+        self.obs, self.sight, self.truth, self.planner, self.lengths = obs, sight, truth, planner, lengths
+        self.start, self.mask, self.goal = start, mask, goal
+        self.escape = cfg.planner.escape_radius_m
+        self.panos: dict[int, np.ndarray] = {}
+        self.legs: dict[tuple[int, int], np.ndarray] = {}
+        self.renders = 0
+
+    def tour_of(self, chosen: list[int], runs: int):
+        """The LKH tour through ``chosen`` (``runs`` restarts): its order, the tour, the distance."""
+        from opal_explore.planning.tsp import solve_open_tour
+
+        m = self.lengths.matrix(chosen)
+        tsp_cfg = replace(self.cfg.tsp, lkh_runs=runs, lkh_max_nodes=max(self.cfg.tsp.lkh_max_nodes, len(m)))
+        tour = solve_open_tour(m, tsp_cfg, timeout_s=self.oc.tsp_timeout_s)
+        at = {v: k + 1 for k, v in enumerate(chosen)} | {-1: 0}
+        return [chosen[k - 1] for k in tour.order], tour, (lambda a, b: float(m[at[a], at[b]]))
+
+    def simulate(self, order: list[int]) -> tuple[np.ndarray, int]:
+        return simulate_flight(self.sight, self.truth, self.planner, self.obs.positions, self.start, order,
+                               self.escape, self.panos, self.legs)
+
+    def cover(self, cover_pano, cand: np.ndarray, seq: list[int], covered: np.ndarray, seen: int):
+        """:func:`tour_aware_cover` of ``seq`` with the plan's settings; counts its renders."""
+        oc = self.oc
+        seq, seen, r = tour_aware_cover(cover_pano, self.obs.positions, cand, self.obs.gains[cand], self.lengths,
+                                        seq, covered, seen, self.goal, oc.min_gain_voxels, oc.stop_cost_m,
+                                        oc.cover_accept_share)
+        self.renders += r
+        return seq, seen
+
+    def local_search(self, cover_pano) -> tuple[tuple[float, float, list[int], str], dict[str, int]]:
+        """1. the tour-aware cover of the panoramas (the start's first); 2. local search on the
+        simulated flight: tour, what its legs and pans see, drop the redundant viewpoints, top up
+        where the flight falls short; keep the shortest tour that sees the goal (else the one
+        that sees most). Returns that (shortfall, cost, order, solver) and the counts."""
+        oc, mask, goal = self.oc, self.mask, self.goal
+        cand = candidate_poses(self.obs.positions, self.obs.gains, self.truth.grid.origin_array,
+                               oc.candidate_spacing_m)
+        covered = (~mask).astype(np.uint8)
+        seen = int(cover_pano.render(self.start[None, :], seen=covered, covered=covered)[0])
+        seq, seen = self.cover(cover_pano, cand, [-1], covered, seen)
+        chosen, first = seq[1:], len(seq) - 1
+        best: tuple[float, float, list[int], str] | None = None
+        dropped = added = rounds = 0
+        for _ in range(oc.local_search_rounds):
+            rounds += 1
+            order, tour, dist = self.tour_of(chosen, oc.lkh_runs)
+            counts, sim_seen = self.simulate(order)
+            key = (0.0 if sim_seen >= goal else goal - sim_seen, tour.cost)
+            if best is None or key < best[:2]:
+                best = (*key, order, tour.solver if tour.fallback is None else f"greedy ({tour.fallback})")
+            order, sim_seen, n_drop = drop_redundant(order, dist, counts, self.panos, sim_seen, goal, oc.stop_cost_m)
+            dropped += n_drop
+            n_before = len(order)
+            if sim_seen < goal:
+                covered = ((counts > 0) | ~mask).astype(np.uint8)
+                seq, sim_seen = self.cover(cover_pano, cand, [-1, *order], covered, sim_seen)
+                order = seq[1:]
+            added += len(order) - n_before
+            if n_drop == 0 and len(order) == n_before:
+                break
+            chosen = order
+        assert best is not None
+        return best, {"first_cover_viewpoints": first, "dropped_viewpoints": dropped,
+                      "added_viewpoints": added, "local_search_rounds": rounds}
+
+    def final_tour(self, best: tuple[float, float, list[int], str]):
+        """The best order solved again with ``oracle.lkh_runs_final`` (kept when not longer), and
+        what its flight sees: ``(order, cost, solver, counts, seen)``."""
+        order, tour, _ = self.tour_of(best[2], self.oc.lkh_runs_final)
+        solver, cost = tour.solver if tour.fallback is None else f"greedy ({tour.fallback})", tour.cost
+        if tour.fallback is not None or tour.cost > best[1]:  # keep the local search's tour
+            order, cost, solver = best[2], best[1], f"{best[3]} (final solve: {tour.fallback or 'longer'})"
+        counts, sim_seen = self.simulate(order)
+        return order, cost, solver, counts, sim_seen
+
+
 class GroundTruthOracle(Strategy):
     """Reads the Scene (ground truth), by name and by design; every other strategy reads only
     the Belief. Settings: ``cfg.oracle`` (given with the scene)."""
@@ -379,7 +457,6 @@ class GroundTruthOracle(Strategy):
         before and after (planning takes seconds to minutes, before the mission's clock)."""
         from opal_explore.observable import Panoramas, compute_observable, truth_map
         from opal_explore.planning.search import GridPlanner
-        from opal_explore.planning.tsp import solve_open_tour
 
         t0 = time.perf_counter()
         start = np.asarray(start_xyz, dtype=np.float64).reshape(3)
@@ -401,96 +478,49 @@ class GroundTruthOracle(Strategy):
         t_paths = time.perf_counter() - t2
         mask = obs.mask.ravel()
         total = max(1, int(mask.sum()))
-        goal = oc.cover_fraction * total
-        sight = Sight(scene, cfg, mask, oc.ray_step_deg, oc.leg_frame_spacing_m)
-        panos: dict[int, np.ndarray] = {}
-        legs: dict[tuple[int, int], np.ndarray] = {}
-
-        def tour_of(chosen: list[int], runs: int):
-            m = lengths.matrix(chosen)
-            tsp_cfg = replace(cfg.tsp, lkh_runs=runs, lkh_max_nodes=max(cfg.tsp.lkh_max_nodes, len(m)))
-            tour = solve_open_tour(m, tsp_cfg, timeout_s=oc.tsp_timeout_s)
-            at = {v: k + 1 for k, v in enumerate(chosen)} | {-1: 0}
-            return [chosen[k - 1] for k in tour.order], tour, (lambda a, b: float(m[at[a], at[b]]))
-
-        # 1. the tour-aware cover of the panoramas (the start's first)
+        flight = _FlightPlan(cfg, obs, Sight(scene, cfg, mask, oc.ray_step_deg, oc.leg_frame_spacing_m), truth,
+                             planner, lengths, start, mask, oc.cover_fraction * total)
         t1 = time.perf_counter()
-        cand = candidate_poses(obs.positions, obs.gains, scene.grid.origin_array, oc.candidate_spacing_m)
-        covered = (~mask).astype(np.uint8)
-        seen = int(cover_pano.render(start[None, :], seen=covered, covered=covered)[0])
-        seq, seen, renders = tour_aware_cover(cover_pano, obs.positions, cand, obs.gains[cand], lengths, [-1],
-                                              covered, seen, goal, oc.min_gain_voxels, oc.stop_cost_m)
-        chosen, first = seq[1:], len(seq) - 1
-        # 2. local search on the simulated flight: tour, what its legs and pans see, drop the
-        # redundant viewpoints, top up where the flight falls short; keep the shortest tour that
-        # sees the goal (else the one that sees most)
-        best: tuple[float, float, list[int], str] | None = None
-        dropped = added = rounds = 0
-        for _ in range(oc.local_search_rounds):
-            rounds += 1
-            order, tour, dist = tour_of(chosen, oc.lkh_runs)
-            counts, sim_seen = simulate_flight(sight, truth, planner, obs.positions, start, order, escape,
-                                               panos, legs)
-            key = (0.0 if sim_seen >= goal else goal - sim_seen, tour.cost)
-            if best is None or key < best[:2]:
-                best = (*key, order, tour.solver if tour.fallback is None else f"greedy ({tour.fallback})")
-            order, sim_seen, n_drop = drop_redundant(order, dist, counts, panos, sim_seen, goal, oc.stop_cost_m)
-            dropped += n_drop
-            n_before = len(order)
-            if sim_seen < goal:
-                covered = ((counts > 0) | ~mask).astype(np.uint8)
-                seq, sim_seen, r = tour_aware_cover(cover_pano, obs.positions, cand, obs.gains[cand], lengths,
-                                                    [-1, *order], covered, sim_seen, goal, oc.min_gain_voxels,
-                                                    oc.stop_cost_m)
-                renders += r
-                order = seq[1:]
-            added += len(order) - n_before
-            if n_drop == 0 and len(order) == n_before:
-                break
-            chosen = order
-        assert best is not None
+        best, stats = flight.local_search(cover_pano)
         t_cover = time.perf_counter() - t1
         t3 = time.perf_counter()
-        order, tour, _ = tour_of(best[2], oc.lkh_runs_final)
-        solver, cost = tour.solver if tour.fallback is None else f"greedy ({tour.fallback})", tour.cost
-        if tour.fallback is not None or tour.cost > best[1]:  # keep the local search's tour
-            order, cost, solver = best[2], best[1], f"{best[3]} (final solve: {tour.fallback or 'longer'})"
-        counts, sim_seen = simulate_flight(sight, truth, planner, obs.positions, start, order, escape, panos, legs)
+        order, cost, solver, counts, sim_seen = flight.final_tour(best)
         t_tour = time.perf_counter() - t3
-        points = np.vstack([start[None, :], obs.positions[order]])
-        self.tour = points
-        self._truth, self._planner = truth, planner
-        self._lengths = lengths
-        self._escape_m = escape
-        self._min_progress_m = oc.min_progress_m
-        self._min_gain = oc.min_gain_voxels
-        self._stop_cost_m = oc.stop_cost_m
-        self._pano = pano
-        self._unobservable = ~mask
-        self._obs_mask = mask
-        self._obs_total = total
-        self._positions = obs.positions
-        self._gains = obs.gains
-        self._finish = oc.finish_fraction
-        self._tsp_cfg = replace(cfg.tsp, lkh_runs=oc.lkh_runs)
-        self._tsp_timeout_s = oc.tsp_timeout_s
-        self._replans = 0
+        self._keep_plan(cfg, truth, planner, lengths, pano, obs, mask, start, order)
         # the planned share of each kind of sight, and a lower bound of the tour (1-tree style:
         # no open tour through the viewpoints is shorter than their minimum spanning tree)
-        legs_share = self._legs_share(counts, order, panos, legs)
-        self.info = {"viewpoints": len(order), "first_cover_viewpoints": first, "dropped_viewpoints": dropped,
-                     "added_viewpoints": added, "local_search_rounds": rounds,
+        legs_share = self._legs_share(counts, order, flight.panos, flight.legs)
+        self.info = {"viewpoints": len(order), **stats,
                      "planned_cover_pct": round(100.0 * sim_seen / total, 3),
                      "planned_pans_only_pct": round(100.0 * legs_share[0], 3),
                      "tour_solver": solver, "planned_tour_m": round(cost, 3),
                      "tour_m_fewer_lkh_runs": round(best[1], 3),
                      "tour_mst_bound_m": round(mst_bound(lengths.matrix(order)), 3),
-                     "renders": renders, "observable_s": round(t_obs, 3), "cover_s": round(t_cover, 3),
+                     "renders": flight.renders, "observable_s": round(t_obs, 3), "cover_s": round(t_cover, 3),
                      "paths_s": round(t_paths, 3), "grid_dijkstras": lengths.n_grid, "tour_s": round(t_tour, 3),
                      "plan_s": round(time.perf_counter() - t0, 3)}
         if say is not None:
             say(f"oracle: {len(order)} viewpoints, planned cover {100.0 * sim_seen / total:.1f} %, tour "
                 f"{cost:.1f} m ({solver}), planned in {self.info['plan_s']:.1f} s")
+
+    def _keep_plan(self, cfg, truth, planner, lengths: PathLengths, pano, obs, mask: np.ndarray,
+                   start: np.ndarray, order: list[int]) -> None:
+        """What the flight reads of the plan: the tour, the ground-truth map and planner, the
+        settings of the in-flight checks and of planning the rest again."""
+        oc = cfg.oracle
+        self.tour = np.vstack([start[None, :], obs.positions[order]])
+        self._truth, self._planner = truth, planner
+        self._lengths = lengths
+        self._escape_m = cfg.planner.escape_radius_m
+        self._oc = oc
+        self._pano = pano
+        self._unobservable = ~mask
+        self._obs_mask = mask
+        self._obs_total = max(1, int(mask.sum()))
+        self._positions = obs.positions
+        self._gains = obs.gains
+        self._tsp_cfg = replace(cfg.tsp, lkh_runs=oc.lkh_runs)
+        self._replans = 0
 
     @staticmethod
     def _legs_share(counts: np.ndarray, order: list[int], panos: dict, legs: dict) -> tuple[float, float]:
@@ -514,11 +544,11 @@ class GroundTruthOracle(Strategy):
             if self._i > 0 and not self._looked:
                 if known is None:
                     known = ((belief.omap.state != 0) | self._unobservable).astype(np.uint8)
-                if self._pano.render(vp[None, :], covered=known)[0] < self._min_gain:
+                if self._pano.render(vp[None, :], covered=known)[0] < self._oc.min_gain_voxels:
                     self.counters["seen_on_the_way"] += 1
                     self._i += 1
                     continue
-            if np.linalg.norm(here - vp) <= ARRIVE_TOL_M:
+            if np.linalg.norm(here - vp) <= self._oc.arrive_tol_m:
                 self._i += 1
                 self._looked = False
                 self.counters["viewpoint_pans"] += 1
@@ -544,21 +574,22 @@ class GroundTruthOracle(Strategy):
 
         known = (belief.omap.state != 0)
         seen = int((known & self._obs_mask).sum())
-        goal = self._finish * self._obs_total
-        if seen >= goal or self._replans >= MAX_REPLANS:
+        goal = self._oc.finish_fraction * self._obs_total
+        if seen >= goal or self._replans >= self._oc.max_replans:
             return False
         self._replans += 1
         covered = (known | self._unobservable).astype(np.uint8)
         lengths = self._lengths.from_here(belief.pose.xyz)
         cand = np.arange(len(self._positions))  # every pose: what is left may hide from the thinned candidates
         seq, _, _ = tour_aware_cover(self._pano, self._positions, cand, self._gains[cand], lengths, [-1],
-                                     covered, seen, goal, self._min_gain, self._stop_cost_m)
+                                     covered, seen, goal, self._oc.min_gain_voxels, self._oc.stop_cost_m,
+                                     self._oc.cover_accept_share)
         chosen = seq[1:]
         if not chosen:
             return False
         m = lengths.matrix(chosen)
         tour = solve_open_tour(m, replace(self._tsp_cfg, lkh_max_nodes=max(self._tsp_cfg.lkh_max_nodes, len(m))),
-                               timeout_s=self._tsp_timeout_s)
+                               timeout_s=self._oc.tsp_timeout_s)
         assert self.tour is not None
         self.tour = np.vstack([self.tour, self._positions[[chosen[k - 1] for k in tour.order]]])
         self.counters["extra_viewpoints"] += len(chosen)
@@ -584,7 +615,7 @@ class GroundTruthOracle(Strategy):
         full = j == len(path) - 1
         goal = path[j]
         leg_m = float(field.length(int(flats[j])))
-        if not full and leg_m < self._min_progress_m:
+        if not full and leg_m < self._oc.min_progress_m:
             return None
         if (self._last is not None and np.linalg.norm(self._last[0] - here) < 1e-6
                 and np.linalg.norm(self._last[1] - goal) < 1e-6):
