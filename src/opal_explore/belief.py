@@ -10,7 +10,7 @@ decision layer, the strategies and the simulator that all read or write these ty
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -19,6 +19,12 @@ from opal_explore.frontiers.finder import FrontierFinder
 from opal_explore.geometry import Pose
 from opal_explore.mapping.occupancy import OccupancyMap
 from opal_explore.planning.search import GridPlanner
+
+# what a decision does: fly to its target, pan 360 degrees where it stands, or end the mission
+Action = Literal["go", "pan", "finish"]
+# what a target is: a frontier's viewpoint, a relay point of OPAL's tree memory, or a point of
+# the oracle's ground-truth leg (``strategies/oracle.py``: it looks from there)
+TargetKind = Literal["frontier", "relay", "look"]
 
 
 @dataclass
@@ -57,7 +63,7 @@ class Belief:
 class Target:
     """Where to fly next: a frontier's viewpoint, or a relay point of the tree memory."""
 
-    kind: str  # "frontier" | "relay" | "look"
+    kind: TargetKind
     position: np.ndarray  # (3,) world xyz of the viewpoint / relay point
     yaw: float
     frontier_id: int | None = None
@@ -69,15 +75,23 @@ class Target:
     # (FALCON: any frontier of the local tour 25 % covered); the target's own cells always count
     watch: list[np.ndarray] = field(default_factory=list)
 
+    def __post_init__(self) -> None:
+        if self.kind not in get_args(TargetKind):  # a typo would fly as an unknown kind
+            raise ValueError(f"Target.kind {self.kind!r} is none of {get_args(TargetKind)}")
+
 
 @dataclass
 class Decision:
     """A strategy's answer. ``record`` is the evidence written to decisions.jsonl (None for pans)."""
 
-    action: str  # "go" | "pan" | "finish"
+    action: Action
     target: Target | None = None
     reason: str = ""  # for "finish"
     record: dict[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        if self.action not in get_args(Action):  # the mission would ignore an unknown action
+            raise ValueError(f"Decision.action {self.action!r} is none of {get_args(Action)}")
 
 
 @dataclass(frozen=True)

@@ -234,6 +234,10 @@ class OracleConfig:
     max_replans: int = 8  # in-flight re-plans of the rest after the tour (each appends a tour of extra viewpoints)
 
 
+LLM_PROVIDERS = ("gemini", "openai")  # llm.provider
+LLM_ON_ERROR = ("fallback", "fail")  # llm.on_error
+
+
 @dataclass(frozen=True)
 class LlmConfig:
     """The language-model selectors' client (opal-v/of/l@R): ``llm/`` and ``decision/llm_selector.py``.
@@ -413,9 +417,9 @@ class Config:
     def _check_llm_and_opal(self) -> None:
         """The model client's settings and OPAL's pan."""
         llm = self.llm
-        if llm.provider not in ("gemini", "openai"):
+        if llm.provider not in LLM_PROVIDERS:
             raise OpalInputError(f"setting llm.provider must be gemini or openai, got {llm.provider!r}")
-        if llm.on_error not in ("fallback", "fail"):
+        if llm.on_error not in LLM_ON_ERROR:
             raise OpalInputError(f"setting llm.on_error must be fallback or fail, got {llm.on_error!r}")
         if not llm.model.strip():
             raise OpalInputError("setting llm.model must name a model")

@@ -372,6 +372,7 @@ def column_ok(c, height, cos_yaw, sin_yaw, sw):
     return (ex + ey) * 1e-15 < 1e-11
 
 
+# one kernel, long: the store and reuse modes walk the same column loop; split, each would repeat it
 @njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def column_stops(c, height, i0, j0, k0, nx, ny, nz, sw, mode, s_ref):
     """How each row of image column ``c`` stops, were nothing hit on the way: ``q_dead`` the

@@ -7,6 +7,7 @@ import sys
 from typing import Any
 
 from opal_explore.cli.common import add_llm_args, llm_sets
+from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
 
 
@@ -63,7 +64,7 @@ def add_parser(sub) -> None:
                    help="wall time one run may take before it is stopped and recorded as failed; 0: none "
                    "(default: %(default)g)")
     b.add_argument("--reference", default=None, help="reference method of the report (default: the experiment's)")
-    b.add_argument("--profile", default=None, help="settings profile (default: the experiment's, else falcon-sim)")
+    b.add_argument("--profile", default=None, help=f"settings profile (default: the experiment's, else {Config.profile})")
     b.add_argument("--config", default=None, help="YAML file with settings overrides")
     b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one setting for every run (repeatable)")

@@ -7,6 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from opal_explore.config import LLM_ON_ERROR, LLM_PROVIDERS, LlmConfig
 from opal_explore.errors import OpalInputError
 
 
@@ -23,25 +24,29 @@ LLM_FLAGS = {  # flag -> setting of config.LlmConfig
 
 
 def add_llm_args(p: argparse.ArgumentParser, bench: bool = False) -> None:
-    """The language-model selectors' flags (opal-v/of/l@R); each sets one llm.* setting."""
+    """The language-model selectors' flags (opal-v/of/l@R); each sets one llm.* setting (the
+    defaults in the help are config.LlmConfig's)."""
+    d = LlmConfig()
     g = p.add_argument_group("language-model selectors (opal-v@R, opal-of@R, opal-l@R; extra [llm])")
-    g.add_argument("--llm-provider", choices=["gemini", "openai"], default=None,
-                   help="gemini (google-genai) or openai (any OpenAI-compatible server) (default: gemini)")
-    g.add_argument("--llm-model", default=None, help="model name (default: gemini-2.0-flash)")
+    g.add_argument("--llm-provider", choices=list(LLM_PROVIDERS), default=None,
+                   help=f"gemini (google-genai) or openai (any OpenAI-compatible server) (default: {d.provider})")
+    g.add_argument("--llm-model", default=None, help=f"model name (default: {d.model})")
     g.add_argument("--llm-base-url", default=None,
                    help="the server, e.g. http://localhost:11434/v1 for Ollama (default: the provider's)")
     g.add_argument("--llm-api-key-env", default=None, metavar="VAR",
                    help="environment variable holding the API key (default: GEMINI_API_KEY / OPENAI_API_KEY; "
                    "none needed for a --llm-base-url server when not given)")
-    g.add_argument("--llm-timeout-s", type=float, default=None, help="one request's time limit (default: 30)")
-    g.add_argument("--llm-retries", type=int, default=None, help="retries after HTTP 429/5xx (default: 3)")
-    g.add_argument("--llm-temperature", type=float, default=None, help="sampling temperature (default: 0)")
+    g.add_argument("--llm-timeout-s", type=float, default=None,
+                   help=f"one request's time limit (default: {d.timeout_s:g})")
+    g.add_argument("--llm-retries", type=int, default=None, help=f"retries after HTTP 429/5xx (default: {d.retries})")
+    g.add_argument("--llm-temperature", type=float, default=None,
+                   help=f"sampling temperature (default: {d.temperature:g})")
     g.add_argument("--llm-cache", default=None, metavar="DIR",
                    help="answer cache: a rerun against it sends no request"
                    + (" (default: OUT/llm-cache, shared by every model method)" if bench else " (default: none)"))
-    g.add_argument("--llm-on-error", choices=["fallback", "fail"], default=None,
+    g.add_argument("--llm-on-error", choices=list(LLM_ON_ERROR), default=None,
                    help="an unusable answer falls back to the NFP choice (recorded), or fails the run "
-                   "(default: fallback)")
+                   f"(default: {d.on_error})")
 
 
 def llm_sets(args: argparse.Namespace) -> list[str]:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from opal_explore.cli.common import add_llm_args, llm_sets, parse_xyz, say
 from opal_explore.cli.watch import add_watch_args, open_watch, wait_web
+from opal_explore.config import PROFILES, Config
 from opal_explore.errors import OpalInputError
 
 METHODS_TEXT = """methods:
@@ -47,7 +48,8 @@ def add_parsers(sub) -> None:
     g.add_argument("--start-xyz", help="explicit start position 'x,y,z' in metres")
     e.add_argument("--seed", type=int, default=0, help="mission seed (initial heading) (default: 0)")
     e.add_argument("--out", default=None, help="run folder to write (default: runs/<scene>-<method>-s<start>)")
-    e.add_argument("--profile", default="falcon-sim", help="settings profile: falcon-sim, falcon-real")
+    e.add_argument("--profile", default=Config.profile,
+                   help=f"settings profile: {', '.join(PROFILES)} (default: %(default)s)")
     e.add_argument("--config", default=None, help="YAML file with settings overrides")
     e.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one setting, e.g. --set vehicle.v_max_mps=1.5 (repeatable)")

@@ -7,6 +7,7 @@ import argparse
 import time
 from pathlib import Path
 
+from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
 
 
@@ -33,7 +34,7 @@ def add_parser(sub) -> None:
     ob.set_defaults(handler=cmd_scenes_observable)
     ob.add_argument("scene", help="built-in scene name, scene YAML, or mesh/point-cloud file")
     ob.add_argument("--start", type=int, default=0, help="start index (default: %(default)s)")
-    ob.add_argument("--profile", default="falcon-sim", help="settings profile (default: %(default)s)")
+    ob.add_argument("--profile", default=Config.profile, help="settings profile (default: %(default)s)")
     ob.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a setting")
     gen = ssub.add_parser("generate", help="write a seeded procedural building (mesh + scene YAML)")
     gen.set_defaults(handler=cmd_scenes_generate)

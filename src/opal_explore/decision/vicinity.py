@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -156,7 +157,11 @@ def vicinity_set(evals: list[FrontierEval]) -> list[FrontierEval]:
     return by_cost(e for e in evals if e.in_radius and e.admissible)
 
 
-def decision_gate(n_vicinity: int) -> str:
+# the decision gate's outcomes (Sec. III-B)
+Gate = Literal["recover", "go", "branch"]
+
+
+def decision_gate(n_vicinity: int) -> Gate:
     """Sec. III-B: |V| = 0 -> "recover", |V| = 1 -> "go", |V| > 1 -> "branch" (a branch point)."""
     if n_vicinity <= 0:
         return "recover"

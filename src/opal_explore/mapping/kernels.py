@@ -268,6 +268,7 @@ def walk_ray(g, d, s_end, hit, shape, mark, touched, n_t):
     return touch(flat, hit, mark, touched, n_t)
 
 
+# one kernel, long: its column sweep mirrors sensing/raycast.sweep_rays line for line (tests/test_sweep_equivalence.py)
 @njit(cache=True, nogil=True, _nrt=False)
 def integrate_frame(g, yaw, depth, cam, sw, flags, touched, ma, mm):
     """Integrate one depth frame; returns ``(n_touched, n_newly_known)``, ``newly[:n]`` the

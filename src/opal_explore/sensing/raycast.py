@@ -248,6 +248,7 @@ def hit_in_cell(code, base, r, q, k1, k2, k0, s_min, sw):
 
 
 
+# one kernel, long: the rows of one cell span share a dozen running indices that a split would pass back and forth
 @njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def sweep_run(code, bits, col, base, q, lo, hi, c, height, width, k0, s_min, sw, out, n_nv):
     """Rows ``lo..hi`` (consecutive, less than a voxel apart, crossing cell ``q`` of image
@@ -396,6 +397,7 @@ def touch_run(lo, hi, q, c, height, k0, single, base, sw, mark, touched, n_t):
     return n_t
 
 
+# one kernel, long: the column loop keeps each column's walk state in registers (pieces returning it as tuples would not)
 @njit(cache=True, nogil=True, _nrt=False)
 def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
     """:func:`cast_rays` by column sweeps: the plain walk's hit voxel and face for every ray,

@@ -28,6 +28,7 @@ from opal_explore.decision.selectors import (
 from opal_explore.decision.tree import SelectionTree
 from opal_explore.decision.vicinity import (
     FrontierEval,
+    Gate,
     by_cost,
     decision_gate,
     evaluate_frontiers,
@@ -206,7 +207,7 @@ class OpalStrategy(Strategy):
 
     # -- records ------------------------------------------------------------------------------
 
-    def _record(self, evals: list[FrontierEval], v: list[FrontierEval], gate: str) -> dict[str, Any]:
+    def _record(self, evals: list[FrontierEval], v: list[FrontierEval], gate: Gate) -> dict[str, Any]:
         return {
             "method": self.name,
             "r_v": self.r_v_m,
