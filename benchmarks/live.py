@@ -53,12 +53,12 @@ def main() -> None:
         rrd = Path(tmp) / "run.rrd"
         for _ in range(args.runs):
             c = time.process_time()
-            m = explore(scene, args.method, cfg).metrics
+            m = explore(scene, args.method, cfg).metrics.to_dict()
             cpu_plain.append(time.process_time() - c)
             plain.append(m["wall_s"])
             c = time.process_time()
             observer = RerunLogger(open_stream(rrd=rrd), log_every=args.log_every)
-            m = explore(scene, args.method, cfg, observer=observer).metrics
+            m = explore(scene, args.method, cfg, observer=observer).metrics.to_dict()
             c0 = time.perf_counter()
             observer.close()
             observer.rec.disconnect()

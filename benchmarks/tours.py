@@ -53,7 +53,7 @@ def record(folder: Path, missions: list[tuple[str, str]], per_mission: int) -> N
         try:
             cfg = make_config()
             t0 = time.perf_counter()
-            m = explore(scene, method, cfg, start_index=0, seed=0).metrics
+            m = explore(scene, method, cfg, start_index=0, seed=0).metrics.to_dict()
             wall = time.perf_counter() - t0
         finally:
             for mod in (tsp, fuel, falcon):

@@ -54,7 +54,7 @@ def test_after_the_warm_up_no_mission_compiles_a_kernel(monkeypatch):
     before = compiled_here()
     cfg = Config()
     cfg = replace(cfg, sim=replace(cfg.sim, max_decisions=12))
-    m = explore(load_scene("office-small"), "opal-nfp@10", cfg, start_index=1, seed=3).metrics
+    m = explore(load_scene("office-small"), "opal-nfp@10", cfg, start_index=1, seed=3).metrics.to_dict()
     assert m["decision_epochs"] + m["decisions_in_flight"] >= 12 and m["pans"] > 0 and m["distance_m"] > 2.0
     assert m["compile_s"] == 0.0  # warm already: the mission waited for no kernel
     # a warm-up no mission has reported yet (this process's first) is the next mission's compile_s
@@ -63,8 +63,8 @@ def test_after_the_warm_up_no_mission_compiles_a_kernel(monkeypatch):
     for method in ("fuel", "eden"):  # the baselines call the planner's kernels from Python too
         b = explore(load_scene("office-small"), method, replace(cfg, sim=replace(cfg.sim, max_decisions=4)),
                     start_index=1, seed=3).metrics
-        assert b["distance_m"] > 1.0
-        reported.append(b["compile_s"])
+        assert b.distance_m > 1.0
+        reported.append(b.compile_s)
     assert reported == [1.25, 0.0]  # once, by the first mission after it
     after = compiled_here()
     grown = {n: after[n] - before[n] for n in kernels if after[n] != before[n]}
@@ -92,7 +92,7 @@ def test_a_mission_after_the_mission_warm_up_neither_compiles_nor_loads_a_kernel
     before = {n: len(d.overloads) for n, d in ds.items()}
     cfg = Config()
     cfg = replace(cfg, sim=replace(cfg.sim, max_decisions=8))
-    m = explore(load_scene("office-small"), "opal-nfp@10", cfg, start_index=0, seed=0).metrics
+    m = explore(load_scene("office-small"), "opal-nfp@10", cfg, start_index=0, seed=0).metrics.to_dict()
     print("pans", m["pans"], "decisions", m["decision_epochs"] + m["decisions_in_flight"])
     print("new", sorted(n for n, d in ds.items() if len(d.overloads) != before[n]))
     """

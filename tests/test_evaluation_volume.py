@@ -53,7 +53,7 @@ def test_results_csv_volume_columns_come_from_metrics_or_the_sweeps_resolution()
 
 def test_a_runs_metrics_name_its_volume_rate_and_tour_solver():
     cfg = Config()
-    m = field_metrics({"known_observable_voxels": 123_000, "time_elapsed_s": 60.0}, 0.1, cfg)
+    m = field_metrics(123_000, 60.0, 0.1, cfg)
     assert m == {"voxel_size_m": 0.1, "explored_volume_m3": 123.0, "volume_rate_m3ps": 2.05,
                  "tsp_solver": cfg.tsp.solver}
 

@@ -79,7 +79,7 @@ def speeds(m: Mission) -> tuple[np.ndarray, np.ndarray]:
 
 def test_a_decision_in_flight_switches_target_without_stopping(switched):
     m, strategy, result = switched
-    metrics = result.metrics
+    metrics = result.metrics.to_dict()
     n = metrics["decisions_in_flight"]
     assert n >= 2 and metrics["in_flight_switches"] == 1  # then the timer asked again: B kept
     assert metrics["in_flight_keeps"] == n - 1 and metrics["decisions_in_flight_by_trigger"] == {"timer": n}
@@ -108,13 +108,13 @@ def test_the_splice_takes_over_at_a_simulated_time_from_the_old_path(switched):
 
 def test_in_flight_planning_is_not_waited_for(switched):
     _, _, result = switched
-    mt = result.metrics
+    mt = result.metrics.to_dict()
     n = mt["decisions_in_flight"]
     assert mt["time_planning_in_flight_s"] >= n * THINK_S
     # the same flight thinking at once, then thinking slowly again, both in a process that has
     # flown it before (the first flight also loaded the kernels)
-    quick = hall_mission(Scripted(think_s=0.0)).run().metrics
-    slow = hall_mission(Scripted()).run().metrics
+    quick = hall_mission(Scripted(think_s=0.0)).run().metrics.to_dict()
+    slow = hall_mission(Scripted()).run().metrics.to_dict()
     assert quick["time_exec_s"] == slow["time_exec_s"] == mt["time_exec_s"]
     assert slow["time_compute_s"] - quick["time_compute_s"] < 0.5 * n * THINK_S  # not waited for
     assert quick["time_planning_in_flight_s"] < slow["time_planning_in_flight_s"] - 0.5 * n * THINK_S
@@ -147,7 +147,7 @@ def test_a_splice_that_cannot_start_brakes_and_plans_from_rest(monkeypatch):
     m = hall_mission(Scripted())
     monkeypatch.setattr(m, "_splice", lambda traj, t_sw, target: None)
     result = m.run()
-    mt = result.metrics
+    mt = result.metrics.to_dict()
     assert mt["splice_failures"] == 1 and mt["in_flight_switches"] == 0
     assert mt["in_flight_stops"] == 1  # the failed splice; then B is flown from rest
     rec = next(r for r in result.decisions if r.get("in_flight"))
@@ -252,6 +252,6 @@ def test_a_kept_target_is_asked_again_near_the_end(repeat_s, asked):
     near = [b for b in strategy.beliefs if b.in_flight]
     # the window opens 0.5 s before the 0.67 s of braking: asked then and every 0.5 s until A
     assert [b.trigger for b in near] == ["near_end"] * asked
-    assert result.metrics["in_flight_keeps"] == asked and np.linalg.norm(m.pose.xyz - A) < 1e-6
+    assert result.metrics.in_flight_keeps == asked and np.linalg.norm(m.pose.xyz - A) < 1e-6
     if asked > 1:
         assert np.diff([b.t_s for b in near]) == pytest.approx([repeat_s] * (asked - 1), abs=1e-6)

@@ -43,7 +43,7 @@ def test_every_kind_of_bad_answer_is_a_recorded_fallback_and_the_run_finishes(of
                                 "sim.max_decisions=12"])
         out = tmp_path / "run"
         r = explore(office_small, "opal-v@3.5", cfg, start_index=0, out=out)
-    m = r.metrics
+    m = r.metrics.to_dict()
     asked = [d for d in r.decisions if d.get("selector") == "llm-v"]
     assert m["finished_reason"] == "decision_limit" and len(asked) == m["llm_queries"] >= 5
     reasons = [d["selector_info"]["fallback"] for d in asked]
@@ -129,8 +129,8 @@ def test_a_researchers_selector_from_a_module_path_chooses_at_every_branch_point
         costs = {f["id"]: f["cost"] for f in d["frontiers"]}
         assert d["chosen_id"] == max(d["vicinity_ids"], key=lambda i: (costs[i], i))
         assert len(d["selector_info"]["costs"]) == len(d["vicinity_ids"])  # the same candidates as NFP's
-    assert r.metrics["strategy"]["selector"] == "test_llm_mission:HighestCostSelector"
-    assert r.metrics["method"] == "opal-nfp@10" and r.metrics["llm_queries"] == 0
+    assert r.metrics.strategy["selector"] == "test_llm_mission:HighestCostSelector"
+    assert r.metrics.method == "opal-nfp@10" and r.metrics.llm_queries == 0
 
 
 def test_a_selector_from_an_entry_point_and_bad_selector_names(tmp_path, monkeypatch):

@@ -12,6 +12,7 @@ import pytest
 from opal_explore.config import Config
 from opal_explore.run_folder import write_run
 from opal_explore.sim.mission import STATE_CODES, Mission, MissionResult
+from opal_explore.sim.mission_metrics import MissionMetrics
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene
 from opal_explore.world.starts import scene_starts
@@ -33,7 +34,7 @@ def nfp_run(office_small):
 
 def test_opal_nfp_explores_office_small(nfp_run):
     _, r = nfp_run
-    m = r.metrics
+    m = r.metrics.to_dict()
     assert m["coverage_pct"] >= 95.0
     assert m["collisions"] == 0
     assert m["finished_reason"] == "no_reachable_frontier"
@@ -47,7 +48,7 @@ def check_time_accounting(r: MissionResult) -> None:
     the start's being 0, after k / rate_hz s of flight and pans), and by the decisions' records.
     Whatever a frame's time stamp holds beyond its motion is hovering: it starts at 0, never
     shrinks, grows only across decisions taken at rest, and by at least their recorded time."""
-    m, traj = r.metrics, r.trajectory
+    m, traj = r.metrics.to_dict(), r.trajectory
     frame_s = 1.0 / Config().camera.rate_hz
     n = len(traj)
     assert n == m["frames"] == len(r.curve)
@@ -72,17 +73,17 @@ def check_time_accounting(r: MissionResult) -> None:
 
 def test_elapsed_time_is_the_motion_the_frames_witness_plus_the_hovering_for_decisions(nfp_run):
     check_time_accounting(nfp_run[1])
-    assert nfp_run[1].metrics["time_onboard_s"] > 0
+    assert nfp_run[1].metrics.time_onboard_s > 0
 
 
 def test_curve_is_monotone_and_ends_at_the_final_coverage(nfp_run):
     _, r = nfp_run
     c = r.curve
-    assert len(c) == r.metrics["frames"]
+    assert len(c) == r.metrics.frames
     assert np.all(np.diff(c[:, 0]) >= -1e-9) and np.all(np.diff(c[:, 1]) >= -1e-9)
     assert np.all(np.diff(c[:, 2]) >= -1e-9)
-    assert c[-1, 2] == pytest.approx(r.metrics["coverage_pct"], abs=1e-3)
-    assert c[-1, 0] == pytest.approx(r.metrics["distance_m"], abs=0.5)
+    assert c[-1, 2] == pytest.approx(r.metrics.coverage_pct, abs=1e-3)
+    assert c[-1, 0] == pytest.approx(r.metrics.distance_m, abs=0.5)
 
 
 def test_executed_motion_respects_the_vehicle_limits(nfp_run):
@@ -129,13 +130,13 @@ def nearest_run(office_small):
 
 def test_nf_never_pans_and_the_same_seed_repeats_the_trajectory(office_small, nearest_run):
     _, a = nearest_run
-    assert a.metrics["pans"] == 0 and a.metrics["time_pan_s"] == 0.0
+    assert a.metrics.pans == 0 and a.metrics.time_pan_s == 0.0
     assert all(not d["pan"] for d in a.decisions)
-    assert a.metrics["coverage_pct"] >= 95.0 and a.metrics["collisions"] == 0
+    assert a.metrics.coverage_pct >= 95.0 and a.metrics.collisions == 0
     cfg = Config()
-    half = 0.5 * a.metrics["distance_m"]  # the same seed again, for half the flight: the same path
+    half = 0.5 * a.metrics.distance_m  # the same seed again, for half the flight: the same path
     _, b = fly(office_small, "nearest", cfg=replace(cfg, sim=replace(cfg.sim, max_distance_m=half)))
-    assert half <= b.metrics["distance_m"] < a.metrics["distance_m"] and len(b.decisions) >= 5
+    assert half <= b.metrics.distance_m < a.metrics.distance_m and len(b.decisions) >= 5
     n = len(b.trajectory) - 1  # the last frame is where the distance cap stopped it
     np.testing.assert_array_equal(a.trajectory[:n, 1:], b.trajectory[:n, 1:])
     assert [d["chosen_id"] for d in b.decisions] == [d["chosen_id"] for d in a.decisions[:len(b.decisions)]]
@@ -147,11 +148,15 @@ def test_run_folder_holds_every_file(tmp_path, office_small, nfp_run):
     names = {p.name for p in out.iterdir()}
     assert {"metrics.json", "curve.csv", "trajectory.csv", "decisions.jsonl", "map.npz", "topdown.png",
             "config.yaml"} <= names
-    m = json.loads((out / "metrics.json").read_text())
+    text = (out / "metrics.json").read_text()
+    m = json.loads(text)
     for k in ("scene", "method", "start_index", "start_xyz", "seed", "coverage_pct", "observable_voxels",
               "distance_m", "time_elapsed_s", "time_exec_s", "time_pan_s", "time_compute_s", "time_onboard_s",
               "pans", "branch_points", "recoveries", "collisions", "finished_reason", "wall_s"):
         assert k in m
+    # the typed record holds every key of the file, and writes it back byte for byte
+    assert json.dumps(MissionMetrics(**m).to_dict(), indent=2) + "\n" == text
+    assert m["distance_m"] == r.metrics.distance_m and m["pans"] == r.metrics.pans
     header = (out / "curve.csv").read_text().splitlines()[0]
     assert header == "distance_m,time_s,coverage_pct"
     lines = (out / "decisions.jsonl").read_text().splitlines()
@@ -165,7 +170,7 @@ def test_opal_nfp_explores_complex_office():
     scene = load_scene(scene_yaml("complex_office"))
     cfg = Config()
     mission, r = fly(scene, "opal-nfp@10", cfg=replace(cfg, sim=replace(cfg.sim, max_distance_m=50.0)))
-    m = r.metrics
+    m = r.metrics.to_dict()
     assert m["coverage_pct"] >= 25.0 and m["pans"] >= 10 and 49.0 <= m["distance_m"] <= 51.0
     assert m["collisions"] == 0
     check_time_accounting(r)

@@ -50,9 +50,9 @@ def test_oracle_writes_the_same_run_folder_as_every_method(tmp_path, monkeypatch
     said: list[str] = []
     ro = explore(scene, "oracle", cfg, start_xyz=scene.starts[0], out=tmp_path / "o", say=said.append)
     assert said[0].startswith(f"observable set of {scene.name}: rendering ")
-    assert said[1].startswith(f"observable set of {scene.name}: {ro.metrics['observable_voxels']} voxels in ")
+    assert said[1].startswith(f"observable set of {scene.name}: {ro.metrics.observable_voxels} voxels in ")
     assert said[2] == f"oracle: choosing viewpoints and a tour on the ground truth of {scene.name}"
-    n_vp = ro.metrics["strategy"]["viewpoints"]
+    n_vp = ro.metrics.strategy["viewpoints"]
     assert said[3].startswith(f"oracle: {n_vp} viewpoints, planned cover ") and len(said) == 4
     said.clear()
     rn = explore(scene, "nearest", cfg, start_xyz=scene.starts[0], out=tmp_path / "n", say=said.append)
@@ -64,10 +64,10 @@ def test_oracle_writes_the_same_run_folder_as_every_method(tmp_path, monkeypatch
     n_vp = m["strategy"]["viewpoints"]
     assert n_vp >= 1  # the solver the settings pick for that many nodes, with no fallback
     assert m["strategy"]["tour_solver"] == ("exact" if n_vp <= cfg.tsp.exact_max_nodes else cfg.tsp.solver)
-    assert ro.metrics["coverage_pct"] >= 98.0
-    assert ro.metrics["coverage_pct"] >= 100.0 * cfg.oracle.cover_fraction
+    assert ro.metrics.coverage_pct >= 98.0
+    assert ro.metrics.coverage_pct >= 100.0 * cfg.oracle.cover_fraction
     assert m["strategy"]["tour_mst_bound_m"] <= m["strategy"]["planned_tour_m"] + 1e-6
-    assert ro.metrics["observable_voxels"] == rn.metrics["observable_voxels"]
+    assert ro.metrics.observable_voxels == rn.metrics.observable_voxels
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +80,7 @@ def tunnel_runs(module_cache):
 def test_oracle_sees_the_observable_set_of_the_leaky_tunnel(tunnel_runs):
     """Its whole tour, no collision (how far it flies against the other methods: benchmarks/oracle.py)."""
     _, runs = tunnel_runs
-    o = runs["oracle"].metrics
+    o = runs["oracle"].metrics.to_dict()
     assert o["coverage_pct"] >= 98.0 and o["collisions"] == 0 and o["finished_reason"] == "tour_done"
     assert o["coverage_pct"] >= 100.0 * Config().oracle.cover_fraction
 
@@ -88,8 +88,8 @@ def test_oracle_sees_the_observable_set_of_the_leaky_tunnel(tunnel_runs):
 def test_leaky_tunnel_full_flight_reports_what_it_saw_where_the_flood_did_not(tunnel_runs):
     scene, runs = tunnel_runs
     res = runs["nearest"]
-    assert res.metrics["finished_reason"] == "no_reachable_frontier"  # flew it end to end
-    assert res.metrics["coverage_pct"] >= 95.0
+    assert res.metrics.finished_reason == "no_reachable_frontier"  # flew it end to end
+    assert res.metrics.coverage_pct >= 95.0
     known = res.omap.known_mask()
     old = ob.flood_observable_set(scene)
     assert 100.0 * (known & old).sum() / old.sum() < 60.0  # the old denominator: the whole box

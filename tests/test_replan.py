@@ -72,7 +72,7 @@ def test_the_periodic_replan_takes_the_shorter_way_seen_in_flight(with_and_witho
     assert m.distance_m < base.distance_m - 3.0
     assert m.counts["collisions"] == base.counts["collisions"] == 0
     assert m.counts["replans"] == 0  # nothing blocked the way: no stop
-    assert m._result("test", 0.0).metrics["replans_periodic"] == m.counts["replans_periodic"]
+    assert m._result("test", 0.0).metrics.replans_periodic == m.counts["replans_periodic"]
 
 
 def test_switching_paths_keeps_the_motion_within_the_limits(with_and_without):

@@ -39,7 +39,7 @@ def write_run(out_dir: str | Path, result: MissionResult, scene: Scene, cfg: Con
     out = Path(out_dir)
     with RunFolder(out) as stage:
         stage = Path(stage)
-        atomic_write_json(stage / "metrics.json", result.metrics)
+        atomic_write_json(stage / "metrics.json", result.metrics.to_dict())
         write_csv(stage / "curve.csv", ["distance_m", "time_s", "coverage_pct"],
                   [(f"{d:.4f}", f"{t:.4f}", f"{c:.4f}") for d, t, c in result.curve])
         write_csv(stage / "trajectory.csv", ["t_s", "x", "y", "z", "yaw", "state"],
@@ -55,8 +55,8 @@ def write_run(out_dir: str | Path, result: MissionResult, scene: Scene, cfg: Con
             stage / "topdown.png", result.omap.grid, result.omap.state, xyz, result.pan_positions,
             xyz[0] if len(xyz) else None, xyz[-1] if len(xyz) else None,
             scene.bounds_min, scene.bounds_max,
-            title=f"{m['scene']} · {m['method']} · start {m['start_index']} · "
-                  f"{m['coverage_pct']:.1f}% · {m['distance_m']:.1f} m · {m['pans']} pans",
+            title=f"{m.scene} · {m.method} · start {m.start_index} · "
+                  f"{m.coverage_pct:.1f}% · {m.distance_m:.1f} m · {m.pans} pans",
         )
         atomic_write_text(stage / "config.yaml", dump_yaml(cfg))
         for folder, files in sorted(result.evidence.items()):

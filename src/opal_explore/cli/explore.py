@@ -6,11 +6,15 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from opal_explore.cli.common import add_llm_args, llm_sets, parse_xyz, say
 from opal_explore.cli.watch import add_watch_args, open_watch, wait_web
 from opal_explore.config import PROFILES, Config
 from opal_explore.errors import OpalInputError
+
+if TYPE_CHECKING:
+    from opal_explore.sim.mission_metrics import MissionMetrics
 
 METHODS_TEXT = """methods:
   opal-nfp@R   OPAL: lowest planner cost in the reachable vicinity V after a 360-degree pan at
@@ -177,7 +181,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
                      out=out, progress=bar.progress, observer=observer, selector=args.selector, say=bar.say)
     if observer is not None:
         observer.close()
-    bar.close(result.metrics["coverage_pct"])
+    bar.close(result.metrics.coverage_pct)
     _print_summary(result.metrics, cfg, start_index)
     print(f"  run folder {out}" + (f" · recording {args.rrd}" if args.rrd else ""))
     if rec is not None:
@@ -216,33 +220,32 @@ class _ProgressBar:
             self.bar.close()
 
 
-def _print_summary(m: dict, cfg, start_index: int | None) -> None:
+def _print_summary(m: MissionMetrics, cfg, start_index: int | None) -> None:
     """What a researcher reads after a mission: coverage, distance, time, decisions, warnings."""
     import numpy as np
 
-    print(f"{m['scene']} · {m['method']} · start {start_index} {np.round(m['start_xyz'], 2).tolist()} · "
-          f"seed {m['seed']}")
-    print(f"  coverage   {m['coverage_pct']:.1f}% of {m['observable_voxels']} observable voxels")
-    print(f"  distance   {m['distance_m']:.1f} m")
-    print(f"  time       {m['time_elapsed_s']:.1f} s elapsed = {m['time_exec_s']:.1f} exec + "
-          f"{m['time_pan_s']:.1f} pan + {m['time_compute_s']:.2f} compute (onboard {m['time_onboard_s']:.1f} s)")
-    if "time_planning_s" in m:
-        print(f"  flight     {m['mean_flight_speed_mps']:.2f} m/s mean, {m['stops']} stops "
-              f"({m['stops_per_100m']:.1f} per 100 m); planning {m['time_planning_s']:.2f} s, "
-              f"{100 * m['planning_in_flight_share']:.0f} % of it in flight ({m['decisions_in_flight']} decisions)")
-    print(f"  decisions  {m['decisions']} · branch points {m['branch_points']} · pans {m['pans']} · "
-          f"recoveries {m['recoveries']} · collisions {m['collisions']}")
-    if "llm_model" in m:
-        print(f"  model      {m['llm_provider']} {m['llm_model']} · {m['llm_queries']} queries "
-              f"({m['llm_cache_hits']} from the cache) · {m['llm_fallbacks']} fallbacks · "
-              f"{m['llm_latency_s']:.1f} s latency · tokens {m['llm_prompt_tokens']} in, "
-              f"{m['llm_completion_tokens']} out")
-    if m.get("llm_fallback_flag"):  # the run is partly OPAL-NFP: say so
-        print(f"  warning    {100 * m['llm_fallback_share']:.0f}% of the model's answers fell back to the "
-              f"NFP choice ({m['llm_fallbacks']} of {m['llm_queries']}, above "
+    print(f"{m.scene} · {m.method} · start {start_index} {np.round(m.start_xyz, 2).tolist()} · "
+          f"seed {m.seed}")
+    print(f"  coverage   {m.coverage_pct:.1f}% of {m.observable_voxels} observable voxels")
+    print(f"  distance   {m.distance_m:.1f} m")
+    print(f"  time       {m.time_elapsed_s:.1f} s elapsed = {m.time_exec_s:.1f} exec + "
+          f"{m.time_pan_s:.1f} pan + {m.time_compute_s:.2f} compute (onboard {m.time_onboard_s:.1f} s)")
+    print(f"  flight     {m.mean_flight_speed_mps:.2f} m/s mean, {m.stops} stops "
+          f"({m.stops_per_100m:.1f} per 100 m); planning {m.time_planning_s:.2f} s, "
+          f"{100 * m.planning_in_flight_share:.0f} % of it in flight ({m.decisions_in_flight} decisions)")
+    print(f"  decisions  {m.decisions} · branch points {m.branch_points} · pans {m.pans} · "
+          f"recoveries {m.recoveries} · collisions {m.collisions}")
+    if m.llm_model is not None:
+        print(f"  model      {m.llm_provider} {m.llm_model} · {m.llm_queries} queries "
+              f"({m.llm_cache_hits} from the cache) · {m.llm_fallbacks} fallbacks · "
+              f"{m.llm_latency_s:.1f} s latency · tokens {m.llm_prompt_tokens} in, "
+              f"{m.llm_completion_tokens} out")
+    if m.llm_fallback_flag:  # the run is partly OPAL-NFP: say so
+        print(f"  warning    {100 * m.llm_fallback_share:.0f}% of the model's answers fell back to the "
+              f"NFP choice ({m.llm_fallbacks} of {m.llm_queries}, above "
               f"{100 * cfg.llm.fallback_flag_share:g}%): reasons in decisions.jsonl selector_info.fallback")
-    if m.get("selector_answers_outside_v"):
-        print(f"  warning    the selector answered outside V {m['selector_answers_outside_v']} times "
+    if m.selector_answers_outside_v:
+        print(f"  warning    the selector answered outside V {m.selector_answers_outside_v} times "
               "(the lowest cost was flown instead; decisions.jsonl selector_fallback)")
-    print(f"  finished   {m['finished_reason']} · wall {m['wall_s']:.1f} s"
-          + (f" (+ {m['compile_s']:.1f} s loading or compiling kernels)" if m.get("compile_s") else ""))
+    print(f"  finished   {m.finished_reason} · wall {m.wall_s:.1f} s"
+          + (f" (+ {m.compile_s:.1f} s loading or compiling kernels)" if m.compile_s else ""))

@@ -48,6 +48,7 @@ from opal_explore.planning.trajectory import (
 )
 from opal_explore.sensing.raycast import render_depth, render_rgb
 from opal_explore.sim.collision import CollisionChecker
+from opal_explore.sim.mission_metrics import MissionMetrics
 from opal_explore.sim.sensor import render_into_map
 from opal_explore.strategies.base import Strategy
 from opal_explore.world.scene import Scene
@@ -97,7 +98,7 @@ def fit_trajectory(path: np.ndarray, yaw_start: float, yaw_end: float, vcfg, pcf
 
 @dataclass
 class MissionResult:
-    metrics: dict[str, Any]
+    metrics: MissionMetrics
     curve: np.ndarray  # (N, 3): distance_m, time_s, coverage_pct, one row per integrated frame
     trajectory: np.ndarray  # (M, 6): t_s, x, y, z, yaw, state code, one row per frame
     decisions: list[dict[str, Any]]
@@ -857,7 +858,7 @@ class Mission:
             "profile": self.cfg.profile,
         }
         return MissionResult(
-            metrics=metrics,
+            metrics=MissionMetrics(**metrics),
             curve=np.asarray(self._curve, dtype=float).reshape(-1, 3),
             trajectory=np.asarray(self._traj, dtype=float).reshape(-1, 6),
             decisions=self.decisions,

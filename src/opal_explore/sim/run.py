@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -63,8 +64,9 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
                       start_index=index, method=strategy.name, progress=progress,
                       observer=observer)
     result = mission.run()
-    result.metrics["compile_s"] = round(warmup.take_compile_s(), 3)
-    result.metrics.update(field_metrics(result.metrics, scene.grid.resolution, cfg))
+    m = result.metrics
+    result.metrics = replace(m, compile_s=round(warmup.take_compile_s(), 3),
+                             **field_metrics(m.known_observable_voxels, m.time_elapsed_s, scene.grid.resolution, cfg))
     if out is not None:
         from opal_explore.run_folder import write_run
 
@@ -72,18 +74,19 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
     return result
 
 
-def field_metrics(metrics: dict[str, Any], voxel_size_m: float, cfg: Config) -> dict[str, Any]:
+def field_metrics(known_observable_voxels: int, time_elapsed_s: float, voxel_size_m: float,
+                  cfg: Config) -> dict[str, Any]:
     """What the field's papers report beside coverage (evaluation.metrics): the explored volume
     (known observable voxels × voxel³, m³) and its rate over T_elapsed (m³/s), and the tour
     solver the run was configured with (``tsp.solver``; the strategy summary counts its solves)."""
     from opal_explore.evaluation.metrics import explored_volume_m3, volume_rate_m3ps
 
-    volume = explored_volume_m3(metrics["known_observable_voxels"], voxel_size_m)
-    rate = volume_rate_m3ps(volume, float(metrics["time_elapsed_s"]))
+    volume = explored_volume_m3(known_observable_voxels, voxel_size_m)
+    rate = volume_rate_m3ps(volume, float(time_elapsed_s))
     return {"voxel_size_m": voxel_size_m, "explored_volume_m3": round(volume, 4),
             "volume_rate_m3ps": round(rate, 5) if rate == rate else None, "tsp_solver": cfg.tsp.solver}
 
 
 def explore_metrics(scene: Scene | str | Path, method: str, cfg: Config, **kwargs: Any) -> dict[str, Any]:
-    """:func:`explore`, returning only the metrics (what a sweep stores)."""
-    return explore(scene, method, cfg, **kwargs).metrics
+    """:func:`explore`, returning only the metrics as metrics.json's mapping (what a sweep stores)."""
+    return explore(scene, method, cfg, **kwargs).metrics.to_dict()
