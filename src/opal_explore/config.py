@@ -286,6 +286,24 @@ class SceneFetchConfig:
 
 
 @dataclass(frozen=True)
+class ViewConfig:
+    """Watching a run in rerun (``viz/rerun_log``, ``opal explore --live``, ``opal replay``). Not a
+    section of a mission's :class:`Config`: the logger only observes."""
+
+    log_every: int = 10  # the heavy entities (map, frontiers, depth, RGB) every this many frames
+    grpc_port: int = 9876  # rerun's gRPC port: of the viewer (--live) or of the recording's server (--web); rerun's default
+    web_port: int = 9090  # the port of rerun's web viewer page (--web)
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """How ``opal bench`` runs a sweep (evaluation/sweep.py). Not a section of a mission's
+    :class:`Config`: nothing here changes what a mission does."""
+
+    time_limit_s: float = 3600.0  # wall time one run may take before it is stopped and recorded as failed; 0: none
+
+
+@dataclass(frozen=True)
 class Config:
     profile: str = "falcon-sim"
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)

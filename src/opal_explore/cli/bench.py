@@ -7,7 +7,7 @@ import sys
 from typing import Any
 
 from opal_explore.cli.common import add_llm_args, llm_sets
-from opal_explore.config import Config
+from opal_explore.config import Config, SweepConfig
 from opal_explore.errors import OpalInputError
 
 
@@ -53,14 +53,14 @@ def add_parser(sub) -> None:
     b.add_argument("--methods", help="comma-separated methods; overrides the experiment's")
     b.add_argument("--runs", type=int, help="runs per scene and method (default: the experiment's, else 1)")
     b.add_argument("--out", required=True, help="result folder (created, or resumed)")
-    b.add_argument("--workers", type=int, default=None, help="parallel runs (default: the number of cores)")
+    b.add_argument("--workers", type=int, default=None, help="parallel runs (default: the CPUs this process may use)")
     b.add_argument("--backend", default="process", choices=["process", "ray"],
                    help="local process pool or Ray (default: %(default)s)")
     b.add_argument("--address", default=None, help="Ray cluster address, e.g. 'auto' (default: a local instance)")
     b.add_argument("--skip-missing", action="store_true",
                    help="run the methods that exist and leave out those that do not (yet)")
     b.add_argument("--retry-failed", action="store_true", help="rerun the runs recorded as failed")
-    b.add_argument("--time-limit-s", type=float, default=3600.0,
+    b.add_argument("--time-limit-s", type=float, default=SweepConfig.time_limit_s,
                    help="wall time one run may take before it is stopped and recorded as failed; 0: none "
                    "(default: %(default)g)")
     b.add_argument("--reference", default=None, help="reference method of the report (default: the experiment's)")

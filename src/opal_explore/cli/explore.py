@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 from opal_explore.cli.common import add_llm_args, llm_sets, parse_xyz, say
 from opal_explore.cli.watch import add_watch_args, open_watch, wait_web
-from opal_explore.config import PROFILES, Config
+from opal_explore.config import PROFILES, Config, ViewConfig
 from opal_explore.errors import OpalInputError
 
 if TYPE_CHECKING:
@@ -63,7 +63,7 @@ def add_parsers(sub) -> None:
                    "an entry point in the group opal_explore.selectors (docs/selectors.md)")
     add_llm_args(e)
     add_watch_args(e)
-    e.add_argument("--log-every", type=int, default=10, metavar="N",
+    e.add_argument("--log-every", type=int, default=ViewConfig.log_every, metavar="N",
                    help="log the map, frontiers, depth and RGB every N frames (default: %(default)s)")
     e.add_argument("--ground-truth", action="store_true", help="log the ground-truth scene too")
     e.add_argument("--no-rgb", action="store_true", help="do not render and log RGB frames")
@@ -77,7 +77,7 @@ def add_parsers(sub) -> None:
         "recorded poses. Needs the extra [viz].")
     rp.add_argument("folder", help="a run folder written by opal explore")
     add_watch_args(rp)
-    rp.add_argument("--log-every", type=int, default=10, metavar="N",
+    rp.add_argument("--log-every", type=int, default=ViewConfig.log_every, metavar="N",
                     help="log the trace, depth and RGB every N frames (default: %(default)s)")
     rp.add_argument("--scene", default=None,
                     help="the run's scene, to render depth and RGB frames (default: the scene the "

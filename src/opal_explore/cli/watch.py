@@ -9,6 +9,7 @@ import sys
 import time
 
 from opal_explore.cli.common import say
+from opal_explore.config import ViewConfig
 from opal_explore.errors import OpalInputError
 
 
@@ -16,8 +17,8 @@ def add_watch_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--live", action="store_true", help="watch in rerun: open or join a viewer (extra [viz])")
     p.add_argument("--web", action="store_true",
                    help="with --live: serve rerun's web viewer (http://localhost:PORT) instead of a native one")
-    p.add_argument("--web-port", type=int, default=9090, help="web viewer port (default: %(default)s)")
-    p.add_argument("--grpc-port", type=int, default=9876,
+    p.add_argument("--web-port", type=int, default=ViewConfig.web_port, help="web viewer port (default: %(default)s)")
+    p.add_argument("--grpc-port", type=int, default=ViewConfig.grpc_port,
                    help="port of the viewer (--live) or of the recording's server (--web) (default: %(default)s)")
     p.add_argument("--rrd", default=None, metavar="FILE", help="save a rerun recording (.rrd) (extra [viz])")
 

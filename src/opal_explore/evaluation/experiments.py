@@ -30,6 +30,7 @@ from typing import Any
 
 import yaml
 
+from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.metrics import DEFAULT_FIGURES, DEFAULT_TABLE, check_metric_keys
 
@@ -50,7 +51,7 @@ class Experiment:
     reference: str  # canonical
     description: str = ""
     paper: str = ""  # where in the paper
-    profile: str = "falcon-sim"
+    profile: str = Config.profile
     sets: tuple[str, ...] = ()
     table: tuple[str, ...] = DEFAULT_TABLE
     figures: tuple[str, ...] = DEFAULT_FIGURES
@@ -140,7 +141,7 @@ def parse_experiment(text: str, where: str, source: str = "", base: Path | None 
     sets = data.get("set", [])
     if not isinstance(sets, list) or not all(isinstance(s, str) for s in sets):
         raise OpalInputError(f"{where}: 'set' must be a list of section.key=value items")
-    profile = data.get("profile", "falcon-sim")
+    profile = data.get("profile", Config.profile)
     if not isinstance(profile, str):
         raise OpalInputError(f"{where}: 'profile' must be a profile name")
     table = check_metric_keys(data.get("table", DEFAULT_TABLE), where)

@@ -104,7 +104,7 @@ class SweepDefinition:
     scenes: dict[str, SceneEntry]  # by name, in sweep order
     methods: list[str]  # canonical names
     runs: int
-    profile: str = "falcon-sim"
+    profile: str = Config.profile
     sets: list[str] = field(default_factory=list)
     experiments: list[str] = field(default_factory=list)
     reference: str | None = None
@@ -137,7 +137,7 @@ class SweepDefinition:
             if not isinstance(data["config"], dict):
                 raise ValueError("config must be a mapping")
             return cls(config=data["config"], scenes=scenes, methods=[str(m) for m in data["methods"]],
-                       runs=runs, profile=str(data.get("profile", "falcon-sim")),
+                       runs=runs, profile=str(data.get("profile", Config.profile)),
                        sets=list(data.get("sets") or []), experiments=list(data.get("experiments") or []),
                        reference=data.get("reference"), table=data.get("table"),
                        figures=data.get("figures"), left_out=dict(data.get("left_out") or {}))

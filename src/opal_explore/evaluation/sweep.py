@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from opal_explore import warmup
-from opal_explore.config import Config, make_config, usable_cpus
+from opal_explore.config import Config, SweepConfig, make_config, usable_cpus
 from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.experiments import Experiment, canonical_method, check_methods, dedupe
 from opal_explore.evaluation.pool import ProcessPoolBackend
@@ -50,17 +50,17 @@ class SweepRequest:
     scenes: tuple[str, ...]
     methods: tuple[str, ...]  # any spelling; stored canonical (nearest -> opal-nf@global)
     runs: int
-    profile: str = "falcon-sim"
+    profile: str = Config.profile
     config_path: str | None = None
     sets: tuple[str, ...] = ()
     experiment: Experiment | None = None
     reference: str | None = None
     skip_missing: bool = False
     retry_failed: bool = False
-    workers: int | None = None  # default: the number of cores
+    workers: int | None = None  # default: the CPUs this process may use (config.usable_cpus)
     backend: str = "process"  # "process" | "ray"
     address: str | None = None  # Ray cluster address ("auto"), or None for a local instance
-    time_limit_s: float | None = 3600.0  # wall time a run may take; None or 0: no limit
+    time_limit_s: float | None = SweepConfig.time_limit_s  # wall time a run may take; None or 0: no limit
     progress: bool = True
 
 

@@ -117,7 +117,6 @@ def _shortcut(space, origin, res, path, esc_r2):
     return keep[:nk]
 
 
-
 def segment_free(omap, p0, p1, escape_center=None,
                  escape_radius_m: float = PlannerConfig.escape_radius_m) -> bool:
     """True when every voxel the segment p0 -> p1 passes is traversable (the voxel of

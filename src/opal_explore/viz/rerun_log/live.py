@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from opal_explore.config import ViewConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.viz.rerun_log.entities import (
     CAMERA,
@@ -83,7 +84,7 @@ class RerunLogger:
     thread takes snapshots (the changed map columns, the clusters' ids and cells, new trace
     rows); a worker thread converts and sends them (``threaded=False``: all in the caller)."""
 
-    def __init__(self, rec, *, log_every: int = 10, rgb: bool = True, ground_truth: bool = False,
+    def __init__(self, rec, *, log_every: int = ViewConfig.log_every, rgb: bool = True, ground_truth: bool = False,
                  threaded: bool = True) -> None:
         if log_every < 1:
             raise OpalInputError(f"--log-every {log_every}: must be 1 or more")

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from opal_explore.config import ViewConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.viz.rerun_log.entities import CAMERA, RGB_EVERY, SLAB, log_setup, set_time
 from opal_explore.viz.rerun_log.records import (
@@ -42,7 +43,7 @@ def read_decisions(path: Path) -> list[dict[str, Any]]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
-def replay_run(folder: str | Path, rec, *, log_every: int = 10, scene: Scene | None = None,
+def replay_run(folder: str | Path, rec, *, log_every: int = ViewConfig.log_every, scene: Scene | None = None,
                rgb: bool = True, resense: bool = False) -> dict[str, int]:
     """Log a finished run folder into ``rec`` on the same entity paths and timelines as a live
     run, without simulating: poses and coverage (trajectory.csv, curve.csv), the trace, pans,

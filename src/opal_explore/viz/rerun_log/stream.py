@@ -6,10 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from opal_explore.config import ViewConfig
 from opal_explore.errors import OpalInputError
 
 APP_ID = "opal_explore"
-GRPC_PORT = 9876  # rerun's default
 INSTALL_HINT = "watching a run needs rerun: pip install 'opal-explore[viz]'"
 
 
@@ -25,7 +25,7 @@ def require_rerun():
 
 
 def open_stream(*, rrd: str | Path | None = None, live: bool = False, web: bool = False,
-                web_port: int = 9090, grpc_port: int = GRPC_PORT, name: str | None = None):
+                web_port: int = ViewConfig.web_port, grpc_port: int = ViewConfig.grpc_port, name: str | None = None):
     """A new ``rr.RecordingStream`` (never the global one) sending to an .rrd file, a spawned or
     running viewer on ``grpc_port`` (``live``), and/or rerun's web viewer served from here
     (``web``: a gRPC server on ``grpc_port``, the viewer's page on ``web_port``)."""
@@ -51,7 +51,7 @@ def open_stream(*, rrd: str | Path | None = None, live: bool = False, web: bool 
     return rec
 
 
-def web_viewer_url(web_port: int = 9090, grpc_port: int = GRPC_PORT) -> str:
+def web_viewer_url(web_port: int = ViewConfig.web_port, grpc_port: int = ViewConfig.grpc_port) -> str:
     """The address to open: rerun's web viewer here, told where the recording streams from."""
     from urllib.parse import quote
 
