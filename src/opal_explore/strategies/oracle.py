@@ -374,6 +374,8 @@ class _FlightPlan:
         return [chosen[k - 1] for k in tour.order], tour, (lambda a, b: float(m[at[a], at[b]]))
 
     def simulate(self, order: list[int]) -> tuple[np.ndarray, int]:
+        """:func:`simulate_flight` of the tour ``order`` from the start: per observable voxel how
+        many sights see it, and how many voxels some sight sees."""
         return simulate_flight(self.sight, self.truth, self.planner, self.obs.positions, self.start, order,
                                self.escape, self.panos, self.legs)
 
