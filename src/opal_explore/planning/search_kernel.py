@@ -8,8 +8,21 @@ near-equal paths wins by at most 0.02 %, never a reported length). Measured abou
 a binary heap with lazy deletion in numba (full Dijkstra over 1.2 M voxels: 120 vs 730 ms).
 
 The kernel spends ~40-45 ns per settled voxel on a decision search (benchmarks/search_speed.py):
-one int32 read per neighbour decides skip or relax, and the queue never unlinks. Its pieces are
-``forceinline`` kernels: LLVM inlines them into :func:`grid_search`, so the split costs nothing.
+one int32 read per neighbour decides skip or relax, and the queue never unlinks. Memory traffic
+per neighbour is one int32 (``key``: fresh, done or the open key). A fresh voxel's
+state/blocked/band are read once, and a non-enterable one is marked done. A relaxation writes
+``key`` and ``pdir`` (the neighbour index of the parent); ``dist`` and ``parent`` follow when the
+voxel is settled, summed exactly as if written at relaxation. The queue keeps one pool entry per
+push (voxel, next entry of its bucket; freed entries are reused LIFO). A decrease-key pushes a
+new entry and leaves the old one stale: it pops only after its voxel is done and is skipped, so
+live entries pop in the order an unlink would give, without touching the neighbours in the
+bucket list.
+
+:func:`grid_search`'s pieces are ``forceinline`` kernels compiled without reference counting
+(``_nrt=False``): LLVM inlines them, so the split costs nothing. With reference counting, every
+call that unpacks the buffers' tuples counts references to each array, and the search ran about
+3x slower (the searches of benchmarks/search_speed.py); the pool's compaction, which allocates,
+is therefore called by :func:`grid_search` itself.
 """
 
 from __future__ import annotations
@@ -143,7 +156,7 @@ def _position(sorted_vals, v):
     return lo
 
 
-@njit(cache=True, nogil=True, forceinline=True, no_cpython_wrapper=True)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def _group_stop(targets, u, du, n_unseen, max_key, res):
     """A settled TARGET voxel ``u`` (length ``du``) lowers its groups' best costs; once every
     group has one, returns the key past which no unsettled target can lower any (else
@@ -171,7 +184,7 @@ def _group_stop(targets, u, du, n_unseen, max_key, res):
     return n_unseen, max_key
 
 
-@njit(cache=True, nogil=True, forceinline=True, no_cpython_wrapper=True)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def _drops(key, u, ku, ui, uj, uk, nx, ny, nz, table, cand):
     """Pass 1 of an expansion, branch-free: the neighbours of ``u`` whose key would drop (one
     int32 read each; done voxels hold KEY_DONE, fresh ones KEY_FRESH) into ``cand``; returns
@@ -196,56 +209,46 @@ def _drops(key, u, ku, ui, uj, uk, nx, ny, nz, table, cand):
     return n_cand
 
 
-@njit(cache=True, nogil=True, forceinline=True, no_cpython_wrapper=True)
-def _new_entry(queue, key, ny, nz, astar, goal_ijk, free, n_bump, n_ent):
-    """A pool entry for a push: a freed one, else a fresh one (compacting the pool when full).
-    Returns ``(entry, free, n_bump, n_ent)``."""
-    ent_vox, ent_next, head = queue
-    if free >= 0:
-        e = free
-        free = ent_next[e]
-    else:
-        if n_bump == ent_vox.shape[0]:
-            n_bump = compact(ent_vox, ent_next, head, key, ny, nz, astar,
-                             goal_ijk[0], goal_ijk[1], goal_ijk[2])
-            n_ent = n_bump
-            if n_bump == ent_vox.shape[0]:
-                raise RuntimeError("search queue pool too small for the open voxels")
-        e = n_bump
-        n_bump += 1
-    return e, free, n_bump, n_ent
-
-
-@njit(cache=True, nogil=True, forceinline=True, no_cpython_wrapper=True)
-def _relax(space, work, queue, table, cand, n_cand, u, ku, uijk, start_ijk, esc_r2, astar, goal_ijk,
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
+def _relax(space, work, table, cand, t0, pending, n_cand, u, ku, uijk, start_ijk, esc_r2, astar, goal_ijk,
            counts):
-    """Pass 2 of an expansion: relax the ``n_cand`` neighbours of ``u`` in ``cand``, in neighbour
+    """Pass 2 of an expansion: relax the neighbours ``cand[t0:n_cand]`` of ``u``, in neighbour
     order (each one's test is unaffected by the others). A voxel seen for the first time is
-    entered when it is enterable, else marked done. ``counts`` = ``(n_touched, free, n_bump,
-    n_ent)`` in, updated out."""
-    ny, nz = space[3], space[4]
-    _, key, pdir, _, _, _, _, _, touched = work
-    ent_vox, ent_next, head = queue
+    entered when it is enterable, else marked done. Each push takes a freed pool entry, else a
+    fresh one; when the pool is full it returns early, ``(t, True, counts)`` with ``t`` the
+    neighbour whose key is already set and whose push is ``pending``: the caller compacts the
+    pool (:func:`compact` allocates, which this kernel, free of reference counting, may not) and
+    calls again from there. ``counts`` = ``(n_touched, free, n_bump, n_ent)``."""
+    _, key, pdir, _, _, ent_vox, ent_next, head, touched = work
     oi, oj, ok, _, ofu, wi, _ = table
     n_touched, free, n_bump, n_ent = counts
     mask = N_BUCKETS - 1
     uu = np.uint64(u)
-    for t in range(n_cand):
+    for t in range(t0, n_cand):
         c = cand[t]
         v = uu + ofu[c]
         kv = ku + wi[c]
         vi = uijk[0] + oi[c]
         vj = uijk[1] + oj[c]
         vk = uijk[2] + ok[c]
-        if key[v] == KEY_FRESH:
-            touched[n_touched] = v
-            n_touched += 1
-            if not enterable(space, v, vi, vj, vk, start_ijk[0], start_ijk[1], start_ijk[2], esc_r2):
-                key[v] = KEY_DONE
-                continue
-        key[v] = kv
-        pdir[v] = c
-        e, free, n_bump, n_ent = _new_entry(queue, key, ny, nz, astar, goal_ijk, free, n_bump, n_ent)
+        if not pending:
+            if key[v] == KEY_FRESH:
+                touched[n_touched] = v
+                n_touched += 1
+                if not enterable(space, v, vi, vj, vk, start_ijk[0], start_ijk[1], start_ijk[2], esc_r2):
+                    key[v] = KEY_DONE
+                    continue
+            key[v] = kv
+            pdir[v] = c
+            if free < 0 and n_bump == ent_vox.shape[0]:
+                return t, True, (n_touched, free, n_bump, n_ent)
+        pending = False
+        if free >= 0:  # a freed entry, else a fresh one
+            e = free
+            free = ent_next[e]
+        else:
+            e = n_bump
+            n_bump += 1
         bv = kv
         if astar:
             bv += octile_key(vi - goal_ijk[0], vj - goal_ijk[1], vk - goal_ijk[2])
@@ -254,7 +257,7 @@ def _relax(space, work, queue, table, cand, n_cand, u, ku, uijk, start_ijk, esc_
         ent_next[e] = head[bv]
         head[bv] = e
         n_ent += 1
-    return n_touched, free, n_bump, n_ent
+    return n_cand, False, (n_touched, free, n_bump, n_ent)
 
 
 @njit(cache=True, nogil=True)
@@ -267,19 +270,11 @@ def grid_search(space, start, esc_r2, goal, max_key, max_len, res, work, n_touch
     (``n_targets <= 0``: no early stop), or once every target group is resolved
     (``n_groups > 0``; see ``GridPlanner.distance_field``).
 
-    Memory traffic per neighbour is one int32 (``key``: fresh, done or the open key). A fresh
-    voxel's state/blocked/band are read once, and a non-enterable one is marked done. A
-    relaxation writes ``key`` and ``pdir`` (the neighbour index of the parent); ``dist`` and
-    ``parent`` follow when the voxel is settled, summed exactly as if written at relaxation.
-    The queue keeps one pool entry per push (voxel, next entry of its bucket; freed entries are
-    reused LIFO). A decrease-key pushes a new entry and leaves the old one stale: it pops only
-    after its voxel is done and is skipped, so live entries pop in the order an unlink would
-    give, without touching the neighbours in the bucket list.
+    How the queue and the buffers are used: the module docstring.
     """
     nx, ny, nz = space[2], space[3], space[4]
     flags, key, pdir, dist, parent, ent_vox, ent_next, head, touched = work
     n_targets, n_groups = targets[0], targets[6]
-    queue = (ent_vox, ent_next, head)
     off, wi, wf = _neighbour_table(ny, nz, res)
     of = off[:, 3].copy()
     table = (off[:, 0].copy(), off[:, 1].copy(), off[:, 2].copy(), of, of.view(np.uint64), wi, wf)
@@ -354,9 +349,17 @@ def grid_search(space, start, esc_r2, goal, max_key, max_len, res, work, n_touch
         ui, r = _divmod(u, nyz, inv_nyz)
         uj, uk = _divmod(r, nz, inv_nz)
         n_cand = _drops(key, u, ku, ui, uj, uk, nx, ny, nz, table, cand)
-        n_touched, free, n_bump, n_ent = _relax(space, work, queue, table, cand, n_cand, u, ku,
-                                                (ui, uj, uk), start_ijk, esc_r2, astar, goal_ijk,
-                                                (n_touched, free, n_bump, n_ent))
+        t, full = 0, False
+        while True:
+            t, full, counts = _relax(space, work, table, cand, t, full, n_cand, u, ku, (ui, uj, uk),
+                                     start_ijk, esc_r2, astar, goal_ijk, (n_touched, free, n_bump, n_ent))
+            n_touched, free, n_bump, n_ent = counts
+            if not full:
+                break
+            n_bump = compact(ent_vox, ent_next, head, key, ny, nz, astar, goal_ijk[0], goal_ijk[1], goal_ijk[2])
+            n_ent = n_bump
+            if n_bump == ent_vox.shape[0]:
+                raise RuntimeError("search queue pool too small for the open voxels")
     return n_touched, n_settled, reached
 
 

@@ -22,7 +22,7 @@ from opal_explore.errors import OpalInputError
 from opal_explore.mapping.occupancy import FREE, OCCUPIED
 
 
-@njit(cache=True, nogil=True, forceinline=True, no_cpython_wrapper=True)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def escape_voxel(state, nx, ny, nz, i, j, k):
     """A voxel the escape zone may hold: FREE, inside the box's faces, and none of its 26
     neighbours OCCUPIED, so that the body (radius one voxel) never touches a known obstacle.
@@ -40,7 +40,7 @@ def escape_voxel(state, nx, ny, nz, i, j, k):
     return True
 
 
-@njit(cache=True, nogil=True, forceinline=True, no_cpython_wrapper=True)
+@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
 def enterable(space, v, i, j, k, si, sj, sk, esc_r2):
     """The voxel ``v`` = (i, j, k) is FREE and traversable, or in the escape zone around
     (si, sj, sk) (the start itself is not special here: the searches seed it)."""
@@ -56,7 +56,7 @@ def enterable(space, v, i, j, k, si, sj, sk, esc_r2):
     return ei * ei + ej * ej + ek * ek <= esc_r2 and escape_voxel(state, nx, ny, nz, i, j, k)
 
 
-@njit(cache=True, nogil=True, no_cpython_wrapper=True)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def voxel_ok(space, i, j, k, si, sj, sk, esc_r2):
     """Traversable, or a FREE voxel of the escape zone around (si, sj, sk), or the start.
     (i, j, k) must lie in the grid."""
