@@ -311,6 +311,25 @@ def test_baseline_short_mission_on_office_small(method):
     assert m["strategy"]["decisions"] + m["strategy"].get("redecisions", 0) >= 2  # then in flight
     assert m["decisions_in_flight"] >= 1
     assert sum(m["decisions_in_flight_by_trigger"].values()) == m["decisions_in_flight"]
+    assert m["kernels_compiled_in_mission"] == 0  # the warm-up compiled them all before
+
+
+def test_mission_counts_kernels_compiled_on_its_clock_not_those_loaded():
+    from numba import njit
+    from numba.core import event as numba_event
+
+    from opal_explore.planning.block_search import block_path_length
+    from opal_explore.sim.mission import _CompileCounter
+
+    wall = np.ones((3, 3, 1), dtype=bool)
+    wall[1, :2, 0] = False
+    block_path_length(wall, (0, 0, 0), (2, 0, 0), 1.0)  # compiled by the warm-up: loaded
+    counter = _CompileCounter()
+    with numba_event.install_listener("numba:compile", counter):
+        assert block_path_length(wall, (0, 0, 0), (2, 0, 0), 1.0) == pytest.approx(2 + 2 * 2 ** 0.5)  # round the wall
+        assert counter.compiled == 0
+        assert njit(lambda x: x + 1)(1) == 2
+    assert counter.compiled == 1
 
 
 # -- fuel: FUEL's candidate filters, refinement hops and FSM numbers -----------------------------
@@ -366,11 +385,12 @@ def test_fuel_and_eden_triggers_follow_their_settings_and_fuel_watches_every_clu
     """Each FSM number comes from its own setting (distinct values here, so none is read for
     another); EDEN watches no cluster of its own: its covered rule is the frontier's."""
     cfg = make_config(sets=["fuel.replan_period_s=1.1", "fuel.near_end_s=0.3", "fuel.covered_fraction=0.35",
-                            "fuel.covered_min_time_s=0.7", "fuel.replan_lag_s=0.15", "eden.replan_period_s=1.3",
+                            "fuel.covered_min_time_s=0.7", "fuel.replan_lag_s=0.15", "fuel.radius_far_m=4.5",
+                            "eden.replan_period_s=1.3",
                             "eden.near_end_s=0.25", "eden.replan_lag_s=0.05"])
     t = FuelStrategy().triggers(cfg)
-    assert (t.in_flight, t.period_s, t.near_end_s, t.covered_fraction, t.min_time_s, t.lag_s) == \
-        (True, 1.1, 0.3, 0.35, 0.7, 0.15)
+    assert (t.in_flight, t.period_s, t.near_end_s, t.covered_fraction, t.min_time_s, t.lag_s, t.truncate_m) == \
+        (True, 1.1, 0.3, 0.35, 0.7, 0.15, 4.5)
     assert FuelStrategy().redecide_period_s(cfg) == 1.1
     e = EdenStrategy().triggers(cfg)
     assert (e.in_flight, e.period_s, e.near_end_s, e.covered_fraction, e.lag_s) == (True, 1.3, 0.25, None, 0.05)

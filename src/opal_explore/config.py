@@ -79,6 +79,8 @@ class PlannerConfig:
     corner_normal_acc_share: float = 0.7  # k: centripetal share of a_max on blended corners (v <= sqrt(k a_max r))
     replan_period_s: float = 3.0  # motion time between re-plans to the same target (FALCON; FUEL uses 1.5)
     replan_min_gain_m: float = 0.5  # a re-planned path replaces the current one only when this much shorter
+    slow_for_yaw: bool = True  # a turn that outlasts the translation slows the translation to end with it
+    #                            (FUEL's and FALCON's time_lb); False: hold the end position until the yaw is done
     last_direction_min_step_m: float = 0.3  # the baselines' last flight direction spans at least this much of
     #                                         the recent trace (strategies/common.last_direction)
 
@@ -125,6 +127,7 @@ class FuelConfig:
     covered_fraction: float = 0.2  # any cluster with this share of its cells no longer frontier asks for a
     #                                re-plan (frontier/min_view_finish_fraction; frontier_finder.cpp isFrontierCovered)
     replan_lag_s: float = 0.2  # a plan made in flight starts this long after the decision (fsm/replan_time)
+    radius_far_m: float = 5.0  # re-decide after this much path on one plan (planExploreMotion's radius_far cut)
     min_candidate_dist_m: float = 0.75  # viewpoints nearer the drone are skipped by the refinement and the
     #                                     refinement radius (frontier/min_candidate_dist; getViewpointsInfo)
     refine_local: bool = True  # exploration/refine_local
@@ -155,6 +158,7 @@ class FalconConfig:
     hybrid_search_radius_m: float = 15.0  # grid search within this, graph search beyond (em.yaml)
     unknown_penalty_factor: float = 2.0  # cost factor on paths into unknown zones / through unknown (em.yaml)
     far_cost_m: float = 1000.0  # added to costs beyond the search radius and from the drone to unknown zones (hg.cpp calculateCostMatrixSingleThread)
+    z_speed_mps: float = 1.0  # a path's height change costs |dz| / this (pathfinding path_cost_evaluator.cpp computePathCost, "max z velocity")
     # local planner
     sop_exact_max_frontiers: int = 10  # exact subset DP for the SOP up to this many frontiers, else LKH (ours)
     sop_chain_max_nodes: int = 4  # the SOP sees this many coverage-path nodes after the first, open after (ours; FALCON: all)
@@ -268,6 +272,7 @@ class SimConfig:
     splice_tries: int = 4  # switch times tried along the current trajectory before braking instead
     splice_step_s: float = 0.25  # between those switch times
     stop_speed_mps: float = 0.1  # slower than this after flying faster counts as a stop
+    stop_end_window_s: float = 0.25  # a stop this close (s) to the end of a plan's translation is its arrival (stops_by_cause)
     max_time_s: float = 3600.0  # simulated elapsed-time limit
     max_distance_m: float = 3000.0
     max_decisions: int = 5000  # decisions at rest and in flight

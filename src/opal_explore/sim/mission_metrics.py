@@ -4,8 +4,8 @@ The mission fills in its own figures (``sim/mission.py``); ``sim.run.explore`` a
 ``compile_s`` and the field's volume figures (``sim.run.field_metrics``). Frozen, like the settings:
 each stage makes a new record with ``dataclasses.replace``, so that no reader sees one half
 filled. ``to_dict()`` gives metrics.json's keys in the file's order; the model fields appear
-only for a run with a model (``llm_provider`` set), ``compile_s`` and the volume figures only
-once ``explore`` added them, exactly as the dict written before (same keys, same order, same
+only for a run with a model (``llm_provider`` set), ``kernels_compiled_in_mission`` once
+``Mission.run`` added it, ``compile_s`` and the volume figures once ``explore`` added them, exactly as the dict written before (same keys, same order, same
 values: the same bytes). Readers of run folders on disk (``evaluation/store.py``) keep reading
 the JSON mapping: folders written by older versions lack some keys.
 """
@@ -63,6 +63,7 @@ class MissionMetrics:
     splice_failures: int
     replans_in_flight: int
     stops: int
+    stops_by_cause: dict[str, int]
     stops_per_100m: float
     mean_flight_speed_mps: float
     redecisions_periodic: int
@@ -86,6 +87,7 @@ class MissionMetrics:
     llm_latency_s: float | None = None
     strategy: dict[str, Any] = field(default_factory=dict)  # the strategy's own summary
     profile: str
+    kernels_compiled_in_mission: int | None = None  # added by Mission.run (written once set): should be 0
     # added by sim.run.explore (written once set)
     compile_s: float | None = None  # the warm-up before the first mission, outside T_elapsed
     voxel_size_m: float | None = None
@@ -102,7 +104,7 @@ class MissionMetrics:
                 continue
             if f.name in _VOLUME_FIELDS and self.voxel_size_m is None:
                 continue
-            if f.name == "compile_s" and self.compile_s is None:
+            if f.name in ("kernels_compiled_in_mission", "compile_s") and getattr(self, f.name) is None:
                 continue
             out[f.name] = getattr(self, f.name)
         return out

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from typing import Any
 
 import numpy as np
 
@@ -48,7 +47,7 @@ from opal_explore.geometry import wrap_angle
 from opal_explore.planning.cost import planner_cost
 from opal_explore.planning.search import GridPlanner, path_length, segment_free
 from opal_explore.planning.tsp import solve_open_tour
-from opal_explore.strategies.base import Strategy, near_end_flight
+from opal_explore.strategies.base import CountingStrategy, near_end_flight
 from opal_explore.strategies.common import (
     begin_decision,
     finish,
@@ -222,22 +221,25 @@ class PoseRow:
         return self.field if self.kind[i] == SEARCHED and self.source[i] == self.searches else None
 
 
-class FuelStrategy(Strategy):
+class FuelStrategy(CountingStrategy):
     name = "fuel"
 
     def __init__(self) -> None:
+        super().__init__()
         self._pairs: dict[tuple[PairKey, PairKey], float] = {}  # path length between best viewpoints
         self._hop_planner: GridPlanner | None = None  # the refinement's hop searches (keeps the pose row's field)
-        self.counters: Counter[str] = Counter()
 
     def triggers(self, cfg) -> ReplanTriggers:
         """FUEL's FSM (fast_exploration_fsm.cpp, numbers from algorithm.xml): re-plan when the
         trajectory has under ``thresh_replan1`` left, when any cluster is covered past
         ``thresh_replan2`` (``isFrontierCovered``: the target's and every watched cluster's cells),
-        every ``thresh_replan3``; the new plan starts ``replan_time`` after the decision."""
+        every ``thresh_replan3``; the new plan starts ``replan_time`` after the decision. A path
+        longer than ``radius_far`` is flown as its first 5 m (``planExploreMotion``): here a
+        re-decision after that much path on one plan."""
         fc = cfg.fuel
         return ReplanTriggers(in_flight=True, period_s=fc.replan_period_s, near_end_s=fc.near_end_s,
                               covered_fraction=fc.covered_fraction, min_time_s=fc.covered_min_time_s,
+                              truncate_m=fc.radius_far_m,
                               lag_s=fc.replan_lag_s, **near_end_flight(cfg, fc.near_end_before_braking))
 
     # -- pair costs ---------------------------------------------------------------------------
@@ -307,10 +309,7 @@ class FuelStrategy(Strategy):
                 cost[0, a] = planner_cost(row.length[vp_of[k]], yaw0, vp.yaw, vcfg, cfg.planner.w_dir,
                                           velocity=vel, direction=vp.pos - here)
             tour = solve_open_tour(cost, cfg.tsp)
-            self.counters[f"tsp_{tour.solver}"] += 1
-            if tour.fallback:
-                self.counters["tsp_fallbacks"] += 1
-                rec["tsp_fallback"] = tour.fallback
+            self.count_tour(tour, rec)
             order = [reach[a - 1] for a in tour.order]
             if row.exact(vp_of[order[0]]):
                 return order, tour
@@ -401,5 +400,3 @@ class FuelStrategy(Strategy):
         target.watch = [g.cells for g in belief.frontiers.active() if g.id != f.id]
         return Decision(action="go", target=target, record=rec)
 
-    def summary(self) -> dict[str, Any]:
-        return {k: int(v) for k, v in sorted(self.counters.items())}
