@@ -276,6 +276,12 @@ class SimConfig:
     max_time_s: float = 3600.0  # simulated elapsed-time limit
     max_distance_m: float = 3000.0
     max_decisions: int = 5000  # decisions at rest and in flight
+    pan_panorama: bool = False  # a turn in place (pan, look-around) senses the cylinder its frames cover,
+    #                             each ray once, not every frame (sim.sensor.TurnSensor; docs/decisions.md)
+    panorama_col_oversample: int = 3  # the cylinder's columns per pinhole centre column step (azimuth)
+    panorama_row_oversample: int = 2  # and its rows per pinhole row step (elevation)
+    panorama_weighted: bool = True  # a panorama ray's update counts for the frames of a turn at the yaw-rate
+    #                                 limit that see its azimuth (about 10), so the log-odds end where the frames' do
 
 
 @dataclass(frozen=True)
@@ -306,6 +312,28 @@ class SweepConfig:
     :class:`Config`: nothing here changes what a mission does."""
 
     time_limit_s: float = 3600.0  # wall time one run may take before it is stopped and recorded as failed; 0: none
+
+
+@dataclass(frozen=True)
+class ScheduleConfig:
+    """How a sweep orders its runs and foresees its end (``evaluation/schedule.py``), and how
+    its Ray backend meets a cluster. Not a section of a mission's :class:`Config`: nothing here
+    changes what a run does. The cost model: one mission's wall seconds on one quiet core =
+    the method's factor × the scene's free volume (m³: voxels not occupied in the exploration
+    box). OPAL's factor is office-small's quiet 8.9 s over its 301 m³; the others keep the
+    ratios of the medians of wall_s / free volume measured on office-small and simple_room
+    (2026-12-20, 24 runs, docs/benchmarks.md): EDEN 0.57 and FALCON 0.91 of OPAL's; FUEL
+    (twice FALCON), the oracle and the model selectors are guesses. A sweep rescales them by
+    what its own finished runs took."""
+
+    opal_s_per_m3: float = 0.030  # OPAL without a model (opal-nf@R, opal-nfp@R, nearest)
+    model_s_per_m3: float = 0.060  # OPAL with a model selector (opal-v/of/l@R): the answers' latency on top
+    eden_s_per_m3: float = 0.017
+    falcon_s_per_m3: float = 0.027
+    fuel_s_per_m3: float = 0.050
+    oracle_s_per_m3: float = 0.060  # its flight is OPAL-like; planning on the observable set comes first
+    ray_probe_timeout_s: float = 5.0  # a Ray address that does not accept a connection this long: exit 2
+    ray_node_lost_retries: int = 2  # a run whose Ray node or worker died goes to another this often
 
 
 @dataclass(frozen=True)
@@ -373,6 +401,8 @@ class Config:
             "sim.splice_tries": self.sim.splice_tries,
             "sim.splice_step_s": self.sim.splice_step_s,
             "sim.stop_speed_mps": self.sim.stop_speed_mps,
+            "sim.panorama_col_oversample": self.sim.panorama_col_oversample,
+            "sim.panorama_row_oversample": self.sim.panorama_row_oversample,
         }
         for name, value in positive.items():
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):

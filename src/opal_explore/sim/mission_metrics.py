@@ -50,6 +50,8 @@ class MissionMetrics:
     decision_epochs: int
     compute_per_decision_median_ms: float
     frames: int
+    frames_unchanged: int
+    rays_cast: int
     replans: int
     replans_periodic: int
     time_planning_s: float
