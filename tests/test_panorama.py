@@ -225,7 +225,7 @@ def test_no_frame_is_rendered_twice_at_an_unchanged_pose(office_small, monkeypat
     # turn: frontiers are left): the take-off frame and the turn's, none while hovering
     m = Mission(scene=office_small, cfg=CFG, strategy=_Hover(5), start_xyz=start)
     r = m.run()
-    met = r.metrics
+    met = r.metrics.to_dict()
     assert met["decision_epochs"] == 7 and met["look_arounds"] == 1 and met["time_compute_s"] > 0
     assert calls[0] == met["frames"] == 1 + 50 and met["frames_unchanged"] == 0
     # a held pose on the motion clock: its frames are counted, not rendered again; the map knows
@@ -270,7 +270,7 @@ def test_a_panorama_mission_keeps_its_frames_and_their_records(office_small, mon
     m = Mission(scene=office_small, cfg=cfg, strategy=make_strategy("opal-nfp@10"), start_xyz=start,
                 observer=Observer())
     r = m.run()
-    met = r.metrics
+    met = r.metrics.to_dict()
     pans = int((r.trajectory[:, 5] == mission_mod.STATE_CODES["pan"]).sum())
     assert met["pans"] >= 1 and pans >= 45 * met["pans"]
     assert len(seen) == met["frames"] == len(r.curve) and all(s == (120, 160) for _, s in seen)
