@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -79,7 +80,7 @@ def speeds(m: Mission) -> tuple[np.ndarray, np.ndarray]:
 
 def test_a_decision_in_flight_switches_target_without_stopping(switched):
     m, strategy, result = switched
-    metrics = result.metrics
+    metrics = result.metrics.to_dict()
     n = metrics["decisions_in_flight"]
     assert n >= 2 and metrics["in_flight_switches"] == 1  # then the timer asked again: B kept
     assert metrics["in_flight_keeps"] == n - 1 and metrics["decisions_in_flight_by_trigger"] == {"timer": n}
@@ -108,15 +109,15 @@ def test_the_splice_takes_over_at_a_simulated_time_from_the_old_path(switched):
 
 def test_in_flight_planning_is_not_waited_for(switched):
     _, _, result = switched
-    mt = result.metrics
+    mt = result.metrics.to_dict()
     n = mt["decisions_in_flight"]
     assert mt["time_planning_in_flight_s"] >= n * THINK_S
     # the same flight thinking at once, then thinking slowly again, both in a process that has
     # flown it before (the first flight also loaded the kernels)
     # (thinking 1 s a decision there, so that the wall-time noise of the decisions at rest on a
     # loaded machine stays far below what waiting would add)
-    quick = hall_mission(Scripted(think_s=0.0)).run().metrics
-    slow = hall_mission(Scripted(think_s=SLOW_THINK_S)).run().metrics
+    quick = hall_mission(Scripted(think_s=0.0)).run().metrics.to_dict()
+    slow = hall_mission(Scripted(think_s=SLOW_THINK_S)).run().metrics.to_dict()
     assert quick["time_exec_s"] == slow["time_exec_s"] == mt["time_exec_s"]
     assert slow["time_compute_s"] - quick["time_compute_s"] < 0.5 * n * SLOW_THINK_S  # not waited for
     assert quick["time_planning_in_flight_s"] < slow["time_planning_in_flight_s"] - 0.5 * n * SLOW_THINK_S
@@ -149,7 +150,7 @@ def test_a_splice_that_cannot_start_brakes_and_plans_from_rest(monkeypatch):
     m = hall_mission(Scripted())
     monkeypatch.setattr(m, "_splice", lambda traj, t_sw, target: None)
     result = m.run()
-    mt = result.metrics
+    mt = result.metrics.to_dict()
     assert mt["splice_failures"] == 1 and mt["in_flight_switches"] == 0
     assert mt["in_flight_stops"] == 1  # the failed splice; then B is flown from rest
     rec = next(r for r in result.decisions if r.get("in_flight"))
@@ -160,7 +161,7 @@ def test_a_splice_that_cannot_start_brakes_and_plans_from_rest(monkeypatch):
 
 def test_a_lead_point_inside_a_wall_gives_no_splice():
     m = hall_mission(Scripted())
-    m.cfg.sim.splice_tries = 1
+    m.cfg = replace(m.cfg, sim=replace(m.cfg.sim, splice_tries=1))
     # a wall 0.6 m ahead of a drone flying +x at full speed: the braking distance reaches into it
     m.omap.set_states(np.flatnonzero(_box(m, (4.5, 0.2, 0.2), (4.7, 3.5, 1.8))), 2)
     traj = m._trajectory_to(np.array([4.0, 2.0, 1.0]), 0.0, None)
@@ -270,6 +271,6 @@ def test_a_kept_target_is_asked_again_near_the_end(repeat_s, asked):
     near = [b for b in strategy.beliefs if b.in_flight]
     # the window opens 0.5 s before the 0.67 s of braking: asked then and every 0.5 s until A
     assert [b.trigger for b in near] == ["near_end"] * asked
-    assert result.metrics["in_flight_keeps"] == asked and np.linalg.norm(m.pose.xyz - A) < 1e-6
+    assert result.metrics.in_flight_keeps == asked and np.linalg.norm(m.pose.xyz - A) < 1e-6
     if asked > 1:
         assert np.diff([b.t_s for b in near]) == pytest.approx([repeat_s] * (asked - 1), abs=1e-6)

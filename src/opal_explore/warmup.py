@@ -146,7 +146,7 @@ def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
 
     from opal_explore.config import Config
     from opal_explore.planning.block_search import block_path_length
-    from opal_explore.planning.search import segment_free
+    from opal_explore.planning.sight import segment_free
     from opal_explore.sim import mission as mission_mod
     from opal_explore.strategies.registry import BASELINES, make_strategy
 

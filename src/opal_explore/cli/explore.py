@@ -6,10 +6,15 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from opal_explore.cli.common import add_llm_args, llm_sets, parse_xyz, say
 from opal_explore.cli.watch import add_watch_args, open_watch, wait_web
+from opal_explore.config import PROFILES, Config, ViewConfig
 from opal_explore.errors import OpalInputError
+
+if TYPE_CHECKING:
+    from opal_explore.sim.mission_metrics import MissionMetrics
 
 METHODS_TEXT = """methods:
   opal-nfp@R   OPAL: lowest planner cost in the reachable vicinity V after a 360-degree pan at
@@ -47,7 +52,8 @@ def add_parsers(sub) -> None:
     g.add_argument("--start-xyz", help="explicit start position 'x,y,z' in metres")
     e.add_argument("--seed", type=int, default=0, help="mission seed (initial heading) (default: 0)")
     e.add_argument("--out", default=None, help="run folder to write (default: runs/<scene>-<method>-s<start>)")
-    e.add_argument("--profile", default="falcon-sim", help="settings profile: falcon-sim, falcon-real")
+    e.add_argument("--profile", default=Config.profile,
+                   help=f"settings profile: {', '.join(PROFILES)} (default: %(default)s)")
     e.add_argument("--config", default=None, help="YAML file with settings overrides")
     e.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one setting, e.g. --set vehicle.v_max_mps=1.5 (repeatable)")
@@ -57,7 +63,7 @@ def add_parsers(sub) -> None:
                    "an entry point in the group opal_explore.selectors (docs/selectors.md)")
     add_llm_args(e)
     add_watch_args(e)
-    e.add_argument("--log-every", type=int, default=10, metavar="N",
+    e.add_argument("--log-every", type=int, default=ViewConfig.log_every, metavar="N",
                    help="log the map, frontiers, depth and RGB every N frames (default: %(default)s)")
     e.add_argument("--ground-truth", action="store_true", help="log the ground-truth scene too")
     e.add_argument("--no-rgb", action="store_true", help="do not render and log RGB frames")
@@ -71,7 +77,7 @@ def add_parsers(sub) -> None:
         "recorded poses. Needs the extra [viz].")
     rp.add_argument("folder", help="a run folder written by opal explore")
     add_watch_args(rp)
-    rp.add_argument("--log-every", type=int, default=10, metavar="N",
+    rp.add_argument("--log-every", type=int, default=ViewConfig.log_every, metavar="N",
                     help="log the trace, depth and RGB every N frames (default: %(default)s)")
     rp.add_argument("--scene", default=None,
                     help="the run's scene, to render depth and RGB frames (default: the scene the "
@@ -175,7 +181,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
                      out=out, progress=bar.progress, observer=observer, selector=args.selector, say=bar.say)
     if observer is not None:
         observer.close()
-    bar.close(result.metrics["coverage_pct"])
+    bar.close(result.metrics.coverage_pct)
     _print_summary(result.metrics, cfg, start_index)
     print(f"  run folder {out}" + (f" · recording {args.rrd}" if args.rrd else ""))
     if rec is not None:
@@ -214,33 +220,32 @@ class _ProgressBar:
             self.bar.close()
 
 
-def _print_summary(m: dict, cfg, start_index: int | None) -> None:
+def _print_summary(m: MissionMetrics, cfg, start_index: int | None) -> None:
     """What a researcher reads after a mission: coverage, distance, time, decisions, warnings."""
     import numpy as np
 
-    print(f"{m['scene']} · {m['method']} · start {start_index} {np.round(m['start_xyz'], 2).tolist()} · "
-          f"seed {m['seed']}")
-    print(f"  coverage   {m['coverage_pct']:.1f}% of {m['observable_voxels']} observable voxels")
-    print(f"  distance   {m['distance_m']:.1f} m")
-    print(f"  time       {m['time_elapsed_s']:.1f} s elapsed = {m['time_exec_s']:.1f} exec + "
-          f"{m['time_pan_s']:.1f} pan + {m['time_compute_s']:.2f} compute (onboard {m['time_onboard_s']:.1f} s)")
-    if "time_planning_s" in m:
-        print(f"  flight     {m['mean_flight_speed_mps']:.2f} m/s mean, {m['stops']} stops "
-              f"({m['stops_per_100m']:.1f} per 100 m); planning {m['time_planning_s']:.2f} s, "
-              f"{100 * m['planning_in_flight_share']:.0f} % of it in flight ({m['decisions_in_flight']} decisions)")
-    print(f"  decisions  {m['decisions']} · branch points {m['branch_points']} · pans {m['pans']} · "
-          f"recoveries {m['recoveries']} · collisions {m['collisions']}")
-    if "llm_model" in m:
-        print(f"  model      {m['llm_provider']} {m['llm_model']} · {m['llm_queries']} queries "
-              f"({m['llm_cache_hits']} from the cache) · {m['llm_fallbacks']} fallbacks · "
-              f"{m['llm_latency_s']:.1f} s latency · tokens {m['llm_prompt_tokens']} in, "
-              f"{m['llm_completion_tokens']} out")
-    if m.get("llm_fallback_flag"):  # the run is partly OPAL-NFP: say so
-        print(f"  warning    {100 * m['llm_fallback_share']:.0f}% of the model's answers fell back to the "
-              f"NFP choice ({m['llm_fallbacks']} of {m['llm_queries']}, above "
+    print(f"{m.scene} · {m.method} · start {start_index} {np.round(m.start_xyz, 2).tolist()} · "
+          f"seed {m.seed}")
+    print(f"  coverage   {m.coverage_pct:.1f}% of {m.observable_voxels} observable voxels")
+    print(f"  distance   {m.distance_m:.1f} m")
+    print(f"  time       {m.time_elapsed_s:.1f} s elapsed = {m.time_exec_s:.1f} exec + "
+          f"{m.time_pan_s:.1f} pan + {m.time_compute_s:.2f} compute (onboard {m.time_onboard_s:.1f} s)")
+    print(f"  flight     {m.mean_flight_speed_mps:.2f} m/s mean, {m.stops} stops "
+          f"({m.stops_per_100m:.1f} per 100 m); planning {m.time_planning_s:.2f} s, "
+          f"{100 * m.planning_in_flight_share:.0f} % of it in flight ({m.decisions_in_flight} decisions)")
+    print(f"  decisions  {m.decisions} · branch points {m.branch_points} · pans {m.pans} · "
+          f"recoveries {m.recoveries} · collisions {m.collisions}")
+    if m.llm_model is not None:
+        print(f"  model      {m.llm_provider} {m.llm_model} · {m.llm_queries} queries "
+              f"({m.llm_cache_hits} from the cache) · {m.llm_fallbacks} fallbacks · "
+              f"{m.llm_latency_s:.1f} s latency · tokens {m.llm_prompt_tokens} in, "
+              f"{m.llm_completion_tokens} out")
+    if m.llm_fallback_flag:  # the run is partly OPAL-NFP: say so
+        print(f"  warning    {100 * m.llm_fallback_share:.0f}% of the model's answers fell back to the "
+              f"NFP choice ({m.llm_fallbacks} of {m.llm_queries}, above "
               f"{100 * cfg.llm.fallback_flag_share:g}%): reasons in decisions.jsonl selector_info.fallback")
-    if m.get("selector_answers_outside_v"):
-        print(f"  warning    the selector answered outside V {m['selector_answers_outside_v']} times "
+    if m.selector_answers_outside_v:
+        print(f"  warning    the selector answered outside V {m.selector_answers_outside_v} times "
               "(the lowest cost was flown instead; decisions.jsonl selector_fallback)")
-    print(f"  finished   {m['finished_reason']} · wall {m['wall_s']:.1f} s"
-          + (f" (+ {m['compile_s']:.1f} s loading or compiling kernels)" if m.get("compile_s") else ""))
+    print(f"  finished   {m.finished_reason} · wall {m.wall_s:.1f} s"
+          + (f" (+ {m.compile_s:.1f} s loading or compiling kernels)" if m.compile_s else ""))

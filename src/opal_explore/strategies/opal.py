@@ -28,6 +28,7 @@ from opal_explore.decision.selectors import (
 from opal_explore.decision.tree import SelectionTree
 from opal_explore.decision.vicinity import (
     FrontierEval,
+    Gate,
     by_cost,
     decision_gate,
     evaluate_frontiers,
@@ -183,7 +184,7 @@ class OpalStrategy(Strategy):
             if nid is None:
                 break
             node = self.tree.nodes[nid]
-            if np.linalg.norm(node.position - here) < 2 * grid.resolution:
+            if np.linalg.norm(node.position - here) < belief.cfg.opal.relay_reach_voxels * grid.resolution:
                 node.exhausted = True  # standing on it with nothing admissible nearby
                 continue
             self.counters["relays"] += 1
@@ -206,7 +207,7 @@ class OpalStrategy(Strategy):
 
     # -- records ------------------------------------------------------------------------------
 
-    def _record(self, evals: list[FrontierEval], v: list[FrontierEval], gate: str) -> dict[str, Any]:
+    def _record(self, evals: list[FrontierEval], v: list[FrontierEval], gate: Gate) -> dict[str, Any]:
         return {
             "method": self.name,
             "r_v": self.r_v_m,
