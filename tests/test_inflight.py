@@ -240,7 +240,7 @@ def test_a_near_end_window_shorter_than_a_frame_period_is_not_missed():
     at_rest = [b for b in strategy.beliefs if not b.in_flight]
     assert [b.trigger for b in at_rest] == ["start", "arrived", "look_around"]  # none at A
     assert np.linalg.norm(at_rest[1].pose.xyz - B) < 1e-6
-    assert result.metrics["decision_epochs"] == 3
+    assert result.metrics.decision_epochs == 3
 
 
 class KeepNearEnd(Scripted):

@@ -150,7 +150,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
     from opal_explore.sim.run import explore
     from opal_explore.strategies.registry import canonical_method, is_model_method, make_strategy
     from opal_explore.warmup import MISSION_PARTS, warm_up
-    from opal_explore.world import load_scene
+    from opal_explore.world import check_scene_spec, load_scene
 
     cfg = make_config(args.profile, args.config, [*args.set, *llm_sets(args)])
     method = make_strategy(args.method, selector=args.selector).name  # a typo fails at once
@@ -162,6 +162,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
         from opal_explore.viz.rerun_log import require_rerun
 
         require_rerun()  # a missing extra fails at once too
+    check_scene_spec(args.scene)  # a mistyped scene fails before any kernel compiles
     warm_up(say=say, parts=MISSION_PARTS)  # before the scene loads (the voxeliser is a kernel too)
     scene = load_scene(args.scene, resolution_m=cfg.map.resolution_m)
     start_xyz = parse_xyz(args.start_xyz) if args.start_xyz else None

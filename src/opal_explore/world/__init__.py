@@ -13,6 +13,7 @@ from opal_explore.world.builtin import BUILTINS, builtin_names, describe_builtin
 from opal_explore.world.loaders import (
     SUPPORTED_SUFFIXES,
     YAML_SUFFIXES,
+    check_file,
     check_resolution,
     load_file_scene,
     load_yaml_scene,
@@ -31,6 +32,7 @@ __all__ = [
     "BuildingSpec",
     "Scene",
     "builtin_names",
+    "check_scene_spec",
     "describe_builtin",
     "generate_building",
     "load_scene",
@@ -40,6 +42,31 @@ __all__ = [
     "validate_start",
     "write_scene",
 ]
+
+
+def check_scene_spec(spec: str | Path) -> None:
+    """What :func:`load_scene` checks before it reads anything (OpalInputError, one line): an
+    unknown built-in, a benchmark scene not fetched, a file that does not exist. Cheap, so the
+    CLI calls it before compiling kernels."""
+    text = str(spec)
+    name = text[len("builtin:"):] if text.startswith("builtin:") else text
+    if isinstance(spec, str) and name in BUILTINS:
+        return
+    if text.startswith("builtin:"):
+        raise OpalInputError(f"unknown built-in scene {name!r} (built-in: {', '.join(builtin_names())})")
+    if isinstance(spec, str) and text in REGISTRY and not Path(text).exists():
+        if fetched_yaml(text) is None:
+            raise OpalInputError(not_fetched_message(text))
+        return
+    path = Path(spec).expanduser()
+    if path.exists():
+        return
+    if path.suffix.lower() in SUPPORTED_SUFFIXES:
+        check_file(path, "scene YAML" if path.suffix.lower() in YAML_SUFFIXES else "scene file")
+    raise OpalInputError(
+        f"unknown scene {text!r}: neither a built-in ({', '.join(builtin_names())}), nor a "
+        f"benchmark scene ({', '.join(REGISTRY)}: opal scenes fetch NAME), nor an existing "
+        f"file ({' '.join(SUPPORTED_SUFFIXES)})")
 
 
 def load_scene(spec: str | Path, resolution_m: float = 0.1) -> Scene:
@@ -54,24 +81,17 @@ def load_scene(spec: str | Path, resolution_m: float = 0.1) -> Scene:
     for it), so ``scene.starts`` is never empty.
     """
     res = check_resolution(resolution_m)
+    check_scene_spec(spec)
     text = str(spec)
     name = text[len("builtin:"):] if text.startswith("builtin:") else text
     if isinstance(spec, str) and name in BUILTINS:
         scene = load_builtin(name, res)
-    elif text.startswith("builtin:"):
-        raise OpalInputError(f"unknown built-in scene {name!r} (built-in: {', '.join(builtin_names())})")
     elif isinstance(spec, str) and text in REGISTRY and not Path(text).exists():
         yaml_path = fetched_yaml(text)
-        if yaml_path is None:
-            raise OpalInputError(not_fetched_message(text))
+        assert yaml_path is not None  # check_scene_spec
         scene = load_yaml_scene(yaml_path, res)
     else:
         path = Path(spec).expanduser()
-        if not path.exists() and path.suffix.lower() not in SUPPORTED_SUFFIXES:
-            raise OpalInputError(
-                f"unknown scene {text!r}: neither a built-in ({', '.join(builtin_names())}), nor a "
-                f"benchmark scene ({', '.join(REGISTRY)}: opal scenes fetch NAME), nor an existing "
-                f"file ({' '.join(SUPPORTED_SUFFIXES)})")
         if path.suffix.lower() in YAML_SUFFIXES:
             scene = load_yaml_scene(path, res)
         else:
