@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import sys
 import tempfile
@@ -174,7 +175,9 @@ def main() -> int:
             fails.append(f"speed {med['speed m/s']:.2f} < 1.2 m/s")
         if not med["stops/100 m"] <= 5:
             fails.append(f"{med['stops/100 m']:.1f} stops/100 m > 5")
-        if not med[f"vs {REFERENCE}"] <= 3:
+        if math.isnan(med[f"vs {REFERENCE}"]):
+            fails.append(f"compute/m not compared ({REFERENCE} not flown)")
+        elif not med[f"vs {REFERENCE}"] <= 3:
             fails.append(f"compute/m {med[f'vs {REFERENCE}']:.2f}x of {REFERENCE} > 3x")
         if not med["coverage %"] >= 95:
             fails.append(f"coverage {med['coverage %']:.1f} % < 95 %")
