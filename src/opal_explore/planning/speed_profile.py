@@ -187,28 +187,12 @@ def clean_waypoints(waypoints) -> np.ndarray:
     return p[keep]
 
 
-def build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: float = 0.0,
-                   corner_dev: np.ndarray | None = None, min_duration: float = 0.0) -> PathProfile:
-    """Lines and blending arcs through waypoints p (N >= 2, no repeats), with the speed knots
-    from speed ``v0`` at p[0] (``kv[0] < v0`` when that speed cannot be braked in time) to rest.
-    ``corner_dev`` (N,) caps each corner's deviation (default: ``planner.corner_deviation_m``
-    everywhere); a corner with 0 is a stop point. A profile faster than ``min_duration`` is
-    slowed to it (:func:`_slowed_speeds`)."""
-    v_max = float(vcfg.v_max_mps)
-    a_max = float(vcfg.a_max_mps2)
-    k = float(pcfg.corner_normal_acc_share)
-    if not 0.0 < k < 1.0:
-        raise OpalInputError(f"setting planner.corner_normal_acc_share must lie in (0, 1), got {k!r}")
-    a_arc = math.sqrt(1.0 - k * k) * a_max
+def _corner_arcs(p: np.ndarray, seg_len: np.ndarray, seg_dir: np.ndarray, devs: np.ndarray):
+    """Each interior corner of the path p: its trim (corner to tangent point, at most half of
+    each adjacent segment), its arc (radius, angle, centre, unit vector centre -> start, unit
+    tangent at the start) within the deviation cap ``devs[j]``, or a stop point (a reversal, or a
+    cap of 0). Returns (trim (N,), arcs, stop (N,), waypoint -> index into arcs)."""
     n = p.shape[0]
-    devs = np.full(n, float(pcfg.corner_deviation_m)) if corner_dev is None else np.asarray(corner_dev, dtype=float)
-    if devs.shape != (n,):
-        raise OpalInputError(f"corner_dev must have one value per waypoint ({n}), got shape {devs.shape}")
-    seg = np.diff(p, axis=0)
-    seg_len = np.linalg.norm(seg, axis=1)
-    seg_dir = seg / seg_len[:, None]
-
-    # corners: trim length, arc and stop flag
     trim = np.zeros(n)
     arcs: list[tuple[float, float, np.ndarray, np.ndarray, np.ndarray]] = []
     stop = np.zeros(n, dtype=bool)
@@ -233,6 +217,31 @@ def build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: f
         center = a_pt + r * n_a
         arc_at[j] = len(arcs)
         arcs.append((r, theta, center, -n_a, d_in.copy()))
+    return trim, arcs, stop, arc_at
+
+
+def build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: float = 0.0,
+                   corner_dev: np.ndarray | None = None, min_duration: float = 0.0) -> PathProfile:
+    """Lines and blending arcs through waypoints p (N >= 2, no repeats), with the speed knots
+    from speed ``v0`` at p[0] (``kv[0] < v0`` when that speed cannot be braked in time) to rest.
+    ``corner_dev`` (N,) caps each corner's deviation (default: ``planner.corner_deviation_m``
+    everywhere); a corner with 0 is a stop point. A profile faster than ``min_duration`` is
+    slowed to it (:func:`_slowed_speeds`)."""
+    v_max = float(vcfg.v_max_mps)
+    a_max = float(vcfg.a_max_mps2)
+    k = float(pcfg.corner_normal_acc_share)
+    if not 0.0 < k < 1.0:
+        raise OpalInputError(f"setting planner.corner_normal_acc_share must lie in (0, 1), got {k!r}")
+    a_arc = math.sqrt(1.0 - k * k) * a_max
+    n = p.shape[0]
+    devs = np.full(n, float(pcfg.corner_deviation_m)) if corner_dev is None else np.asarray(corner_dev, dtype=float)
+    if devs.shape != (n,):
+        raise OpalInputError(f"corner_dev must have one value per waypoint ({n}), got shape {devs.shape}")
+    seg = np.diff(p, axis=0)
+    seg_len = np.linalg.norm(seg, axis=1)
+    seg_dir = seg / seg_len[:, None]
+
+    trim, arcs, stop, arc_at = _corner_arcs(p, seg_len, seg_dir, devs)
 
     # pieces in order: line, (arc), line, ...
     kinds, lens, p0s, ds_, cens, us, ws, rads, vlims, alims, corners = [], [], [], [], [], [], [], [], [], [], []

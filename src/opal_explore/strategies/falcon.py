@@ -363,37 +363,7 @@ class FalconStrategy(CountingStrategy):
 
         # -- coverage-path nodes ------------------------------------------------------------------
         best_vp = np.array([f.viewpoints[0].pos for f in fronts], dtype=float)
-        zone_of = assign_frontiers(zm, best_vp)
-        f_cell = [tuple(c) for c in zm.cell_of(best_vp).tolist()]
-        groups: dict[tuple, list[int]] = {}  # node key -> frontier indices
-        for k, z in enumerate(zone_of):
-            groups.setdefault(("z", z) if z is not None else ("c", f_cell[k]), []).append(k)
-        nodes: list[dict[str, Any]] = []
-        for key, ks in groups.items():
-            mean = best_vp[ks].mean(axis=0)
-            if key[0] == "z":
-                nodes.append({"kind": ZONE_FREE, "zone": key[1], "pos": zm.snap(key[1], mean), "fronts": ks})
-            else:  # FALCON's cell without a free zone: a node at the viewpoints' mean, no graph search
-                nodes.append({"kind": ZONE_FREE, "zone": None, "pos": mean, "fronts": ks})
-        live = zm.live()
-        comp = np.full(zm.next_label, -1, dtype=np.int64)
-        comp[live] = np.arange(len(live))
-        e = np.array(list(zm.edges.keys()), dtype=np.int64).reshape(-1, 2)
-        w = np.array(list(zm.edges.values()), dtype=float)
-        ce = comp[e] if len(e) else e
-        ok = (ce >= 0).all(axis=1) if len(e) else np.zeros(0, dtype=bool)
-        graph = csr_matrix((np.maximum(w[ok], 1e-6), (ce[ok, 0], ce[ok, 1])), shape=(len(live), len(live)))
-        # unknown zones in the graph's part that holds the drone's zone or a free node
-        seeds = [int(comp[n["zone"]]) for n in nodes if n["zone"] is not None]
-        here_b = zm.block_of(pos)[0]
-        here = int(zm.lab[here_b[0], here_b[1], here_b[2]])
-        if here > 0:
-            seeds.append(int(comp[here]))
-        unknown = live[zm.kind[live] == ZONE_UNKNOWN]
-        if seeds and unknown.size:
-            reach = np.isfinite(dijkstra(graph, directed=False, indices=sorted(set(seeds)), unweighted=True)).any(axis=0)
-            for z in unknown[reach[comp[unknown]]]:
-                nodes.append({"kind": ZONE_UNKNOWN, "zone": int(z), "pos": zm.centres(np.array([z]))[0], "fronts": []})
+        nodes, f_cell, live, comp, graph = self._cp_nodes(zm, best_vp, pos)
         rec.update({"zones": int(len(live)), "cp_nodes": len(nodes),
                     "cp_free": sum(1 for n in nodes if n["kind"] == ZONE_FREE)})
 
@@ -460,6 +430,46 @@ class FalconStrategy(CountingStrategy):
         target.watch = [fronts[k].cells for k in order if k != k0]
         rec.update({"chosen_id": int(f.id), "refined_ids": [int(fronts[k].id) for k in refined]})
         return Decision(action="go", target=target, record=rec)
+
+    @staticmethod
+    def _cp_nodes(zm: ZoneMap, best_vp: np.ndarray, pos: np.ndarray):
+        """FALCON's coverage-path nodes (hg.cpp ``updateGridsFrontierInfo``): a node per free zone
+        holding frontiers (by best viewpoint), at the mean of their viewpoints snapped into the
+        zone; a node at the mean for frontiers of a cell without a free zone; one per unknown zone
+        in the graph's part that holds the drone's zone or a free node. Returns (nodes, each
+        frontier's cell, the live zones, zone -> graph index, the connectivity graph)."""
+        zone_of = assign_frontiers(zm, best_vp)
+        f_cell = [tuple(c) for c in zm.cell_of(best_vp).tolist()]
+        groups: dict[tuple, list[int]] = {}  # node key -> frontier indices
+        for k, z in enumerate(zone_of):
+            groups.setdefault(("z", z) if z is not None else ("c", f_cell[k]), []).append(k)
+        nodes: list[dict[str, Any]] = []
+        for key, ks in groups.items():
+            mean = best_vp[ks].mean(axis=0)
+            if key[0] == "z":
+                nodes.append({"kind": ZONE_FREE, "zone": key[1], "pos": zm.snap(key[1], mean), "fronts": ks})
+            else:  # FALCON's cell without a free zone: a node at the viewpoints' mean, no graph search
+                nodes.append({"kind": ZONE_FREE, "zone": None, "pos": mean, "fronts": ks})
+        live = zm.live()
+        comp = np.full(zm.next_label, -1, dtype=np.int64)
+        comp[live] = np.arange(len(live))
+        e = np.array(list(zm.edges.keys()), dtype=np.int64).reshape(-1, 2)
+        w = np.array(list(zm.edges.values()), dtype=float)
+        ce = comp[e] if len(e) else e
+        ok = (ce >= 0).all(axis=1) if len(e) else np.zeros(0, dtype=bool)
+        graph = csr_matrix((np.maximum(w[ok], 1e-6), (ce[ok, 0], ce[ok, 1])), shape=(len(live), len(live)))
+        # unknown zones in the graph's part that holds the drone's zone or a free node
+        seeds = [int(comp[n["zone"]]) for n in nodes if n["zone"] is not None]
+        here_b = zm.block_of(pos)[0]
+        here = int(zm.lab[here_b[0], here_b[1], here_b[2]])
+        if here > 0:
+            seeds.append(int(comp[here]))
+        unknown = live[zm.kind[live] == ZONE_UNKNOWN]
+        if seeds and unknown.size:
+            reach = np.isfinite(dijkstra(graph, directed=False, indices=sorted(set(seeds)), unweighted=True)).any(axis=0)
+            for z in unknown[reach[comp[unknown]]]:
+                nodes.append({"kind": ZONE_UNKNOWN, "zone": int(z), "pos": zm.centres(np.array([z]))[0], "fronts": []})
+        return nodes, f_cell, live, comp, graph
 
     @staticmethod
     def _cp_matrix(zm: ZoneMap, graph, comp, nodes, node_pos, pos, field, grid, cfg: Config,
