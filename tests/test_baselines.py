@@ -241,7 +241,8 @@ def test_eden_region_routing_follows_graph_distances():
 def test_eden_graph_has_no_edge_through_a_wall():
     grid = GridSpec.from_bounds((0, 0, 0), (8, 4, 2), 0.1)
     omap = open_map(grid, wall_x=4.0, door_y=(1.0, 2.0))
-    g = TopoGraph(grid, 2.0)
+    ec = Config().eden
+    g = TopoGraph(grid, 2.0, ec.blocked_retry_every, ec.blocked_retry_pairs)
     g.update(omap, GridPlanner(grid))
     ids, mat = g.matrix()
     assert len(ids) >= 8

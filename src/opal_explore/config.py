@@ -128,6 +128,7 @@ class FuelConfig:
     #                                re-plan (frontier/min_view_finish_fraction; frontier_finder.cpp isFrontierCovered)
     replan_lag_s: float = 0.2  # a plan made in flight starts this long after the decision (fsm/replan_time)
     radius_far_m: float = 5.0  # re-decide after this much path on one plan (planExploreMotion's radius_far cut)
+    max_first_searches: int = 3  # a tour starting on a lower-bounded cluster settles it this many times, then the whole row (ours)
     min_candidate_dist_m: float = 0.75  # viewpoints nearer the drone are skipped by the refinement and the
     #                                     refinement radius (frontier/min_candidate_dist; getViewpointsInfo)
     refine_local: bool = True  # exploration/refine_local
@@ -162,6 +163,8 @@ class FalconConfig:
     # local planner
     sop_exact_max_frontiers: int = 10  # exact subset DP for the SOP up to this many frontiers, else LKH (ours)
     sop_chain_max_nodes: int = 4  # the SOP sees this many coverage-path nodes after the first, open after (ours; FALCON: all)
+    sop_search_factor: float = 2.0  # a frontier's SOP search is bounded at factor * its farthest target + slack (ours)
+    sop_search_slack_m: float = 2.0  # ... within the hybrid search radius
     refined_num: int = 7  # frontiers of the local tour refined (em.yaml refined_num)
     refined_radius_m: float = 5.0  # ... stopping past this once two are in (em.yaml refined_radius)
     max_decay: float = 0.8  # candidate viewpoints cover at least this share of the best one (em.yaml)
@@ -184,6 +187,8 @@ class EdenConfig:
     """EDEN-style dual layer (EDEN/Exploration/eden/resource/eden_sim_classical_office_low.yaml)."""
 
     node_spacing_m: float = 2.0  # topological graph: at most one node per cell of this size
+    blocked_retry_every: int = 4  # graph updates between re-checks of edges found blocked (ours)
+    blocked_retry_pairs: int = 8  # blocked node pairs re-checked then (ours)
     region_size_m: float = 3.0  # frontiers are grouped into regions on this grid (Frontier/grid_scale)
     lambda_e: float = 0.3  # local score exp(-lambda_e * t) (Exp/lambdaE)
     lambda_a: float = 0.5  # turn rate omega = sqrt(a_max * lambda_a / r) of the turn cost in t (Exp/lambdaA)
@@ -273,6 +278,8 @@ class SimConfig:
     splice_step_s: float = 0.25  # between those switch times
     stop_speed_mps: float = 0.1  # slower than this after flying faster counts as a stop
     stop_end_window_s: float = 0.25  # a stop this close (s) to the end of a plan's translation is its arrival (stops_by_cause)
+    look_around_spacing_m: float = 1.0  # no recovery look-around within this of an earlier one
+    trace_len: int = 600  # recent positions kept in the belief (the map slab draws them)
     max_time_s: float = 3600.0  # simulated elapsed-time limit
     max_distance_m: float = 3000.0
     max_decisions: int = 5000  # decisions at rest and in flight
@@ -389,6 +396,11 @@ class Config:
             "falcon.replan_thresh3_s": self.falcon.replan_thresh3_s,
             "eden.node_spacing_m": self.eden.node_spacing_m,
             "eden.region_size_m": self.eden.region_size_m,
+            "eden.blocked_retry_every": self.eden.blocked_retry_every,
+            "falcon.z_speed_mps": self.falcon.z_speed_mps,
+            "falcon.sop_search_factor": self.falcon.sop_search_factor,
+            "sim.trace_len": self.sim.trace_len,
+            "fuel.radius_far_m": self.fuel.radius_far_m,
             "observable.pose_spacing_m": self.observable.pose_spacing_m,
             "observable.ray_step_deg": self.observable.ray_step_deg,
             "oracle.tsp_timeout_s": self.oracle.tsp_timeout_s,

@@ -54,8 +54,6 @@ from opal_explore.sim.sensor import TurnSensor, render_into_map, turn_weight
 from opal_explore.strategies.base import Strategy
 from opal_explore.world.scene import Scene
 
-TRACE_LEN = 600  # recent positions kept in the belief (the map slab draws them)
-
 
 def llm_metrics(llm: dict[str, Any] | None) -> dict[str, Any]:
     """metrics.json's model fields: queries, fallbacks, the fallback share (fallbacks / queries) and
@@ -280,8 +278,8 @@ class Mission:
         self._curve.append((self.distance_m, t, self.coverage_pct))
         self._traj.append((t, pose.x, pose.y, pose.z, pose.yaw, STATE_CODES[state]))
         self._trace.append(pose.xyz)
-        if len(self._trace) > TRACE_LEN:
-            del self._trace[: len(self._trace) - TRACE_LEN]
+        if len(self._trace) > self.cfg.sim.trace_len:
+            del self._trace[: len(self._trace) - self.cfg.sim.trace_len]
         if self.progress is not None:
             self.progress(self.coverage_pct, self.distance_m, t)
         if self.observer is not None:
@@ -864,7 +862,7 @@ class Mission:
     def _look_around_if_unseen(self) -> bool:
         """Before finishing for want of a reachable frontier, turn once in place here (recovery)."""
         here = self.pose.xyz
-        if any(np.linalg.norm(p - here) < 1.0 for p in self._look_positions):
+        if any(np.linalg.norm(p - here) < self.cfg.sim.look_around_spacing_m for p in self._look_positions):
             return False
         if not self.finder.active():
             return False

@@ -49,15 +49,13 @@ from opal_explore.strategies.common import (
     yaw_time_s,
 )
 
-_RETRY_EVERY = 4  # decisions between re-checks of edges that were blocked
-_RETRY_PAIRS = 8  # blocked pairs re-checked then
-
 
 class TopoGraph:
     """The sparse topological graph of the explored free space (incremental)."""
 
-    def __init__(self, grid: GridSpec, spacing_m: float):
+    def __init__(self, grid: GridSpec, spacing_m: float, retry_every: int, retry_pairs: int):
         self.grid = grid
+        self.retry_every, self.retry_pairs = int(retry_every), int(retry_pairs)  # eden.blocked_retry_*
         self.c = max(1, int(round(spacing_m / grid.resolution)))  # cell side in voxels
         self.node_cell: dict[tuple[int, int, int], int] = {}
         self.pos: dict[int, np.ndarray] = {}
@@ -104,8 +102,8 @@ class TopoGraph:
                     other = self.node_cell.get((cc[0] + sgn * d[0], cc[1] + sgn * d[1], cc[2] + sgn * d[2]))
                     if other is not None:
                         todo.setdefault(nid, set()).add(other)
-        if self._updates % _RETRY_EVERY == 0:  # blocked pairs may have opened up (a few nodes a time)
-            for a, b in sorted(self.blocked_pairs)[: _RETRY_PAIRS]:
+        if self._updates % self.retry_every == 0:  # blocked pairs may have opened up (a few nodes a time)
+            for a, b in sorted(self.blocked_pairs)[: self.retry_pairs]:
                 todo.setdefault(a, set()).add(b)
         for a, others in todo.items():
             self._connect(omap, planner, a, sorted(o for o in others if o in self.pos and o not in self.edges[a]))
@@ -269,7 +267,7 @@ class EdenStrategy(CountingStrategy):
         if not fronts:
             return finish(rec)
         if self.graph is None:
-            self.graph = TopoGraph(grid, ec.node_spacing_m)
+            self.graph = TopoGraph(grid, ec.node_spacing_m, ec.blocked_retry_every, ec.blocked_retry_pairs)
         g = self.graph
         g.update(omap, belief.planner)
         ids, mat = g.matrix()

@@ -550,7 +550,7 @@ class FalconStrategy(CountingStrategy):
             near = eu <= R
             L = np.full(len(tgt_pts), np.inf)
             if m > 1 or ch:
-                bound = min(R, 2.0 * float(eu[near].max(initial=0.0)) + 2.0)
+                bound = min(R, fc.sop_search_factor * float(eu[near].max(initial=0.0)) + fc.sop_search_slack_m)
                 fld = belief.planner.distance_field(belief.omap, pts[a], max_length_m=bound, targets=tgt[near],
                                                     escape_radius_m=belief.cfg.planner.escape_radius_m)
                 self.counters["sop_searches"] += 1

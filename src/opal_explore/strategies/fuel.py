@@ -156,7 +156,6 @@ SEARCHED = 0  # settled by a search from the pose: exact, with its grid path
 LINE_OF_SIGHT = 1  # the straight segment is traversable: its length
 LOWER_BOUND = 2  # not reached within the bound: max(straight line, bound)
 UNREACHABLE = 3  # an unbounded search did not reach it
-MAX_FIRST_SEARCHES = 3  # lower-bounded tour starts settled one at a time; then the whole row at once
 
 
 class PoseRow:
@@ -314,7 +313,7 @@ class FuelStrategy(CountingStrategy):
             if row.exact(vp_of[order[0]]):
                 return order, tour
             # the tour starts on a lower bound: settle it (after a few, the whole row) and re-solve
-            if first_searches < MAX_FIRST_SEARCHES:
+            if first_searches < cfg.fuel.max_first_searches:
                 first_searches += 1
                 self.counters["pose_first_searches"] += 1
                 row.settle([order[0]])
