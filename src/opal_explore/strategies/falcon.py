@@ -532,9 +532,13 @@ class FalconStrategy(CountingStrategy):
         ch = cp[1:][: fc.sop_chain_max_nodes]
         ch_pos = node_pos[ch] if ch else np.zeros((0, 3))
         ch_free = np.array([nodes[j]["kind"] == ZONE_FREE for j in ch], dtype=bool)
+        # a node's yaw: the coverage path's direction on from it to the next node (into it, for
+        # the last node), as FALCON's cp_yaw_dir
         tour_pos = node_pos[cp]
-        heading = np.diff(tour_pos, axis=0)  # the coverage path's direction at each node after the first
-        yaw_cp = np.arctan2(heading[:, 1], heading[:, 0])[: len(ch)]
+        at = np.arange(1, len(ch) + 1)
+        nxt = np.minimum(at + 1, len(cp) - 1)
+        heading = tour_pos[nxt] - tour_pos[np.where(at + 1 < len(cp), at, at - 1)]
+        yaw_cp = np.arctan2(heading[:, 1], heading[:, 0])
         yaw_to = np.concatenate([best_yaw[local], yaw_cp])
         grid = belief.omap.grid
         pos = np.asarray(belief.pose.xyz, dtype=float)
