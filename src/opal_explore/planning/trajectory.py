@@ -111,6 +111,11 @@ class Trajectory:
             return float(self.s[-1] - self.s[0])
         return float(np.sum(np.linalg.norm(np.diff(self.pos, axis=0), axis=1)))
 
+    @property
+    def translation_s(self) -> float:
+        """How long the translation lasts (a yaw turn may go on at rest after it)."""
+        return self.profile.duration if self.profile is not None else self.duration
+
     @cached_property
     def final_braking_s(self) -> float:
         """How long the translation's last deceleration lasts (the run of braking intervals

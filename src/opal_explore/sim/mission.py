@@ -327,7 +327,7 @@ class Mission:
         rest) or "brake" (a braking manoeuvre: the path ahead blocked, a pan or a finish decided
         in flight)."""
         slow = self.cfg.sim.stop_speed_mps
-        t_end = traj.profile.duration if traj.profile is not None else traj.duration
+        t_end = traj.translation_s
         for v, t in zip(speeds, times, strict=True):
             if v >= slow:
                 self._moving = True
@@ -397,11 +397,9 @@ class Mission:
                 self.pose = Pose.from_xyz(p, yaw)
                 why = self._timed_trigger(traj, t_local, leg)
                 if why is not None:
-                    act, pending, switch = self._decide_in_flight(traj, t_local, target, why)
-                    leg.decided(self.clock.motion_s)
-                    if act == "stop":
-                        self._brake(traj, t_local)
-                        return "in_flight_" + pending.action, pending, target
+                    switch, ended = self._ask_in_flight(traj, t_local, target, why, leg)
+                    if ended is not None:
+                        return ended
                 continue
             if t_frame > traj.duration + 1e-9:
                 self._advance(traj, t_local, traj.duration, "execute")
@@ -436,11 +434,21 @@ class Mission:
             if not trig.in_flight:
                 self._brake(traj, t_local)
                 return why, None, target
-            act, pending, switch = self._decide_in_flight(traj, t_local, target, why)
-            leg.decided(self.clock.motion_s)
-            if act == "stop":
-                self._brake(traj, t_local)
-                return "in_flight_" + pending.action, pending, target
+            switch, ended = self._ask_in_flight(traj, t_local, target, why, leg)
+            if ended is not None:
+                return ended
+
+    def _ask_in_flight(self, traj: Trajectory, t_local: float, target: Target, why: str, leg: _Leg
+                       ) -> tuple[tuple[float, Trajectory, Target] | None, tuple[str, Decision | None, Target] | None]:
+        """Decide in flight on trigger ``why``: (the splice that will take over, None), or, when
+        the decision must be carried out from rest, brake and return (None, how the flight ends)."""
+        act, pending, switch = self._decide_in_flight(traj, t_local, target, why)
+        leg.decided(self.clock.motion_s)
+        if act != "stop":
+            return switch, None
+        self._brake(traj, t_local)
+        assert pending is not None
+        return None, ("in_flight_" + pending.action, pending, target)
 
     def _new_leg(self) -> _Leg:
         """A plan starts now: its triggers' bookkeeping, and the periodic re-plan's clock."""
@@ -491,10 +499,12 @@ class Mission:
             return math.inf
         if leg.near_end_asked:
             return t_local + leg.near_end_again_motion_s - self.clock.motion_s
-        t_trans = traj.profile.duration if traj.profile is not None else traj.duration
-        if trig.near_end_before_braking:
-            t_trans -= traj.final_braking_s
-        return max(0.0, t_trans - trig.near_end_s)
+        return max(0.0, self._near_end_from(traj) - trig.near_end_s)
+
+    def _near_end_from(self, traj: Trajectory) -> float:
+        """The local time near_end_s counts back from: the translation's end, or where its final
+        braking starts (``near_end_before_braking``)."""
+        return traj.translation_s - (traj.final_braking_s if self.triggers.near_end_before_braking else 0.0)
 
     def _timed_trigger(self, traj: Trajectory, t_local: float, leg: _Leg) -> str | None:
         """The triggers read from the motion alone: the target nearly reached (translation time
@@ -504,10 +514,7 @@ class Mission:
         trig = self.triggers
         now = self.clock.motion_s
         if trig.near_end_s > 0 and (not leg.near_end_asked or now + 1e-9 >= leg.near_end_again_motion_s):
-            t_trans = traj.profile.duration if traj.profile is not None else traj.duration
-            if trig.near_end_before_braking:
-                t_trans -= traj.final_braking_s
-            if t_trans - t_local <= trig.near_end_s + 1e-9:
+            if self._near_end_from(traj) - t_local <= trig.near_end_s + 1e-9:
                 leg.near_end_asked = True
                 leg.near_end_again_motion_s = now + trig.near_end_repeat_s if trig.near_end_repeat_s > 0 else math.inf
                 return "near_end"
