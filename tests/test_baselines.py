@@ -27,7 +27,7 @@ from opal_explore.strategies.eden import (
     lookahead_points,
     route_regions,
 )
-from opal_explore.strategies.falcon import ZoneMap, zone_adjacency, zone_labels
+from opal_explore.strategies.falcon import ZoneMap, zone_labels
 from opal_explore.strategies.fuel import (
     LINE_OF_SIGHT,
     LOWER_BOUND,
@@ -179,8 +179,8 @@ def test_fuel_tour_starting_on_a_lower_bound_settles_it_and_picks_what_the_exact
 
 
 def test_falcon_zone_split_of_a_cell_cut_by_a_wall():
-    """Two 10-voxel cells side by side; a wall cuts the first: three zones, the wall's two
-    sides each touching the second cell's one zone."""
+    """Two 10-voxel cells side by side; a wall cuts the first: three zones, one per side of the
+    wall and the second cell's."""
     space = np.ones((20, 10, 4), dtype=bool)
     space[4, :, :] = False  # wall through cell 0 (x in 0..9)
     lab, n = zone_labels(space, 10)
@@ -188,8 +188,6 @@ def test_falcon_zone_split_of_a_cell_cut_by_a_wall():
     left, right, other = lab[0, 0, 0], lab[9, 0, 0], lab[15, 0, 0]
     assert len({left, right, other}) == 3 and lab[4, 0, 0] == 0
     assert (lab[:4] == left).all() and (lab[5:10] == right).all() and (lab[10:] == other).all()
-    pairs = {tuple(p) for p in zone_adjacency(lab).tolist()}
-    assert pairs == {tuple(sorted((int(right), int(other))))}  # left touches only the wall and the box
 
 
 def _zone_view(zm: ZoneMap):

@@ -160,10 +160,75 @@ def test_zones_split_free_and_unknown_per_cell():
     unk = next(z for z, k in kinds.items() if k == ZONE_UNKNOWN)
     assert zm.count[free] == 10 * 10 * 2 - 1 * 8 * 2  # 200 blocks minus the wall's 16
     assert zm.count[unk] == 200 and zm.unk[unk] == 200
-    assert set(zm.edges) == {(min(free, unk), max(free, unk))}
+    # FALCON joins a free zone to an unknown one inside a cell only (its "portal"): none here
+    assert zm.edges == {}
     # the free zone's centre is one of its blocks
     a = zm.anchor[free]
     assert zm.lab[a[0], a[1], a[2]] == free
+
+
+def test_edges_are_falcons_portal_free_and_unknown_kinds():
+    """Cell 0 (x < 2 m) free then unknown, cell 1 unknown: a portal inside cell 0 (free zone to
+    its unknown zone), an unknown edge across the face (cell 0's unknown to cell 1's), and no
+    free-to-unknown edge across a face. Each is the grid path between the two centres."""
+    grid, state = _room_state()
+    state[16:20] = UNKNOWN
+    zm = ZoneMap(grid, 2, 2.0)
+    zm.sync(state, None)
+    live = zm.live()
+    cell = {int(z): int(zm.anchor[z][0] // zm.cell) for z in live}
+    free0 = next(z for z in cell if zm.kind[z] == ZONE_FREE)
+    unk0 = next(z for z in cell if zm.kind[z] == ZONE_UNKNOWN and cell[z] == 0)
+    unk1 = next(z for z in cell if zm.kind[z] == ZONE_UNKNOWN and cell[z] == 1)
+    key = lambda a, b: (min(a, b), max(a, b))  # noqa: E731
+    assert set(zm.edges) == {key(free0, unk0), key(unk0, unk1)}
+    straight = float(np.linalg.norm(zm.anchor[unk0] - zm.anchor[unk1])) * zm.res
+    assert zm.edges[key(unk0, unk1)] == pytest.approx(straight)  # open unknown space: the segment
+    # the free centre lies beyond the wall's door from nothing here: the portal is at least straight
+    assert zm.edges[key(free0, unk0)] >= float(np.linalg.norm(zm.anchor[free0] - zm.anchor[unk0])) * zm.res - 1e-9
+
+
+def test_clearance_cuts_free_zones_at_a_narrow_door_and_a_neighbour_cell_joins_them():
+    """A wall across cell 0 with a 0.6 m door: without clearance one free zone; with FALCON's
+    0.5 m the door's blocks are too near the wall, so two free zones, each joined to the free
+    zone of cell 1 beside them (free edges across faces), none to the other (same cell)."""
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 20, 4))
+    state = np.full(grid.shape, FREE, dtype=np.uint8)
+    state[:20, 10:12, :] = OCCUPIED  # wall at y = 1 m across cell 0 (x < 2 m) ...
+    state[8:14, 10:12, :] = FREE  # ... with a door at x in [0.8, 1.4)
+    plain = ZoneMap(grid, 2, 2.0, min_samples=1)
+    plain.sync(state, None)
+    assert sum(1 for z in plain.live() if plain.kind[z] == ZONE_FREE and plain.anchor[z][0] < 10) == 1
+    clear = ZoneMap(grid, 2, 2.0, min_samples=1, clearance_m=0.5)
+    clear.sync(state, None)
+    free0 = [int(z) for z in clear.live() if clear.kind[z] == ZONE_FREE and clear.anchor[z][0] < 10]
+    free1 = [int(z) for z in clear.live() if clear.kind[z] == ZONE_FREE and clear.anchor[z][0] >= 10]
+    assert len(free0) == 2 and len(free1) == 1
+    assert (clear.lab[4:7, 5, :] == 0).all() and (plain.lab[4:7, 5, :] > 0).all()  # the door's blocks: in no zone
+    key = lambda a, b: (min(a, b), max(a, b))  # noqa: E731
+    assert set(clear.edges) == {key(free0[0], free1[0]), key(free0[1], free1[0])}
+    # free blocks a path may cross keep no clearance: the door stays passable
+    assert clear.free[5, 5, 0] and not clear.free[2, 5, 0]  # the door passable, the wall not
+
+
+def test_incremental_zones_with_clearance_match_a_rebuild():
+    """With the clearance a change reaches the cells its margin touches: incremental == rebuild."""
+    rng = np.random.default_rng(11)
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 30, 10))
+    state = np.where(rng.random(grid.shape) < 0.998, FREE, OCCUPIED).astype(np.uint8)
+    state[30:, :, :] = UNKNOWN
+    changes = [(np.zeros(3, dtype=np.int64), np.array(grid.shape) - 1)]
+    inc = ZoneMap(grid, 2, 1.0, min_samples=3, min_unknown_share=0.02, clearance_m=0.2)
+    inc.sync(state, changes)
+    for lo, hi in [((9, 9, 0), (9, 9, 9)), ((19, 3, 2), (20, 4, 3)), ((28, 0, 0), (33, 29, 9))]:
+        box = tuple(slice(a, b + 1) for a, b in zip(lo, hi, strict=True))
+        state[box] = rng.choice([UNKNOWN, FREE, OCCUPIED], size=state[box].shape)
+        changes.append((np.array(lo), np.array(hi)))
+        inc.sync(state, changes)
+    fresh = ZoneMap(grid, 2, 1.0, min_samples=3, min_unknown_share=0.02, clearance_m=0.2)
+    fresh.sync(state, None)
+    assert len(inc.edges) > 10
+    assert _view(inc) == _view(fresh)
 
 
 def test_unknown_zone_needs_its_share_of_the_cell():
@@ -261,6 +326,7 @@ def test_cp_costs_use_grid_paths_and_the_unknown_penalty():
     from scipy.sparse import csr_matrix
 
     grid, state = _room_state()
+    state[16:20] = UNKNOWN  # cell 0 ends in unknown space: a portal to its free zone
     zm = ZoneMap(grid, 2, 2.0)
     zm.sync(state, None)
     live = zm.live()

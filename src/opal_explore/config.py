@@ -155,6 +155,8 @@ class FalconConfig:
     zone_downsample: int = 2  # voxels per block side, one sample per block (hgrid.yaml ccl_step)
     min_zone_samples: int = 10  # a zone of fewer blocks is dropped (hg.cpp getCCLCenters2D, num_voxels < 10)
     min_unknown_share: float = 0.1  # an unknown zone needs this share of its cell's blocks (hgrid.yaml min_unknown_num_scale)
+    free_clearance_m: float = 0.5  # free zones keep farther than this off obstacles (hg.cpp getCCLCenters*
+    #                                isFreeInflated: ESDF > 0.5); paths between zones may pass nearer. 0: no clearance
     # coverage path and its costs
     hybrid_search_radius_m: float = 15.0  # grid search within this, graph search beyond (em.yaml)
     unknown_penalty_factor: float = 2.0  # cost factor on paths into unknown zones / through unknown (em.yaml)
@@ -169,9 +171,10 @@ class FalconConfig:
     refined_radius_m: float = 5.0  # ... stopping past this once two are in (em.yaml refined_radius)
     max_decay: float = 0.8  # candidate viewpoints cover at least this share of the best one (em.yaml)
     top_view_num: int = 15  # at most this many candidate viewpoints per frontier (em.yaml)
+    min_candidate_dist_m: float = 0.5  # the refinement skips viewpoints nearer the drone, unless none is left
+    #                                    (ff.yaml min_candidate_dist; frontier_finder.cpp getViewpointsInfo)
     # recorded for reference; the shared frontier finder uses frontier.* (FUEL's numbers)
     cluster_size_xy_m: float = 2.5  # FALCON's cluster split size (ff.yaml cluster_size_xy; shared: frontier.split_radius_m)
-    min_candidate_dist_m: float = 0.5  # FALCON's viewpoint candidate spacing (ff.yaml min_candidate_dist)
     # re-planning (exploration_manager/src/exploration_fsm.cpp and em.yaml fsm/)
     min_view_finish_fraction: float = 0.25  # a tour frontier this much covered asks for a re-plan (ff.yaml)
     replan_thresh1_s: float = 0.05  # re-plan when the trajectory has less than this left (em.yaml fsm/replan_thresh1)

@@ -82,20 +82,6 @@ def zone_labels(mask: np.ndarray, cell_vox: int) -> tuple[np.ndarray, int]:
     return lab[: mask.shape[0], : mask.shape[1], : mask.shape[2]].astype(np.int32), int(n)
 
 
-def zone_adjacency(lab: np.ndarray) -> np.ndarray:
-    """(E, 2) unique pairs of zone labels that touch across a face (both > 0)."""
-    pairs = []
-    for axis in range(3):
-        a = np.moveaxis(lab, axis, 0)
-        x, y = a[:-1].ravel(), a[1:].ravel()
-        m = (x > 0) & (y > 0) & (x != y)
-        if m.any():
-            pairs.append(np.stack([np.minimum(x[m], y[m]), np.maximum(x[m], y[m])], axis=1))
-    if not pairs:
-        return np.zeros((0, 2), dtype=np.int64)
-    return np.unique(np.concatenate(pairs), axis=0)
-
-
 def classify_blocks(state: np.ndarray, ds: int) -> tuple[np.ndarray, np.ndarray]:
     """(free, unknown) on blocks of ``ds`` voxels: free = every voxel FREE; unknown = no voxel
     OCCUPIED and some UNKNOWN (outside the box counts unknown)."""
@@ -106,17 +92,46 @@ def classify_blocks(state: np.ndarray, ds: int) -> tuple[np.ndarray, np.ndarray]
     return free, unk
 
 
+def clear_blocks(state: np.ndarray, ds: int, clearance_vox: float, margin: int) -> np.ndarray:
+    """Blocks of ``ds`` voxels whose every voxel lies farther than ``clearance_vox`` voxels from
+    the nearest OCCUPIED voxel (FALCON's ``isFreeInflated``: ESDF > 0.5 m). ``state`` holds
+    ``margin`` extra voxels on each side of the blocks' region (obstacles just outside count);
+    the result covers the region without them."""
+    occ = state == OCCUPIED
+    inner = tuple(slice(margin, s - margin) for s in state.shape)
+    if not occ.any():
+        far = np.ones(occ[inner].shape, dtype=bool)
+    else:
+        far = ndimage.distance_transform_edt(~occ)[inner] > clearance_vox
+    return block_view(far, ds, fill=True, dtype=bool).all(axis=(1, 3, 5))
+
+
+# FALCON's nearby cells (hg.cpp UniformGrid ctor, nearby_cells_ids_): the six face neighbours
+_FACE_OFFSETS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
+
+
 class ZoneMap:
     """FALCON's free and unknown zones and their connectivity graph, kept up to date
     incrementally: after a map change only the cells the change box touches are relabelled (a
-    zone never spans two cells, so a cell's zones depend on that cell's blocks alone), and only
-    the faces around them are re-scanned for adjacency. Labels are global and never reused; per
-    zone: kind (free / unknown), block count, coordinate sums, unknown count, centre block."""
+    zone never spans two cells, so a cell's zones depend on that cell's blocks alone, and the
+    clearance on the cell's blocks grown by the clearance). Labels are global and never reused;
+    per zone: kind (free / unknown), block count, coordinate sums, unknown count, centre block.
+
+    Free zones are the components of the free blocks kept ``clearance_m`` off obstacles; the
+    blocks a path may cross (``free``) are all free blocks. Edges (hg.cpp
+    ``updateHierarchicalGridFromVoxelMap``): a free zone and an unknown zone of the same cell
+    ("portal", a path through free and unknown blocks of the cell), free zones of face-neighbour
+    cells (free blocks of the two cells), unknown zones of face-neighbour cells (unknown blocks of
+    the two cells); the cost is the path length between the two centres, and a pair without a
+    path has no edge. An edge depends on its two cells' blocks only, so it is searched once, when
+    the younger of its zones appears."""
 
     def __init__(self, grid, ds: int, cell_size_m: float, min_samples: int = 1,
-                 min_unknown_share: float = 0.0):
+                 min_unknown_share: float = 0.0, clearance_m: float = 0.0):
         self.grid = grid
         self.ds = int(ds)
+        self.clearance_vox = float(clearance_m) / grid.resolution
+        self.margin = int(math.ceil(self.clearance_vox)) + 1 if clearance_m > 0 else 0
         self.res = grid.resolution * self.ds
         self.cell = max(1, int(math.floor(cell_size_m / self.res + 1e-9)))  # cell side in blocks
         self.bshape = tuple(int(math.ceil(s / self.ds)) for s in grid.shape)
@@ -133,6 +148,7 @@ class ZoneMap:
         self.unk = np.zeros(cap, dtype=np.int64)
         self.anchor = np.zeros((cap, 3), dtype=np.int64)  # centre block (mean snapped into the zone)
         self.edges: dict[tuple[int, int], float] = {}  # (a < b) -> grid path length between centres, m
+        self.no_edge: set[tuple[int, int]] = set()  # pairs searched without a path
         self.consumed = 0  # map-change boxes already applied
         self.cells_relabelled = 0
         self.edge_searches = 0
@@ -167,6 +183,9 @@ class ZoneMap:
 
     def _relabel(self, state3: np.ndarray, lo_vox: np.ndarray, hi_vox: np.ndarray) -> None:
         c, ds = self.cell, self.ds
+        # a block's clearance reads voxels up to the margin away: their cells change with it
+        lo_vox = np.maximum(np.asarray(lo_vox) - self.margin, 0)
+        hi_vox = np.minimum(np.asarray(hi_vox) + self.margin, np.asarray(state3.shape) - 1)
         bsh = np.asarray(self.bshape)
         c_lo = (np.asarray(lo_vox) // ds) // c
         c_hi = (np.asarray(hi_vox) // ds) // c
@@ -174,6 +193,14 @@ class ZoneMap:
         b1 = np.minimum((c_hi + 1) * c, bsh)
         v0, v1 = b0 * ds, np.minimum(b1 * ds, np.asarray(state3.shape))
         sub_free, sub_unk = classify_blocks(state3[v0[0]:v1[0], v0[1]:v1[1], v0[2]:v1[2]], ds)
+        zone_free = sub_free
+        if self.margin:  # the region grown by the margin, UNKNOWN outside the map
+            m = self.margin
+            g0, g1 = np.maximum(v0 - m, 0), np.minimum(v1 + m, np.asarray(state3.shape))
+            grown = np.pad(state3[g0[0]:g1[0], g0[1]:g1[1], g0[2]:g1[2]],
+                           [(int(a), int(b)) for a, b in zip(g0 - (v0 - m), (v1 + m) - g1, strict=True)],
+                           constant_values=UNKNOWN)
+            zone_free = sub_free & clear_blocks(grown, ds, self.clearance_vox, m)
         sl = tuple(slice(int(a), int(b)) for a, b in zip(b0, b1, strict=True))
         old = np.unique(self.lab[sl])
         old = old[old > 0]
@@ -184,8 +211,10 @@ class ZoneMap:
             self.kind[old] = 0
             dead = set(old.tolist())
             self.edges = {e: w for e, w in self.edges.items() if e[0] not in dead and e[1] not in dead}
+            self.no_edge = {e for e in self.no_edge if e[0] not in dead and e[1] not in dead}
         sub_lab = np.zeros(sub_free.shape, dtype=np.int32)
-        for kind, mask in ((ZONE_FREE, sub_free), (ZONE_UNKNOWN, sub_unk)):
+        first_new = self.next_label
+        for kind, mask in ((ZONE_FREE, zone_free), (ZONE_UNKNOWN, sub_unk)):
             lab_k, n = zone_labels(mask, c)
             base = self.next_label - 1
             self.next_label += n
@@ -232,33 +261,50 @@ class ZoneMap:
             ls = labs[order]
             head = np.r_[True, ls[1:] != ls[:-1]]
             self.anchor[ls[head]] = coords[order[head]]
-        # faces inside the region and with its neighbours: scan the region grown by one block
-        g0, g1 = np.maximum(b0 - 1, 0), np.minimum(b1 + 1, bsh)
-        pairs = zone_adjacency(self.lab[tuple(slice(int(a), int(b)) for a, b in zip(g0, g1, strict=True))])
-        for a, b in pairs.tolist():
-            if (a, b) not in self.edges:
-                self.edges[(a, b)] = self._edge_length(a, b)
+        self._connect(first_new)
         self.cells_relabelled += int(np.prod(c_hi - c_lo + 1))
 
-    def _edge_length(self, a: int, b: int) -> float:
-        """Grid path length (m) between the centres of zones ``a`` and ``b`` inside the two zones
-        (bounded to the box of their cells)."""
+    def _connect(self, first_new: int) -> None:
+        """FALCON's edges of the zones labelled from ``first_new`` on (class docstring)."""
+        live = self.live()
+        cells = self.anchor[live] // self.cell
+        by_cell: dict[tuple[int, int, int], list[int]] = {}
+        for z, c in zip(live.tolist(), map(tuple, cells.tolist()), strict=True):
+            by_cell.setdefault(c, []).append(z)
+        for a in live[live >= first_new].tolist():
+            ca = tuple((self.anchor[a] // self.cell).tolist())
+            ka = int(self.kind[a])
+            for b in by_cell[ca]:  # portal: free and unknown of one cell
+                if int(self.kind[b]) != ka:
+                    self._edge(a, b, ca, ca, through="both")
+            for off in _FACE_OFFSETS:
+                cb = (ca[0] + off[0], ca[1] + off[1], ca[2] + off[2])
+                for b in by_cell.get(cb, ()):
+                    if int(self.kind[b]) == ka:
+                        self._edge(a, b, ca, cb, through="free" if ka == ZONE_FREE else "unknown")
+
+    def _edge(self, a: int, b: int, ca, cb, through: str) -> None:
+        """The edge a-b (its grid path length, m, inside the box of cells ``ca`` and ``cb``), when
+        not known yet and when there is a path."""
+        key = (min(a, b), max(a, b))
+        if key in self.edges or key in self.no_edge:
+            return
         c = self.cell
-        bsh = np.asarray(self.bshape)
-        ca, cb = self.anchor[a] // c, self.anchor[b] // c
-        lo = np.minimum(ca, cb) * c
-        hi = np.minimum((np.maximum(ca, cb) + 1) * c, bsh)
-        sub = self.lab[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
-        mask = (sub == a) | (sub == b)
-        nz = np.nonzero(mask)
-        m0 = np.array([int(v.min()) for v in nz])  # the search stays in the two zones' box
-        m1 = np.array([int(v.max()) + 1 for v in nz])
+        lo = np.minimum(np.asarray(ca), np.asarray(cb)) * c
+        hi = np.minimum((np.maximum(np.asarray(ca), np.asarray(cb)) + 1) * c, np.asarray(self.bshape))
+        box = tuple(slice(int(x), int(y)) for x, y in zip(lo, hi, strict=True))
+        if through == "free":
+            mask = self.free[box].copy()
+        elif through == "unknown":
+            mask = self.unknown[box].copy()
+        else:
+            mask = self.free[box] | self.unknown[box]
         self.edge_searches += 1
-        d = block_path_length(mask[m0[0]:m1[0], m0[1]:m1[1], m0[2]:m1[2]], self.anchor[a] - lo - m0,
-                              self.anchor[b] - lo - m0, self.res)
-        if not math.isfinite(d):  # touching zones are connected; keep the straight line
-            d = float(np.linalg.norm(self.anchor[a] - self.anchor[b])) * self.res
-        return d
+        d = block_path_length(mask, self.anchor[a] - lo, self.anchor[b] - lo, self.res)
+        if math.isfinite(d):
+            self.edges[key] = d
+        else:
+            self.no_edge.add(key)
 
     def path_length(self, p, q, through_unknown: bool) -> float:
         """Grid path length (m) between world points ``p`` and ``q`` on the blocks (free ones, and
@@ -355,7 +401,7 @@ class FalconStrategy(CountingStrategy):
             return finish(rec)
         if self.zones is None or belief.map_changes is None:
             self.zones = ZoneMap(grid, int(fc.zone_downsample), fc.cell_size_max_m,
-                                 fc.min_zone_samples, fc.min_unknown_share)
+                                 fc.min_zone_samples, fc.min_unknown_share, fc.free_clearance_m)
         zm = self.zones
         zm.sync(omap.state.reshape(grid.shape), belief.map_changes)
         pos = np.asarray(belief.pose.xyz, dtype=float)
@@ -600,16 +646,22 @@ class FalconStrategy(CountingStrategy):
         in FALCON's seconds (``falcon_path_cost``): the first with the searched length and the
         drone's velocity, the later ones straight (FALCON: A* through unknown space), the last to
         the node without a yaw term (FALCON's there turns to yaw 0 of the world frame: a
-        frame-dependent cost, left out)."""
+        frame-dependent cost, left out). A layer skips the candidates nearer the drone than
+        ``falcon.min_candidate_dist_m`` unless that leaves none (getViewpointsInfo). Returns each
+        refined frontier's choice as an index into its ``cands``."""
         cfg = belief.cfg
         vcfg, zs, far = cfg.vehicle, cfg.falcon.z_speed_mps, cfg.falcon.far_cost_m
         v = vcfg.v_max_mps
         pos = np.asarray(belief.pose.xyz, dtype=float)
-        layers_p = [vp_all[starts[k]:starts[k + 1]] for k in refined]
-        layers_y = [np.array([fronts[k].viewpoints[i].yaw for i in cands[k]]) for k in refined]
+        keep = []
+        for k in refined:
+            near = np.linalg.norm(vp_all[starts[k]:starts[k + 1]] - pos, axis=1) < cfg.falcon.min_candidate_dist_m
+            keep.append(np.flatnonzero(~near) if not near.all() else np.arange(len(near)))
+        layers_p = [vp_all[starts[k] + kp] for k, kp in zip(refined, keep, strict=True)]
+        layers_y = [np.array([fronts[k].viewpoints[cands[k][i]].yaw for i in kp]) for k, kp in zip(refined, keep, strict=True)]
         k0 = refined[0]
         p0 = layers_p[0]
-        first = falcon_path_cost(vp_len[starts[k0]:starts[k0 + 1]], p0[:, 2] - pos[2], belief.pose.yaw, layers_y[0],
+        first = falcon_path_cost(vp_len[starts[k0] + keep[0]], p0[:, 2] - pos[2], belief.pose.yaw, layers_y[0],
                                  vcfg, zs, velocity=belief.velocity, direction=p0 - pos)
         if not np.isfinite(first).any():
             first = far + np.linalg.norm(p0 - pos, axis=1) / v
@@ -623,7 +675,7 @@ class FalconStrategy(CountingStrategy):
         last = (falcon_path_cost(np.linalg.norm(pl - end_pos, axis=1), end_pos[2] - pl[:, 2], 0.0, 0.0, vcfg, zs)
                 if end_pos is not None else np.zeros(len(pl)))
         choice, _ = layered_path(first, hops, last)
-        return choice
+        return [int(kp[c]) for kp, c in zip(keep, choice, strict=True)]
 
     def summary(self) -> dict[str, Any]:
         out = super().summary()
