@@ -167,6 +167,8 @@ class FalconConfig:
     sop_chain_max_nodes: int = 4  # the SOP sees this many coverage-path nodes after the first, open after (ours; FALCON: all)
     sop_search_factor: float = 2.0  # a frontier's SOP search is bounded at factor * its farthest target + slack (ours)
     sop_search_slack_m: float = 2.0  # ... within the hybrid search radius
+    sop_drone_velocity: bool = False  # an ablation, not FALCON's: the SOP's drone row with the velocity change
+    #                                   (FALCON's: computeCost(..., Vector3d::Zero(), ...) in planExploreMotionHGrid)
     refined_num: int = 7  # frontiers of the local tour refined (em.yaml refined_num)
     refined_radius_m: float = 5.0  # ... stopping past this once two are in (em.yaml refined_radius)
     max_decay: float = 0.8  # candidate viewpoints cover at least this share of the best one (em.yaml)

@@ -5,15 +5,18 @@ At every decision:
 1. Zones (``ZoneMap``, FALCON's ``getCCLCenters`` in 3-D): the box is cut into cells of at most
    ``falcon.cell_size_max_m``; on blocks of ``falcon.zone_downsample`` voxels (one sample per
    block, FALCON's ``ccl_step``), a block is free when all its voxels are known free, unknown when
-   none is occupied and some is unknown; inside each cell the free blocks and the unknown blocks
-   are split into connected zones of their own (6-connected). A zone of fewer than
-   ``falcon.min_zone_samples`` blocks is dropped, an unknown zone also when it holds less than
-   ``falcon.min_unknown_share`` of its cell's blocks. Each zone has a centre: its mean, snapped to
-   its nearest block. Kept incrementally: only the cells the mission's map-change boxes touch are
-   relabelled.
-2. Connectivity graph: zones touching across a face are neighbours (free-free, free-unknown
-   "portal", unknown-unknown); the edge cost is the grid path length between the two centres
-   inside the two zones (a search on blocks, 26-connected), cached by the (never reused) labels.
+   none is occupied and some is unknown; inside each cell the free blocks kept
+   ``falcon.free_clearance_m`` off obstacles and the unknown blocks are split into connected
+   zones of their own (6-connected). A zone of fewer than ``falcon.min_zone_samples`` blocks is
+   dropped, an unknown zone also when it holds less than ``falcon.min_unknown_share`` of its
+   cell's blocks. Each zone has a centre: its mean, snapped to its nearest block. Kept
+   incrementally: only the cells the mission's map-change boxes (grown by the clearance) touch
+   are relabelled.
+2. Connectivity graph (``updateHierarchicalGridFromVoxelMap``): a free and an unknown zone of one
+   cell ("portal", through the cell's free and unknown blocks), free zones of face-neighbour cells
+   (through their free blocks), unknown zones of face-neighbour cells (through their unknown
+   blocks); the edge cost is the grid path length between the two centres inside the two cells
+   (a search on blocks, 26-connected), cached by the (never reused) labels.
 3. Coverage-path nodes (FALCON's ``updateGridsFrontierInfo``): each frontier goes to the zone of
    its best viewpoint (a free zone; else the nearest free zone centre of the viewpoint's cell;
    else a node of its own cell at the viewpoints' mean); a free zone with frontiers is a node
@@ -589,7 +592,8 @@ class FalconStrategy(CountingStrategy):
         grid = belief.omap.grid
         pos = np.asarray(belief.pose.xyz, dtype=float)
         best_cost = falcon_path_cost(best_len[local], pts[:, 2] - pos[2], belief.pose.yaw, best_yaw[local],
-                                     vcfg, fc.z_speed_mps)
+                                     vcfg, fc.z_speed_mps,  # FALCON: no velocity here (the ablation: with it)
+                                     velocity=belief.velocity if fc.sop_drone_velocity else None, direction=pts - pos)
         # frontier -> frontier and frontier -> chain node lengths: one bounded search per frontier
         ff = np.zeros((m, m))
         fc_len = np.zeros((m, len(ch)))
