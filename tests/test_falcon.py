@@ -231,6 +231,56 @@ def test_incremental_zones_with_clearance_match_a_rebuild():
     assert _view(inc) == _view(fresh)
 
 
+def test_planar_zones_come_from_the_slice_layer_and_sit_at_its_height():
+    """FALCON's 2-D variant: a wall that stops below the slice does not cut it, one above the
+    floor that reaches the slice does; the centres lie at the slice's height; the clearance
+    reads the layers around the slice (an obstacle just under it counts)."""
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 20, 20))  # 4 x 2 x 2 m
+    state = np.full(grid.shape, FREE, dtype=np.uint8)
+    state[:20, 10:12, :5] = OCCUPIED  # a low wall (0.5 m) across cell 0
+    zm = ZoneMap(grid, 2, 2.0, min_samples=1, slice_z_m=1.0)
+    zm.sync(state, None)
+    assert zm.bshape == (20, 10, 1) and zm.kz == 10
+    free = [int(z) for z in zm.live() if zm.kind[z] == ZONE_FREE]
+    assert len(free) == 2  # one per cell: the low wall is not in the slice
+    assert np.allclose(zm.centres(np.array(free))[:, 2], 1.05)
+    state[:20, 10:12, :15] = OCCUPIED  # now up to 1.5 m: through the slice
+    cut = ZoneMap(grid, 2, 2.0, min_samples=1, slice_z_m=1.0)
+    cut.sync(state, None)
+    assert sum(1 for z in cut.live() if cut.kind[z] == ZONE_FREE) == 3
+    # a shelf 0.3 m under the slice is within the 0.5 m clearance: the blocks above it leave the zones
+    low = np.full(grid.shape, FREE, dtype=np.uint8)
+    low[12:16, 4:8, 7] = OCCUPIED
+    clear = ZoneMap(grid, 2, 2.0, min_samples=1, clearance_m=0.5, slice_z_m=1.0)
+    clear.sync(low, None)
+    assert clear.lab[7, 3, 0] == 0 and clear.free[7, 3, 0]  # above the shelf: passable, in no zone
+    assert clear.lab[2, 3, 0] > 0
+
+
+def test_planar_incremental_zones_match_a_rebuild():
+    """2-D variant with clearance: changes far above the slice change nothing, near it they do;
+    incremental == rebuild."""
+    rng = np.random.default_rng(5)
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 30, 20))
+    state = np.where(rng.random(grid.shape) < 0.998, FREE, OCCUPIED).astype(np.uint8)
+    state[30:, :, :] = UNKNOWN
+    changes = [(np.zeros(3, dtype=np.int64), np.array(grid.shape) - 1)]
+    inc = ZoneMap(grid, 2, 1.0, min_samples=3, min_unknown_share=0.02, clearance_m=0.2, slice_z_m=1.0)
+    inc.sync(state, changes)
+    before = inc.cells_relabelled
+    for lo, hi in [((0, 0, 17), (39, 29, 19)), ((9, 9, 7), (12, 12, 8)), ((27, 0, 0), (33, 29, 19))]:
+        box = tuple(slice(a, b + 1) for a, b in zip(lo, hi, strict=True))
+        state[box] = rng.choice([UNKNOWN, FREE, OCCUPIED], size=state[box].shape)
+        changes.append((np.array(lo), np.array(hi)))
+        inc.sync(state, changes)
+        if lo[2] == 17:
+            assert inc.cells_relabelled == before  # 1.7 m and up: beyond the slice's clearance
+    fresh = ZoneMap(grid, 2, 1.0, min_samples=3, min_unknown_share=0.02, clearance_m=0.2, slice_z_m=1.0)
+    fresh.sync(state, None)
+    assert len(inc.edges) > 5
+    assert _view(inc) == _view(fresh)
+
+
 def test_unknown_zone_needs_its_share_of_the_cell():
     grid, state = _room_state()
     state[20:, :, :] = FREE

@@ -71,16 +71,19 @@ ZONE_UNKNOWN = 2
 
 _CELL_STRUCTURE = np.zeros((3, 3, 3, 3), dtype=bool)
 _CELL_STRUCTURE[1] = ndimage.generate_binary_structure(3, 1)  # 6-connected inside a cell, never across
+_CELL_STRUCTURE_2D = np.zeros((3, 3, 3, 3), dtype=bool)
+_CELL_STRUCTURE_2D[1, :, :, 1] = True  # the 2-D slice: 8-connected in the plane (getCCLCenters2D)
 
 
-def zone_labels(mask: np.ndarray, cell_vox: int) -> tuple[np.ndarray, int]:
+def zone_labels(mask: np.ndarray, cell_vox: int, planar: bool = False) -> tuple[np.ndarray, int]:
     """Label the connected parts of ``mask`` (bool, 3D) inside each cell of ``cell_vox`` voxels a
-    side: int32 labels (0 = outside the mask), zones never span two cells."""
+    side: int32 labels (0 = outside the mask), zones never span two cells. 6-connected, or
+    8-connected in the xy plane when ``planar`` (a one-layer slice)."""
     c = int(cell_vox)
     blocks = block_view(mask, c, fill=False, dtype=bool)
     nx, ny, nz = blocks.shape[0::2]
     cells = blocks.transpose(0, 2, 4, 1, 3, 5).reshape(nx * ny * nz, c, c, c)
-    lab, n = ndimage.label(cells, structure=_CELL_STRUCTURE)
+    lab, n = ndimage.label(cells, structure=_CELL_STRUCTURE_2D if planar else _CELL_STRUCTURE)
     lab = lab.reshape(nx, ny, nz, c, c, c).transpose(0, 3, 1, 4, 2, 5).reshape(nx * c, ny * c, nz * c)
     return lab[: mask.shape[0], : mask.shape[1], : mask.shape[2]].astype(np.int32), int(n)
 
@@ -95,17 +98,20 @@ def classify_blocks(state: np.ndarray, ds: int) -> tuple[np.ndarray, np.ndarray]
     return free, unk
 
 
-def clear_blocks(state: np.ndarray, ds: int, clearance_vox: float, margin: int) -> np.ndarray:
+def clear_blocks(state: np.ndarray, ds: int, clearance_vox: float, margin: int, planar: bool = False) -> np.ndarray:
     """Blocks of ``ds`` voxels whose every voxel lies farther than ``clearance_vox`` voxels from
     the nearest OCCUPIED voxel (FALCON's ``isFreeInflated``: ESDF > 0.5 m). ``state`` holds
     ``margin`` extra voxels on each side of the blocks' region (obstacles just outside count);
-    the result covers the region without them."""
+    the result covers the region without them. ``planar``: the region is one voxel layer (with
+    its margin), the blocks one layer thick."""
     occ = state == OCCUPIED
     inner = tuple(slice(margin, s - margin) for s in state.shape)
     if not occ.any():
         far = np.ones(occ[inner].shape, dtype=bool)
     else:
         far = ndimage.distance_transform_edt(~occ)[inner] > clearance_vox
+    if planar:
+        far = np.repeat(far, ds, axis=2)
     return block_view(far, ds, fill=True, dtype=bool).all(axis=(1, 3, 5))
 
 
@@ -130,14 +136,23 @@ class ZoneMap:
     the younger of its zones appears."""
 
     def __init__(self, grid, ds: int, cell_size_m: float, min_samples: int = 1,
-                 min_unknown_share: float = 0.0, clearance_m: float = 0.0):
+                 min_unknown_share: float = 0.0, clearance_m: float = 0.0, slice_z_m: float | None = None):
         self.grid = grid
         self.ds = int(ds)
         self.clearance_vox = float(clearance_m) / grid.resolution
         self.margin = int(math.ceil(self.clearance_vox)) + 1 if clearance_m > 0 else 0
         self.res = grid.resolution * self.ds
         self.cell = max(1, int(math.floor(cell_size_m / self.res + 1e-9)))  # cell side in blocks
+        # FALCON's 2-D variant (getCCLCenters2D): the zones of one voxel layer at slice_z_m, cells as
+        # columns; blocks are ds x ds in the plane, one layer (bshape[2] == 1), centres at the slice
+        self.planar = slice_z_m is not None
+        self.kz = int(np.clip(grid.index_of(np.array([[0.0, 0.0, slice_z_m]]))[0, 2], 0, grid.shape[2] - 1)) \
+            if self.planar else 0
+        self.z_slice = float(grid.center_of(np.array([[0, 0, self.kz]]))[0, 2]) if self.planar else 0.0
         self.bshape = tuple(int(math.ceil(s / self.ds)) for s in grid.shape)
+        if self.planar:
+            self.bshape = (self.bshape[0], self.bshape[1], 1)
+        self._src: np.ndarray | None = None  # the 2-D variant: the 3-D state its clearance reads
         self.min_samples = int(min_samples)
         self.min_unknown_share = float(min_unknown_share)
         self.lab = np.zeros(self.bshape, dtype=np.int32)
@@ -178,17 +193,24 @@ class ZoneMap:
         else:
             new = changes[self.consumed:]
             self.consumed = len(changes)
+            if self.planar:  # only what reaches the slice or its clearance
+                new = [b for b in new if b[0][2] <= self.kz + self.margin and b[1][2] >= self.kz - self.margin]
             if not new:
                 return
             lo = np.min([np.asarray(b[0]) for b in new], axis=0)
             hi = np.max([np.asarray(b[1]) for b in new], axis=0)
+        if self.planar:  # the slice as a state ds voxels thick, so that blocks are one layer
+            self._src = state3
+            state3 = np.repeat(state3[:, :, self.kz:self.kz + 1], self.ds, axis=2)
+            lo, hi = np.array([lo[0], lo[1], 0]), np.array([hi[0], hi[1], self.ds - 1])
         self._relabel(state3, lo, hi)
 
     def _relabel(self, state3: np.ndarray, lo_vox: np.ndarray, hi_vox: np.ndarray) -> None:
         c, ds = self.cell, self.ds
         # a block's clearance reads voxels up to the margin away: their cells change with it
-        lo_vox = np.maximum(np.asarray(lo_vox) - self.margin, 0)
-        hi_vox = np.minimum(np.asarray(hi_vox) + self.margin, np.asarray(state3.shape) - 1)
+        grow = np.array([self.margin, self.margin, 0 if self.planar else self.margin])
+        lo_vox = np.maximum(np.asarray(lo_vox) - grow, 0)
+        hi_vox = np.minimum(np.asarray(hi_vox) + grow, np.asarray(state3.shape) - 1)
         bsh = np.asarray(self.bshape)
         c_lo = (np.asarray(lo_vox) // ds) // c
         c_hi = (np.asarray(hi_vox) // ds) // c
@@ -199,11 +221,14 @@ class ZoneMap:
         zone_free = sub_free
         if self.margin:  # the region grown by the margin, UNKNOWN outside the map
             m = self.margin
-            g0, g1 = np.maximum(v0 - m, 0), np.minimum(v1 + m, np.asarray(state3.shape))
-            grown = np.pad(state3[g0[0]:g1[0], g0[1]:g1[1], g0[2]:g1[2]],
-                           [(int(a), int(b)) for a, b in zip(g0 - (v0 - m), (v1 + m) - g1, strict=True)],
+            src, r0, r1 = state3, v0.copy(), v1.copy()
+            if self.planar:  # the clearance is 3-D around the slice's layer (FALCON's ESDF)
+                src, r0[2], r1[2] = self._src, self.kz, self.kz + 1
+            g0, g1 = np.maximum(r0 - m, 0), np.minimum(r1 + m, np.asarray(src.shape))
+            grown = np.pad(src[g0[0]:g1[0], g0[1]:g1[1], g0[2]:g1[2]],
+                           [(int(a), int(b)) for a, b in zip(g0 - (r0 - m), (r1 + m) - g1, strict=True)],
                            constant_values=UNKNOWN)
-            zone_free = sub_free & clear_blocks(grown, ds, self.clearance_vox, m)
+            zone_free = sub_free & clear_blocks(grown, ds, self.clearance_vox, m, planar=self.planar)
         sl = tuple(slice(int(a), int(b)) for a, b in zip(b0, b1, strict=True))
         old = np.unique(self.lab[sl])
         old = old[old > 0]
@@ -218,7 +243,7 @@ class ZoneMap:
         sub_lab = np.zeros(sub_free.shape, dtype=np.int32)
         first_new = self.next_label
         for kind, mask in ((ZONE_FREE, zone_free), (ZONE_UNKNOWN, sub_unk)):
-            lab_k, n = zone_labels(mask, c)
+            lab_k, n = zone_labels(mask, c, planar=self.planar)
             base = self.next_label - 1
             self.next_label += n
             self._grow(self.next_label)
@@ -327,13 +352,20 @@ class ZoneMap:
         lv = np.flatnonzero(self.count[: self.next_label])
         return lv[lv > 0]
 
+    def world(self, blocks: np.ndarray) -> np.ndarray:
+        """World xyz of block coordinates (N, 3), at the slice's height in the 2-D variant."""
+        w = (np.asarray(blocks, dtype=float) + 0.5) * self.res + self.grid.origin_array
+        if self.planar:
+            w[..., 2] = self.z_slice
+        return w
+
     def centres(self, labels: np.ndarray) -> np.ndarray:
         """World xyz of the zones' centre blocks."""
-        return (self.anchor[labels] + 0.5) * self.res + self.grid.origin_array
+        return self.world(self.anchor[labels])
 
     def centroids(self, labels: np.ndarray) -> np.ndarray:
         cnt = np.maximum(self.count[labels], 1)[:, None]
-        return (self.csum[labels] / cnt + 0.5) * self.res + self.grid.origin_array
+        return self.world(self.csum[labels] / cnt)
 
     def block_of(self, xyz) -> np.ndarray:
         b = self.grid.index_of(np.asarray(xyz, dtype=float).reshape(-1, 3)) // self.ds
@@ -351,8 +383,10 @@ class ZoneMap:
         sub = self.lab[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
         blocks = np.argwhere(sub == label) + lo
         p = (np.asarray(xyz, dtype=float) - self.grid.origin_array) / self.res - 0.5
+        if self.planar:
+            p[2] = 0.0
         k = int(np.argmin(np.sum((blocks - p) ** 2, axis=1)))
-        return (blocks[k] + 0.5) * self.res + self.grid.origin_array
+        return self.world(blocks[k])
 
 
 def assign_frontiers(zm: ZoneMap, points: np.ndarray) -> list[int | None]:
@@ -404,7 +438,8 @@ class FalconStrategy(CountingStrategy):
             return finish(rec)
         if self.zones is None or belief.map_changes is None:
             self.zones = ZoneMap(grid, int(fc.zone_downsample), fc.cell_size_max_m,
-                                 fc.min_zone_samples, fc.min_unknown_share, fc.free_clearance_m)
+                                 fc.min_zone_samples, fc.min_unknown_share, fc.free_clearance_m,
+                                 slice_z_m=grid.origin[2] + fc.slice_height_m if fc.map_dimension == 2 else None)
         zm = self.zones
         zm.sync(omap.state.reshape(grid.shape), belief.map_changes)
         pos = np.asarray(belief.pose.xyz, dtype=float)
