@@ -436,3 +436,22 @@ def test_local_tour_covers_the_first_zone_and_ends_towards_the_next_node():
     assert r["local_tour_ids"] == [1, 2] and r["deferred_ids"] == [] and r["sop_end"] == ZONE_FREE
     assert d.target.frontier_id == 1 and len(d.target.watch) == 1
     np.testing.assert_array_equal(d.target.watch[0], fronts[1].cells)
+
+
+def test_falcon_flies_with_falcons_cluster_split_and_the_others_with_the_shared_one():
+    """FALCON's frontier finder splits clusters at cluster_size_xy (2.5 m): the mission builds
+    falcon's finder, and its belief's settings, from falcon.cluster_size_xy_m; fuel keeps the
+    shared frontier.split_radius_m."""
+    from opal_explore.sim.mission import Mission
+    from opal_explore.strategies.fuel import FuelStrategy
+    from opal_explore.world.scene import Scene
+
+    grid = GridSpec.from_bounds((0, 0, 0), (6, 4, 2), 0.1)
+    scene = Scene(name="hall", grid=grid, occupied=np.zeros(grid.shape, bool))
+    cfg = make_config(sets=["falcon.cluster_size_xy_m=3.1", "frontier.split_radius_m=1.7"])
+    start = np.array([3.0, 2.0, 1.0])
+    falcon = Mission(scene=scene, cfg=cfg, strategy=FalconStrategy(), start_xyz=start)
+    fuel = Mission(scene=scene, cfg=cfg, strategy=FuelStrategy(), start_xyz=start)
+    assert falcon.finder.cfg.split_radius_m == 3.1 and falcon.cfg.frontier.split_radius_m == 3.1
+    assert fuel.finder.cfg.split_radius_m == 1.7 and fuel.cfg.frontier.split_radius_m == 1.7
+    assert falcon.cfg.frontier.covered_fraction == cfg.frontier.covered_fraction  # the rest: shared

@@ -179,8 +179,8 @@ class FalconConfig:
     top_view_num: int = 15  # at most this many candidate viewpoints per frontier (em.yaml)
     min_candidate_dist_m: float = 0.5  # the refinement skips viewpoints nearer the drone, unless none is left
     #                                    (ff.yaml min_candidate_dist; frontier_finder.cpp getViewpointsInfo)
-    # recorded for reference; the shared frontier finder uses frontier.* (FUEL's numbers)
-    cluster_size_xy_m: float = 2.5  # FALCON's cluster split size (ff.yaml cluster_size_xy; shared: frontier.split_radius_m)
+    cluster_size_xy_m: float = 2.5  # falcon's frontier finder splits clusters at this (ff.yaml cluster_size_xy;
+    #                                 the shared frontier.split_radius_m is FUEL's 2.0)
     # re-planning (exploration_manager/src/exploration_fsm.cpp and em.yaml fsm/)
     min_view_finish_fraction: float = 0.25  # a tour frontier this much covered asks for a re-plan (ff.yaml)
     replan_thresh1_s: float = 0.05  # re-plan when the trajectory has less than this left (em.yaml fsm/replan_thresh1)
@@ -398,6 +398,7 @@ class Config:
             "planner.replan_period_s": self.planner.replan_period_s,
             "tsp.cost_scale": self.tsp.cost_scale,
             "fuel.refined_radius_m": self.fuel.refined_radius_m,
+            "falcon.cluster_size_xy_m": self.falcon.cluster_size_xy_m,
             "fuel.search_max_m": self.fuel.search_max_m,
             "falcon.cell_size_max_m": self.falcon.cell_size_max_m,
             "falcon.hybrid_search_radius_m": self.falcon.hybrid_search_radius_m,

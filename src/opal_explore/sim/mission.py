@@ -180,7 +180,7 @@ class Mission:
     _traj: list[tuple[float, ...]] = field(default_factory=list, init=False)
 
     def __post_init__(self) -> None:
-        cfg = self.cfg
+        self.cfg = cfg = replace(self.cfg, frontier=self.strategy.frontier_settings(self.cfg))  # a method's own finder
         grid = self.scene.grid
         self.camera = CameraModel(cfg.camera)
         self.omap = OccupancyMap(grid, cfg.map)

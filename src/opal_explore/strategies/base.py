@@ -14,7 +14,7 @@ from collections import Counter
 from typing import Any
 
 from opal_explore.belief import Belief, Decision, ReplanTriggers, Target
-from opal_explore.config import Config
+from opal_explore.config import Config, FrontierConfig
 
 
 def near_end_flight(cfg: Config, before_braking: bool) -> dict[str, Any]:
@@ -48,6 +48,12 @@ class Strategy(ABC):
             period = float(self.redecide_period_s(cfg))
         return ReplanTriggers(near_end_s=cfg.sim.near_end_s, period_s=period, lag_s=cfg.sim.decision_lag_s,
                               **near_end_flight(cfg, cfg.sim.near_end_before_braking))
+
+    def frontier_settings(self, cfg: Config) -> FrontierConfig:
+        """The frontier finder's settings this method flies with: the shared ``frontier.*``; a
+        baseline may take its original's numbers (falcon: FALCON's cluster split size). The
+        mission builds its finder, and the belief's ``cfg.frontier``, from them."""
+        return cfg.frontier
 
     def redecide_period_s(self, cfg: Config) -> float:
         """``triggers(cfg).period_s`` (the older spelling; a strategy may still override it)."""

@@ -41,6 +41,7 @@ At every decision:
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -49,7 +50,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from opal_explore.belief import Belief, Decision, ReplanTriggers
-from opal_explore.config import Config
+from opal_explore.config import Config, FrontierConfig
 from opal_explore.grid import block_view
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
 from opal_explore.planning.block_search import block_path_length
@@ -427,6 +428,11 @@ class FalconStrategy(CountingStrategy):
                               covered_fraction=fc.min_view_finish_fraction, min_time_s=fc.replan_thresh2_s,
                               truncate_m=fc.radius_far_m, lag_s=fc.replan_duration_s,
                               **near_end_flight(cfg, fc.near_end_before_braking))
+
+    def frontier_settings(self, cfg: Config) -> FrontierConfig:
+        """FALCON's frontier finder splits clusters at ``falcon.cluster_size_xy_m`` (2.5 m,
+        frontier_finder.yaml cluster_size_xy; FUEL's 2 m is the shared one)."""
+        return replace(cfg.frontier, split_radius_m=cfg.falcon.cluster_size_xy_m)
 
     def decide(self, belief: Belief) -> Decision:
         cfg = belief.cfg
