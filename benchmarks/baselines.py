@@ -106,7 +106,7 @@ def main() -> int:
     curves = {key: read_curve(_folder(root, *key) / "curve.csv") for key in by
               if (_folder(root, *key) / "curve.csv").is_file()}
 
-    cols = ["coverage %", "distance m", "elapsed s", "speed m/s", "stops/100 m", "AUC %m", "T_compute s",
+    cols = ["coverage %", "distance m", "elapsed s", "speed m/s", "stops/100 m", "turnbacks/100 m", "AUC %m", "T_compute s",
             "compute/m s", f"vs {REFERENCE}", "planning in flight s", "d / oracle @cov"]
     print(f"medians over starts {args.starts}" + (f", with {' '.join(args.sets)}" if args.sets else ""))
     print("| scene | method | " + " | ".join(cols) + " |")
@@ -130,6 +130,7 @@ def main() -> int:
                 acc["elapsed s"].append(r["time_elapsed_s"])
                 acc["speed m/s"].append(r.get("mean_flight_speed_mps", r["distance_m"] / max(r["time_exec_s"], 1e-9)))
                 acc["stops/100 m"].append(r.get("stops_per_100m", float("nan")))
+                acc["turnbacks/100 m"].append(100.0 * r.get("in_flight_turnbacks", float("nan")) / max(r["distance_m"], 1e-9))
                 acc["AUC %m"].append(coverage_auc(c[:, 0], c[:, 2], d_max) if c is not None else float("nan"))
                 acc["T_compute s"].append(r["time_compute_s"])
                 planning = r.get("time_planning_s", r["time_compute_s"])  # hovering + in flight

@@ -33,9 +33,10 @@ class Scripted(Strategy):
 
     name = "scripted"
 
-    def __init__(self, think_s: float = THINK_S) -> None:
+    def __init__(self, think_s: float = THINK_S, switch_to: np.ndarray = B) -> None:
         self.beliefs: list[Belief] = []
         self.think_s = think_s
+        self.switch_to = switch_to
 
     def triggers(self, cfg: Config) -> ReplanTriggers:
         return ReplanTriggers(period_s=PERIOD_S, near_end_s=0.0, lag_s=0.1)
@@ -44,7 +45,8 @@ class Scripted(Strategy):
         self.beliefs.append(belief)
         if belief.in_flight:
             time.sleep(self.think_s)
-            return Decision("go", Target(kind="relay", position=B.copy(), yaw=math.pi / 2), record={"to": "B"})
+            return Decision("go", Target(kind="relay", position=self.switch_to.copy(), yaw=math.pi / 2),
+                            record={"to": "B"})
         if len(self.beliefs) == 1:
             return Decision("go", Target(kind="relay", position=A.copy(), yaw=0.0), record={"to": "A"})
         return Decision("finish", reason="done", record={"to": None})
@@ -83,6 +85,7 @@ def test_a_decision_in_flight_switches_target_without_stopping(switched):
     metrics = result.metrics.to_dict()
     n = metrics["decisions_in_flight"]
     assert n >= 2 and metrics["in_flight_switches"] == 1  # then the timer asked again: B kept
+    assert metrics["in_flight_turnbacks"] == 0  # B lies ahead of the drone, off to the side
     assert metrics["in_flight_keeps"] == n - 1 and metrics["decisions_in_flight_by_trigger"] == {"timer": n}
     assert np.linalg.norm(m.pose.xyz - B) < 1e-6  # it flew to B, not A
     in_flight = [b for b in strategy.beliefs if b.in_flight]
@@ -274,3 +277,11 @@ def test_a_kept_target_is_asked_again_near_the_end(repeat_s, asked):
     assert result.metrics.in_flight_keeps == asked and np.linalg.norm(m.pose.xyz - A) < 1e-6
     if asked > 1:
         assert np.diff([b.t_s for b in near]) == pytest.approx([repeat_s] * (asked - 1), abs=1e-6)
+
+
+def test_a_switch_to_a_target_behind_counts_as_a_turnback():
+    """Flying +x at about 2 m/s past x = 3 m, a switch to (1.5, 5) turns the drone back."""
+    result = hall_mission(Scripted(think_s=0.0, switch_to=np.array([1.5, 5.0, 1.0]))).run()
+    mt = result.metrics.to_dict()
+    assert mt["in_flight_switches"] == 1 and mt["in_flight_turnbacks"] == 1
+    assert mt["collisions"] == 0

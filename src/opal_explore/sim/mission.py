@@ -222,6 +222,7 @@ class Mission:
                        "replans_periodic": 0, "corner_fallbacks": 0, "look_arounds": 0,
                        "decision_epochs": 0, "validation_fallbacks": 0, "stops": 0,
                        "decisions_in_flight": 0, "in_flight_keeps": 0, "in_flight_switches": 0,
+                       "in_flight_turnbacks": 0,
                        "in_flight_stops": 0, "splice_failures": 0, "replans_in_flight": 0,
                        "frames_unchanged": 0}
         self._colliding = False
@@ -554,6 +555,10 @@ class Mission:
                 new = self._splice(traj, t_sw, d.target)
                 if new is not None:
                     act, pending, switch, note = "switch", None, (new[0], new[1], d.target), "splice"
+                    to = np.asarray(d.target.position, dtype=float)[:2] - np.asarray(pose0.xyz, dtype=float)[:2]
+                    if float(np.dot(to, belief.velocity[:2])) < 0.0 and \
+                            float(np.linalg.norm(belief.velocity)) > self.cfg.sim.stop_speed_mps:
+                        self.counts["in_flight_turnbacks"] += 1  # the target lies behind the drone
                 else:
                     note = "splice_failed"
                     self.counts["splice_failures"] += 1
@@ -939,6 +944,7 @@ class Mission:
             "decisions_in_flight_by_trigger": dict(sorted(self._in_flight_triggers.items())),
             "in_flight_keeps": self.counts["in_flight_keeps"],
             "in_flight_switches": self.counts["in_flight_switches"],
+            "in_flight_turnbacks": self.counts["in_flight_turnbacks"],
             "in_flight_stops": self.counts["in_flight_stops"],
             "splice_failures": self.counts["splice_failures"],
             "replans_in_flight": self.counts["replans_in_flight"],

@@ -61,6 +61,7 @@ class MissionMetrics:
     decisions_in_flight_by_trigger: dict[str, int]
     in_flight_keeps: int
     in_flight_switches: int
+    in_flight_turnbacks: int  # switches to a target behind the drone (more than 90 deg off its velocity)
     in_flight_stops: int
     splice_failures: int
     replans_in_flight: int
