@@ -23,7 +23,7 @@ def run_mission(scene_spec: str, method: str, start_index: int = 0, seed: int = 
                 sets: list[str] | None = None, out: str | None = None) -> dict:
     """One mission; its metrics plus the scene load time. Writes the run folder when ``out``."""
     from opal_explore.config import make_config
-    from opal_explore.sim.run import explore_metrics
+    from opal_explore.evaluation.run import explore_metrics
     from opal_explore.world import load_scene
 
     cfg = make_config(sets=sets)

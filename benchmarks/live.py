@@ -36,7 +36,7 @@ def main() -> None:
 
     from opal_explore import warmup
     from opal_explore.config import make_config
-    from opal_explore.sim.run import explore
+    from opal_explore.evaluation.run import explore
     from opal_explore.viz.rerun_log import RerunLogger, open_stream
     from opal_explore.world import load_scene
 

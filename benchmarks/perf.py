@@ -110,11 +110,12 @@ def frame_ms() -> dict[str, float]:
 PEAK_CHILD = """\
 import json, resource, sys
 sys.path.insert(0, sys.argv[1])
-from opal_explore import compiled
+from opal_explore import warmup
 from opal_explore.config import make_config
-from opal_explore.sim.run import explore_metrics, resolve_start
+from opal_explore.evaluation.run import explore_metrics
+from opal_explore.world.starts import resolve_start
 from opal_explore.world import load_scene
-from opal_explore.world.observable import compute_observable
+from opal_explore.observable import compute_observable
 from opal_explore.world.procedural import generate_building, write_scene
 
 def peak_mb():  # the high-water mark of this process's resident memory (Linux), else None
@@ -128,8 +129,8 @@ def main():
     cfg = make_config()
     spec = generate_building(seed=7, size_m=(40.0, 40.0), storeys=1, storey_height_m=4.0)
     scene = load_scene(write_scene(spec, sys.argv[2]), resolution_m=cfg.map.resolution_m)
-    warm_up_s = compiled.warm_up(parts=compiled.MISSION_PARTS)  # kernels compiled or loaded
-    obs = compute_observable(scene, cfg, resolve_start(scene, cfg, 0)[0])  # computed or loaded
+    warm_up_s = warmup.warm_up(parts=warmup.MISSION_PARTS)  # kernels compiled or loaded
+    obs = compute_observable(scene, cfg, resolve_start(scene, cfg.vehicle.body_radius_m, 0)[0])  # computed or loaded
     setup_mb = peak_mb() or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     if sys.argv[3] == "prepare":  # the caches filled: the measured process only loads them
         print(json.dumps({"setup_mb": setup_mb, "warm_up_s": warm_up_s}))

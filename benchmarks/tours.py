@@ -33,8 +33,8 @@ MISSIONS = [("office-small", "fuel"), ("office-small", "falcon"), ("office-mediu
 def record(folder: Path, missions: list[tuple[str, str]], per_mission: int) -> None:
     """Fly each mission with the solver wrapped; one ``<scene>__<method>.npz`` per mission."""
     from opal_explore.config import make_config
+    from opal_explore.evaluation.run import explore
     from opal_explore.planning import tsp
-    from opal_explore.sim.run import explore
     from opal_explore.strategies import falcon, fuel
 
     folder.mkdir(parents=True, exist_ok=True)

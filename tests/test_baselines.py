@@ -299,7 +299,7 @@ def test_baseline_settings_are_validated():
 
 @pytest.mark.parametrize("method", ["fuel", "falcon", "eden"])
 def test_baseline_short_mission_on_office_small(method):
-    from opal_explore.sim.run import explore_metrics
+    from opal_explore.evaluation.run import explore_metrics
 
     # fuel's legs here are about 1 m (13 decisions in 12 m): a 0.5 s period re-decides in flight
     sets = ["sim.max_distance_m=12"] + (["fuel.replan_period_s=0.5"] if method == "fuel" else [])

@@ -18,7 +18,7 @@ import opal_explore
 from opal_explore import kernel_cache
 from opal_explore import warmup as compiled
 from opal_explore.config import Config
-from opal_explore.sim.run import explore
+from opal_explore.evaluation.run import explore
 from opal_explore.world import load_scene
 
 SRC = Path(opal_explore.__file__).resolve().parents[1]
@@ -80,7 +80,7 @@ def test_a_mission_after_the_mission_warm_up_neither_compiles_nor_loads_a_kernel
     import numba, opal_explore
     from opal_explore import warmup as compiled
     from opal_explore.config import Config
-    from opal_explore.sim.run import explore
+    from opal_explore.evaluation.run import explore
     from opal_explore.world import load_scene
     compiled.warm_up(parts=compiled.MISSION_PARTS)
     import importlib, pkgutil

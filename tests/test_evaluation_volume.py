@@ -13,6 +13,7 @@ from PIL import Image
 from opal_explore.config import Config
 from opal_explore.evaluation.metrics import explored_volume_m3, volume_curve_m3, volume_rate_m3ps
 from opal_explore.evaluation.report import write_report
+from opal_explore.evaluation.run import field_metrics
 from opal_explore.evaluation.store import (
     N_STARTS,
     ResultStore,
@@ -21,7 +22,6 @@ from opal_explore.evaluation.store import (
     _volume_columns,
 )
 from opal_explore.io import write_csv
-from opal_explore.sim.run import field_metrics
 from opal_explore.viz.curves import DPI
 
 HEADER = ["scene", "method", "run", "status", "coverage_pct", "distance_m", "d_max_m", "auc_pct_m",

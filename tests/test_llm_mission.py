@@ -12,7 +12,7 @@ from llm_servers import GeminiServer, OpenAIServer
 from opal_explore.cli import main
 from opal_explore.config import make_config
 from opal_explore.decision.selectors import Selection, Selector
-from opal_explore.sim.run import explore
+from opal_explore.evaluation.run import explore
 from opal_explore.strategies.registry import load_selector
 
 KEY = "sk-mission-SECRET-9876"

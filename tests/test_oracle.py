@@ -13,9 +13,9 @@ from opal_explore import observable as ob
 from opal_explore.config import Config, TspConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.metrics import curve_summary, distance_at_coverage
+from opal_explore.evaluation.run import explore
 from opal_explore.evaluation.store import RunRecord, SweepDefinition, results_table
 from opal_explore.planning.tsp import greedy_tour, solve_open_tour, tour_cost
-from opal_explore.sim.run import explore
 from opal_explore.strategies import oracle as oracle_mod
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene

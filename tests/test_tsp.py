@@ -122,7 +122,7 @@ def test_tsp_solver_setting_is_checked():
 
 
 def test_a_mission_with_a_missing_solver_stops_before_the_scene_loads(monkeypatch):
-    from opal_explore.sim import run
+    from opal_explore.evaluation import run
 
     monkeypatch.setitem(tsp.OPTIONAL_SOLVERS, "ortools", ("opal_no_such_module", "ortools", "tsp"))
     monkeypatch.setattr(run, "load_scene", lambda *a, **k: pytest.fail("the scene was loaded"))

@@ -146,8 +146,8 @@ def _replay_scene(folder: Path, spec: str | None):
 
 def cmd_explore(args: argparse.Namespace) -> int:
     from opal_explore.config import make_config
+    from opal_explore.evaluation.run import explore
     from opal_explore.io import check_writable
-    from opal_explore.sim.run import explore
     from opal_explore.strategies.registry import canonical_method, is_model_method, make_strategy
     from opal_explore.warmup import MISSION_PARTS, warm_up
     from opal_explore.world import check_scene_spec, load_scene

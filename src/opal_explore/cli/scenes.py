@@ -77,13 +77,13 @@ def cmd_scenes_fetch(args: argparse.Namespace) -> int:
 def cmd_scenes_observable(args: argparse.Namespace) -> int:
     from opal_explore.config import make_config
     from opal_explore.observable import compute_observable, flood_observable_set
-    from opal_explore.sim.run import resolve_start
     from opal_explore.viz.topdown import observable_png
     from opal_explore.world import load_scene
+    from opal_explore.world.starts import resolve_start
 
     cfg = make_config(args.profile, sets=args.set)
     scene = load_scene(args.scene, resolution_m=cfg.map.resolution_m)
-    start, _ = resolve_start(scene, cfg, args.start)
+    start, _ = resolve_start(scene, cfg.vehicle.body_radius_m, args.start)
     t0 = time.perf_counter()
     obs = compute_observable(scene, cfg, start)
     took = time.perf_counter() - t0

@@ -22,7 +22,7 @@ from opal_explore.world.scene import Scene
 # What a worker imports before its first run: the fork server imports it once, and every worker
 # (a new one after a crash or a time limit too) starts as a fork of it, in milliseconds instead of
 # the second or two a fresh interpreter needs for numpy, numba and scipy.
-WORKER_PRELOAD = ("opal_explore.sim.run", "opal_explore.evaluation.pool")
+WORKER_PRELOAD = ("opal_explore.evaluation.run", "opal_explore.evaluation.pool")
 
 
 def _worker_context(runner: Runner):

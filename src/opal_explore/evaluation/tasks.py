@@ -16,12 +16,12 @@ import numpy as np
 from opal_explore.config import Config
 from opal_explore.world.scene import Scene
 
-Runner = Callable[..., Any]  # the signature of opal_explore.sim.run.explore_metrics
+Runner = Callable[..., Any]  # the signature of opal_explore.evaluation.run.explore_metrics
 
 
 def default_runner(scene: Scene, method: str, cfg: Config, **kwargs: Any) -> dict[str, Any]:
     """``explore_metrics``, imported in the worker."""
-    from opal_explore.sim.run import explore_metrics
+    from opal_explore.evaluation.run import explore_metrics
 
     return explore_metrics(scene, method, cfg, **kwargs)
 

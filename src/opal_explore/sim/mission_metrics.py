@@ -1,7 +1,7 @@
 """A mission's figures as one typed record: :class:`MissionMetrics`, written as metrics.json.
 
-The mission fills in its own figures (``sim/mission.py``); ``sim.run.explore`` adds the warm-up's
-``compile_s`` and the field's volume figures (``sim.run.field_metrics``). Frozen, like the settings:
+The mission fills in its own figures (``sim/mission.py``); ``evaluation.run.explore`` adds the warm-up's
+``compile_s`` and the field's volume figures (``evaluation.run.field_metrics``). Frozen, like the settings:
 each stage makes a new record with ``dataclasses.replace``, so that no reader sees one half
 filled. ``to_dict()`` gives metrics.json's keys in the file's order; the model fields appear
 only for a run with a model (``llm_provider`` set), ``kernels_compiled_in_mission`` once
@@ -90,7 +90,7 @@ class MissionMetrics:
     strategy: dict[str, Any] = field(default_factory=dict)  # the strategy's own summary
     profile: str
     kernels_compiled_in_mission: int | None = None  # added by Mission.run (written once set): should be 0
-    # added by sim.run.explore (written once set)
+    # added by evaluation.run.explore (written once set)
     compile_s: float | None = None  # the warm-up before the first mission, outside T_elapsed
     voxel_size_m: float | None = None
     explored_volume_m3: float | None = None

@@ -54,7 +54,7 @@ class Strategy(ABC):
         return self.triggers(cfg).period_s
 
     def prepare(self, cfg: Config, say=None) -> None:  # noqa: B027 - optional hook
-        """Before the mission (sim.run.explore): open what the strategy needs beyond the belief,
+        """Before the mission (evaluation.run.explore): open what the strategy needs beyond the belief,
         e.g. a model client; bad settings raise OpalInputError here, before any clock starts."""
 
     def take_charged_compute_s(self) -> float:

@@ -1,6 +1,6 @@
 """``oracle``: the one strategy that reads the ground truth — the yardstick for distance.
 
-Before the flight (:meth:`GroundTruthOracle.read_ground_truth`, called by ``sim.run.explore``):
+Before the flight (:meth:`GroundTruthOracle.read_ground_truth`, called by ``evaluation.run.explore``):
 
 1. Candidates: the observable set's sampled poses (``opal_explore/observable.py``), thinned to the
    best-seeing one per cube of ``oracle.candidate_spacing_m``; each sees its panorama (every
@@ -538,7 +538,7 @@ class GroundTruthOracle(Strategy):
 
     def decide(self, belief: Belief) -> Decision:
         if self.tour is None:
-            raise OpalInputError("the oracle needs the ground truth: run it through sim.run.explore")
+            raise OpalInputError("the oracle needs the ground truth: run it through evaluation.run.explore")
         here = belief.pose.xyz
         known = None
         while self._i < len(self.tour) or self._extend(belief):

@@ -177,3 +177,20 @@ def scene_starts(scene: Scene, n: int = N_STARTS, seed: int = 0, clearance_m: fl
     listed = np.asarray(scene.starts, dtype=np.float64).reshape(-1, 3)[:n]
     extra = sample_starts(scene, n - len(listed), seed, clearance_m, exclude=listed)
     return np.concatenate([listed, extra]) if len(extra) else listed.copy()
+
+
+def resolve_start(scene: Scene, clearance_m: float, start_index: int | None = None,
+                  start_xyz=None) -> tuple[np.ndarray, int | None]:
+    """The start position and its label: an explicit xyz (an index given with it is kept as the
+    start's label, as sweeps do), or index ``start_index`` of the scene's start list (listed
+    starts first, then seeded samples; default 0), validated against the ground truth with the
+    drone's ``clearance_m`` (``vehicle.body_radius_m``)."""
+    if start_xyz is not None:
+        start, index = np.asarray(start_xyz, dtype=float), start_index
+    else:
+        index = 0 if start_index is None else int(start_index)
+        if index < 0:
+            raise OpalInputError(f"start index {index}: must be 0 or more")
+        start = np.asarray(scene_starts(scene, n=max(N_STARTS, index + 1), seed=0)[index], dtype=float)
+    validate_start(scene, start, clearance_m=clearance_m)
+    return start, index

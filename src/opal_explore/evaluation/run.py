@@ -1,4 +1,10 @@
-"""One mission from names and numbers: the entry point of ``opal explore`` and of every sweep."""
+"""One run from names and numbers: the entry point of ``opal explore`` and of every sweep.
+
+A scene name, a method and settings become a mission (the warm-up first, so that nothing
+compiles inside its clock), its metrics get the warm-up's ``compile_s`` and the field's volume
+figures (:mod:`evaluation.metrics`), and its run folder is written (``run_folder.write_run``).
+It sits in evaluation, above the simulator, the warm-up and the run-folder writer it calls
+(docs/architecture.md, "Floors")."""
 
 from __future__ import annotations
 
@@ -7,32 +13,18 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from opal_explore import warmup
 from opal_explore.config import Config
-from opal_explore.errors import OpalInputError
+from opal_explore.evaluation.metrics import explored_volume_m3, volume_rate_m3ps
+from opal_explore.io import check_writable
+from opal_explore.observable import compute_observable
 from opal_explore.planning.tsp import require_solver
+from opal_explore.run_folder import write_run
 from opal_explore.sim.mission import Mission, MissionObserver, MissionResult
 from opal_explore.strategies.registry import make_strategy
 from opal_explore.world import load_scene
 from opal_explore.world.scene import Scene
-from opal_explore.world.starts import N_STARTS, scene_starts, validate_start
-
-
-def resolve_start(scene: Scene, cfg: Config, start_index: int | None = None,
-                  start_xyz=None) -> tuple[np.ndarray, int | None]:
-    """The start position: an explicit xyz, or index ``start_index`` of the scene's start list
-    (listed starts first, then seeded samples), validated against the ground truth."""
-    if start_xyz is not None:  # an index given with it is kept as the start's label (sweeps)
-        start, index = np.asarray(start_xyz, dtype=float), start_index
-    else:
-        index = 0 if start_index is None else int(start_index)
-        if index < 0:
-            raise OpalInputError(f"start index {index}: must be 0 or more")
-        start = np.asarray(scene_starts(scene, n=max(N_STARTS, index + 1), seed=0)[index], dtype=float)
-    validate_start(scene, start, clearance_m=cfg.vehicle.body_radius_m)
-    return start, index
+from opal_explore.world.starts import resolve_start
 
 
 def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index: int | None = None,
@@ -50,13 +42,9 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
     warmup.warm_up(parts=warmup.MISSION_PARTS)  # nothing compiles inside the mission's clock
     if not isinstance(scene, Scene):
         scene = load_scene(scene, resolution_m=cfg.map.resolution_m)
-    start, index = resolve_start(scene, cfg, start_index, start_xyz)
+    start, index = resolve_start(scene, cfg.vehicle.body_radius_m, start_index, start_xyz)
     if out is not None:
-        from opal_explore.io import check_writable
-
         check_writable(out)
-    from opal_explore.observable import compute_observable
-
     compute_observable(scene, cfg, start, say=say)  # the coverage denominator: said when computed
     if getattr(strategy, "reads_ground_truth", False):  # the oracle, by name: plans on the Scene
         strategy.read_ground_truth(scene, cfg, start, say=say)
@@ -68,8 +56,6 @@ def explore(scene: Scene | str | Path, method: str, cfg: Config, *, start_index:
     result.metrics = replace(m, compile_s=round(warmup.take_compile_s(), 3),
                              **field_metrics(m.known_observable_voxels, m.time_elapsed_s, scene.grid.resolution, cfg))
     if out is not None:
-        from opal_explore.run_folder import write_run
-
         write_run(out, result, scene, cfg)
     return result
 
@@ -79,8 +65,6 @@ def field_metrics(known_observable_voxels: int, time_elapsed_s: float, voxel_siz
     """What the field's papers report beside coverage (evaluation.metrics): the explored volume
     (known observable voxels × voxel³, m³) and its rate over T_elapsed (m³/s), and the tour
     solver the run was configured with (``tsp.solver``; the strategy summary counts its solves)."""
-    from opal_explore.evaluation.metrics import explored_volume_m3, volume_rate_m3ps
-
     volume = explored_volume_m3(known_observable_voxels, voxel_size_m)
     rate = volume_rate_m3ps(volume, float(time_elapsed_s))
     return {"voxel_size_m": voxel_size_m, "explored_volume_m3": round(volume, 4),
