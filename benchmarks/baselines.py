@@ -67,7 +67,17 @@ def _med(values: list[float]) -> float:
     return statistics.median(vals) if vals else float("nan")
 
 
-def main() -> int:
+COLS = ["coverage %", "distance m", "elapsed s", "speed m/s", "stops/100 m", "AUC %m", "T_compute s",
+        "compute/m s", f"vs {REFERENCE}", "planning in flight s", "d / oracle @cov"]
+CAUSES = ("arrival", "reversal", "brake")
+# issue 16's targets for a baseline (the medians over the starts)
+TARGET_SPEED_MPS = 1.2
+TARGET_STOPS_PER_100M = 5.0
+TARGET_COMPUTE_OVER_REFERENCE = 3.0
+TARGET_COVERAGE_PCT = 95.0
+
+
+def _arguments() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--workers", type=int, default=2, help="missions at once (default 2)")
     ap.add_argument("--starts", default="0,1,2", help="start indices; start K flies with seed K (default 0,1,2)")
@@ -77,89 +87,104 @@ def main() -> int:
     ap.add_argument("--out", default=None, help="where the run folders go (default: a temporary folder)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="override one setting for every run (repeatable), as opal explore --set")
-    args = ap.parse_args()
-    try:
-        starts = [int(s) for s in args.starts.split(",")]
-    except ValueError:
-        print(f"baselines.py: --starts takes start indices like 0,1,2, got {args.starts!r}", file=sys.stderr)
-        return 2
-    if args.workers < 1:
-        print("baselines.py: --workers must be at least 1", file=sys.stderr)
-        return 2
-    from opal_explore.evaluation.metrics import coverage_auc, read_curve
+    return ap.parse_args()
 
-    scenes = args.scenes.split(",") if args.scenes else default_scenes()
-    methods = args.methods.split(",")
-    root = args.from_dir or args.out or tempfile.mkdtemp(prefix="opal-baselines-")
+
+def _results(args, root: str, scenes: list[str], methods: list[str], starts: list[int]) -> list:
+    """(scene, method, start, metrics) of every run: read from ``--from``, else flown."""
     if args.from_dir:
-        results = [r for s in scenes for m in methods for k in starts if (r := _read(root, s, m, k))]
-    else:
-        jobs = [(s, m, k, str(_folder(root, s, m, k)), args.sets) for s in scenes for m in methods for k in starts]
-        jobs.sort(key=lambda j: j[1] != "oracle")  # the oracle plans longest: first
-        results = []
-        with ProcessPoolExecutor(max_workers=args.workers) as pool:
-            for i, r in enumerate(pool.map(_job, jobs), 1):
-                results.append(r)
-                print(f"[{i}/{len(jobs)}] {_name(r[0])} {r[1]} start {r[2]}: {r[3]['distance_m']:.1f} m, "
-                      f"{r[3]['coverage_pct']:.2f} %", file=sys.stderr, flush=True)
-    by = {(s, m, k): r for s, m, k, r in results}
-    curves = {key: read_curve(_folder(root, *key) / "curve.csv") for key in by
-              if (_folder(root, *key) / "curve.csv").is_file()}
+        return [r for s in scenes for m in methods for k in starts if (r := _read(root, s, m, k))]
+    jobs = [(s, m, k, str(_folder(root, s, m, k)), args.sets) for s in scenes for m in methods for k in starts]
+    jobs.sort(key=lambda j: j[1] != "oracle")  # the oracle plans longest: first
+    results = []
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        for i, r in enumerate(pool.map(_job, jobs), 1):
+            results.append(r)
+            print(f"[{i}/{len(jobs)}] {_name(r[0])} {r[1]} start {r[2]}: {r[3]['distance_m']:.1f} m, "
+                  f"{r[3]['coverage_pct']:.2f} %", file=sys.stderr, flush=True)
+    return results
 
-    cols = ["coverage %", "distance m", "elapsed s", "speed m/s", "stops/100 m", "AUC %m", "T_compute s",
-            "compute/m s", f"vs {REFERENCE}", "planning in flight s", "d / oracle @cov"]
+
+def _columns(by: dict, curves: dict, s: str, m: str, starts: list[int], d_max: float) -> dict[str, list[float]]:
+    """Each column's values over the starts of one scene and method."""
+    from opal_explore.evaluation.metrics import coverage_auc
+
+    acc: dict[str, list[float]] = {c: [] for c in COLS}
+    for k in starts:
+        r = by.get((s, m, k))
+        if r is None:
+            continue
+        c = curves.get((s, m, k))
+        acc["coverage %"].append(r["coverage_pct"])
+        acc["distance m"].append(r["distance_m"])
+        acc["elapsed s"].append(r["time_elapsed_s"])
+        acc["speed m/s"].append(r.get("mean_flight_speed_mps", r["distance_m"] / max(r["time_exec_s"], 1e-9)))
+        acc["stops/100 m"].append(r.get("stops_per_100m", float("nan")))
+        acc["AUC %m"].append(coverage_auc(c[:, 0], c[:, 2], d_max) if c is not None else float("nan"))
+        acc["T_compute s"].append(r["time_compute_s"])
+        planning = r.get("time_planning_s", r["time_compute_s"])  # hovering + in flight
+        acc["compute/m s"].append(planning / max(r["distance_m"], 1e-9))
+        acc["planning in flight s"].append(r.get("time_planning_in_flight_s", float("nan")))
+        o, oc = by.get((s, "oracle", k)), curves.get((s, "oracle", k))
+        if o is not None and c is not None and oc is not None:
+            acc["d / oracle @cov"].append(_distance_at(c, o["coverage_pct"]) / max(o["distance_m"], 1e-9))
+    return acc
+
+
+def _medians_table(by: dict, curves: dict, scenes: list[str], methods: list[str], starts: list[int],
+                   args) -> dict[tuple[str, str], dict[str, float]]:
+    """Print the table of medians over the starts; return them per (scene, method)."""
     print(f"medians over starts {args.starts}" + (f", with {' '.join(args.sets)}" if args.sets else ""))
-    print("| scene | method | " + " | ".join(cols) + " |")
-    print("|---" * (2 + len(cols)) + "|")
+    print("| scene | method | " + " | ".join(COLS) + " |")
+    print("|---" * (2 + len(COLS)) + "|")
     summary: dict[tuple[str, str], dict[str, float]] = {}
     for s in scenes:
         here = [m for m in methods if any((s, m, k) in by for k in starts)]
         if not here:
             continue
         d_max = max(by[(s, m, k)]["distance_m"] for m in here for k in starts if (s, m, k) in by)
-        rows: dict[str, dict[str, list[float]]] = {}
-        for m in here:
-            acc: dict[str, list[float]] = {c: [] for c in cols}
-            for k in starts:
-                r = by.get((s, m, k))
-                if r is None:
-                    continue
-                c = curves.get((s, m, k))
-                acc["coverage %"].append(r["coverage_pct"])
-                acc["distance m"].append(r["distance_m"])
-                acc["elapsed s"].append(r["time_elapsed_s"])
-                acc["speed m/s"].append(r.get("mean_flight_speed_mps", r["distance_m"] / max(r["time_exec_s"], 1e-9)))
-                acc["stops/100 m"].append(r.get("stops_per_100m", float("nan")))
-                acc["AUC %m"].append(coverage_auc(c[:, 0], c[:, 2], d_max) if c is not None else float("nan"))
-                acc["T_compute s"].append(r["time_compute_s"])
-                planning = r.get("time_planning_s", r["time_compute_s"])  # hovering + in flight
-                acc["compute/m s"].append(planning / max(r["distance_m"], 1e-9))
-                acc["planning in flight s"].append(r.get("time_planning_in_flight_s", float("nan")))
-                o, oc = by.get((s, "oracle", k)), curves.get((s, "oracle", k))
-                if o is not None and c is not None and oc is not None:
-                    acc["d / oracle @cov"].append(_distance_at(c, o["coverage_pct"]) / max(o["distance_m"], 1e-9))
-            rows[m] = acc
+        rows = {m: _columns(by, curves, s, m, starts, d_max) for m in here}
         ref_cpm = _med(rows[REFERENCE]["compute/m s"]) if REFERENCE in rows else float("nan")
         for m, acc in rows.items():
             med = {c: _med(v) for c, v in acc.items() if c != f"vs {REFERENCE}"}
             med[f"vs {REFERENCE}"] = med["compute/m s"] / ref_cpm if ref_cpm > 0 else float("nan")
             summary[(s, m)] = med
             cells = [f"{med[c]:.2f}" if c in ("speed m/s", f"vs {REFERENCE}", "d / oracle @cov") else
-                     f"{med[c]:.4f}" if c == "compute/m s" else f"{med[c]:.1f}" for c in cols]
+                     f"{med[c]:.4f}" if c == "compute/m s" else f"{med[c]:.1f}" for c in COLS]
             print(f"| {_name(s)} | {m} | " + " | ".join(cells) + " |")
+    return summary
 
-    causes = ("arrival", "reversal", "brake")
+
+def _stops_table(by: dict, scenes: list[str], methods: list[str], starts: list[int]) -> None:
     print("\nstops per 100 m by cause (medians; arrival: a plan's end, reversal: a path that turns"
           " back, brake: the path blocked, a pan or a finish)")
-    print("| scene | method | " + " | ".join(causes) + " |")
-    print("|---" * (2 + len(causes)) + "|")
+    print("| scene | method | " + " | ".join(CAUSES) + " |")
+    print("|---" * (2 + len(CAUSES)) + "|")
     for s in scenes:
         for m in methods:
             runs = [by[(s, m, k)] for k in starts if (s, m, k) in by and "stops_by_cause" in by[(s, m, k)]]
             if runs:
-                per = [_med([100.0 * r["stops_by_cause"][c] / max(r["distance_m"], 1e-9) for r in runs]) for c in causes]
+                per = [_med([100.0 * r["stops_by_cause"][c] / max(r["distance_m"], 1e-9) for r in runs]) for c in CAUSES]
                 print(f"| {_name(s)} | {m} | " + " | ".join(f"{v:.1f}" for v in per) + " |")
 
+
+def _baseline_fails(med: dict[str, float]) -> list[str]:
+    """The targets one baseline's medians miss, each with the figure it rests on."""
+    fails = []
+    if not med["speed m/s"] >= TARGET_SPEED_MPS:
+        fails.append(f"speed {med['speed m/s']:.2f} < {TARGET_SPEED_MPS:g} m/s")
+    if not med["stops/100 m"] <= TARGET_STOPS_PER_100M:
+        fails.append(f"{med['stops/100 m']:.1f} stops/100 m > {TARGET_STOPS_PER_100M:g}")
+    if math.isnan(med[f"vs {REFERENCE}"]):
+        fails.append(f"compute/m not compared ({REFERENCE} not flown)")
+    elif not med[f"vs {REFERENCE}"] <= TARGET_COMPUTE_OVER_REFERENCE:
+        fails.append(f"compute/m {med[f'vs {REFERENCE}']:.2f}x of {REFERENCE} > {TARGET_COMPUTE_OVER_REFERENCE:g}x")
+    if not med["coverage %"] >= TARGET_COVERAGE_PCT:
+        fails.append(f"coverage {med['coverage %']:.1f} % < {TARGET_COVERAGE_PCT:g} %")
+    return fails
+
+
+def _targets(by: dict, summary: dict[tuple[str, str], dict[str, float]], scenes: list[str]) -> None:
     print("\ntargets (issue 16):")
     for s in scenes:
         f, fa = summary.get((s, "fuel")), summary.get((s, "falcon"))
@@ -168,26 +193,38 @@ def main() -> int:
             print(f"  {_name(s)}: falcon {fa['distance m']:.1f} m / {fa['elapsed s']:.1f} s vs fuel "
                   f"{f['distance m']:.1f} m / {f['elapsed s']:.1f} s: {'met' if ok else 'NOT met'}")
     for (s, m), med in summary.items():
-        if m not in BASELINES:
-            continue
-        fails = []
-        if not med["speed m/s"] >= 1.2:
-            fails.append(f"speed {med['speed m/s']:.2f} < 1.2 m/s")
-        if not med["stops/100 m"] <= 5:
-            fails.append(f"{med['stops/100 m']:.1f} stops/100 m > 5")
-        if math.isnan(med[f"vs {REFERENCE}"]):
-            fails.append(f"compute/m not compared ({REFERENCE} not flown)")
-        elif not med[f"vs {REFERENCE}"] <= 3:
-            fails.append(f"compute/m {med[f'vs {REFERENCE}']:.2f}x of {REFERENCE} > 3x")
-        if not med["coverage %"] >= 95:
-            fails.append(f"coverage {med['coverage %']:.1f} % < 95 %")
-        print(f"  {_name(s)} {m}: " + ("all met" if not fails else "; ".join(fails)))
+        if m in BASELINES:
+            fails = _baseline_fails(med)
+            print(f"  {_name(s)} {m}: " + ("all met" if not fails else "; ".join(fails)))
     collisions = sum(r.get("collisions", 0) for r in by.values())
     print(f"  collisions over all {len(by)} runs: {collisions}")
     compiled = sum(r.get("kernels_compiled_in_mission", 0) for r in by.values())
     if compiled:
         print(f"  WARNING: {compiled} kernels compiled inside mission clocks (the warm-up misses them): "
               "T_compute is inflated")
+
+
+def main() -> int:
+    args = _arguments()
+    try:
+        starts = [int(s) for s in args.starts.split(",")]
+    except ValueError:
+        print(f"baselines.py: --starts takes start indices like 0,1,2, got {args.starts!r}", file=sys.stderr)
+        return 2
+    if args.workers < 1:
+        print("baselines.py: --workers must be at least 1", file=sys.stderr)
+        return 2
+    from opal_explore.evaluation.metrics import read_curve
+
+    scenes = args.scenes.split(",") if args.scenes else default_scenes()
+    methods = args.methods.split(",")
+    root = args.from_dir or args.out or tempfile.mkdtemp(prefix="opal-baselines-")
+    by = {(s, m, k): r for s, m, k, r in _results(args, root, scenes, methods, starts)}
+    curves = {key: read_curve(_folder(root, *key) / "curve.csv") for key in by
+              if (_folder(root, *key) / "curve.csv").is_file()}
+    summary = _medians_table(by, curves, scenes, methods, starts, args)
+    _stops_table(by, scenes, methods, starts)
+    _targets(by, summary, scenes)
     print(f"\nrun folders under {root}")
     return 0
 
