@@ -4,6 +4,7 @@ the registry, and one short mission each."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -242,7 +243,7 @@ def test_eden_graph_has_no_edge_through_a_wall():
     grid = GridSpec.from_bounds((0, 0, 0), (8, 4, 2), 0.1)
     omap = open_map(grid, wall_x=4.0, door_y=(1.0, 2.0))
     ec = Config().eden
-    g = TopoGraph(grid, 2.0, ec.blocked_retry_every, ec.blocked_retry_pairs)
+    g = TopoGraph(grid, ec)
     g.update(omap, GridPlanner(grid))
     ids, mat = g.matrix()
     assert len(ids) >= 8
@@ -256,6 +257,21 @@ def test_eden_graph_has_no_edge_through_a_wall():
         pa, pb = g.pos[a], g.pos[b]
         if not (1.0 < pa[1] < 2.0 and 1.0 < pb[1] < 2.0):
             assert g.edges[a][b] > np.linalg.norm(pa - pb) + 0.05
+
+
+def test_eden_graph_edges_are_no_longer_than_the_setting_allows():
+    grid = GridSpec.from_bounds((0, 0, 0), (8, 4, 2), 0.1)
+    omap = open_map(grid, wall_x=4.0, door_y=(1.0, 2.0))
+    short = TopoGraph(grid, replace(Config().eden, edge_max_diagonals=0.2))  # 0.69 m: under a cell's 2 m
+    short.update(omap, GridPlanner(grid))
+    assert len(short.pos) >= 8 and not any(short.edges.values())
+    ids, _ = short.matrix()
+    positions = np.array([short.pos[i] for i in ids])
+    here = positions[0] + [0.1, 0.0, 0.0]
+    assert short.attach(omap, here, ids, positions) == 0  # the nearest node in sight
+    unreachable = TopoGraph(grid, replace(Config().eden, attach_reach_cells=0.01))  # 2 cm
+    unreachable.pos = short.pos
+    assert unreachable.attach(omap, here, ids, positions) is None
 
 
 def test_eden_local_layer_penalises_heading_change():

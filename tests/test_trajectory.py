@@ -4,6 +4,7 @@ splices onto a moving drone."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -320,6 +321,31 @@ def test_the_lead_point_leaves_room_to_stop_straight_ahead():
     assert np.allclose(lead_point(traj, traj.duration, SIM), [10, 0, 1])
     still = splice_at(traj, traj.duration, [10.0, 2.0, 1.0], 1.0)
     assert np.allclose(still.vel[0], 0.0) and np.allclose(still.pos[-1], [10, 2, 1])
+
+
+def test_the_planner_settings_shape_the_knots_the_reversals_and_the_lead_point():
+    line = [[0, 0, 1], [1, 0, 1]]
+    coarse = time_parametrize(line, 0.0, 0.0, SIM, replace(PCFG, profile_step_m=0.25)).profile
+    assert len(coarse.ks) == 5 and np.allclose(np.diff(coarse.ks), 0.25)  # 1 m in steps of 0.25 m
+    short = time_parametrize([[0, 0, 1], [0.01, 0, 1]], 0.0, 0.0, SIM,
+                             replace(PCFG, profile_min_piece_intervals=5)).profile
+    assert len(short.ks) == 6  # a 1 cm line still gets five intervals
+    sharp = turn_path(170.0)  # a 170 deg turn: blended by default, a stop within 15 deg of a reversal
+    blended = time_parametrize(sharp, 0.0, 0.0, SIM, PCFG)
+    stopped = time_parametrize(sharp, 0.0, 0.0, SIM, replace(PCFG, stop_turn_margin_deg=15.0))
+    assert (blended.profile.radius > 0).any() and not (stopped.profile.radius > 0).any()
+    assert (stopped.profile.kv[1:-1] == 0.0).sum() == 1 and (blended.profile.kv[1:-1] > 0.0).all()  # at rest at the corner
+    traj = time_parametrize([[0, 0, 1], [10, 0, 1]], 0.0, 0.0, SIM, PCFG)  # 2 m/s at t = 3 s: brakes in 2/3 m
+    far = lead_point(traj, 3.0, SIM, replace(PCFG, splice_lead_margin_m=1.0))
+    assert np.allclose(far, traj.sample(3.0)[0] + [4.0 / 6.0 + 1.0, 0, 0])
+
+
+def test_a_refit_factor_that_never_shrinks_a_corner_is_refused():
+    for bad in ("0", "1", "1.5"):
+        with pytest.raises(OpalInputError, match="planner.corner_refit_factor must lie in"):
+            make_config(sets=[f"planner.corner_refit_factor={bad}"])
+    with pytest.raises(OpalInputError, match="planner.profile_step_m must be a positive number"):
+        make_config(sets=["planner.profile_step_m=0"])
 
 
 def test_an_infeasible_splice_is_refused():

@@ -75,6 +75,16 @@ class PlannerConfig:
     w_dir: float = 1.5  # FUEL's weight of the heading change in the planner cost
     corner_deviation_m: float = 0.08  # largest distance a blended corner may cut from the grid path
     traj_dt_s: float = 0.05  # sampling step of executed trajectories
+    # how a path becomes a trajectory (planning/speed_profile.py, trajectory.py; ours, no original)
+    profile_step_m: float = 0.05  # arc-length step of the speed knots (limits hold exactly between them)
+    profile_min_piece_intervals: int = 2  # knots per line or arc at least, so a piece between two stops can be flown
+    stop_turn_margin_deg: float = 0.1  # a corner within this of a reversal (a turn > 180 - this) stops instead of blending
+    yaw_slow_min_mps: float = 1e-3  # slow_for_yaw: the slowest cruise a translation is capped to (a crawl)
+    yaw_slow_bisections: int = 30  # ... bisection steps for the largest cap that lasts the turn (to ~2e-9 of v_max)
+    corner_refit_factor: float = 0.25  # a corner blend that cuts into the clearance is refitted this much smaller ...
+    corner_min_blend_m: float = 0.01  # ... and below this deviation stops at its waypoint instead (refit_corners)
+    splice_lead_margin_m: float = 0.3  # a splice leaves the current heading this far beyond the braking distance
+    #                                    (room for the corner blended there; trajectory.lead_point)
     escape_radius_m: float = 0.6  # FREE voxels this close to the start may be crossed to leave the clearance margin
     corner_normal_acc_share: float = 0.7  # k: centripetal share of a_max on blended corners (v <= sqrt(k a_max r))
     replan_period_s: float = 3.0  # motion time between re-plans to the same target (FALCON; FUEL uses 1.5)
@@ -111,6 +121,7 @@ class TspConfig:
     lkh_runs: int = 1  # LKH restarts per solve (elkai); bounds the solve time (elkai holds the GIL)
     lkh_max_nodes: int = 150  # larger instances get the recorded greedy fallback instead of the solver
     exact_max_nodes: int = 6  # up to this many nodes besides the depot: exact DP instead of the solver
+    or_opt_passes: int = 4  # the greedy tour's or-opt: at most this many improving passes over the tour (ours)
     cost_scale: float = 1000.0  # the solvers take integers: costs (s) are scaled by this (FUEL uses 100)
     time_limit_ms: float = 50.0  # wall-clock budget of ortools' guided search and of fast-tsp per solve
     one_off_time_limit_ms: float = 1000.0  # ... for a one-off solve with a timeout (the oracle's tour)
@@ -207,6 +218,13 @@ class EdenConfig:
     short_path_m: float = 1.5  # paths shorter score half (FindFastExpTarget: amp, a path of fewer than four
     #                            0.6 m nodes: at most two steps, under 2.5 steps of 0.6 m)
     short_path_factor: float = 0.5  # ... this factor (amp)
+    h_near_share: float = 0.8  # local layer: regions within this share of h_thresh_m of path join (FindFastExpTarget)
+    hover_speed_mps: float = 0.01  # slower is hovering: the last flight direction stands in (EDEN's |vs| < 0.01)
+    edge_max_diagonals: float = 1.5  # an edge stands for a grid path of at most this many node-cell diagonals (ours)
+    attach_tries: int = 6  # a point attaches to the first of its this many nearest nodes in line of sight (ours) ...
+    attach_reach_cells: float = 2.5  # ... among those within this many node cells (else the nearest of them)
+    local_search_factor: float = 2.0  # the local layer's first search stops at factor * (route + ring max) + slack,
+    local_search_slack_m: float = 5.0  # ... at least 0.8 h_thresh_m (ours: the regions it scores lie within)
 
 
 @dataclass(frozen=True)
@@ -309,6 +327,14 @@ class ViewConfig:
     section of a mission's :class:`Config`: the logger only observes."""
 
     log_every: int = 10  # the heavy entities (map, frontiers, depth, RGB) every this many frames
+    rgb_every_logs: int = 4  # ... and an RGB frame (a second ray cast) at every this many of those logs
+    pose_batch_frames: int = 50  # poses and coverage go out in columns of this many frames (and at decisions)
+    map_tile_voxels: int = 24  # the map's point clouds: one per column tile of this many voxels a side (2.4 m)
+    frontier_tile_factor: int = 2  # frontier tiles are this many map tiles a side: a change re-sends its
+    #                                clusters' tiles, and fewer, larger ones cost less
+    trace_strip_frames: int = 400  # the trace goes out as line strips of at most this many frames
+    ceiling_gap_m: float = 1.0  # a ceiling voxel (held back to decisions) has free space under it this deep
+    log_queue_jobs: int = 64  # the logging thread's queue: a full one makes the mission wait, nothing is dropped
     grpc_port: int = 9876  # rerun's gRPC port: of the viewer (--live) or of the recording's server (--web); rerun's default
     web_port: int = 9090  # the port of rerun's web viewer page (--web)
 
@@ -387,6 +413,16 @@ class Config:
             "sim.frontier_period_s": self.sim.frontier_period_s,
             "planner.traj_dt_s": self.planner.traj_dt_s,
             "planner.replan_period_s": self.planner.replan_period_s,
+            "planner.profile_step_m": self.planner.profile_step_m,
+            "planner.profile_min_piece_intervals": self.planner.profile_min_piece_intervals,
+            "planner.yaw_slow_min_mps": self.planner.yaw_slow_min_mps,
+            "planner.yaw_slow_bisections": self.planner.yaw_slow_bisections,
+            "planner.corner_min_blend_m": self.planner.corner_min_blend_m,
+            "eden.h_near_share": self.eden.h_near_share,
+            "eden.edge_max_diagonals": self.eden.edge_max_diagonals,
+            "eden.attach_tries": self.eden.attach_tries,
+            "eden.attach_reach_cells": self.eden.attach_reach_cells,
+            "eden.local_search_factor": self.eden.local_search_factor,
             "tsp.cost_scale": self.tsp.cost_scale,
             "fuel.refined_radius_m": self.fuel.refined_radius_m,
             "fuel.search_max_m": self.fuel.search_max_m,
@@ -436,6 +472,8 @@ class Config:
             raise OpalInputError("setting map.clearance_m must not be negative")
         if not self.planner.replan_min_gain_m >= 0:
             raise OpalInputError("setting planner.replan_min_gain_m must not be negative")
+        if not 0 < self.planner.corner_refit_factor < 1:  # else a refitted corner never shrinks to a stop
+            raise OpalInputError("setting planner.corner_refit_factor must lie in (0, 1)")
 
     def _check_flight_and_tours(self) -> None:
         """Non-negative times and distances of the flight, the tour solver, counts, shares."""
@@ -445,6 +483,8 @@ class Config:
                      "eden.near_end_s", "eden.replan_lag_s", "eden.reach_m", "eden.reach_yaw_rad",
                      "eden.lookahead_m", "eden.short_path_m", "eden.short_path_factor",
                      "eden.lambda_e", "eden.acc_gain", "eden.yaw_gain", "sim.near_end_s", "sim.decision_lag_s",
+                     "planner.stop_turn_margin_deg", "planner.splice_lead_margin_m", "eden.hover_speed_mps",
+                     "eden.local_search_slack_m", "tsp.or_opt_passes",
                      "sim.near_end_repeat_s"):
             sec, key = name.split(".")
             v = getattr(getattr(self, sec), key)

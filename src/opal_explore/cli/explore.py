@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 from opal_explore.cli.common import add_llm_args, llm_sets, parse_xyz, say
 from opal_explore.cli.watch import add_watch_args, open_watch, wait_web
-from opal_explore.config import PROFILES, Config, ViewConfig
+from opal_explore.config import PROFILES, CameraConfig, Config, ViewConfig
 from opal_explore.errors import OpalInputError
 
 if TYPE_CHECKING:
@@ -39,7 +39,7 @@ def add_parsers(sub) -> None:
     """``explore`` and ``replay``, in this order."""
     e = sub.add_parser(
         "explore", help="fly one exploration mission and write its run folder",
-        description="Fly one mission: a simulated drone with a 5 m depth camera explores an unknown "
+        description=f"Fly one mission: a simulated drone with a {CameraConfig.max_range_m:g} m depth camera explores an unknown "
         "scene with the chosen method. Writes OUT/metrics.json, curve.csv, trajectory.csv, "
         "decisions.jsonl, map.npz, topdown.png and config.yaml (atomically).",
         epilog=METHODS_TEXT, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -14,6 +14,7 @@ import numpy as np
 from opal_explore.grid import GridSpec
 from opal_explore.mapping.kernels import FREE, OCCUPIED
 
+_DRAWN_FOR_PX = 480.0  # the markers below are sized for a slab this many pixels wide (opal.slab_px's default): style
 SLAB_UNKNOWN = (96, 100, 110)
 SLAB_FREE = (255, 255, 255)
 SLAB_OCCUPIED = (0, 0, 0)
@@ -90,7 +91,7 @@ def map_slab(grid: GridSpec, state, pose_xyz, yaw: float, *, size_m: float, px: 
     cells = np.concatenate([np.asarray(c, dtype=np.int64) for _, c in cand.values()]) if cand else None
     img = Image.fromarray(slab_raster(grid, state, view, float(p[2]), band_m, cells))
     draw = ImageDraw.Draw(img)
-    scale = px / 480.0
+    scale = px / _DRAWN_FOR_PX
     if trace is not None and len(trace) >= 2:
         pts = [tuple(v) for v in view.to_pixel(np.asarray(trace, dtype=float)).round(1).tolist()]
         draw.line(pts, fill=SLAB_TRACE, width=max(2, round(3 * scale)))

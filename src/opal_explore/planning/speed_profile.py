@@ -15,12 +15,7 @@ from numba import njit
 from opal_explore.config import PlannerConfig, VehicleConfig
 from opal_explore.errors import OpalInputError
 
-_DS_M = 0.05  # arc-length step of the speed discretisation
-_MIN_PIECE_INTERVALS = 2  # so that a piece between two stop points can still be flown
-_STOP_TURN_RAD = math.pi - math.radians(0.1)  # sharper turns stop at the corner instead of blending
-_STRAIGHT_RAD = 1e-6  # flatter corners need no arc
-_SLOW_CAP_MIN_MPS = 1e-3  # the slowest cruise a yaw-limited translation is slowed to
-_SLOW_CAP_ITERATIONS = 30  # bisection steps for that cap (to ~2e-9 of v_max)
+_STRAIGHT_RAD = 1e-6  # flatter corners need no arc (numerics: an arc of that angle is no arc)
 LINE, ARC = 0, 1
 
 # ---------------------------------------------------------------------------------------------
@@ -139,11 +134,12 @@ def _speed_passes(ds, vlim, alim, v0):
 
 
 def _slowed_speeds(ks: np.ndarray, vlim: np.ndarray, alim: np.ndarray, v0: float, min_duration: float,
-                   kv: np.ndarray, kt: np.ndarray, ka: np.ndarray) -> tuple[np.ndarray, ...]:
+                   kv: np.ndarray, kt: np.ndarray, ka: np.ndarray, pcfg: PlannerConfig) -> tuple[np.ndarray, ...]:
     """Knot speeds, times and accelerations under the largest speed cap whose profile lasts at
-    least ``min_duration`` (bisection; a start faster than the cap brakes down to it at the
-    smallest acceleration limit, so the limits still hold). The given fastest profile when even
-    a crawl is quicker (a near-zero path)."""
+    least ``min_duration`` (``planner.yaw_slow_bisections`` bisection steps down to
+    ``planner.yaw_slow_min_mps``; a start faster than the cap brakes down to it at the smallest
+    acceleration limit, so the limits still hold). The given fastest profile when even that
+    crawl is quicker (a near-zero path)."""
     ds = np.diff(ks)
     brake = np.sqrt(np.maximum(v0 * v0 - 2.0 * float(alim.min()) * ks, 0.0))
 
@@ -151,11 +147,11 @@ def _slowed_speeds(ks: np.ndarray, vlim: np.ndarray, alim: np.ndarray, v0: float
         v = _speed_passes(ds, np.minimum(vlim, np.maximum(cap, brake)), alim, v0)
         return (v, *knot_times(ks, v))
 
-    lo, hi = _SLOW_CAP_MIN_MPS, float(vlim.max())
+    lo, hi = float(pcfg.yaw_slow_min_mps), float(vlim.max())
     slow = capped(lo)
     if slow[1][-1] < min_duration:
         return kv, kt, ka
-    for _ in range(_SLOW_CAP_ITERATIONS):
+    for _ in range(int(pcfg.yaw_slow_bisections)):
         mid = 0.5 * (lo + hi)
         trial = capped(mid)
         if trial[1][-1] >= min_duration:
@@ -187,11 +183,13 @@ def clean_waypoints(waypoints) -> np.ndarray:
     return p[keep]
 
 
-def _corner_arcs(p: np.ndarray, seg_len: np.ndarray, seg_dir: np.ndarray, devs: np.ndarray):
+def _corner_arcs(p: np.ndarray, seg_len: np.ndarray, seg_dir: np.ndarray, devs: np.ndarray,
+                 stop_turn_rad: float):
     """Each interior corner of the path p: its trim (corner to tangent point, at most half of
     each adjacent segment), its arc (radius, angle, centre, unit vector centre -> start, unit
-    tangent at the start) within the deviation cap ``devs[j]``, or a stop point (a reversal, or a
-    cap of 0). Returns (trim (N,), arcs, stop (N,), waypoint -> index into arcs)."""
+    tangent at the start) within the deviation cap ``devs[j]``, or a stop point (a turn sharper
+    than ``stop_turn_rad``, or a cap of 0). Returns (trim (N,), arcs, stop (N,), waypoint ->
+    index into arcs)."""
     n = p.shape[0]
     trim = np.zeros(n)
     arcs: list[tuple[float, float, np.ndarray, np.ndarray, np.ndarray]] = []
@@ -203,7 +201,7 @@ def _corner_arcs(p: np.ndarray, seg_len: np.ndarray, seg_dir: np.ndarray, devs: 
         if theta < _STRAIGHT_RAD:
             continue
         dev = float(devs[j])
-        if theta > _STOP_TURN_RAD or dev <= 0:
+        if theta > stop_turn_rad or dev <= 0:
             stop[j] = True
             continue
         half = 0.5 * theta
@@ -241,7 +239,8 @@ def build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: f
     seg_len = np.linalg.norm(seg, axis=1)
     seg_dir = seg / seg_len[:, None]
 
-    trim, arcs, stop, arc_at = _corner_arcs(p, seg_len, seg_dir, devs)
+    stop_turn_rad = math.pi - math.radians(float(pcfg.stop_turn_margin_deg))
+    trim, arcs, stop, arc_at = _corner_arcs(p, seg_len, seg_dir, devs, stop_turn_rad)
 
     # pieces in order: line, (arc), line, ...
     kinds, lens, p0s, ds_, cens, us, ws, rads, vlims, alims, corners = [], [], [], [], [], [], [], [], [], [], []
@@ -280,10 +279,11 @@ def build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: f
     lens_a = np.asarray(lens)
     s0 = np.concatenate([[0.0], np.cumsum(lens_a)[:-1]])
 
-    # knots: every piece split into >= 2 intervals of <= _DS_M
+    # knots: every piece split into >= planner.profile_min_piece_intervals intervals of <= planner.profile_step_m
     ks_parts, vl_parts, al_parts, pc_parts = [np.zeros(1)], [np.zeros(1)], [], []
+    step_m, min_intervals = float(pcfg.profile_step_m), int(pcfg.profile_min_piece_intervals)
     for q, length in enumerate(lens_a):
-        m = max(_MIN_PIECE_INTERVALS, int(math.ceil(length / _DS_M)))
+        m = max(min_intervals, int(math.ceil(length / step_m)))
         s_knots = s0[q] + length * np.arange(1, m + 1) / m
         vl = np.full(m, vlims[q])
         if q + 1 < len(lens_a):
@@ -302,7 +302,7 @@ def build_profile(p: np.ndarray, vcfg: VehicleConfig, pcfg: PlannerConfig, v0: f
     kv = _speed_passes(np.diff(ks), vlim, alim, float(v0))
     kt, ka = knot_times(ks, kv)
     if kt[-1] < min_duration:
-        kv, kt, ka = _slowed_speeds(ks, vlim, alim, float(v0), min_duration, kv, kt, ka)
+        kv, kt, ka = _slowed_speeds(ks, vlim, alim, float(v0), min_duration, kv, kt, ka, pcfg)
     return PathProfile(kind=np.asarray(kinds, dtype=np.int64), s0=s0, length=lens_a,
                        p0=np.asarray(p0s), d=np.asarray(ds_), center=np.asarray(cens),
                        u=np.asarray(us), w=np.asarray(ws), radius=np.asarray(rads), ks=ks, kv=kv,

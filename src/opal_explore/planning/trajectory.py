@@ -4,13 +4,14 @@ A waypoint path becomes a rest-to-rest trajectory in three steps:
 
 1. Geometry: each interior corner is blended by a circular arc tangent to both segments; its
    trim (corner to tangent point) is at most half of each adjacent segment and its deviation
-   from the corner at most ``planner.corner_deviation_m``. A reversal (turn > 179.9 deg) is a
-   stop point instead.
+   from the corner at most ``planner.corner_deviation_m``. A reversal (a turn within
+   ``planner.stop_turn_margin_deg`` of 180 deg) is a stop point instead.
 2. Speed along the arc length ``s``: ``v <= v_max``, ``v <= sqrt(k a_max r)`` on arcs (the
    centripetal part stays below ``k a_max``), tangential acceleration ``<= sqrt(1 - k^2) a_max``
    on arcs and ``<= a_max`` on lines, so that the total acceleration never exceeds ``a_max``.
-   A forward and a backward pass over a fine discretisation of ``s`` give the knot speeds;
-   between knots the tangential acceleration is constant, so the limits hold between samples too.
+   A forward and a backward pass over a fine discretisation of ``s`` (``planner.profile_step_m``)
+   give the knot speeds; between knots the tangential acceleration is constant, so the limits
+   hold between samples too.
 3. Yaw: a rest-to-rest trapezoid (or triangle) along the shortest wrap, at the yaw-rate and
    yaw-acceleration limits, stretched in time over the translation (rates scale by 1/c,
    accelerations by 1/c^2). When the turn needs longer than the translation, the translation is
@@ -54,10 +55,6 @@ from opal_explore.planning.yaw_profile import (
     YawTrack,
     yaw_limits,
 )
-
-_LEAD_MARGIN_M = 0.3  # a splice's lead point lies this far beyond the braking distance
-_REFIT_FACTOR = 0.25  # a corner blend that cuts into the clearance is refitted this much smaller
-_MIN_BLEND_M = 0.01  # below this a refitted corner stops at its waypoint instead
 
 
 def _time_grid(duration: float, dt: float) -> np.ndarray:
@@ -262,15 +259,20 @@ def pan_trajectory(pos, yaw_start: float, vehicle_cfg: VehicleConfig, dt: float,
 
 
 def refit_corners(build: Callable[[np.ndarray | None], Trajectory | None],
-                  blocked: Callable[[np.ndarray], np.ndarray]) -> tuple[Trajectory | None, bool]:
+                  blocked: Callable[[np.ndarray], np.ndarray],
+                  planner_cfg: PlannerConfig | None = None) -> tuple[Trajectory | None, bool]:
     """The trajectory ``build(corner_dev)`` whose samples ``blocked`` (a mask per sample) all
     accept, and whether some corner had to blend less than the setting.
 
     A blended corner cuts inside the polyline and so may enter the clearance the grid path kept.
-    Only the corners whose arcs hold blocked samples are refitted, each blending a quarter as
-    much, then (below 1 cm) stopping at its waypoint; the other corners keep their arcs, so a
-    door frame does not slow the turns in the open room around it. ``build(None)`` uses the
-    setting everywhere; None from ``build`` (an infeasible splice) is returned as is."""
+    Only the corners whose arcs hold blocked samples are refitted, each blending
+    ``planner.corner_refit_factor`` as much (a quarter), then (below
+    ``planner.corner_min_blend_m``, 1 cm) stopping at its waypoint; the other corners keep their
+    arcs, so a door frame does not slow the turns in the open room around it. ``build(None)``
+    uses the setting everywhere; None from ``build`` (an infeasible splice) is returned as is.
+    ``planner_cfg``: the mission's planner settings (default: ``PlannerConfig()``'s)."""
+    pcfg = PlannerConfig() if planner_cfg is None else planner_cfg
+    factor, min_blend = float(pcfg.corner_refit_factor), float(pcfg.corner_min_blend_m)
     traj = build(None)
     fell_back = False
     while traj is not None and traj.profile is not None:
@@ -283,21 +285,24 @@ def refit_corners(build: Callable[[np.ndarray | None], Trajectory | None],
         if hit.size == 0:  # a line leaves the clearance: the polyline itself, not a blend
             break
         dev = prof.dev.copy()
-        dev[hit] = np.where(dev[hit] * _REFIT_FACTOR >= _MIN_BLEND_M, dev[hit] * _REFIT_FACTOR, 0.0)
+        dev[hit] = np.where(dev[hit] * factor >= min_blend, dev[hit] * factor, 0.0)
         fell_back = True
         traj = build(dev)
     return traj, fell_back
 
 
-def lead_point(traj: Trajectory, t_now: float, vehicle_cfg: VehicleConfig) -> np.ndarray:
+def lead_point(traj: Trajectory, t_now: float, vehicle_cfg: VehicleConfig,
+               planner_cfg: PlannerConfig | None = None) -> np.ndarray:
     """Where a splice at ``t_now`` leaves the current heading: straight ahead along the current
-    velocity by the braking distance v^2 / (2 a_max) plus a margin (for the corner blended
-    there), so that the drone can stop at it; the current position when at rest."""
+    velocity by the braking distance v^2 / (2 a_max) plus ``planner.splice_lead_margin_m`` (for
+    the corner blended there; ``planner_cfg`` default: ``PlannerConfig()``'s), so that the drone
+    can stop at it; the current position when at rest."""
+    margin = float((PlannerConfig() if planner_cfg is None else planner_cfg).splice_lead_margin_m)
     pos, vel, _, _ = state_at(traj, t_now)
     v = float(np.linalg.norm(vel))
     if v <= 1e-9:
         return pos
-    return pos + vel / v * (v * v / (2.0 * float(vehicle_cfg.a_max_mps2)) + _LEAD_MARGIN_M)
+    return pos + vel / v * (v * v / (2.0 * float(vehicle_cfg.a_max_mps2)) + margin)
 
 
 def continue_trajectory(traj: Trajectory, t_now: float, path, yaw_end: float,

@@ -68,15 +68,16 @@ def nearest_neighbour_order(cost: np.ndarray, nodes) -> list[int]:
     return order
 
 
-def greedy_tour(cost: np.ndarray, improve: bool = True) -> list[int]:
-    """Nearest neighbour from the depot, then or-opt (move one node elsewhere) while it helps."""
+def greedy_tour(cost: np.ndarray, improve: bool = True, or_opt_passes: int = TspConfig.or_opt_passes) -> list[int]:
+    """Nearest neighbour from the depot, then or-opt (move one node elsewhere) while it helps,
+    at most ``or_opt_passes`` times over the tour (``tsp.or_opt_passes``)."""
     order = nearest_neighbour_order(cost, range(1, cost.shape[0]))
     if improve and len(order) > 2:
-        order = _or_opt(cost, order)
+        order = _or_opt(cost, order, or_opt_passes)
     return order
 
 
-def _or_opt(cost: np.ndarray, order: list[int], max_passes: int = 4) -> list[int]:
+def _or_opt(cost: np.ndarray, order: list[int], max_passes: int) -> list[int]:
     best = tour_cost(cost, order)
     for _ in range(max_passes):
         improved = False
@@ -312,7 +313,7 @@ def solve_open_tour(cost: np.ndarray, cfg: TspConfig, use_lkh: bool = True,
         order = list(range(1, n))
         return Tour(order, tour_cost(c, order), "trivial")
     if not use_lkh or cfg.solver == "greedy":
-        order = greedy_tour(c)
+        order = greedy_tour(c, or_opt_passes=cfg.or_opt_passes)
         return Tour(order, tour_cost(c, order), "greedy")
     if n - 1 <= cfg.exact_max_nodes:
         order = _exact_tour(c)
@@ -337,5 +338,5 @@ def solve_open_tour(cost: np.ndarray, cfg: TspConfig, use_lkh: bool = True,
             raise
         except Exception as exc:  # noqa: BLE001 - any solver failure is a recorded fallback
             reason = f"{type(exc).__name__}: {exc}"[:160]
-    order = greedy_tour(c)
+    order = greedy_tour(c, or_opt_passes=cfg.or_opt_passes)
     return Tour(order, tour_cost(c, order), "greedy", fallback=reason)

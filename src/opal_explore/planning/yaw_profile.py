@@ -11,6 +11,9 @@ import numpy as np
 
 from opal_explore.config import VehicleConfig
 
+_BISECTION_CAP = 200  # numerics, not a setting: the bisections below stop at machine precision
+#                       (mid equal to an end) long before; the cap only bounds a pathological input
+
 # ---------------------------------------------------------------------------------------------
 # yaw profile
 # ---------------------------------------------------------------------------------------------
@@ -148,7 +151,7 @@ class ContinuedYaw:
         if not cls._reachable(delta, w0, duration, rate_max, acc_max):
             return None
         lo, hi = cls._rate_range(w0, duration, rate_max, acc_max)
-        for _ in range(200):  # bisection on the cruise rate, to machine precision
+        for _ in range(_BISECTION_CAP):  # bisection on the cruise rate, to machine precision
             mid = 0.5 * (lo + hi)
             if mid in (lo, hi):
                 break
@@ -166,7 +169,7 @@ class ContinuedYaw:
         stop_angle = 0.5 * w0 * t_stop
         lo = t_stop
         hi = t_stop + YawProfile.fastest(delta - stop_angle, rate_max, acc_max).duration + 1e-9
-        for _ in range(200):
+        for _ in range(_BISECTION_CAP):
             mid = 0.5 * (lo + hi)
             if mid in (lo, hi):
                 break

@@ -2,14 +2,14 @@
 
 Global layer: a sparse topological graph of the explored free space (at most one node per cell
 of ``eden.node_spacing_m``, at the traversable voxel nearest the cell centre; an edge between
-nodes of neighbouring cells where a grid path of at most 1.5 diagonals exists, found by one
-bounded search per new node: EDEN's MR-DTG) routes
+nodes of neighbouring cells where a grid path of at most ``eden.edge_max_diagonals`` cell
+diagonals exists, found by one bounded search per new node: EDEN's MR-DTG) routes
 between *regions*, the cells of ``eden.region_size_m`` that hold frontiers (EDEN's frontier
 grid). Graph distances from the drone and between regions go to a fast approximate ATSP
 (nearest neighbour + or-opt, planning/tsp.py).
 
 Local layer (EDEN's ``FindFastExpTarget``): the viewpoints of the first region of the route and
-of every region within ``0.8 * eden.h_thresh_m`` of path are scored ``amp * exp(-lambda_e * t)``
+of every region within ``eden.h_near_share * eden.h_thresh_m`` (0.8 of it) of path are scored ``amp * exp(-lambda_e * t)``
 with ``t = max(L / v1, yaw_gain * |dyaw| / yaw_rate_max) + a_cost`` (``GetGainExp1``), ``L`` the
 grid path length (one search from the pose), ``a_cost`` the time of the turn from the flight
 direction (``Belief.velocity``; at rest the last flight direction) onto the grid path's point
@@ -33,6 +33,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from opal_explore.belief import Belief, Decision, ReplanTriggers
+from opal_explore.config import EdenConfig
 from opal_explore.frontiers.finder import Frontier
 from opal_explore.geometry import wrap_angle
 from opal_explore.grid import HALF_NEIGHBOURS, GridSpec, block_view
@@ -53,9 +54,11 @@ from opal_explore.strategies.common import (
 class TopoGraph:
     """The sparse topological graph of the explored free space (incremental)."""
 
-    def __init__(self, grid: GridSpec, spacing_m: float, retry_every: int, retry_pairs: int):
+    def __init__(self, grid: GridSpec, ec: EdenConfig):
         self.grid = grid
-        self.retry_every, self.retry_pairs = int(retry_every), int(retry_pairs)  # eden.blocked_retry_*
+        spacing_m = ec.node_spacing_m
+        self.retry_every, self.retry_pairs = int(ec.blocked_retry_every), int(ec.blocked_retry_pairs)
+        self.attach_tries, self.attach_reach_cells = int(ec.attach_tries), float(ec.attach_reach_cells)
         self.c = max(1, int(round(spacing_m / grid.resolution)))  # cell side in voxels
         self.node_cell: dict[tuple[int, int, int], int] = {}
         self.pos: dict[int, np.ndarray] = {}
@@ -65,7 +68,7 @@ class TopoGraph:
         self._next_id = 0
         self._updates = 0
         self.searches = 0
-        self.edge_max_m = 1.5 * math.sqrt(3.0) * spacing_m  # longest path an edge may stand for
+        self.edge_max_m = ec.edge_max_diagonals * math.sqrt(3.0) * spacing_m  # longest path an edge may stand for
 
     def update(self, omap, planner) -> None:
         self._updates += 1
@@ -146,14 +149,15 @@ class TopoGraph:
         n = len(ids)
         return ids, csr_matrix((vals, (rows, cols)), shape=(n, n))
 
-    def attach(self, omap, p: np.ndarray, ids: list[int], positions: np.ndarray, tries: int = 6) -> int | None:
-        """Index (into ``ids``) of the nearest node with line of sight from ``p`` (else the nearest
-        within reach); None when no node is near."""
+    def attach(self, omap, p: np.ndarray, ids: list[int], positions: np.ndarray) -> int | None:
+        """Index (into ``ids``) of the nearest of the ``eden.attach_tries`` nearest nodes within
+        ``eden.attach_reach_cells`` node cells that ``p`` sees (else the nearest of them); None
+        when no node is near."""
         if not ids:
             return None
         d = np.linalg.norm(positions - p, axis=1)
-        reach = 2.5 * self.c * self.grid.resolution
-        near = [int(i) for i in np.argsort(d)[:tries] if d[i] <= reach]
+        reach = self.attach_reach_cells * self.c * self.grid.resolution
+        near = [int(i) for i in np.argsort(d)[:self.attach_tries] if d[i] <= reach]
         for i in near:
             if segment_free(omap, p, positions[i]):
                 return i
@@ -227,14 +231,14 @@ def lookahead_points(field, flats: np.ndarray, pts: np.ndarray, lengths: np.ndar
     return out
 
 
-def moving_direction(belief: Belief, min_speed_mps: float = 0.01) -> np.ndarray | None:
-    """Unit direction of ``Belief.velocity`` when the drone moves (EDEN's ``vs``: ``|vs| < 0.01``
-    is hovering); at rest the last flight direction stands in, as the mission brakes before it
-    decides (see :func:`last_direction`)."""
+def moving_direction(belief: Belief) -> np.ndarray | None:
+    """Unit direction of ``Belief.velocity`` when the drone moves (EDEN's ``vs``: below
+    ``eden.hover_speed_mps``, 0.01 m/s, it hovers); at rest the last flight direction stands in,
+    as the mission brakes before it decides (see :func:`last_direction`)."""
     v = belief.velocity
     if v is not None:
         n = float(np.linalg.norm(v))
-        if n >= min_speed_mps:
+        if n >= belief.cfg.eden.hover_speed_mps:
             return np.asarray(v, dtype=float) / n
     return last_direction(belief)
 
@@ -267,7 +271,7 @@ class EdenStrategy(CountingStrategy):
         if not fronts:
             return finish(rec)
         if self.graph is None:
-            self.graph = TopoGraph(grid, ec.node_spacing_m, ec.blocked_retry_every, ec.blocked_retry_pairs)
+            self.graph = TopoGraph(grid, ec)
         g = self.graph
         g.update(omap, belief.planner)
         ids, mat = g.matrix()
@@ -330,7 +334,7 @@ class EdenStrategy(CountingStrategy):
 
     def _local(self, belief: Belief, routed: list[list[Frontier]], route_m: float, rec: dict) -> Decision:
         """EDEN's ``FindFastExpTarget``: the candidates are the viewpoints of the first region of
-        the route and of every region whose nearest viewpoint is within ``0.8 * h_thresh_m`` of
+        the route and of every region whose nearest viewpoint is within ``h_near_share * h_thresh_m`` of
         path; the highest score wins. When none is reachable, the next region of the route."""
         cfg = belief.cfg
         ec, vcfg = cfg.eden, cfg.vehicle
@@ -338,7 +342,7 @@ class EdenStrategy(CountingStrategy):
         here = np.asarray(belief.pose.xyz, dtype=float)
         prev = moving_direction(belief)
         ring = cfg.frontier.viewpoint_ring_max_m
-        near_m = 0.8 * ec.h_thresh_m
+        near_m = ec.h_near_share * ec.h_thresh_m
         # regions that may lie within near_m of path (straight line is a lower bound)
         near = [k for k, reg in enumerate(routed)
                 if min(float(np.linalg.norm(np.asarray(vp.pos) - here)) for f in reg for vp in f.viewpoints) <= near_m]
@@ -350,7 +354,7 @@ class EdenStrategy(CountingStrategy):
                 continue
             pts = np.array([f.viewpoints[i].pos for _, f, i in cand], dtype=float)
             flats = np.array([flat_of(grid, p) for p in pts], dtype=np.int64)
-            bound = max(2.0 * (route_m + ring) + 5.0, near_m) if start == 0 else None
+            bound = max(ec.local_search_factor * (route_m + ring) + ec.local_search_slack_m, near_m) if start == 0 else None
             field = belief.planner.distance_field(belief.omap, here, max_length_m=bound, targets=flats)
             lengths = field.lengths(flats)
             region = np.array([k for k, _, _ in cand])

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from opal_explore.config import ViewConfig
 from opal_explore.viz.rerun_log.stream import require_rerun
 
 if TYPE_CHECKING:
@@ -17,7 +18,7 @@ TRAVELLED = "travelled_cm"
 
 MAP = "world/map/occupied"
 CEILING = "world/map/ceiling"  # hidden in the default 3D view: it would hide the inside
-CEILING_GAP_M = 1.0  # a ceiling voxel has free space under it down to this depth
+CEILING_GAP_M = ViewConfig.ceiling_gap_m  # a ceiling voxel has free space under it down to this depth
 FRONTIERS = "world/frontiers"
 VIEWPOINTS = "world/viewpoints"
 DRONE = "world/drone"
@@ -34,8 +35,8 @@ DECISIONS = "decisions"
 SLAB = "slab"
 COVERAGE = "plots/coverage"
 
-RGB_EVERY = 4  # an RGB frame (a second ray cast) every 4th depth frame logged
-POSE_BATCH = 50  # poses and coverage go out in columns of this many frames (and at decisions)
+RGB_EVERY = ViewConfig.rgb_every_logs  # an RGB frame (a second ray cast) at every this many heavy logs
+POSE_BATCH = ViewConfig.pose_batch_frames  # poses and coverage go out in columns of this many frames (and at decisions)
 TRACE_RGB = (250, 250, 250)  # white on the viewer's dark background
 PLAN_RGB = (40, 220, 255)
 OCCUPIED_STATE = 2  # mapping.kernels.OCCUPIED (imported lazily below would pull numba in)

@@ -44,7 +44,7 @@ class _Worker:
     snapshots. Jobs run in order; a full queue makes the mission wait (nothing is dropped); an
     error in a job is raised again in the mission thread at the next put or at close."""
 
-    def __init__(self, maxsize: int = 64) -> None:
+    def __init__(self, maxsize: int = ViewConfig.log_queue_jobs) -> None:
         self.busy_s = 0.0  # time the thread spent logging
         self._q: queue.Queue = queue.Queue(maxsize)
         self._error: BaseException | None = None

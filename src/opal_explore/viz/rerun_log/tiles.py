@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from opal_explore.config import ViewConfig
 from opal_explore.viz.rerun_log.entities import (
     CEILING,
     CEILING_GAP_M,
@@ -40,7 +41,7 @@ class MapTiles:
     Ceiling voxels (world/map/ceiling/<i>_<j>, hidden in the default view) are left out of the
     tiles and sent only when asked (``ceiling=True``: at decisions and at the end)."""
 
-    TILE = 24  # voxels a side (2.4 m at 0.1 m)
+    TILE = ViewConfig.map_tile_voxels  # voxels a side (2.4 m at 0.1 m)
 
     def __init__(self, grid: GridSpec) -> None:
         self.grid = grid
@@ -132,7 +133,7 @@ class FrontierTiles:
     gets a new id), so a log finds what changed from the ids alone and re-sends only the tiles
     of the clusters that appeared or vanished; the best viewpoints when any changed."""
 
-    TILE = 2 * MapTiles.TILE  # a change re-sends its clusters' tiles: fewer, larger ones cost less
+    TILE = ViewConfig.frontier_tile_factor * MapTiles.TILE  # a change re-sends its clusters' tiles: fewer, larger ones cost less
 
     def __init__(self, grid: GridSpec) -> None:
         self.grid = grid
@@ -189,7 +190,7 @@ class TraceLog:
     """The executed trace as line strips of at most ``CHUNK`` frames (world/trace/<k>): a log
     sends the points added to the last strip, never the whole trace again."""
 
-    CHUNK = 400
+    CHUNK = ViewConfig.trace_strip_frames
 
     def __init__(self) -> None:
         self._xyz = np.zeros((0, 3), np.float32)  # the current strip's points
