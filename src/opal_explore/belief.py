@@ -14,7 +14,7 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
-from opal_explore.config import Config
+from opal_explore.config import Config, SimConfig
 from opal_explore.frontiers.finder import FrontierFinder
 from opal_explore.geometry import Pose
 from opal_explore.mapping.occupancy import OccupancyMap
@@ -111,4 +111,4 @@ class ReplanTriggers:
     covered_fraction: float | None = None  # share of the target's cells gone (None: frontier.covered_fraction)
     min_time_s: float = 0.0  # no covered check before this long on the trajectory (FUEL thresh_replan2)
     truncate_m: float = 0.0  # re-decide after this much path on one plan (FALCON radius_far; 0: never)
-    lag_s: float = 0.1  # the new plan starts this long after the decision tick
+    lag_s: float = SimConfig.decision_lag_s  # the new plan starts this long after the decision tick

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from opal_explore.config import LlmConfig
 from opal_explore.errors import OpalInputError
 
 LLM_EXTRA_HINT = "pip install 'opal-explore[llm]'"
@@ -25,8 +26,8 @@ class ModelRequest:
     """What the selector sends: text and PNG images (bytes), in the order the model reads them."""
 
     parts: tuple[str | bytes, ...]
-    temperature: float = 0.0
-    max_output_tokens: int = 512
+    temperature: float = LlmConfig.temperature
+    max_output_tokens: int = LlmConfig.max_output_tokens
 
     @property
     def images(self) -> list[bytes]:
