@@ -212,12 +212,13 @@ def is_warm(parts: tuple[str, ...] = PARTS) -> bool:
     return set(parts) <= set(_marker().get("parts", []))
 
 
-def warm_up(say: Callable[[str], None] | None = None, jobs: int = 2,
+def warm_up(say: Callable[[str], None] | None = None, jobs: int | None = None,
             parts: tuple[str, ...] = PARTS) -> float:
     """Compile (or load from the cache) every kernel of ``parts`` (default: all; a mission needs
     :data:`MISSION_PARTS`); returns the seconds it took in this process (0.0 when already done
     here). On a cold cache, ``say`` gets one line first ("compiling kernels ...") and the parts
-    compile in two processes at once (:data:`JOBS`)."""
+    compile in two processes at once (:data:`JOBS`) when ``jobs`` (default: the CPUs this
+    process may use, ``config.usable_cpus``) allows."""
     if "mission" in parts:  # its tiny mission flies the real sensor
         parts = ("sensor", *parts)
     wanted = [p for p in PARTS if p in parts and p not in _state["loaded"]]  # type: ignore[operator]
@@ -232,7 +233,9 @@ def warm_up(say: Callable[[str], None] | None = None, jobs: int = 2,
         if say is not None:
             say(f"compiling kernels (first run on this machine, ~{expected_compile_s(cold):.0f} s; "
                 f"cached in {kernel_cache.cache_folder().parent})")
-        _compile(cold, jobs, say)
+        from opal_explore.config import usable_cpus
+
+        _compile(cold, usable_cpus() if jobs is None else int(jobs), say)
     for name in wanted:
         _load_part(name)
     # what compiling or loading left behind is garbage or here to stay: collect it now, and keep
