@@ -4,6 +4,8 @@
     opal bench --experiment radius-sweep --skip-missing --out results/rs     # sweep.py
     opal report results/rs                                                   # report.py
 
+``run.py`` (one run from names and numbers: the warm-up, the mission, its metrics' volume
+figures, its run folder; ``opal explore`` and every sweep fly through it),
 ``metrics.py`` (AUC, gains), ``experiments.py`` (the paper's experiments as YAML),
 ``store.py`` (the resumable result folder), ``sweep.py`` (the request, scheduling, recording),
 ``tasks.py`` (one run as a task), ``pool.py`` and ``ray_backend.py`` (the backends),
