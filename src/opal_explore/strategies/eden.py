@@ -13,9 +13,9 @@ of every region within ``eden.h_near_share`` (0.8) of ``eden.h_thresh_m`` of pat
 ``amp * exp(-lambda_e * t)`` with ``t = max(L / v1, yaw_gain * |dyaw| / yaw_rate_max) + a_cost``
 (``GetGainExp1``), ``L`` the grid path length (one search from the pose), ``a_cost`` the time
 of the turn from the flight direction (``Belief.velocity``; at rest the last flight direction)
-onto the grid path's point ``eden.lookahead_m`` along it (EDEN's ``path_temp[4]``; see :func:`local_scores`), ``amp``
-``eden.short_path_factor`` for paths under ``eden.short_path_m`` (fewer than four 0.6 m nodes),
-else 1: a heading change costs time, so the drone keeps going the way it flies. As in EDEN there
+onto the grid path's point ``eden.lookahead_m`` along it (EDEN's ``path_temp[4]``; see
+:func:`local_scores`), ``amp`` ``eden.short_path_factor`` for paths under ``eden.short_path_m``
+(fewer than four 0.6 m nodes), else 1: a heading change costs time, so the drone keeps going the way it flies. As in EDEN there
 is no information-gain factor (its viewpoints all see enough). A target viewpoint the drone came
 within ``eden.reach_m`` and ``eden.reach_yaw_rad`` of is removed (``ViewPointsCheck``). The
 strategy is asked again in flight by EDEN's FSM numbers (:meth:`EdenStrategy.triggers`). The
