@@ -4,6 +4,7 @@ the registry, and one short mission each."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -240,7 +241,7 @@ def test_eden_graph_has_no_edge_through_a_wall():
     grid = GridSpec.from_bounds((0, 0, 0), (8, 4, 2), 0.1)
     omap = open_map(grid, wall_x=4.0, door_y=(1.0, 2.0))
     ec = Config().eden
-    g = TopoGraph(grid, 2.0, ec.blocked_retry_every, ec.blocked_retry_pairs)
+    g = TopoGraph(grid, ec)
     g.update(omap, GridPlanner(grid))
     ids, mat = g.matrix()
     assert len(ids) >= 8
@@ -254,6 +255,21 @@ def test_eden_graph_has_no_edge_through_a_wall():
         pa, pb = g.pos[a], g.pos[b]
         if not (1.0 < pa[1] < 2.0 and 1.0 < pb[1] < 2.0):
             assert g.edges[a][b] > np.linalg.norm(pa - pb) + 0.05
+
+
+def test_eden_graph_edges_are_no_longer_than_the_setting_allows():
+    grid = GridSpec.from_bounds((0, 0, 0), (8, 4, 2), 0.1)
+    omap = open_map(grid, wall_x=4.0, door_y=(1.0, 2.0))
+    short = TopoGraph(grid, replace(Config().eden, edge_max_diagonals=0.2))  # 0.69 m: under a cell's 2 m
+    short.update(omap, GridPlanner(grid))
+    assert len(short.pos) >= 8 and not any(short.edges.values())
+    ids, _ = short.matrix()
+    positions = np.array([short.pos[i] for i in ids])
+    here = positions[0] + [0.1, 0.0, 0.0]
+    assert short.attach(omap, here, ids, positions) == 0  # the nearest node in sight
+    unreachable = TopoGraph(grid, replace(Config().eden, attach_reach_cells=0.01))  # 2 cm
+    unreachable.pos = short.pos
+    assert unreachable.attach(omap, here, ids, positions) is None
 
 
 def test_eden_local_layer_penalises_heading_change():
@@ -297,7 +313,7 @@ def test_baseline_settings_are_validated():
 
 @pytest.mark.parametrize("method", ["fuel", "falcon", "eden"])
 def test_baseline_short_mission_on_office_small(method):
-    from opal_explore.sim.run import explore_metrics
+    from opal_explore.evaluation.run import explore_metrics
 
     # fuel's legs here are about 1 m (13 decisions in 12 m): a 0.5 s period re-decides in flight
     sets = ["sim.max_distance_m=12"] + (["fuel.replan_period_s=0.5"] if method == "fuel" else [])
