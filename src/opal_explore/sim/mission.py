@@ -90,7 +90,8 @@ def fit_trajectory(path: np.ndarray, yaw_start: float, yaw_end: float, vcfg, pcf
     kept would make the check in flight brake and re-plan the same corner again and again, so
     that corner alone is refitted (:func:`~opal_explore.planning.trajectory.refit_corners`; the
     shortcut polyline itself is traversable)."""
-    traj, fell_back = refit_corners(lambda dev: time_parametrize(path, yaw_start, yaw_end, vcfg, pcfg, dev), blocked)
+    traj, fell_back = refit_corners(lambda dev: time_parametrize(path, yaw_start, yaw_end, vcfg, pcfg, dev), blocked,
+                                    pcfg)
     assert traj is not None  # a rest-to-rest trajectory always exists
     return traj, fell_back
 
@@ -588,7 +589,7 @@ class Mission:
             for k in range(scfg.splice_tries):
                 t_try = min(t_sw + k * scfg.splice_step_s, traj.duration)
                 here = state_at(traj, t_try)[0]
-                lead = lead_point(traj, t_try, self.cfg.vehicle)
+                lead = lead_point(traj, t_try, self.cfg.vehicle, self.cfg.planner)
                 if not (self.omap.traversable_flat(grid.flat(grid.index_of(lead)))[0]
                         and segment_free(self.omap, here, lead, escape_radius_m=pcfg.escape_radius_m)):
                     if t_try >= traj.duration:
@@ -618,7 +619,7 @@ class Mission:
         the clearance is refitted alone (as ``fit_trajectory``); None when no splice fits."""
         vcfg, pcfg = self.cfg.vehicle, self.cfg.planner
         new, _ = refit_corners(lambda dev: continue_trajectory(traj, t_sw, path, yaw, vcfg, pcfg, dev),
-                               self._blocked_mask)
+                               self._blocked_mask, pcfg)
         if new is None or self._path_blocked(new.pos):
             return None
         return new
@@ -635,7 +636,7 @@ class Mission:
         t0 = time.perf_counter()
         try:
             here = self.pose.xyz
-            lead = lead_point(traj, t_local, self.cfg.vehicle)
+            lead = lead_point(traj, t_local, self.cfg.vehicle, self.cfg.planner)
             grid = self.scene.grid
             if not (self.omap.traversable_flat(grid.flat(grid.index_of(lead)))[0]
                     and segment_free(self.omap, here, lead, escape_radius_m=pcfg.escape_radius_m)):
