@@ -455,3 +455,28 @@ def test_falcon_flies_with_falcons_cluster_split_and_the_others_with_the_shared_
     assert falcon.finder.cfg.split_radius_m == 3.1 and falcon.cfg.frontier.split_radius_m == 3.1
     assert fuel.finder.cfg.split_radius_m == 1.7 and fuel.cfg.frontier.split_radius_m == 1.7
     assert falcon.cfg.frontier.covered_fraction == cfg.frontier.covered_fraction  # the rest: shared
+
+
+def test_refinement_skips_a_viewpoint_within_min_candidate_dist_unless_it_is_the_only_one():
+    """FALCON's getViewpointsInfo: the frontier's best viewpoint 0.3 m from the drone is skipped
+    for its second one (coverage within max_decay); with only the near one, it is kept."""
+    from dataclasses import replace as dc_replace
+
+    from opal_explore.belief import Belief
+    from opal_explore.frontiers.viewpoints import Viewpoint
+    from opal_explore.geometry import Pose
+    from opal_explore.planning.search import GridPlanner
+
+    grid = GridSpec.from_bounds((0, 0, 0), (5, 5, 2), 0.1)
+    omap = open_map(grid)
+    near, far = np.array([1.15, 2.55, 1.05]), np.array([3.05, 2.55, 1.05])
+    f = frontier_at(1, near)
+    two = dc_replace(f, viewpoints=[f.viewpoints[0], Viewpoint(pos=far, yaw=0.0, coverage=39)])
+
+    def chosen(front) -> np.ndarray:
+        b = Belief(pose=Pose(0.85, 2.55, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=FakeFinder([front]),
+                   planner=GridPlanner(grid), cfg=Config())
+        return FalconStrategy().decide(b).target.position
+
+    np.testing.assert_allclose(chosen(two), far, atol=1e-9)
+    np.testing.assert_allclose(chosen(f), near, atol=1e-9)
