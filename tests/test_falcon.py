@@ -480,3 +480,18 @@ def test_refinement_skips_a_viewpoint_within_min_candidate_dist_unless_it_is_the
 
     np.testing.assert_allclose(chosen(two), far, atol=1e-9)
     np.testing.assert_allclose(chosen(f), near, atol=1e-9)
+
+
+def test_zone_dimension_follows_the_box_unless_set():
+    """FALCON's map configs: 2-D zones for its single-storey maps, 3-D for the taller ones; ours
+    by the box's height (falcon.planar_max_height_m) unless falcon.map_dimension says."""
+    from opal_explore.errors import OpalInputError
+    from opal_explore.strategies.falcon import zone_dimension
+
+    storey, two = GridSpec.from_bounds((0, 0, 0), (10, 8, 3), 0.1), GridSpec.from_bounds((0, 0, 0), (10, 8, 6), 0.1)
+    cfg = Config().falcon
+    assert zone_dimension(storey, cfg) == 2 and zone_dimension(two, cfg) == 3
+    assert zone_dimension(storey, make_config(sets=["falcon.map_dimension=3"]).falcon) == 3
+    assert zone_dimension(two, make_config(sets=["falcon.planar_max_height_m=6.5"]).falcon) == 2
+    with pytest.raises(OpalInputError, match="falcon.map_dimension"):
+        make_config(sets=["falcon.map_dimension=4"])

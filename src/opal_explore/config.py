@@ -163,9 +163,11 @@ class FalconConfig:
 
     # space decomposition
     cell_size_max_m: float = 5.0  # cells at most this long on each side (hgrid.yaml cell_size_max)
-    map_dimension: int = 3  # 3: zones of 3-D components (hg.cpp getCCLCenters); 2: of the voxel layer at
-    #                         slice_height_m, cells as columns (getCCLCenters2D; config/map/*.yaml map_dimension,
-    #                         2 in FALCON's configs of its single-storey scenes)
+    map_dimension: int = 0  # 3: zones of 3-D components (hg.cpp getCCLCenters); 2: of the voxel layer at
+    #                         slice_height_m, cells as columns (getCCLCenters2D); 0: by the box, as FALCON's map
+    #                         configs choose (config/map/*.yaml: 2 for its single-storey maps, 2 m boxes; 3 for
+    #                         duplex_office, 4 m, and power_plant): 2 when the box is at most planar_max_height_m tall
+    planar_max_height_m: float = 3.0  # one storey (a storey is 2.4-3 m; two need 4.8 m or more)
     slice_height_m: float = 1.0  # the 2-D variant's layer, above the box's floor (getCCLCenters2D: height = 1.0)
     zone_downsample: int = 2  # voxels per block side, one sample per block (hgrid.yaml ccl_step)
     min_zone_samples: int = 10  # a zone of fewer blocks is dropped (hg.cpp getCCLCenters2D, num_voxels < 10)
@@ -491,6 +493,7 @@ class Config:
                      "falcon.radius_far_m", "eden.replan_period_s",
                      "fuel.near_end_s", "fuel.covered_min_time_s", "fuel.replan_lag_s", "fuel.min_candidate_dist_m",
                      "falcon.free_clearance_m", "falcon.min_candidate_dist_m", "falcon.slice_height_m",
+                     "falcon.planar_max_height_m",
                      "eden.near_end_s", "eden.replan_lag_s", "eden.reach_m", "eden.reach_yaw_rad",
                      "eden.lookahead_m", "eden.short_path_m", "eden.short_path_factor",
                      "eden.lambda_e", "eden.acc_gain", "eden.yaw_gain", "sim.near_end_s", "sim.decision_lag_s",
@@ -501,8 +504,9 @@ class Config:
             v = getattr(getattr(self, sec), key)
             if not (math.isfinite(v) and v >= 0):
                 raise OpalInputError(f"setting {name} must be a non-negative number, got {v!r}")
-        if self.falcon.map_dimension not in (2, 3):
-            raise OpalInputError(f"setting falcon.map_dimension must be 2 or 3, got {self.falcon.map_dimension!r}")
+        if self.falcon.map_dimension not in (0, 2, 3):
+            raise OpalInputError(f"setting falcon.map_dimension must be 0 (by the box), 2 or 3, "
+                                 f"got {self.falcon.map_dimension!r}")
         if self.tsp.solver not in TSP_SOLVERS:
             raise OpalInputError(f"setting tsp.solver must be one of {', '.join(TSP_SOLVERS)}, "
                                  f"got {self.tsp.solver!r}")

@@ -390,6 +390,15 @@ class ZoneMap:
         return self.world(blocks[k])
 
 
+def zone_dimension(grid, fc) -> int:
+    """FALCON's ``map_dimension``: ``falcon.map_dimension`` when set (2 or 3), else 2 for a box at
+    most ``falcon.planar_max_height_m`` tall (one storey), 3 for a taller one."""
+    if fc.map_dimension:
+        return int(fc.map_dimension)
+    height = grid.shape[2] * grid.resolution
+    return 2 if height <= fc.planar_max_height_m + 1e-9 else 3
+
+
 def assign_frontiers(zm: ZoneMap, points: np.ndarray) -> list[int | None]:
     """Free zone of each frontier viewpoint (FALCON assigns frontiers by viewpoint): the free zone
     of its block, else the free zone of its cell with the nearest centre, else None."""
@@ -445,7 +454,7 @@ class FalconStrategy(CountingStrategy):
         if self.zones is None or belief.map_changes is None:
             self.zones = ZoneMap(grid, int(fc.zone_downsample), fc.cell_size_max_m,
                                  fc.min_zone_samples, fc.min_unknown_share, fc.free_clearance_m,
-                                 slice_z_m=grid.origin[2] + fc.slice_height_m if fc.map_dimension == 2 else None)
+                                 slice_z_m=grid.origin[2] + fc.slice_height_m if zone_dimension(grid, fc) == 2 else None)
         zm = self.zones
         zm.sync(omap.state.reshape(grid.shape), belief.map_changes)
         pos = np.asarray(belief.pose.xyz, dtype=float)
@@ -725,6 +734,7 @@ class FalconStrategy(CountingStrategy):
     def summary(self) -> dict[str, Any]:
         out = super().summary()
         if self.zones is not None:
+            out["zone_dimension"] = 2 if self.zones.planar else 3
             out["zone_cells_relabelled"] = self.zones.cells_relabelled
             out["zone_edge_searches"] = self.zones.edge_searches
         return out
