@@ -317,3 +317,13 @@ def test_opal_explore_flies_a_fetched_scene_by_name(served, room, env, tmp_path,
     assert code == 0, capsys.readouterr().err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["scene"] == "test_room" and metrics["collisions"] == 0 and metrics["coverage_pct"] > 10
+
+
+def test_a_folder_named_like_a_benchmark_scene_does_not_hide_it(served, room, env, monkeypatch, tmp_path, capsys):
+    """Run folders are often named after their scene: a folder ``test_room`` in the working
+    directory leaves the name to the fetched scene (only a file of that name takes precedence)."""
+    monkeypatch.setitem(REGISTRY, "test_room", _entry(room))
+    assert _cli(["scenes", "fetch", "test_room"], capsys)[0] == 0
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "test_room" / "fuel").mkdir(parents=True)
+    assert load_scene("test_room").name == "test_room"

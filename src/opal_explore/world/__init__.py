@@ -44,6 +44,12 @@ __all__ = [
 ]
 
 
+def _registry_name(spec: str | Path) -> bool:
+    """Does ``spec`` name a benchmark scene? A string in the registry, unless a file of that name
+    lies in the working directory (a folder does not hide it: run folders are often named so)."""
+    return isinstance(spec, str) and spec in REGISTRY and not Path(spec).is_file()
+
+
 def check_scene_spec(spec: str | Path) -> None:
     """What :func:`load_scene` checks before it reads anything (OpalInputError, one line): an
     unknown built-in, a benchmark scene not fetched, a file that does not exist. Cheap, so the
@@ -54,7 +60,7 @@ def check_scene_spec(spec: str | Path) -> None:
         return
     if text.startswith("builtin:"):
         raise OpalInputError(f"unknown built-in scene {name!r} (built-in: {', '.join(builtin_names())})")
-    if isinstance(spec, str) and text in REGISTRY and not Path(text).exists():
+    if _registry_name(spec):
         if fetched_yaml(text) is None:
             raise OpalInputError(not_fetched_message(text))
         return
@@ -86,7 +92,7 @@ def load_scene(spec: str | Path, resolution_m: float = 0.1) -> Scene:
     name = text[len("builtin:"):] if text.startswith("builtin:") else text
     if isinstance(spec, str) and name in BUILTINS:
         scene = load_builtin(name, res)
-    elif isinstance(spec, str) and text in REGISTRY and not Path(text).exists():
+    elif _registry_name(spec):
         yaml_path = fetched_yaml(text)
         assert yaml_path is not None  # check_scene_spec
         scene = load_yaml_scene(yaml_path, res)
