@@ -17,6 +17,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from _common import run_mission, shared_scene
+from opal_explore.config import usable_cpus
 
 
 def _scenes() -> list[str]:
@@ -61,7 +62,8 @@ def _job(args):
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=usable_cpus(),
+                    help="missions at once (default: the CPUs this process may use, %(default)s)")
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--scenes", default=None, help="comma-separated (default: shared scenes and every built-in)")
     ap.add_argument("--out", default=None, help="write each run folder under this folder")

@@ -25,6 +25,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from _common import run_mission, shared_scene
+from opal_explore.config import usable_cpus
 
 METHODS = ["opal-nfp@10", "fuel", "falcon", "eden", "oracle"]
 REFERENCE = "opal-nfp@10"
@@ -79,7 +80,8 @@ TARGET_COVERAGE_PCT = 95.0
 
 def _arguments() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--workers", type=int, default=2, help="missions at once (default 2)")
+    ap.add_argument("--workers", type=int, default=usable_cpus(),
+                    help="missions at once (default: the CPUs this process may use, %(default)s)")
     ap.add_argument("--starts", default="0,1,2", help="start indices; start K flies with seed K (default 0,1,2)")
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--scenes", default=None, help="comma-separated scene names or YAML files")

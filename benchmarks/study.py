@@ -44,6 +44,7 @@ from pathlib import Path
 import tomllib
 
 from _common import REPO
+from opal_explore.config import usable_cpus
 
 PAPER_RUNS = 50  # the paper: 50 runs a map
 PAPER_MAPS = 4
@@ -227,7 +228,8 @@ def main() -> None:
                    help="built-in or fetched benchmark scenes; absent benchmark scenes are skipped (default: %(default)s)")
     p.add_argument("--methods", default=",".join(paper_methods), help="default: the paper's six (%(default)s)")
     p.add_argument("--runs", type=int, default=1, help="runs per scene and method (default: %(default)s)")
-    p.add_argument("--workers", type=int, default=2, help="parallel missions (default: %(default)s)")
+    p.add_argument("--workers", type=int, default=usable_cpus(),
+                   help="parallel missions (default: the CPUs this process may use, %(default)s)")
     p.add_argument("--repeats", type=int, default=1,
                    help="fly the trees alternately this often; figures are medians over the repeats (default: %(default)s)")
     p.add_argument("--kernel-cache", default=None, metavar="DIR",
