@@ -232,15 +232,20 @@ class OracleConfig:
     lkh_runs_final: int = 8  # LKH restarts of the final tour
     min_progress_m: float = 0.3  # a leg shorter than this toward an unseen viewpoint is no progress
     stop_cost_m: float = 10.0  # a viewpoint's stop (its pan) as distance, in the tour-aware choice of viewpoints
-    leg_frame_spacing_m: float = 0.5  # the simulated flight: one forward frame per this much leg
+    leg_frame_period_s: float = 0.3  # the simulated flight: a leg's camera frames this often along its trajectory
+    #                                  (the camera's 0.1 s frames overlap; every third keeps the renders few)
     local_search_rounds: int = 4  # tour, simulate, drop redundant viewpoints, top up: at most this often
     cover_accept_share: float = 0.8  # thresholded lazy greedy: a re-rendered candidate is taken when its gain per
     #                                  metre is at least this share of the best upper bound left (the classic lazy
     #                                  greedy takes 1.0: ~7x more renders on a 40 x 40 m building for a cover a few
     #                                  viewpoints smaller)
-    leg_look_m: float = 1.0  # the simulated flight's forward frames face this far ahead along the leg
     arrive_tol_m: float = 0.05  # in flight: a viewpoint this close is reached (its pan follows)
     max_replans: int = 8  # in-flight re-plans of the rest after the tour (each appends a tour of extra viewpoints)
+    swap_tries: int = 8  # local search: per viewpoint, the poses with the largest detour savings tried in its place
+    #                      (0: no swaps)
+    swap_min_saving_m: float = 0.2  # ... a move must shorten the detour by at least this much (below it, noise of the
+    #                                 path lengths rather than a shorter tour)
+    keep_tried_panoramas: bool = False  # keep the panoramas of rejected swap poses (memory against renders)
 
 
 LLM_PROVIDERS = ("gemini", "openai")  # llm.provider
@@ -404,7 +409,7 @@ class Config:
             "observable.pose_spacing_m": self.observable.pose_spacing_m,
             "observable.ray_step_deg": self.observable.ray_step_deg,
             "oracle.tsp_timeout_s": self.oracle.tsp_timeout_s,
-            "oracle.leg_frame_spacing_m": self.oracle.leg_frame_spacing_m,
+            "oracle.leg_frame_period_s": self.oracle.leg_frame_period_s,
             "oracle.candidate_spacing_m": self.oracle.candidate_spacing_m,
             "oracle.cover_ray_step_deg": self.oracle.cover_ray_step_deg,
             "eden.lambda_a": self.eden.lambda_a,

@@ -52,6 +52,8 @@ from opal_explore.errors import OpalInputError
 from opal_explore.grid import HALF_NEIGHBOURS
 from opal_explore.strategies.base import Strategy
 
+ARRIVAL_POINTS = 4  # a leg's arrival yaw: the direction from this many grid points before its end
+
 
 def frustum_dirs(hfov_deg: float, vfov_deg: float, step_deg: float) -> np.ndarray:
     """Unit rays (R, 3) of one level camera frame looking along +x: every ``step_deg`` over
@@ -63,30 +65,34 @@ def frustum_dirs(hfov_deg: float, vfov_deg: float, step_deg: float) -> np.ndarra
     return np.ascontiguousarray(d.reshape(-1, 3))
 
 
-def leg_frames(path: np.ndarray, spacing_m: float, look_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Frame positions (F, 3) every ``spacing_m`` along a polyline after its first point, and
-    yaws facing ``look_m`` ahead along it (the camera's view while flying the leg)."""
-    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    at = np.concatenate([[0.0], np.cumsum(seg)])
-    total = float(at[-1])
-    if total < spacing_m:
+def arrival_yaw(path: np.ndarray, fallback: float) -> float:
+    """The yaw a leg ends with: the direction of its last few points (``ARRIVAL_POINTS``), as
+    the flight's full legs arrive (:meth:`GroundTruthOracle._leg`) and the simulated ones too."""
+    back = path[-1] - path[max(0, len(path) - ARRIVAL_POINTS)]
+    return math.atan2(back[1], back[0]) if np.hypot(back[0], back[1]) > 1e-9 else float(fallback)
+
+
+def leg_frames(waypoints: np.ndarray, yaw_start: float, yaw_end: float, cfg, period_s: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Frame positions (F, 3) and yaws (F,) of a leg flown as the mission flies it: the
+    trajectory of ``planning/trajectory.py`` (blended corners, the yaw turned from ``yaw_start``
+    to ``yaw_end`` over the translation, slowed for the turn with ``planner.slow_for_yaw``),
+    sampled every ``period_s`` after its start."""
+    from opal_explore.planning.trajectory import time_parametrize
+
+    if len(waypoints) < 2 or float(np.linalg.norm(waypoints[-1] - waypoints[0])) < 1e-6:
         return np.zeros((0, 3)), np.zeros(0)
-    s = np.arange(spacing_m, total + 1e-9, spacing_m)
-
-    def point(u: np.ndarray) -> np.ndarray:
-        return np.stack([np.interp(u, at, path[:, k]) for k in range(3)], axis=1)
-
-    here, ahead = point(s), point(np.minimum(s + look_m, total))
-    back = point(np.maximum(s - look_m, 0.0))
-    d = np.where((np.hypot(*(ahead - here)[:, :2].T) > 1e-6)[:, None], ahead - here, here - back)
-    return here, np.arctan2(d[:, 1], d[:, 0])
+    traj = time_parametrize(waypoints, yaw_start, yaw_end, cfg.vehicle, cfg.planner)
+    ts = np.arange(period_s, float(traj.t[-1]) + 1e-9, period_s)
+    k = np.minimum(np.searchsorted(traj.t, ts), len(traj.t) - 1)
+    return traj.pos[k], traj.yaw[k]
 
 
 class Sight:
     """What the camera sees of the ground truth, as flat indices of observable voxels: a pose's
     panorama (every yaw, as at a viewpoint's pan) and the forward frames along a leg."""
 
-    def __init__(self, scene, cfg, mask_flat: np.ndarray, ray_step_deg: float, frame_spacing_m: float):
+    def __init__(self, scene, cfg, mask_flat: np.ndarray, ray_step_deg: float):
         from opal_explore.observable import panorama_dirs
 
         self.grid = scene.grid
@@ -96,8 +102,6 @@ class Sight:
         self.pano_dirs = panorama_dirs(cfg.camera.vfov_deg, ray_step_deg)
         self.frame_dirs = frustum_dirs(cfg.camera.hfov_deg, cfg.camera.vfov_deg, ray_step_deg)
         self.mask = mask_flat
-        self.spacing_m = frame_spacing_m
-        self.look_m = cfg.oracle.leg_look_m
         self._stamp = np.zeros(scene.grid.size, dtype=np.int32)
         self._out = np.empty(scene.grid.size, dtype=np.int64)
         self._tag = 0
@@ -120,8 +124,8 @@ class Sight:
     def panorama(self, p: np.ndarray) -> np.ndarray:
         return self._walk(np.asarray(p, dtype=np.float64).reshape(1, 3), np.zeros(1), self.pano_dirs)
 
-    def leg(self, path: np.ndarray) -> np.ndarray:
-        pts, yaws = leg_frames(path, self.spacing_m, self.look_m)
+    def frames(self, pts: np.ndarray, yaws: np.ndarray) -> np.ndarray:
+        """What the camera frames at ``pts`` (F, 3) facing ``yaws`` (F,) see."""
         return self._walk(pts, yaws, self.frame_dirs)
 
 
@@ -276,36 +280,6 @@ def tour_aware_cover(pano, positions: np.ndarray, cand: np.ndarray, gains_ub: np
     return seq, seen, renders
 
 
-def simulate_flight(sight: Sight, truth, planner, positions: np.ndarray, start: np.ndarray,
-                    order: list[int], escape_radius_m: float, panos: dict, legs: dict
-                    ) -> tuple[np.ndarray, int]:
-    """Per observable voxel, how many of the flight's sights see it: the start's pan, each
-    leg's forward frames (ground-truth path from viewpoint to viewpoint) and each viewpoint's
-    pan, in tour order. ``panos`` and ``legs`` cache the sights (flat index arrays) by pose and
-    by (from, to) pose (-1: the start). Returns the counts (int32 flat) and how many voxels
-    some sight sees."""
-    counts = np.zeros(truth.grid.size, dtype=np.int32)
-    prev = -1
-
-    def where(i: int) -> np.ndarray:
-        return start if i < 0 else positions[i]
-
-    if -1 not in panos:
-        panos[-1] = sight.panorama(start)
-    counts[panos[-1]] += 1
-    for i in order:
-        if (prev, i) not in legs:
-            path = planner.search(truth, where(prev), where(i), escape_radius_m=escape_radius_m)
-            legs[(prev, i)] = (sight.leg(np.vstack([where(prev)[None, :], path, where(i)[None, :]]))
-                               if path is not None and len(path) else np.zeros(0, dtype=np.int64))
-        counts[legs[(prev, i)]] += 1
-        if i not in panos:
-            panos[i] = sight.panorama(positions[i])
-        counts[panos[i]] += 1
-        prev = i
-    return counts, int(np.count_nonzero(counts))
-
-
 def drop_redundant(order: list[int], dist: Callable[[int, int], float], counts: np.ndarray, panos: dict, seen: int,
                    goal: float, stop_cost_m: float) -> tuple[list[int], int, int]:
     """Local search over the set cover: drop the viewpoint whose pan alone sees fewest voxels
@@ -360,7 +334,8 @@ class _FlightPlan:
         self.start, self.mask, self.goal = start, mask, goal
         self.escape = cfg.planner.escape_radius_m
         self.panos: dict[int, np.ndarray] = {}
-        self.legs: dict[tuple[int, int], np.ndarray] = {}
+        self.paths: dict[tuple[int, int], tuple[np.ndarray, np.ndarray] | None] = {}
+        self.legs: dict[tuple[int, int, int], np.ndarray] = {}
         self.renders = 0
 
     def tour_of(self, chosen: list[int], runs: int):
@@ -374,10 +349,55 @@ class _FlightPlan:
         return [chosen[k - 1] for k in tour.order], tour, (lambda a, b: float(m[at[a], at[b]]))
 
     def simulate(self, order: list[int]) -> tuple[np.ndarray, int]:
-        """:func:`simulate_flight` of the tour ``order`` from the start: per observable voxel how
-        many sights see it, and how many voxels some sight sees."""
-        return simulate_flight(self.sight, self.truth, self.planner, self.obs.positions, self.start, order,
-                               self.escape, self.panos, self.legs)
+        """Per observable voxel, how many of the flight's sights see it: the start's pan, each
+        leg's frames (:meth:`leg_sight`) and each viewpoint's pan, in tour order; and how many
+        voxels some sight sees (the sights are cached)."""
+        counts = np.zeros(self.truth.grid.size, dtype=np.int32)
+        seq = [-1, *order]
+        for k, i in enumerate(seq):
+            counts[self.pano(i)] += 1
+            if k > 0:
+                counts[self.leg_sight(seq[k - 2] if k > 1 else None, seq[k - 1], i)] += 1
+        return counts, int(np.count_nonzero(counts))
+
+    def pano(self, i: int) -> np.ndarray:
+        """What the pan at pose ``i`` (-1: the start) sees (cached)."""
+        if i not in self.panos:
+            self.panos[i] = self.sight.panorama(self.start if i < 0 else self.obs.positions[i])
+        return self.panos[i]
+
+    def path(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The ground-truth grid path from pose ``a`` (-1: the start) to pose ``b``, its ends
+        pinned, and the waypoints the mission flies along it (shortcut by line of sight); None
+        when there is none (cached)."""
+        from opal_explore.planning.sight import shortcut
+
+        if (a, b) not in self.paths:
+            pa = self.start if a < 0 else self.obs.positions[a]
+            pb = self.obs.positions[b]
+            found = self.planner.search(self.truth, pa, pb, escape_radius_m=self.escape)
+            full = None if found is None or len(found) == 0 else np.vstack([pa[None, :], found, pb[None, :]])
+            self.paths[(a, b)] = None if full is None else (full, shortcut(self.truth, full, escape_radius_m=self.escape))
+        return self.paths[(a, b)]
+
+    def leg_sight(self, p: int | None, a: int, b: int) -> np.ndarray:
+        """What the camera sees flying from ``a`` to ``b`` after arriving at ``a`` from ``p``
+        (None: ``a`` is the start): the frames of :func:`leg_frames`, every
+        ``oracle.leg_frame_period_s``, turning from the yaw it arrived at ``a`` with to the yaw
+        it arrives at ``b`` with (cached)."""
+        key = (-2 if p is None else p, a, b)
+        if key not in self.legs:
+            leg = self.path(a, b)
+            if leg is None:  # no path: the flight cannot fly it
+                self.legs[key] = np.zeros(0, dtype=np.int64)
+                return self.legs[key]
+            grid_path, waypoints = leg
+            yaw_end = arrival_yaw(grid_path, 0.0)
+            into = self.path(p, a) if p is not None else None
+            yaw_start = yaw_end if into is None else arrival_yaw(into[0], yaw_end)
+            pts, yaws = leg_frames(waypoints, yaw_start, yaw_end, self.cfg, self.oc.leg_frame_period_s)
+            self.legs[key] = self.sight.frames(pts, yaws)
+        return self.legs[key]
 
     def cover(self, cover_pano, cand: np.ndarray, seq: list[int], covered: np.ndarray, seen: int):
         """:func:`tour_aware_cover` of ``seq`` with the plan's settings; counts its renders."""
@@ -387,6 +407,72 @@ class _FlightPlan:
                                         oc.cover_accept_share)
         self.renders += r
         return seq, seen
+
+    def dist(self, a: int, b: int) -> float:
+        """Path length between poses ``a`` and ``b`` (-1: the start), as :meth:`PathLengths.matrix`
+        (the shorter of the two directions)."""
+        if a == b:
+            return 0.0
+        if a < 0 or b < 0:
+            return float(self.lengths.start_row[max(a, b)])
+        r = self.lengths.rows([a, b])
+        return float(min(r[0][b], r[1][a]))
+
+    def swap_viewpoints(self, order: list[int], counts: np.ndarray, seen: int) -> tuple[list[int], int, int]:
+        """Local search over the set cover, one move: put a viewpoint somewhere its tour
+        neighbours reach by a shorter detour (any sampled pose, at least
+        ``oracle.swap_min_saving_m`` shorter), when what the flight sees stays at the goal (its
+        pan and its two legs replaced by the new ones; ``counts`` updated in place). Tries the
+        ``oracle.swap_tries`` best savings per viewpoint, takes the first that keeps the goal.
+        Returns the new order, what it sees and the number of moves."""
+        oc, goal = self.oc, self.goal
+        order = list(order)
+        moves = 0
+        gains = self.obs.gains
+        for k in range(len(order)):
+            seq = [-1, *order]
+            prev, v = seq[k], seq[k + 1]
+            nxt = seq[k + 2] if k + 2 < len(seq) else None
+            r = np.nan_to_num(self.lengths.rows([prev] if nxt is None else [prev, nxt]), posinf=1e9)
+            here = self.dist(prev, v) + (0.0 if nxt is None else self.dist(v, nxt))
+            detour = r[0] + (0.0 if nxt is None else r[1])
+            saving = here - detour
+            saving[list(set(order))] = -np.inf  # a pose already in the tour
+            n_uniq = int(np.count_nonzero(counts[self.panos[v]] == 1))
+            saving[gains < n_uniq] = -np.inf  # can never see what only v sees
+            tries = np.argsort(-saving)[:oc.swap_tries]
+            for u in (int(t) for t in tries):
+                if not saving[u] >= oc.swap_min_saving_m:
+                    break
+                pp = seq[k - 1] if k > 0 else None
+                nn = seq[k + 3] if k + 3 < len(seq) else None
+                out = [self.panos[v], self.leg_sight(pp, prev, v)]
+                inn = [self.pano(u), self.leg_sight(pp, prev, u)]
+                if nxt is not None:
+                    out.append(self.leg_sight(prev, v, nxt))
+                    inn.append(self.leg_sight(prev, u, nxt))
+                    if nn is not None:  # the yaw it arrives at nxt with changes the next leg
+                        out.append(self.leg_sight(v, nxt, nn))
+                        inn.append(self.leg_sight(u, nxt, nn))
+                touched = np.unique(np.concatenate(out + inn))
+                before = int(np.count_nonzero(counts[touched]))
+                for arr in out:
+                    np.subtract.at(counts, arr, 1)
+                for arr in inn:
+                    np.add.at(counts, arr, 1)
+                new_seen = seen - before + int(np.count_nonzero(counts[touched]))
+                if new_seen >= goal:
+                    order[k] = u
+                    seen = new_seen
+                    moves += 1
+                    break
+                for arr in inn:
+                    np.subtract.at(counts, arr, 1)
+                for arr in out:
+                    np.add.at(counts, arr, 1)
+                if not self.oc.keep_tried_panoramas:
+                    del self.panos[u]
+        return order, seen, moves
 
     def local_search(self, cover_pano) -> tuple[tuple[float, float, list[int], str], dict[str, int]]:
         """1. the tour-aware cover of the panoramas (the start's first); 2. local search on the
@@ -401,15 +487,23 @@ class _FlightPlan:
         seq, seen = self.cover(cover_pano, cand, [-1], covered, seen)
         chosen, first = seq[1:], len(seq) - 1
         best: tuple[float, float, list[int], str] | None = None
-        dropped = added = rounds = 0
-        for _ in range(oc.local_search_rounds):
+        dropped = added = rounds = swapped = 0
+        changed = True
+        while changed:
             rounds += 1
-            order, tour, dist = self.tour_of(chosen, oc.lkh_runs)
+            order, tour, _ = self.tour_of(chosen, oc.lkh_runs)
             counts, sim_seen = self.simulate(order)
             key = (0.0 if sim_seen >= goal else goal - sim_seen, tour.cost)
             if best is None or key < best[:2]:
                 best = (*key, order, tour.solver if tour.fallback is None else f"greedy ({tour.fallback})")
-            order, sim_seen, n_drop = drop_redundant(order, dist, counts, self.panos, sim_seen, goal, oc.stop_cost_m)
+            if rounds > oc.local_search_rounds:
+                break
+            n_swap = 0
+            if sim_seen >= goal and oc.swap_tries > 0:
+                order, sim_seen, n_swap = self.swap_viewpoints(order, counts, sim_seen)
+                swapped += n_swap
+            order, sim_seen, n_drop = drop_redundant(order, self.dist, counts, self.panos, sim_seen, goal,
+                                                     oc.stop_cost_m)
             dropped += n_drop
             n_before = len(order)
             if sim_seen < goal:
@@ -417,11 +511,10 @@ class _FlightPlan:
                 seq, sim_seen = self.cover(cover_pano, cand, [-1, *order], covered, sim_seen)
                 order = seq[1:]
             added += len(order) - n_before
-            if n_drop == 0 and len(order) == n_before:
-                break
+            changed = n_swap > 0 or n_drop > 0 or len(order) != n_before
             chosen = order
         assert best is not None
-        return best, {"first_cover_viewpoints": first, "dropped_viewpoints": dropped,
+        return best, {"first_cover_viewpoints": first, "dropped_viewpoints": dropped, "swapped_viewpoints": swapped,
                       "added_viewpoints": added, "local_search_rounds": rounds}
 
     def final_tour(self, best: tuple[float, float, list[int], str]):
@@ -480,7 +573,7 @@ class GroundTruthOracle(Strategy):
         t_paths = time.perf_counter() - t2
         mask = obs.mask.ravel()
         total = max(1, int(mask.sum()))
-        flight = _FlightPlan(cfg, obs, Sight(scene, cfg, mask, oc.ray_step_deg, oc.leg_frame_spacing_m), truth,
+        flight = _FlightPlan(cfg, obs, Sight(scene, cfg, mask, oc.ray_step_deg), truth,
                              planner, lengths, start, mask, oc.cover_fraction * total)
         t1 = time.perf_counter()
         best, stats = flight.local_search(cover_pano)
@@ -623,9 +716,8 @@ class GroundTruthOracle(Strategy):
                 and np.linalg.norm(self._last[1] - goal) < 1e-6):
             return None  # the same leg from the same pose again: the mission could not fly it
         self._last = (here.copy(), goal.copy())
-        if full:  # arrive facing along the path (the frames on the way look ahead)
-            back = path[-1] - path[max(0, len(path) - 4)]
-            yaw = math.atan2(back[1], back[0]) if np.hypot(back[0], back[1]) > 1e-9 else belief.pose.yaw
+        if full:  # arrive facing along the path (the frames on the way look ahead), as planned
+            yaw = arrival_yaw(path, belief.pose.yaw)
         else:
             ahead = path[min(j + 3, len(path) - 1)] - goal
             yaw = math.atan2(ahead[1], ahead[0]) if np.hypot(ahead[0], ahead[1]) > 1e-9 else belief.pose.yaw
