@@ -50,6 +50,7 @@ import numpy as np
 from opal_explore.belief import Belief, Decision, Target
 from opal_explore.errors import OpalInputError
 from opal_explore.grid import HALF_NEIGHBOURS
+from opal_explore.mapping.occupancy import clearance_ball
 from opal_explore.strategies.base import Strategy
 
 ARRIVAL_POINTS = 4  # a leg's arrival yaw: the direction from this many grid points before its end
@@ -335,6 +336,9 @@ class _FlightPlan:
         self.escape = cfg.planner.escape_radius_m
         self.panos: dict[int, np.ndarray] = {}
         self.paths: dict[tuple[int, int], tuple[np.ndarray, np.ndarray] | None] = {}
+        self.ball = clearance_ball(cfg.map.clearance_m, truth.grid.resolution)
+        self.blind: set[int] = set()  # poses the flight would not reach (see simulate)
+        self._slot = np.zeros(truth.grid.size, dtype=np.int64)  # scratch of distinct()
         self.legs: dict[tuple[int, int, int], np.ndarray] = {}
         self.renders = 0
 
@@ -351,14 +355,25 @@ class _FlightPlan:
     def simulate(self, order: list[int]) -> tuple[np.ndarray, int]:
         """Per observable voxel, how many of the flight's sights see it: the start's pan, each
         leg's frames (:meth:`leg_sight`) and each viewpoint's pan, in tour order; and how many
-        voxels some sight sees (the sights are cached)."""
+        voxels some sight sees (the sights are cached). A viewpoint whose clearance ball the
+        sights before it have not all seen cannot be reached on the belief map (the mission
+        plans on it): its pan is left out and the pose joins ``blind``, never chosen again."""
         counts = np.zeros(self.truth.grid.size, dtype=np.int32)
         seq = [-1, *order]
         for k, i in enumerate(seq):
-            counts[self.pano(i)] += 1
             if k > 0:
                 counts[self.leg_sight(seq[k - 2] if k > 1 else None, seq[k - 1], i)] += 1
+            if i >= 0 and not counts[self.ball_of(i)].all():
+                self.blind.add(i)
+                continue
+            counts[self.pano(i)] += 1
         return counts, int(np.count_nonzero(counts))
+
+    def ball_of(self, i: int) -> np.ndarray:
+        """Flat indices of the voxels within ``map.clearance_m`` of pose ``i`` (in the box)."""
+        grid = self.truth.grid
+        idx = grid.index_of(self.obs.positions[i][None, :])[0] + self.ball
+        return grid.flat(idx[grid.in_range(idx)])
 
     def pano(self, i: int) -> np.ndarray:
         """What the pan at pose ``i`` (-1: the start) sees (cached)."""
@@ -402,6 +417,8 @@ class _FlightPlan:
     def cover(self, cover_pano, cand: np.ndarray, seq: list[int], covered: np.ndarray, seen: int):
         """:func:`tour_aware_cover` of ``seq`` with the plan's settings; counts its renders."""
         oc = self.oc
+        if self.blind:
+            cand = cand[~np.isin(cand, list(self.blind))]
         seq, seen, r = tour_aware_cover(cover_pano, self.obs.positions, cand, self.obs.gains[cand], self.lengths,
                                         seq, covered, seen, self.goal, oc.min_gain_voxels, oc.stop_cost_m,
                                         oc.cover_accept_share)
@@ -417,6 +434,13 @@ class _FlightPlan:
             return float(self.lengths.start_row[max(a, b)])
         r = self.lengths.rows([a, b])
         return float(min(r[0][b], r[1][a]))
+
+    def distinct(self, flat: np.ndarray) -> np.ndarray:
+        """The distinct values of ``flat`` (voxel indices), in linear time: the last position
+        that writes a voxel's slot in a scratch array stands for it."""
+        pos = np.arange(len(flat))
+        self._slot[flat] = pos
+        return flat[self._slot[flat] == pos]
 
     def swap_viewpoints(self, order: list[int], counts: np.ndarray, seen: int) -> tuple[list[int], int, int]:
         """Local search over the set cover, one move: put a viewpoint somewhere its tour
@@ -437,7 +461,7 @@ class _FlightPlan:
             here = self.dist(prev, v) + (0.0 if nxt is None else self.dist(v, nxt))
             detour = r[0] + (0.0 if nxt is None else r[1])
             saving = here - detour
-            saving[list(set(order))] = -np.inf  # a pose already in the tour
+            saving[list(set(order) | self.blind)] = -np.inf  # a pose already in the tour, or one not reached
             n_uniq = int(np.count_nonzero(counts[self.panos[v]] == 1))
             saving[gains < n_uniq] = -np.inf  # can never see what only v sees
             tries = np.argsort(-saving)[:oc.swap_tries]
@@ -454,12 +478,12 @@ class _FlightPlan:
                     if nn is not None:  # the yaw it arrives at nxt with changes the next leg
                         out.append(self.leg_sight(v, nxt, nn))
                         inn.append(self.leg_sight(u, nxt, nn))
-                touched = np.unique(np.concatenate(out + inn))
+                touched = self.distinct(np.concatenate(out + inn))
                 before = int(np.count_nonzero(counts[touched]))
-                for arr in out:
-                    np.subtract.at(counts, arr, 1)
+                for arr in out:  # each sight holds a voxel once
+                    counts[arr] -= 1
                 for arr in inn:
-                    np.add.at(counts, arr, 1)
+                    counts[arr] += 1
                 new_seen = seen - before + int(np.count_nonzero(counts[touched]))
                 if new_seen >= goal:
                     order[k] = u
@@ -467,9 +491,9 @@ class _FlightPlan:
                     moves += 1
                     break
                 for arr in inn:
-                    np.subtract.at(counts, arr, 1)
+                    counts[arr] -= 1
                 for arr in out:
-                    np.add.at(counts, arr, 1)
+                    counts[arr] += 1
                 if not self.oc.keep_tried_panoramas:
                     del self.panos[u]
         return order, seen, moves
@@ -487,7 +511,7 @@ class _FlightPlan:
         seq, seen = self.cover(cover_pano, cand, [-1], covered, seen)
         chosen, first = seq[1:], len(seq) - 1
         best: tuple[float, float, list[int], str] | None = None
-        dropped = added = rounds = swapped = 0
+        dropped = added = rounds = swapped = blinded = 0
         changed = True
         while changed:
             rounds += 1
@@ -498,6 +522,11 @@ class _FlightPlan:
                 best = (*key, order, tour.solver if tour.fallback is None else f"greedy ({tour.fallback})")
             if rounds > oc.local_search_rounds:
                 break
+            n_blind = len([i for i in order if i in self.blind])
+            if n_blind:  # not reached: out, and the next round's tour and simulation go without them
+                chosen = [i for i in order if i not in self.blind]
+                blinded += n_blind
+                continue
             n_swap = 0
             if sim_seen >= goal and oc.swap_tries > 0:
                 order, sim_seen, n_swap = self.swap_viewpoints(order, counts, sim_seen)
@@ -515,6 +544,7 @@ class _FlightPlan:
             chosen = order
         assert best is not None
         return best, {"first_cover_viewpoints": first, "dropped_viewpoints": dropped, "swapped_viewpoints": swapped,
+                      "unreached_viewpoints": blinded,
                       "added_viewpoints": added, "local_search_rounds": rounds}
 
     def final_tour(self, best: tuple[float, float, list[int], str]):
