@@ -232,9 +232,12 @@ class OracleConfig:
     lkh_runs_final: int = 8  # LKH restarts of the final tour
     min_progress_m: float = 0.3  # a leg shorter than this toward an unseen viewpoint is no progress
     stop_cost_m: float = 10.0  # a viewpoint's stop (its pan) as distance, in the tour-aware choice of viewpoints
+    second_stop_cost_m: float = 4.0  # the cover and local search once more with this stop cost, the shortest tour
+    #   that sees the goal wins (greedy covers are brittle: on office-small each of 10 and 4 m gave the shorter tour on
+    #   some start); equal to stop_cost_m: one search
     leg_frame_period_s: float = 0.3  # the simulated flight: a leg's camera frames this often along its trajectory
     #                                  (the camera's 0.1 s frames overlap; every third keeps the renders few)
-    local_search_rounds: int = 4  # tour, simulate, drop redundant viewpoints, top up: at most this often
+    local_search_rounds: int = 8  # tour, simulate, swap, drop redundant viewpoints, top up: at most this often
     cover_accept_share: float = 0.8  # thresholded lazy greedy: a re-rendered candidate is taken when its gain per
     #                                  metre is at least this share of the best upper bound left (the classic lazy
     #                                  greedy takes 1.0: ~7x more renders on a 40 x 40 m building for a cover a few
@@ -410,6 +413,7 @@ class Config:
             "observable.ray_step_deg": self.observable.ray_step_deg,
             "oracle.tsp_timeout_s": self.oracle.tsp_timeout_s,
             "oracle.leg_frame_period_s": self.oracle.leg_frame_period_s,
+            "oracle.swap_min_saving_m": self.oracle.swap_min_saving_m,
             "oracle.candidate_spacing_m": self.oracle.candidate_spacing_m,
             "oracle.cover_ray_step_deg": self.oracle.cover_ray_step_deg,
             "eden.lambda_a": self.eden.lambda_a,
@@ -479,8 +483,10 @@ class Config:
             raise OpalInputError("setting fuel.max_decay must lie in [0, 1]")
         if not 0 < self.oracle.cover_fraction <= 1 or not 0 <= self.oracle.finish_fraction <= 1:
             raise OpalInputError("settings oracle.cover_fraction and oracle.finish_fraction must lie in (0, 1]")
-        if not (math.isfinite(self.oracle.stop_cost_m) and self.oracle.stop_cost_m >= 0):
-            raise OpalInputError(f"setting oracle.stop_cost_m must not be negative, got {self.oracle.stop_cost_m!r}")
+        for name in ("stop_cost_m", "second_stop_cost_m"):
+            v = getattr(self.oracle, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise OpalInputError(f"setting oracle.{name} must not be negative, got {v!r}")
         if not 0 < self.frontier.covered_fraction <= 1:
             raise OpalInputError("setting frontier.covered_fraction must lie in (0, 1]")
 

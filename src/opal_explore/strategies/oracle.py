@@ -339,6 +339,7 @@ class _FlightPlan:
         self.ball = clearance_ball(cfg.map.clearance_m, truth.grid.resolution)
         self.blind: set[int] = set()  # poses the flight would not reach (see simulate)
         self._slot = np.zeros(truth.grid.size, dtype=np.int64)  # scratch of distinct()
+        self.stop_cost_m = self.oc.stop_cost_m  # of the local search under way (read_ground_truth)
         self.legs: dict[tuple[int, int, int], np.ndarray] = {}
         self.renders = 0
 
@@ -420,7 +421,7 @@ class _FlightPlan:
         if self.blind:
             cand = cand[~np.isin(cand, list(self.blind))]
         seq, seen, r = tour_aware_cover(cover_pano, self.obs.positions, cand, self.obs.gains[cand], self.lengths,
-                                        seq, covered, seen, self.goal, oc.min_gain_voxels, oc.stop_cost_m,
+                                        seq, covered, seen, self.goal, oc.min_gain_voxels, self.stop_cost_m,
                                         oc.cover_accept_share)
         self.renders += r
         return seq, seen
@@ -532,7 +533,7 @@ class _FlightPlan:
                 order, sim_seen, n_swap = self.swap_viewpoints(order, counts, sim_seen)
                 swapped += n_swap
             order, sim_seen, n_drop = drop_redundant(order, self.dist, counts, self.panos, sim_seen, goal,
-                                                     oc.stop_cost_m)
+                                                     self.stop_cost_m)
             dropped += n_drop
             n_before = len(order)
             if sim_seen < goal:
@@ -606,7 +607,13 @@ class GroundTruthOracle(Strategy):
         flight = _FlightPlan(cfg, obs, Sight(scene, cfg, mask, oc.ray_step_deg), truth,
                              planner, lengths, start, mask, oc.cover_fraction * total)
         t1 = time.perf_counter()
-        best, stats = flight.local_search(cover_pano)
+        best, stats = None, {}
+        for stop_cost in dict.fromkeys((oc.stop_cost_m, oc.second_stop_cost_m)):  # the sights are shared
+            flight.stop_cost_m = stop_cost
+            found, found_stats = flight.local_search(cover_pano)
+            if best is None or found[:2] < best[:2]:
+                best, stats = found, {**found_stats, "stop_cost_m": stop_cost}
+        assert best is not None
         t_cover = time.perf_counter() - t1
         t3 = time.perf_counter()
         order, cost, solver, counts, sim_seen = flight.final_tour(best)
