@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -178,3 +179,69 @@ def test_report_lists_distance_over_oracle_at_equal_coverage_per_map_and_method(
     assert "| a | nearest | 1.250 | 1 / 2 | 1.300 |" in md
     no_oracle = [{**r, "distance_over_oracle": "", "distance_total_over_oracle": ""} for r in rows]
     assert oracle_section(Results(Path("."), SweepDefinition({}, scenes, ["oracle", "nearest"], 2), no_oracle)) == ""
+
+
+def test_arrival_yaw_is_the_direction_of_the_last_points_and_falls_back_when_vertical():
+    path = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 1.0, 1.0], [1.0, 2.0, 1.0], [1.0, 3.0, 1.0]])
+    assert oracle_mod.arrival_yaw(path, 0.3) == pytest.approx(math.atan2(3.0, 0.0))  # from path[1] on
+    up = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 2.0]])
+    assert oracle_mod.arrival_yaw(up, 0.3) == 0.3
+
+
+def test_leg_frames_follow_the_missions_trajectory_and_turn_the_yaw_over_the_leg():
+    cfg = Config()
+    line = np.array([[0.0, 0.0, 1.0], [4.0, 0.0, 1.0]])
+    pts, yaws = oracle_mod.leg_frames(line, 0.0, 0.0, cfg, 0.3)
+    assert len(pts) >= 4 and np.all(np.diff(pts[:, 0]) > 0) and np.allclose(pts[:, 1:], [0.0, 1.0])
+    assert np.allclose(yaws, 0.0)  # no turn: the camera keeps facing along the leg
+    turned, tyaws = oracle_mod.leg_frames(line, 0.0, 0.9 * math.pi, cfg, 0.3)
+    assert len(turned) > len(pts)  # the leg is slowed to last as long as its turn
+    assert np.all(np.diff(tyaws) >= -1e-9) and tyaws[0] > 0.0 and tyaws[-1] == pytest.approx(0.9 * math.pi, abs=0.05)
+    assert oracle_mod.leg_frames(line[:1], 0.0, 1.0, cfg, 0.3)[0].shape == (0, 3)
+
+
+def _plan_stub(dist: np.ndarray, panos: dict, goal: float, gains: np.ndarray):
+    """A _FlightPlan over poses with path lengths ``dist`` (row/column 0: the start, pose i at
+    i + 1), pans ``panos`` (pose -> voxel indices) and no leg sight."""
+    from types import SimpleNamespace
+
+    plan = object.__new__(oracle_mod._FlightPlan)
+    plan.oc = replace(Config().oracle, swap_tries=8, swap_min_saving_m=0.2, keep_tried_panoramas=True)
+    plan.goal, plan.panos, plan.blind = goal, dict(panos), set()
+    plan.obs = SimpleNamespace(gains=gains, positions=np.zeros((len(gains), 3)))
+    plan.lengths = SimpleNamespace(start_row=dist[0, 1:],
+                                   rows=lambda idx: np.stack([dist[i + 1, 1:] for i in idx]))
+    plan.truth = SimpleNamespace(grid=SimpleNamespace(size=32))
+    plan._slot = np.zeros(32, dtype=np.int64)
+    plan.leg_sight = lambda p, a, b: np.zeros(0, dtype=np.int64)
+    return plan
+
+
+def test_swap_moves_a_viewpoint_to_a_nearer_pose_that_sees_as_much():
+    # poses on a line at x = 5 (pose 0), 2 (pose 1) and 2.5 (pose 2); the start at 0
+    x = np.array([0.0, 5.0, 2.0, 2.5])
+    dist = np.abs(x[:, None] - x[None, :])
+    panos = {-1: np.arange(20, 24), 0: np.arange(0, 10), 1: np.arange(0, 10), 2: np.arange(0, 5)}
+    plan = _plan_stub(dist, panos, 14.0, np.array([10, 10, 5]))
+    counts = np.zeros(32, dtype=np.int32)
+    for i in (-1, 0):
+        counts[panos[i]] += 1
+    order, seen, moves = plan.swap_viewpoints([0], counts, 14)
+    assert (order, seen, moves) == ([1], 14, 1)  # 3 m nearer, the same sight; pose 2 sees too little
+    assert counts[:10].tolist() == [1] * 10 and counts[20:24].tolist() == [1] * 4
+    order, seen, moves = plan.swap_viewpoints([1], counts, 14)
+    assert (order, seen, moves) == ([1], 14, 0)  # nothing nearer sees it all
+
+
+def test_distinct_keeps_each_voxel_once():
+    plan = _plan_stub(np.zeros((2, 2)), {}, 0.0, np.zeros(1, dtype=np.int64))
+    assert sorted(plan.distinct(np.array([5, 3, 5, 7, 3, 3])).tolist()) == [3, 5, 7]
+
+
+def test_simulated_flight_leaves_out_a_viewpoint_whose_clearance_it_has_not_seen():
+    plan = _plan_stub(np.zeros((3, 3)), {-1: np.array([0, 1, 2]), 0: np.array([3, 4]), 1: np.array([5, 6])},
+                      0.0, np.array([2, 2]))
+    balls = {0: np.array([1, 2]), 1: np.array([7])}
+    plan.ball_of = lambda i: balls[i]
+    counts, seen = plan.simulate([0, 1])
+    assert seen == 5 and plan.blind == {1} and counts[5:7].tolist() == [0, 0]

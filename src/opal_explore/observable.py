@@ -73,65 +73,86 @@ _CHUNK = 32  # poses per work item of the panorama threads
 
 
 @njit(cache=True, nogil=True)
+def _ray_walk(occ, nx, ny, nz, gx, gy, gz, dx, dy, dz, s_max, stamp, tag, out, n):
+    """One ray's voxel walk (Amanatides-Woo) from ``(gx, gy, gz)`` (grid coordinates, inside the
+    box) along the unit ``(dx, dy, dz)`` until it enters an occupied voxel (``occ`` flat uint8),
+    leaves the box, or its parameter exceeds ``s_max`` (voxel units). Each voxel entered that
+    ``stamp`` (int32 flat) does not hold ``tag`` yet is stamped and written to ``out[n], out[n
+    + 1], ...``; returns the new ``n``. The one home of the walk of both kernels below."""
+    i, j, k = int(math.floor(gx)), int(math.floor(gy)), int(math.floor(gz))
+    si = 1 if dx > 0 else -1
+    sj = 1 if dy > 0 else -1
+    sk = 1 if dz > 0 else -1
+    tdx = abs(1.0 / dx) if dx != 0.0 else 1e30
+    tdy = abs(1.0 / dy) if dy != 0.0 else 1e30
+    tdz = abs(1.0 / dz) if dz != 0.0 else 1e30
+    tmx = ((i + 1 - gx) if dx > 0 else (gx - i)) * tdx if dx != 0.0 else 1e30
+    tmy = ((j + 1 - gy) if dy > 0 else (gy - j)) * tdy if dy != 0.0 else 1e30
+    tmz = ((k + 1 - gz) if dz > 0 else (gz - k)) * tdz if dz != 0.0 else 1e30
+    while True:
+        v = (i * ny + j) * nz + k
+        if stamp[v] != tag:
+            stamp[v] = tag
+            out[n] = v
+            n += 1
+        if occ[v] != 0:
+            break
+        if tmx < tmy and tmx < tmz:
+            s = tmx
+            tmx += tdx
+            i += si
+            if i < 0 or i >= nx:
+                break
+        elif tmy < tmz:
+            s = tmy
+            tmy += tdy
+            j += sj
+            if j < 0 or j >= ny:
+                break
+        else:
+            s = tmz
+            tmz += tdz
+            k += sk
+            if k < 0 or k >= nz:
+                break
+        if s > s_max:
+            break
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _inside(shape, gx, gy, gz) -> bool:
+    """Whether grid coordinates ``(gx, gy, gz)`` lie in a voxel of the box."""
+    i0, j0, k0 = int(math.floor(gx)), int(math.floor(gy)), int(math.floor(gz))
+    return 0 <= i0 < shape[0] and 0 <= j0 < shape[1] and 0 <= k0 < shape[2]
+
+
+@njit(cache=True, nogil=True)
 def panorama_walk(occ, shape, pos_g, dirs, s_max, stamp, stamp_base, seen, write_seen,
                   covered, gains):
     """Walk every unit ray ``dirs`` (R, 3) from every pose ``pos_g`` (P, 3, grid coordinates)
-    voxel by voxel (Amanatides-Woo) until it enters an occupied voxel (``occ`` flat uint8),
-    leaves the box, or its parameter exceeds ``s_max`` (voxel units). Every voxel entered counts
-    once per pose (``stamp`` int32 flat, pose p stamps ``stamp_base + p``): ``gains[p]`` counts
-    those with ``covered == 0`` (all of them when ``covered`` has one element); with ``write_seen`` they are set to 1 in ``seen``."""
+    (``_ray_walk``: to the first occupied voxel, out of the box or past ``s_max`` voxel units).
+    Every voxel entered counts once per pose (``stamp`` int32 flat, pose p stamps
+    ``stamp_base + p``): ``gains[p]`` counts those with ``covered == 0`` (all of them when
+    ``covered`` has one element); with ``write_seen`` they are set to 1 in ``seen``."""
     nx, ny, nz = shape[0], shape[1], shape[2]
     no_cover = covered.shape[0] == 1  # a one-voxel ``covered``: nothing is covered
+    buf = np.empty(3 * (int(s_max) + 2) + 3, dtype=np.int64)  # one ray's new voxels (at most 3 per unit)
     for p in range(pos_g.shape[0]):
         tag = stamp_base + p
         gx, gy, gz = pos_g[p, 0], pos_g[p, 1], pos_g[p, 2]
-        i0, j0, k0 = int(math.floor(gx)), int(math.floor(gy)), int(math.floor(gz))
-        if i0 < 0 or j0 < 0 or k0 < 0 or i0 >= nx or j0 >= ny or k0 >= nz:
+        if not _inside(shape, gx, gy, gz):
             gains[p] = 0
             continue
         n = 0
         for r in range(dirs.shape[0]):
-            dx, dy, dz = dirs[r, 0], dirs[r, 1], dirs[r, 2]
-            i, j, k = i0, j0, k0
-            si = 1 if dx > 0 else -1
-            sj = 1 if dy > 0 else -1
-            sk = 1 if dz > 0 else -1
-            tdx = abs(1.0 / dx) if dx != 0.0 else 1e30
-            tdy = abs(1.0 / dy) if dy != 0.0 else 1e30
-            tdz = abs(1.0 / dz) if dz != 0.0 else 1e30
-            tmx = ((i + 1 - gx) if dx > 0 else (gx - i)) * tdx if dx != 0.0 else 1e30
-            tmy = ((j + 1 - gy) if dy > 0 else (gy - j)) * tdy if dy != 0.0 else 1e30
-            tmz = ((k + 1 - gz) if dz > 0 else (gz - k)) * tdz if dz != 0.0 else 1e30
-            while True:
-                v = (i * ny + j) * nz + k
-                if stamp[v] != tag:
-                    stamp[v] = tag
-                    if no_cover or covered[v] == 0:
-                        n += 1
-                    if write_seen:
-                        seen[v] = 1
-                if occ[v] != 0:
-                    break
-                if tmx < tmy and tmx < tmz:
-                    s = tmx
-                    tmx += tdx
-                    i += si
-                    if i < 0 or i >= nx:
-                        break
-                elif tmy < tmz:
-                    s = tmy
-                    tmy += tdy
-                    j += sj
-                    if j < 0 or j >= ny:
-                        break
-                else:
-                    s = tmz
-                    tmz += tdz
-                    k += sk
-                    if k < 0 or k >= nz:
-                        break
-                if s > s_max:
-                    break
+            m = _ray_walk(occ, nx, ny, nz, gx, gy, gz, dirs[r, 0], dirs[r, 1], dirs[r, 2], s_max, stamp, tag, buf, 0)
+            for q in range(m):
+                v = buf[q]
+                if no_cover or covered[v] == 0:
+                    n += 1
+                if write_seen:
+                    seen[v] = 1
         gains[p] = n
 
 
@@ -139,59 +160,19 @@ def panorama_walk(occ, shape, pos_g, dirs, s_max, stamp, stamp_base, seen, write
 def sight_walk(occ, shape, pos_g, yaws, dirs, s_max, stamp, tag, out):
     """The union of the voxels that the rays ``dirs`` (R, 3, at yaw 0) enter from every pose
     ``pos_g`` (F, 3, grid coordinates) turned by its yaw ``yaws`` (F,): the voxel walk of
-    ``panorama_walk`` (stop in the first occupied voxel, past ``s_max`` voxel
-    units or out of the box). Writes them once each (``stamp`` == ``tag``) as flat indices into
-    ``out`` and returns how many (the oracle's sight of a pan or of a leg's frames, strategies/oracle.py)."""
+    ``_ray_walk``. Writes them once each (``stamp`` == ``tag``) as flat indices into ``out``
+    and returns how many (the oracle's sight of a pan or of a leg's frames, strategies/oracle.py)."""
     nx, ny, nz = shape[0], shape[1], shape[2]
     n = 0
     for p in range(pos_g.shape[0]):
         gx, gy, gz = pos_g[p, 0], pos_g[p, 1], pos_g[p, 2]
-        i0, j0, k0 = int(math.floor(gx)), int(math.floor(gy)), int(math.floor(gz))
-        if i0 < 0 or j0 < 0 or k0 < 0 or i0 >= nx or j0 >= ny or k0 >= nz:
+        if not _inside(shape, gx, gy, gz):
             continue
         cy, sy = math.cos(yaws[p]), math.sin(yaws[p])
         for r in range(dirs.shape[0]):
             dx = cy * dirs[r, 0] - sy * dirs[r, 1]
             dy = sy * dirs[r, 0] + cy * dirs[r, 1]
-            dz = dirs[r, 2]
-            i, j, k = i0, j0, k0
-            si = 1 if dx > 0 else -1
-            sj = 1 if dy > 0 else -1
-            sk = 1 if dz > 0 else -1
-            tdx = abs(1.0 / dx) if dx != 0.0 else 1e30
-            tdy = abs(1.0 / dy) if dy != 0.0 else 1e30
-            tdz = abs(1.0 / dz) if dz != 0.0 else 1e30
-            tmx = ((i + 1 - gx) if dx > 0 else (gx - i)) * tdx if dx != 0.0 else 1e30
-            tmy = ((j + 1 - gy) if dy > 0 else (gy - j)) * tdy if dy != 0.0 else 1e30
-            tmz = ((k + 1 - gz) if dz > 0 else (gz - k)) * tdz if dz != 0.0 else 1e30
-            while True:
-                v = (i * ny + j) * nz + k
-                if stamp[v] != tag:
-                    stamp[v] = tag
-                    out[n] = v
-                    n += 1
-                if occ[v] != 0:
-                    break
-                if tmx < tmy and tmx < tmz:
-                    s = tmx
-                    tmx += tdx
-                    i += si
-                    if i < 0 or i >= nx:
-                        break
-                elif tmy < tmz:
-                    s = tmy
-                    tmy += tdy
-                    j += sj
-                    if j < 0 or j >= ny:
-                        break
-                else:
-                    s = tmz
-                    tmz += tdz
-                    k += sk
-                    if k < 0 or k >= nz:
-                        break
-                if s > s_max:
-                    break
+            n = _ray_walk(occ, nx, ny, nz, gx, gy, gz, dx, dy, dirs[r, 2], s_max, stamp, tag, out, n)
     return n
 
 
