@@ -16,17 +16,24 @@ Before the flight (:meth:`GroundTruthOracle.read_ground_truth`, called by ``sim.
    every ``oracle.cover_ray_step_deg``, until ``oracle.cover_fraction`` of the observable set
    is seen.
 4. Local search on the simulated flight, at most ``oracle.local_search_rounds`` times: an open
-   LKH tour (``planning/tsp.py``); what that flight sees (:func:`simulate_flight`: the pans,
-   and forward frames every ``oracle.leg_frame_spacing_m`` along each leg's ground-truth path,
-   because the camera sees while flying); drop the viewpoints whose pan alone adds least per
-   metre of detour while the flight still sees the goal (:func:`drop_redundant`); top up by the
-   tour-aware cover where it falls short. The shortest tour that saw the goal is kept and
-   solved again with ``oracle.lkh_runs_final`` LKH runs.
+   LKH tour (``planning/tsp.py``); what that flight sees (:meth:`_FlightPlan.simulate`: the
+   pans, and each leg flown as the mission flies it, :func:`leg_frames`: the shortcut
+   ground-truth path through ``planning/trajectory.py``, the yaw turned over the leg from the
+   yaw it arrived at the last viewpoint with to the one it arrives here with, the leg slowed
+   for the turn, a frame every ``oracle.leg_frame_period_s``); a viewpoint whose clearance ball
+   the sights before it have not seen is unreachable on the belief map, so it is left out and
+   never chosen again; move viewpoints to poses their tour neighbours reach by a shorter detour
+   while the flight still sees the goal (:meth:`_FlightPlan.swap_viewpoints`); drop the
+   viewpoints whose pan alone adds least per metre of detour while the flight still sees the
+   goal (:func:`drop_redundant`); top up by the tour-aware cover where it falls short. Steps
+   3-4 run once more with ``oracle.second_stop_cost_m``; the shortest tour that saw the goal is
+   kept and solved again with ``oracle.lkh_runs_final`` LKH runs.
 
 In flight it goes through the normal mission loop: a ``go`` to the next viewpoint, a ``pan``
 there. The mission plans on the robot's belief, so each leg goes to the farthest point of the
-ground-truth path that the belief map already reaches, facing along the path; the drone then
-sees further and the next decision goes on. The simulation is not the flight, so before each
+ground-truth path that the belief map already reaches, facing along the path (a full leg with
+the planned arrival yaw, :func:`arrival_yaw`); the drone then sees further and the next
+decision goes on. The simulation is not the flight, so before each
 leg the next viewpoint's panorama is rendered against what the map already knows: one that
 would add fewer than ``oracle.min_gain_voxels`` is skipped (``seen_on_the_way`` in
 metrics.json). A leg that makes no progress gets a look-around pan; still none, the viewpoint
