@@ -614,10 +614,11 @@ class GroundTruthOracle(Strategy):
         flight = _FlightPlan(cfg, obs, Sight(scene, cfg, mask, oc.ray_step_deg), truth,
                              planner, lengths, start, mask, oc.cover_fraction * total)
         t1 = time.perf_counter()
-        best, stats = None, {}
+        best, stats, tried = None, {}, {}
         for stop_cost in dict.fromkeys((oc.stop_cost_m, oc.second_stop_cost_m)):  # the sights are shared
             flight.stop_cost_m = stop_cost
             found, found_stats = flight.local_search(cover_pano)
+            tried[str(stop_cost)] = [round(found[1], 3), round(100.0 * found[0] / total, 3)]
             if best is None or found[:2] < best[:2]:
                 best, stats = found, {**found_stats, "stop_cost_m": stop_cost}
         assert best is not None
@@ -629,7 +630,7 @@ class GroundTruthOracle(Strategy):
         # the planned share of each kind of sight, and a lower bound of the tour (1-tree style:
         # no open tour through the viewpoints is shorter than their minimum spanning tree)
         legs_share = self._legs_share(counts, order, flight.panos, flight.legs)
-        self.info = {"viewpoints": len(order), **stats,
+        self.info = {"viewpoints": len(order), **stats, "tour_m_and_shortfall_pct_by_stop_cost": tried,
                      "planned_cover_pct": round(100.0 * sim_seen / total, 3),
                      "planned_pans_only_pct": round(100.0 * legs_share[0], 3),
                      "tour_solver": solver, "planned_tour_m": round(cost, 3),
