@@ -16,11 +16,13 @@ at equal coverage and in total distance.
 Rows: complex_office and office-small (starts 0-2), the leaky tunnel (starts 0, 1), a generated
 20 x 16 m building (seed 31) and office-medium (start 0). After the table, how many rows hold
 each comparison. Usage: ``python benchmarks/oracle.py [--quick | --scenes]
-[--workers N] [--out DIR] [--rerun oracle] [--rows S:K,...] [--fly-only M,...]`` (``--quick``: the 40 x 40 m building only;
+[--workers N] [--out DIR] [--rerun oracle] [--rows S:K,...] [--fly-only M,...] [--against RUNS]`` (``--quick``: the 40 x 40 m building only;
 ``--scenes``: the per-scene rows only; ``--workers``: missions in parallel, 1 by default;
 ``--out``: keep the run folders there and reuse a finished one, so that the baselines fly once;
 ``--rerun``: methods flown again even when their folder holds a run; ``--rows
-complex_office:0,office-small:0``: some rows only; ``--fly-only``: fly those methods, no table). The observable-set cache
+complex_office:0,office-small:0``: some rows only; ``--fly-only``: fly those methods, no table; ``--against RUNS``: fly
+the oracle only, start K with seed K, and print the distance over the oracle's of every method run in RUNS, the folders
+of ``benchmarks/baselines.py --out RUNS``). The observable-set cache
 is a fresh temporary folder for the building (so "first use" really is first) and the usual one
 for the rows.
 """
@@ -91,16 +93,16 @@ def building() -> dict:
             "oracle_plan_s": oracle.info["plan_s"], "oracle": oracle.info}
 
 
-def _mission(job: tuple[str, str, int, str, bool]) -> tuple[tuple[str, str, int], dict]:
+def _mission(job: tuple[str, str, int, str, bool, int]) -> tuple[tuple[str, str, int], dict]:
     """One mission into OUT/<scene>/<method>/<start>, or the finished one found there."""
-    name, method, start, out, rerun = job
+    name, method, start, out, rerun, seed = job
     folder = Path(out) / name / method / str(start)
     if rerun and folder.exists():
         shutil.rmtree(folder)
     if not (folder / "metrics.json").is_file():
         if folder.exists():
             shutil.rmtree(folder)
-        run_mission(scene_spec(name, Path(out)), method, start_index=start, out=str(folder))
+        run_mission(scene_spec(name, Path(out)), method, start_index=start, seed=seed, out=str(folder))
     return (name, method, start), json.loads((folder / "metrics.json").read_text())
 
 
@@ -153,6 +155,35 @@ def table(rows: list[dict]) -> str:
     return "\n".join([head, *lines, "", held])
 
 
+def against_table(out: Path, rows: list[tuple[str, int]], runs: Path) -> str:
+    """Per row, every method run found in ``runs`` (``benchmarks/baselines.py`` folders,
+    RUNS/<scene>/<method>/<start>): its distance when it first reached the oracle run's final
+    coverage over the oracle's own (``distance_over_oracle``); the smallest ratio last."""
+    from opal_explore.evaluation.metrics import distance_at_coverage, read_curve
+
+    lines = ["| scene | start | oracle m | oracle cov % | viewpoints | method: distance over the oracle's |",
+             "|---|---|---|---|---|---|"]
+    worst = (math.inf, "")
+    for name, start in rows:
+        folder = out / name / "oracle" / str(start)
+        curve = read_curve(folder / "curve.csv")
+        cov = float(curve[-1, 2])
+        o_at = distance_at_coverage(curve[:, 0], curve[:, 2], cov)
+        m = json.loads((folder / "metrics.json").read_text())
+        cells = []
+        for method_dir in sorted((runs / name).glob("*")) if (runs / name).is_dir() else []:
+            run = method_dir / str(start) / "curve.csv"
+            if method_dir.name == "oracle" or not run.is_file():
+                continue
+            c = read_curve(run)
+            d = distance_at_coverage(c[:, 0], c[:, 2], cov)
+            ratio = d / o_at if d == d else math.inf
+            worst = min(worst, (ratio, f"{method_dir.name} {name} start {start}"))
+            cells.append(f"{method_dir.name} {'n/r' if d != d else format(ratio, '.3f')}")
+        lines.append(f"| {name} | {start} | {o_at:.1f} | {cov:.2f} | {m['strategy']['viewpoints']} | {', '.join(cells)} |")
+    return "\n".join([*lines, "", f"smallest: {worst[0]:.3f} ({worst[1]})"])
+
+
 def main() -> None:
     import argparse
 
@@ -166,6 +197,8 @@ def main() -> None:
     ap.add_argument("--fly-only", default="", help="comma-separated methods to fly, no table (e.g. the baselines first)")
     ap.add_argument("--rows", default="", help="comma-separated scene:start rows (default: all of ROWS)")
     ap.add_argument("--rerun", default="", help="comma-separated methods flown again (e.g. oracle)")
+    ap.add_argument("--against", default="", help="baselines.py run folders: fly the oracle only and print every "
+                    "method's distance over the oracle's at its final coverage")
     args = ap.parse_args()
     if args.workers < 1:
         ap.error(f"--workers {args.workers}: need at least 1")
@@ -186,10 +219,14 @@ def main() -> None:
         rows_asked = [(r.rsplit(":", 1)[0], int(r.rsplit(":", 1)[1])) for r in args.rows.split(",") if r] or ROWS
         for name in dict.fromkeys(n for n, _ in rows_asked):
             scene_spec(name, out)  # generated scenes written before the workers fork
-        fly = [m for m in args.fly_only.split(",") if m] or METHODS
-        jobs = [(s, m, k, str(out), m in rerun) for s, k in rows_asked for m in fly]
+        fly = [m for m in args.fly_only.split(",") if m] or (["oracle"] if args.against else METHODS)
+        # seed 0, or as baselines.py flies start K (seed K) when compared with its runs
+        jobs = [(s, m, k, str(out), m in rerun, k if args.against else 0) for s, k in rows_asked for m in fly]
         with ProcessPoolExecutor(max_workers=workers) as pool:
             by = dict(pool.map(_mission, jobs))
+        if args.against:
+            print(against_table(out, rows_asked, Path(args.against)), file=sys.stderr)
+            return
         if args.fly_only:
             return
         rows = [scene_row(out, s, k, by) for s, k in rows_asked]
