@@ -16,12 +16,13 @@ at equal coverage and in total distance.
 Rows: complex_office and office-small (starts 0-2), the leaky tunnel (starts 0, 1), a generated
 20 x 16 m building (seed 31) and office-medium (start 0). After the table, how many rows hold
 each comparison. Usage: ``python benchmarks/oracle.py [--quick | --scenes]
-[--workers N] [--out DIR] [--rerun oracle] [--rows S:K,...] [--fly-only M,...] [--against RUNS]`` (``--quick``: the 40 x 40 m building only;
-``--scenes``: the per-scene rows only; ``--workers``: missions in parallel, 1 by default;
-``--out``: keep the run folders there and reuse a finished one, so that the baselines fly once;
-``--rerun``: methods flown again even when their folder holds a run; ``--rows
-complex_office:0,office-small:0``: some rows only; ``--fly-only``: fly those methods, no table; ``--against RUNS``: fly
-the oracle only, start K with seed K, and print the distance over the oracle's of every method run in RUNS, the folders
+[--workers N] [--out DIR] [--rerun oracle] [--rows S:K,...] [--fly-only M,...]
+[--against RUNS]`` (``--quick``: the 40 x 40 m building only; ``--scenes``: the per-scene rows
+only; ``--workers``: missions in parallel, 1 by default; ``--out``: keep the run folders there
+and reuse a finished one, so that the baselines fly once; ``--rerun``: methods flown again even
+when their folder holds a run; ``--rows complex_office:0,office-small:0``: some rows only;
+``--fly-only``: fly those methods, no table; ``--against RUNS``: fly the oracle only, start K
+with seed K, and print the distance over the oracle's of every method run in RUNS, the folders
 of ``benchmarks/baselines.py --out RUNS``). The observable-set cache
 is a fresh temporary folder for the building (so "first use" really is first) and the usual one
 for the rows.
