@@ -259,7 +259,7 @@ def tour_aware_cover(pano, positions: np.ndarray, cand: np.ndarray, gains_ub: np
     legs = rows[np.arange(len(seq) - 1), seq[1:]] if len(seq) > 1 else np.zeros(0)
     rows_c = rows[:, cand]
     ub = gains_ub.astype(np.float64)
-    while seen < goal:
+    while seen < goal and len(cand):
         ins, where = insertion_costs(rows_c, legs)
         ratio = ub / (np.maximum(ins, 0.0) + stop_cost_m + 1e-9)
         c = int(np.argmax(ratio))
@@ -526,8 +526,9 @@ class _FlightPlan:
             order, tour, _ = self.tour_of(chosen, oc.lkh_runs)
             counts, sim_seen = self.simulate(order)
             key = (0.0 if sim_seen >= goal else goal - sim_seen, tour.cost)
-            if best is None or key < best[:2]:
-                best = (*key, order, tour.solver if tour.fallback is None else f"greedy ({tour.fallback})")
+            if best is None or key < best[:2]:  # kept without the viewpoints it would not reach
+                best = (*key, [i for i in order if i not in self.blind],
+                        tour.solver if tour.fallback is None else f"greedy ({tour.fallback})")
             if rounds > oc.local_search_rounds:
                 break
             n_blind = len([i for i in order if i in self.blind])
@@ -667,7 +668,7 @@ class GroundTruthOracle(Strategy):
         """The shares of the planned sight that the pans alone see, and that only the legs see."""
         pans = np.zeros(counts.shape, dtype=bool)
         for i in [-1, *order]:
-            pans[panos[i]] = True
+            pans[panos.get(i, [])] = True  # a viewpoint the flight would not reach has none
         n = max(1, int(np.count_nonzero(counts)))
         p = int(np.count_nonzero(pans))
         return p / n, 1.0 - p / n
