@@ -98,7 +98,7 @@ def leg_frames(waypoints: np.ndarray, yaw_start: float, yaw_end: float, cfg, per
 
 class Sight:
     """What the camera sees of the ground truth, as flat indices of observable voxels: a pose's
-    panorama (every yaw, as at a viewpoint's pan) and the forward frames along a leg."""
+    panorama (every yaw, as at a viewpoint's pan) and the camera frames along a leg."""
 
     def __init__(self, scene, cfg, mask_flat: np.ndarray, ray_step_deg: float):
         from opal_explore.observable import panorama_dirs
