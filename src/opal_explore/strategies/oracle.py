@@ -351,14 +351,13 @@ class _FlightPlan:
         self.renders = 0
 
     def tour_of(self, chosen: list[int], runs: int):
-        """The LKH tour through ``chosen`` (``runs`` restarts): its order, the tour, the distance."""
+        """The LKH tour through ``chosen`` (``runs`` restarts): its order and the tour."""
         from opal_explore.planning.tsp import solve_open_tour
 
         m = self.lengths.matrix(chosen)
         tsp_cfg = replace(self.cfg.tsp, lkh_runs=runs, lkh_max_nodes=max(self.cfg.tsp.lkh_max_nodes, len(m)))
         tour = solve_open_tour(m, tsp_cfg, timeout_s=self.oc.tsp_timeout_s)
-        at = {v: k + 1 for k, v in enumerate(chosen)} | {-1: 0}
-        return [chosen[k - 1] for k in tour.order], tour, (lambda a, b: float(m[at[a], at[b]]))
+        return [chosen[k - 1] for k in tour.order], tour
 
     def simulate(self, order: list[int]) -> tuple[np.ndarray, int]:
         """Per observable voxel, how many of the flight's sights see it: the start's pan, each
@@ -523,7 +522,7 @@ class _FlightPlan:
         changed = True
         while changed:
             rounds += 1
-            order, tour, _ = self.tour_of(chosen, oc.lkh_runs)
+            order, tour = self.tour_of(chosen, oc.lkh_runs)
             counts, sim_seen = self.simulate(order)
             key = (0.0 if sim_seen >= goal else goal - sim_seen, tour.cost)
             if best is None or key < best[:2]:  # kept without the viewpoints it would not reach
@@ -559,7 +558,7 @@ class _FlightPlan:
     def final_tour(self, best: tuple[float, float, list[int], str]):
         """The best order solved again with ``oracle.lkh_runs_final`` (kept when not longer), and
         what its flight sees: ``(order, cost, solver, counts, seen)``."""
-        order, tour, _ = self.tour_of(best[2], self.oc.lkh_runs_final)
+        order, tour = self.tour_of(best[2], self.oc.lkh_runs_final)
         solver, cost = tour.solver if tour.fallback is None else f"greedy ({tour.fallback})", tour.cost
         if tour.fallback is not None or tour.cost > best[1]:  # keep the local search's tour
             order, cost, solver = best[2], best[1], f"{best[3]} (final solve: {tour.fallback or 'longer'})"
