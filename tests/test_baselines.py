@@ -4,6 +4,7 @@ the registry, and one short mission each."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -27,7 +28,7 @@ from opal_explore.strategies.eden import (
     lookahead_points,
     route_regions,
 )
-from opal_explore.strategies.falcon import ZoneMap, zone_adjacency, zone_labels
+from opal_explore.strategies.falcon import ZoneMap, zone_labels
 from opal_explore.strategies.fuel import (
     LINE_OF_SIGHT,
     LOWER_BOUND,
@@ -179,8 +180,8 @@ def test_fuel_tour_starting_on_a_lower_bound_settles_it_and_picks_what_the_exact
 
 
 def test_falcon_zone_split_of_a_cell_cut_by_a_wall():
-    """Two 10-voxel cells side by side; a wall cuts the first: three zones, the wall's two
-    sides each touching the second cell's one zone."""
+    """Two 10-voxel cells side by side; a wall cuts the first: three zones, one per side of the
+    wall and the second cell's."""
     space = np.ones((20, 10, 4), dtype=bool)
     space[4, :, :] = False  # wall through cell 0 (x in 0..9)
     lab, n = zone_labels(space, 10)
@@ -188,8 +189,6 @@ def test_falcon_zone_split_of_a_cell_cut_by_a_wall():
     left, right, other = lab[0, 0, 0], lab[9, 0, 0], lab[15, 0, 0]
     assert len({left, right, other}) == 3 and lab[4, 0, 0] == 0
     assert (lab[:4] == left).all() and (lab[5:10] == right).all() and (lab[10:] == other).all()
-    pairs = {tuple(p) for p in zone_adjacency(lab).tolist()}
-    assert pairs == {tuple(sorted((int(right), int(other))))}  # left touches only the wall and the box
 
 
 def _zone_view(zm: ZoneMap):
@@ -242,7 +241,7 @@ def test_eden_graph_has_no_edge_through_a_wall():
     grid = GridSpec.from_bounds((0, 0, 0), (8, 4, 2), 0.1)
     omap = open_map(grid, wall_x=4.0, door_y=(1.0, 2.0))
     ec = Config().eden
-    g = TopoGraph(grid, 2.0, ec.blocked_retry_every, ec.blocked_retry_pairs)
+    g = TopoGraph(grid, ec)
     g.update(omap, GridPlanner(grid))
     ids, mat = g.matrix()
     assert len(ids) >= 8
@@ -256,6 +255,21 @@ def test_eden_graph_has_no_edge_through_a_wall():
         pa, pb = g.pos[a], g.pos[b]
         if not (1.0 < pa[1] < 2.0 and 1.0 < pb[1] < 2.0):
             assert g.edges[a][b] > np.linalg.norm(pa - pb) + 0.05
+
+
+def test_eden_graph_edges_are_no_longer_than_the_setting_allows():
+    grid = GridSpec.from_bounds((0, 0, 0), (8, 4, 2), 0.1)
+    omap = open_map(grid, wall_x=4.0, door_y=(1.0, 2.0))
+    short = TopoGraph(grid, replace(Config().eden, edge_max_diagonals=0.2))  # 0.69 m: under a cell's 2 m
+    short.update(omap, GridPlanner(grid))
+    assert len(short.pos) >= 8 and not any(short.edges.values())
+    ids, _ = short.matrix()
+    positions = np.array([short.pos[i] for i in ids])
+    here = positions[0] + [0.1, 0.0, 0.0]
+    assert short.attach(omap, here, ids, positions) == 0  # the nearest node in sight
+    unreachable = TopoGraph(grid, replace(Config().eden, attach_reach_cells=0.01))  # 2 cm
+    unreachable.pos = short.pos
+    assert unreachable.attach(omap, here, ids, positions) is None
 
 
 def test_eden_local_layer_penalises_heading_change():
@@ -299,7 +313,7 @@ def test_baseline_settings_are_validated():
 
 @pytest.mark.parametrize("method", ["fuel", "falcon", "eden"])
 def test_baseline_short_mission_on_office_small(method):
-    from opal_explore.sim.run import explore_metrics
+    from opal_explore.evaluation.run import explore_metrics
 
     # fuel's legs here are about 1 m (13 decisions in 12 m): a 0.5 s period re-decides in flight
     sets = ["sim.max_distance_m=12"] + (["fuel.replan_period_s=0.5"] if method == "fuel" else [])

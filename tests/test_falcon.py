@@ -160,10 +160,125 @@ def test_zones_split_free_and_unknown_per_cell():
     unk = next(z for z, k in kinds.items() if k == ZONE_UNKNOWN)
     assert zm.count[free] == 10 * 10 * 2 - 1 * 8 * 2  # 200 blocks minus the wall's 16
     assert zm.count[unk] == 200 and zm.unk[unk] == 200
-    assert set(zm.edges) == {(min(free, unk), max(free, unk))}
+    # FALCON joins a free zone to an unknown one inside a cell only (its "portal"): none here
+    assert zm.edges == {}
     # the free zone's centre is one of its blocks
     a = zm.anchor[free]
     assert zm.lab[a[0], a[1], a[2]] == free
+
+
+def test_edges_are_falcons_portal_free_and_unknown_kinds():
+    """Cell 0 (x < 2 m) free then unknown, cell 1 unknown: a portal inside cell 0 (free zone to
+    its unknown zone), an unknown edge across the face (cell 0's unknown to cell 1's), and no
+    free-to-unknown edge across a face. Each is the grid path between the two centres."""
+    grid, state = _room_state()
+    state[16:20] = UNKNOWN
+    zm = ZoneMap(grid, 2, 2.0)
+    zm.sync(state, None)
+    live = zm.live()
+    cell = {int(z): int(zm.anchor[z][0] // zm.cell) for z in live}
+    free0 = next(z for z in cell if zm.kind[z] == ZONE_FREE)
+    unk0 = next(z for z in cell if zm.kind[z] == ZONE_UNKNOWN and cell[z] == 0)
+    unk1 = next(z for z in cell if zm.kind[z] == ZONE_UNKNOWN and cell[z] == 1)
+    key = lambda a, b: (min(a, b), max(a, b))  # noqa: E731
+    assert set(zm.edges) == {key(free0, unk0), key(unk0, unk1)}
+    straight = float(np.linalg.norm(zm.anchor[unk0] - zm.anchor[unk1])) * zm.res
+    assert zm.edges[key(unk0, unk1)] == pytest.approx(straight)  # open unknown space: the segment
+    # the free centre lies beyond the wall's door from nothing here: the portal is at least straight
+    assert zm.edges[key(free0, unk0)] >= float(np.linalg.norm(zm.anchor[free0] - zm.anchor[unk0])) * zm.res - 1e-9
+
+
+def test_clearance_cuts_free_zones_at_a_narrow_door_and_a_neighbour_cell_joins_them():
+    """A wall across cell 0 with a 0.6 m door: without clearance one free zone; with FALCON's
+    0.5 m the door's blocks are too near the wall, so two free zones, each joined to the free
+    zone of cell 1 beside them (free edges across faces), none to the other (same cell)."""
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 20, 4))
+    state = np.full(grid.shape, FREE, dtype=np.uint8)
+    state[:20, 10:12, :] = OCCUPIED  # wall at y = 1 m across cell 0 (x < 2 m) ...
+    state[8:14, 10:12, :] = FREE  # ... with a door at x in [0.8, 1.4)
+    plain = ZoneMap(grid, 2, 2.0, min_samples=1)
+    plain.sync(state, None)
+    assert sum(1 for z in plain.live() if plain.kind[z] == ZONE_FREE and plain.anchor[z][0] < 10) == 1
+    clear = ZoneMap(grid, 2, 2.0, min_samples=1, clearance_m=0.5)
+    clear.sync(state, None)
+    free0 = [int(z) for z in clear.live() if clear.kind[z] == ZONE_FREE and clear.anchor[z][0] < 10]
+    free1 = [int(z) for z in clear.live() if clear.kind[z] == ZONE_FREE and clear.anchor[z][0] >= 10]
+    assert len(free0) == 2 and len(free1) == 1
+    assert (clear.lab[4:7, 5, :] == 0).all() and (plain.lab[4:7, 5, :] > 0).all()  # the door's blocks: in no zone
+    key = lambda a, b: (min(a, b), max(a, b))  # noqa: E731
+    assert set(clear.edges) == {key(free0[0], free1[0]), key(free0[1], free1[0])}
+    # free blocks a path may cross keep no clearance: the door stays passable
+    assert clear.free[5, 5, 0] and not clear.free[2, 5, 0]  # the door passable, the wall not
+
+
+def test_incremental_zones_with_clearance_match_a_rebuild():
+    """With the clearance a change reaches the cells its margin touches: incremental == rebuild."""
+    rng = np.random.default_rng(11)
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 30, 10))
+    state = np.where(rng.random(grid.shape) < 0.998, FREE, OCCUPIED).astype(np.uint8)
+    state[30:, :, :] = UNKNOWN
+    changes = [(np.zeros(3, dtype=np.int64), np.array(grid.shape) - 1)]
+    inc = ZoneMap(grid, 2, 1.0, min_samples=3, min_unknown_share=0.02, clearance_m=0.2)
+    inc.sync(state, changes)
+    for lo, hi in [((9, 9, 0), (9, 9, 9)), ((19, 3, 2), (20, 4, 3)), ((28, 0, 0), (33, 29, 9))]:
+        box = tuple(slice(a, b + 1) for a, b in zip(lo, hi, strict=True))
+        state[box] = rng.choice([UNKNOWN, FREE, OCCUPIED], size=state[box].shape)
+        changes.append((np.array(lo), np.array(hi)))
+        inc.sync(state, changes)
+    fresh = ZoneMap(grid, 2, 1.0, min_samples=3, min_unknown_share=0.02, clearance_m=0.2)
+    fresh.sync(state, None)
+    assert len(inc.edges) > 10
+    assert _view(inc) == _view(fresh)
+
+
+def test_planar_zones_come_from_the_slice_layer_and_sit_at_its_height():
+    """FALCON's 2-D variant: a wall that stops below the slice does not cut it, one above the
+    floor that reaches the slice does; the centres lie at the slice's height; the clearance
+    reads the layers around the slice (an obstacle just under it counts)."""
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 20, 20))  # 4 x 2 x 2 m
+    state = np.full(grid.shape, FREE, dtype=np.uint8)
+    state[:20, 10:12, :5] = OCCUPIED  # a low wall (0.5 m) across cell 0
+    zm = ZoneMap(grid, 2, 2.0, min_samples=1, slice_z_m=1.0)
+    zm.sync(state, None)
+    assert zm.bshape == (20, 10, 1) and zm.kz == 10
+    free = [int(z) for z in zm.live() if zm.kind[z] == ZONE_FREE]
+    assert len(free) == 2  # one per cell: the low wall is not in the slice
+    assert np.allclose(zm.centres(np.array(free))[:, 2], 1.05)
+    state[:20, 10:12, :15] = OCCUPIED  # now up to 1.5 m: through the slice
+    cut = ZoneMap(grid, 2, 2.0, min_samples=1, slice_z_m=1.0)
+    cut.sync(state, None)
+    assert sum(1 for z in cut.live() if cut.kind[z] == ZONE_FREE) == 3
+    # a shelf 0.3 m under the slice is within the 0.5 m clearance: the blocks above it leave the zones
+    low = np.full(grid.shape, FREE, dtype=np.uint8)
+    low[12:16, 4:8, 7] = OCCUPIED
+    clear = ZoneMap(grid, 2, 2.0, min_samples=1, clearance_m=0.5, slice_z_m=1.0)
+    clear.sync(low, None)
+    assert clear.lab[7, 3, 0] == 0 and clear.free[7, 3, 0]  # above the shelf: passable, in no zone
+    assert clear.lab[2, 3, 0] > 0
+
+
+def test_planar_incremental_zones_match_a_rebuild():
+    """2-D variant with clearance: changes far above the slice change nothing, near it they do;
+    incremental == rebuild."""
+    rng = np.random.default_rng(5)
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (40, 30, 20))
+    state = np.where(rng.random(grid.shape) < 0.998, FREE, OCCUPIED).astype(np.uint8)
+    state[30:, :, :] = UNKNOWN
+    changes = [(np.zeros(3, dtype=np.int64), np.array(grid.shape) - 1)]
+    inc = ZoneMap(grid, 2, 1.0, min_samples=3, min_unknown_share=0.02, clearance_m=0.2, slice_z_m=1.0)
+    inc.sync(state, changes)
+    before = inc.cells_relabelled
+    for lo, hi in [((0, 0, 17), (39, 29, 19)), ((9, 9, 7), (12, 12, 8)), ((27, 0, 0), (33, 29, 19))]:
+        box = tuple(slice(a, b + 1) for a, b in zip(lo, hi, strict=True))
+        state[box] = rng.choice([UNKNOWN, FREE, OCCUPIED], size=state[box].shape)
+        changes.append((np.array(lo), np.array(hi)))
+        inc.sync(state, changes)
+        if lo[2] == 17:
+            assert inc.cells_relabelled == before  # 1.7 m and up: beyond the slice's clearance
+    fresh = ZoneMap(grid, 2, 1.0, min_samples=3, min_unknown_share=0.02, clearance_m=0.2, slice_z_m=1.0)
+    fresh.sync(state, None)
+    assert len(inc.edges) > 5
+    assert _view(inc) == _view(fresh)
 
 
 def test_unknown_zone_needs_its_share_of_the_cell():
@@ -261,6 +376,7 @@ def test_cp_costs_use_grid_paths_and_the_unknown_penalty():
     from scipy.sparse import csr_matrix
 
     grid, state = _room_state()
+    state[16:20] = UNKNOWN  # cell 0 ends in unknown space: a portal to its free zone
     zm = ZoneMap(grid, 2, 2.0)
     zm.sync(state, None)
     live = zm.live()
@@ -320,3 +436,62 @@ def test_local_tour_covers_the_first_zone_and_ends_towards_the_next_node():
     assert r["local_tour_ids"] == [1, 2] and r["deferred_ids"] == [] and r["sop_end"] == ZONE_FREE
     assert d.target.frontier_id == 1 and len(d.target.watch) == 1
     np.testing.assert_array_equal(d.target.watch[0], fronts[1].cells)
+
+
+def test_falcon_flies_with_falcons_cluster_split_and_the_others_with_the_shared_one():
+    """FALCON's frontier finder splits clusters at cluster_size_xy (2.5 m): the mission builds
+    falcon's finder, and its belief's settings, from falcon.cluster_size_xy_m; fuel keeps the
+    shared frontier.split_radius_m."""
+    from opal_explore.sim.mission import Mission
+    from opal_explore.strategies.fuel import FuelStrategy
+    from opal_explore.world.scene import Scene
+
+    grid = GridSpec.from_bounds((0, 0, 0), (6, 4, 2), 0.1)
+    scene = Scene(name="hall", grid=grid, occupied=np.zeros(grid.shape, bool))
+    cfg = make_config(sets=["falcon.cluster_size_xy_m=3.1", "frontier.split_radius_m=1.7"])
+    start = np.array([3.0, 2.0, 1.0])
+    falcon = Mission(scene=scene, cfg=cfg, strategy=FalconStrategy(), start_xyz=start)
+    fuel = Mission(scene=scene, cfg=cfg, strategy=FuelStrategy(), start_xyz=start)
+    assert falcon.finder.cfg.split_radius_m == 3.1 and falcon.cfg.frontier.split_radius_m == 3.1
+    assert fuel.finder.cfg.split_radius_m == 1.7 and fuel.cfg.frontier.split_radius_m == 1.7
+    assert falcon.cfg.frontier.covered_fraction == cfg.frontier.covered_fraction  # the rest: shared
+
+
+def test_refinement_skips_a_viewpoint_within_min_candidate_dist_unless_it_is_the_only_one():
+    """FALCON's getViewpointsInfo: the frontier's best viewpoint 0.3 m from the drone is skipped
+    for its second one (coverage within max_decay); with only the near one, it is kept."""
+    from dataclasses import replace as dc_replace
+
+    from opal_explore.belief import Belief
+    from opal_explore.frontiers.viewpoints import Viewpoint
+    from opal_explore.geometry import Pose
+    from opal_explore.planning.search import GridPlanner
+
+    grid = GridSpec.from_bounds((0, 0, 0), (5, 5, 2), 0.1)
+    omap = open_map(grid)
+    near, far = np.array([1.15, 2.55, 1.05]), np.array([3.05, 2.55, 1.05])
+    f = frontier_at(1, near)
+    two = dc_replace(f, viewpoints=[f.viewpoints[0], Viewpoint(pos=far, yaw=0.0, coverage=39)])
+
+    def chosen(front) -> np.ndarray:
+        b = Belief(pose=Pose(0.85, 2.55, 1.05, 0.0), t_s=0.0, omap=omap, frontiers=FakeFinder([front]),
+                   planner=GridPlanner(grid), cfg=Config())
+        return FalconStrategy().decide(b).target.position
+
+    np.testing.assert_allclose(chosen(two), far, atol=1e-9)
+    np.testing.assert_allclose(chosen(f), near, atol=1e-9)
+
+
+def test_zone_dimension_follows_the_box_unless_set():
+    """FALCON's map configs: 2-D zones for its single-storey maps, 3-D for the taller ones; ours
+    by the box's height (falcon.planar_max_height_m) unless falcon.map_dimension says."""
+    from opal_explore.errors import OpalInputError
+    from opal_explore.strategies.falcon import zone_dimension
+
+    storey, two = GridSpec.from_bounds((0, 0, 0), (10, 8, 3), 0.1), GridSpec.from_bounds((0, 0, 0), (10, 8, 6), 0.1)
+    cfg = Config().falcon
+    assert zone_dimension(storey, cfg) == 2 and zone_dimension(two, cfg) == 3
+    assert zone_dimension(storey, make_config(sets=["falcon.map_dimension=3"]).falcon) == 3
+    assert zone_dimension(two, make_config(sets=["falcon.planar_max_height_m=6.5"]).falcon) == 2
+    with pytest.raises(OpalInputError, match="falcon.map_dimension"):
+        make_config(sets=["falcon.map_dimension=4"])

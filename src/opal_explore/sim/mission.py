@@ -90,7 +90,8 @@ def fit_trajectory(path: np.ndarray, yaw_start: float, yaw_end: float, vcfg, pcf
     kept would make the check in flight brake and re-plan the same corner again and again, so
     that corner alone is refitted (:func:`~opal_explore.planning.trajectory.refit_corners`; the
     shortcut polyline itself is traversable)."""
-    traj, fell_back = refit_corners(lambda dev: time_parametrize(path, yaw_start, yaw_end, vcfg, pcfg, dev), blocked)
+    traj, fell_back = refit_corners(lambda dev: time_parametrize(path, yaw_start, yaw_end, vcfg, pcfg, dev), blocked,
+                                    pcfg)
     assert traj is not None  # a rest-to-rest trajectory always exists
     return traj, fell_back
 
@@ -180,7 +181,7 @@ class Mission:
     _traj: list[tuple[float, ...]] = field(default_factory=list, init=False)
 
     def __post_init__(self) -> None:
-        cfg = self.cfg
+        self.cfg = cfg = replace(self.cfg, frontier=self.strategy.frontier_settings(self.cfg))  # a method's own finder
         grid = self.scene.grid
         self.camera = CameraModel(cfg.camera)
         self.omap = OccupancyMap(grid, cfg.map)
@@ -222,6 +223,7 @@ class Mission:
                        "replans_periodic": 0, "corner_fallbacks": 0, "look_arounds": 0,
                        "decision_epochs": 0, "validation_fallbacks": 0, "stops": 0,
                        "decisions_in_flight": 0, "in_flight_keeps": 0, "in_flight_switches": 0,
+                       "in_flight_turnbacks": 0,
                        "in_flight_stops": 0, "splice_failures": 0, "replans_in_flight": 0,
                        "frames_unchanged": 0}
         self._colliding = False
@@ -554,6 +556,10 @@ class Mission:
                 new = self._splice(traj, t_sw, d.target)
                 if new is not None:
                     act, pending, switch, note = "switch", None, (new[0], new[1], d.target), "splice"
+                    to = np.asarray(d.target.position, dtype=float)[:2] - np.asarray(pose0.xyz, dtype=float)[:2]
+                    if float(np.dot(to, belief.velocity[:2])) < 0.0 and \
+                            float(np.linalg.norm(belief.velocity)) > self.cfg.sim.stop_speed_mps:
+                        self.counts["in_flight_turnbacks"] += 1  # the target lies behind the drone
                 else:
                     note = "splice_failed"
                     self.counts["splice_failures"] += 1
@@ -583,7 +589,7 @@ class Mission:
             for k in range(scfg.splice_tries):
                 t_try = min(t_sw + k * scfg.splice_step_s, traj.duration)
                 here = state_at(traj, t_try)[0]
-                lead = lead_point(traj, t_try, self.cfg.vehicle)
+                lead = lead_point(traj, t_try, self.cfg.vehicle, self.cfg.planner)
                 if not (self.omap.traversable_flat(grid.flat(grid.index_of(lead)))[0]
                         and segment_free(self.omap, here, lead, escape_radius_m=pcfg.escape_radius_m)):
                     if t_try >= traj.duration:
@@ -613,7 +619,7 @@ class Mission:
         the clearance is refitted alone (as ``fit_trajectory``); None when no splice fits."""
         vcfg, pcfg = self.cfg.vehicle, self.cfg.planner
         new, _ = refit_corners(lambda dev: continue_trajectory(traj, t_sw, path, yaw, vcfg, pcfg, dev),
-                               self._blocked_mask)
+                               self._blocked_mask, pcfg)
         if new is None or self._path_blocked(new.pos):
             return None
         return new
@@ -630,7 +636,7 @@ class Mission:
         t0 = time.perf_counter()
         try:
             here = self.pose.xyz
-            lead = lead_point(traj, t_local, self.cfg.vehicle)
+            lead = lead_point(traj, t_local, self.cfg.vehicle, self.cfg.planner)
             grid = self.scene.grid
             if not (self.omap.traversable_flat(grid.flat(grid.index_of(lead)))[0]
                     and segment_free(self.omap, here, lead, escape_radius_m=pcfg.escape_radius_m)):
@@ -939,6 +945,7 @@ class Mission:
             "decisions_in_flight_by_trigger": dict(sorted(self._in_flight_triggers.items())),
             "in_flight_keeps": self.counts["in_flight_keeps"],
             "in_flight_switches": self.counts["in_flight_switches"],
+            "in_flight_turnbacks": self.counts["in_flight_turnbacks"],
             "in_flight_stops": self.counts["in_flight_stops"],
             "splice_failures": self.counts["splice_failures"],
             "replans_in_flight": self.counts["replans_in_flight"],

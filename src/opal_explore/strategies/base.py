@@ -14,7 +14,7 @@ from collections import Counter
 from typing import Any
 
 from opal_explore.belief import Belief, Decision, ReplanTriggers, Target
-from opal_explore.config import Config
+from opal_explore.config import Config, FrontierConfig
 
 
 def near_end_flight(cfg: Config, before_braking: bool) -> dict[str, Any]:
@@ -49,12 +49,18 @@ class Strategy(ABC):
         return ReplanTriggers(near_end_s=cfg.sim.near_end_s, period_s=period, lag_s=cfg.sim.decision_lag_s,
                               **near_end_flight(cfg, cfg.sim.near_end_before_braking))
 
+    def frontier_settings(self, cfg: Config) -> FrontierConfig:
+        """The frontier finder's settings this method flies with: the shared ``frontier.*``; a
+        baseline may take its original's numbers (falcon: FALCON's cluster split size). The
+        mission builds its finder, and the belief's ``cfg.frontier``, from them."""
+        return cfg.frontier
+
     def redecide_period_s(self, cfg: Config) -> float:
         """``triggers(cfg).period_s`` (the older spelling; a strategy may still override it)."""
         return self.triggers(cfg).period_s
 
     def prepare(self, cfg: Config, say=None) -> None:  # noqa: B027 - optional hook
-        """Before the mission (sim.run.explore): open what the strategy needs beyond the belief,
+        """Before the mission (evaluation.run.explore): open what the strategy needs beyond the belief,
         e.g. a model client; bad settings raise OpalInputError here, before any clock starts."""
 
     def take_charged_compute_s(self) -> float:

@@ -5,15 +5,18 @@ At every decision:
 1. Zones (``ZoneMap``, FALCON's ``getCCLCenters`` in 3-D): the box is cut into cells of at most
    ``falcon.cell_size_max_m``; on blocks of ``falcon.zone_downsample`` voxels (one sample per
    block, FALCON's ``ccl_step``), a block is free when all its voxels are known free, unknown when
-   none is occupied and some is unknown; inside each cell the free blocks and the unknown blocks
-   are split into connected zones of their own (6-connected). A zone of fewer than
-   ``falcon.min_zone_samples`` blocks is dropped, an unknown zone also when it holds less than
-   ``falcon.min_unknown_share`` of its cell's blocks. Each zone has a centre: its mean, snapped to
-   its nearest block. Kept incrementally: only the cells the mission's map-change boxes touch are
-   relabelled.
-2. Connectivity graph: zones touching across a face are neighbours (free-free, free-unknown
-   "portal", unknown-unknown); the edge cost is the grid path length between the two centres
-   inside the two zones (a search on blocks, 26-connected), cached by the (never reused) labels.
+   none is occupied and some is unknown; inside each cell the free blocks kept
+   ``falcon.free_clearance_m`` off obstacles and the unknown blocks are split into connected
+   zones of their own (6-connected). A zone of fewer than ``falcon.min_zone_samples`` blocks is
+   dropped, an unknown zone also when it holds less than ``falcon.min_unknown_share`` of its
+   cell's blocks. Each zone has a centre: its mean, snapped to its nearest block. Kept
+   incrementally: only the cells the mission's map-change boxes (grown by the clearance) touch
+   are relabelled.
+2. Connectivity graph (``updateHierarchicalGridFromVoxelMap``): a free and an unknown zone of one
+   cell ("portal", through the cell's free and unknown blocks), free zones of face-neighbour cells
+   (through their free blocks), unknown zones of face-neighbour cells (through their unknown
+   blocks); the edge cost is the grid path length between the two centres inside the two cells
+   (a search on blocks, 26-connected), cached by the (never reused) labels.
 3. Coverage-path nodes (FALCON's ``updateGridsFrontierInfo``): each frontier goes to the zone of
    its best viewpoint (a free zone; else the nearest free zone centre of the viewpoint's cell;
    else a node of its own cell at the viewpoints' mean); a free zone with frontiers is a node
@@ -38,6 +41,7 @@ At every decision:
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -46,7 +50,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from opal_explore.belief import Belief, Decision, ReplanTriggers
-from opal_explore.config import Config
+from opal_explore.config import Config, FrontierConfig
 from opal_explore.grid import block_view
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
 from opal_explore.planning.block_search import block_path_length
@@ -68,32 +72,21 @@ ZONE_UNKNOWN = 2
 
 _CELL_STRUCTURE = np.zeros((3, 3, 3, 3), dtype=bool)
 _CELL_STRUCTURE[1] = ndimage.generate_binary_structure(3, 1)  # 6-connected inside a cell, never across
+_CELL_STRUCTURE_2D = np.zeros((3, 3, 3, 3), dtype=bool)
+_CELL_STRUCTURE_2D[1, :, :, 1] = True  # the 2-D slice: 8-connected in the plane (getCCLCenters2D)
 
 
-def zone_labels(mask: np.ndarray, cell_vox: int) -> tuple[np.ndarray, int]:
+def zone_labels(mask: np.ndarray, cell_vox: int, planar: bool = False) -> tuple[np.ndarray, int]:
     """Label the connected parts of ``mask`` (bool, 3D) inside each cell of ``cell_vox`` voxels a
-    side: int32 labels (0 = outside the mask), zones never span two cells."""
+    side: int32 labels (0 = outside the mask), zones never span two cells. 6-connected, or
+    8-connected in the xy plane when ``planar`` (a one-layer slice)."""
     c = int(cell_vox)
     blocks = block_view(mask, c, fill=False, dtype=bool)
     nx, ny, nz = blocks.shape[0::2]
     cells = blocks.transpose(0, 2, 4, 1, 3, 5).reshape(nx * ny * nz, c, c, c)
-    lab, n = ndimage.label(cells, structure=_CELL_STRUCTURE)
+    lab, n = ndimage.label(cells, structure=_CELL_STRUCTURE_2D if planar else _CELL_STRUCTURE)
     lab = lab.reshape(nx, ny, nz, c, c, c).transpose(0, 3, 1, 4, 2, 5).reshape(nx * c, ny * c, nz * c)
     return lab[: mask.shape[0], : mask.shape[1], : mask.shape[2]].astype(np.int32), int(n)
-
-
-def zone_adjacency(lab: np.ndarray) -> np.ndarray:
-    """(E, 2) unique pairs of zone labels that touch across a face (both > 0)."""
-    pairs = []
-    for axis in range(3):
-        a = np.moveaxis(lab, axis, 0)
-        x, y = a[:-1].ravel(), a[1:].ravel()
-        m = (x > 0) & (y > 0) & (x != y)
-        if m.any():
-            pairs.append(np.stack([np.minimum(x[m], y[m]), np.maximum(x[m], y[m])], axis=1))
-    if not pairs:
-        return np.zeros((0, 2), dtype=np.int64)
-    return np.unique(np.concatenate(pairs), axis=0)
 
 
 def classify_blocks(state: np.ndarray, ds: int) -> tuple[np.ndarray, np.ndarray]:
@@ -106,20 +99,61 @@ def classify_blocks(state: np.ndarray, ds: int) -> tuple[np.ndarray, np.ndarray]
     return free, unk
 
 
+def clear_blocks(state: np.ndarray, ds: int, clearance_vox: float, margin: int, planar: bool = False) -> np.ndarray:
+    """Blocks of ``ds`` voxels whose every voxel lies farther than ``clearance_vox`` voxels from
+    the nearest OCCUPIED voxel (FALCON's ``isFreeInflated``: ESDF > 0.5 m). ``state`` holds
+    ``margin`` extra voxels on each side of the blocks' region (obstacles just outside count);
+    the result covers the region without them. ``planar``: the region is one voxel layer (with
+    its margin), the blocks one layer thick."""
+    occ = state == OCCUPIED
+    inner = tuple(slice(margin, s - margin) for s in state.shape)
+    if not occ.any():
+        far = np.ones(occ[inner].shape, dtype=bool)
+    else:
+        far = ndimage.distance_transform_edt(~occ)[inner] > clearance_vox
+    if planar:
+        far = np.repeat(far, ds, axis=2)
+    return block_view(far, ds, fill=True, dtype=bool).all(axis=(1, 3, 5))
+
+
+# FALCON's nearby cells (hg.cpp UniformGrid ctor, nearby_cells_ids_): the six face neighbours
+_FACE_OFFSETS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
+
+
 class ZoneMap:
     """FALCON's free and unknown zones and their connectivity graph, kept up to date
     incrementally: after a map change only the cells the change box touches are relabelled (a
-    zone never spans two cells, so a cell's zones depend on that cell's blocks alone), and only
-    the faces around them are re-scanned for adjacency. Labels are global and never reused; per
-    zone: kind (free / unknown), block count, coordinate sums, unknown count, centre block."""
+    zone never spans two cells, so a cell's zones depend on that cell's blocks alone, and the
+    clearance on the cell's blocks grown by the clearance). Labels are global and never reused;
+    per zone: kind (free / unknown), block count, coordinate sums, unknown count, centre block.
+
+    Free zones are the components of the free blocks kept ``clearance_m`` off obstacles; the
+    blocks a path may cross (``free``) are all free blocks. Edges (hg.cpp
+    ``updateHierarchicalGridFromVoxelMap``): a free zone and an unknown zone of the same cell
+    ("portal", a path through free and unknown blocks of the cell), free zones of face-neighbour
+    cells (free blocks of the two cells), unknown zones of face-neighbour cells (unknown blocks of
+    the two cells); the cost is the path length between the two centres, and a pair without a
+    path has no edge. An edge depends on its two cells' blocks only, so it is searched once, when
+    the younger of its zones appears."""
 
     def __init__(self, grid, ds: int, cell_size_m: float, min_samples: int = 1,
-                 min_unknown_share: float = 0.0):
+                 min_unknown_share: float = 0.0, clearance_m: float = 0.0, slice_z_m: float | None = None):
         self.grid = grid
         self.ds = int(ds)
+        self.clearance_vox = float(clearance_m) / grid.resolution
+        self.margin = int(math.ceil(self.clearance_vox)) + 1 if clearance_m > 0 else 0
         self.res = grid.resolution * self.ds
         self.cell = max(1, int(math.floor(cell_size_m / self.res + 1e-9)))  # cell side in blocks
+        # FALCON's 2-D variant (getCCLCenters2D): the zones of one voxel layer at slice_z_m, cells as
+        # columns; blocks are ds x ds in the plane, one layer (bshape[2] == 1), centres at the slice
+        self.planar = slice_z_m is not None
+        self.kz = int(np.clip(grid.index_of(np.array([[0.0, 0.0, slice_z_m]]))[0, 2], 0, grid.shape[2] - 1)) \
+            if self.planar else 0
+        self.z_slice = float(grid.center_of(np.array([[0, 0, self.kz]]))[0, 2]) if self.planar else 0.0
         self.bshape = tuple(int(math.ceil(s / self.ds)) for s in grid.shape)
+        if self.planar:
+            self.bshape = (self.bshape[0], self.bshape[1], 1)
+        self._src: np.ndarray | None = None  # the 2-D variant: the 3-D state its clearance reads
         self.min_samples = int(min_samples)
         self.min_unknown_share = float(min_unknown_share)
         self.lab = np.zeros(self.bshape, dtype=np.int32)
@@ -133,6 +167,7 @@ class ZoneMap:
         self.unk = np.zeros(cap, dtype=np.int64)
         self.anchor = np.zeros((cap, 3), dtype=np.int64)  # centre block (mean snapped into the zone)
         self.edges: dict[tuple[int, int], float] = {}  # (a < b) -> grid path length between centres, m
+        self.no_edge: set[tuple[int, int]] = set()  # pairs searched without a path
         self.consumed = 0  # map-change boxes already applied
         self.cells_relabelled = 0
         self.edge_searches = 0
@@ -159,14 +194,24 @@ class ZoneMap:
         else:
             new = changes[self.consumed:]
             self.consumed = len(changes)
+            if self.planar:  # only what reaches the slice or its clearance
+                new = [b for b in new if b[0][2] <= self.kz + self.margin and b[1][2] >= self.kz - self.margin]
             if not new:
                 return
             lo = np.min([np.asarray(b[0]) for b in new], axis=0)
             hi = np.max([np.asarray(b[1]) for b in new], axis=0)
+        if self.planar:  # the slice as a state ds voxels thick, so that blocks are one layer
+            self._src = state3
+            state3 = np.repeat(state3[:, :, self.kz:self.kz + 1], self.ds, axis=2)
+            lo, hi = np.array([lo[0], lo[1], 0]), np.array([hi[0], hi[1], self.ds - 1])
         self._relabel(state3, lo, hi)
 
     def _relabel(self, state3: np.ndarray, lo_vox: np.ndarray, hi_vox: np.ndarray) -> None:
         c, ds = self.cell, self.ds
+        # a block's clearance reads voxels up to the margin away: their cells change with it
+        grow = np.array([self.margin, self.margin, 0 if self.planar else self.margin])
+        lo_vox = np.maximum(np.asarray(lo_vox) - grow, 0)
+        hi_vox = np.minimum(np.asarray(hi_vox) + grow, np.asarray(state3.shape) - 1)
         bsh = np.asarray(self.bshape)
         c_lo = (np.asarray(lo_vox) // ds) // c
         c_hi = (np.asarray(hi_vox) // ds) // c
@@ -174,6 +219,17 @@ class ZoneMap:
         b1 = np.minimum((c_hi + 1) * c, bsh)
         v0, v1 = b0 * ds, np.minimum(b1 * ds, np.asarray(state3.shape))
         sub_free, sub_unk = classify_blocks(state3[v0[0]:v1[0], v0[1]:v1[1], v0[2]:v1[2]], ds)
+        zone_free = sub_free
+        if self.margin:  # the region grown by the margin, UNKNOWN outside the map
+            m = self.margin
+            src, r0, r1 = state3, v0.copy(), v1.copy()
+            if self.planar:  # the clearance is 3-D around the slice's layer (FALCON's ESDF)
+                src, r0[2], r1[2] = self._src, self.kz, self.kz + 1
+            g0, g1 = np.maximum(r0 - m, 0), np.minimum(r1 + m, np.asarray(src.shape))
+            grown = np.pad(src[g0[0]:g1[0], g0[1]:g1[1], g0[2]:g1[2]],
+                           [(int(a), int(b)) for a, b in zip(g0 - (r0 - m), (r1 + m) - g1, strict=True)],
+                           constant_values=UNKNOWN)
+            zone_free = sub_free & clear_blocks(grown, ds, self.clearance_vox, m, planar=self.planar)
         sl = tuple(slice(int(a), int(b)) for a, b in zip(b0, b1, strict=True))
         old = np.unique(self.lab[sl])
         old = old[old > 0]
@@ -184,9 +240,11 @@ class ZoneMap:
             self.kind[old] = 0
             dead = set(old.tolist())
             self.edges = {e: w for e, w in self.edges.items() if e[0] not in dead and e[1] not in dead}
+            self.no_edge = {e for e in self.no_edge if e[0] not in dead and e[1] not in dead}
         sub_lab = np.zeros(sub_free.shape, dtype=np.int32)
-        for kind, mask in ((ZONE_FREE, sub_free), (ZONE_UNKNOWN, sub_unk)):
-            lab_k, n = zone_labels(mask, c)
+        first_new = self.next_label
+        for kind, mask in ((ZONE_FREE, zone_free), (ZONE_UNKNOWN, sub_unk)):
+            lab_k, n = zone_labels(mask, c, planar=self.planar)
             base = self.next_label - 1
             self.next_label += n
             self._grow(self.next_label)
@@ -232,33 +290,50 @@ class ZoneMap:
             ls = labs[order]
             head = np.r_[True, ls[1:] != ls[:-1]]
             self.anchor[ls[head]] = coords[order[head]]
-        # faces inside the region and with its neighbours: scan the region grown by one block
-        g0, g1 = np.maximum(b0 - 1, 0), np.minimum(b1 + 1, bsh)
-        pairs = zone_adjacency(self.lab[tuple(slice(int(a), int(b)) for a, b in zip(g0, g1, strict=True))])
-        for a, b in pairs.tolist():
-            if (a, b) not in self.edges:
-                self.edges[(a, b)] = self._edge_length(a, b)
+        self._connect(first_new)
         self.cells_relabelled += int(np.prod(c_hi - c_lo + 1))
 
-    def _edge_length(self, a: int, b: int) -> float:
-        """Grid path length (m) between the centres of zones ``a`` and ``b`` inside the two zones
-        (bounded to the box of their cells)."""
+    def _connect(self, first_new: int) -> None:
+        """FALCON's edges of the zones labelled from ``first_new`` on (class docstring)."""
+        live = self.live()
+        cells = self.anchor[live] // self.cell
+        by_cell: dict[tuple[int, int, int], list[int]] = {}
+        for z, c in zip(live.tolist(), map(tuple, cells.tolist()), strict=True):
+            by_cell.setdefault(c, []).append(z)
+        for a in live[live >= first_new].tolist():
+            ca = tuple((self.anchor[a] // self.cell).tolist())
+            ka = int(self.kind[a])
+            for b in by_cell[ca]:  # portal: free and unknown of one cell
+                if int(self.kind[b]) != ka:
+                    self._edge(a, b, ca, ca, through="both")
+            for off in _FACE_OFFSETS:
+                cb = (ca[0] + off[0], ca[1] + off[1], ca[2] + off[2])
+                for b in by_cell.get(cb, ()):
+                    if int(self.kind[b]) == ka:
+                        self._edge(a, b, ca, cb, through="free" if ka == ZONE_FREE else "unknown")
+
+    def _edge(self, a: int, b: int, ca, cb, through: str) -> None:
+        """The edge a-b (its grid path length, m, inside the box of cells ``ca`` and ``cb``), when
+        not known yet and when there is a path."""
+        key = (min(a, b), max(a, b))
+        if key in self.edges or key in self.no_edge:
+            return
         c = self.cell
-        bsh = np.asarray(self.bshape)
-        ca, cb = self.anchor[a] // c, self.anchor[b] // c
-        lo = np.minimum(ca, cb) * c
-        hi = np.minimum((np.maximum(ca, cb) + 1) * c, bsh)
-        sub = self.lab[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
-        mask = (sub == a) | (sub == b)
-        nz = np.nonzero(mask)
-        m0 = np.array([int(v.min()) for v in nz])  # the search stays in the two zones' box
-        m1 = np.array([int(v.max()) + 1 for v in nz])
+        lo = np.minimum(np.asarray(ca), np.asarray(cb)) * c
+        hi = np.minimum((np.maximum(np.asarray(ca), np.asarray(cb)) + 1) * c, np.asarray(self.bshape))
+        box = tuple(slice(int(x), int(y)) for x, y in zip(lo, hi, strict=True))
+        if through == "free":
+            mask = self.free[box].copy()
+        elif through == "unknown":
+            mask = self.unknown[box].copy()
+        else:
+            mask = self.free[box] | self.unknown[box]
         self.edge_searches += 1
-        d = block_path_length(mask[m0[0]:m1[0], m0[1]:m1[1], m0[2]:m1[2]], self.anchor[a] - lo - m0,
-                              self.anchor[b] - lo - m0, self.res)
-        if not math.isfinite(d):  # touching zones are connected; keep the straight line
-            d = float(np.linalg.norm(self.anchor[a] - self.anchor[b])) * self.res
-        return d
+        d = block_path_length(mask, self.anchor[a] - lo, self.anchor[b] - lo, self.res)
+        if math.isfinite(d):
+            self.edges[key] = d
+        else:
+            self.no_edge.add(key)
 
     def path_length(self, p, q, through_unknown: bool) -> float:
         """Grid path length (m) between world points ``p`` and ``q`` on the blocks (free ones, and
@@ -278,13 +353,20 @@ class ZoneMap:
         lv = np.flatnonzero(self.count[: self.next_label])
         return lv[lv > 0]
 
+    def world(self, blocks: np.ndarray) -> np.ndarray:
+        """World xyz of block coordinates (N, 3), at the slice's height in the 2-D variant."""
+        w = (np.asarray(blocks, dtype=float) + 0.5) * self.res + self.grid.origin_array
+        if self.planar:
+            w[..., 2] = self.z_slice
+        return w
+
     def centres(self, labels: np.ndarray) -> np.ndarray:
         """World xyz of the zones' centre blocks."""
-        return (self.anchor[labels] + 0.5) * self.res + self.grid.origin_array
+        return self.world(self.anchor[labels])
 
     def centroids(self, labels: np.ndarray) -> np.ndarray:
         cnt = np.maximum(self.count[labels], 1)[:, None]
-        return (self.csum[labels] / cnt + 0.5) * self.res + self.grid.origin_array
+        return self.world(self.csum[labels] / cnt)
 
     def block_of(self, xyz) -> np.ndarray:
         b = self.grid.index_of(np.asarray(xyz, dtype=float).reshape(-1, 3)) // self.ds
@@ -302,8 +384,19 @@ class ZoneMap:
         sub = self.lab[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
         blocks = np.argwhere(sub == label) + lo
         p = (np.asarray(xyz, dtype=float) - self.grid.origin_array) / self.res - 0.5
+        if self.planar:
+            p[2] = 0.0
         k = int(np.argmin(np.sum((blocks - p) ** 2, axis=1)))
-        return (blocks[k] + 0.5) * self.res + self.grid.origin_array
+        return self.world(blocks[k])
+
+
+def zone_dimension(grid, fc) -> int:
+    """FALCON's ``map_dimension``: ``falcon.map_dimension`` when set (2 or 3), else 2 for a box at
+    most ``falcon.planar_max_height_m`` tall (one storey), 3 for a taller one."""
+    if fc.map_dimension:
+        return int(fc.map_dimension)
+    height = grid.shape[2] * grid.resolution
+    return 2 if height <= fc.planar_max_height_m + 1e-9 else 3
 
 
 def assign_frontiers(zm: ZoneMap, points: np.ndarray) -> list[int | None]:
@@ -345,6 +438,11 @@ class FalconStrategy(CountingStrategy):
                               truncate_m=fc.radius_far_m, lag_s=fc.replan_duration_s,
                               **near_end_flight(cfg, fc.near_end_before_braking))
 
+    def frontier_settings(self, cfg: Config) -> FrontierConfig:
+        """FALCON's frontier finder splits clusters at ``falcon.cluster_size_xy_m`` (2.5 m,
+        frontier_finder.yaml cluster_size_xy; FUEL's 2 m is the shared one)."""
+        return replace(cfg.frontier, split_radius_m=cfg.falcon.cluster_size_xy_m)
+
     def decide(self, belief: Belief) -> Decision:
         cfg = belief.cfg
         fc = cfg.falcon
@@ -355,7 +453,8 @@ class FalconStrategy(CountingStrategy):
             return finish(rec)
         if self.zones is None or belief.map_changes is None:
             self.zones = ZoneMap(grid, int(fc.zone_downsample), fc.cell_size_max_m,
-                                 fc.min_zone_samples, fc.min_unknown_share)
+                                 fc.min_zone_samples, fc.min_unknown_share, fc.free_clearance_m,
+                                 slice_z_m=grid.origin[2] + fc.slice_height_m if zone_dimension(grid, fc) == 2 else None)
         zm = self.zones
         zm.sync(omap.state.reshape(grid.shape), belief.map_changes)
         pos = np.asarray(belief.pose.xyz, dtype=float)
@@ -543,7 +642,8 @@ class FalconStrategy(CountingStrategy):
         grid = belief.omap.grid
         pos = np.asarray(belief.pose.xyz, dtype=float)
         best_cost = falcon_path_cost(best_len[local], pts[:, 2] - pos[2], belief.pose.yaw, best_yaw[local],
-                                     vcfg, fc.z_speed_mps)
+                                     vcfg, fc.z_speed_mps,  # FALCON: no velocity here (the ablation: with it)
+                                     velocity=belief.velocity if fc.sop_drone_velocity else None, direction=pts - pos)
         # frontier -> frontier and frontier -> chain node lengths: one bounded search per frontier
         ff = np.zeros((m, m))
         fc_len = np.zeros((m, len(ch)))
@@ -600,16 +700,22 @@ class FalconStrategy(CountingStrategy):
         in FALCON's seconds (``falcon_path_cost``): the first with the searched length and the
         drone's velocity, the later ones straight (FALCON: A* through unknown space), the last to
         the node without a yaw term (FALCON's there turns to yaw 0 of the world frame: a
-        frame-dependent cost, left out)."""
+        frame-dependent cost, left out). A layer skips the candidates nearer the drone than
+        ``falcon.min_candidate_dist_m`` unless that leaves none (getViewpointsInfo). Returns each
+        refined frontier's choice as an index into its ``cands``."""
         cfg = belief.cfg
         vcfg, zs, far = cfg.vehicle, cfg.falcon.z_speed_mps, cfg.falcon.far_cost_m
         v = vcfg.v_max_mps
         pos = np.asarray(belief.pose.xyz, dtype=float)
-        layers_p = [vp_all[starts[k]:starts[k + 1]] for k in refined]
-        layers_y = [np.array([fronts[k].viewpoints[i].yaw for i in cands[k]]) for k in refined]
+        keep = []
+        for k in refined:
+            near = np.linalg.norm(vp_all[starts[k]:starts[k + 1]] - pos, axis=1) < cfg.falcon.min_candidate_dist_m
+            keep.append(np.flatnonzero(~near) if not near.all() else np.arange(len(near)))
+        layers_p = [vp_all[starts[k] + kp] for k, kp in zip(refined, keep, strict=True)]
+        layers_y = [np.array([fronts[k].viewpoints[cands[k][i]].yaw for i in kp]) for k, kp in zip(refined, keep, strict=True)]
         k0 = refined[0]
         p0 = layers_p[0]
-        first = falcon_path_cost(vp_len[starts[k0]:starts[k0 + 1]], p0[:, 2] - pos[2], belief.pose.yaw, layers_y[0],
+        first = falcon_path_cost(vp_len[starts[k0] + keep[0]], p0[:, 2] - pos[2], belief.pose.yaw, layers_y[0],
                                  vcfg, zs, velocity=belief.velocity, direction=p0 - pos)
         if not np.isfinite(first).any():
             first = far + np.linalg.norm(p0 - pos, axis=1) / v
@@ -623,11 +729,12 @@ class FalconStrategy(CountingStrategy):
         last = (falcon_path_cost(np.linalg.norm(pl - end_pos, axis=1), end_pos[2] - pl[:, 2], 0.0, 0.0, vcfg, zs)
                 if end_pos is not None else np.zeros(len(pl)))
         choice, _ = layered_path(first, hops, last)
-        return choice
+        return [int(kp[c]) for kp, c in zip(keep, choice, strict=True)]
 
     def summary(self) -> dict[str, Any]:
         out = super().summary()
         if self.zones is not None:
+            out["zone_dimension"] = 2 if self.zones.planar else 3
             out["zone_cells_relabelled"] = self.zones.cells_relabelled
             out["zone_edge_searches"] = self.zones.edge_searches
         return out
