@@ -495,3 +495,5 @@ def test_zone_dimension_follows_the_box_unless_set():
     assert zone_dimension(two, make_config(sets=["falcon.planar_max_height_m=6.5"]).falcon) == 2
     with pytest.raises(OpalInputError, match="falcon.map_dimension"):
         make_config(sets=["falcon.map_dimension=4"])
+    with pytest.raises(OpalInputError, match="sop_exact_max_frontiers must be at most 16"):
+        make_config(sets=["falcon.sop_exact_max_frontiers=17"])

@@ -280,6 +280,7 @@ class OracleConfig:
     keep_tried_panoramas: bool = False  # keep the panoramas of rejected swap poses (memory against renders)
 
 
+SOP_DP_MAX_FRONTIERS = 16  # planning/sop.py: the exact SOP's tables hold 2^m x (m + 1) costs a stage (9 MB at 16)
 LLM_PROVIDERS = ("gemini", "openai")  # llm.provider
 LLM_ON_ERROR = ("fallback", "fail")  # llm.on_error
 
@@ -513,6 +514,9 @@ class Config:
             v = getattr(getattr(self, sec), key)
             if not (math.isfinite(v) and v >= 0):
                 raise OpalInputError(f"setting {name} must be a non-negative number, got {v!r}")
+        if self.falcon.sop_exact_max_frontiers > SOP_DP_MAX_FRONTIERS:
+            raise OpalInputError(f"setting falcon.sop_exact_max_frontiers must be at most {SOP_DP_MAX_FRONTIERS} "
+                                 f"(the exact SOP's subset tables), got {self.falcon.sop_exact_max_frontiers!r}")
         if self.falcon.map_dimension not in (0, 2, 3):
             raise OpalInputError(f"setting falcon.map_dimension must be 0 (by the box), 2 or 3, "
                                  f"got {self.falcon.map_dimension!r}")

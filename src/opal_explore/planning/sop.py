@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from opal_explore.config import TspConfig
+from opal_explore.config import SOP_DP_MAX_FRONTIERS, TspConfig
 from opal_explore.planning.tsp import lkh_integers, nearest_neighbour_order
 
 
@@ -195,7 +195,7 @@ def solve_chain_sop(first: np.ndarray, pair: np.ndarray, f_chain: np.ndarray, se
     m, L = f_chain.shape
     if m == 0 or L == 0:
         raise ValueError("need at least one frontier and one chain node")
-    if m > 16:
+    if m > SOP_DP_MAX_FRONTIERS:
         raise ValueError(f"{m} frontiers: too many for the subset DP")
     size = 1 << m
     full = size - 1
