@@ -250,11 +250,11 @@ def hit_in_cell(code, base, r, q, k1, k2, k0, s_min, sw):
 
 # one kernel, long: the rows of one cell span share a dozen running indices that a split would pass back and forth
 @njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
-def sweep_run(code, bits, col, base, q, lo, hi, c, height, width, k0, s_min, sw, out, n_nv):
+def sweep_run(code, bits, col, base, q, lo, hi, c, height, k0, s_min, sw, out, n_nv):
     """Rows ``lo..hi`` (consecutive, less than a voxel apart, crossing cell ``q`` of image
     column ``c``): record the rows that hit something in the cell and append the runs of rows
     that go on to ``nv_lo, nv_hi``; returns the new number of runs. Undecidable rows go to the
-    plain walk (``fallback``). ``out``: :func:`sweep_rays`' ``s_hit_out, flat_out, face_out``;
+    plain walk (``fallback``). ``out``: the hits ``(s, flat, face)`` in the sweep's order (``sw.out_*``);
     the hits also go to ``sw.hit_*, sw.ent_*``. ``bits``: :func:`ray_bits` of the scene, ``col``
     the cell's grid column (``base = col * nz``).
 
@@ -347,10 +347,9 @@ def sweep_run(code, bits, col, base, q, lo, hi, c, height, width, k0, s_min, sw,
                 if not certain:
                     fallback[r] = True
                 elif found:
-                    rp = row * width + c  # the camera's order
-                    s_hit_out[rp] = s
-                    flat_out[rp] = f
-                    face_out[rp] = fc
+                    s_hit_out[r] = s
+                    flat_out[r] = f
+                    face_out[r] = fc
                     done[row] = True
                     ent_q[r] = q
                     ent_k[r] = kin[row]
@@ -407,7 +406,9 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
 
     ``cam = (slope_step, height, width, s_min, s_max, ray_norms, depth_scale)``: the camera's
     column slopes, image size, range (voxel units), each pixel's ray norm and ``resolution /
-    norm`` (camera order). ``sw``: :class:`~opal_explore.raywalk.SweepArrays` (the body rays in
+    norm``, in the sweep's order (:meth:`~opal_explore.raywalk.SweepWork.sweep_order`). The
+    hits are found and kept in the sweep's order (``sw.out_*``: each column's rows side by
+    side, as its other per-ray arrays) and written to the camera's order at the end. ``sw``: :class:`~opal_explore.raywalk.SweepArrays` (the body rays in
     the sweep's order; ``fresh``: ``dirs, tm0, td, ad`` already hold this pose's rays). Each
     ray's stop at ``s_max`` (``stop_*``) and the cell, k index, entry and exit parameter of the
     voxel the sweep hits (``hit_*``, ``hit_q = -1`` if none) are kept there for the map
@@ -429,6 +430,7 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
     cos_yaw, sin_yaw = yaw
     slope_step, height, width, s_min, s_max, ray_norms, depth_scale = cam
     s_hit_out, flat_out, face_out, depth_out = out
+    s_hit_sw, flat_sw, face_sw = sw.out_s, sw.out_flat, sw.out_face  # the sweep's order
     integrate, inv_res, s_hit_max, mark, touched = rec
     rays, dirs, s_end, fallback, ifb = sw.rays, sw.dirs, sw.s_end, sw.fallback, sw.ifb
     c_i, c_j, x_ax, x_n, tm0, td = sw.c_i, sw.c_j, sw.x_ax, sw.x_n, sw.tm0, sw.td
@@ -438,9 +440,9 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
     ent_q, ent_k = sw.ent_q, sw.ent_k
     n_rays = rays.shape[1]
     for r in range(n_rays):
-        s_hit_out[r] = 0.0
-        flat_out[r] = -1
-        face_out[r] = 3
+        s_hit_sw[r] = 0.0
+        flat_sw[r] = -1
+        face_sw[r] = 3
         s_end[r] = s_max
         fallback[r] = False
         stop_q[r] = -1
@@ -460,7 +462,7 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
     i0 = int(math.floor(gx))
     j0 = int(math.floor(gy))
     k0 = int(math.floor(gz))
-    hits = (s_hit_out, flat_out, face_out)
+    hits = (s_hit_sw, flat_sw, face_sw)
     for c in range(n_cols):
         ok = slope_step[c] >= 0.0 and column_ok(c, height, cos_yaw, sin_yaw, sw)
         q_top = -1
@@ -509,8 +511,8 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
                         p += 1
                     while cur <= end:  # rows more than a voxel apart here (single): a run each
                         last = cur if single else end
-                        n_nv = sweep_run(code, bits, col, base, q, cur, last, c, height, width,
-                                         k0, s_min, sw, hits, n_nv)
+                        n_nv = sweep_run(code, bits, col, base, q, cur, last, c, height, k0,
+                                         s_min, sw, hits, n_nv)
                         cur = last + 1
                     cur = nxt
             for a in range(n_nv):
@@ -541,10 +543,9 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
                 if not certain:
                     fallback[r] = True
                 elif found:
-                    rp = row * width + c
-                    s_hit_out[rp] = s
-                    flat_out[rp] = f
-                    face_out[rp] = fc
+                    s_hit_sw[r] = s
+                    flat_sw[r] = f
+                    face_sw[r] = fc
                     if f >= 0:
                         hit_q[r] = q
                         hit_k[r] = f - base
@@ -559,13 +560,12 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
                 r = c * height + row
                 if fallback[r] or ifb[r]:
                     continue
-                rp = row * width + c
                 q = ent_q[r]
-                is_hit = flat_out[rp] >= 0
+                is_hit = flat_sw[r] >= 0
                 if is_hit:
                     k2 = hit_k[r]
-                    d32 = np.float32(s_hit_out[rp] * depth_scale[rp])
-                    se, ends = ray_end(d32, ray_norms[rp], inv_res, s_max, s_hit_max)
+                    d32 = np.float32(s_hit_sw[r] * depth_scale[r])
+                    se, ends = ray_end(d32, ray_norms[r], inv_res, s_max, s_hit_max)
                     ok = ends and hit_lo[r] + EPS_T < se < hit_hi[r] - EPS_T
                 else:  # no return: to its stop at s_max
                     k2 = k_last[row]
@@ -580,18 +580,23 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
                 for _ in range(abs(k2 - k1) + 1):  # not range(k1, k2 + sz, sz): a division
                     n_t = touch(base + kk, is_hit and kk == k2, mark, touched, n_t)
                     kk += sz
-    for row in range(height):  # the rest by the plain walk (its jumps change no bit of it)
-        for c in range(width):
-            r = c * height + row
-            if fallback[r]:
-                s, f, fc = cast_one(code, shape, g, dirs[0, r], dirs[1, r],
-                                    dirs[2, r], s_min, s_max, True)
-                rp = row * width + c
-                s_hit_out[rp] = s
-                flat_out[rp] = f
-                face_out[rp] = fc
-    for r in range(n_rays):  # the camera's order
-        depth_out[r] = np.float32(s_hit_out[r] * depth_scale[r])
+    for r in range(n_rays):  # the rest by the plain walk (its jumps change no bit of it)
+        if fallback[r]:
+            s, f, fc = cast_one(code, shape, g, dirs[0, r], dirs[1, r], dirs[2, r], s_min,
+                                s_max, True)
+            s_hit_sw[r] = s
+            flat_sw[r] = f
+            face_sw[r] = fc
+    r = 0
+    for c in range(width):  # to the camera's order
+        for row in range(height):
+            rp = row * width + c
+            s = s_hit_sw[r]
+            s_hit_out[rp] = s
+            flat_out[rp] = flat_sw[r]
+            face_out[rp] = face_sw[r]
+            depth_out[rp] = np.float32(s * depth_scale[r])
+            r += 1
     return n_t
 
 
@@ -672,7 +677,7 @@ def cast_pose(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: floa
     depth = np.empty((camera.height_px, camera.width_px), dtype=np.float32)
     mark, touched, s_hit_max = _NO_RECORD if record is None else record
     cam = (camera.column_slope_step, camera.height_px, camera.width_px, min_range_m / res,
-           max_range_m / res, camera.ray_norms, w.depth_scale(res, camera.ray_norms))
+           max_range_m / res, w.sweep_norms(camera.ray_norms), w.depth_scale(res, camera.ray_norms))
     n_t = sweep_rays(code, ray_bits(scene), shape, gt, yaw, cam, fresh, w.arrays, (s_hit, flat, face, depth.reshape(-1)),
                      (record is not None, 1.0 / res, float(s_hit_max), mark, touched))
     w.stops_key = w.pose_key + (max_range_m / res,)
