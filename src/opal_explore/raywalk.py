@@ -266,6 +266,15 @@ class SweepWork:
         return self.pose_key is not None and self.stops_key == self.pose_key + (s_max,)
 
 
+def grid_coords(grid, pose) -> tuple[float, float, float]:
+    """The position of ``pose`` (``x, y, z``) in grid coordinates ``(p - origin) / resolution``
+    of ``grid`` (a ``GridSpec``), as floats: the very values of the array expression, without
+    its cost every frame."""
+    o, res = grid.origin, grid.resolution
+    return ((float(pose.x) - float(o[0])) / res, (float(pose.y) - float(o[1])) / res,
+            (float(pose.z) - float(o[2])) / res)
+
+
 def sweep_work(camera, shape) -> SweepWork:
     """The :class:`SweepWork` of ``camera`` (a ``sensing.CameraModel``) for grids of ``shape``
     (made on first use, kept on the camera)."""

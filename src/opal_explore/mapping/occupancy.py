@@ -22,7 +22,7 @@ from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping import kernels
 from opal_explore.mapping.kernels import FREE, OCCUPIED, UNKNOWN, MapArrays, MapModel
-from opal_explore.raywalk import HIT_INSET_VOX, sweep_work
+from opal_explore.raywalk import HIT_INSET_VOX, grid_coords, sweep_work
 
 __all__ = ["FREE", "OCCUPIED", "UNKNOWN", "OccupancyMap", "Update", "clearance_ball", "logit"]
 
@@ -166,10 +166,11 @@ class OccupancyMap:
             return Update(None, None, newly, self.n_known)
         return Update(box[:3].copy(), box[3:].copy(), newly, self.n_known)
 
+    _EMPTY_BOX = np.array([np.iinfo(np.int64).max] * 3 + [-1] * 3, dtype=np.int64)
+
     @staticmethod
     def _empty_box() -> np.ndarray:
-        big = np.iinfo(np.int64).max
-        return np.array([big, big, big, -1, -1, -1], dtype=np.int64)
+        return OccupancyMap._EMPTY_BOX.copy()
 
     def integrate(self, camera: CameraModel, pose: Pose, depth: np.ndarray) -> Update:
         """Fuse one depth frame taken from ``pose`` (camera at the body origin).
@@ -187,7 +188,7 @@ class OccupancyMap:
         res = self.grid.resolution
         s_max = camera.max_range_m / res
         touched, newly = self._frame_arrays(camera)
-        g = (np.array([pose.x, pose.y, pose.z], dtype=np.float64) - self.grid.origin_array) / res
+        g = grid_coords(self.grid, pose)
         c, s = math.cos(pose.yaw), math.sin(pose.yaw)
         w = sweep_work(camera, self.shape)
         fresh = w.start(g, c, s)
@@ -196,7 +197,7 @@ class OccupancyMap:
         cam = (camera.ray_norms, camera.column_slope_step, camera.height_px, camera.width_px,
                1.0 / res, s_max, self.s_hit_max(camera))
         _, n_new = kernels.integrate_frame(
-            (float(g[0]), float(g[1]), float(g[2])), (c, s), d, cam, w.arrays, (fresh, rendered),
+            g, (c, s), d, cam, w.arrays, (fresh, rendered),
             touched, self.arrays(box, newly), self.model)
         self.n_known += int(n_new)
         return self._update(box, newly[:n_new].copy())
@@ -232,7 +233,7 @@ class OccupancyMap:
         sweep left over, apply the frame's record, return the update :meth:`integrate` gives
         for ``depth``."""
         res = self.grid.resolution
-        g = (np.array([pose.x, pose.y, pose.z], dtype=np.float64) - self.grid.origin_array) / res
+        g = grid_coords(self.grid, pose)
         w = sweep_work(camera, self.shape)
         if not w.is_pose(g, math.cos(pose.yaw), math.sin(pose.yaw)):
             raise RuntimeError("finish_swept: the camera's last sweep was taken from another pose")
@@ -241,7 +242,7 @@ class OccupancyMap:
         cam = (camera.ray_norms, camera.height_px, camera.width_px, 1.0 / res,
                camera.max_range_m / res, self.s_hit_max(camera))
         _, n_new = kernels.finish_swept_frame(
-            (float(g[0]), float(g[1]), float(g[2])), w.dirs, depth.reshape(-1), cam, w.fallback,
+            g, w.dirs, depth.reshape(-1), cam, w.fallback,
             w.ifb, touched, n_touched, self.arrays(box, newly), self.model)
         self.n_known += int(n_new)
         return self._update(box, newly[:n_new].copy())

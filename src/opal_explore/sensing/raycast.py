@@ -35,6 +35,7 @@ from opal_explore.raywalk import (
     column_ok,
     column_path,
     column_stops,
+    grid_coords,
     order_rows,
     ray_end,
     ray_setup,
@@ -660,20 +661,19 @@ def cast_pose(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: floa
     grid = scene.grid
     code = ray_code(scene)
     res = grid.resolution
-    g = (np.array([pose.x, pose.y, pose.z], dtype=np.float64) - grid.origin_array) / res
+    gt = grid_coords(grid, pose)
     n = unit_dirs.shape[0]
     s_hit = np.empty(n, dtype=np.float64)
     flat = np.empty(n, dtype=np.int64)
     face = np.empty(n, dtype=np.int8)
     shape = tuple(int(v) for v in grid.shape)
-    gt = (float(g[0]), float(g[1]), float(g[2]))
     yaw = (math.cos(pose.yaw), math.sin(pose.yaw))
     if camera is None:
         cast_rays(code, shape, gt, yaw, unit_dirs, (min_range_m / res, max_range_m / res),
                   (s_hit, flat, face))
         return s_hit, flat, face, None, 0
     w = sweep_work(camera, grid.shape)
-    fresh = w.start(g, *yaw)
+    fresh = w.start(gt, *yaw)
     depth = np.empty((camera.height_px, camera.width_px), dtype=np.float32)
     mark, touched, s_hit_max = _NO_RECORD if record is None else record
     cam = (camera.column_slope_step, camera.height_px, camera.width_px, min_range_m / res,
