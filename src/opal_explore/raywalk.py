@@ -318,7 +318,7 @@ def ray_end(d, norm, inv_res, s_max, s_hit_max):
     return s_max, False
 
 
-@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def count_events(t, t_exact, strict, tm0, td, ad):
     """Events of one walk axis (parameters ``tm0 + n·td``, n >= 0) processed before parameter
     ``t``: those ``<= t`` (``< t`` when ``strict``). Returns ``(count, certain)``; ``certain``

@@ -416,7 +416,8 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
     integration of this pose (:func:`~opal_explore.raywalk.column_stops`), and so is the k index
     at which each ray enters the cell it stops in (``ent_k`` of cell ``ent_q``, -1 if unknown).
     ``out = (s_hit, flat, face, depth)``, camera order: the hit parameter, voxel and face, and
-    the frame's z-depth in metres, float32 (``s_hit * depth_scale``).
+    the frame's z-depth in metres, float32 (``s_hit * depth_scale``); empty hit arrays: the
+    depth alone.
 
     ``rec = (integrate, inv_res, s_hit_max, mark, touched)``: with ``integrate``, the sweep also
     records the map integration of that depth frame (:func:`~opal_explore.mapping.kernels.
@@ -589,14 +590,16 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
             flat_sw[r] = f
             face_sw[r] = fc
     r = 0
+    hits_out = s_hit_out.shape[0] == n_rays  # else the depth alone
     for c in range(width):  # to the camera's order
         for row in range(height):
             rp = row * width + c
             s = s_hit_sw[r]
-            s_hit_out[rp] = s
-            flat_out[rp] = flat_sw[r]
-            face_out[rp] = face_sw[r]
             depth_out[rp] = np.float32(s * depth_scale[r])
+            if hits_out:
+                s_hit_out[rp] = s
+                flat_out[rp] = flat_sw[r]
+                face_out[rp] = face_sw[r]
             r += 1
     return n_t
 
@@ -651,18 +654,19 @@ _NO_RECORD = (np.zeros(1, dtype=np.uint8), np.zeros(1, dtype=np.int64), 0.0)  # 
 
 def cast_pose(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: float,
           max_range_m: float, camera: CameraModel | None = None,
-          record: tuple[np.ndarray, np.ndarray, float] | None = None
+          record: tuple[np.ndarray, np.ndarray, float] | None = None, hits: bool = True
           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, int]:
     """First hits of ``unit_dirs`` from one pose: ``(s_hit, flat, face, depth, n_touched)`` per
     ray. With the ``camera`` whose depth rays these are, by column sweeps (:func:`sweep_rays`;
     ``depth`` the (H, W) frame), recording the map integration of the frame if ``record =
     (mark, touched, s_hit_max)`` is given (``n_touched``, see ``sim/sensor.py``); else by walks
-    with jumps (:func:`cast_rays`; no depth)."""
+    with jumps (:func:`cast_rays`; no depth). ``hits=False`` (with a camera): the depth alone,
+    ``s_hit, flat, face`` empty."""
     grid = scene.grid
     code = ray_code(scene)
     res = grid.resolution
     gt = grid_coords(grid, pose)
-    n = unit_dirs.shape[0]
+    n = unit_dirs.shape[0] if hits or camera is None else 0
     s_hit = np.empty(n, dtype=np.float64)
     flat = np.empty(n, dtype=np.int64)
     face = np.empty(n, dtype=np.int8)
@@ -692,7 +696,7 @@ def render_depth(scene: Scene, camera: CameraModel, pose: Pose) -> np.ndarray:
     voxel (see :data:`HIT_INSET_VOX`).
     """
     return cast_pose(scene, pose, camera.unit_dirs, camera.min_range_m, camera.max_range_m,
-                 camera)[3]
+                 camera, hits=False)[3]
 
 
 def render_hits(scene: Scene, camera: CameraModel, pose: Pose) -> np.ndarray:
