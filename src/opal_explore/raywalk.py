@@ -127,8 +127,7 @@ class SweepArrays(NamedTuple):
     """The column sweeps' arrays for one camera and grid shape (:class:`SweepWork`). Per ray, in
     the sweep's order (column by column: the camera's ray ``row * width + c`` at
     ``c * height + row``): ``rays`` (body-frame unit rays), ``dirs`` (yawed), ``tm0, td, ad``
-    (walk starts), all ``(3, n)``; the renderer's hits ``out_s, out_flat, out_face`` (written
-    to the camera's order at the end of a sweep); ``s_end``, ``hit``, ``fallback`` (to the plain walk),
+    (walk starts), all ``(3, n)``; ``s_end``, ``hit``, ``fallback`` (to the plain walk),
     ``ifb`` (left by the fused sweep to the map's walk), and the renderer's stops and hits kept
     for the map integration of the same pose (``stop_*``, ``hit_*``, ``ent_*``, see
     :func:`column_stops`). Per cell of a column's path: ``c_i .. x_n`` (:func:`column_path`),
@@ -139,9 +138,6 @@ class SweepArrays(NamedTuple):
     tm0: np.ndarray
     td: np.ndarray
     ad: np.ndarray
-    out_s: np.ndarray
-    out_flat: np.ndarray
-    out_face: np.ndarray
     s_end: np.ndarray
     hit: np.ndarray
     fallback: np.ndarray
@@ -179,26 +175,18 @@ class SweepArrays(NamedTuple):
     ent_k: np.ndarray
 
 
-def sweep_order(a: np.ndarray, height: int, width: int) -> np.ndarray:
-    """A per-ray array of a camera ``(height * width, ...)`` in the camera's order (row by row)
-    in the sweep's (column by column); any other length stays as it is (no sweeps)."""
-    if a.shape[0] != height * width:
-        return a
-    return a.reshape(height, width, *a.shape[1:]).swapaxes(0, 1).reshape(a.shape)
-
-
 def sweep_arrays(unit_dirs: np.ndarray, height: int, width: int,
                  shape: tuple[int, int, int]) -> SweepArrays:
     """Fresh :class:`SweepArrays` for a camera's rays ``unit_dirs`` (camera order) on a grid."""
     nx, ny, _ = shape
     n = unit_dirs.shape[0]
-    unit_dirs = sweep_order(unit_dirs, height, width)
+    if n == height * width:  # else the camera's order (no sweeps)
+        unit_dirs = unit_dirs.reshape(height, width, 3).transpose(1, 0, 2).reshape(-1, 3)
     i64 = np.int64
     n_path, n_rows = nx + ny + 3, height + 2
     return SweepArrays(
         rays=np.ascontiguousarray(unit_dirs.T, dtype=np.float64),
         dirs=np.empty((3, n)), tm0=np.empty((3, n)), td=np.empty((3, n)), ad=np.empty((3, n)),
-        out_s=np.empty(n), out_flat=np.empty(n, dtype=i64), out_face=np.empty(n, dtype=np.int8),
         s_end=np.empty(n), hit=np.zeros(n, dtype=np.bool_), fallback=np.zeros(n, dtype=np.bool_),
         ifb=np.zeros(n, dtype=np.bool_),
         **{f: np.empty(n_path, dtype=i64) for f in ("c_i", "c_j", "e_ax", "e_n", "x_ax", "x_n",
@@ -222,10 +210,8 @@ class SweepWork:
     def __init__(self, unit_dirs: np.ndarray, height: int, width: int,
                  shape: tuple[int, int, int]):
         self.arrays = sweep_arrays(unit_dirs, height, width, shape)
-        self.height, self.width = height, width
         self._scale_res: float | None = None
         self._scale = np.empty(0)
-        self._norms: np.ndarray | None = None
         self.pose_key: tuple[float, ...] | None = None
         self.stops_key: tuple[float, ...] | None = None  # pose and s_max of the stops
 
@@ -235,20 +221,11 @@ class SweepWork:
         return getattr(self.arrays, name)
 
     def depth_scale(self, res: float, ray_norms: np.ndarray) -> np.ndarray:
-        """``res / ray_norms`` in the sweep's order (:func:`sweep_order`): a ray parameter
-        (voxel units) times this is its z-depth."""
+        """``res / ray_norms``: a ray parameter (voxel units) times this is its z-depth."""
         if self._scale_res != res:
-            self._scale = np.ascontiguousarray(sweep_order(res / ray_norms, self.height, self.width),
-                                               dtype=np.float64)
+            self._scale = np.ascontiguousarray(res / ray_norms, dtype=np.float64)
             self._scale_res = res
         return self._scale
-
-    def sweep_norms(self, ray_norms: np.ndarray) -> np.ndarray:
-        """The camera's ``ray_norms`` in the sweep's order (made once)."""
-        if self._norms is None:
-            self._norms = np.ascontiguousarray(sweep_order(ray_norms, self.height, self.width),
-                                               dtype=np.float64)
-        return self._norms
 
     def is_pose(self, g: np.ndarray, cos_yaw: float, sin_yaw: float) -> bool:
         """Whether the walk starts are this pose's (grid coordinates ``g``, yaw cosine and sine)."""
@@ -306,7 +283,7 @@ def touch(v, is_hit, mark, touched, n_t):
     return n_t
 
 
-@njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
+@njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def ray_end(d, norm, inv_res, s_max, s_hit_max):
     """Where the map integration ends a ray of depth ``d`` (metres, its pixel's ray of norm
     ``norm``): ``(s_end, hit)`` in voxel units. A depth > 0 whose ray is no longer than

@@ -251,11 +251,11 @@ def hit_in_cell(code, base, r, q, k1, k2, k0, s_min, sw):
 
 # one kernel, long: the rows of one cell span share a dozen running indices that a split would pass back and forth
 @njit(cache=True, nogil=True, _nrt=False, forceinline=True, no_cpython_wrapper=True)
-def sweep_run(code, bits, col, base, q, lo, hi, c, height, k0, s_min, sw, out, n_nv):
+def sweep_run(code, bits, col, base, q, lo, hi, c, height, width, k0, s_min, sw, out, n_nv):
     """Rows ``lo..hi`` (consecutive, less than a voxel apart, crossing cell ``q`` of image
     column ``c``): record the rows that hit something in the cell and append the runs of rows
     that go on to ``nv_lo, nv_hi``; returns the new number of runs. Undecidable rows go to the
-    plain walk (``fallback``). ``out``: the hits ``(s, flat, face)`` in the sweep's order (``sw.out_*``);
+    plain walk (``fallback``). ``out``: :func:`sweep_rays`' ``s_hit_out, flat_out, face_out``;
     the hits also go to ``sw.hit_*, sw.ent_*``. ``bits``: :func:`ray_bits` of the scene, ``col``
     the cell's grid column (``base = col * nz``).
 
@@ -348,9 +348,10 @@ def sweep_run(code, bits, col, base, q, lo, hi, c, height, k0, s_min, sw, out, n
                 if not certain:
                     fallback[r] = True
                 elif found:
-                    s_hit_out[r] = s
-                    flat_out[r] = f
-                    face_out[r] = fc
+                    rp = row * width + c  # the camera's order
+                    s_hit_out[rp] = s
+                    flat_out[rp] = f
+                    face_out[rp] = fc
                     done[row] = True
                     ent_q[r] = q
                     ent_k[r] = kin[row]
@@ -407,17 +408,14 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
 
     ``cam = (slope_step, height, width, s_min, s_max, ray_norms, depth_scale)``: the camera's
     column slopes, image size, range (voxel units), each pixel's ray norm and ``resolution /
-    norm``, in the sweep's order (:meth:`~opal_explore.raywalk.SweepWork.sweep_order`). The
-    hits are found and kept in the sweep's order (``sw.out_*``: each column's rows side by
-    side, as its other per-ray arrays) and written to the camera's order at the end. ``sw``: :class:`~opal_explore.raywalk.SweepArrays` (the body rays in
+    norm`` (camera order). ``sw``: :class:`~opal_explore.raywalk.SweepArrays` (the body rays in
     the sweep's order; ``fresh``: ``dirs, tm0, td, ad`` already hold this pose's rays). Each
     ray's stop at ``s_max`` (``stop_*``) and the cell, k index, entry and exit parameter of the
     voxel the sweep hits (``hit_*``, ``hit_q = -1`` if none) are kept there for the map
     integration of this pose (:func:`~opal_explore.raywalk.column_stops`), and so is the k index
     at which each ray enters the cell it stops in (``ent_k`` of cell ``ent_q``, -1 if unknown).
     ``out = (s_hit, flat, face, depth)``, camera order: the hit parameter, voxel and face, and
-    the frame's z-depth in metres, float32 (``s_hit * depth_scale``); empty hit arrays: the
-    depth alone.
+    the frame's z-depth in metres, float32 (``s_hit * depth_scale``).
 
     ``rec = (integrate, inv_res, s_hit_max, mark, touched)``: with ``integrate``, the sweep also
     records the map integration of that depth frame (:func:`~opal_explore.mapping.kernels.
@@ -432,7 +430,6 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
     cos_yaw, sin_yaw = yaw
     slope_step, height, width, s_min, s_max, ray_norms, depth_scale = cam
     s_hit_out, flat_out, face_out, depth_out = out
-    s_hit_sw, flat_sw, face_sw = sw.out_s, sw.out_flat, sw.out_face  # the sweep's order
     integrate, inv_res, s_hit_max, mark, touched = rec
     rays, dirs, s_end, fallback, ifb = sw.rays, sw.dirs, sw.s_end, sw.fallback, sw.ifb
     c_i, c_j, x_ax, x_n, tm0, td = sw.c_i, sw.c_j, sw.x_ax, sw.x_n, sw.tm0, sw.td
@@ -442,9 +439,9 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
     ent_q, ent_k = sw.ent_q, sw.ent_k
     n_rays = rays.shape[1]
     for r in range(n_rays):
-        s_hit_sw[r] = 0.0
-        flat_sw[r] = -1
-        face_sw[r] = 3
+        s_hit_out[r] = 0.0
+        flat_out[r] = -1
+        face_out[r] = 3
         s_end[r] = s_max
         fallback[r] = False
         stop_q[r] = -1
@@ -464,7 +461,7 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
     i0 = int(math.floor(gx))
     j0 = int(math.floor(gy))
     k0 = int(math.floor(gz))
-    hits = (s_hit_sw, flat_sw, face_sw)
+    hits = (s_hit_out, flat_out, face_out)
     for c in range(n_cols):
         ok = slope_step[c] >= 0.0 and column_ok(c, height, cos_yaw, sin_yaw, sw)
         q_top = -1
@@ -513,8 +510,8 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
                         p += 1
                     while cur <= end:  # rows more than a voxel apart here (single): a run each
                         last = cur if single else end
-                        n_nv = sweep_run(code, bits, col, base, q, cur, last, c, height, k0,
-                                         s_min, sw, hits, n_nv)
+                        n_nv = sweep_run(code, bits, col, base, q, cur, last, c, height, width,
+                                         k0, s_min, sw, hits, n_nv)
                         cur = last + 1
                     cur = nxt
             for a in range(n_nv):
@@ -545,9 +542,10 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
                 if not certain:
                     fallback[r] = True
                 elif found:
-                    s_hit_sw[r] = s
-                    flat_sw[r] = f
-                    face_sw[r] = fc
+                    rp = row * width + c
+                    s_hit_out[rp] = s
+                    flat_out[rp] = f
+                    face_out[rp] = fc
                     if f >= 0:
                         hit_q[r] = q
                         hit_k[r] = f - base
@@ -562,12 +560,13 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
                 r = c * height + row
                 if fallback[r] or ifb[r]:
                     continue
+                rp = row * width + c
                 q = ent_q[r]
-                is_hit = flat_sw[r] >= 0
+                is_hit = flat_out[rp] >= 0
                 if is_hit:
                     k2 = hit_k[r]
-                    d32 = np.float32(s_hit_sw[r] * depth_scale[r])
-                    se, ends = ray_end(d32, ray_norms[r], inv_res, s_max, s_hit_max)
+                    d32 = np.float32(s_hit_out[rp] * depth_scale[rp])
+                    se, ends = ray_end(d32, ray_norms[rp], inv_res, s_max, s_hit_max)
                     ok = ends and hit_lo[r] + EPS_T < se < hit_hi[r] - EPS_T
                 else:  # no return: to its stop at s_max
                     k2 = k_last[row]
@@ -582,25 +581,18 @@ def sweep_rays(code, bits, shape, g, yaw, cam, fresh, sw, out, rec):
                 for _ in range(abs(k2 - k1) + 1):  # not range(k1, k2 + sz, sz): a division
                     n_t = touch(base + kk, is_hit and kk == k2, mark, touched, n_t)
                     kk += sz
-    for r in range(n_rays):  # the rest by the plain walk (its jumps change no bit of it)
-        if fallback[r]:
-            s, f, fc = cast_one(code, shape, g, dirs[0, r], dirs[1, r], dirs[2, r], s_min,
-                                s_max, True)
-            s_hit_sw[r] = s
-            flat_sw[r] = f
-            face_sw[r] = fc
-    r = 0
-    hits_out = s_hit_out.shape[0] == n_rays  # else the depth alone
-    for c in range(width):  # to the camera's order
-        for row in range(height):
-            rp = row * width + c
-            s = s_hit_sw[r]
-            depth_out[rp] = np.float32(s * depth_scale[r])
-            if hits_out:
+    for row in range(height):  # the rest by the plain walk (its jumps change no bit of it)
+        for c in range(width):
+            r = c * height + row
+            if fallback[r]:
+                s, f, fc = cast_one(code, shape, g, dirs[0, r], dirs[1, r],
+                                    dirs[2, r], s_min, s_max, True)
+                rp = row * width + c
                 s_hit_out[rp] = s
-                flat_out[rp] = flat_sw[r]
-                face_out[rp] = face_sw[r]
-            r += 1
+                flat_out[rp] = f
+                face_out[rp] = fc
+    for r in range(n_rays):  # the camera's order
+        depth_out[r] = np.float32(s_hit_out[r] * depth_scale[r])
     return n_t
 
 
@@ -654,19 +646,18 @@ _NO_RECORD = (np.zeros(1, dtype=np.uint8), np.zeros(1, dtype=np.int64), 0.0)  # 
 
 def cast_pose(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: float,
           max_range_m: float, camera: CameraModel | None = None,
-          record: tuple[np.ndarray, np.ndarray, float] | None = None, hits: bool = True
+          record: tuple[np.ndarray, np.ndarray, float] | None = None
           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, int]:
     """First hits of ``unit_dirs`` from one pose: ``(s_hit, flat, face, depth, n_touched)`` per
     ray. With the ``camera`` whose depth rays these are, by column sweeps (:func:`sweep_rays`;
     ``depth`` the (H, W) frame), recording the map integration of the frame if ``record =
     (mark, touched, s_hit_max)`` is given (``n_touched``, see ``sim/sensor.py``); else by walks
-    with jumps (:func:`cast_rays`; no depth). ``hits=False`` (with a camera): the depth alone,
-    ``s_hit, flat, face`` empty."""
+    with jumps (:func:`cast_rays`; no depth)."""
     grid = scene.grid
     code = ray_code(scene)
     res = grid.resolution
     gt = grid_coords(grid, pose)
-    n = unit_dirs.shape[0] if hits or camera is None else 0
+    n = unit_dirs.shape[0]
     s_hit = np.empty(n, dtype=np.float64)
     flat = np.empty(n, dtype=np.int64)
     face = np.empty(n, dtype=np.int8)
@@ -681,7 +672,7 @@ def cast_pose(scene: Scene, pose: Pose, unit_dirs: np.ndarray, min_range_m: floa
     depth = np.empty((camera.height_px, camera.width_px), dtype=np.float32)
     mark, touched, s_hit_max = _NO_RECORD if record is None else record
     cam = (camera.column_slope_step, camera.height_px, camera.width_px, min_range_m / res,
-           max_range_m / res, w.sweep_norms(camera.ray_norms), w.depth_scale(res, camera.ray_norms))
+           max_range_m / res, camera.ray_norms, w.depth_scale(res, camera.ray_norms))
     n_t = sweep_rays(code, ray_bits(scene), shape, gt, yaw, cam, fresh, w.arrays, (s_hit, flat, face, depth.reshape(-1)),
                      (record is not None, 1.0 / res, float(s_hit_max), mark, touched))
     w.stops_key = w.pose_key + (max_range_m / res,)
@@ -696,7 +687,7 @@ def render_depth(scene: Scene, camera: CameraModel, pose: Pose) -> np.ndarray:
     voxel (see :data:`HIT_INSET_VOX`).
     """
     return cast_pose(scene, pose, camera.unit_dirs, camera.min_range_m, camera.max_range_m,
-                 camera, hits=False)[3]
+                 camera)[3]
 
 
 def render_hits(scene: Scene, camera: CameraModel, pose: Pose) -> np.ndarray:

@@ -41,7 +41,7 @@ def render_into_map(scene: Scene, camera: CameraModel | CylinderSector, pose: Po
     mark, touched = omap.frame_buffers(camera)
     _, _, _, depth, n_t = cast_pose(scene, pose, camera.unit_dirs, camera.min_range_m,
                                 camera.max_range_m, camera,
-                                record=(mark, touched, omap.s_hit_max(camera)), hits=False)
+                                record=(mark, touched, omap.s_hit_max(camera)))
     return depth, omap.finish_swept(camera, pose, depth, n_t)
 
 
