@@ -116,6 +116,9 @@ def clear_blocks(state: np.ndarray, ds: int, clearance_vox: float, margin: int, 
     return block_view(far, ds, fill=True, dtype=bool).all(axis=(1, 3, 5))
 
 
+_ZONE_CAPACITY = 1024  # the per-zone arrays start this long and double when full (memory, not behaviour)
+_RECORD_CP_KINDS = 8  # the decision record lists the kinds of the coverage path's first nodes (log size)
+
 # FALCON's nearby cells (hg.cpp UniformGrid ctor, nearby_cells_ids_): the six face neighbours
 _FACE_OFFSETS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
 
@@ -160,7 +163,7 @@ class ZoneMap:
         self.unknown = np.zeros(self.bshape, dtype=bool)
         self.free = np.zeros(self.bshape, dtype=bool)
         self.next_label = 1
-        cap = 1024
+        cap = _ZONE_CAPACITY
         self.kind = np.zeros(cap, dtype=np.int8)
         self.count = np.zeros(cap, dtype=np.int64)
         self.csum = np.zeros((cap, 3), dtype=float)
@@ -477,7 +480,7 @@ class FalconStrategy(CountingStrategy):
         tour = solve_open_tour(cp_cost, cfg.tsp)
         self.count_tour(tour, rec)
         cp = [a - 1 for a in tour.order]  # node indices along the coverage path
-        rec["cp_tour_kinds"] = [int(nodes[i]["kind"]) for i in cp[:8]]
+        rec["cp_tour_kinds"] = [int(nodes[i]["kind"]) for i in cp[:_RECORD_CP_KINDS]]
 
         # -- the local set: the first node's frontiers and the drone's cell's ----------------------
         first = nodes[cp[0]]
