@@ -261,10 +261,10 @@ def test_a_panorama_mission_keeps_its_frames_and_their_records(office_small, mon
             seen.append((state, depth.shape))
 
         def pan(self, mission, xyz):
-            pass
+            """Pans are seen through their frames here."""
 
         def decision(self, mission, record, traj):
-            pass
+            """Decisions are not watched here."""
 
     start = scene_starts(office_small, n=1, seed=0)[0]
     m = Mission(scene=office_small, cfg=cfg, strategy=make_strategy("opal-nfp@10"), start_xyz=start,

@@ -157,7 +157,7 @@ class _CompileCounter(numba_event.Listener):
         self.compiled += 1
 
     def on_end(self, event: numba_event.Event) -> None:
-        pass
+        """Nothing to count at a compilation's end (numba's Listener asks for both hooks)."""
 
 
 def _same_target(a: Target, b: Target) -> bool:

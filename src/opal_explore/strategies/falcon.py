@@ -156,7 +156,6 @@ class ZoneMap:
         self.bshape = tuple(int(math.ceil(s / self.ds)) for s in grid.shape)
         if self.planar:
             self.bshape = (self.bshape[0], self.bshape[1], 1)
-        self._src: np.ndarray | None = None  # the 2-D variant: the 3-D state its clearance reads
         self.min_samples = int(min_samples)
         self.min_unknown_share = float(min_unknown_share)
         self.lab = np.zeros(self.bshape, dtype=np.int32)
@@ -204,20 +203,22 @@ class ZoneMap:
             lo = np.min([np.asarray(b[0]) for b in new], axis=0)
             hi = np.max([np.asarray(b[1]) for b in new], axis=0)
         if self.planar:  # the slice as a state ds voxels thick, so that blocks are one layer
-            self._src = state3
-            state3 = np.repeat(state3[:, :, self.kz:self.kz + 1], self.ds, axis=2)
-            lo, hi = np.array([lo[0], lo[1], 0]), np.array([hi[0], hi[1], self.ds - 1])
-        self._relabel(state3, lo, hi)
+            slab = np.repeat(state3[:, :, self.kz:self.kz + 1], self.ds, axis=2)
+            self._relabel(slab, np.array([lo[0], lo[1], 0]), np.array([hi[0], hi[1], self.ds - 1]), state3)
+        else:
+            self._relabel(state3, lo, hi, state3)
 
-    def _relabel(self, state3: np.ndarray, lo_vox: np.ndarray, hi_vox: np.ndarray) -> None:
+    def _relabel(self, state3: np.ndarray, lo_vox: np.ndarray, hi_vox: np.ndarray, full3: np.ndarray) -> None:
+        """Relabel the cells the voxel box ``lo_vox``..``hi_vox`` of ``state3`` reaches (the map's
+        state, or the 2-D variant's slab); ``full3`` is the map's state, which the clearance reads."""
         c, ds = self.cell, self.ds
         # a block's clearance reads voxels up to the margin away: their cells change with it
         grow = np.array([self.margin, self.margin, 0 if self.planar else self.margin])
         lo_vox = np.maximum(np.asarray(lo_vox) - grow, 0)
         hi_vox = np.minimum(np.asarray(hi_vox) + grow, np.asarray(state3.shape) - 1)
         bsh = np.asarray(self.bshape)
-        c_lo = (np.asarray(lo_vox) // ds) // c
-        c_hi = (np.asarray(hi_vox) // ds) // c
+        c_lo = (lo_vox // ds) // c
+        c_hi = (hi_vox // ds) // c
         b0 = c_lo * c
         b1 = np.minimum((c_hi + 1) * c, bsh)
         v0, v1 = b0 * ds, np.minimum(b1 * ds, np.asarray(state3.shape))
@@ -227,7 +228,7 @@ class ZoneMap:
             m = self.margin
             src, r0, r1 = state3, v0.copy(), v1.copy()
             if self.planar:  # the clearance is 3-D around the slice's layer (FALCON's ESDF)
-                src, r0[2], r1[2] = self._src, self.kz, self.kz + 1
+                src, r0[2], r1[2] = full3, self.kz, self.kz + 1
             g0, g1 = np.maximum(r0 - m, 0), np.minimum(r1 + m, np.asarray(src.shape))
             grown = np.pad(src[g0[0]:g1[0], g0[1]:g1[1], g0[2]:g1[2]],
                            [(int(a), int(b)) for a, b in zip(g0 - (r0 - m), (r1 + m) - g1, strict=True)],
