@@ -407,6 +407,17 @@ def test_cp_costs_use_grid_paths_and_the_unknown_penalty():
     away = -2.0 * (node_pos[0] - pos) / np.linalg.norm(node_pos[0] - pos)
     moving = FalconStrategy._cp_matrix(zm, graph, comp, nodes, node_pos, pos, Field(), grid, cfg, away)
     assert moving[0, 1] == pytest.approx(cost[0, 1] + 4.0 / 3.0)
+    # with the path's shape (falcon.path_shape): its corner terms and summed climb, and the
+    # velocity against its first segment, not the straight line
+    from opal_explore.strategies.falcon import _DroneTerms
+
+    first = np.array([[0.0, 1.0, 0.0], [np.nan] * 3])
+    terms = _DroneTerms((first, np.array([0.25, np.inf]), np.array([0.5, np.inf])), [0, 1], node_pos, pos)
+    shaped = FalconStrategy._cp_matrix(zm, graph, comp, nodes, node_pos, pos, Field(), grid, cfg, None, terms)
+    assert shaped[0, 1] == pytest.approx(1.5 / 2.0 + 0.5 / 1.0 + 0.25)
+    along = FalconStrategy._cp_matrix(zm, graph, comp, nodes, node_pos, pos, Field(), grid, cfg,
+                                      np.array([0.0, 2.0, 0.0]), terms)
+    assert along[0, 1] == pytest.approx(shaped[0, 1])  # at v_max along the first segment: no change
     # two free nodes within the search radius: the grid path between them, no factor
     nodes2 = [{**nodes[0], "pos": np.array([0.3, 0.3, 0.1])}, {**nodes[0], "pos": np.array([1.7, 0.3, 0.1])}]
     pos2 = np.array([n["pos"] for n in nodes2])
@@ -418,7 +429,8 @@ def test_cp_costs_use_grid_paths_and_the_unknown_penalty():
 def test_local_tour_covers_the_first_zone_and_ends_towards_the_next_node():
     """A known 15 x 5 m hall in three 5 m cells; frontiers 1, 2 in the drone's cell, 3 in the
     middle cell, 4 in the far one: the coverage path runs cell 0, 1, 2; the local tour is 1, 2
-    (ending at the middle cell's node), the drone flies to 1 and watches 2."""
+    (ending at the middle cell's node), the drone flies to 1 and watches every other frontier
+    (FALCON's isFrontierCovered); with falcon.watch_all_frontiers off, only the local tour's 2."""
     from opal_explore.belief import Belief
     from opal_explore.geometry import Pose
     from opal_explore.planning.search import GridPlanner
@@ -434,6 +446,11 @@ def test_local_tour_covers_the_first_zone_and_ends_towards_the_next_node():
     r = d.record
     assert r["cp_nodes"] == 3 and r["cp_tour_kinds"] == [ZONE_FREE] * 3
     assert r["local_tour_ids"] == [1, 2] and r["deferred_ids"] == [] and r["sop_end"] == ZONE_FREE
+    assert d.target.frontier_id == 1 and len(d.target.watch) == 3
+    for w, f in zip(d.target.watch, fronts[1:], strict=True):
+        np.testing.assert_array_equal(w, f.cells)
+    b.cfg = make_config(sets=["falcon.watch_all_frontiers=false"])
+    d = FalconStrategy().decide(b)
     assert d.target.frontier_id == 1 and len(d.target.watch) == 1
     np.testing.assert_array_equal(d.target.watch[0], fronts[1].cells)
 

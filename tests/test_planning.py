@@ -514,3 +514,42 @@ def test_falcon_path_cost_on_hand_computed_examples():
 def test_planner_cost_rejects_a_negative_length():
     with pytest.raises(OpalInputError, match="path length"):
         planner_cost(-1.0, 0.0, 0.0, VehicleConfig(), 1.5)
+
+
+# ------------------------------------------------------------------------------ path shapes
+
+def test_path_shapes_straight_when_free_and_one_costed_corner_per_turn_around_a_wall():
+    from opal_explore.planning.path_shape import path_shapes
+
+    wall = [(5, j, 0) for j in range(8)]  # a wall at i = 5 over j = 0..7, open at j >= 8
+    omap = make_map((11, 11, 1), occupied=wall)
+    g = omap.grid
+    start = centre(g, (0, 0, 0))
+    field = GridPlanner(g).distance_field(omap, start)
+    targets = np.array([centre(g, (0, 6, 0)), centre(g, (10, 0, 0)), [9.0, 9.0, 0.05]])
+    first, corners, climb = path_shapes(field, omap, start, targets, 2.0, 3.0, escape_radius_m=0.0)
+    # in sight: the straight segment, no corner, its direction
+    assert corners[0] == 0.0 and climb[0] == 0.0
+    np.testing.assert_allclose(first[0], [0.0, 1.0, 0.0], atol=1e-12)
+    # behind the wall: the shortened path turns round the wall's end; each turn costs FALCON's
+    # (vm - |vm cos a|)^2 / (2 vm am), plus 2 |vm cos a| / am if it reverses
+    assert first[1, 1] > 0.5  # it leaves towards the gap, not at the wall
+    assert 0.0 < corners[1] < 2 * (2.0 ** 2 / (2 * 2.0 * 3.0) + 2 * 2.0 / 3.0)
+    # out of the grid: not reached
+    assert np.isnan(first[2]).all() and corners[2] == np.inf
+
+
+def test_path_shapes_a_right_angle_turn_costs_falcons_two_half_turns():
+    from opal_explore.planning.path_shape import path_shapes
+
+    # an L corridor: free column i = 0 and row j = 10, everything else occupied
+    occ = [(i, j, 0) for i in range(11) for j in range(11) if not (i == 0 or j == 10)]
+    omap = make_map((11, 11, 1), occupied=occ)
+    g = omap.grid
+    start = centre(g, (0, 0, 0))
+    field = GridPlanner(g).distance_field(omap, start)
+    first, corners, _ = path_shapes(field, omap, start, [centre(g, (10, 10, 0))], 2.0, 3.0, escape_radius_m=0.0)
+    np.testing.assert_allclose(first[0], [0.0, 1.0, 0.0], atol=1e-12)
+    # the grid path turns by a diagonal step: two 45 degree corners, each (vm - vm cos 45)^2 / (2 vm am)
+    half = (2.0 - 2.0 * math.cos(math.pi / 4)) ** 2 / (2 * 2.0 * 3.0)
+    assert corners[0] == pytest.approx(2 * half)

@@ -184,6 +184,9 @@ class FalconConfig:
     sop_chain_max_nodes: int = 4  # the SOP sees this many coverage-path nodes after the first, open after (ours; FALCON: all)
     sop_search_factor: float = 2.0  # a frontier's SOP search is bounded at factor * its farthest target + slack (ours)
     sop_search_slack_m: float = 2.0  # ... within the hybrid search radius
+    path_shape: bool = True  # costs read the paths as FALCON's computePathCost: the first segment's direction,
+    #                          a velocity-change term per corner, the climb summed (false: the straight line,
+    #                          no corners, the ends' height difference; ours before 2026-12-21)
     sop_drone_velocity: bool = False  # an ablation, not FALCON's: the SOP's drone row with the velocity change
     #                                   (FALCON's: computeCost(..., Vector3d::Zero(), ...) in planExploreMotionHGrid)
     refined_num: int = 7  # frontiers of the local tour refined (em.yaml refined_num)
@@ -195,7 +198,10 @@ class FalconConfig:
     cluster_size_xy_m: float = 2.5  # falcon's frontier finder splits clusters at this (ff.yaml cluster_size_xy;
     #                                 the shared frontier.split_radius_m is FUEL's 2.0)
     # re-planning (exploration_manager/src/exploration_fsm.cpp and em.yaml fsm/)
-    min_view_finish_fraction: float = 0.25  # a tour frontier this much covered asks for a re-plan (ff.yaml)
+    min_view_finish_fraction: float = 0.25  # any frontier this much covered asks for a re-plan (ff.yaml)
+    watch_all_frontiers: bool = True  # the covered trigger watches every frontier, dormant ones too, as
+    #                                   FALCON's isFrontierCovered (frontier_finder.cpp); false: only the
+    #                                   local tour's (ours before 2026-12-21, an ablation)
     replan_thresh1_s: float = 0.05  # re-plan when the trajectory has less than this left (em.yaml fsm/replan_thresh1)
     near_end_before_braking: bool = False  # 0.05 s before the end is the arrival, in FALCON too
     replan_thresh2_s: float = 0.2  # no covered check before this long on a trajectory (em.yaml fsm/replan_thresh2)

@@ -50,17 +50,18 @@ def falcon_yaw_time(delta_rad, yaw_rate_max: float, yaw_acc_max: float) -> np.nd
 
 
 def falcon_path_cost(length_m, dz_m, yaw_from, yaw_to, vehicle_cfg: VehicleConfig, z_speed_mps: float,
-                     velocity=None, direction=None) -> np.ndarray:
+                     velocity=None, direction=None, corners_s=0.0) -> np.ndarray:
     """FALCON's path cost in seconds (pathfinding ``PathCostEvaluator::computePathCost``), broadcast
     over arrays: ``max(L / v_max + velocity change + |dz| / z_speed, yaw time)``. The velocity
     change, when the drone moves faster than 1 mm/s, is ``(v_max - |v_c|)^2 / (2 v_max a_max)``,
     plus ``2 |v_c| / a_max`` when ``v_c < 0``, with ``v_c`` the velocity along ``direction`` (the
     path's first step; rows of an (N, 3) array, or one vector). FALCON adds the same term at every
-    corner of the grid path and sums the path's height changes; here the lengths come from distance
-    fields without their paths, so corners are left out and ``dz_m`` is the ends' height
-    difference (a lower bound). inf stays inf."""
+    corner of the path and sums the path's height changes: ``corners_s`` (s) and ``dz_m`` carry
+    them when the caller read the paths (``planning/path_shape.py``); without, ``dz_m`` is the ends'
+    height difference (a lower bound) and ``corners_s`` 0. inf stays inf."""
     vm, am = float(vehicle_cfg.v_max_mps), float(vehicle_cfg.a_max_mps2)
-    pos = np.asarray(length_m, dtype=np.float64) / vm + np.abs(np.asarray(dz_m, dtype=np.float64)) / z_speed_mps
+    pos = (np.asarray(length_m, dtype=np.float64) / vm + np.abs(np.asarray(dz_m, dtype=np.float64)) / z_speed_mps
+           + np.asarray(corners_s, dtype=np.float64))
     if velocity is not None and direction is not None:
         v = np.asarray(velocity, dtype=np.float64).reshape(3)
         if float(np.linalg.norm(v)) > _HOVER_MPS:

@@ -55,6 +55,7 @@ from opal_explore.grid import block_view
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
 from opal_explore.planning.block_search import block_path_length
 from opal_explore.planning.cost import falcon_path_cost
+from opal_explore.planning.path_shape import path_shapes
 from opal_explore.planning.sop import layered_path, solve_chain_sop, solve_fixed_end_path
 from opal_explore.planning.tsp import solve_open_tour
 from opal_explore.strategies.base import CountingStrategy, near_end_flight
@@ -425,6 +426,23 @@ def assign_frontiers(zm: ZoneMap, points: np.ndarray) -> list[int | None]:
     return out
 
 
+class _DroneTerms:
+    """What FALCON's path cost reads of the drone's paths to ``pts`` (rows ``rows`` of the
+    decision's path shapes): the first segment's direction, the corner terms (s) and the climb
+    (m); without shapes (``falcon.path_shape`` off) the straight line, no corners, the ends'
+    height difference. Unreached rows keep the straight values: their length is inf anyway."""
+
+    def __init__(self, shapes, rows, pts: np.ndarray, pos: np.ndarray):
+        straight = pts - pos
+        self.direction, self.corners, self.dz = straight, np.zeros(len(pts)), straight[:, 2]
+        if shapes is not None:
+            d, c, z = (a[np.asarray(rows, dtype=np.int64)] for a in shapes)
+            ok = np.isfinite(c)
+            self.direction = np.where(ok[:, None], d, straight)
+            self.corners = np.where(ok, c, 0.0)
+            self.dz = np.where(ok, z, straight[:, 2])
+
+
 class FalconStrategy(CountingStrategy):
     name = "falcon"
 
@@ -477,7 +495,11 @@ class FalconStrategy(CountingStrategy):
         field = belief.planner.distance_field(omap, pos, max_length_m=R,
                                               targets=np.concatenate([flats_of(grid, vp_all), flats_of(grid, node_pos)]),
                                               escape_radius_m=cfg.planner.escape_radius_m)
-        cp_cost = self._cp_matrix(zm, graph, comp, nodes, node_pos, pos, field, grid, cfg, belief.velocity)
+        # the drone's paths as FALCON's cost reads them (first segment, corners, climb), or None
+        shapes = (path_shapes(field, omap, pos, np.concatenate([vp_all, node_pos]), cfg.vehicle.v_max_mps,
+                              cfg.vehicle.a_max_mps2, cfg.planner.escape_radius_m) if fc.path_shape else None)
+        cp_cost = self._cp_matrix(zm, graph, comp, nodes, node_pos, pos, field, grid, cfg, belief.velocity,
+                                  _DroneTerms(shapes, len(vp_all) + np.arange(len(nodes)), node_pos, pos))
         tour = solve_open_tour(cp_cost, cfg.tsp)
         self.count_tour(tour, rec)
         cp = [a - 1 for a in tour.order]  # node indices along the coverage path
@@ -509,7 +531,7 @@ class FalconStrategy(CountingStrategy):
         searches_before = self.counters["sop_searches"]  # later searches make the drone's field stale
         best_yaw = np.array([f.viewpoints[0].yaw for f in fronts], dtype=float)
         order, deferred, solver = self._local_tour(belief, local, cp, nodes, node_pos, best_vp, best_yaw,
-                                                   best_len, cp_cost)
+                                                   best_len, cp_cost, _DroneTerms(shapes, starts[local], best_vp[local], pos))
         self.counters[f"sop_{solver}"] += 1
         rec.update({"local_tour_ids": [int(fronts[k].id) for k in order],
                     "deferred_ids": [int(fronts[k].id) for k in deferred],
@@ -523,14 +545,16 @@ class FalconStrategy(CountingStrategy):
             if np.linalg.norm(best_vp[k] - pos) > fc.refined_radius_m and len(refined) >= 2:
                 break
         end_pos = node_pos[chain[0]] if chain else None
-        choice = self._refine(belief, fronts, refined, cands, starts, vp_len, vp_all, end_pos)
+        choice = self._refine(belief, fronts, refined, cands, starts, vp_len, vp_all, end_pos, shapes)
         k0 = refined[0]
         i0 = cands[k0][choice[0]]
         f = fronts[k0]
         searches = self.counters["sop_searches"]
         fresh = searches == searches_before and math.isfinite(vp_len[starts[k0] + choice[0]])
         target = viewpoint_target(f, i0, field if fresh else None, grid)  # None: the mission searches
-        target.watch = [fronts[k].cells for k in order if k != k0]
+        # FALCON's isFrontierCovered: any frontier, dormant ones too (the ablation: the local tour's)
+        target.watch = ([g.cells for g in belief.frontiers.active() if g.id != f.id] if fc.watch_all_frontiers
+                        else [fronts[k].cells for k in order if k != k0])
         rec.update({"chosen_id": int(f.id), "refined_ids": [int(fronts[k].id) for k in refined]})
         return Decision(action="go", target=target, record=rec)
 
@@ -576,18 +600,19 @@ class FalconStrategy(CountingStrategy):
 
     @staticmethod
     def _cp_matrix(zm: ZoneMap, graph, comp, nodes, node_pos, pos, field, grid, cfg: Config,
-                   velocity) -> np.ndarray:
+                   velocity, drone: _DroneTerms | None = None) -> np.ndarray:
         """FALCON's coverage-path cost matrix, node 0 the drone, free return to it: searched pairs
         in FALCON's seconds (``falcon_path_cost``, no yaw: FALCON passes 0 and 0), the drone's row
         with its velocity (``getAStarCostYaw``); pairs out of reach ``far_cost_m`` + distance."""
         fc, vcfg = cfg.falcon, cfg.vehicle
         n = len(nodes)
         R, far, pen = fc.hybrid_search_radius_m, fc.far_cost_m, fc.unknown_penalty_factor
+        drone = drone if drone is not None else _DroneTerms(None, (), node_pos, pos)
         cost = np.zeros((n + 1, n + 1))
         euclid0 = np.linalg.norm(node_pos - pos, axis=1)
         lens = field.lengths(flats_of(grid, node_pos))
-        t0 = falcon_path_cost(lens, node_pos[:, 2] - pos[2], 0.0, 0.0, vcfg, fc.z_speed_mps,
-                              velocity=velocity, direction=node_pos - pos)
+        t0 = falcon_path_cost(lens, drone.dz, 0.0, 0.0, vcfg, fc.z_speed_mps,
+                              velocity=velocity, direction=drone.direction, corners_s=drone.corners)
         for i, nd in enumerate(nodes):
             if nd["kind"] == ZONE_UNKNOWN:
                 cost[0, i + 1] = (far + euclid0[i]) * pen  # the next zone should not be unknown
@@ -622,7 +647,7 @@ class FalconStrategy(CountingStrategy):
         return cost
 
     def _local_tour(self, belief: Belief, local: list[int], cp: list[int], nodes, node_pos,
-                    best_vp, best_yaw, best_len, cp_cost) -> tuple[list[int], list[int], str]:
+                    best_vp, best_yaw, best_len, cp_cost, drone: _DroneTerms) -> tuple[list[int], list[int], str]:
         """The SOP over the local frontiers, ending at the next coverage-path node (cp[1]), in
         FALCON's seconds (``falcon_path_cost``: the viewpoints' yaws, a node's yaw the coverage
         path's direction there, no velocity: em.cpp ``planExploreMotionHGrid``); returns (frontier
@@ -644,10 +669,10 @@ class FalconStrategy(CountingStrategy):
         yaw_cp = np.arctan2(heading[:, 1], heading[:, 0])
         yaw_to = np.concatenate([best_yaw[local], yaw_cp])
         grid = belief.omap.grid
-        pos = np.asarray(belief.pose.xyz, dtype=float)
-        best_cost = falcon_path_cost(best_len[local], pts[:, 2] - pos[2], belief.pose.yaw, best_yaw[local],
+        best_cost = falcon_path_cost(best_len[local], drone.dz, belief.pose.yaw, best_yaw[local],
                                      vcfg, fc.z_speed_mps,  # FALCON: no velocity here (the ablation: with it)
-                                     velocity=belief.velocity if fc.sop_drone_velocity else None, direction=pts - pos)
+                                     velocity=belief.velocity if fc.sop_drone_velocity else None,
+                                     direction=drone.direction, corners_s=drone.corners)
         # frontier -> frontier and frontier -> chain node lengths: one bounded search per frontier
         ff = np.zeros((m, m))
         fc_len = np.zeros((m, len(ch)))
@@ -664,7 +689,12 @@ class FalconStrategy(CountingStrategy):
                 self.counters["sop_searches"] += 1
                 L = fld.lengths(tgt)
             dz = tgt_pts[:, 2] - pts[a, 2]
-            t_known = falcon_path_cost(L, dz, best_yaw[local[a]], yaw_to, vcfg, fc.z_speed_mps)
+            corners, climb = 0.0, dz
+            if fc.path_shape and np.isfinite(L).any():
+                _, corners, climb = path_shapes(fld, belief.omap, pts[a], tgt_pts, vcfg.v_max_mps, vcfg.a_max_mps2,
+                                                belief.cfg.planner.escape_radius_m)
+                corners, climb = np.where(np.isfinite(L), corners, 0.0), np.where(np.isfinite(L), climb, dz)
+            t_known = falcon_path_cost(L, climb, best_yaw[local[a]], yaw_to, vcfg, fc.z_speed_mps, corners_s=corners)
             # unreached within the radius: through unknown space (FALCON's computeCostUnknown, x factor)
             t_unknown = np.where(near, falcon_path_cost(eu, dz, best_yaw[local[a]], yaw_to, vcfg, fc.z_speed_mps) * pen,
                                  far + eu)
@@ -698,7 +728,7 @@ class FalconStrategy(CountingStrategy):
 
     @staticmethod
     def _refine(belief: Belief, fronts, refined: list[int], cands, starts, vp_len, vp_all,
-                end_pos) -> list[int]:
+                end_pos, shapes) -> list[int]:
         """FALCON's refineLocalTourHGrid: per refined frontier one of its candidate viewpoints, by a
         layered shortest path from the drone whose last layer leads to the next node, every edge
         in FALCON's seconds (``falcon_path_cost``): the first with the searched length and the
@@ -719,8 +749,9 @@ class FalconStrategy(CountingStrategy):
         layers_y = [np.array([fronts[k].viewpoints[cands[k][i]].yaw for i in kp]) for k, kp in zip(refined, keep, strict=True)]
         k0 = refined[0]
         p0 = layers_p[0]
-        first = falcon_path_cost(vp_len[starts[k0] + keep[0]], p0[:, 2] - pos[2], belief.pose.yaw, layers_y[0],
-                                 vcfg, zs, velocity=belief.velocity, direction=p0 - pos)
+        drone = _DroneTerms(shapes, starts[k0] + keep[0], p0, pos)
+        first = falcon_path_cost(vp_len[starts[k0] + keep[0]], drone.dz, belief.pose.yaw, layers_y[0],
+                                 vcfg, zs, velocity=belief.velocity, direction=drone.direction, corners_s=drone.corners)
         if not np.isfinite(first).any():
             first = far + np.linalg.norm(p0 - pos, axis=1) / v
         hops = []
