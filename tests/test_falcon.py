@@ -43,7 +43,7 @@ def test_fixed_end_path_is_optimal_against_brute_force(seed):
     cost = rng.uniform(1.0, 10.0, size=(n, n))
     np.fill_diagonal(cost, 0.0)
     end = 4
-    sol = solve_fixed_end_path(cost, end, TspConfig())
+    sol = solve_fixed_end_path(cost, end, TspConfig(), max_exact=10)
     assert sol.solver == "exact"
     assert sorted(sol.order) == [k for k in range(1, n) if k != end]
     assert sol.cost == pytest.approx(_brute_fixed_end(cost, end))
@@ -61,6 +61,18 @@ def test_fixed_end_path_lkh_ends_at_the_end_node():
     assert sorted(sol.order) == list(range(1, 13))
     exact = solve_fixed_end_path(cost, 13, TspConfig(), max_exact=12)
     assert sol.cost <= exact.cost * 1.05 + 1e-9
+
+
+def test_fixed_end_greedy_fallback_makes_at_most_the_set_or_opt_passes():
+    """Beyond tsp.lkh_max_nodes the fixed-end path is the greedy one: nearest neighbour alone
+    with no or-opt pass (tsp.or_opt_passes = 0), shorter with the default passes."""
+    pts = np.random.default_rng(0).uniform(0, 10, size=(7, 2))
+    cost = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    nn = solve_fixed_end_path(cost, 6, TspConfig(lkh_max_nodes=2, or_opt_passes=0), max_exact=0)
+    opt = solve_fixed_end_path(cost, 6, TspConfig(lkh_max_nodes=2), max_exact=0)
+    assert nn.solver == opt.solver == "greedy" and nn.fallback == "7 nodes > tsp.lkh_max_nodes"
+    assert nn.order == [5, 3, 4, 2, 1] and nn.cost == pytest.approx(35.63, abs=1e-3)
+    assert opt.order == [2, 4, 3, 1, 5] and opt.cost == pytest.approx(28.891, abs=1e-3)
 
 
 def _brute_chain(first, pair, fc, seg):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from opal_explore import observable as ob
-from opal_explore.config import Config, TspConfig
+from opal_explore.config import Config, TspConfig, make_config
 from opal_explore.errors import OpalInputError
 from opal_explore.evaluation.metrics import curve_summary, distance_at_coverage
 from opal_explore.evaluation.run import explore
@@ -183,9 +183,10 @@ def test_report_lists_distance_over_oracle_at_equal_coverage_per_map_and_method(
 
 def test_arrival_yaw_is_the_direction_of_the_last_points_and_falls_back_when_vertical():
     path = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 1.0, 1.0], [1.0, 2.0, 1.0], [1.0, 3.0, 1.0]])
-    assert oracle_mod.arrival_yaw(path, 0.3) == pytest.approx(math.atan2(3.0, 0.0))  # from path[1] on
+    assert oracle_mod.arrival_yaw(path, 0.3, 4) == pytest.approx(math.atan2(3.0, 0.0))  # from path[1] on
+    assert oracle_mod.arrival_yaw(path, 0.3, 5) == pytest.approx(math.atan2(3.0, 1.0))  # from path[0] on
     up = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 2.0]])
-    assert oracle_mod.arrival_yaw(up, 0.3) == 0.3
+    assert oracle_mod.arrival_yaw(up, 0.3, 4) == 0.3
 
 
 def test_leg_frames_follow_the_missions_trajectory_and_turn_the_yaw_over_the_leg():
@@ -231,6 +232,26 @@ def test_swap_moves_a_viewpoint_to_a_nearer_pose_that_sees_as_much():
     assert counts[:10].tolist() == [1] * 10 and counts[20:24].tolist() == [1] * 4
     order, seen, moves = plan.swap_viewpoints([1], counts, 14)
     assert (order, seen, moves) == ([1], 14, 0)  # nothing nearer sees it all
+
+
+def test_a_pose_the_graph_joins_to_too_few_others_also_gets_a_grid_row():
+    """oracle.graph_joined_share: pose 0's graph row reaches 2 of the 3 poses; below that share
+    it stays, above it the grid Dijkstra's row (here 7 m to every pose) fills its gap."""
+    from scipy.sparse import csr_matrix
+
+    def lengths(share: float):
+        pl = object.__new__(oracle_mod.PathLengths)
+        pl.graph = csr_matrix(np.array([[0.0, 2.0, 0.0], [2.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+        pl.positions, pl.joined_share, pl._rows, pl.n_grid = np.zeros((3, 3)), share, {}, 0
+        pl._grid_row = lambda p: np.full(3, 7.0)
+        return pl
+
+    kept = lengths(0.6)
+    assert kept.rows([0])[0].tolist() == [0.0, 2.0, math.inf]
+    filled = lengths(0.7)
+    assert filled.rows([0])[0].tolist() == [0.0, 2.0, 7.0]
+    with pytest.raises(OpalInputError, match="oracle.graph_joined_share"):
+        make_config(sets=["oracle.graph_joined_share=1.5"])
 
 
 def test_distinct_keeps_each_voxel_once():

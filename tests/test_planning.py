@@ -9,7 +9,7 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from opal_explore.config import MapConfig, VehicleConfig
+from opal_explore.config import MapConfig, VehicleConfig, make_config
 from opal_explore.errors import OpalInputError
 from opal_explore.grid import GridSpec
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN, OccupancyMap
@@ -509,6 +509,22 @@ def test_falcon_path_cost_on_hand_computed_examples():
     # hovering: no velocity term; an unreachable pair stays unreachable
     assert falcon_path_cost(4.0, 0.0, 0.0, 0.0, v, 1.0, velocity=[1e-4, 0, 0], direction=[-1.0, 0, 0]) == pytest.approx(2.0)
     assert falcon_path_cost(math.inf, 0.0, 0.0, math.pi, v, 1.0) == math.inf
+
+
+def test_the_hover_speed_setting_decides_when_the_costs_count_the_velocity():
+    from opal_explore.planning.cost import falcon_path_cost
+
+    slow = VehicleConfig(hover_speed_mps=1e-5)  # 1e-4 m/s now counts as moving
+    # FUEL's form: a quarter turn of heading, 1.5 * pi/2 on top of 4 m / 2 m/s
+    args = (4.0, 0.0, 0.0)
+    assert planner_cost(*args, VehicleConfig(), 1.5, velocity=[1e-4, 0, 0], direction=[0, 1.0, 0]) == pytest.approx(2.0)
+    assert planner_cost(*args, slow, 1.5, velocity=[1e-4, 0, 0], direction=[0, 1.0, 0]) == pytest.approx(
+        2.0 + 1.5 * math.pi / 2)
+    # FALCON's form: against the path at 1e-4 m/s, (2 - 1e-4)^2 / 12 + 2e-4 / 3 on top
+    c = falcon_path_cost(4.0, 0.0, 0.0, 0.0, slow, 1.0, velocity=[-1e-4, 0, 0], direction=[1.0, 0, 0])
+    assert c == pytest.approx(2.0 + (2.0 - 1e-4) ** 2 / 12.0 + 2e-4 / 3.0)
+    with pytest.raises(OpalInputError, match="vehicle.hover_speed_mps"):
+        make_config(sets=["vehicle.hover_speed_mps=-1"])
 
 
 def test_planner_cost_rejects_a_negative_length():

@@ -22,7 +22,7 @@ from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping import OccupancyMap, kernels
-from opal_explore.raywalk import HIT_INSET_VOX, sweep_work
+from opal_explore.raywalk import HIT_INSET_VOX, HIT_RANGE_MARGIN_VOX, sweep_work
 from opal_explore.sensing import render_depth, render_hits
 from opal_explore.sensing.raycast import BITS_MAX_NZ, cast_pose, ray_bits
 from opal_explore.sim.sensor import render_into_map
@@ -162,7 +162,7 @@ class PlainMap:
         d = np.ascontiguousarray(np.asarray(depth).reshape(-1), dtype=np.float32)
         _, n_new = kernels.integrate_frame_plain(
             (g[0], g[1], g[2]), (math.cos(pose.yaw), math.sin(pose.yaw)), camera.unit_dirs, d,
-            (camera.ray_norms, 1.0 / res, s_max, s_max + HIT_INSET_VOX + 1e-4), self.stamp,
+            (camera.ray_norms, 1.0 / res, s_max, s_max + HIT_INSET_VOX + HIT_RANGE_MARGIN_VOX), self.stamp,
             self.base, self.touched, m.arrays(box, self.newly), m.model)
         m.n_known += int(n_new)
         return m._update(box, self.newly[:n_new].copy())

@@ -155,7 +155,7 @@ rng = np.random.default_rng(3)
 n = 13
 m = rng.uniform(1.0, 9.0, (n, n))
 m[0, n - 1] = 2009.2  # FALCON's far cost (1000 m) on the edge from the drone to the end node
-fixed = solve_fixed_end_path(m, n - 1, TspConfig())
+fixed = solve_fixed_end_path(m, n - 1, TspConfig(), max_exact=10)
 big = rng.uniform(1.0, 9.0, (40, 40))
 big[:, 5] = 20000.0
 big[7, 9] = np.inf

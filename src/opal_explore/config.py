@@ -26,6 +26,9 @@ class VehicleConfig:
     yaw_rate_max_dps: float = 90.0
     yaw_acc_max_dps2: float = 90.0
     body_radius_m: float = 0.1  # sphere checked against the ground truth for collisions
+    hover_speed_mps: float = 1e-3  # slower counts as hovering: the planner costs (planning/cost.py) then add no
+    #                                heading or velocity change (FUEL's ViewNode::computeCost and FALCON's
+    #                                computePathCost: |v| > 1e-3); here as the costs read the vehicle's state
 
 
 @dataclass(frozen=True)
@@ -121,10 +124,13 @@ class TspConfig:
     lkh_runs: int = 1  # LKH restarts per solve (elkai); bounds the solve time (elkai holds the GIL)
     lkh_max_nodes: int = 150  # larger instances get the recorded greedy fallback instead of the solver
     exact_max_nodes: int = 6  # up to this many nodes besides the depot: exact DP instead of the solver
-    or_opt_passes: int = 4  # the greedy tour's or-opt: at most this many improving passes over the tour (ours)
+    or_opt_passes: int = 4  # the greedy tours' or-opt: at most this many improving passes over the tour (ours;
+    #                         planning/tsp.py greedy_tour and the fixed-end path's fallback, planning/sop.py)
     cost_scale: float = 1000.0  # the solvers take integers: costs (s) are scaled by this (FUEL uses 100)
     time_limit_ms: float = 50.0  # wall-clock budget of ortools' guided search and of fast-tsp per solve
     one_off_time_limit_ms: float = 1000.0  # ... for a one-off solve with a timeout (the oracle's tour)
+    retry_time_limit_ms: float = 1000.0  # ortools: a guided search that found no first tour within its limit (a loaded
+    #                                      machine) retries unguided for at least this long (ours)
 
 
 @dataclass(frozen=True)
@@ -278,6 +284,11 @@ class OracleConfig:
     swap_min_saving_m: float = 0.2  # ... a move must shorten the detour by at least this much (below it, noise of the
     #                                 path lengths rather than a shorter tour)
     keep_tried_panoramas: bool = False  # keep the panoramas of rejected swap poses (memory against renders)
+    arrival_points: int = 4  # a leg arrives facing from the grid path's point this many before its end to the end
+    #                          (0.4 m at 0.1 m voxels: the last step alone turns by 45 degree steps; ours)
+    partial_leg_ahead_points: int = 3  # a leg cut where the belief ends faces the path's point this many further on
+    graph_joined_share: float = 0.5  # a pose whose pose-graph row reaches fewer than this share of the poses also
+    #                                  gets a grid Dijkstra row (the graph does not join it; PathLengths.rows)
 
 
 SOP_DP_MAX_FRONTIERS = 16  # planning/sop.py: the exact SOP's tables hold 2^m x (m + 1) costs a stage (9 MB at 16)
@@ -508,6 +519,7 @@ class Config:
                      "eden.lookahead_m", "eden.short_path_m", "eden.short_path_factor",
                      "eden.lambda_e", "eden.acc_gain", "eden.yaw_gain", "sim.near_end_s", "sim.decision_lag_s",
                      "planner.stop_turn_margin_deg", "planner.splice_lead_margin_m", "eden.hover_speed_mps",
+                     "vehicle.hover_speed_mps",
                      "eden.local_search_slack_m", "tsp.or_opt_passes",
                      "sim.near_end_repeat_s"):
             sec, key = name.split(".")
@@ -523,14 +535,15 @@ class Config:
         if self.tsp.solver not in TSP_SOLVERS:
             raise OpalInputError(f"setting tsp.solver must be one of {', '.join(TSP_SOLVERS)}, "
                                  f"got {self.tsp.solver!r}")
-        for name in ("time_limit_ms", "one_off_time_limit_ms"):
+        for name in ("time_limit_ms", "one_off_time_limit_ms", "retry_time_limit_ms"):
             v = getattr(self.tsp, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise OpalInputError(f"setting tsp.{name} must be a positive number, got {v!r}")
         for name in ("tsp.lkh_runs", "tsp.lkh_max_nodes", "fuel.refined_num", "fuel.top_view_num",
                      "falcon.zone_downsample", "falcon.refined_num", "falcon.top_view_num",
                      "falcon.sop_exact_max_frontiers", "falcon.sop_chain_max_nodes", "oracle.lkh_runs",
-                     "oracle.lkh_runs_final", "oracle.local_search_rounds"):
+                     "oracle.lkh_runs_final", "oracle.local_search_rounds", "oracle.arrival_points",
+                     "oracle.partial_leg_ahead_points"):
             sec, key = name.split(".")
             if getattr(getattr(self, sec), key) < 1:
                 raise OpalInputError(f"setting {name} must be at least 1")
@@ -542,6 +555,8 @@ class Config:
             raise OpalInputError("setting fuel.covered_fraction must lie in (0, 1]")
         if not 0 <= self.fuel.max_decay <= 1:
             raise OpalInputError("setting fuel.max_decay must lie in [0, 1]")
+        if not 0 <= self.oracle.graph_joined_share <= 1:
+            raise OpalInputError("setting oracle.graph_joined_share must lie in [0, 1]")
         if not 0 < self.oracle.cover_fraction <= 1 or not 0 <= self.oracle.finish_fraction <= 1:
             raise OpalInputError("settings oracle.cover_fraction and oracle.finish_fraction must lie in (0, 1]")
         for name in ("stop_cost_m", "second_stop_cost_m"):

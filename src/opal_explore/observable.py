@@ -52,6 +52,7 @@ from opal_explore.errors import OpalInputError
 from opal_explore.io import cache_savez
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, OccupancyMap
 from opal_explore.planning.search import GridPlanner
+from opal_explore.raywalk import BIG
 from opal_explore.world.cache import cache_dir
 from opal_explore.world.scene import Scene
 
@@ -64,7 +65,10 @@ LEGACY_DEFINITION = "flood6"
 LEGACY_VERSION = 0
 
 SIX = ndimage.generate_binary_structure(3, 1)
-_CHUNK = 32  # poses per work item of the panorama threads
+PANORAMA_CHUNK = 32  # poses per work item of the panorama threads: not a setting, the set is the same for any
+#                     size (each pose's panorama is its own); it only balances the threads' work
+MAX_RAY_STEP_DEG = 45.0  # the coarsest ray step a panorama takes (8 azimuths): a bound on the ray-step settings,
+#                          not a setting itself
 
 
 # ---------------------------------------------------------------------------------------------
@@ -83,12 +87,12 @@ def _ray_walk(occ, nx, ny, nz, gx, gy, gz, dx, dy, dz, s_max, stamp, tag, out, n
     si = 1 if dx > 0 else -1
     sj = 1 if dy > 0 else -1
     sk = 1 if dz > 0 else -1
-    tdx = abs(1.0 / dx) if dx != 0.0 else 1e30
-    tdy = abs(1.0 / dy) if dy != 0.0 else 1e30
-    tdz = abs(1.0 / dz) if dz != 0.0 else 1e30
-    tmx = ((i + 1 - gx) if dx > 0 else (gx - i)) * tdx if dx != 0.0 else 1e30
-    tmy = ((j + 1 - gy) if dy > 0 else (gy - j)) * tdy if dy != 0.0 else 1e30
-    tmz = ((k + 1 - gz) if dz > 0 else (gz - k)) * tdz if dz != 0.0 else 1e30
+    tdx = abs(1.0 / dx) if dx != 0.0 else BIG
+    tdy = abs(1.0 / dy) if dy != 0.0 else BIG
+    tdz = abs(1.0 / dz) if dz != 0.0 else BIG
+    tmx = ((i + 1 - gx) if dx > 0 else (gx - i)) * tdx if dx != 0.0 else BIG
+    tmy = ((j + 1 - gy) if dy > 0 else (gy - j)) * tdy if dy != 0.0 else BIG
+    tmz = ((k + 1 - gz) if dz > 0 else (gz - k)) * tdz if dz != 0.0 else BIG
     while True:
         v = (i * ny + j) * nz + k
         if stamp[v] != tag:
@@ -185,11 +189,11 @@ def panorama_dirs(vfov_deg: float, step_deg: float) -> np.ndarray:
     """Unit rays (R, 3) every ``step_deg`` in azimuth (all 360 degrees) and in elevation
     (``-vfov/2 .. vfov/2``, both ends included): the union of a level camera's frusta over
     every yaw."""
-    if not (math.isfinite(step_deg) and 0.0 < step_deg <= 45.0):
-        raise OpalInputError(f"setting observable.ray_step_deg must lie in (0, 45], got {step_deg!r}")
+    if not (math.isfinite(step_deg) and 0.0 < step_deg <= MAX_RAY_STEP_DEG):
+        raise OpalInputError(f"setting observable.ray_step_deg must lie in (0, {MAX_RAY_STEP_DEG:g}], got {step_deg!r}")
     half = math.radians(vfov_deg) / 2.0
     n_el = max(2, int(math.ceil(2.0 * half / math.radians(step_deg))) + 1)
-    n_az = max(8, int(math.ceil(360.0 / step_deg)))
+    n_az = int(math.ceil(360.0 / step_deg))  # at least 8 (MAX_RAY_STEP_DEG)
     el = np.linspace(-half, half, n_el)
     az = np.arange(n_az) * (2.0 * math.pi / n_az)
     ee, aa = np.meshgrid(el, az, indexing="ij")
@@ -303,14 +307,14 @@ class Panoramas:
         zero = np.zeros(1, dtype=np.uint8)
 
         def work(lo: int) -> None:
-            hi = min(lo + _CHUNK, len(g))
+            hi = min(lo + PANORAMA_CHUNK, len(g))
             part = np.zeros(hi - lo, dtype=np.int64)
             panorama_walk(self.occ, self.shape, g[lo:hi], self.dirs, self.s_max, self._stamp(),
                           self._tags(hi - lo), seen, True, zero, part)
             gains[lo:hi] = part
 
         with ThreadPoolExecutor(usable_cpus()) as pool:
-            list(pool.map(work, range(0, len(g), _CHUNK)))
+            list(pool.map(work, range(0, len(g), PANORAMA_CHUNK)))
         return gains
 
 

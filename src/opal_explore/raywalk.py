@@ -28,8 +28,12 @@ BIG = 1.0e30  # "never" for a DDA axis the ray does not move along
 # A rendered depth lies this far (voxel units) inside the hit voxel, past its entry face, or at
 # half the ray's chord through the voxel if that is shorter. The map then finds the end point
 # strictly inside the hit voxel despite float32 depth rounding (≈ 1e-6 voxel at 5 m), instead
-# of on the shared face, where rounding would pick either voxel.
+# of on the shared face, where rounding would pick either voxel. Not a setting: numerics (any
+# inset far above the rounding and far below a voxel gives the same map), not tuning.
 HIT_INSET_VOX = 0.01
+# A depth still counts as a hit up to the range plus that inset plus this margin (voxel units)
+# for its float32 rounding (mapping/occupancy.py s_hit_max); numerics too.
+HIT_RANGE_MARGIN_VOX = 1e-4
 
 @njit(cache=True, nogil=True, _nrt=False, no_cpython_wrapper=True)
 def ray_setup(gx, gy, gz, dx, dy, dz, nx, ny, nz, s_start):

@@ -111,14 +111,14 @@ def cmd_scenes_observable(args: argparse.Namespace) -> int:
 
 
 def cmd_scenes_generate(args: argparse.Namespace) -> int:
-    from opal_explore.world.procedural import generate_building, write_scene
+    from opal_explore.world.procedural import MIN_SIDE_M, generate_building, write_scene
 
     try:
         w, d = (float(v) for v in args.size.lower().split("x"))
     except ValueError as exc:
         raise OpalInputError(f"--size {args.size!r}: expected WxD in metres, e.g. 20x16") from exc
-    if not (w >= 6 and d >= 6):
-        raise OpalInputError(f"--size {args.size!r}: each side must be at least 6 m")
+    if not (w >= MIN_SIDE_M and d >= MIN_SIDE_M):
+        raise OpalInputError(f"--size {args.size!r}: each side must be at least {MIN_SIDE_M:g} m")
     t0 = time.perf_counter()
     spec = generate_building(seed=args.seed, size_m=(w, d), storeys=args.storeys, connector=args.connector)
     path = write_scene(spec, Path(args.out), fmt=args.format)

@@ -23,6 +23,7 @@ from opal_explore.world.scene import Scene
 # (a new one after a crash or a time limit too) starts as a fork of it, in milliseconds instead of
 # the second or two a fresh interpreter needs for numpy, numba and scipy.
 WORKER_PRELOAD = ("opal_explore.evaluation.run", "opal_explore.evaluation.pool")
+REAP_S = 5.0  # a killed worker is waited for this long while the OS reaps it (not tuning: it is already dying)
 
 
 def _worker_context(runner: Runner):
@@ -216,4 +217,4 @@ class ProcessPoolBackend:
     def _stop(w: _Worker) -> None:
         if w.proc.is_alive():
             w.proc.kill()
-        w.proc.join(5)
+        w.proc.join(REAP_S)

@@ -90,7 +90,8 @@ class FrontierFinder:
         self.owner = np.full(grid.size, -1, dtype=np.int32)
         self._mark = np.full(grid.size, -1, dtype=np.int32)  # scratch of the region growing
         self._seen = np.zeros(grid.size, dtype=np.uint8)  # map states as of the last update
-        self._tiny_flag = np.zeros(1024, dtype=np.uint8)  # by id: 1 = tiny cluster (absorbable)
+        # by id: 1 = tiny cluster (absorbable); 1024 ids to start with, doubled when full (memory only)
+        self._tiny_flag = np.zeros(1024, dtype=np.uint8)
         self._clusters: dict[int, Frontier] = {}  # insertion order = id order
         self._next_id = 0
 

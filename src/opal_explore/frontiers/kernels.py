@@ -116,7 +116,7 @@ def grow_components(state, owner, absorbable, nx, ny, nz, seeds, mark, first_lab
     are returned once each (their flag is set to 2). Returns (cells, labels, touched ids,
     next free label).
     """
-    cap = max(64, 2 * seeds.size)
+    cap = max(64, 2 * seeds.size)  # initial capacities (these and touched's 16) double when full: memory only
     cells = np.empty(cap, dtype=np.int64)
     labels = np.empty(cap, dtype=np.int32)
     touched = np.empty(16, dtype=np.int64)

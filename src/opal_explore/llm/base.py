@@ -80,9 +80,14 @@ class ModelClient(Protocol):
         ...
 
 
+REDACT_MIN_CHARS = 4  # shorter "keys" are not redacted (they would blank ordinary text); not tuning
+LISTED_MODELS_MAX = 8  # an unknown model's error lists the server's models when it has at most this many ...
+CLOSE_MODELS, CLOSE_CUTOFF = 3, 0.6  # ... else the closest names (difflib's defaults): wording, not tuning
+
+
 def redact(text: str, secret: str | None) -> str:
     """``text`` with every occurrence of the key replaced (error messages may echo requests)."""
-    if secret and len(secret) >= 4:
+    if secret and len(secret) >= REDACT_MIN_CHARS:
         return text.replace(secret, "***")
     return text
 
@@ -194,10 +199,10 @@ class HttpModelClient:
             return
         if not found:
             listed = ""
-            if 0 < len(ids) <= 8:
+            if 0 < len(ids) <= LISTED_MODELS_MAX:
                 listed = f" (it lists {', '.join(sorted(ids))})"
             elif ids:
-                close = difflib.get_close_matches(self.model, ids, n=3, cutoff=0.6)
+                close = difflib.get_close_matches(self.model, ids, n=CLOSE_MODELS, cutoff=CLOSE_CUTOFF)
                 listed = f" (it lists {len(ids)} models" + (f"; the closest: {', '.join(close)})" if close else ")")
             raise OpalInputError(f"the model server at {where} has no model {self.model!r}{listed}: "
                                  "check --llm-model")

@@ -22,9 +22,14 @@ from opal_explore.geometry import Pose
 from opal_explore.grid import GridSpec
 from opal_explore.mapping import kernels
 from opal_explore.mapping.kernels import FREE, OCCUPIED, UNKNOWN, MapArrays, MapModel
-from opal_explore.raywalk import HIT_INSET_VOX, grid_coords, sweep_work
+from opal_explore.raywalk import HIT_INSET_VOX, HIT_RANGE_MARGIN_VOX, grid_coords, sweep_work
 
 __all__ = ["FREE", "OCCUPIED", "UNKNOWN", "OccupancyMap", "Update", "clearance_ball", "logit"]
+
+# A frame's record holds at most this many voxels per ray beyond sqrt(3) per voxel unit of its
+# reach (a walk crosses at most |dx| + |dy| + |dz| <= sqrt(3) voxels per unit, plus its start
+# voxel and one per axis where it starts and ends). Not a setting: an array capacity.
+RAY_RECORD_SLACK = 5
 
 
 def logit(p: float) -> float:
@@ -209,13 +214,14 @@ class OccupancyMap:
 
     def s_hit_max(self, camera: CameraModel) -> float:
         """Longest ray (voxel units) whose depth still counts as a hit: the range plus the inset
-        a rendered depth carries (:data:`HIT_INSET_VOX`) and a margin for its float32 rounding."""
-        return camera.max_range_m / self.grid.resolution + HIT_INSET_VOX + 1e-4
+        a rendered depth carries (:data:`HIT_INSET_VOX`) and a margin for its float32 rounding
+        (:data:`HIT_RANGE_MARGIN_VOX`)."""
+        return camera.max_range_m / self.grid.resolution + HIT_INSET_VOX + HIT_RANGE_MARGIN_VOX
 
     def _frame_arrays(self, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
         """``(touched, newly)`` scratch of one frame, sized for ``camera``."""
         s_max = camera.max_range_m / self.grid.resolution
-        per_ray = 5 + int(math.ceil(math.sqrt(3.0) * (s_max + 1.0)))
+        per_ray = RAY_RECORD_SLACK + int(math.ceil(math.sqrt(3.0) * (s_max + 1.0)))
         cap = min(self.grid.size, camera.n_rays * per_ray)
         if self._buffers[0].shape[0] < cap:  # kept while large enough: cameras of a turn's
             self._buffers = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64))  # sectors

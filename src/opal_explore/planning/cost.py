@@ -10,18 +10,18 @@ from opal_explore.config import VehicleConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.geometry import wrap_angle
 
-_HOVER_MPS = 1e-3  # below this speed the drone counts as hovering: no heading change
 
-
-def heading_change(velocity=None, direction=None) -> float:
+def heading_change(velocity=None, direction=None,
+                   hover_speed_mps: float = VehicleConfig.hover_speed_mps) -> float:
     """Angle (rad, in [0, pi]) between the current velocity and the first path direction;
-    0 when hovering or when either vector is missing or ~0."""
+    0 when hovering (slower than ``hover_speed_mps``, ``vehicle.hover_speed_mps``) or when
+    either vector is missing or ~0."""
     if velocity is None or direction is None:
         return 0.0
     v = np.asarray(velocity, dtype=np.float64).reshape(-1)
     d = np.asarray(direction, dtype=np.float64).reshape(-1)
     nv, nd = float(np.linalg.norm(v)), float(np.linalg.norm(d))
-    if nv < _HOVER_MPS or nd < 1e-9:
+    if nv < hover_speed_mps or nd < 1e-9:
         return 0.0
     return math.acos(max(-1.0, min(1.0, float(v @ d) / (nv * nd))))
 
@@ -35,7 +35,8 @@ def planner_cost(length_m: float, yaw_from: float, yaw_to: float, vehicle_cfg: V
         raise OpalInputError(f"path length must be a non-negative number, got {length_m!r}")
     if math.isinf(length_m):
         return math.inf
-    t_pos = length_m / vehicle_cfg.v_max_mps + w_dir * heading_change(velocity, direction)
+    turn = heading_change(velocity, direction, vehicle_cfg.hover_speed_mps)
+    t_pos = length_m / vehicle_cfg.v_max_mps + w_dir * turn
     t_yaw = abs(wrap_angle(float(yaw_to) - float(yaw_from))) / math.radians(vehicle_cfg.yaw_rate_max_dps)
     return max(t_pos, t_yaw)
 
@@ -53,8 +54,8 @@ def falcon_path_cost(length_m, dz_m, yaw_from, yaw_to, vehicle_cfg: VehicleConfi
                      velocity=None, direction=None) -> np.ndarray:
     """FALCON's path cost in seconds (pathfinding ``PathCostEvaluator::computePathCost``), broadcast
     over arrays: ``max(L / v_max + velocity change + |dz| / z_speed, yaw time)``. The velocity
-    change, when the drone moves faster than 1 mm/s, is ``(v_max - |v_c|)^2 / (2 v_max a_max)``,
-    plus ``2 |v_c| / a_max`` when ``v_c < 0``, with ``v_c`` the velocity along ``direction`` (the
+    change, when the drone moves faster than ``vehicle.hover_speed_mps`` (1 mm/s), is
+    ``(v_max - |v_c|)^2 / (2 v_max a_max)``, plus ``2 |v_c| / a_max`` when ``v_c < 0``, with ``v_c`` the velocity along ``direction`` (the
     path's first step; rows of an (N, 3) array, or one vector). FALCON adds the same term at every
     corner of the grid path and sums the path's height changes; here the lengths come from distance
     fields without their paths, so corners are left out and ``dz_m`` is the ends' height
@@ -63,7 +64,7 @@ def falcon_path_cost(length_m, dz_m, yaw_from, yaw_to, vehicle_cfg: VehicleConfi
     pos = np.asarray(length_m, dtype=np.float64) / vm + np.abs(np.asarray(dz_m, dtype=np.float64)) / z_speed_mps
     if velocity is not None and direction is not None:
         v = np.asarray(velocity, dtype=np.float64).reshape(3)
-        if float(np.linalg.norm(v)) > _HOVER_MPS:
+        if float(np.linalg.norm(v)) > vehicle_cfg.hover_speed_mps:
             d = np.asarray(direction, dtype=np.float64)
             n = np.linalg.norm(d, axis=-1)
             vc = np.where(n > 1e-9, (d @ v) / np.where(n > 1e-9, n, 1.0), 0.0)

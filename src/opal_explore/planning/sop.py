@@ -6,7 +6,8 @@ anywhere between them; the frontiers before the first of those nodes are the loc
 - :func:`solve_fixed_end_path`: the open path 0 -> every node -> ``end``. Exact Held-Karp over
   subsets (vectorised over the last node) up to ``max_exact`` inner nodes, else LKH (elkai) on
   the closed tour with the edge ``end -> 0`` forced (every other return to 0 costs a large
-  constant, ``end -> 0`` costs nothing), else a greedy path with or-opt moves.
+  constant, ``end -> 0`` costs nothing), else a greedy path with at most ``tsp.or_opt_passes``
+  or-opt moves.
 - :func:`solve_chain_sop`: FALCON's SOP, exact by a subset DP in stages: a path from the drone
   through every frontier and the next coverage-path nodes in their order (open after the last
   one given), at least one frontier first; the frontiers before the first node are the local
@@ -20,7 +21,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from opal_explore.config import SOP_DP_MAX_FRONTIERS, TspConfig
-from opal_explore.planning.tsp import lkh_integers, nearest_neighbour_order
+from opal_explore.planning.tsp import (
+    FALLBACK_REASON_CHARS,
+    lkh_integers,
+    nearest_neighbour_order,
+    no_path_cost,
+)
 
 
 @dataclass
@@ -64,12 +70,14 @@ def _inner(cost: np.ndarray, end: int) -> list[int]:
     return [k for k in range(1, cost.shape[0]) if k != end]
 
 
-def _greedy_fixed_end(cost: np.ndarray, end: int) -> list[int]:
+def _greedy_fixed_end(cost: np.ndarray, end: int, max_passes: int) -> list[int]:
+    """Nearest neighbour from 0, then at most ``max_passes`` (``tsp.or_opt_passes``) passes that
+    each make the first or-opt move (one node elsewhere) that shortens the path."""
     order = nearest_neighbour_order(cost, _inner(cost, end))
     best = path_cost(cost, order, end)
     improved = True
     passes = 0
-    while improved and passes < 4:
+    while improved and passes < max_passes:
         improved, passes = False, passes + 1
         for i in range(len(order)):
             rest = order[:i] + order[i + 1:]
@@ -88,8 +96,7 @@ def _lkh_fixed_end(cost: np.ndarray, end: int, cfg: TspConfig) -> list[int]:
     import elkai  # optional at import time: a missing binding is a recorded fallback
 
     m = np.array(cost, dtype=np.float64)
-    finite = m[np.isfinite(m)]
-    big = (float(np.abs(finite).max()) if finite.size else 1.0) * 10.0 + 1.0
+    big = no_path_cost(np.abs(m))
     m[~np.isfinite(m)] = big
     m[:, 0] = big * m.shape[0]  # no way back to the start ...
     m[end, 0] = 0.0  # ... but from the end: the closed tour is 0 -> ... -> end
@@ -102,8 +109,9 @@ def _lkh_fixed_end(cost: np.ndarray, end: int, cfg: TspConfig) -> list[int]:
     return [int(v) for v in tour[1:-1]]
 
 
-def solve_fixed_end_path(cost: np.ndarray, end: int, cfg: TspConfig, max_exact: int = 10) -> LocalPath:
-    """The cheapest path 0 -> every other node -> ``end`` of the (n, n) cost matrix."""
+def solve_fixed_end_path(cost: np.ndarray, end: int, cfg: TspConfig, *, max_exact: int) -> LocalPath:
+    """The cheapest path 0 -> every other node -> ``end`` of the (n, n) cost matrix; exact up to
+    ``max_exact`` inner nodes (the caller's setting: FALCON's local refinement passes 0)."""
     c = np.asarray(cost, dtype=np.float64)
     n = c.shape[0]
     if c.ndim != 2 or c.shape[1] != n or not 0 < end < n:
@@ -125,10 +133,10 @@ def solve_fixed_end_path(cost: np.ndarray, end: int, cfg: TspConfig, max_exact: 
             order = _lkh_fixed_end(c, end, cfg)
             return LocalPath(order, path_cost(c, order, end), "lkh", [])
         except Exception as exc:  # noqa: BLE001 - any LKH failure is a recorded fallback
-            reason = f"{type(exc).__name__}: {exc}"[:160]
+            reason = f"{type(exc).__name__}: {exc}"[:FALLBACK_REASON_CHARS]
     else:
         reason = f"{n} nodes > tsp.lkh_max_nodes"
-    order = _greedy_fixed_end(c, end)
+    order = _greedy_fixed_end(c, end, cfg.or_opt_passes)
     return LocalPath(order, path_cost(c, order, end), "greedy", [], fallback=reason)
 
 

@@ -34,6 +34,13 @@ import numpy as np
 from opal_explore.config import TspConfig
 from opal_explore.errors import OpalInputError
 
+# Named numbers that are not settings (structural, not tuning):
+NO_PATH_FACTOR = 10.0  # no path (inf) costs this times the largest finite cost, plus 1: a finite stand-in
+#                        the integer solvers take, dearer than any real edge (a tour uses it only without another way)
+FALLBACK_REASON_CHARS = 160  # a solver failure's reason is kept to this many characters in the record
+MIN_LIMIT_S = 1e-3  # ortools and fast-tsp never get a budget below 1 ms (a floor against a zero limit)
+CHILD_REAP_S = 5.0  # after a timed-out LKH child is killed, wait this long for the OS to reap it
+
 # optional solvers: tsp.solver -> (module to import, PyPI package, extra of opal-explore)
 OPTIONAL_SOLVERS = {"ortools": ("ortools.constraint_solver.pywrapcp", "ortools", "tsp"),
                     "fast-tsp": ("fast_tsp", "fast-tsp", "tsp")}
@@ -132,10 +139,15 @@ def integer_costs(cost: np.ndarray, scale: float) -> np.ndarray:
     ten times the largest finite cost, everything times ``scale`` and rounded, zero diagonal."""
     m = np.array(cost, dtype=np.float64)
     m[:, 0] = 0.0  # free return to the depot: the closed tour is an open path
-    finite = m[np.isfinite(m)]
-    big = (float(finite.max()) if finite.size else 1.0) * 10.0 + 1.0
-    m[~np.isfinite(m)] = big
+    m[~np.isfinite(m)] = no_path_cost(m)
     return lkh_integers(m, scale)
+
+
+def no_path_cost(m: np.ndarray) -> float:
+    """The finite cost that stands for "no path" (inf) in ``m``: ``NO_PATH_FACTOR`` times its
+    largest finite entry, plus 1 (1 when none is finite)."""
+    finite = m[np.isfinite(m)]
+    return (float(finite.max()) if finite.size else 1.0) * NO_PATH_FACTOR + 1.0
 
 
 LKH_MAX_COST = 1_000_000  # LKH holds each cost times its precision (100) in a C int, and adds more for an ATSP
@@ -193,10 +205,10 @@ def _ortools_tour(cost: np.ndarray, cfg: TspConfig, time_limit_s: float, guided:
     params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
     if guided:
         params.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
-    params.time_limit.FromMicroseconds(max(1000, int(time_limit_s * 1e6)))
+    params.time_limit.FromMicroseconds(int(max(MIN_LIMIT_S, time_limit_s) * 1e6))
     solution = routing.SolveWithParameters(params)
     if solution is None and guided:  # the limit ran out before the first tour (a loaded machine)
-        return _ortools_tour(cost, cfg, max(1.0, time_limit_s), guided=False)
+        return _ortools_tour(cost, cfg, max(cfg.retry_time_limit_ms / 1000.0, time_limit_s), guided=False)
     if solution is None:
         raise RuntimeError("OR-Tools found no tour")
     index, tour = routing.Start(0), []
@@ -248,14 +260,14 @@ def _fast_tsp_tour(cost: np.ndarray, cfg: TspConfig, time_limit_s: float) -> lis
     np.fill_diagonal(ints, 0)
     sym = asymmetric_to_symmetric(ints, FAST_TSP_RANGE, FAST_TSP_MAX)
     tour2 = [int(v) for v in fast_tsp.find_tour(sym.astype(np.uint16),
-                                                 duration_seconds=max(1e-3, float(time_limit_s)))]
+                                                 duration_seconds=max(MIN_LIMIT_S, float(time_limit_s)))]
     k = tour2.index(0)
     tour2 = tour2[k:] + tour2[:k]
     if len(tour2) > 1 and tour2[1] != n:  # the tour walks 0 -> in_j: read it the other way round
         tour2 = [tour2[0], *tour2[:0:-1]]
     order = tour2[0::2]
     if len(tour2) != 2 * n or tour2[1::2] != [v + n for v in order]:
-        raise RuntimeError(f"fast-tsp's tour does not pair every node with its copy: {tour2!r}"[:160])
+        raise RuntimeError(f"fast-tsp's tour does not pair every node with its copy: {tour2!r}"[:FALLBACK_REASON_CHARS])
     return _open_order(cost, order, "fast-tsp")
 
 
@@ -293,7 +305,7 @@ def _lkh_tour_within(cost: np.ndarray, cfg: TspConfig, timeout_s: float) -> list
     finally:
         if proc.is_alive():
             proc.kill()
-        proc.join(timeout=5)
+        proc.join(timeout=CHILD_REAP_S)
     if status != "ok":
         raise RuntimeError(value)
     return value
@@ -337,6 +349,6 @@ def solve_open_tour(cost: np.ndarray, cfg: TspConfig, use_lkh: bool = True,
         except OpalInputError:
             raise
         except Exception as exc:  # noqa: BLE001 - any solver failure is a recorded fallback
-            reason = f"{type(exc).__name__}: {exc}"[:160]
+            reason = f"{type(exc).__name__}: {exc}"[:FALLBACK_REASON_CHARS]
     order = greedy_tour(c, or_opt_passes=cfg.or_opt_passes)
     return Tour(order, tour_cost(c, order), "greedy", fallback=reason)

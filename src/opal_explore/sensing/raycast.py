@@ -49,7 +49,8 @@ from opal_explore.world.scene import Scene
 
 CODE_OCCUPIED = 255  # ray_code of an occupied voxel
 # A jump still steps through the walk's events (axis by axis, without looking at voxels), so it
-# is only worth it for long free runs.
+# is only worth it for long free runs. Not a setting: every value gives the same hits (a jump
+# lands in the walk's own state; tests/test_sensing.py), it only trades speed.
 JUMP_MIN_VOX = 6
 
 # Grids up to this many voxels high also get their occupied voxels as one bit mask per grid column

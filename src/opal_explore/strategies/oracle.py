@@ -60,7 +60,8 @@ from opal_explore.grid import HALF_NEIGHBOURS
 from opal_explore.mapping.occupancy import clearance_ball
 from opal_explore.strategies.base import Strategy
 
-ARRIVAL_POINTS = 4  # a leg's arrival yaw: the direction from this many grid points before its end
+UNREACHABLE_M = 1e9  # a path length that stands for "no path" (inf) where lengths are added and compared:
+#                      not a setting, any length beyond every real one (a building's metres) does
 
 
 def frustum_dirs(hfov_deg: float, vfov_deg: float, step_deg: float) -> np.ndarray:
@@ -73,10 +74,11 @@ def frustum_dirs(hfov_deg: float, vfov_deg: float, step_deg: float) -> np.ndarra
     return np.ascontiguousarray(d.reshape(-1, 3))
 
 
-def arrival_yaw(path: np.ndarray, fallback: float) -> float:
-    """The yaw a leg ends with: the direction of its last few points (``ARRIVAL_POINTS``), as
-    the flight's full legs arrive (:meth:`GroundTruthOracle._leg`) and the simulated ones too."""
-    back = path[-1] - path[max(0, len(path) - ARRIVAL_POINTS)]
+def arrival_yaw(path: np.ndarray, fallback: float, points: int) -> float:
+    """The yaw a leg ends with: the direction from its point ``points`` before the end
+    (``oracle.arrival_points``) to the end, as the flight's full legs arrive
+    (:meth:`GroundTruthOracle._leg`) and the simulated ones too; ``fallback`` when level."""
+    back = path[-1] - path[max(0, len(path) - points)]
     return math.atan2(back[1], back[0]) if np.hypot(back[0], back[1]) > 1e-9 else float(fallback)
 
 
@@ -168,9 +170,10 @@ class PathLengths:
     and for a pose the graph leaves unjoined to most others; rows are cached."""
 
     def __init__(self, truth, planner, positions: np.ndarray, start: np.ndarray, spacing_m: float,
-                 escape_radius_m: float):
+                 escape_radius_m: float, joined_share: float):
         self.truth, self.planner, self.positions = truth, planner, positions
         self.escape_m = escape_radius_m
+        self.joined_share = joined_share  # oracle.graph_joined_share
         self.graph = pose_graph(truth, positions, spacing_m)
         grid = truth.grid
         self.flats = grid.flat(grid.index_of(positions))
@@ -199,7 +202,7 @@ class PathLengths:
         if new:
             d = np.atleast_2d(dijkstra(self.graph, directed=False, indices=np.asarray(new)))
             for i, row in zip(new, d, strict=True):
-                if np.isfinite(row).sum() < 0.5 * len(row):  # the graph does not join it
+                if np.isfinite(row).sum() < self.joined_share * len(row):  # the graph does not join it
                     row = np.minimum(row, self._grid_row(self.positions[i]))
                 self._rows[i] = row
         return np.stack([self.start_row if i < 0 else self._rows[int(i)] for i in idx])
@@ -253,9 +256,8 @@ def tour_aware_cover(pano, positions: np.ndarray, cand: np.ndarray, gains_ub: np
     (len(cand),) are upper bounds (a pose's gain only shrinks); ``covered`` (uint8 flat) is
     updated. Returns the new tour, what it sees, and the number of renders."""
     seq = list(seq)
-    big = 1e9
     renders = 0
-    rows = np.nan_to_num(lengths.rows(seq), posinf=big)
+    rows = np.nan_to_num(lengths.rows(seq), posinf=UNREACHABLE_M)
     legs = rows[np.arange(len(seq) - 1), seq[1:]] if len(seq) > 1 else np.zeros(0)
     rows_c = rows[:, cand]
     ub = gains_ub.astype(np.float64)
@@ -280,7 +282,7 @@ def tour_aware_cover(pano, positions: np.ndarray, cand: np.ndarray, gains_ub: np
         seen += g
         k = int(where[c]) + 1  # the new node's place in the tour
         seq.insert(k, i)
-        row = np.nan_to_num(lengths.rows([i]), posinf=big)
+        row = np.nan_to_num(lengths.rows([i]), posinf=UNREACHABLE_M)
         rows = np.insert(rows, k, row[0], axis=0)
         rows_c = rows[:, cand]
         legs = rows[np.arange(len(seq) - 1), seq[1:]]
@@ -414,9 +416,9 @@ class _FlightPlan:
                 self.legs[key] = np.zeros(0, dtype=np.int64)
                 return self.legs[key]
             grid_path, waypoints = leg
-            yaw_end = arrival_yaw(grid_path, 0.0)
+            yaw_end = arrival_yaw(grid_path, 0.0, self.oc.arrival_points)
             into = self.path(p, a) if p is not None else None
-            yaw_start = yaw_end if into is None else arrival_yaw(into[0], yaw_end)
+            yaw_start = yaw_end if into is None else arrival_yaw(into[0], yaw_end, self.oc.arrival_points)
             pts, yaws = leg_frames(waypoints, yaw_start, yaw_end, self.cfg, self.oc.leg_frame_period_s)
             self.legs[key] = self.sight.frames(pts, yaws)
         return self.legs[key]
@@ -464,7 +466,7 @@ class _FlightPlan:
             seq = [-1, *order]
             prev, v = seq[k], seq[k + 1]
             nxt = seq[k + 2] if k + 2 < len(seq) else None
-            r = np.nan_to_num(self.lengths.rows([prev] if nxt is None else [prev, nxt]), posinf=1e9)
+            r = np.nan_to_num(self.lengths.rows([prev] if nxt is None else [prev, nxt]), posinf=UNREACHABLE_M)
             here = self.dist(prev, v) + (0.0 if nxt is None else self.dist(v, nxt))
             detour = r[0] + (0.0 if nxt is None else r[1])
             saving = here - detour
@@ -607,7 +609,8 @@ class GroundTruthOracle(Strategy):
         planner = GridPlanner(scene.grid)
         escape = cfg.planner.escape_radius_m
         t2 = time.perf_counter()
-        lengths = PathLengths(truth, planner, obs.positions, start, cfg.observable.pose_spacing_m, escape)
+        lengths = PathLengths(truth, planner, obs.positions, start, cfg.observable.pose_spacing_m, escape,
+                              oc.graph_joined_share)
         t_paths = time.perf_counter() - t2
         mask = obs.mask.ravel()
         total = max(1, int(mask.sum()))
@@ -762,9 +765,9 @@ class GroundTruthOracle(Strategy):
             return None  # the same leg from the same pose again: the mission could not fly it
         self._last = (here.copy(), goal.copy())
         if full:  # arrive facing along the path (the frames on the way look ahead), as planned
-            yaw = arrival_yaw(path, belief.pose.yaw)
+            yaw = arrival_yaw(path, belief.pose.yaw, self._oc.arrival_points)
         else:
-            ahead = path[min(j + 3, len(path) - 1)] - goal
+            ahead = path[min(j + self._oc.partial_leg_ahead_points, len(path) - 1)] - goal
             yaw = math.atan2(ahead[1], ahead[0]) if np.hypot(ahead[0], ahead[1]) > 1e-9 else belief.pose.yaw
             self.counters["partial_legs"] += 1
         target = Target(kind="look", position=goal.copy(), yaw=float(yaw), path=field.path(int(flats[j])))

@@ -43,6 +43,11 @@ __all__ = [
     "write_scene",
 ]
 
+# A scene without listed starts samples its start this far from obstacles first, then at the
+# planner's and then the body's clearance (small scenes). Part of what the scene is, so not a
+# mission setting: a scene loads before, and without, a mission's Config.
+SAMPLED_START_CLEARANCE_M = 0.5
+
 
 def _registry_name(spec: str | Path) -> bool:
     """Does ``spec`` name a benchmark scene? A string in the registry, unless a file of that name
@@ -75,7 +80,7 @@ def check_scene_spec(spec: str | Path) -> None:
         f"file ({' '.join(SUPPORTED_SUFFIXES)})")
 
 
-def load_scene(spec: str | Path, resolution_m: float = 0.1) -> Scene:
+def load_scene(spec: str | Path, resolution_m: float = MapConfig.resolution_m) -> Scene:
     """A Scene from a built-in name (``office-small``, ``builtin:office-small``), the name of a
     fetched benchmark scene (``complex_office``: ``opal scenes fetch``, world/registry.py), a
     scene YAML, or a mesh / point-cloud file (bounds = its extent, name = its stem).
@@ -110,7 +115,7 @@ def load_scene(spec: str | Path, resolution_m: float = 0.1) -> Scene:
             except OpalInputError as exc:
                 raise OpalInputError(f"scene {scene.name}, listed start {i + 1}: {exc}") from exc
     else:
-        for i, need in enumerate((0.5, MapConfig().clearance_m, clearance)):  # small scenes: relax
+        for i, need in enumerate((SAMPLED_START_CLEARANCE_M, MapConfig().clearance_m, clearance)):  # small scenes: relax
             try:
                 scene.starts = sample_starts(scene, 1, seed=0, clearance_m=need)
                 break

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from opal_explore.config import MapConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.world.cache import cache_key, load_entry, save_entry
 from opal_explore.world.loaders import Geometry, scene_from_entry, voxelize_entry
@@ -87,7 +88,7 @@ def mesh_digest(spec: BuildingSpec) -> str:
     return h.hexdigest()
 
 
-def load_builtin(name: str, resolution_m: float = 0.1) -> Scene:
+def load_builtin(name: str, resolution_m: float = MapConfig.resolution_m) -> Scene:
     """Voxelised built-in scene (cached), with the building's corridor starts."""
     if _get(name).kind == "tunnel-cloud":
         return _load_tunnel(name, resolution_m)

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import yaml
 
+from opal_explore.config import MapConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.grid import GridSpec
 from opal_explore.world.cache import VoxelEntry, cache_key, file_sha256, load_entry, save_entry
@@ -320,7 +321,7 @@ def scene_from_entry(name: str, entry: VoxelEntry, source: str,
                  source=source)
 
 
-def load_yaml_scene(path: str | Path, resolution_m: float = 0.1) -> Scene:
+def load_yaml_scene(path: str | Path, resolution_m: float = MapConfig.resolution_m) -> Scene:
     """Scene of a scene YAML; its starts are those listed (possibly none: see load_scene)."""
     desc = read_scene_yaml(path)
     if not desc.source.exists():
@@ -330,7 +331,7 @@ def load_yaml_scene(path: str | Path, resolution_m: float = 0.1) -> Scene:
     return scene_from_entry(desc.name, entry, str(Path(path).resolve()), desc.starts)
 
 
-def load_file_scene(path: str | Path, resolution_m: float = 0.1) -> Scene:
+def load_file_scene(path: str | Path, resolution_m: float = MapConfig.resolution_m) -> Scene:
     """Scene of a mesh or point-cloud file: bounds = its extent, name = its stem, no starts."""
     path = Path(path)
     entry = load_voxels(path, resolution_m)

@@ -248,7 +248,14 @@ def write_pcd(path: str | Path, points: np.ndarray, colors: np.ndarray | None = 
 
 # ----------------------------------------------------------------------------- rasterisation
 
-def estimate_spacing(points: np.ndarray, sample: int = 20000, seed: int = 0) -> float:
+# A cloud's spacing is estimated from this many points (seeded), each with its nearest distinct
+# neighbour among the nearest SPACING_NEIGHBOURS - 1 others (duplicates are skipped). Part of the
+# rasterisation (RASTER_VERSION), so not a mission setting.
+SPACING_SAMPLE_POINTS = 20000
+SPACING_NEIGHBOURS = 4
+
+
+def estimate_spacing(points: np.ndarray, sample: int = SPACING_SAMPLE_POINTS, seed: int = 0) -> float:
     """Median distance from a point to its nearest distinct neighbour, m (0 for < 2 points)."""
     pts = np.asarray(points, dtype=np.float64)
     if len(pts) < 2:
@@ -259,7 +266,7 @@ def estimate_spacing(points: np.ndarray, sample: int = 20000, seed: int = 0) -> 
     tree = cKDTree(pts, balanced_tree=False, compact_nodes=False)
     rng = np.random.default_rng(seed)
     idx = rng.choice(len(pts), size=min(sample, len(pts)), replace=False)
-    dist, _ = tree.query(pts[idx], k=min(4, len(pts)))
+    dist, _ = tree.query(pts[idx], k=min(SPACING_NEIGHBOURS, len(pts)))
     d = dist[:, 1:]
     d = d[d > 1e-9]
     return float(np.median(d)) if d.size else 0.0

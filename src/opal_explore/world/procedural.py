@@ -37,6 +37,7 @@ CEILING_COLOR = (245, 245, 245)
 FURNITURE_COLORS = {"table": (139, 94, 60), "box": (84, 106, 140), "shelf": (96, 70, 48)}
 ROOM_MIN_M = 3.0  # room width along the corridor, between wall centre lines
 ROOM_MAX_M = 6.0
+MIN_SIDE_M = 2 * ROOM_MIN_M  # a building's side holds two rooms at least
 TWO_ROWS_FROM_M = 7.0  # a band at least this deep holds two rows of rooms
 DOOR_MARGIN_M = 0.25  # from a door's edge to the face of the next perpendicular wall
 DOOR_KEEP_OUT_M = 1.3  # furniture stays this far (depth) from a doorway, both sides
@@ -443,8 +444,8 @@ def generate_building(seed: int, size_m: tuple[float, float] = (20.0, 16.0), sto
         raise OpalInputError(f"storeys must be 1 or 2, got {storeys!r}")
     if connector not in ("stairwell", "atrium"):
         raise OpalInputError(f"connector must be 'stairwell' or 'atrium', got {connector!r}")
-    if len(size_m) != 2 or min(size_m) < 2 * ROOM_MIN_M:
-        raise OpalInputError(f"size_m must be (x, y) of at least {2 * ROOM_MIN_M} m, got {size_m!r}")
+    if len(size_m) != 2 or min(size_m) < MIN_SIDE_M:
+        raise OpalInputError(f"size_m must be (x, y) of at least {MIN_SIDE_M} m, got {size_m!r}")
     if door_width_m < 0.9 or door_height_m < 2.0 or door_height_m > storey_height_m - slab_thickness_m:
         raise OpalInputError("doorways must be at least 0.9 m wide and 2.0 m high, below the slab")
     b = _Builder(seed, size_m, storeys, connector, storey_height_m, wall_thickness_m, door_width_m,
