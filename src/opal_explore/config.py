@@ -27,8 +27,8 @@ class VehicleConfig:
     yaw_acc_max_dps2: float = 90.0
     body_radius_m: float = 0.1  # sphere checked against the ground truth for collisions
     hover_speed_mps: float = 1e-3  # slower counts as hovering: the planner costs (planning/cost.py) then add no
-    #                                heading or velocity change (FUEL's ViewNode::computeCost and FALCON's
-    #                                computePathCost: |v| > 1e-3); here as the costs read the vehicle's state
+    #                                heading or velocity change (FUEL's ViewNode::computeCost: |v| > 1e-3, and
+    #                                FALCON's computePathCost likewise); here because the costs read the vehicle's state
 
 
 @dataclass(frozen=True)
@@ -284,8 +284,9 @@ class OracleConfig:
     swap_min_saving_m: float = 0.2  # ... a move must shorten the detour by at least this much (below it, noise of the
     #                                 path lengths rather than a shorter tour)
     keep_tried_panoramas: bool = False  # keep the panoramas of rejected swap poses (memory against renders)
-    arrival_points: int = 4  # a leg arrives facing from the grid path's point this many before its end to the end
-    #                          (0.4 m at 0.1 m voxels: the last step alone turns by 45 degree steps; ours)
+    arrival_points: int = 4  # a leg arrives facing from its grid path's point this many before the end (counting
+    #                          the end) to the end: 3 steps, 0.3 m at 0.1 m voxels, where one step alone gives
+    #                          only 45-degree headings (ours; used by the plan's simulated flight and in flight)
     partial_leg_ahead_points: int = 3  # a leg cut where the belief ends faces the path's point this many further on
     graph_joined_share: float = 0.5  # a pose whose pose-graph row reaches fewer than this share of the poses also
     #                                  gets a grid Dijkstra row (the graph does not join it; PathLengths.rows)

@@ -77,7 +77,8 @@ def frustum_dirs(hfov_deg: float, vfov_deg: float, step_deg: float) -> np.ndarra
 def arrival_yaw(path: np.ndarray, fallback: float, points: int) -> float:
     """The yaw a leg ends with: the direction from its point ``points`` before the end
     (``oracle.arrival_points``) to the end, as the flight's full legs arrive
-    (:meth:`GroundTruthOracle._leg`) and the simulated ones too; ``fallback`` when level."""
+    (:meth:`GroundTruthOracle._leg`) and the simulated ones too; ``fallback`` when that
+    direction is vertical."""
     back = path[-1] - path[max(0, len(path) - points)]
     return math.atan2(back[1], back[0]) if np.hypot(back[0], back[1]) > 1e-9 else float(fallback)
 
