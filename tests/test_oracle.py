@@ -189,6 +189,14 @@ def test_arrival_yaw_is_the_direction_of_the_last_points_and_falls_back_when_ver
     assert oracle_mod.arrival_yaw(up, 0.3, 4) == 0.3
 
 
+def test_a_cut_leg_faces_the_set_number_of_points_further_along_its_path():
+    path = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [2.0, 0.0, 1.0], [2.0, 1.0, 1.0], [2.0, 3.0, 1.0]])
+    assert oracle_mod.ahead_yaw(path, 1, 1, 0.3) == pytest.approx(0.0)
+    assert oracle_mod.ahead_yaw(path, 1, 3, 0.3) == pytest.approx(math.atan2(3.0, 1.0))
+    assert oracle_mod.ahead_yaw(path, 1, 9, 0.3) == pytest.approx(math.atan2(3.0, 1.0))  # at most the end
+    assert oracle_mod.ahead_yaw(path, 4, 3, 0.3) == 0.3  # at the end: nowhere further
+
+
 def test_leg_frames_follow_the_missions_trajectory_and_turn_the_yaw_over_the_leg():
     cfg = Config()
     line = np.array([[0.0, 0.0, 1.0], [4.0, 0.0, 1.0]])

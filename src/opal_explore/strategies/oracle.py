@@ -83,6 +83,14 @@ def arrival_yaw(path: np.ndarray, fallback: float, points: int) -> float:
     return math.atan2(back[1], back[0]) if np.hypot(back[0], back[1]) > 1e-9 else float(fallback)
 
 
+def ahead_yaw(path: np.ndarray, j: int, points: int, fallback: float) -> float:
+    """The yaw of a leg cut at ``path[j]`` (where the belief map ends): towards the path's point
+    ``points`` further on (``oracle.partial_leg_ahead_points``; its end at most), ``fallback``
+    when that direction is vertical."""
+    ahead = path[min(j + points, len(path) - 1)] - path[j]
+    return math.atan2(ahead[1], ahead[0]) if np.hypot(ahead[0], ahead[1]) > 1e-9 else float(fallback)
+
+
 def leg_frames(waypoints: np.ndarray, yaw_start: float, yaw_end: float, cfg, period_s: float
                ) -> tuple[np.ndarray, np.ndarray]:
     """Frame positions (F, 3) and yaws (F,) of a leg flown as the mission flies it: the
@@ -768,8 +776,7 @@ class GroundTruthOracle(Strategy):
         if full:  # arrive facing along the path (the frames on the way look ahead), as planned
             yaw = arrival_yaw(path, belief.pose.yaw, self._oc.arrival_points)
         else:
-            ahead = path[min(j + self._oc.partial_leg_ahead_points, len(path) - 1)] - goal
-            yaw = math.atan2(ahead[1], ahead[0]) if np.hypot(ahead[0], ahead[1]) > 1e-9 else belief.pose.yaw
+            yaw = ahead_yaw(path, j, self._oc.partial_leg_ahead_points, belief.pose.yaw)
             self.counters["partial_legs"] += 1
         target = Target(kind="look", position=goal.copy(), yaw=float(yaw), path=field.path(int(flats[j])))
         rec = {"method": self.name, "action": "go", "viewpoint": int(self._i), "full_leg": bool(full),
