@@ -50,6 +50,10 @@ from opal_explore.strategies.common import (
     yaw_time_s,
 )
 
+_NO_PATH_FACTOR = 10.0  # an unreached pair of EDEN's route costs this times the largest reached one ...
+_NO_PATH_M = 1e3  # ... plus this (the route's seconds): after every reached pair, never chosen while one is left (not tuning)
+_RECORD_ROUTE_NODES = 8  # the decision record lists the route's first nodes (log size)
+
 
 class TopoGraph:
     """The sparse topological graph of the explored free space (incremental)."""
@@ -174,7 +178,7 @@ def route_regions(drone_to: np.ndarray, between: np.ndarray, cfg_tsp) -> list[in
     cost = np.zeros((len(ok) + 1, len(ok) + 1))
     cost[0, 1:] = drone_to[ok]
     sub = between[np.ix_(ok, ok)]
-    big = float(np.nanmax(np.where(np.isfinite(sub), sub, 0))) * 10 + 1e3
+    big = float(np.nanmax(np.where(np.isfinite(sub), sub, 0))) * _NO_PATH_FACTOR + _NO_PATH_M
     cost[1:, 1:] = np.where(np.isfinite(sub), sub, big)
     tour = solve_open_tour(cost, cfg_tsp, use_lkh=False)
     return [ok[a - 1] for a in tour.order]
@@ -311,7 +315,7 @@ class EdenStrategy(CountingStrategy):
                     if b is not None and i != j:
                         between[i, j] = dist[row[a[0]], b[0]] + extra[i] + extra[j]
             order = route_regions(drone_to / vcfg.v_max_mps, between / vcfg.v_max_mps, cfg.tsp)
-            rec["route"] = [list(keys[i]) for i in order[:8]]
+            rec["route"] = [list(keys[i]) for i in order[:_RECORD_ROUTE_NODES]]
             rec["route_m"] = None if not order else round(float(drone_to[order[0]]), 3)
         if not order:
             self.counters["unrouted"] += 1

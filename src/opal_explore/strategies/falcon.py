@@ -119,6 +119,8 @@ def clear_blocks(state: np.ndarray, ds: int, clearance_vox: float, margin: int, 
 
 _ZONE_CAPACITY = 1024  # the per-zone arrays start this long and double when full (memory, not behaviour)
 _RECORD_CP_KINDS = 8  # the decision record lists the kinds of the coverage path's first nodes (log size)
+_MIN_EDGE_M = 1e-6  # a zero-length graph edge kept as an edge (a stored zero may read as no edge), not a setting
+_MIN_COST_S = 1e-3  # a drone-to-node cost floor: a node at the drone costs a little, not nothing (not a setting)
 
 # FALCON's nearby cells (hg.cpp UniformGrid ctor, nearby_cells_ids_): the six face neighbours
 _FACE_OFFSETS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
@@ -584,7 +586,7 @@ class FalconStrategy(CountingStrategy):
         w = np.array(list(zm.edges.values()), dtype=float)
         ce = comp[e] if len(e) else e
         ok = (ce >= 0).all(axis=1) if len(e) else np.zeros(0, dtype=bool)
-        graph = csr_matrix((np.maximum(w[ok], 1e-6), (ce[ok, 0], ce[ok, 1])), shape=(len(live), len(live)))
+        graph = csr_matrix((np.maximum(w[ok], _MIN_EDGE_M), (ce[ok, 0], ce[ok, 1])), shape=(len(live), len(live)))
         # unknown zones in the graph's part that holds the drone's zone or a free node
         seeds = [int(comp[n["zone"]]) for n in nodes if n["zone"] is not None]
         here_b = zm.block_of(pos)[0]
@@ -617,7 +619,7 @@ class FalconStrategy(CountingStrategy):
             if nd["kind"] == ZONE_UNKNOWN:
                 cost[0, i + 1] = (far + euclid0[i]) * pen  # the next zone should not be unknown
             elif euclid0[i] <= R and math.isfinite(lens[i]):
-                cost[0, i + 1] = max(float(t0[i]), 1e-3)
+                cost[0, i + 1] = max(float(t0[i]), _MIN_COST_S)
             else:
                 cost[0, i + 1] = far + euclid0[i]
         cg = [i for i, nd in enumerate(nodes) if nd["zone"] is not None]

@@ -156,6 +156,7 @@ SEARCHED = 0  # settled by a search from the pose: exact, with its grid path
 LINE_OF_SIGHT = 1  # the straight segment is traversable: its length
 LOWER_BOUND = 2  # not reached within the bound: max(straight line, bound)
 UNREACHABLE = 3  # an unbounded search did not reach it
+_RECORD_TOUR_IDS = 12  # the decision record lists the tour's first clusters (log size)
 
 
 class PoseRow:
@@ -389,7 +390,7 @@ class FuelStrategy(CountingStrategy):
         field = row.path_field(rows0[pick])
         self.counters["target_without_path"] += int(field is None)
         rec.update({
-            "clusters": len(fronts), "tour_ids": [int(fronts[k].id) for k in order[:12]],
+            "clusters": len(fronts), "tour_ids": [int(fronts[k].id) for k in order[:_RECORD_TOUR_IDS]],
             "tour_cost_s": round(tour.cost, 3), "tsp_solver": tour.solver,
             "refined_ids": [int(fronts[k].id) for k in layers], "viewpoint_index": int(vp_index),
             "chosen_id": int(f.id), "pose_searches": row.searches,
