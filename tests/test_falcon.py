@@ -484,6 +484,9 @@ def test_falcon_flies_with_falcons_cluster_split_and_the_others_with_the_shared_
     assert falcon.finder.cfg.split_radius_m == 3.1 and falcon.cfg.frontier.split_radius_m == 3.1
     assert fuel.finder.cfg.split_radius_m == 1.7 and fuel.cfg.frontier.split_radius_m == 1.7
     assert falcon.cfg.frontier.covered_fraction == cfg.frontier.covered_fraction  # the rest: shared
+    # FALCON's viewpoints kept clear of obstacles (ff.yaml min_candidate_occupied_clearance)
+    assert falcon.finder.cfg.clear_of_occupied_m == cfg.falcon.min_candidate_occupied_clearance_m > 0
+    assert fuel.finder.cfg.clear_of_occupied_m == 0.0
 
 
 def test_refinement_skips_a_viewpoint_within_min_candidate_dist_unless_it_is_the_only_one():

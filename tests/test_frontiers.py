@@ -358,3 +358,27 @@ def test_bad_settings_and_boxes_raise_input_errors():
     with pytest.raises(OpalInputError, match="3 voxel indices"):
         finder.update(omap, (0, 0), (1, 1))
     assert finder.update(omap, None, None) == ([], [])
+
+
+def test_falcons_finder_prefers_viewpoints_clear_of_obstacles():
+    """FALCON's sampleViewpoints: with frontier.clear_of_occupied_m (falcon's finder: 0.5 m) a
+    viewpoint with an occupied voxel in the 0.5 m cube round it is kept only when no clear one
+    covers enough; the shared finder (0) keeps them ranked by coverage alone."""
+    def flown(clear_m: float):
+        cfg = Config(frontier=FrontierConfig(clear_of_occupied_m=clear_m))
+        grid, omap, finder, cfg = make((8.0, 8.0, 3.0), cfg)
+        set_box(omap, finder, (0, 0, 0), (49, 79, 29), FREE)  # known half-space x < 5 m
+        for j0 in range(5, 80, 12):  # thin posts 0.5-1.5 m in front of the face
+            set_box(omap, finder, (38, j0, 0), (38, j0, 29), OCCUPIED)
+        vps = [vp for f in finder.active() for vp in f.viewpoints]
+        return finder, omap, grid, vps
+
+    finder0, omap0, grid0, shared = flown(0.0)
+    finder1, omap1, grid1, clear = flown(0.5)
+    assert shared and clear
+    probe = ViewpointSampler(grid1, FrontierConfig(clear_of_occupied_m=0.5), Config().camera)
+    near_shared = probe.near_occupied(omap0, np.array([vp.pos for vp in shared]))
+    near_clear = probe.near_occupied(omap1, np.array([vp.pos for vp in clear]))
+    assert near_shared.any()  # the shared rule stands next to the posts
+    assert not near_clear.any()  # FALCON's does not, while clear ones cover enough
+    assert all(f.viewpoints for f in finder1.active() if not f.dormant)

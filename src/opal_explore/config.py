@@ -69,6 +69,9 @@ class FrontierConfig:
     max_viewpoints: int = 15  # ranked viewpoints kept per cluster
     coverage_through_unknown: bool = False  # coverage rays pass unknown voxels (the old rule); False:
     #                                         unknown voxels stop them (FUEL/FALCON frontier_finder.cpp countVisibleCells)
+    clear_of_occupied_m: float = 0.0  # > 0: candidates with no occupied voxel within this (a cube) are
+    #                                   preferred, the others kept only when no clear one covers enough
+    #                                   (FALCON's isNearOccupied); 0: no preference (FUEL's; the shared default)
     covered_fraction: float = 0.2  # a target is covered when this share of its cells left the frontier
     update_margin_m: float = 1.0  # the changed box grows by this before the rescan
 
@@ -203,6 +206,8 @@ class FalconConfig:
     #                                    (ff.yaml min_candidate_dist; frontier_finder.cpp getViewpointsInfo)
     cluster_size_xy_m: float = 2.5  # falcon's frontier finder splits clusters at this (ff.yaml cluster_size_xy;
     #                                 the shared frontier.split_radius_m is FUEL's 2.0)
+    min_candidate_occupied_clearance_m: float = 0.5  # falcon's viewpoints this clear of obstacles are preferred
+    #                                   (ff.yaml; frontier_finder.cpp sampleViewpoints, isNearOccupied)
     # re-planning (exploration_manager/src/exploration_fsm.cpp and em.yaml fsm/)
     min_view_finish_fraction: float = 0.25  # any frontier this much covered asks for a re-plan (ff.yaml)
     watch_all_frontiers: bool = True  # the covered trigger watches every frontier, dormant ones too, as
@@ -521,7 +526,8 @@ class Config:
                      "falcon.radius_far_m", "eden.replan_period_s",
                      "fuel.near_end_s", "fuel.covered_min_time_s", "fuel.replan_lag_s", "fuel.min_candidate_dist_m",
                      "falcon.free_clearance_m", "falcon.min_candidate_dist_m", "falcon.slice_height_m",
-                     "falcon.planar_max_height_m",
+                     "falcon.planar_max_height_m", "falcon.min_candidate_occupied_clearance_m",
+                     "frontier.clear_of_occupied_m",
                      "eden.near_end_s", "eden.replan_lag_s", "eden.reach_m", "eden.reach_yaw_rad",
                      "eden.lookahead_m", "eden.short_path_m", "eden.short_path_factor",
                      "eden.lambda_e", "eden.acc_gain", "eden.yaw_gain", "sim.near_end_s", "sim.decision_lag_s",

@@ -11,7 +11,9 @@ camera range; its coverage is the number of those cells inside the level camera 
 yaw whose ray passes no occupied and no unknown voxel (FUEL's and FALCON's ``countVisibleCells``;
 ``frontier.coverage_through_unknown`` lets rays pass unknown voxels, the rule before 2026-12-20).
 Candidates covering more than ``min_viewpoint_coverage`` cells are kept, best first, at most
-``max_viewpoints``.
+``max_viewpoints``. With ``frontier.clear_of_occupied_m`` > 0 (falcon's finder), those with an
+occupied voxel within that distance (a cube, FALCON's ``isNearOccupied``) are kept only when no
+clear one is left (FALCON's ``sampleViewpoints``).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from opal_explore.config import CameraConfig, FrontierConfig
-from opal_explore.frontiers.kernels import evaluate_viewpoints
+from opal_explore.frontiers.kernels import OCCUPIED, evaluate_viewpoints
 from opal_explore.grid import GridSpec
 
 
@@ -89,6 +91,18 @@ class ViewpointSampler:
         first = np.argmax(ok, axis=1)
         return pos.reshape(m, s, 3)[np.flatnonzero(has), first[has]]
 
+    def near_occupied(self, omap, pos: np.ndarray) -> np.ndarray:
+        """Bool per position (N, 3): an occupied voxel within ``clear_of_occupied_m`` along each axis
+        (the cube of FALCON's ``isNearOccupied``; voxels outside the box do not count)."""
+        r = int(math.floor(self.cfg.clear_of_occupied_m / self.grid.resolution + 1e-9))
+        d = np.arange(-r, r + 1)
+        cube = np.stack(np.meshgrid(d, d, d, indexing="ij"), axis=-1).reshape(-1, 3)
+        idx = self.grid.index_of(pos)[:, None, :] + cube[None]  # (N, K, 3)
+        inside = self.grid.in_range(idx.reshape(-1, 3)).reshape(idx.shape[:2])
+        occ = np.zeros(inside.shape, dtype=bool)
+        occ[inside] = np.asarray(omap.state)[self.grid.flat(idx[inside])] == OCCUPIED
+        return occ.any(axis=1)
+
     def viewpoints(self, omap, average: np.ndarray, targets_flat: np.ndarray) -> list[Viewpoint]:
         """Ranked viewpoints (best first) of a cluster with average ``average`` and downsampled
         cells ``targets_flat``: coverage > min_viewpoint_coverage, at most max_viewpoints."""
@@ -105,5 +119,9 @@ class ViewpointSampler:
             self.cfg.min_viewpoint_coverage, self.cfg.max_viewpoints,
             not self.cfg.coverage_through_unknown)
         keep = np.flatnonzero(cover > self.cfg.min_viewpoint_coverage)
+        if self.cfg.clear_of_occupied_m > 0 and len(keep) > 1:
+            clear = ~self.near_occupied(omap, cand[keep])
+            if clear.any():
+                keep = keep[clear]
         keep = keep[np.argsort(-cover[keep], kind="stable")][: self.cfg.max_viewpoints]
         return [Viewpoint(cand[c].copy(), float(yaws[c]), int(cover[c])) for c in keep]
