@@ -16,7 +16,7 @@ import numpy as np
 
 from opal_explore.config import Config, SimConfig
 from opal_explore.frontiers.finder import FrontierFinder
-from opal_explore.geometry import Pose
+from opal_explore.geometry import Pose, wrap_angle
 from opal_explore.mapping.occupancy import OccupancyMap
 from opal_explore.planning.search import GridPlanner
 
@@ -59,6 +59,25 @@ class Belief:
     map_changes: list[tuple[np.ndarray, np.ndarray]] | None = None
 
 
+@dataclass(frozen=True)
+class YawSweep:
+    """Yaws to turn through, in order (continuous: a turn of more than 180 degrees keeps its
+    way round), planned at a pose whose yaw was ``anchor``: a partial pan's turns, or the sweep
+    an in-flight pan flies on the way to its target (``decision/pan_policy.py``)."""
+
+    anchor: float
+    yaws: tuple[float, ...]
+
+    def turns_from(self, yaw_now: float) -> tuple[float, ...]:
+        """The signed turns (rad) from ``yaw_now`` through the yaws: the first counted from the
+        anchor, shifted by how far the yaw moved since (a pan decided in flight brakes first)."""
+        if not self.yaws:
+            return ()
+        moved = float(wrap_angle(float(yaw_now) - self.anchor))
+        ends = (self.anchor + moved, *self.yaws)
+        return tuple(float(b - a) for a, b in zip(ends[:-1], ends[1:], strict=True))
+
+
 @dataclass
 class Target:
     """Where to fly next: a frontier's viewpoint, or a relay point of the tree memory."""
@@ -74,6 +93,7 @@ class Target:
     # cells of further frontiers whose coverage also asks for a new decision in flight
     # (FALCON: any frontier of the local tour 25 % covered); the target's own cells always count
     watch: list[np.ndarray] = field(default_factory=list)
+    sweep: YawSweep | None = None  # in-flight pan: yaws to sweep on the way, before turning to ``yaw``
 
     def __post_init__(self) -> None:
         if self.kind not in get_args(TargetKind):  # a typo would fly as an unknown kind
@@ -88,6 +108,7 @@ class Decision:
     target: Target | None = None
     reason: str = ""  # for "finish"
     record: dict[str, Any] | None = None
+    sweep: YawSweep | None = None  # a "pan" through these yaws only (partial); None: the 360-degree pan
 
     def __post_init__(self) -> None:
         if self.action not in get_args(Action):  # the mission would ignore an unknown action

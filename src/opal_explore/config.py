@@ -106,8 +106,19 @@ class OpalConfig:
     slab_band_m: float = 0.5  # the slab shows the map within this height of the robot (max over the band)
     relay_reach_voxels: int = 2  # a relay node nearer than this many voxels is reached: with nothing
     #                              admissible around it, it is exhausted (recovery, strategies/opal.py)
+    # how a branch point looks around before the choice (decision/pan_policy.py, docs/pan-study.md):
+    # full (the paper's 360-degree pan in place) | partial | gated | in-flight (PAN_POLICIES)
+    pan_policy: str = "full"
+    pan_sector_deg: float = 10.0  # partial, in-flight: azimuth bins of the unknown space in reach
+    pan_sector_min_cells: int = 1  # ... a bin with fewer frontier cells in reach needs no look
+    pan_view_margin_deg: float = 5.0  # a bin counts as seen this far inside the camera's horizontal edge
+    pan_reach_margin_m: float = 0.2  # a frontier cell is in reach this much short of camera.max_range_m
+    pan_sight_step_voxels: float = 0.5  # line-of-sight samples from the camera to a cell, in voxels
+    gate_max_seen_share: float = 0.2  # gated: the lowest-cost candidate is kept when the pan can newly see at
+    #                                   most this share of its cells (frontier.covered_fraction: it cannot be covered)
 
 
+PAN_POLICIES = ("full", "partial", "gated", "in-flight")  # opal.pan_policy (decision/pan_policy.py)
 TSP_SOLVERS = ("lkh", "ortools", "fast-tsp", "greedy")  # tsp.solver (planning/tsp.py)
 
 
@@ -573,6 +584,28 @@ class Config:
         if not 0 < self.opal.pan_rgb_step_deg <= 360 or not 0 < self.opal.pan_match_max_deg <= 180:
             raise OpalInputError("settings opal.pan_rgb_step_deg must lie in (0, 360] and "
                                  "opal.pan_match_max_deg in (0, 180]")
+        self._check_pan_policy()
+
+    def _check_pan_policy(self) -> None:
+        """OPAL's pan policy and its numbers."""
+        o = self.opal
+        check_pan_policy(o.pan_policy, "setting opal.pan_policy")
+        if not 0 < o.pan_sector_deg <= 90 or not 0 <= o.pan_view_margin_deg < self.camera.hfov_deg / 2:
+            raise OpalInputError("settings opal.pan_sector_deg must lie in (0, 90] and opal.pan_view_margin_deg "
+                                 "in [0, camera.hfov_deg / 2)")
+        if o.pan_sector_min_cells < 1 or not o.pan_sight_step_voxels > 0:
+            raise OpalInputError("settings opal.pan_sector_min_cells must be at least 1 and "
+                                 "opal.pan_sight_step_voxels positive")
+        if not 0 <= o.pan_reach_margin_m < self.camera.max_range_m or not 0 <= o.gate_max_seen_share <= 1:
+            raise OpalInputError("settings opal.pan_reach_margin_m must lie in [0, camera.max_range_m) and "
+                                 "opal.gate_max_seen_share in [0, 1]")
+
+
+def check_pan_policy(name: str, where: str) -> str:
+    """``name`` when it is a pan policy, else OpalInputError (one line, listing them)."""
+    if name not in PAN_POLICIES:
+        raise OpalInputError(f"{where}: unknown pan policy {name!r} (choices: {', '.join(PAN_POLICIES)})")
+    return name
 
 
 def usable_cpus() -> int:

@@ -52,6 +52,7 @@ from opal_explore.planning.yaw_profile import (
     ContinuedYaw,
     DecelYaw,
     YawProfile,
+    YawSequence,
     YawTrack,
     yaw_limits,
 )
@@ -218,20 +219,37 @@ def _hold(p: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, ...]:
     return np.repeat(p[None, :], n, axis=0), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
 
 
+def _sweep_then(turns, yaw_start: float, yaw_end: float, rate_now: float, rate_max: float,
+                acc_max: float) -> YawSequence:
+    """The yaw of an in-flight pan: (a turning yaw braked to rest,) the sweep's ``turns``, then
+    the shortest turn to ``yaw_end``."""
+    head = YawSequence.through(turns, rate_max, acc_max, rate_now)
+    last = wrap_angle(float(yaw_end) - (float(yaw_start) + head.delta))
+    return YawSequence((*head.pieces, YawProfile.fastest(float(last), rate_max, acc_max)))
+
+
 def time_parametrize(waypoints, yaw_start: float, yaw_end: float, vehicle_cfg: VehicleConfig,
-                     planner_cfg: PlannerConfig, corner_dev: np.ndarray | None = None) -> Trajectory:
+                     planner_cfg: PlannerConfig, corner_dev: np.ndarray | None = None,
+                     yaw_turns: tuple[float, ...] = ()) -> Trajectory:
     """Rest-to-rest trajectory through ``waypoints`` (N, 3) from ``yaw_start`` to ``yaw_end``.
 
     Corners are blended (see the module docstring); v_max, a_max, the yaw rate and the yaw
     acceleration hold everywhere. Duration = max(translation, yaw turn). A single waypoint
     gives a turn in place. ``corner_dev``: per waypoint, see :func:`refit_corners`.
+    ``yaw_turns`` (signed rad): an in-flight pan's sweep, turned at the limits from the start
+    before the turn to ``yaw_end`` (not stretched; a translation shorter than it is slowed
+    with ``planner.slow_for_yaw``).
     """
     p = clean_waypoints(waypoints)
     for name, val in (("yaw_start", yaw_start), ("yaw_end", yaw_end)):
         if not math.isfinite(float(val)):
             raise OpalInputError(f"{name} must be a finite angle, got {val!r}")
     rate_max, acc_max = yaw_limits(vehicle_cfg)
-    yaw_prof = YawProfile.fastest(wrap_angle(float(yaw_end) - float(yaw_start)), rate_max, acc_max)
+    yaw_prof: AnyYaw
+    if yaw_turns:
+        yaw_prof = _sweep_then(yaw_turns, yaw_start, yaw_end, 0.0, rate_max, acc_max)
+    else:
+        yaw_prof = YawProfile.fastest(wrap_angle(float(yaw_end) - float(yaw_start)), rate_max, acc_max)
     t_lb = yaw_prof.duration if planner_cfg.slow_for_yaw else 0.0
     profile = build_profile(p, vehicle_cfg, planner_cfg, 0.0, corner_dev, t_lb) if p.shape[0] >= 2 else None
     t_trans = profile.duration if profile is not None else 0.0
@@ -254,6 +272,19 @@ def pan_trajectory(pos, yaw_start: float, vehicle_cfg: VehicleConfig, dt: float,
         raise OpalInputError(f"pan position must be 3 finite numbers, got {pos!r}")
     rate_max, acc_max = yaw_limits(vehicle_cfg)
     yaw_prof = YawProfile.fastest(float(angle_rad), rate_max, acc_max)
+    t = _time_grid(yaw_prof.duration, dt)
+    return _assemble(t, *_hold(p, t), float(yaw_start), yaw_prof, None)
+
+
+def sweep_trajectory(pos, yaw_start: float, turns: tuple[float, ...], vehicle_cfg: VehicleConfig,
+                     dt: float) -> Trajectory:
+    """Turn in place by each of ``turns`` (signed rad) in order, each a rest-to-rest trapezoid at
+    the yaw limits (a partial pan: the turns that see the unknown sectors)."""
+    p = np.asarray(pos, dtype=np.float64).reshape(-1)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise OpalInputError(f"pan position must be 3 finite numbers, got {pos!r}")
+    rate_max, acc_max = yaw_limits(vehicle_cfg)
+    yaw_prof = YawSequence.through(turns, rate_max, acc_max)
     t = _time_grid(yaw_prof.duration, dt)
     return _assemble(t, *_hold(p, t), float(yaw_start), yaw_prof, None)
 
@@ -307,7 +338,8 @@ def lead_point(traj: Trajectory, t_now: float, vehicle_cfg: VehicleConfig,
 
 def continue_trajectory(traj: Trajectory, t_now: float, path, yaw_end: float,
                         vehicle_cfg: VehicleConfig, planner_cfg: PlannerConfig,
-                        corner_dev: np.ndarray | None = None) -> Trajectory | None:
+                        corner_dev: np.ndarray | None = None,
+                        yaw_turns: tuple[float, ...] = ()) -> Trajectory | None:
     """Leave ``traj`` at ``t_now`` without stopping: from its state there (position, velocity,
     yaw, yaw rate, all continuous) through ``path`` (N, 3) to rest at ``path[-1]`` with ``yaw_end``.
 
@@ -319,7 +351,8 @@ def continue_trajectory(traj: Trajectory, t_now: float, path, yaw_end: float,
     (``planner.slow_for_yaw``; else the drone holds its final position until it is done). Starts at t = 0. Returns None when the current speed cannot be kept at the
     start (the first leg is too short to slow down for what follows): the splice is infeasible.
     ``corner_dev``: per waypoint of the cleaned path with the current position first, see
-    :func:`refit_corners`.
+    :func:`refit_corners`. ``yaw_turns``: an in-flight pan's sweep (see :func:`time_parametrize`),
+    after the current yaw rate is braked to rest.
     """
     if not math.isfinite(float(yaw_end)):
         raise OpalInputError(f"yaw_end must be a finite angle, got {yaw_end!r}")
@@ -333,7 +366,9 @@ def continue_trajectory(traj: Trajectory, t_now: float, path, yaw_end: float,
             raise OpalInputError("continue_trajectory: path[0] must lie ahead along the current velocity")
     rate_max, acc_max = yaw_limits(vehicle_cfg)
     delta = wrap_angle(float(yaw_end) - yaw_now)
-    t_yaw = ContinuedYaw.shortest_duration(delta, rate_now, rate_max, acc_max)
+    sweep = _sweep_then(yaw_turns, yaw_now, yaw_end, rate_now, rate_max, acc_max) if yaw_turns else None
+    t_yaw = (sweep.duration if sweep is not None
+             else ContinuedYaw.shortest_duration(delta, rate_now, rate_max, acc_max))
     profile = None
     if p.shape[0] >= 2:
         profile = build_profile(p, vehicle_cfg, planner_cfg, v0, corner_dev,
@@ -342,7 +377,7 @@ def continue_trajectory(traj: Trajectory, t_now: float, path, yaw_end: float,
             return None
     t_trans = profile.duration if profile is not None else 0.0
     duration = max(t_trans, t_yaw)
-    yaw_prof = ContinuedYaw.solve(delta, rate_now, duration, rate_max, acc_max)
+    yaw_prof = sweep if sweep is not None else ContinuedYaw.solve(delta, rate_now, duration, rate_max, acc_max)
     assert yaw_prof is not None  # duration is at least the shortest one
     t = _time_grid(duration, planner_cfg.traj_dt_s)
     if profile is None:

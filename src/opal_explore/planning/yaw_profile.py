@@ -200,7 +200,61 @@ class ContinuedYaw:
         return ang, rate, acc
 
 
-AnyYaw = YawProfile | ContinuedYaw
+@dataclass(frozen=True)
+class YawSequence:
+    """Yaw pieces flown one after the other, each from where the last ended: a turn braked to
+    rest (``DecelYaw``, when the yaw was turning), then rest-to-rest trapezoids at the limits
+    through a sweep's turns, the last of them the turn to the final yaw. Every piece holds the
+    yaw-rate and yaw-acceleration limits and ends at rest, so the whole does. ``sweep_s``: when
+    the sweep is done (all but the last piece)."""
+
+    pieces: tuple[YawProfile, ...]
+
+    @classmethod
+    def through(cls, turns, rate_max: float, acc_max: float, rate_now: float = 0.0) -> YawSequence:
+        """Brake a turning yaw (``rate_now``) to rest, then turn by each of ``turns`` (signed rad)."""
+        pieces: list[YawProfile] = []
+        if abs(rate_now) > 1e-12:
+            t_y = abs(rate_now) / acc_max
+            pieces.append(DecelYaw(math.copysign(0.5 * abs(rate_now) * t_y, rate_now), t_y, 0.0,
+                                   abs(rate_now), acc_max))
+        pieces += [YawProfile.fastest(float(d), rate_max, acc_max) for d in turns if float(d) != 0.0]
+        return cls(tuple(pieces))
+
+    @property
+    def duration(self) -> float:
+        return float(sum(p.duration for p in self.pieces))
+
+    @property
+    def delta(self) -> float:
+        return float(sum(p.delta for p in self.pieces))
+
+    @property
+    def sweep_s(self) -> float:
+        return float(sum(p.duration for p in self.pieces[:-1]))
+
+    def stretched(self, duration: float) -> YawSequence:
+        """Not stretched: the sweep looks around early, at the limits, while the drone is still
+        near where it was planned."""
+        return self
+
+    def at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(angle turned, rate, acceleration) at times t."""
+        t = np.asarray(t, dtype=np.float64)
+        ang, rate, acc = np.zeros_like(t), np.zeros_like(t), np.zeros_like(t)
+        t0, turned = 0.0, 0.0
+        for k, p in enumerate(self.pieces):
+            last = k == len(self.pieces) - 1
+            m = (t >= t0) & ((t < t0 + p.duration) | last)
+            if m.any():
+                a, r, c = p.at(t[m] - t0)
+                ang[m], rate[m], acc[m] = turned + a, r, c
+            t0 += p.duration
+            turned += p.delta
+        return ang, rate, acc
+
+
+AnyYaw = YawProfile | ContinuedYaw | YawSequence
 
 
 @dataclass(frozen=True)

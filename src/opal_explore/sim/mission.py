@@ -29,7 +29,7 @@ from typing import Any, Protocol
 import numpy as np
 from numba.core import event as numba_event
 
-from opal_explore.belief import Belief, Decision, PanFrame, Target
+from opal_explore.belief import Belief, Decision, PanFrame, Target, YawSweep
 from opal_explore.camera import CameraModel
 from opal_explore.config import Config
 from opal_explore.frontiers.finder import FrontierFinder
@@ -45,8 +45,10 @@ from opal_explore.planning.trajectory import (
     pan_trajectory,
     refit_corners,
     state_at,
+    sweep_trajectory,
     time_parametrize,
 )
+from opal_explore.planning.yaw_profile import YawSequence
 from opal_explore.sensing.raycast import render_depth, render_rgb
 from opal_explore.sim.collision import CollisionChecker
 from opal_explore.sim.mission_metrics import MissionMetrics
@@ -83,15 +85,16 @@ class MissionObserver(Protocol):
 
 
 def fit_trajectory(path: np.ndarray, yaw_start: float, yaw_end: float, vcfg, pcfg,
-                   blocked: Callable[[np.ndarray], np.ndarray]) -> tuple[Trajectory, bool]:
+                   blocked: Callable[[np.ndarray], np.ndarray],
+                   yaw_turns: tuple[float, ...] = ()) -> tuple[Trajectory, bool]:
     """The trajectory through the waypoints ``path`` whose samples ``blocked`` (a mask per
     sample) all accept, and whether some corner had to blend less than
     ``planner.corner_deviation_m``: a blended corner that cuts into the clearance the grid path
     kept would make the check in flight brake and re-plan the same corner again and again, so
     that corner alone is refitted (:func:`~opal_explore.planning.trajectory.refit_corners`; the
-    shortcut polyline itself is traversable)."""
-    traj, fell_back = refit_corners(lambda dev: time_parametrize(path, yaw_start, yaw_end, vcfg, pcfg, dev), blocked,
-                                    pcfg)
+    shortcut polyline itself is traversable). ``yaw_turns``: an in-flight pan's sweep on the way."""
+    traj, fell_back = refit_corners(
+        lambda dev: time_parametrize(path, yaw_start, yaw_end, vcfg, pcfg, dev, yaw_turns), blocked, pcfg)
     assert traj is not None  # a rest-to-rest trajectory always exists
     return traj, fell_back
 
@@ -601,7 +604,9 @@ class Mission:
                     path = self._grid_path(lead, pos, None)
                     if path is None:
                         continue
-                    new = self._continue(traj, t_try, path, yaw)
+                    turns = (target.sweep.turns_from(state_at(traj, t_try)[2]) if target.sweep is not None
+                             else ())  # an in-flight pan sweeps on the new plan
+                    new = self._continue(traj, t_try, path, yaw, turns)
                     if new is None:
                         continue
                     if i > 0:
@@ -614,11 +619,13 @@ class Mission:
         finally:
             self.clock.onboard_s += time.perf_counter() - t0
 
-    def _continue(self, traj: Trajectory, t_sw: float, path: np.ndarray, yaw: float) -> Trajectory | None:
+    def _continue(self, traj: Trajectory, t_sw: float, path: np.ndarray, yaw: float,
+                  yaw_turns: tuple[float, ...] = ()) -> Trajectory | None:
         """``continue_trajectory`` whose samples stay traversable: a blended corner that cuts into
-        the clearance is refitted alone (as ``fit_trajectory``); None when no splice fits."""
+        the clearance is refitted alone (as ``fit_trajectory``); None when no splice fits.
+        ``yaw_turns``: an in-flight pan's sweep."""
         vcfg, pcfg = self.cfg.vehicle, self.cfg.planner
-        new, _ = refit_corners(lambda dev: continue_trajectory(traj, t_sw, path, yaw, vcfg, pcfg, dev),
+        new, _ = refit_corners(lambda dev: continue_trajectory(traj, t_sw, path, yaw, vcfg, pcfg, dev, yaw_turns),
                                self._blocked_mask, pcfg)
         if new is None or self._path_blocked(new.pos):
             return None
@@ -632,6 +639,9 @@ class Mission:
         pcfg = self.cfg.planner
         if self.clock.motion_s + 1e-9 < self._next_replan_motion_s:
             return None
+        prof = traj.yaw_track.prof if traj.yaw_track is not None else None
+        if isinstance(prof, YawSequence) and t_local < prof.sweep_s:
+            return None  # an in-flight pan is sweeping: re-plan once it is done
         self._next_replan_motion_s = self.clock.motion_s + pcfg.replan_period_s
         t0 = time.perf_counter()
         try:
@@ -709,13 +719,14 @@ class Mission:
         path = np.vstack([path, goal[None, :]]) if np.linalg.norm(path[-1] - goal) > 1e-9 else path
         return shortcut(self.omap, path, escape_radius_m=esc)
 
-    def _trajectory_to(self, goal: np.ndarray, yaw: float, path: np.ndarray | None) -> Trajectory | None:
+    def _trajectory_to(self, goal: np.ndarray, yaw: float, path: np.ndarray | None,
+                       yaw_turns: tuple[float, ...] = ()) -> Trajectory | None:
         path = self._grid_path(self.pose.xyz, goal, path)
         if path is None:
             return None
         self._waypoints = path  # the decision record keeps the validated target's waypoints
         traj, fell_back = fit_trajectory(path, self.pose.yaw, yaw, self.cfg.vehicle, self.cfg.planner,
-                                         self._blocked_mask)
+                                         self._blocked_mask, yaw_turns)
         self.counts["corner_fallbacks"] += int(fell_back)
         return traj
 
@@ -724,11 +735,12 @@ class Mission:
         reachable, else the next ranked one."""
         grid = self.scene.grid
         options = [(target.position, target.yaw, target.path)] + [(p, y, None) for p, y in target.alternatives]
+        turns = target.sweep.turns_from(self.pose.yaw) if target.sweep is not None else ()
         for i, (pos, yaw, path) in enumerate(options):
             pos = np.asarray(pos, dtype=float)
             if target.kind != "relay" and not self.omap.traversable_flat(grid.flat(grid.index_of(pos)))[0]:
                 continue
-            traj = self._trajectory_to(pos, yaw, path)
+            traj = self._trajectory_to(pos, yaw, path, turns)
             if traj is not None:
                 if i > 0:
                     self.counts["validation_fallbacks"] += 1
@@ -759,15 +771,18 @@ class Mission:
         if state == "pan" and self.strategy.wants_rgb:
             self._pan_frames = self._sample_pan_rgb()
 
-    def _sample_pan_rgb(self) -> list[PanFrame]:
-        """Frames every ``opal.pan_rgb_step_deg`` of the pan: RGB, and depth when the strategy
-        wants it (``Strategy.wants_depth``: a selector with ``wants_pan_frames``)."""
+    def _sample_pan_rgb(self, yaws=None) -> list[PanFrame]:
+        """Frames every ``opal.pan_rgb_step_deg`` of the pan (or at ``yaws``, a partial pan's):
+        RGB, and depth when the strategy wants it (``Strategy.wants_depth``: a selector with
+        ``wants_pan_frames``)."""
         step = math.radians(self.cfg.opal.pan_rgb_step_deg)
         n = max(1, int(round(2 * math.pi / step)))
+        if yaws is None:
+            yaws = [self.pose.yaw + k * step for k in range(n)]
         depth = self.strategy.wants_depth
         frames = []
-        for k in range(n):
-            yaw = self.pose.yaw + k * step
+        for yaw in yaws:
+            yaw = float(yaw)
             pose = Pose(self.pose.x, self.pose.y, self.pose.z, yaw)
             frames.append(PanFrame(yaw=yaw, image=render_rgb(self.scene, self.camera, pose),
                                    depth=render_depth(self.scene, self.camera, pose) if depth else None))
@@ -786,12 +801,23 @@ class Mission:
         if self.observer is not None:
             self.observer.decision(self, rec, traj)
 
-    def _pan(self) -> None:
+    def _pan(self, sweep: YawSweep | None = None) -> None:
+        """A pan: the 360-degree turn in place, or (``sweep``, a partial pan) the turns through
+        the sweep's yaws, RGB frames then only over the yaws it turned through; timed as T_pan."""
         self.counts["pans"] += 1
         self.pan_positions.append(self.pose.xyz)
         if self.observer is not None:
             self.observer.pan(self, self.pose.xyz)
-        self._turn_in_place("pan")
+        if sweep is None:
+            self._turn_in_place("pan")
+            return
+        yaw0 = self.pose.yaw
+        turns = sweep.turns_from(yaw0)
+        self._fly(sweep_trajectory(self.pose.xyz, yaw0, turns, self.cfg.vehicle, self.cfg.planner.traj_dt_s), "pan")
+        if self.strategy.wants_rgb:
+            ends = np.cumsum((0.0, *turns))
+            step = math.radians(self.cfg.opal.pan_rgb_step_deg)
+            self._pan_frames = self._sample_pan_rgb(yaw0 + np.arange(float(ends.min()), float(ends.max()) + 1e-9, step))
 
     def run(self) -> MissionResult:
         """Fly the mission to its end. Kernels compiled on its clock (none should be: the warm-up
@@ -830,7 +856,7 @@ class Mission:
             if decision.action == "pan":
                 if fresh:  # a pan decided in flight was planning in flight
                     self._charge_epoch(time.perf_counter() - c0 + charged_s)
-                self._pan()
+                self._pan(decision.sweep)
                 trigger = "pan"
                 continue
             traj = None

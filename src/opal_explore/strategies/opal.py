@@ -7,6 +7,11 @@ At every decision epoch: reachable-vicinity filter (Eq. 1) -> decision gate on |
   |V| = 1: go, continuing the current tree node;
   |V| > 1: branch point: a 360-degree pan first when the variant pans (NFP, V, OF, L), then the
            frontiers and V are recomputed and the local selector chooses; the choice becomes a node.
+
+How a branch point pans is the pan policy (``opal.pan_policy``, or the method name's ``+policy``:
+``opal-nfp@10+partial``; ``decision/pan_policy.py``): ``full`` (the paper), ``partial`` (only the
+sectors with unknown space in reach), ``gated`` (no pan when it could not change the choice) or
+``in-flight`` (no stop: the yaw sweeps those sectors on the way). The decision rule is the same.
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ import numpy as np
 
 from opal_explore.belief import Belief, Decision, ReplanTriggers, Target
 from opal_explore.decision.llm_selector import LanguageModelSelector
+from opal_explore.decision.pan_policy import gate as pan_gate
+from opal_explore.decision.pan_policy import plan_partial, plan_sweep
 from opal_explore.decision.selectors import (
     LowestCostSelector,
     Selection,
@@ -61,11 +68,13 @@ class OpalStrategy(Strategy):
     """OPAL-NF / OPAL-NFP (and, with a model selector, OPAL-V / OF / L) at vicinity radius r_v."""
 
     def __init__(self, r_v_m: float | None, pan: bool, selector: Selector | None = None,
-                 name: str | None = None) -> None:
+                 name: str | None = None, pan_policy: str | None = None) -> None:
         if r_v_m is not None and not (math.isfinite(r_v_m) and r_v_m > 0):
             raise ValueError(f"r_v must be a positive radius or None (global), got {r_v_m!r}")
         self.r_v_m = r_v_m
         self.pan = pan
+        self.pan_policy = pan_policy  # None: the settings' opal.pan_policy
+        self._policy_used: str | None = None  # the policy the last branch point read
         self.selector = selector or LowestCostSelector()
         # the pan's frames: the model selectors read its RGB frames (V and OF attach them, L their
         # alignment); a selector with wants_pan_frames gets RGB and depth frames
@@ -79,6 +88,10 @@ class OpalStrategy(Strategy):
         self._arrived_node: int | None = None  # tree node the robot relayed back to
         self.counters = {"branch_points": 0, "recoveries": 0, "relays": 0, "fallbacks": 0,
                          "selector_answers_outside_v": 0}
+        # what the pan policy did: pans asked for, pans it left out, degrees turned in place and
+        # in flight (the full pan counts 360)
+        self.pan_counts = {"pans_asked": 0, "pans_skipped": 0, "pan_swept_deg": 0.0, "in_flight_sweeps": 0,
+                           "in_flight_swept_deg": 0.0}
 
     def triggers(self, cfg) -> ReplanTriggers:
         """The default triggers, with near_end counted from the end itself: OPAL's gate reads the
@@ -103,12 +116,56 @@ class OpalStrategy(Strategy):
         if gate == "branch":
             self.counters["branch_points"] += 1
             if self.pan:
-                self._pending_pan = {"before": [e.id for e in v], "node": at_node}
-                return Decision(action="pan")
+                return self._branch_point(belief, evals, v, field, rec, at_node)
             return self._branch(v, field, belief, rec, at_node)
         if at_node is not None:
             self.tree.nodes[at_node].exhausted = True  # decided again here and found nothing
         return self._recover(belief, evals, field, rec)
+
+    def policy(self, cfg) -> str:
+        """The pan policy this strategy flies with: its name's, else the settings'."""
+        return self.pan_policy or cfg.opal.pan_policy
+
+    def _branch_point(self, belief: Belief, evals: list[FrontierEval], v: list[FrontierEval], field,
+                      rec: dict, at_node: int | None) -> Decision:
+        """|V| > 1 of a variant that pans: pan as the policy says (the full 360 degrees, the
+        sectors only, or none), or choose now and sweep on the way (in-flight)."""
+        policy = self._policy_used = self.policy(belief.cfg)
+        pending = {"before": [e.id for e in v], "node": at_node, "policy": policy,
+                   "sweep": {"turns_deg": [360.0], "swept_deg": 360.0}}
+        if policy == "full":
+            self._pending_pan = pending
+            self.pan_counts["pans_asked"] += 1
+            self.pan_counts["pan_swept_deg"] += 360.0
+            return Decision(action="pan")
+        if policy == "in-flight":
+            return self._branch_in_flight(belief, evals, v, field, rec, at_node)
+        plan = plan_partial(belief, evals) if policy == "partial" else pan_gate(belief, evals, v)
+        if not plan.pan:
+            self.pan_counts["pans_skipped"] += 1
+            rec.update(pan_policy=policy, pan_sweep=plan.record)
+            return self._branch(v, field, belief, rec, at_node, fresh_frames=False)
+        pending["sweep"] = plan.record
+        self._pending_pan = pending
+        self.pan_counts["pans_asked"] += 1
+        self.pan_counts["pan_swept_deg"] += float(plan.record.get("swept_deg", 360.0))
+        return Decision(action="pan", sweep=plan.sweep)
+
+    def _branch_in_flight(self, belief: Belief, evals: list[FrontierEval], v: list[FrontierEval], field,
+                          rec: dict, at_node: int | None) -> Decision:
+        """``in-flight``: the choice on the map as it is, then the sectors swept while flying to it."""
+        d = self._branch(v, field, belief, rec, at_node, fresh_frames=False)
+        assert d.target is not None and d.record is not None
+        sweep, srec = plan_sweep(belief, evals, final_yaw=d.target.yaw)
+        d.target.sweep = sweep
+        if sweep is None:
+            self.pan_counts["pans_skipped"] += 1
+            srec["skipped"] = "no unknown sector in reach"
+        else:
+            self.pan_counts["in_flight_sweeps"] += 1
+            self.pan_counts["in_flight_swept_deg"] += float(srec["swept_deg"])
+        d.record.update(pan_policy="in-flight", pan_sweep=srec)
+        return d
 
     def _decide_after_pan(self, belief: Belief) -> Decision:
         pending, self._pending_pan = self._pending_pan, None
@@ -118,6 +175,8 @@ class OpalStrategy(Strategy):
         rec = self._record(evals, v, "branch")
         rec["pan"] = True
         rec["vicinity_ids_before_pan"] = pending["before"]
+        rec["pan_policy"] = pending["policy"]
+        rec["pan_sweep"] = pending["sweep"]
         if not v:
             if pending["node"] is not None:
                 self.tree.nodes[pending["node"]].exhausted = True
@@ -136,9 +195,11 @@ class OpalStrategy(Strategy):
         return Decision(action="go", target=frontier_target(e, field, belief.omap.grid), record=rec)
 
     def _branch(self, v: list[FrontierEval], field, belief: Belief, rec: dict,
-                at_node: int | None) -> Decision:
-        context = SelectionContext(belief=belief, r_v_m=self.r_v_m, tree=self.tree,
-                                   pan_frames=list(belief.pan_frames) if self.wants_rgb else [])
+                at_node: int | None, fresh_frames: bool = True) -> Decision:
+        """The local selector's choice among V; ``fresh_frames``: a pan has just taken its frames
+        (a skipped or in-flight pan has none: the frames of an earlier pan are not shown)."""
+        frames = list(belief.pan_frames) if self.wants_rgb and fresh_frames else []
+        context = SelectionContext(belief=belief, r_v_m=self.r_v_m, tree=self.tree, pan_frames=frames)
         answer = self.selector.select(v, context)
         sel = answer if isinstance(answer, Selection) else Selection(  # a researcher's may answer anything
             chosen_id=getattr(answer, "chosen_id", None), info=getattr(answer, "info", None) or {})
@@ -231,6 +292,7 @@ class OpalStrategy(Strategy):
     def prepare(self, cfg, say=None) -> None:
         """A model selector gets its client here: the key, the server and the extra are checked
         before the mission starts (OpalInputError, one line)."""
+        self._policy_used = self.policy(cfg) if self.pan else None
         if isinstance(self.selector, LanguageModelSelector) and self.selector.client is None:
             from opal_explore.llm import open_client
 
@@ -248,6 +310,9 @@ class OpalStrategy(Strategy):
 
     def summary(self) -> dict[str, Any]:
         out: dict[str, Any] = {**self.counters, "tree_nodes": len(self.tree.nodes)}
+        if self.pan:
+            out["pan_policy"] = self.pan_policy or self._policy_used or "full"
+            out.update({k: round(v, 1) if isinstance(v, float) else v for k, v in self.pan_counts.items()})
         if isinstance(self.selector, LanguageModelSelector):
             out["llm"] = self.selector.summary()
         elif not isinstance(self.selector, LowestCostSelector):

@@ -11,10 +11,12 @@ from __future__ import annotations
 import math
 import re
 
+from opal_explore.config import check_pan_policy
 from opal_explore.errors import OpalInputError
 from opal_explore.strategies.base import Strategy
 
-_OPAL = re.compile(r"^opal-(nf|nfp|v|of|l)@(global|[0-9]+(?:\.[0-9]+)?)$")
+# an OPAL name may end in "+policy": the pan policy of that method (else the settings' opal.pan_policy)
+_OPAL = re.compile(r"^opal-(nf|nfp|v|of|l)@(global|[0-9]+(?:\.[0-9]+)?)(?:\+([a-z-]+))?$")
 
 MODEL_KINDS = ("v", "of", "l")  # the language-model selectors (they pan, like NFP)
 SELECTOR_GROUP = "opal_explore.selectors"  # entry points naming a researcher's selectors
@@ -29,6 +31,8 @@ METHOD_HELP = (
     "opal-v@R    OPAL with a vision-language model choosing from map slab + pan frames + metadata\n"
     "opal-of@R   OPAL with a vision-language model choosing from pan frames + metadata\n"
     "opal-l@R    OPAL with a language model choosing from metadata only\n"
+    "  +POLICY   after an OPAL name that pans: how it pans at branch points, one of\n"
+    "            full, partial, gated, in-flight (opal-nfp@10+partial; default: opal.pan_policy)\n"
     "nearest     nearest frontier anywhere (= opal-nf@global)\n"
     "fuel        FUEL-style: LKH tour over every cluster's best viewpoint, local refinement\n"
     "falcon      FALCON-style: coverage tour over <= 5 m cells split into zones, frontiers inside the next zone\n"
@@ -43,8 +47,8 @@ def canonical_method(name: str) -> str:
     m = _OPAL.match(n)
     if not m:
         return n
-    r = m.group(2)
-    return f"opal-{m.group(1)}@{r if r == 'global' else f'{float(r):g}'}"
+    r, policy = m.group(2), m.group(3)
+    return f"opal-{m.group(1)}@{r if r == 'global' else f'{float(r):g}'}" + (f"+{policy}" if policy else "")
 
 
 def is_model_method(name: str) -> bool:
@@ -111,7 +115,12 @@ def make_strategy(name: str, selector: str | None = None) -> Strategy:
 
         return GroundTruthOracle()
     if m:
-        kind, r = m.groups()
+        kind, r, policy = m.groups()
+        if policy is not None:
+            if kind == "nf":
+                raise OpalInputError(f"method {name!r}: opal-nf@R does not pan, so it takes no pan policy "
+                                     f"(the ones that pan: opal-nfp, opal-v, opal-of, opal-l)")
+            check_pan_policy(policy, f"method {name!r}")
         r_v = None if r == "global" else float(r)
         if r_v is not None and not (math.isfinite(r_v) and r_v > 0):
             raise OpalInputError(f"method {name!r}: the vicinity radius must be positive")
@@ -119,15 +128,17 @@ def make_strategy(name: str, selector: str | None = None) -> Strategy:
         if kind in MODEL_KINDS:
             from opal_explore.decision.llm_selector import LanguageModelSelector
 
-            return OpalStrategy(r_v_m=r_v, pan=True, selector=LanguageModelSelector(kind), name=label)
+            return OpalStrategy(r_v_m=r_v, pan=True, selector=LanguageModelSelector(kind), name=label,
+                                pan_policy=policy)
         if selector:
             strategy = OpalStrategy(r_v_m=r_v, pan=(kind == "nfp"), selector=load_selector(selector),
-                                    name=label)
+                                    name=label, pan_policy=policy)
             strategy.selector_spec = selector.strip()
             return strategy
-        return OpalStrategy(r_v_m=r_v, pan=(kind == "nfp"), name=label)
+        return OpalStrategy(r_v_m=r_v, pan=(kind == "nfp"), name=label, pan_policy=policy)
     raise OpalInputError(f"unknown method {name!r} (known: opal-nfp@R, opal-nf@R, opal-v@R, opal-of@R, "
-                         "opal-l@R with R in metres or 'global', nearest, fuel, falcon, eden, oracle)")
+                         "opal-l@R with R in metres or 'global' and an optional +POLICY, nearest, fuel, "
+                         "falcon, eden, oracle)")
 
 
 def _make_baseline(name: str) -> Strategy:
