@@ -3,8 +3,8 @@
 The paper pans 360 degrees in place at every branch point (``full``). The cheaper policies read
 the map alone to see what a pan could still show:
 
-* **reach** (:func:`pan_reach`): the cells of the frontiers inside r_v (downsampled, as the
-  coverage test counts them) that a turn here could newly see: nearer than
+* **reach** (:func:`pan_reach`): the frontier cells (of every cluster, tiny ones included;
+  downsampled, as the coverage test counts them) that a turn here could newly see: nearer than
   ``camera.max_range_m - opal.pan_reach_margin_m``, inside the camera's vertical half-field (at
   the image's centre column), with no OCCUPIED voxel on the segment from the camera (UNKNOWN ones
   may turn out free) and outside the current frame's horizontal field (it has just looked there).
@@ -81,7 +81,8 @@ def _in_sight(omap, cam: np.ndarray, pts: np.ndarray, step_vox: float) -> np.nda
 
 
 def pan_reach(belief: Belief, evals: list[FrontierEval]) -> Reach:
-    """The frontier cells of the evaluated frontiers inside r_v that a turn here could newly see."""
+    """The frontier cells a turn here could newly see: of every cluster (tiny ones included:
+    a cell in reach lies inside r_v whatever its cluster's average), else of ``evals``'."""
     cfg = belief.cfg
     o, cam_cfg = cfg.opal, cfg.camera
     grid = belief.omap.grid
@@ -93,10 +94,9 @@ def pan_reach(belief: Belief, evals: list[FrontierEval]) -> Reach:
     azimuths: list[np.ndarray] = []
     share: dict[int, float] = {}
     counted: dict[int, int] = {}
-    for e in evals:
-        if not e.in_radius:
-            continue
-        f = e.frontier
+    every = getattr(belief.frontiers, "all", None)  # tiny clusters too: a pan shows them as well
+    clusters = every() if every is not None else [e.frontier for e in evals]
+    for f in clusters:
         cells = f.downsampled if f.downsampled.size else f.cells
         pts = grid.center_of(grid.unflat(cells))
         d = pts - cam
