@@ -282,3 +282,68 @@ def test_an_unknown_policy_on_the_command_line_is_one_line_and_exit_2(tmp_path, 
     assert code == 2 and len(err) == 1 and err[0].startswith("opal: error:")
     assert "choices: full, partial, gated, in-flight" in err[0]
     assert not out.exists()
+
+
+# ---------------------------------------------------------------- the experiment and its figure
+
+
+def test_the_pan_policies_experiment_flies_every_policy_against_full_eden_and_fuel():
+    from opal_explore.evaluation.experiments import check_methods, load_experiment
+
+    exp = load_experiment("pan-policies")
+    assert exp.methods == ("opal-nfp@10+full", "opal-nfp@10+partial", "opal-nfp@10+gated",
+                           "opal-nfp@10+in-flight", "eden", "fuel")
+    assert exp.reference == "opal-nfp@10+full" and exp.figures[0] == "elapsed_vs_auc"
+    assert check_methods(exp.methods) == (exp.methods, {})
+
+
+def test_an_unknown_figure_is_named():
+    from opal_explore.evaluation.experiments import parse_experiment
+
+    with pytest.raises(OpalInputError, match=r"unknown figure 'scatter' \(known: .*elapsed_vs_auc\)"):
+        parse_experiment("name: x\nscenes: [office-small]\nmethods: [eden]\nfigures: [scatter]\n", where="x")
+
+
+def policy_store(out, config: dict) -> None:
+    """Two maps, two policies, two runs each: AUC and elapsed per (map, method) below."""
+    from opal_explore.evaluation.store import N_STARTS, ResultStore, SceneEntry, SweepDefinition
+    from opal_explore.io import write_csv
+
+    values = {("a", "opal-nfp@10+full"): (5000.0, 260.0), ("a", "opal-nfp@10+partial"): (4900.0, 170.0),
+              ("b", "opal-nfp@10+full"): (9000.0, 600.0), ("b", "opal-nfp@10+partial"): (8800.0, 380.0)}
+    scenes = {s: SceneEntry(s, s, "0" * 64, [[0.0, 0.0, 1.0]] * N_STARTS) for s in ("a", "b")}
+    definition = SweepDefinition(config=config, scenes=scenes, methods=["opal-nfp@10+full", "opal-nfp@10+partial"],
+                                 runs=2, reference="opal-nfp@10+full", table=["auc", "elapsed"],
+                                 figures=["elapsed_vs_auc", "auc"])
+    store = ResultStore(out)
+    store.lock()
+    store.write_definition(definition)
+    header = ["scene", "method", "run", "status", "coverage_pct", "distance_m", "d_max_m", "auc_pct_m",
+              "time_elapsed_s", "time_pan_s", "time_compute_s", "time_elapsed_minus_pan_s", "error"]
+    rows = []
+    for (scene, method), (auc, elapsed) in values.items():
+        for run, delta in ((0, -10.0), (1, 10.0)):
+            rows.append([scene, method, run, "done", 99.0, 60.0, 70.0, auc + delta, elapsed + delta, 100.0, 1.0,
+                         elapsed + delta - 100.0, ""])
+            folder = store.run_dir(scene, method, run)
+            folder.mkdir(parents=True)
+            write_csv(folder / "curve.csv", ["distance_m", "time_s", "coverage_pct"],
+                      [(d, d, 20.0 + d) for d in np.linspace(0.0, 60.0, 5)])
+    write_csv(out / "results.csv", header, rows)
+    store.unlock()
+
+
+def test_the_report_draws_elapsed_against_auc_and_names_the_policies(tmp_path):
+    from opal_explore.evaluation.report import latex_method, write_report
+
+    out = tmp_path / "sweep"
+    policy_store(out, {"opal": {"pan_policy": "gated"}})
+    rep = write_report(out)
+    pngs = sorted(p.name for p in rep.files if p.suffix == ".png")
+    assert pngs == ["bars_auc.png", "curves_a.png", "curves_b.png", "elapsed_vs_auc.png"]
+    assert (rep.folder / "elapsed_vs_auc.png").stat().st_size > 5000
+    assert "|  | opal-nfp@10+partial gain/loss w.r.t. opal-nfp@10+full | 0.7x | 0.6x | 0.6x |" in rep.markdown
+    assert "pan policy gated (opal.pan_policy) for every OPAL method that pans without a +POLICY" in rep.markdown
+    assert latex_method("opal-nfp@10+in-flight") == "OPAL-NFP$_{10}$ (in-flight)"
+    policy_store(tmp_path / "full", {"opal": {"pan_policy": "full"}})
+    assert "pan policy" not in write_report(tmp_path / "full", figures=False).markdown

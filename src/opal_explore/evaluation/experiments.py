@@ -1,7 +1,8 @@
 """Experiments as YAML files: scenes × methods × runs, a reference method, what to report.
 
 The paper's three ship with the package (``opal_explore/data/experiments/``):
-``lm-vs-geometric`` (Fig. 5), ``radius-sweep`` (Fig. 6) and ``eden-vs-nfp10`` (Table I).
+``lm-vs-geometric`` (Fig. 5), ``radius-sweep`` (Fig. 6) and ``eden-vs-nfp10`` (Table I), and the
+study of its future work, ``pan-policies`` (issue 20: OPAL-NFP10 under each pan policy).
 A user's own experiment is a YAML file with the same keys::
 
     name: my-study
@@ -12,7 +13,7 @@ A user's own experiment is a YAML file with the same keys::
     runs: 50                    # run r uses start r mod 25 and seed r
     profile: falcon-sim         # optional, with `set: [section.key=value, ...]`
     table: [auc, distance, compute, elapsed]
-    figures: [auc, distance, elapsed, elapsed_minus_pan, compute]
+    figures: [auc, distance, elapsed, elapsed_minus_pan, compute]   # or elapsed_vs_auc
 
 Methods the study names that cannot run here are *missing*, not unknown: a sweep stops before
 it starts and names them with the reason, and ``--skip-missing`` runs the rest. Today that is
@@ -32,7 +33,12 @@ import yaml
 
 from opal_explore.config import Config
 from opal_explore.errors import OpalInputError
-from opal_explore.evaluation.metrics import DEFAULT_FIGURES, DEFAULT_TABLE, check_metric_keys
+from opal_explore.evaluation.metrics import (
+    DEFAULT_FIGURES,
+    DEFAULT_TABLE,
+    check_figure_keys,
+    check_metric_keys,
+)
 
 # Method names of the study that a version may not provide (yet): baselines, the oracle and
 # the language-model selectors (which also need a model server).
@@ -145,7 +151,7 @@ def parse_experiment(text: str, where: str, source: str = "", base: Path | None 
     if not isinstance(profile, str):
         raise OpalInputError(f"{where}: 'profile' must be a profile name")
     table = check_metric_keys(data.get("table", DEFAULT_TABLE), where)
-    figures = check_metric_keys(data.get("figures", DEFAULT_FIGURES), where)
+    figures = check_figure_keys(data.get("figures", DEFAULT_FIGURES), where)
     return Experiment(name=name, scenes=scenes, methods=methods, runs=runs, reference=reference,
                       description=str(data.get("description", "")), paper=str(data.get("paper", "")),
                       profile=profile, sets=tuple(sets), table=table, figures=figures, source=source)

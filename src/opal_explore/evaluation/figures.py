@@ -7,6 +7,9 @@
 * ``bars.png``: those panels stacked, (a), (b), ... as in the paper.
 * ``curves_<scene>.png``: coverage against distance per map, mean with a min-max band, every
   run held at its final value up to the map's d_max (``viz.curves``).
+* ``elapsed_vs_auc.png`` (figure key ``elapsed_vs_auc``): elapsed time against coverage-distance
+  AUC, one panel per map, one point per method at its means, whiskers one standard deviation
+  over the runs each way (the pan-policies experiment: what a cheaper pan keeps and saves).
 * ``volume_<scene>.png``: explored volume (m³: the known part of the observable set, see
   ``metrics.explored_volume_m3``) against elapsed time and against travelled distance, as
   TARE, the CMU exploration environment and FALCON report it; drawn when the runs recorded
@@ -23,7 +26,13 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from opal_explore.evaluation.metrics import METRICS, MetricDef, read_curve, volume_curve_m3
+from opal_explore.evaluation.metrics import (
+    METRICS,
+    PLOT_FIGURES,
+    MetricDef,
+    read_curve,
+    volume_curve_m3,
+)
 from opal_explore.evaluation.results import Results, Stats
 from opal_explore.io import atomic_write_bytes
 from opal_explore.viz.curves import (
@@ -126,13 +135,45 @@ def volume_png(path: str | Path, scene: str, by_time: dict[str, list[tuple[np.nd
     _save(fig, Path(path))
 
 
+def elapsed_auc_png(path: str | Path, results: Results) -> None:
+    """Elapsed time against AUC per map: each method a point at its means, whiskers of one
+    standard deviation over its runs in both; up and left is slower and covers less early."""
+    scenes, methods = results.scenes, results.methods
+    auc, elapsed = results.stats(METRICS["auc"].column), results.stats(METRICS["elapsed"].column)
+    n = max(1, len(scenes))
+    fig = Figure(figsize=(4.2 * n, 3.8), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, n, squeeze=False)[0]
+    for ax, s in zip(axes, scenes, strict=False):
+        for i, m in enumerate(methods):
+            a, e = auc.get((s, m)), elapsed.get((s, m))
+            if a is None or e is None:
+                continue
+            ax.errorbar([a.mean], [e.mean], xerr=[a.std], yerr=[e.std], fmt="o", ms=5, capsize=3, lw=0.9,
+                        color=METHOD_COLORS[i % len(METHOD_COLORS)], label=m)
+        ax.set_xlabel(f"{METRICS['auc'].label} ({METRICS['auc'].unit})", fontsize=8)
+        ax.set_ylabel("elapsed time (s)", fontsize=8)
+        ax.set_title(f"{s}: elapsed time vs AUC (mean ± sd over runs)", fontsize=9, loc="left")
+        ax.grid(True, color="#dddddd", lw=0.6)
+        ax.tick_params(labelsize=7)
+    handles, labels = axes[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 4), fontsize=7, frameon=False)
+    _save(fig, Path(path))
+
+
 def write_figures(results: Results, reference: str, metrics: Sequence[str], folder: str | Path,
                   panels: bool = False) -> list[Path]:
     """The report's figures into ``folder``: ``bars.png`` (one panel per metric, as the paper's
     Figs. 5 and 6), a coverage-distance plot per map and, with ``panels``, each bar panel on its
-    own as ``bars_<metric>.png`` (drawing them doubles the report's time). Returns the files."""
+    own as ``bars_<metric>.png`` (drawing them doubles the report's time); ``elapsed_vs_auc.png``
+    when ``metrics`` names it. Returns the files."""
     folder = Path(folder)
     files: list[Path] = []
+    if "elapsed_vs_auc" in metrics:
+        files.append(folder / "elapsed_vs_auc.png")
+        elapsed_auc_png(files[-1], results)
+    metrics = [k for k in metrics if k not in PLOT_FIGURES]  # the rest are bar panels
     if metrics:
         if panels or len(metrics) == 1:
             for key in metrics:

@@ -227,6 +227,22 @@ DEFAULT_FIGURES = ("auc", "distance", "elapsed", "elapsed_minus_pan", "compute")
 FIELD_TABLE = ("efficiency",)  # added to every table whose runs have it (the field's usual figure)
 
 
+# figures that are no metric's bars: elapsed time against AUC, one point per method (mean, whiskers
+# over the runs) on each map (figures.elapsed_auc_png; the pan-policies experiment)
+PLOT_FIGURES = ("elapsed_vs_auc",)
+
+
+def check_figure_keys(keys: Iterable[str], where: str) -> tuple[str, ...]:
+    """The figure keys (a metric's bars, or one of ``PLOT_FIGURES``), or OpalInputError naming the
+    unknown one."""
+    out = []
+    for k in keys:
+        if k not in METRICS and k not in PLOT_FIGURES:
+            raise OpalInputError(f"{where}: unknown figure {k!r} (known: {', '.join([*METRICS, *PLOT_FIGURES])})")
+        out.append(k)
+    return tuple(out)
+
+
 def check_metric_keys(keys: Iterable[str], where: str) -> tuple[str, ...]:
     """The keys, or OpalInputError naming the unknown one."""
     out = []

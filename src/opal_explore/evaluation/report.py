@@ -29,6 +29,7 @@ from opal_explore.evaluation.metrics import (
     FIELD_TABLE,
     METRICS,
     MetricDef,
+    check_figure_keys,
     check_metric_keys,
     gain_pct,
     ratio,
@@ -184,13 +185,14 @@ def render_csv(table: Table) -> str:
 
 
 def latex_method(name: str) -> str:
-    """The paper's spelling: opal-nfp@10 -> OPAL-NFP$_{10}$, opal-nf@global -> OPAL-NF$_{\\mathrm{global}}$."""
+    """The paper's spelling: opal-nfp@10 -> OPAL-NFP$_{10}$, opal-nf@global -> OPAL-NF$_{\\mathrm{global}}$,
+    opal-nfp@10+partial -> OPAL-NFP$_{10}$ (partial)."""
     import re
 
-    m = re.fullmatch(r"opal-([a-z]+)@(.+)", name)
+    m = re.fullmatch(r"opal-([a-z]+)@([^+]+)(?:\+(.+))?", name)
     if m:
         sub = r"\mathrm{global}" if m.group(2) == "global" else m.group(2)
-        return f"OPAL-{m.group(1).upper()}$_{{{sub}}}$"
+        return f"OPAL-{m.group(1).upper()}$_{{{sub}}}$" + (f" ({m.group(3)})" if m.group(3) else "")
     return _latex_escape(name.upper() if name in ("eden", "falcon", "fuel") else name)
 
 
@@ -269,6 +271,10 @@ def write_report(out: str | Path, reference: str | None = None, report_dir: str 
         notes.append(f"no finished run of {', '.join(unused)}")
     if d.left_out:
         notes.append("left out of the sweep (not available): " + ", ".join(d.left_out))
+    policy = (d.config.get("opal") or {}).get("pan_policy", "full")
+    if policy != "full":
+        notes.append(f"pan policy {policy} (opal.pan_policy) for every OPAL method that pans without "
+                     "a +POLICY in its name")
     failed = sum(1 for r in results.rows if r["status"] == "failed")
     if failed:
         notes.append(f"{failed} failed run(s) excluded (see results.csv)")
@@ -281,7 +287,7 @@ def write_report(out: str | Path, reference: str | None = None, report_dir: str 
                          for (s, m), f in sorted(flags.items(), key=lambda kv: (kv[0][1], kv[0][0]))))
     table_keys = check_metric_keys(d.table or DEFAULT_TABLE, "sweep.json")
     table_keys += tuple(k for k in FIELD_TABLE if k not in table_keys and results.stats(METRICS[k].column))
-    figure_keys = check_metric_keys(d.figures or DEFAULT_FIGURES, "sweep.json")
+    figure_keys = check_figure_keys(d.figures or DEFAULT_FIGURES, "sweep.json")
     folder = Path(report_dir) if report_dir is not None else Path(out) / "report"
     try:
         folder.mkdir(parents=True, exist_ok=True)
