@@ -37,8 +37,8 @@ def _folder(root: str, scene: str, method: str, start: int) -> Path:
 
 
 def _job(args):
-    scene, method, start, out = args
-    return scene, method, start, run_mission(scene, method, start_index=start, seed=start, out=out)
+    scene, method, start, out, sets = args
+    return scene, method, start, run_mission(scene, method, start_index=start, seed=start, sets=sets, out=out)
 
 
 def _read(root: str, scene: str, method: str, start: int):
@@ -65,13 +65,15 @@ def _arguments() -> argparse.Namespace:
     ap.add_argument("--scenes", default="office-small,office-medium", help="comma-separated scene names")
     ap.add_argument("--from", dest="from_dir", default=None, help="read run folders instead of flying")
     ap.add_argument("--out", default=None, help="where the run folders go (default: a temporary folder)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override one setting for every run (repeatable), as opal explore --set")
     return ap.parse_args()
 
 
 def _results(args, root: str, scenes: list[str], methods: list[str], starts: list[int]) -> list:
     if args.from_dir:
         return [r for s in scenes for m in methods for k in starts if (r := _read(root, s, m, k))]
-    jobs = [(s, m, k, str(_folder(root, s, m, k))) for s in scenes for m in methods for k in starts]
+    jobs = [(s, m, k, str(_folder(root, s, m, k)), args.sets) for s in scenes for m in methods for k in starts]
     jobs = [j for j in jobs if not (Path(j[3]) / "metrics.json").is_file()]  # resume a folder
     done = [r for s in scenes for m in methods for k in starts if (r := _read(root, s, m, k))]
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
@@ -101,7 +103,8 @@ def main() -> None:
         for key in keys:
             c = curves[key]
             auc[key] = coverage_auc(c[:, 0], c[:, 2], d_max)
-    print(f"medians over starts {args.starts} (run folders: {root})")
+    print(f"medians over starts {args.starts}" + (f", with {' '.join(args.sets)}" if args.sets else "")
+          + f" (run folders: {root})")
     print("| scene | method | " + " | ".join(COLS) + " | AUC / full | elapsed / full |")
     print("|---" * (4 + len(COLS)) + "|")
     verdicts = []

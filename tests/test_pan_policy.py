@@ -90,19 +90,20 @@ def test_partial_turns_only_through_the_unknown_half_and_less_than_the_full_pan(
     # the drone faces +x; the frontier cells in reach lie behind it (azimuth 90..270 deg), the
     # ones ahead are in the current frame already: half the surroundings need no look
     back = frontier(1, cells_on_arc(3.0, 90, 270), HERE + [-1.0, 0, 0])
-    ahead = frontier(2, cells_on_arc(3.0, -20, 20), HERE + [1.0, 0, 0])
+    ahead = frontier(2, cells_on_arc(3.0, -10, 10), HERE + [1.0, 0, 0])
     b = belief([back, ahead])
     evals, _ = evaluated(b)
     plan = plan_partial(b, evals)
     assert plan.pan and plan.sweep is not None
-    # bins of 10 deg: the arc 90..280 deg; the view 45 - 5 = 40 deg a side must reach 130 and 240:
-    # clockwise from 0 to -230 deg is the shortest way (anticlockwise: 240 deg)
+    # bins of 10 deg: the arc 90..280 deg; the view counted 45 - 3 x 9 = 18 deg a side (a wall
+    # needs 3 hits to be occupied, a frame every 9 deg) must reach 108 and 262 deg: clockwise
+    # from 0 to -252 deg is the shortest way (anticlockwise: 262 deg)
     assert plan.record["sectors_deg"] == [[90.0, 280.0]]  # start, end anticlockwise
-    assert plan.record["turns_deg"] == [-230.0]
-    assert plan.record["swept_deg"] == 230.0 < 360.0
+    assert plan.record["turns_deg"] == [-252.0]
+    assert plan.record["swept_deg"] == 252.0 < 360.0
     turns = plan.sweep.turns_from(0.0)
     vcfg, dt = b.cfg.vehicle, b.cfg.planner.traj_dt_s
-    assert sweep_trajectory(HERE, 0.0, turns, vcfg, dt).duration == pytest.approx(230 / 90 + 1.0)
+    assert sweep_trajectory(HERE, 0.0, turns, vcfg, dt).duration == pytest.approx(252 / 90 + 1.0)
     assert pan_trajectory(HERE, 0.0, vcfg, dt).duration == pytest.approx(5.0)
 
 
@@ -116,6 +117,16 @@ def test_partial_skips_the_pan_when_no_frontier_cell_is_in_reach():
     assert not plan.pan and plan.sweep is None
     assert plan.record["cells_in_reach"] == 0 and plan.record["skipped"] == "no unknown sector in reach"
     assert plan_partial(belief([far, near_but_hidden]), evaluated(belief([far, near_but_hidden]))[0]).pan
+
+
+def test_a_turn_counts_the_view_a_wall_needs_to_settle():
+    from opal_explore.decision.pan_policy import half_view, settle_frames
+
+    cfg = Config()
+    assert settle_frames(cfg) == 3  # logit(0.8) / logit(0.65) = 2.24 hits
+    assert math.degrees(half_view(cfg)) == pytest.approx(45.0 - 27.0)
+    wide = make_config(sets=["opal.pan_view_margin_deg=30"])
+    assert math.degrees(half_view(wide)) == pytest.approx(15.0)
 
 
 def test_sectors_merge_bins_and_the_sweep_covers_the_arc_from_the_nearer_end():

@@ -7,12 +7,14 @@ the map alone to see what a pan could still show:
   downsampled, as the coverage test counts them) that a turn here could newly see: nearer than
   ``camera.max_range_m - opal.pan_reach_margin_m``, inside the camera's vertical half-field (at
   the image's centre column), with no OCCUPIED voxel on the segment from the camera (UNKNOWN ones
-  may turn out free) and outside the current frame's horizontal field (it has just looked there).
+  may turn out free) and outside the part of the current frame a turn counts as seen
+  (:func:`half_view`).
   Their azimuths, binned every ``opal.pan_sector_deg`` (a bin needs ``opal.pan_sector_min_cells``),
   are the *sectors* a pan must look at; every other yaw shows only what the map already knows
   near the vicinity's frontiers.
-* **partial**: the shortest turn whose view (the camera's horizontal field less
-  ``opal.pan_view_margin_deg`` a side) passes over every sector (:func:`sweep_plan`): the
+* **partial**: the shortest turn whose view (the camera's horizontal field less a margin a side:
+  ``opal.pan_view_margin_deg``, or the yaw turned while the map needs to see a wall before it
+  calls it occupied, 3 frames of 9 degrees, :func:`half_view`) passes over every sector (:func:`sweep_plan`): the
   complement of one gap between sectors is the arc to see; the yaw goes to the nearer end of it
   and across to the other (two rest-to-rest turns at the yaw limits), or the full 360 degrees when
   that is not faster. No sector: no pan.
@@ -39,7 +41,7 @@ import numpy as np
 
 from opal_explore.belief import Belief, YawSweep
 from opal_explore.decision.vicinity import FrontierEval
-from opal_explore.mapping.occupancy import OCCUPIED
+from opal_explore.mapping.occupancy import OCCUPIED, logit
 from opal_explore.planning.cost import planner_cost
 from opal_explore.planning.yaw_profile import YawProfile, yaw_limits
 
@@ -80,6 +82,22 @@ def _in_sight(omap, cam: np.ndarray, pts: np.ndarray, step_vox: float) -> np.nda
     return ok
 
 
+def settle_frames(cfg) -> int:
+    """Frames that must see a wall before the map calls it OCCUPIED: ``logit(p_occ) / logit(p_hit)``
+    hits, rounded up (3 with FUEL's sensor model). A wall seen by fewer is FREE in the map."""
+    return max(1, math.ceil(logit(cfg.map.p_occ) / logit(cfg.map.p_hit) - 1e-9))
+
+
+def half_view(cfg) -> float:
+    """The half-field (rad) a turn counts as seen: the camera's horizontal half-field less the
+    larger of ``opal.pan_view_margin_deg`` and the yaw a turn at the rate limit makes while
+    :func:`settle_frames` frames are taken (3 x 9 degrees): an azimuth at the edge of a turn is
+    then seen often enough to settle, as every azimuth of the full pan is (about ten frames)."""
+    step_deg = cfg.vehicle.yaw_rate_max_dps / cfg.camera.rate_hz
+    margin = max(cfg.opal.pan_view_margin_deg, settle_frames(cfg) * step_deg)
+    return math.radians(max(cfg.camera.hfov_deg / 2.0 - margin, 0.0))
+
+
 def pan_reach(belief: Belief, evals: list[FrontierEval]) -> Reach:
     """The frontier cells a turn here could newly see: of every cluster (tiny ones included:
     a cell in reach lies inside r_v whatever its cluster's average), else of ``evals``'."""
@@ -89,7 +107,7 @@ def pan_reach(belief: Belief, evals: list[FrontierEval]) -> Reach:
     cam = np.asarray(belief.pose.xyz, dtype=float)
     reach_m = cam_cfg.max_range_m - o.pan_reach_margin_m
     half_v = math.radians(cam_cfg.vfov_deg) / 2.0
-    half_h = math.radians(cam_cfg.hfov_deg) / 2.0
+    half_h = half_view(cfg)  # the current frame has seen (often enough) what lies inside this
     yaw = float(belief.pose.yaw)
     azimuths: list[np.ndarray] = []
     share: dict[int, float] = {}
@@ -200,9 +218,8 @@ def plan_sweep(belief: Belief, evals: list[FrontierEval], final_yaw: float | Non
     reach = pan_reach(belief, evals)
     arcs = sectors(reach.azimuths, math.radians(cfg.opal.pan_sector_deg), cfg.opal.pan_sector_min_cells)
     rate_max, acc_max = yaw_limits(cfg.vehicle)
-    half = math.radians(cfg.camera.hfov_deg / 2.0 - cfg.opal.pan_view_margin_deg)
     yaw0 = float(belief.pose.yaw)
-    turns = sweep_plan(arcs, yaw0, half, rate_max, acc_max, final_yaw)
+    turns = sweep_plan(arcs, yaw0, half_view(cfg), rate_max, acc_max, final_yaw)
     rec = {"sectors_deg": _arcs_deg(arcs), "cells_in_reach": int(reach.azimuths.size),
            "turns_deg": [round(math.degrees(t), 1) for t in turns],
            "swept_deg": round(math.degrees(sum(abs(t) for t in turns)), 1)}

@@ -604,8 +604,7 @@ class Mission:
                     path = self._grid_path(lead, pos, None)
                     if path is None:
                         continue
-                    turns = (target.sweep.turns_from(state_at(traj, t_try)[2]) if target.sweep is not None
-                             else ())  # an in-flight pan sweeps on the new plan
+                    turns = self._sweep_turns(traj, t_try, target)  # an in-flight pan sweeps on the new plan
                     new = self._continue(traj, t_try, path, yaw, turns)
                     if new is None:
                         continue
@@ -618,6 +617,15 @@ class Mission:
             return None
         finally:
             self.clock.onboard_s += time.perf_counter() - t0
+
+    def _sweep_turns(self, traj: Trajectory, t_sw: float, target: Target) -> tuple[float, ...]:
+        """An in-flight pan's turns on a splice at ``t_sw``: counted from where the yaw comes to
+        rest (``continue_trajectory`` brakes a turning yaw first)."""
+        if target.sweep is None:
+            return ()
+        _, _, yaw, rate = state_at(traj, t_sw)
+        acc_max = math.radians(self.cfg.vehicle.yaw_acc_max_dps2)
+        return target.sweep.turns_from(yaw + math.copysign(0.5 * rate * rate / acc_max, rate))
 
     def _continue(self, traj: Trajectory, t_sw: float, path: np.ndarray, yaw: float,
                   yaw_turns: tuple[float, ...] = ()) -> Trajectory | None:
