@@ -21,11 +21,9 @@ import math
 import statistics
 import sys
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from _common import run_mission, shared_scene
-from opal_explore.config import usable_cpus
+from _common import add_run_options, fly_jobs, shared_scene
 
 METHODS = ["opal-nfp@10", "fuel", "falcon", "eden", "oracle"]
 REFERENCE = "opal-nfp@10"
@@ -42,12 +40,6 @@ def _name(scene: str) -> str:
 
 def _folder(root: str, scene: str, method: str, start: int) -> Path:
     return Path(root) / _name(scene) / method.replace("@", "_") / str(start)
-
-
-def _job(args):
-    scene, method, start, out, sets = args
-    m = run_mission(scene, method, start_index=start, seed=start, sets=sets, out=out)
-    return scene, method, start, m
 
 
 def _read(root: str, scene: str, method: str, start: int):
@@ -80,15 +72,7 @@ TARGET_COVERAGE_PCT = 95.0
 
 def _arguments() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--workers", type=int, default=usable_cpus(),
-                    help="missions at once (default: the CPUs this process may use, %(default)s)")
-    ap.add_argument("--starts", default="0,1,2", help="start indices; start K flies with seed K (default 0,1,2)")
-    ap.add_argument("--methods", default=",".join(METHODS))
-    ap.add_argument("--scenes", default=None, help="comma-separated scene names or YAML files")
-    ap.add_argument("--from", dest="from_dir", default=None, help="read run folders instead of flying")
-    ap.add_argument("--out", default=None, help="where the run folders go (default: a temporary folder)")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                    help="override one setting for every run (repeatable), as opal explore --set")
+    add_run_options(ap, METHODS, "0,1,2", None, "comma-separated scene names or YAML files")
     return ap.parse_args()
 
 
@@ -98,13 +82,7 @@ def _results(args, root: str, scenes: list[str], methods: list[str], starts: lis
         return [r for s in scenes for m in methods for k in starts if (r := _read(root, s, m, k))]
     jobs = [(s, m, k, str(_folder(root, s, m, k)), args.sets) for s in scenes for m in methods for k in starts]
     jobs.sort(key=lambda j: j[1] != "oracle")  # the oracle plans longest: first
-    results = []
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        for i, r in enumerate(pool.map(_job, jobs), 1):
-            results.append(r)
-            print(f"[{i}/{len(jobs)}] {_name(r[0])} {r[1]} start {r[2]}: {r[3]['distance_m']:.1f} m, "
-                  f"{r[3]['coverage_pct']:.2f} %", file=sys.stderr, flush=True)
-    return results
+    return fly_jobs(jobs, args.workers, _name)
 
 
 def _columns(by: dict, curves: dict, s: str, m: str, starts: list[int], d_max: float) -> dict[str, list[float]]:

@@ -17,13 +17,11 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from _common import run_mission
-from opal_explore.config import PAN_POLICIES, usable_cpus
+from _common import add_run_options, fly_jobs
+from opal_explore.config import PAN_POLICIES
 
 REFERENCE = "opal-nfp@10+full"
 METHODS = [f"opal-nfp@10+{p}" for p in PAN_POLICIES] + ["eden"]
@@ -34,11 +32,6 @@ COLS = ["AUC %m", "distance m", "elapsed s", "T_pan s", "pans", "branch pts", "t
 
 def _folder(root: str, scene: str, method: str, start: int) -> Path:
     return Path(root) / scene / method.replace("@", "_") / str(start)
-
-
-def _job(args):
-    scene, method, start, out, sets = args
-    return scene, method, start, run_mission(scene, method, start_index=start, seed=start, sets=sets, out=out)
 
 
 def _read(root: str, scene: str, method: str, start: int):
@@ -58,15 +51,7 @@ def _turned_deg(m: dict) -> float:
 
 def _arguments() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--workers", type=int, default=usable_cpus(),
-                    help="missions at once (default: the CPUs this process may use, %(default)s)")
-    ap.add_argument("--starts", default="0,1,2,3,4", help="start indices; start K flies with seed K")
-    ap.add_argument("--methods", default=",".join(METHODS))
-    ap.add_argument("--scenes", default="office-small,office-medium", help="comma-separated scene names")
-    ap.add_argument("--from", dest="from_dir", default=None, help="read run folders instead of flying")
-    ap.add_argument("--out", default=None, help="where the run folders go (default: a temporary folder)")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                    help="override one setting for every run (repeatable), as opal explore --set")
+    add_run_options(ap, METHODS, "0,1,2,3,4", "office-small,office-medium", "comma-separated scene names")
     return ap.parse_args()
 
 
@@ -76,12 +61,7 @@ def _results(args, root: str, scenes: list[str], methods: list[str], starts: lis
     jobs = [(s, m, k, str(_folder(root, s, m, k)), args.sets) for s in scenes for m in methods for k in starts]
     jobs = [j for j in jobs if not (Path(j[3]) / "metrics.json").is_file()]  # resume a folder
     done = [r for s in scenes for m in methods for k in starts if (r := _read(root, s, m, k))]
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        for i, r in enumerate(pool.map(_job, jobs), 1):
-            done.append(r)
-            print(f"[{i}/{len(jobs)}] {r[0]} {r[1]} start {r[2]}: {r[3]['distance_m']:.1f} m, "
-                  f"{r[3]['time_elapsed_s']:.1f} s, {r[3]['coverage_pct']:.2f} %", file=sys.stderr, flush=True)
-    return done
+    return done + fly_jobs(jobs, args.workers)
 
 
 def main() -> None:
