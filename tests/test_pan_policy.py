@@ -192,6 +192,22 @@ def test_gated_pans_when_another_candidate_could_undercut_the_choice():
     assert plan.record["reason"] == "candidate 2 could undercut it over a straight line"
 
 
+def test_gated_partial_sweeps_only_the_sectors_where_the_gate_lets_it_pan():
+    behind = cells_on_arc(3.0, 150, 210)
+    for cells, action in ((behind, "pan"), (cells_on_arc(6.0, 150, 210), "go")):
+        c1 = frontier(1, cells, HERE + [1.0, 0, 0])
+        c2 = frontier(2, cells_on_arc(3.0, -10, 10), HERE + [-6.0, 0, 0])
+        s = make_strategy("opal-nfp@10+gated-partial")
+        d = s.decide(belief([c1, c2]))
+        assert d.action == action
+        if action == "pan":  # the bins 150..220 deg, seen 18 deg inside the edge: clockwise to 168 deg
+            assert d.sweep is not None and d.sweep.turns_from(0.0) == pytest.approx((math.radians(-192.0),))
+        else:
+            assert d.record["pan_policy"] == "gated-partial"
+            assert d.record["pan_sweep"]["skipped"] == "the pan could not change the choice"
+    assert s.summary()["pans_skipped"] == 1 and s.summary()["pan_policy"] == "gated-partial"
+
+
 # ---------------------------------------------------------------- in-flight yaw sweeps
 
 
@@ -268,7 +284,7 @@ def test_the_policy_is_part_of_an_opal_name_and_otherwise_the_settings():
     assert make_strategy("opal-nfp@10+gated").pan_policy == "gated"
     s = make_strategy("opal-nfp@10")
     assert s.pan_policy is None and s.policy(make_config(sets=["opal.pan_policy=in-flight"])) == "in-flight"
-    assert PAN_POLICIES == ("full", "partial", "gated", "in-flight")
+    assert PAN_POLICIES == ("full", "partial", "gated", "in-flight", "gated-partial")
 
 
 @pytest.mark.parametrize("bad", [
@@ -276,7 +292,8 @@ def test_the_policy_is_part_of_an_opal_name_and_otherwise_the_settings():
     lambda: make_config(sets=["opal.pan_policy=spin"]),
 ])
 def test_an_unknown_policy_lists_the_choices(bad):
-    with pytest.raises(OpalInputError, match=r"unknown pan policy 'spin' \(choices: full, partial, gated, in-flight\)"):
+    with pytest.raises(OpalInputError, match=r"unknown pan policy 'spin' \(choices: full, partial, gated, in-flight, "
+                                             r"gated-partial\)"):
         bad()
 
 
@@ -291,7 +308,7 @@ def test_an_unknown_policy_on_the_command_line_is_one_line_and_exit_2(tmp_path, 
     code = main(["explore", "--scene", "office-small", *args, "--out", str(out), "--quiet"])
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln]
     assert code == 2 and len(err) == 1 and err[0].startswith("opal: error:")
-    assert "choices: full, partial, gated, in-flight" in err[0]
+    assert "choices: full, partial, gated, in-flight, gated-partial" in err[0]
     assert not out.exists()
 
 
@@ -303,7 +320,7 @@ def test_the_pan_policies_experiment_flies_every_policy_against_full_eden_and_fu
 
     exp = load_experiment("pan-policies")
     assert exp.methods == ("opal-nfp@10+full", "opal-nfp@10+partial", "opal-nfp@10+gated",
-                           "opal-nfp@10+in-flight", "eden", "fuel")
+                           "opal-nfp@10+in-flight", "opal-nfp@10+gated-partial", "eden", "fuel")
     assert exp.reference == "opal-nfp@10+full" and exp.figures[0] == "elapsed_vs_auc"
     assert check_methods(exp.methods) == (exp.methods, {})
 

@@ -107,7 +107,7 @@ class OpalConfig:
     relay_reach_voxels: int = 2  # a relay node nearer than this many voxels is reached: with nothing
     #                              admissible around it, it is exhausted (recovery, strategies/opal.py)
     # how a branch point looks around before the choice (decision/pan_policy.py, docs/pan-study.md):
-    # full (the paper's 360-degree pan in place) | partial | gated | in-flight (PAN_POLICIES)
+    # full (the paper's 360-degree pan in place) | partial | gated | in-flight | gated-partial (PAN_POLICIES)
     pan_policy: str = "full"
     pan_sector_deg: float = 10.0  # partial, in-flight: azimuth bins of the unknown space in reach
     pan_sector_min_cells: int = 1  # ... a bin with fewer frontier cells in reach needs no look
@@ -118,7 +118,7 @@ class OpalConfig:
     #                                   most this share of its cells (frontier.covered_fraction: it cannot be covered)
 
 
-PAN_POLICIES = ("full", "partial", "gated", "in-flight")  # opal.pan_policy (decision/pan_policy.py)
+PAN_POLICIES = ("full", "partial", "gated", "in-flight", "gated-partial")  # opal.pan_policy (decision/pan_policy.py)
 TSP_SOLVERS = ("lkh", "ortools", "fast-tsp", "greedy")  # tsp.solver (planning/tsp.py)
 
 

@@ -25,7 +25,7 @@ METHODS_TEXT = """methods:
   opal-l@R     a language model chooses from the metadata only (coordinates, cost, alignment)
                (model methods: the --llm-* flags; an unusable answer falls back to NFP's choice)
   ...+POLICY   after an OPAL name that pans: how it pans at branch points, one of full (the
-               360-degree pan), partial, gated, in-flight (opal-nfp@10+partial; default:
+               360-degree pan), partial, gated, in-flight, gated-partial (opal-nfp@10+partial; default:
                --set opal.pan_policy=..., full; docs/pan-study.md)
   nearest      nearest frontier anywhere (= opal-nf@global)
   fuel         FUEL-style: LKH tour over every cluster's best viewpoint, local refinement,

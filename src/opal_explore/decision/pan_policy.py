@@ -24,6 +24,7 @@ the map alone to see what a pan could still show:
   over a straight line to its best viewpoint (the planner cost of the Euclidean distance, a lower
   bound of every grid path the pan could open). Else the full pan. What it does not bound:
   frontiers the pan would create, and viewpoints re-sampled after it.
+* **gated-partial**: the gate first; where it lets the pan happen, the partial sweep.
 * **in-flight**: no stop: the choice is made on the map as it is (as OPAL-NF would), and the yaw
   sweeps the sectors (the same plan, ending with the turn to the viewpoint's yaw) while the drone
   flies toward it, within the yaw limits; T_pan stays 0.
@@ -255,7 +256,8 @@ def gate(belief: Belief, evals: list[FrontierEval], v: list[FrontierEval]) -> Pa
     rec: dict = {"lowest_cost_id": best.id, "lowest_seen_share": round(seen, 4),
                  "seen_share": {str(k): round(s, 4) for k, s in reach.seen_share.items()}}
     if seen > cfg.opal.gate_max_seen_share:
-        return PanPlan(True, None, {**rec, "turns_deg": [360.0], "reason": "the pan could cover the lowest-cost candidate"})
+        return PanPlan(True, None, {**rec, "turns_deg": [360.0],
+                                    "reason": "the pan could cover the lowest-cost candidate"})
     here = np.asarray(belief.pose.xyz, dtype=float)
     yaw = float(belief.pose.yaw)
     grid_res = belief.omap.grid.resolution

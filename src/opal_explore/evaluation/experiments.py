@@ -42,7 +42,7 @@ from opal_explore.evaluation.metrics import (
 
 # Method names of the study that a version may not provide (yet): baselines, the oracle and
 # the language-model selectors (which also need a model server).
-PLANNED_METHODS = re.compile(r"^(fuel|falcon|eden|oracle|opal-(v|of|l)@(global|[0-9]+(\.[0-9]+)?)(\+(full|partial|gated|in-flight))?)$")
+PLANNED_METHODS = re.compile(r"^(fuel|falcon|eden|oracle|opal-(v|of|l)@(global|[0-9]+(\.[0-9]+)?)(\+(full|partial|gated|in-flight|gated-partial))?)$")
 
 _KEYS = {"name", "description", "paper", "scenes", "methods", "reference", "runs", "profile", "set",
          "table", "figures"}

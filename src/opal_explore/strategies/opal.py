@@ -10,8 +10,9 @@ At every decision epoch: reachable-vicinity filter (Eq. 1) -> decision gate on |
 
 How a branch point pans is the pan policy (``opal.pan_policy``, or the method name's ``+policy``:
 ``opal-nfp@10+partial``; ``decision/pan_policy.py``): ``full`` (the paper), ``partial`` (only the
-sectors with unknown space in reach), ``gated`` (no pan when it could not change the choice) or
-``in-flight`` (no stop: the yaw sweeps those sectors on the way). The decision rule is the same.
+sectors with unknown space in reach), ``gated`` (no pan when it could not change the choice),
+``in-flight`` (no stop: the yaw sweeps those sectors on the way) or ``gated-partial`` (the gate,
+then only the sectors). The decision rule is the same.
 """
 
 from __future__ import annotations
@@ -141,6 +142,10 @@ class OpalStrategy(Strategy):
         if policy == "in-flight":
             return self._branch_in_flight(belief, evals, v, field, rec, at_node)
         plan = plan_partial(belief, evals) if policy == "partial" else pan_gate(belief, evals, v)
+        if policy == "gated-partial" and plan.pan:  # the gate lets it pan: only the sectors
+            gated = plan.record
+            plan = plan_partial(belief, evals)
+            plan.record = {**plan.record, "gate": gated}
         if not plan.pan:
             self.pan_counts["pans_skipped"] += 1
             rec.update(pan_policy=policy, pan_sweep=plan.record)
