@@ -55,12 +55,13 @@ def test_an_output_folder_of_another_sweep_is_refused_and_left_untouched(tmp_pat
 
 
 def test_the_papers_three_experiments_ship_and_each_can_be_swept():
-    """Each built-in experiment names its place in the paper (Fig. 5, Fig. 6, Table I), and a
+    """Each built-in experiment names its place in the paper (Fig. 5, Fig. 6, Table I; the study
+    of its future work, the issue that asked for it), and a
     sweep of it can start as it is: its scenes are built-in buildings, every method builds a
     strategy, every start of a scene is flown equally often (run r flies start r mod N_STARTS),
     and its tables and figures compare against the method it names as the reference."""
     exps = [load_experiment(name) for name in experiment_names()]
-    assert sorted(e.paper.rsplit(", ", 1)[-1] for e in exps) == ["Fig. 5", "Fig. 6", "Table I"]
+    assert sorted(e.paper.rsplit(", ", 1)[-1] for e in exps) == ["Fig. 5", "Fig. 6", "Table I", "issue 20"]
     for e in exps:
         assert set(e.scenes) <= set(builtin_names()), e.name
         assert [make_strategy(m).name for m in e.methods] == list(e.methods), e.name

@@ -24,7 +24,7 @@ def test_version_flag_prints_the_package_version(capsys):
 def test_the_experiments_ship_inside_the_package():
     folder = Path(opal_explore.__file__).parent / "data" / "experiments"
     names = sorted(p.stem for p in folder.glob("*.yaml"))
-    assert names == ["eden-vs-nfp10", "lm-vs-geometric", "radius-sweep"]
+    assert names == ["eden-vs-nfp10", "lm-vs-geometric", "pan-policies", "radius-sweep"]
     pyproject = tomllib.loads((REPO / "pyproject.toml").read_text())
     assert "data/experiments/*.yaml" in pyproject["tool"]["setuptools"]["package-data"]["opal_explore"]
 

@@ -268,7 +268,8 @@ def test_in_flight_never_stops_to_pan_and_sweeps_within_the_yaw_rate_limit(offic
     s = met.strategy
     assert s["pan_policy"] == "in-flight" and s["in_flight_sweeps"] > 0 and s["in_flight_swept_deg"] > 0
     swept = [d for d in r.decisions if d.get("pan_policy") == "in-flight"]
-    assert sum("skipped" not in d["pan_sweep"] for d in swept) == s["in_flight_sweeps"]
+    recorded = sum("skipped" not in d["pan_sweep"] for d in swept)  # a decision in flight that keeps
+    assert 0 < recorded <= s["in_flight_sweeps"] <= recorded + met.in_flight_keeps  # its target: no record
     assert met.coverage_pct >= 95.0 and met.collisions == 0
     t, yaw = r.trajectory[:, 0], r.trajectory[:, 4]
     moving = np.diff(t) > 1e-9  # frames of motion (hovering for a decision moves no yaw)

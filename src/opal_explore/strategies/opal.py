@@ -90,7 +90,8 @@ class OpalStrategy(Strategy):
         self.counters = {"branch_points": 0, "recoveries": 0, "relays": 0, "fallbacks": 0,
                          "selector_answers_outside_v": 0}
         # what the pan policy did: pans asked for, pans it left out, degrees turned in place and
-        # in flight (the full pan counts 360)
+        # in flight (the full pan counts 360; an in-flight sweep as planned: a decision in flight
+        # that keeps its target flies on without it)
         self.pan_counts = {"pans_asked": 0, "pans_skipped": 0, "pan_swept_deg": 0.0, "in_flight_sweeps": 0,
                            "in_flight_swept_deg": 0.0}
 
