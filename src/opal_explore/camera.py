@@ -187,13 +187,26 @@ class CylinderSector:
     wide: every column must look forward for the sweeps."""
 
     def __init__(self, camera: CameraModel, n_cols: int, col_step_rad: float, oversample: int):
+        self._build(n_cols, col_step_rad, camera.panorama_rows(oversample), camera.min_range_m,
+                    camera.max_range_m)
+
+    @classmethod
+    def of_rows(cls, n_cols: int, col_step_rad: float, v: np.ndarray, min_range_m: float,
+                max_range_m: float) -> CylinderSector:
+        """A sector with rows ``v`` of its own (top to bottom, increasing; the ray of row ``r``
+        rises by ``-v[r]`` per unit of horizontal length): a LiDAR's beams (:class:`LidarModel`)."""
+        sec = cls.__new__(cls)
+        sec._build(n_cols, col_step_rad, np.asarray(v, dtype=np.float64), min_range_m, max_range_m)
+        return sec
+
+    def _build(self, n_cols: int, col_step_rad: float, v: np.ndarray, min_range_m: float,
+               max_range_m: float) -> None:
         if n_cols < 1 or n_cols * col_step_rad > math.pi / 2 + 1e-12:
             raise ValueError(f"a cylinder sector of {n_cols} columns {col_step_rad} rad apart")
-        v = camera.panorama_rows(oversample)
         self.width_px = int(n_cols)
         self.height_px = len(v)
-        self.min_range_m = camera.min_range_m
-        self.max_range_m = camera.max_range_m
+        self.min_range_m = float(min_range_m)
+        self.max_range_m = float(max_range_m)
         self.ray_dirs = cylinder_rays(self.width_px, col_step_rad, v)
         self.ray_norms = np.linalg.norm(self.ray_dirs, axis=1)
         self.unit_dirs = np.ascontiguousarray(self.ray_dirs / self.ray_norms[:, None])
@@ -202,6 +215,48 @@ class CylinderSector:
     @property
     def n_rays(self) -> int:
         return self.width_px * self.height_px
+
+
+LIDAR_SECTORS = 4  # a scan is swept as four 90-degree sectors: a sector's columns must all look forward
+
+
+class LidarModel:
+    """A 360-degree scanning LiDAR from a :class:`~opal_explore.config.SensorConfig`: ``lidar_beams``
+    beams evenly spaced in elevation over ``lidar_vfov_deg`` (centred on the horizon; a single beam
+    looks level), ``lidar_columns`` azimuths a turn, ``lidar_min_range_m`` to ``lidar_max_range_m``.
+    One scan is the full circle around the sensor's position, body yaw at its column 0's
+    sector centre; it is swept as :data:`LIDAR_SECTORS` :class:`CylinderSector` s of its own rows
+    (``sectors``, each rendered and integrated like a frame, ``sector_yaws(yaw)`` their axes), so
+    the LiDAR reuses the camera's ray caster and map integration. A depth is again the horizontal
+    distance (the point ``p + R(yaw)·ray·d``)."""
+
+    def __init__(self, sensor_cfg):
+        s = sensor_cfg
+        if (s.lidar_beams < 1 or not 0.0 < s.lidar_vfov_deg < 180.0 or s.lidar_columns < LIDAR_SECTORS
+                or s.lidar_columns % LIDAR_SECTORS or not 0.0 <= s.lidar_min_range_m < s.lidar_max_range_m):
+            raise OpalInputError(f"a LiDAR of {s.lidar_beams} beams over {s.lidar_vfov_deg} deg, {s.lidar_columns} "
+                                 f"columns, range {s.lidar_min_range_m}-{s.lidar_max_range_m} m sees nothing")
+        half = math.radians(s.lidar_vfov_deg) / 2.0
+        self.elevations_rad = (np.linspace(half, -half, s.lidar_beams) if s.lidar_beams > 1
+                               else np.zeros(1))  # top to bottom
+        self.n_beams = int(s.lidar_beams)
+        self.n_columns = int(s.lidar_columns)
+        self.min_range_m = float(s.lidar_min_range_m)
+        self.max_range_m = float(s.lidar_max_range_m)
+        self.vfov_deg = float(s.lidar_vfov_deg)
+        step = 2.0 * math.pi / self.n_columns
+        per = self.n_columns // LIDAR_SECTORS
+        v = -np.tan(self.elevations_rad)
+        self.sectors = [CylinderSector.of_rows(per, step, v, self.min_range_m, self.max_range_m)
+                        for _ in range(LIDAR_SECTORS)]
+
+    @property
+    def n_rays(self) -> int:
+        return self.n_beams * self.n_columns
+
+    def sector_yaws(self, yaw: float) -> list[float]:
+        """The world yaws of the sectors' axes for a scan at body yaw ``yaw``."""
+        return [yaw + k * (2.0 * math.pi / LIDAR_SECTORS) for k in range(LIDAR_SECTORS)]
 
 
 def pose_xyz(pose: Pose) -> np.ndarray:

@@ -44,6 +44,35 @@ class CameraConfig:
     rgb_height_px: int = 120
 
 
+SENSOR_KINDS = ("camera", "spinning", "lidar")  # sensor.kind (sim/sensor.py, docs/pan-study.md)
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Which depth sensor the drone carries (issue 20 item 2; ``sim/sensor.py``, docs/pan-study.md).
+
+    ``camera``: the forward pinhole depth camera of :class:`CameraConfig` on the body (the paper's;
+    a pan turns the body). ``spinning``: the same camera on a mount that turns at ``mount_rate_dps``
+    about the vertical axis, independent of the body's yaw (the paper's future work): the camera's
+    yaw is the body's plus ``mount_rate_dps`` times the motion time (flight and pans), frames at
+    ``camera.rate_hz``; a pan holds the body still for one turn of the mount, ``360 / mount_rate_dps``
+    s. ``lidar``: a 360-degree scanning LiDAR, by default the Ouster OS0-32 (32 beams evenly over a
+    90-degree vertical field, +-45 deg; 1024 columns a turn at 10 Hz, the sensor's "1024x10" mode;
+    Ouster OS0 datasheet, rev. 7), its range clipped to the camera's 5 m so that comparisons are
+    fair (the OS0 reaches 35-50 m); a pan is unnecessary (OPAL's is a no-op of zero time). The RGB
+    camera (model selectors' pan frames) is the camera's: on the spinning mount with ``spinning``,
+    on the body with ``lidar``."""
+
+    kind: str = "camera"  # camera | spinning | lidar (SENSOR_KINDS)
+    mount_rate_dps: float = 360.0  # spinning: the mount's turn rate (deg/s), counter-clockwise
+    lidar_beams: int = 32  # lidar: beams (rows) of one scan, evenly spaced over the vertical field (OS0-32)
+    lidar_vfov_deg: float = 90.0  # lidar: vertical field, centred on the horizon (OS0: +-45 deg; VLP-16: 30)
+    lidar_columns: int = 1024  # lidar: azimuth samples of one 360-degree scan (OS0 1024x10 mode), a multiple of 4
+    lidar_rate_hz: float = 10.0  # lidar: scans a second (OS0 1024x10 mode)
+    lidar_min_range_m: float = 0.1  # lidar: nearest return (the camera's, for a fair comparison; the OS0's is ~0.3 m)
+    lidar_max_range_m: float = 5.0  # lidar: farthest return (the camera's 5 m; the OS0's own is 35-50 m)
+
+
 @dataclass(frozen=True)
 class MapConfig:
     resolution_m: float = 0.1
@@ -428,6 +457,7 @@ class Config:
     profile: str = "falcon-sim"
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
     map: MapConfig = field(default_factory=MapConfig)
     frontier: FrontierConfig = field(default_factory=FrontierConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -449,6 +479,7 @@ class Config:
         the order of the checks below)."""
         self._check_positive()
         self._check_sensor_and_map()
+        self._check_sensor_kind()
         self._check_flight_and_tours()
         self._check_llm_and_opal()
 
@@ -530,6 +561,21 @@ class Config:
             raise OpalInputError("setting planner.replan_min_gain_m must not be negative")
         if not 0 < self.planner.corner_refit_factor < 1:  # else a refitted corner never shrinks to a stop
             raise OpalInputError("setting planner.corner_refit_factor must lie in (0, 1)")
+
+    def _check_sensor_kind(self) -> None:
+        """The sensor's kind, the spinning mount's rate, a LiDAR field that sees something."""
+        sn = self.sensor
+        check_sensor_kind(sn.kind, "setting sensor.kind")
+        if not (math.isfinite(sn.mount_rate_dps) and sn.mount_rate_dps > 0):
+            raise OpalInputError(f"setting sensor.mount_rate_dps must be a positive number, got {sn.mount_rate_dps!r}")
+        lidar = (f"a LiDAR needs sensor.lidar_beams >= 1 (got {sn.lidar_beams!r}), sensor.lidar_vfov_deg in (0, 180) "
+                 f"(got {sn.lidar_vfov_deg!r}), sensor.lidar_columns a positive multiple of 4 (got {sn.lidar_columns!r}), "
+                 f"sensor.lidar_rate_hz > 0 (got {sn.lidar_rate_hz!r}) and 0 <= sensor.lidar_min_range_m < "
+                 f"sensor.lidar_max_range_m (got {sn.lidar_min_range_m!r}, {sn.lidar_max_range_m!r}): a field that sees nothing")
+        if not (sn.lidar_beams >= 1 and 0 < sn.lidar_vfov_deg < 180 and sn.lidar_columns >= 4
+                and sn.lidar_columns % 4 == 0 and math.isfinite(sn.lidar_rate_hz) and sn.lidar_rate_hz > 0
+                and 0 <= sn.lidar_min_range_m < sn.lidar_max_range_m and math.isfinite(sn.lidar_max_range_m)):
+            raise OpalInputError(lidar)
 
     def _check_flight_and_tours(self) -> None:
         """Non-negative times and distances of the flight, the tour solver, counts, shares."""
@@ -627,6 +673,21 @@ class Config:
         if not 0 <= o.pan_reach_margin_m < self.camera.max_range_m or not 0 <= o.gate_max_seen_share <= 1:
             raise OpalInputError("settings opal.pan_reach_margin_m must lie in [0, camera.max_range_m) and "
                                  "opal.gate_max_seen_share in [0, 1]")
+
+
+def check_sensor_kind(name: str, where: str) -> str:
+    """``name`` when it is a sensor kind, else OpalInputError (one line, listing them)."""
+    if name not in SENSOR_KINDS:
+        raise OpalInputError(f"{where}: unknown sensor kind {name!r} (choices: {', '.join(SENSOR_KINDS)})")
+    return name
+
+
+def sensor_field(cfg: Config) -> tuple[float, float]:
+    """``(vertical field deg, range m)`` of the depth sensor ``cfg`` flies with: the camera's, or the
+    LiDAR's (what the observable set sweeps at every pose)."""
+    if cfg.sensor.kind == "lidar":
+        return cfg.sensor.lidar_vfov_deg, cfg.sensor.lidar_max_range_m
+    return cfg.camera.vfov_deg, cfg.camera.max_range_m
 
 
 def check_pan_policy(name: str, where: str) -> str:

@@ -19,7 +19,10 @@ Definition ``camera-reach``, version :data:`VERSION`:
 3. *Every yaw*: the union over all yaws of a level pinhole camera's frusta is the elevation
    band ``|elevation| <= vfov/2`` in every azimuth (its centre column sweeps it), so each pose
    casts a panorama of rays every ``observable.ray_step_deg`` in azimuth and elevation, to
-   ``camera.max_range_m``.
+   ``camera.max_range_m``. The set follows the sensor (``config.sensor_field``): the spinning
+   mount carries the camera (the same band); a LiDAR's band is ``|elevation| <=
+   sensor.lidar_vfov_deg/2`` to ``sensor.lidar_max_range_m`` (its beams' elevations filled in:
+   the drone's motion moves them over the band).
 4. A voxel is observable when such a ray enters it: the free voxels the ray crosses and the
    occupied voxel it stops in, which is what the robot's map marks known.
 
@@ -47,7 +50,7 @@ import numpy as np
 from numba import njit
 from scipy import ndimage
 
-from opal_explore.config import Config, usable_cpus
+from opal_explore.config import Config, sensor_field, usable_cpus
 from opal_explore.errors import OpalInputError
 from opal_explore.io import cache_savez
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, OccupancyMap
@@ -260,8 +263,9 @@ class Panoramas:
         self.grid = scene.grid
         self.occ = np.ascontiguousarray(scene.occupied.ravel().astype(np.uint8))
         self.shape = np.asarray(scene.grid.shape, dtype=np.int64)
-        self.dirs = panorama_dirs(cfg.camera.vfov_deg, cfg.observable.ray_step_deg)
-        self.s_max = cfg.camera.max_range_m / scene.grid.resolution
+        vfov_deg, range_m = sensor_field(cfg)  # the camera's, or the LiDAR's (sensor.kind)
+        self.dirs = panorama_dirs(vfov_deg, cfg.observable.ray_step_deg)
+        self.s_max = range_m / scene.grid.resolution
         self._stamps: dict[int, np.ndarray] = {}
         self._base = 1
         self._lock = threading.Lock()
@@ -350,7 +354,7 @@ def settings_of(cfg: Config) -> dict:
     return {"definition": DEFINITION, "version": VERSION,
             "clearance_m": cfg.map.clearance_m, "resolution_m": cfg.map.resolution_m,
             "escape_radius_m": cfg.planner.escape_radius_m,
-            "vfov_deg": cfg.camera.vfov_deg, "max_range_m": cfg.camera.max_range_m,
+            "vfov_deg": sensor_field(cfg)[0], "max_range_m": sensor_field(cfg)[1],
             "pose_spacing_m": cfg.observable.pose_spacing_m,
             "ray_step_deg": cfg.observable.ray_step_deg, "connectivity": 26}
 

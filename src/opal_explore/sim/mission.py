@@ -30,7 +30,7 @@ import numpy as np
 from numba.core import event as numba_event
 
 from opal_explore.belief import Belief, Decision, PanFrame, Target, YawSweep
-from opal_explore.camera import CameraModel
+from opal_explore.camera import CameraModel, LidarModel
 from opal_explore.config import Config
 from opal_explore.frontiers.finder import FrontierFinder
 from opal_explore.geometry import Pose, wrap_angle
@@ -52,7 +52,7 @@ from opal_explore.planning.yaw_profile import YawSequence
 from opal_explore.sensing.raycast import render_depth, render_rgb
 from opal_explore.sim.collision import CollisionChecker
 from opal_explore.sim.mission_metrics import MissionMetrics
-from opal_explore.sim.sensor import TurnSensor, render_into_map, turn_weight
+from opal_explore.sim.sensor import LidarSensor, TurnSensor, mount_yaw, render_into_map, turn_weight
 from opal_explore.strategies.base import Strategy
 from opal_explore.world.scene import Scene
 
@@ -200,7 +200,9 @@ class Mission:
         self.pose = Pose.from_xyz(np.asarray(self.start_xyz, dtype=float), float(rng.uniform(-math.pi, math.pi)))
         self.clock = _Clock()
         self.distance_m = 0.0
-        self._frame_dt = 1.0 / cfg.camera.rate_hz
+        self.sensor_kind = cfg.sensor.kind  # camera | spinning | lidar (config.SensorConfig)
+        self._lidar = LidarSensor(LidarModel(cfg.sensor)) if self.sensor_kind == "lidar" else None
+        self._frame_dt = 1.0 / (cfg.sensor.lidar_rate_hz if self._lidar is not None else cfg.camera.rate_hz)
         self._next_frame_motion_s = self._frame_dt
         self._pending_box: tuple[np.ndarray, np.ndarray] | None = None
         self.map_changes: list[tuple[np.ndarray, np.ndarray]] = []  # every refreshed change box, in order
@@ -233,7 +235,9 @@ class Mission:
         weight = (turn_weight(self.camera, cfg.vehicle.yaw_rate_max_dps, cfg.camera.rate_hz)
                   if cfg.sim.panorama_weighted else 1.0)
         self._turn = (TurnSensor(self.camera, cfg.sim.panorama_col_oversample, cfg.sim.panorama_row_oversample,
-                                 weight) if cfg.sim.pan_panorama else None)
+                                 weight) if cfg.sim.pan_panorama and self.sensor_kind == "camera" else None)
+        self._mount_pans = 0  # pans flown as one turn of the spinning mount (body still)
+        self._free_pans = 0  # pans a 360-degree LiDAR made unnecessary (zero time)
         self._sensed: tuple[Pose, np.ndarray | None] | None = None  # the last pose sensed, its depth frame
         self._rays_cast = 0  # rays rendered into the map
 
@@ -267,8 +271,15 @@ class Mission:
         frame at the pose sensed last is not rendered again (it would add no known voxel); one of
         a turn in place with ``turn`` adds what it sees beyond the turn's earlier frames."""
         t0 = time.perf_counter()
+        body = pose
+        if self.sensor_kind == "spinning":  # the camera looks where the mount turned it
+            pose = Pose(pose.x, pose.y, pose.z, pose.yaw + mount_yaw(self.clock.motion_s, self.cfg.sensor.mount_rate_dps))
         if self._sensed is not None and self._sensed[0] == pose:
             self.counts["frames_unchanged"] += 1
+        elif self._lidar is not None:
+            _, update = self._lidar.sense(self.scene, pose, self.omap)
+            self._absorb(update)
+            self._sensed = (pose, None)
         else:
             update = turn.sense(self.scene, pose, self.omap) if turn is not None else None
             depth = None
@@ -281,15 +292,15 @@ class Mission:
         self.counts["frames"] += 1
         t = self.clock.elapsed_s
         self._curve.append((self.distance_m, t, self.coverage_pct))
-        self._traj.append((t, pose.x, pose.y, pose.z, pose.yaw, STATE_CODES[state]))
-        self._trace.append(pose.xyz)
+        self._traj.append((t, body.x, body.y, body.z, body.yaw, STATE_CODES[state]))
+        self._trace.append(body.xyz)
         if len(self._trace) > self.cfg.sim.trace_len:
             del self._trace[: len(self._trace) - self.cfg.sim.trace_len]
         if self.progress is not None:
             self.progress(self.coverage_pct, self.distance_m, t)
         if self.observer is not None:
             depth = self._sensed[1]
-            if depth is None:  # a turn's frame: the observer sees the camera's (outside the clocks)
+            if depth is None:  # a turn's frame or a LiDAR scan: the observer sees the camera's (outside the clocks)
                 depth = render_depth(self.scene, self.camera, pose)
                 self._sensed = (pose, depth)
             self.observer.frame(self, pose, state, depth)
@@ -774,10 +785,34 @@ class Mission:
         return None
 
     def _turn_in_place(self, state: str) -> None:
+        if self.sensor_kind == "spinning":  # the mount turns, the body stays still
+            self._hold(360.0 / self.cfg.sensor.mount_rate_dps, state)
+            if state == "pan" and self.strategy.wants_rgb:
+                self._pan_frames = self._sample_pan_rgb()
+            return
         traj = pan_trajectory(self.pose.xyz, self.pose.yaw, self.cfg.vehicle, self.cfg.planner.traj_dt_s)
         self._fly(traj, state)
         if state == "pan" and self.strategy.wants_rgb:
             self._pan_frames = self._sample_pan_rgb()
+
+    def _hold(self, duration_s: float, state: str) -> None:
+        """Hover in place for ``duration_s`` (a spinning mount's turn: the body still), taking
+        frames on the motion clock; timed as T_pan for a pan, else T_exec."""
+        t_local, m0 = 0.0, self.clock.motion_s
+        while True:
+            t_frame = self._next_frame_motion_s - m0
+            step = min(t_frame, duration_s) - t_local
+            if state == "pan":
+                self.clock.pan_s += step
+            else:
+                self.clock.exec_s += step
+            if t_frame > duration_s + 1e-9:
+                return
+            t_local = t_frame
+            self._next_frame_motion_s += self._frame_dt
+            self._frame(self.pose, state)
+            if self._limit_reason() is not None:
+                return
 
     def _sample_pan_rgb(self, yaws=None) -> list[PanFrame]:
         """Frames every ``opal.pan_rgb_step_deg`` of the pan (or at ``yaws``, a partial pan's):
@@ -812,10 +847,17 @@ class Mission:
     def _pan(self, sweep: YawSweep | None = None) -> None:
         """A pan: the 360-degree turn in place, or (``sweep``, a partial pan) the turns through
         the sweep's yaws, RGB frames then only over the yaws it turned through; timed as T_pan."""
+        if self._lidar is not None:  # a 360-degree scan every frame: nothing to turn for
+            self._free_pans += 1
+            return
         self.counts["pans"] += 1
         self.pan_positions.append(self.pose.xyz)
         if self.observer is not None:
             self.observer.pan(self, self.pose.xyz)
+        if self.sensor_kind == "spinning":  # whatever the sweep: one turn of the mount
+            self._mount_pans += 1
+            self._turn_in_place("pan")
+            return
         if sweep is None:
             self._turn_in_place("pan")
             return
@@ -911,7 +953,7 @@ class Mission:
         here = self.pose.xyz
         if any(np.linalg.norm(p - here) < self.cfg.sim.look_around_spacing_m for p in self._look_positions):
             return False
-        if not self.finder.active():
+        if not self.finder.active() or self._lidar is not None:  # a LiDAR has seen all round already
             return False
         self._look_positions.append(here)
         self.counts["look_arounds"] += 1
@@ -937,6 +979,18 @@ class Mission:
                     self.given_up.add(fid)
 
     # -- results ------------------------------------------------------------------------------
+
+    def _sensor_summary(self) -> dict[str, Any]:
+        """metrics.json's ``sensor``: what the drone carried and what its pans cost (not written
+        for the camera: its runs' files stay as they were)."""
+        sn = self.cfg.sensor
+        if self.sensor_kind == "spinning":
+            return {"kind": "spinning", "mount_rate_dps": sn.mount_rate_dps,
+                    "pan_s_each": round(360.0 / sn.mount_rate_dps, 4), "mount_pans": self._mount_pans,
+                    "pan_body_yaw": "still"}
+        return {"kind": "lidar", "beams": sn.lidar_beams, "vfov_deg": sn.lidar_vfov_deg,
+                "columns": sn.lidar_columns, "rate_hz": sn.lidar_rate_hz, "range_m": sn.lidar_max_range_m,
+                "pans_unneeded": self._free_pans, "pan_s_each": 0.0, "rgb": "body camera"}
 
     def _result(self, reason: str, wall_s: float) -> MissionResult:
         c = self.clock
@@ -969,7 +1023,8 @@ class Mission:
             "compute_per_decision_median_ms": round(float(np.median(self._epoch_ms)), 3) if self._epoch_ms else 0.0,
             "frames": self.counts["frames"],
             "frames_unchanged": self.counts["frames_unchanged"],
-            "rays_cast": self._rays_cast + (self._turn.rays_cast if self._turn is not None else 0),
+            "rays_cast": (self._rays_cast + (self._turn.rays_cast if self._turn is not None else 0)
+                          + (self._lidar.rays_cast if self._lidar is not None else 0)),
             "replans": self.counts["replans"],
             "replans_periodic": self.counts["replans_periodic"],
             "time_planning_s": round(c.compute_s + self._planning_in_flight_s, 4),
@@ -999,6 +1054,8 @@ class Mission:
             "strategy": summary,
             "profile": self.cfg.profile,
         }
+        if self.sensor_kind != "camera":
+            metrics["sensor"] = self._sensor_summary()
         return MissionResult(
             metrics=MissionMetrics(**metrics),
             curve=np.asarray(self._curve, dtype=float).reshape(-1, 3),

@@ -97,6 +97,8 @@ class MissionMetrics:
     explored_volume_m3: float | None = None
     volume_rate_m3ps: float | None = None  # None when T_elapsed is 0
     tsp_solver: str | None = None
+    sensor: dict[str, Any] | None = None  # sensor.kind other than the camera: what it was, what its pans cost
+
 
     def to_dict(self) -> dict[str, Any]:
         """metrics.json's mapping: every figure in the file's order, the optional groups only
@@ -107,7 +109,7 @@ class MissionMetrics:
                 continue
             if f.name in _VOLUME_FIELDS and self.voxel_size_m is None:
                 continue
-            if f.name in ("kernels_compiled_in_mission", "compile_s") and getattr(self, f.name) is None:
+            if f.name in ("kernels_compiled_in_mission", "compile_s", "sensor") and getattr(self, f.name) is None:
                 continue
             out[f.name] = getattr(self, f.name)
         return out

@@ -12,6 +12,12 @@ decide (docs/decisions.md, "One sweep senses a frame").
 they cover together: every frame adds only the columns of the cylinder that no frame of the turn
 has covered yet, so each ray of the panorama is cast once instead of a pixel column about ten
 times (docs/decisions.md, "A pan senses its panorama").
+
+Beyond the pinhole camera (``sensor.kind``, issue 20; docs/pan-study.md): :func:`mount_yaw` is the
+spinning mount's angle at a motion time (the camera's yaw is the body's plus it), and
+:class:`LidarSensor` senses a 360-degree LiDAR scan as the sectors of
+:class:`~opal_explore.camera.LidarModel`, each through :func:`render_into_map` (the same ray caster
+and map integration as a camera frame).
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import math
 
 import numpy as np
 
-from opal_explore.camera import CameraModel, CylinderSector
+from opal_explore.camera import CameraModel, CylinderSector, LidarModel
 from opal_explore.errors import OpalInputError
 from opal_explore.geometry import Pose, wrap_angle
 from opal_explore.mapping.occupancy import OccupancyMap, Update
@@ -147,3 +153,30 @@ class TurnSensor:
         finally:
             omap.set_update_weight(1.0)
         return merge_updates(updates, omap.n_known)
+
+
+def mount_yaw(motion_s: float, mount_rate_dps: float) -> float:
+    """The spinning mount's angle (rad, in [-pi, pi)) relative to the body after ``motion_s``
+    seconds of motion (flight and pans; the mission's motion clock, so a run is reproducible):
+    it turns at ``mount_rate_dps`` counter-clockwise from 0 at take-off, whatever the body does."""
+    return float(wrap_angle(math.radians(mount_rate_dps) * motion_s))
+
+
+class LidarSensor:
+    """One 360-degree scan of a :class:`~opal_explore.camera.LidarModel` from a pose: its sectors
+    rendered and integrated one after the other (each an ordinary frame of the fused sweep), the
+    updates merged. Each update counts once (a scan sees a voxel once, as a frame does)."""
+
+    def __init__(self, lidar: LidarModel):
+        self.lidar = lidar
+        self.rays_cast = 0
+
+    def sense(self, scene: Scene, pose: Pose, omap: OccupancyMap) -> tuple[list[np.ndarray], Update]:
+        """Integrate the scan at ``pose`` into ``omap``: ``(depths of the sectors, update)``."""
+        depths, updates = [], []
+        for sec, yaw in zip(self.lidar.sectors, self.lidar.sector_yaws(pose.yaw), strict=True):
+            depth, upd = render_into_map(scene, sec, Pose(pose.x, pose.y, pose.z, yaw), omap)
+            self.rays_cast += sec.n_rays
+            depths.append(depth)
+            updates.append(upd)
+        return depths, merge_updates(updates, omap.n_known)

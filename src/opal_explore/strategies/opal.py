@@ -133,8 +133,16 @@ class OpalStrategy(Strategy):
         """|V| > 1 of a variant that pans: pan as the policy says (the full 360 degrees, the
         sectors only, or none), or choose now and sweep on the way (in-flight)."""
         policy = self._policy_used = self.policy(belief.cfg)
+        sensor = belief.cfg.sensor
+        if sensor.kind == "lidar":  # every scan is a 360-degree look: the pan is a no-op of zero time
+            self.pan_counts["pans_skipped"] += 1
+            rec.update(pan_policy=policy, pan_sweep={"sensor": "lidar", "pan_s": 0.0,
+                                                     "skipped": "the 360-degree LiDAR sees all round every scan"})
+            return self._branch(v, field, belief, rec, at_node, fresh_frames=False)
         pending = {"before": [e.id for e in v], "node": at_node, "policy": policy,
                    "sweep": {"turns_deg": [360.0], "swept_deg": 360.0}}
+        if sensor.kind == "spinning" and policy != "in-flight":
+            return self._branch_point_spinning(belief, evals, v, field, rec, at_node, pending)
         if policy == "full":
             self._pending_pan = pending
             self.pan_counts["pans_asked"] += 1
@@ -156,6 +164,27 @@ class OpalStrategy(Strategy):
         self.pan_counts["pans_asked"] += 1
         self.pan_counts["pan_swept_deg"] += float(plan.record.get("swept_deg", 360.0))
         return Decision(action="pan", sweep=plan.sweep)
+
+    def _branch_point_spinning(self, belief: Belief, evals: list[FrontierEval], v: list[FrontierEval], field,
+                               rec: dict, at_node: int | None, pending: dict) -> Decision:
+        """A pan with the spinning mount: the body holds still for one turn of the mount
+        (``360 / sensor.mount_rate_dps`` s), whatever sectors a partial pan would turn through; the
+        gate may still skip it (``gated``, ``gated-partial``)."""
+        policy = pending["policy"]
+        pan_s = 360.0 / belief.cfg.sensor.mount_rate_dps
+        note = {"sensor": "spinning", "pan_s": round(pan_s, 4), "body_yaw": "still",
+                "mount_rate_dps": belief.cfg.sensor.mount_rate_dps}
+        if policy in ("gated", "gated-partial"):
+            plan = pan_gate(belief, evals, v)
+            if not plan.pan:
+                self.pan_counts["pans_skipped"] += 1
+                rec.update(pan_policy=policy, pan_sweep={**plan.record, **note, "pan_s": 0.0})
+                return self._branch(v, field, belief, rec, at_node, fresh_frames=False)
+            note = {**plan.record, **note}
+        pending["sweep"] = {**note, "turns_deg": [], "mount_turn_deg": 360.0, "swept_deg": 0.0}
+        self._pending_pan = pending
+        self.pan_counts["pans_asked"] += 1
+        return Decision(action="pan")
 
     def _branch_in_flight(self, belief: Belief, evals: list[FrontierEval], v: list[FrontierEval], field,
                           rec: dict, at_node: int | None) -> Decision:
