@@ -59,7 +59,8 @@ def add_run_options(ap: argparse.ArgumentParser, methods: list[str], starts: str
 def run_job(job: tuple) -> tuple:
     """``(scene, method, start, out, sets)`` flown (start K with seed K): ``(scene, method, start, metrics)``."""
     scene, method, start, out, sets = job
-    return scene, method, start, run_mission(scene, method, start_index=start, seed=start, sets=sets, out=out)
+    flown = method.partition("~")[0]  # a METHOD~SENSOR row (pan_policies.py) flies METHOD; its sets name the sensor
+    return scene, method, start, run_mission(scene, flown, start_index=start, seed=start, sets=sets, out=out)
 
 
 def fly_jobs(jobs: list[tuple], workers: int, name: Callable[[str], str] = str) -> list[tuple]:

@@ -8,7 +8,12 @@ turned (in place and in flight), then each policy's AUC and elapsed time relativ
 (medians of the per-start ratios, the same start's full run as reference) and the issue's goal:
 AUC within 2 % of full's while elapsed is at most half of it. Prints, never asserts.
 
+``--sensors camera,spinning,lidar`` flies each method with each sensor (``sensor.kind``, issue 20
+item 2; rows ``METHOD~SENSOR``, the camera's rows keep their names): the spinning mount's pan is
+one turn of the mount, the LiDAR's none.
+
     python benchmarks/pan_policies.py [--workers 2] [--starts 0,1,2,3,4] [--scenes office-small,office-medium]
+    python benchmarks/pan_policies.py --methods opal-nfp@10+full --sensors camera,spinning,lidar --scenes office-small
     python benchmarks/pan_policies.py --from DIR   # tabulate run folders DIR/<scene>/<method>/<start>
 """
 
@@ -21,7 +26,7 @@ import tempfile
 from pathlib import Path
 
 from _common import add_run_options, fly_jobs
-from opal_explore.config import PAN_POLICIES
+from opal_explore.config import PAN_POLICIES, SENSOR_KINDS, check_sensor_kind
 
 REFERENCE = "opal-nfp@10+full"
 METHODS = [f"opal-nfp@10+{p}" for p in PAN_POLICIES] + ["eden"]
@@ -52,13 +57,26 @@ def _turned_deg(m: dict) -> float:
 def _arguments() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_options(ap, METHODS, "0,1,2,3,4", "office-small,office-medium", "comma-separated scene names")
+    ap.add_argument("--sensors", default="camera",
+                    help=f"comma-separated sensor kinds each method flies with ({', '.join(SENSOR_KINDS)}; default camera)")
     return ap.parse_args()
+
+
+def _label(method: str, sensor: str) -> str:
+    """A row: the method, with ``~SENSOR`` unless it flies the camera."""
+    return method if sensor == "camera" else f"{method}~{sensor}"
+
+
+def _sets(label: str, sets: list[str]) -> list[str]:
+    """The run's settings: the script's, and the sensor of a ``METHOD~SENSOR`` row."""
+    _, _, sensor = label.partition("~")
+    return [*sets, f"sensor.kind={sensor}"] if sensor else list(sets)
 
 
 def _results(args, root: str, scenes: list[str], methods: list[str], starts: list[int]) -> list:
     if args.from_dir:
         return [r for s in scenes for m in methods for k in starts if (r := _read(root, s, m, k))]
-    jobs = [(s, m, k, str(_folder(root, s, m, k)), args.sets) for s in scenes for m in methods for k in starts]
+    jobs = [(s, m, k, str(_folder(root, s, m, k)), _sets(m, args.sets)) for s in scenes for m in methods for k in starts]
     jobs = [j for j in jobs if not (Path(j[3]) / "metrics.json").is_file()]  # resume a folder
     done = [r for s in scenes for m in methods for k in starts if (r := _read(root, s, m, k))]
     return done + fly_jobs(jobs, args.workers)
@@ -67,7 +85,8 @@ def _results(args, root: str, scenes: list[str], methods: list[str], starts: lis
 def main() -> None:
     args = _arguments()
     scenes = [s.strip() for s in args.scenes.split(",") if s.strip()]
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    sensors = [check_sensor_kind(x.strip(), "--sensors") for x in args.sensors.split(",") if x.strip()]
+    methods = [_label(m.strip(), x) for m in args.methods.split(",") if m.strip() for x in sensors]
     starts = [int(k) for k in args.starts.split(",") if k.strip()]
     root = args.from_dir or args.out or tempfile.mkdtemp(prefix="pan-policies-")
     by = {(s, m, k): r for s, m, k, r in _results(args, root, scenes, methods, starts)}

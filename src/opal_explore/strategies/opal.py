@@ -141,7 +141,7 @@ class OpalStrategy(Strategy):
             return self._branch(v, field, belief, rec, at_node, fresh_frames=False)
         pending = {"before": [e.id for e in v], "node": at_node, "policy": policy,
                    "sweep": {"turns_deg": [360.0], "swept_deg": 360.0}}
-        if sensor.kind == "spinning" and policy != "in-flight":
+        if sensor.kind == "spinning" and policy != "in-flight":  # in-flight: the mount sweeps on the way
             return self._branch_point_spinning(belief, evals, v, field, rec, at_node, pending)
         if policy == "full":
             self._pending_pan = pending
@@ -191,6 +191,11 @@ class OpalStrategy(Strategy):
         """``in-flight``: the choice on the map as it is, then the sectors swept while flying to it."""
         d = self._branch(v, field, belief, rec, at_node, fresh_frames=False)
         assert d.target is not None and d.record is not None
+        if belief.cfg.sensor.kind == "spinning":  # the mount looks all round on the way: no body sweep
+            self.pan_counts["pans_skipped"] += 1
+            d.record.update(pan_policy="in-flight", pan_sweep={"sensor": "spinning", "pan_s": 0.0,
+                                                               "skipped": "the spinning mount looks all round in flight"})
+            return d
         sweep, srec = plan_sweep(belief, evals, final_yaw=d.target.yaw)
         d.target.sweep = sweep
         if sweep is None:
