@@ -351,10 +351,11 @@ class ObservableSet:
 
 def settings_of(cfg: Config) -> dict:
     """Everything the set depends on besides the scene's voxels and the start."""
+    vfov_deg, range_m = sensor_field(cfg)
     return {"definition": DEFINITION, "version": VERSION,
             "clearance_m": cfg.map.clearance_m, "resolution_m": cfg.map.resolution_m,
             "escape_radius_m": cfg.planner.escape_radius_m,
-            "vfov_deg": sensor_field(cfg)[0], "max_range_m": sensor_field(cfg)[1],
+            "vfov_deg": vfov_deg, "max_range_m": range_m,
             "pose_spacing_m": cfg.observable.pose_spacing_m,
             "ray_step_deg": cfg.observable.ray_step_deg, "connectivity": 26}
 

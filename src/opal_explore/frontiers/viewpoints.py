@@ -54,6 +54,10 @@ class ViewpointSampler:
         self.offsets = np.stack([rr.ravel() * np.cos(pp.ravel()), rr.ravel() * np.sin(pp.ravel()),
                                  np.zeros(rr.size)], axis=1)
         self.tan_h = math.tan(math.radians(camera_cfg.hfov_deg) / 2.0)
+        # the voxel cube of FALCON's isNearOccupied (frontier.clear_of_occupied_m; empty when 0)
+        r = int(math.floor(frontier_cfg.clear_of_occupied_m / grid.resolution + 1e-9))
+        d = np.arange(-r, r + 1)
+        self._clear_cube = np.stack(np.meshgrid(d, d, d, indexing="ij"), axis=-1).reshape(-1, 3)
         self.tan_v = math.tan(math.radians(camera_cfg.vfov_deg) / 2.0)
 
     def ring_height(self, omap, z: float) -> float | None:
@@ -94,10 +98,7 @@ class ViewpointSampler:
     def near_occupied(self, omap, pos: np.ndarray) -> np.ndarray:
         """Bool per position (N, 3): an occupied voxel within ``clear_of_occupied_m`` along each axis
         (the cube of FALCON's ``isNearOccupied``; voxels outside the box do not count)."""
-        r = int(math.floor(self.cfg.clear_of_occupied_m / self.grid.resolution + 1e-9))
-        d = np.arange(-r, r + 1)
-        cube = np.stack(np.meshgrid(d, d, d, indexing="ij"), axis=-1).reshape(-1, 3)
-        idx = self.grid.index_of(pos)[:, None, :] + cube[None]  # (N, K, 3)
+        idx = self.grid.index_of(pos)[:, None, :] + self._clear_cube[None]  # (N, K, 3)
         inside = self.grid.in_range(idx.reshape(-1, 3)).reshape(idx.shape[:2])
         occ = np.zeros(inside.shape, dtype=bool)
         occ[inside] = np.asarray(omap.state)[self.grid.flat(idx[inside])] == OCCUPIED

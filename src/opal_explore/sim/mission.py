@@ -236,7 +236,6 @@ class Mission:
                   if cfg.sim.panorama_weighted else 1.0)
         self._turn = (TurnSensor(self.camera, cfg.sim.panorama_col_oversample, cfg.sim.panorama_row_oversample,
                                  weight) if cfg.sim.pan_panorama and self.sensor_kind == "camera" else None)
-        self._mount_pans = 0  # pans flown as one turn of the spinning mount (body still)
         self._free_pans = 0  # pans a 360-degree LiDAR made unnecessary (zero time)
         self._sensed: tuple[Pose, np.ndarray | None] | None = None  # the last pose sensed, its depth frame
         self._rays_cast = 0  # rays rendered into the map
@@ -787,11 +786,9 @@ class Mission:
     def _turn_in_place(self, state: str) -> None:
         if self.sensor_kind == "spinning":  # the mount turns, the body stays still
             self._hold(360.0 / self.cfg.sensor.mount_rate_dps, state)
-            if state == "pan" and self.strategy.wants_rgb:
-                self._pan_frames = self._sample_pan_rgb()
-            return
-        traj = pan_trajectory(self.pose.xyz, self.pose.yaw, self.cfg.vehicle, self.cfg.planner.traj_dt_s)
-        self._fly(traj, state)
+        else:
+            self._fly(pan_trajectory(self.pose.xyz, self.pose.yaw, self.cfg.vehicle, self.cfg.planner.traj_dt_s),
+                      state)
         if state == "pan" and self.strategy.wants_rgb:
             self._pan_frames = self._sample_pan_rgb()
 
@@ -854,11 +851,7 @@ class Mission:
         self.pan_positions.append(self.pose.xyz)
         if self.observer is not None:
             self.observer.pan(self, self.pose.xyz)
-        if self.sensor_kind == "spinning":  # whatever the sweep: one turn of the mount
-            self._mount_pans += 1
-            self._turn_in_place("pan")
-            return
-        if sweep is None:
+        if sweep is None or self.sensor_kind == "spinning":  # the mount: one turn whatever the sweep
             self._turn_in_place("pan")
             return
         yaw0 = self.pose.yaw
@@ -986,7 +979,7 @@ class Mission:
         sn = self.cfg.sensor
         if self.sensor_kind == "spinning":
             return {"kind": "spinning", "mount_rate_dps": sn.mount_rate_dps,
-                    "pan_s_each": round(360.0 / sn.mount_rate_dps, 4), "mount_pans": self._mount_pans,
+                    "pan_s_each": round(360.0 / sn.mount_rate_dps, 4), "mount_pans": self.counts["pans"],  # every pan is one
                     "pan_body_yaw": "still"}
         return {"kind": "lidar", "beams": sn.lidar_beams, "vfov_deg": sn.lidar_vfov_deg,
                 "columns": sn.lidar_columns, "rate_hz": sn.lidar_rate_hz, "range_m": sn.lidar_max_range_m,

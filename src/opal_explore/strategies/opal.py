@@ -135,19 +135,14 @@ class OpalStrategy(Strategy):
         policy = self._policy_used = self.policy(belief.cfg)
         sensor = belief.cfg.sensor
         if sensor.kind == "lidar":  # every scan is a 360-degree look: the pan is a no-op of zero time
-            self.pan_counts["pans_skipped"] += 1
-            rec.update(pan_policy=policy, pan_sweep={"sensor": "lidar", "pan_s": 0.0,
-                                                     "skipped": "the 360-degree LiDAR sees all round every scan"})
-            return self._branch(v, field, belief, rec, at_node, fresh_frames=False)
+            return self._skip_pan(v, field, belief, rec, at_node, policy, {
+                "sensor": "lidar", "pan_s": 0.0, "skipped": "the 360-degree LiDAR sees all round every scan"})
         pending = {"before": [e.id for e in v], "node": at_node, "policy": policy,
                    "sweep": {"turns_deg": [360.0], "swept_deg": 360.0}}
         if sensor.kind == "spinning" and policy != "in-flight":  # in-flight: the mount sweeps on the way
             return self._branch_point_spinning(belief, evals, v, field, rec, at_node, pending)
         if policy == "full":
-            self._pending_pan = pending
-            self.pan_counts["pans_asked"] += 1
-            self.pan_counts["pan_swept_deg"] += 360.0
-            return Decision(action="pan")
+            return self._ask_pan(pending, 360.0)
         if policy == "in-flight":
             return self._branch_in_flight(belief, evals, v, field, rec, at_node)
         plan = plan_partial(belief, evals) if policy == "partial" else pan_gate(belief, evals, v)
@@ -156,14 +151,24 @@ class OpalStrategy(Strategy):
             plan = plan_partial(belief, evals)
             plan.record = {**plan.record, "gate": gated}
         if not plan.pan:
-            self.pan_counts["pans_skipped"] += 1
-            rec.update(pan_policy=policy, pan_sweep=plan.record)
-            return self._branch(v, field, belief, rec, at_node, fresh_frames=False)
+            return self._skip_pan(v, field, belief, rec, at_node, policy, plan.record)
         pending["sweep"] = plan.record
+        return self._ask_pan(pending, float(plan.record.get("swept_deg", 360.0)), plan.sweep)
+
+    def _ask_pan(self, pending: dict, swept_deg: float, sweep=None) -> Decision:
+        """Ask the mission for the pan ``pending`` describes (``sweep``: a partial pan's turns)."""
         self._pending_pan = pending
         self.pan_counts["pans_asked"] += 1
-        self.pan_counts["pan_swept_deg"] += float(plan.record.get("swept_deg", 360.0))
-        return Decision(action="pan", sweep=plan.sweep)
+        self.pan_counts["pan_swept_deg"] += swept_deg
+        return Decision(action="pan", sweep=sweep)
+
+    def _skip_pan(self, v: list[FrontierEval], field, belief: Belief, rec: dict, at_node: int | None,
+                  policy: str, why: dict) -> Decision:
+        """No pan at this branch point (``why``, logged as its ``pan_sweep``): choose now, with no
+        fresh frames."""
+        self.pan_counts["pans_skipped"] += 1
+        rec.update(pan_policy=policy, pan_sweep=why)
+        return self._branch(v, field, belief, rec, at_node, fresh_frames=False)
 
     def _branch_point_spinning(self, belief: Belief, evals: list[FrontierEval], v: list[FrontierEval], field,
                                rec: dict, at_node: int | None, pending: dict) -> Decision:
@@ -177,14 +182,10 @@ class OpalStrategy(Strategy):
         if policy in ("gated", "gated-partial"):
             plan = pan_gate(belief, evals, v)
             if not plan.pan:
-                self.pan_counts["pans_skipped"] += 1
-                rec.update(pan_policy=policy, pan_sweep={**plan.record, **note, "pan_s": 0.0})
-                return self._branch(v, field, belief, rec, at_node, fresh_frames=False)
+                return self._skip_pan(v, field, belief, rec, at_node, policy, {**plan.record, **note, "pan_s": 0.0})
             note = {**plan.record, **note}
         pending["sweep"] = {**note, "turns_deg": [], "mount_turn_deg": 360.0, "swept_deg": 0.0}
-        self._pending_pan = pending
-        self.pan_counts["pans_asked"] += 1
-        return Decision(action="pan")
+        return self._ask_pan(pending, 0.0)
 
     def _branch_in_flight(self, belief: Belief, evals: list[FrontierEval], v: list[FrontierEval], field,
                           rec: dict, at_node: int | None) -> Decision:
