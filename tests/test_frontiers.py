@@ -11,7 +11,7 @@ import pytest
 from opal_explore.config import CameraConfig, Config, FrontierConfig
 from opal_explore.errors import OpalInputError
 from opal_explore.frontiers import FrontierFinder, downsample_cells
-from opal_explore.frontiers.kernels import evaluate_viewpoints
+from opal_explore.frontiers.kernels import evaluate_viewpoints, unknown_in_view
 from opal_explore.frontiers.viewpoints import ViewpointSampler
 from opal_explore.geometry import Pose, bearing, wrap_angle
 from opal_explore.grid import GridSpec
@@ -382,3 +382,63 @@ def test_falcons_finder_prefers_viewpoints_clear_of_obstacles():
     assert near_shared.any()  # the shared rule stands next to the posts
     assert not near_clear.any()  # FALCON's does not, while clear ones cover enough
     assert all(f.viewpoints for f in finder1.active() if not f.dormant)
+
+
+def test_unknown_in_view_counts_unknown_voxels_up_to_the_first_obstacle():
+    """FALCON's second viewpoint test: a ray counts the unknown voxels it passes (a voxel on two
+    rays twice), stops at an occupied voxel and at the map's edge; the yaw turns the fan."""
+    state = np.zeros(1000, dtype=np.uint8)  # 1 m cube of unknown voxels, 0.1 m
+    grid = (state, 10, 10, 10, np.zeros(3), 0.1)
+    start = np.array([[0.05, 0.55, 0.55]])
+    ahead = np.array([[0.5, 0.0, 0.0]])
+    assert unknown_in_view(grid, start, np.zeros(1), ahead).tolist() == [5]  # voxels x = 1..5
+    assert unknown_in_view(grid, start, np.zeros(1), np.vstack([ahead, ahead])).tolist() == [10]
+    assert unknown_in_view(grid, start, np.array([math.pi / 2]), ahead).tolist() == [4]  # y = 6..9, then the edge
+    blocked = state.copy()
+    blocked[(3 * 10 + 5) * 10 + 5] = OCCUPIED
+    assert unknown_in_view((blocked, 10, 10, 10, np.zeros(3), 0.1), start, np.zeros(1), ahead).tolist() == [2]
+    free = np.full(1000, FREE, dtype=np.uint8)
+    assert unknown_in_view((free, 10, 10, 10, np.zeros(3), 0.1), start, np.zeros(1), ahead).tolist() == [0]
+
+
+def test_falcons_finder_keeps_viewpoints_that_look_into_more_unknown_space_than_the_mean():
+    """FALCON's z-score cut (sampleViewpoints, viewpoint_z_score_cutoff 0): of a cluster's
+    candidates that cover enough frontier cells, only those whose camera looks into more unknown
+    voxels than their mean are kept. A known shelf behind part of the frontier hides the unknown
+    space there: the cut drops the candidates facing it, the shared finder keeps some."""
+    def flown(cut: bool):
+        cfg = Config(frontier=FrontierConfig(unknown_view_cut=cut))
+        grid, omap, finder, cfg = make((8.0, 8.0, 3.0), cfg)
+        set_box(omap, finder, (0, 0, 0), (49, 79, 29), FREE)  # known half-space x < 5 m
+        set_box(omap, finder, (52, 0, 0), (52, 39, 29), OCCUPIED)  # a known shelf at x = 5.2 m, y < 4 m
+        return grid, omap, finder
+
+    grid, omap, shared = flown(False)
+    _, omap_cut, cut = flown(True)
+    probe = ViewpointSampler(grid, FrontierConfig(), Config().camera)
+
+    def unknown_seen(pos, yaws):
+        return unknown_in_view((omap_cut.state, *grid.shape, grid.origin_array, grid.resolution),
+                               np.ascontiguousarray(pos), np.asarray(yaws, dtype=float), probe.view_fan)
+
+    dropped = 0
+    for f in cut.active():
+        # every candidate of the cluster that covers enough, counted exactly
+        cand = probe.candidates(omap_cut, f.average)
+        t_idx = grid.unflat(f.downsampled)
+        yaws, cover = evaluate_viewpoints(
+            (omap_cut.state, *grid.shape, grid.origin_array, grid.resolution), np.ascontiguousarray(cand),
+            grid.center_of(t_idx), t_idx, (probe.camera.min_range_m, probe.camera.max_range_m, probe.tan_h,
+                                           probe.tan_v), 15, len(cand), True)
+        ok = cover > 15
+        seen = unknown_seen(cand[ok], yaws[ok])
+        kept = unknown_seen(np.array([vp.pos for vp in f.viewpoints]), [vp.yaw for vp in f.viewpoints])
+        assert len(kept) and (kept > seen.mean()).all()
+        dropped += int((seen <= seen.mean()).sum())
+    assert dropped > 0
+    plain = [vp for f in shared.active() for vp in f.viewpoints]
+    n_plain = unknown_seen(np.array([vp.pos for vp in plain]), [vp.yaw for vp in plain])
+    n_cut = unknown_seen(np.array([vp.pos for f in cut.active() for vp in f.viewpoints]),
+                         [vp.yaw for f in cut.active() for vp in f.viewpoints])
+    assert n_plain.min() < n_cut.min()  # the shared finder keeps viewpoints that see less unknown space
+    assert probe.view_fan.shape == (49, 3)  # FALCON's 7 x 7 far-plane points

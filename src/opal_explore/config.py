@@ -101,6 +101,13 @@ class FrontierConfig:
     clear_of_occupied_m: float = 0.0  # > 0: candidates with no occupied voxel within this (a cube) are
     #                                   preferred, the others kept only when no clear one covers enough
     #                                   (FALCON's isNearOccupied); 0: no preference (FUEL's; the shared default)
+    unknown_view_cut: bool = False  # true: of the candidates left, keep those whose camera looks into more
+    #                                unknown voxels than the mean + unknown_view_z standard deviations (all if
+    #                                none does; FALCON's z-score cut, frontier_finder.cpp sampleViewpoints;
+    #                                every candidate's coverage is then counted exactly); false: FUEL's (shared)
+    unknown_view_z: float = 0.0  # ... the cut's z-score (ff.yaml viewpoint_z_score_cutoff)
+    unknown_view_fan: int = 3  # ... its rays end on a (2n + 1)^2 grid of the far plane at max range
+    #                            (perception_utils.cpp cam_fov_voxels_: steps of y_max / 3 and z_max / 3)
     covered_fraction: float = 0.2  # a target is covered when this share of its cells left the frontier
     update_margin_m: float = 1.0  # the changed box grows by this before the rescan
 
@@ -248,6 +255,10 @@ class FalconConfig:
     #                                 the shared frontier.split_radius_m is FUEL's 2.0)
     min_candidate_occupied_clearance_m: float = 0.5  # falcon's viewpoints this clear of obstacles are preferred
     #                                   (ff.yaml; frontier_finder.cpp sampleViewpoints, isNearOccupied)
+    viewpoint_unknown_cut: bool = True  # falcon's viewpoints cut to those looking into more unknown voxels
+    #                                     than the mean (frontier_finder.cpp sampleViewpoints; false: no cut,
+    #                                     ours before 2026-12-21, an ablation)
+    viewpoint_z_score_cutoff: float = 0.0  # ... above the mean by this many standard deviations (ff.yaml)
     # re-planning (exploration_manager/src/exploration_fsm.cpp and em.yaml fsm/)
     min_view_finish_fraction: float = 0.25  # any frontier this much covered asks for a re-plan (ff.yaml)
     watch_all_frontiers: bool = True  # the covered trigger watches every frontier, dormant ones too, as
@@ -596,6 +607,10 @@ class Config:
             v = getattr(getattr(self, sec), key)
             if not (math.isfinite(v) and v >= 0):
                 raise OpalInputError(f"setting {name} must be a non-negative number, got {v!r}")
+        for name in ("frontier.unknown_view_z", "falcon.viewpoint_z_score_cutoff"):  # a z-score: any sign
+            sec, key = name.split(".")
+            if not math.isfinite(getattr(getattr(self, sec), key)):
+                raise OpalInputError(f"setting {name} must be a finite number, got {getattr(getattr(self, sec), key)!r}")
         if self.falcon.sop_exact_max_frontiers > SOP_DP_MAX_FRONTIERS:
             raise OpalInputError(f"setting falcon.sop_exact_max_frontiers must be at most {SOP_DP_MAX_FRONTIERS} "
                                  f"(the exact SOP's subset tables), got {self.falcon.sop_exact_max_frontiers!r}")
@@ -613,7 +628,7 @@ class Config:
                      "falcon.zone_downsample", "falcon.refined_num", "falcon.top_view_num",
                      "falcon.sop_exact_max_frontiers", "falcon.sop_chain_max_nodes", "oracle.lkh_runs",
                      "oracle.lkh_runs_final", "oracle.local_search_rounds", "oracle.arrival_points",
-                     "oracle.partial_leg_ahead_points"):
+                     "oracle.partial_leg_ahead_points", "frontier.unknown_view_fan"):
             sec, key = name.split(".")
             if getattr(getattr(self, sec), key) < 1:
                 raise OpalInputError(f"setting {name} must be at least 1")

@@ -145,6 +145,7 @@ def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
     import numpy as np
 
     from opal_explore.config import Config
+    from opal_explore.frontiers.kernels import unknown_in_view
     from opal_explore.planning.block_search import block_path_length
     from opal_explore.planning.sight import segment_free
     from opal_explore.sim import mission as mission_mod
@@ -177,6 +178,10 @@ def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
         wall = np.ones((3, 3, 1), dtype=bool)
         wall[1, :2, 0] = False
         block_path_length(wall, (0, 0, 0), (2, 0, 0), 1.0)
+        # FALCON's z-score cut of its viewpoints (a tiny mission's clusters rarely have two)
+        g = scene.grid
+        unknown_in_view((m.omap.state, *g.shape, g.origin_array, g.resolution), scene.starts[0][None, :].astype(float),
+                        np.zeros(1), np.array([[1.0, 0.0, 0.0]]))
     finally:
         mission_mod.render_into_map = real
 

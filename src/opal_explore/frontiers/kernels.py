@@ -331,6 +331,58 @@ def evaluate_viewpoints(grid, cand, pts, pts_idx, cam, min_coverage, max_keep, u
     return yaws, cover
 
 
+@njit(cache=True, nogil=True)
+def unknown_in_view(grid, cand, yaws, fan):
+    """Unknown voxels each candidate's camera would look into: FALCON's second test of its
+    viewpoints (frontier_finder.cpp ``sampleViewpoints``, the z-score cut). From candidate ``c``
+    (``cand`` (M, 3)) at yaw ``yaws[c]``, a ray to every point of ``fan`` (F, 3: body frame, x
+    ahead, y left, z up; FALCON's ``cam_fov_voxels_`` on the frustum's far plane) counts the
+    UNKNOWN voxels it passes, up to the first OCCUPIED one or the map's edge; a voxel on two rays
+    counts twice, as FALCON's list of them does. ``grid = (state, nx, ny, nz, origin, resolution)``."""
+    state, nx, ny, nz, origin, res = grid
+    m = cand.shape[0]
+    counts = np.zeros(m, dtype=np.int64)
+    for c in range(m):
+        p = cand[c]
+        cy = math.cos(yaws[c])
+        sn = math.sin(yaws[c])
+        ci0 = int(math.floor((p[0] - origin[0]) / res))
+        cj0 = int(math.floor((p[1] - origin[1]) / res))
+        ck0 = int(math.floor((p[2] - origin[2]) / res))
+        for f in range(fan.shape[0]):
+            dx = cy * fan[f, 0] - sn * fan[f, 1]
+            dy = sn * fan[f, 0] + cy * fan[f, 1]
+            dz = fan[f, 2]
+            ci, cj, ck = ci0, cj0, ck0
+            si, mi, di = _axis_setup(p[0], origin[0], res, ci, dx)
+            sj, mj, dj = _axis_setup(p[1], origin[1], res, cj, dy)
+            sk, mk, dk = _axis_setup(p[2], origin[2], res, ck, dz)
+            while True:
+                if mi <= mj and mi <= mk:
+                    if mi > 1.0:
+                        break
+                    ci += si
+                    mi += di
+                elif mj <= mk:
+                    if mj > 1.0:
+                        break
+                    cj += sj
+                    mj += dj
+                else:
+                    if mk > 1.0:
+                        break
+                    ck += sk
+                    mk += dk
+                if ci < 0 or ci >= nx or cj < 0 or cj >= ny or ck < 0 or ck >= nz:
+                    break
+                v = state[(ci * ny + cj) * nz + ck]
+                if v == OCCUPIED:
+                    break
+                if v == UNKNOWN:
+                    counts[c] += 1
+    return counts
+
+
 def downsample_flat(cells, nx, ny, nz, factor):
     """One cell per ``factor``^3 block of the grid: the member nearest the block's centroid
     (lowest flat index on ties). Returns the picks, sorted. The blocks' keys and their stable

@@ -13,7 +13,11 @@ yaw whose ray passes no occupied and no unknown voxel (FUEL's and FALCON's ``cou
 Candidates covering more than ``min_viewpoint_coverage`` cells are kept, best first, at most
 ``max_viewpoints``. With ``frontier.clear_of_occupied_m`` > 0 (falcon's finder), those with an
 occupied voxel within that distance (a cube, FALCON's ``isNearOccupied``) are kept only when no
-clear one is left (FALCON's ``sampleViewpoints``).
+clear one is left (FALCON's ``sampleViewpoints``). With ``frontier.unknown_view_cut`` (falcon's
+finder), of those left the ones whose camera would look into more unknown voxels than the mean
+(plus ``unknown_view_z`` standard deviations) are kept, all of them if none does (FALCON's
+z-score cut, :func:`~opal_explore.frontiers.kernels.unknown_in_view`); it needs every candidate's
+coverage, so the ranking's pruning is off then.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from opal_explore.config import CameraConfig, FrontierConfig
-from opal_explore.frontiers.kernels import OCCUPIED, evaluate_viewpoints
+from opal_explore.frontiers.kernels import OCCUPIED, evaluate_viewpoints, unknown_in_view
 from opal_explore.grid import GridSpec
 
 
@@ -59,6 +63,11 @@ class ViewpointSampler:
         d = np.arange(-r, r + 1)
         self._clear_cube = np.stack(np.meshgrid(d, d, d, indexing="ij"), axis=-1).reshape(-1, 3)
         self.tan_v = math.tan(math.radians(camera_cfg.vfov_deg) / 2.0)
+        # FALCON's cam_fov_voxels_: a (2n + 1)^2 grid on the frustum's far plane, body frame
+        n, far = frontier_cfg.unknown_view_fan, camera_cfg.max_range_m
+        u = np.linspace(-1.0, 1.0, 2 * n + 1)
+        yy, zz = np.meshgrid(u * far * self.tan_h, u * far * self.tan_v, indexing="ij")
+        self.view_fan = np.stack([np.full(yy.size, far), yy.ravel(), zz.ravel()], axis=1)
 
     def ring_height(self, omap, z: float) -> float | None:
         """The cluster's mean height clamped into the flight band (voxel centres); None if the band is empty."""
@@ -113,16 +122,29 @@ class ViewpointSampler:
         t_idx = self.grid.unflat(targets_flat)
         t_pos = self.grid.center_of(t_idx)
         nx, ny, nz = self.grid.shape
+        exact_all = self.cfg.unknown_view_cut  # the cut's mean is over every qualified candidate
         yaws, cover = evaluate_viewpoints(
             (omap.state, nx, ny, nz, self.grid.origin_array, self.grid.resolution),
             np.ascontiguousarray(cand), t_pos, t_idx,
             (self.camera.min_range_m, self.camera.max_range_m, self.tan_h, self.tan_v),
-            self.cfg.min_viewpoint_coverage, self.cfg.max_viewpoints,
+            self.cfg.min_viewpoint_coverage, len(cand) if exact_all else self.cfg.max_viewpoints,
             not self.cfg.coverage_through_unknown)
         keep = np.flatnonzero(cover > self.cfg.min_viewpoint_coverage)
         if self.cfg.clear_of_occupied_m > 0 and len(keep) > 1:
             clear = ~self.near_occupied(omap, cand[keep])
             if clear.any():
                 keep = keep[clear]
+        if exact_all and len(keep) > 1:
+            keep = self._unknown_cut(omap, cand[keep], yaws[keep], keep)
         keep = keep[np.argsort(-cover[keep], kind="stable")][: self.cfg.max_viewpoints]
         return [Viewpoint(cand[c].copy(), float(yaws[c]), int(cover[c])) for c in keep]
+
+    def _unknown_cut(self, omap, pos: np.ndarray, yaws: np.ndarray, keep: np.ndarray) -> np.ndarray:
+        """FALCON's z-score cut: the entries of ``keep`` whose camera (at ``pos``, ``yaws``) looks
+        into more unknown voxels than the mean + ``unknown_view_z`` standard deviations (the
+        population's, as FALCON's); all of them when none does."""
+        nx, ny, nz = self.grid.shape
+        n = unknown_in_view((omap.state, nx, ny, nz, self.grid.origin_array, self.grid.resolution),
+                            np.ascontiguousarray(pos), np.ascontiguousarray(yaws, dtype=float), self.view_fan)
+        above = n > n.mean() + self.cfg.unknown_view_z * n.std()
+        return keep[above] if above.any() else keep

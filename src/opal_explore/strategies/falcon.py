@@ -465,9 +465,12 @@ class FalconStrategy(CountingStrategy):
     def frontier_settings(self, cfg: Config) -> FrontierConfig:
         """FALCON's frontier finder splits clusters at ``falcon.cluster_size_xy_m`` (2.5 m,
         frontier_finder.yaml cluster_size_xy; FUEL's 2 m is the shared one) and prefers viewpoints
-        ``falcon.min_candidate_occupied_clearance_m`` (0.5 m) clear of obstacles."""
+        ``falcon.min_candidate_occupied_clearance_m`` (0.5 m) clear of obstacles, then those looking
+        into more unknown space than the mean (``falcon.viewpoint_unknown_cut``, the z-score cut)."""
         return replace(cfg.frontier, split_radius_m=cfg.falcon.cluster_size_xy_m,
-                       clear_of_occupied_m=cfg.falcon.min_candidate_occupied_clearance_m)
+                       clear_of_occupied_m=cfg.falcon.min_candidate_occupied_clearance_m,
+                       unknown_view_cut=cfg.falcon.viewpoint_unknown_cut,
+                       unknown_view_z=cfg.falcon.viewpoint_z_score_cutoff)
 
     def decide(self, belief: Belief) -> Decision:
         cfg = belief.cfg
