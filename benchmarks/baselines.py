@@ -165,7 +165,36 @@ def _baseline_fails(med: dict[str, float]) -> list[str]:
     return fails
 
 
+def _pairs(by: dict, scenes: list[str], a: str = "falcon", b: str = "fuel") -> None:
+    """``a`` over ``b`` run by run (same scene, same start): distance and elapsed ratios, how many
+    runs ``a`` flew no farther / finished no later, per scene and pooled over every scene. One
+    start moves a method's flight by up to 25 % (docs/baselines.md), so the pooled figures over
+    many scenes and starts are the ones an ordering can rest on."""
+    pooled: dict[str, list[float]] = {"distance": [], "elapsed": []}
+    lines = []
+    for s in scenes:
+        keys = sorted(k for (sc, m, k) in by if sc == s and m == a and (s, b, k) in by)
+        if not keys:
+            continue
+        rd = [by[(s, a, k)]["distance_m"] / by[(s, b, k)]["distance_m"] for k in keys]
+        re = [by[(s, a, k)]["time_elapsed_s"] / by[(s, b, k)]["time_elapsed_s"] for k in keys]
+        pooled["distance"] += rd
+        pooled["elapsed"] += re
+        lines.append(f"  {_name(s)} (starts {','.join(map(str, keys))}): distance " + " ".join(f"{r:.3f}" for r in rd)
+                     + f" (median {_med(rd):.3f}, no farther {sum(r <= 1 for r in rd)}/{len(rd)}); elapsed median "
+                     f"{_med(re):.3f} (no later {sum(r <= 1 for r in re)}/{len(re)})")
+    if not lines:
+        return
+    print(f"\n{a} over {b}, run by run (same scene and start):")
+    print("\n".join(lines))
+    n = len(pooled["distance"])
+    print(f"  pooled over {n} runs: distance median {_med(pooled['distance']):.3f} "
+          f"(no farther {sum(r <= 1 for r in pooled['distance'])}/{n}), elapsed median "
+          f"{_med(pooled['elapsed']):.3f} (no later {sum(r <= 1 for r in pooled['elapsed'])}/{n})")
+
+
 def _targets(by: dict, summary: dict[tuple[str, str], dict[str, float]], scenes: list[str]) -> None:
+    _pairs(by, scenes)
     print("\ntargets (issue 16):")
     for s in scenes:
         f, fa = summary.get((s, "fuel")), summary.get((s, "falcon"))
