@@ -1,27 +1,21 @@
-"""FALCON's pieces on small hand-made cases: the SOP / fixed-end path solvers against brute
-force, the layered refinement, zones (free / unknown, incremental == rebuild with centres and
-edge lengths), frontier-to-zone assignment by viewpoint, edge costs = grid path lengths, the
+"""FALCON's pieces on small hand-made cases (the SOP solvers: tests/test_sop.py): the layered
+refinement, zones (free / unknown, incremental == rebuild with centres and edge lengths),
+frontier-to-zone assignment by viewpoint, edge costs = grid path lengths, the
 unknown penalty in the coverage-path costs, the local tour ending at the next node, triggers."""
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
 import pytest
 
 from fakes import FakeFinder, frontier_at, open_map
-from opal_explore.config import Config, TspConfig, make_config
+from opal_explore.config import Config, make_config
 from opal_explore.grid import GridSpec
 from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
 from opal_explore.planning.block_search import block_path_length
-from opal_explore.planning.sop import (
-    layered_path,
-    path_cost,
-    solve_chain_sop,
-    solve_fixed_end_path,
-)
+from opal_explore.planning.sop import layered_path
 from opal_explore.strategies.falcon import (
     ZONE_FREE,
     ZONE_UNKNOWN,
@@ -29,111 +23,6 @@ from opal_explore.strategies.falcon import (
     ZoneMap,
     assign_frontiers,
 )
-
-
-def _brute_fixed_end(cost: np.ndarray, end: int) -> float:
-    inner = [k for k in range(1, cost.shape[0]) if k != end]
-    return min(path_cost(cost, list(p), end) for p in itertools.permutations(inner))
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_fixed_end_path_is_optimal_against_brute_force(seed):
-    rng = np.random.default_rng(seed)
-    n = 8  # drone, 6 frontiers, end
-    cost = rng.uniform(1.0, 10.0, size=(n, n))
-    np.fill_diagonal(cost, 0.0)
-    end = 4
-    sol = solve_fixed_end_path(cost, end, TspConfig(), max_exact=10)
-    assert sol.solver == "exact"
-    assert sorted(sol.order) == [k for k in range(1, n) if k != end]
-    assert sol.cost == pytest.approx(_brute_fixed_end(cost, end))
-    assert sol.cost == pytest.approx(path_cost(cost, sol.order, end))
-
-
-def test_fixed_end_path_lkh_ends_at_the_end_node():
-    """Beyond the exact size the LKH transformation still gives a path that ends at ``end``,
-    no worse than the greedy path."""
-    rng = np.random.default_rng(5)
-    pts = rng.uniform(0, 20, size=(14, 2))
-    cost = np.linalg.norm(pts[:, None] - pts[None], axis=2)
-    sol = solve_fixed_end_path(cost, 13, TspConfig(), max_exact=4)
-    assert sol.solver == "lkh" and sol.fallback is None
-    assert sorted(sol.order) == list(range(1, 13))
-    exact = solve_fixed_end_path(cost, 13, TspConfig(), max_exact=12)
-    assert sol.cost <= exact.cost * 1.05 + 1e-9
-
-
-def test_fixed_end_greedy_fallback_makes_at_most_the_set_or_opt_passes():
-    """Beyond tsp.lkh_max_nodes the fixed-end path is the greedy one: nearest neighbour alone
-    with no or-opt pass (tsp.or_opt_passes = 0), shorter with the default passes."""
-    pts = np.random.default_rng(0).uniform(0, 10, size=(7, 2))
-    cost = np.linalg.norm(pts[:, None] - pts[None], axis=2)
-    nn = solve_fixed_end_path(cost, 6, TspConfig(lkh_max_nodes=2, or_opt_passes=0), max_exact=0)
-    opt = solve_fixed_end_path(cost, 6, TspConfig(lkh_max_nodes=2), max_exact=0)
-    assert nn.solver == opt.solver == "greedy" and nn.fallback == "7 nodes > tsp.lkh_max_nodes"
-    assert nn.order == [5, 3, 4, 2, 1] and nn.cost == pytest.approx(35.63, abs=1e-3)
-    assert opt.order == [2, 4, 3, 1, 5] and opt.cost == pytest.approx(28.891, abs=1e-3)
-
-
-def _brute_chain(first, pair, fc, seg):
-    """Every frontier order and every placement of the chain nodes (in order) among them."""
-    m, L = fc.shape
-    best, arg = math.inf, None
-    for perm in itertools.permutations(range(m)):
-        for cuts in itertools.combinations_with_replacement(range(1, m + 1), L):
-            seq, ci = [], 0
-            for at in range(m + 1):
-                while ci < L and cuts[ci] == at:
-                    seq.append(("c", ci))
-                    ci += 1
-                if at < m:
-                    seq.append(("f", perm[at]))
-            c, prev = 0.0, ("d", 0)
-            for nd in seq:
-                if prev[0] == "d":
-                    c += first[nd[1]]
-                elif prev[0] == "f":
-                    c += pair[prev[1], nd[1]] if nd[0] == "f" else fc[prev[1], nd[1]]
-                else:
-                    c += fc[nd[1], prev[1]] if nd[0] == "f" else seg[prev[1]]
-                prev = nd
-            if c < best:
-                best, arg = c, seq
-    before = []
-    for nd in arg:
-        if nd[0] == "c":
-            break
-        before.append(nd[1])
-    after = [nd[1] for nd in arg if nd[0] == "f"][len(before):]
-    return best, before, after
-
-
-@pytest.mark.parametrize("seed", range(6))
-def test_chain_sop_is_optimal_against_brute_force(seed):
-    """Random points: the staged DP's cost, local tour (frontiers before the next node) and
-    deferred frontiers equal brute force over all orders and chain placements."""
-    rng = np.random.default_rng(seed)
-    m, L = 2 + seed % 3, 1 + seed % 3
-    P = rng.uniform(0, 10, size=(m + L + 1, 2))
-    D = np.linalg.norm(P[:, None] - P[None], axis=2)
-    first, pair, fc = D[0, 1:m + 1], D[1:m + 1, 1:m + 1], D[1:m + 1, m + 1:]
-    seg = np.array([D[m + 1 + k, m + 2 + k] for k in range(L - 1)])
-    sol = solve_chain_sop(first, pair, fc, seg)
-    best, before, after = _brute_chain(first, pair, fc, seg)
-    assert sol.cost == pytest.approx(best)
-    assert sol.order == before and sol.deferred == after
-
-
-def test_chain_sop_leaves_a_frontier_by_the_later_coverage_path_for_later():
-    """Frontiers 0, 1 lie by the drone, frontier 2 beside the second chain node: the local tour
-    is 0, 1 and ends at the first chain node; 2 waits."""
-    xy = {"d": (0, 0), 0: (1, 0), 1: (2, 0), 2: (8, 7), "c1": (3, 0), "c2": (8, 8)}
-    d = {(a, b): math.dist(xy[a], xy[b]) for a in xy for b in xy}
-    first = np.array([d["d", k] for k in range(3)])
-    pair = np.array([[d[a, b] for b in range(3)] for a in range(3)])
-    fc = np.array([[d[k, "c1"], d[k, "c2"]] for k in range(3)])
-    sol = solve_chain_sop(first, pair, fc, np.array([d["c1", "c2"]]))
-    assert sol.order == [0, 1] and sol.deferred == [2]
 
 
 def test_layered_path_takes_the_viewpoint_that_leads_to_the_end():

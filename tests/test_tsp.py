@@ -149,18 +149,13 @@ def test_a_one_off_solve_with_a_timeout_gets_the_one_off_budget(solver, monkeypa
 LARGE_COSTS = """
 import numpy as np
 from opal_explore.config import TspConfig
-from opal_explore.planning.sop import solve_fixed_end_path
 from opal_explore.planning.tsp import solve_open_tour
 rng = np.random.default_rng(3)
-n = 13
-m = rng.uniform(1.0, 9.0, (n, n))
-m[0, n - 1] = 2009.2  # FALCON's far cost (1000 m) on the edge from the drone to the end node
-fixed = solve_fixed_end_path(m, n - 1, TspConfig(), max_exact=10)
 big = rng.uniform(1.0, 9.0, (40, 40))
 big[:, 5] = 20000.0
 big[7, 9] = np.inf
 tour = solve_open_tour(big, TspConfig())
-print(fixed.solver, sorted(fixed.order) == list(range(1, n - 1)), tour.solver, sorted(tour.order) == list(range(1, 40)))
+print(tour.solver, sorted(tour.order) == list(range(1, 40)))
 """
 
 
@@ -172,6 +167,6 @@ def test_lkh_takes_costs_whose_integers_would_overflow_inside_it():
 
     out = subprocess.run([sys.executable, "-c", LARGE_COSTS], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-400:]
-    assert out.stdout.split() == ["lkh", "True", "lkh", "True"]
+    assert out.stdout.split() == ["lkh", "True"]
     ints = tsp.lkh_integers(np.array([[0.0, 1.0], [2.0e5, 0.0]]), 1000.0)
     assert ints.max() == tsp.LKH_MAX_COST and ints[0, 1] == 5  # scaled down as a whole

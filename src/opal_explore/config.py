@@ -238,6 +238,9 @@ class FalconConfig:
     # local planner
     sop_exact_max_frontiers: int = 10  # exact subset DP for the SOP up to this many frontiers, else LKH (ours)
     sop_chain_max_nodes: int = 4  # the SOP sees this many coverage-path nodes after the first, open after (ours; FALCON: all)
+    sop_greedy_passes: int = 8  # beyond the exact limit: nearest neighbour, then at most this many or-opt passes
+    #                             (ours; FALCON: its branch and bound from nearest neighbour, 1 s)
+    sop_greedy_segment: int = 3  # ... moving runs of up to this many frontiers, forwards or reversed
     sop_search_factor: float = 2.0  # a frontier's SOP search is bounded at factor * its farthest target + slack (ours)
     sop_search_slack_m: float = 2.0  # ... within the hybrid search radius
     path_shape: bool = True  # costs read the paths as FALCON's computePathCost: the first segment's direction,
@@ -355,6 +358,8 @@ class OracleConfig:
 
 
 SOP_DP_MAX_FRONTIERS = 16  # planning/sop.py: the exact SOP's tables hold 2^m x (m + 1) costs a stage (9 MB at 16)
+SOP_DP_MAX_TABLE_BYTES = 64_000_000  # ... and (L + 1) int8 parent tables of 2^m x (m + 1) for L chain nodes (1.1 MB
+#                                      a node at 16 frontiers, 53 kB at 12): beyond this, the greedy SOP
 LLM_PROVIDERS = ("gemini", "openai")  # llm.provider
 LLM_ON_ERROR = ("fallback", "fail")  # llm.on_error
 
@@ -601,8 +606,8 @@ class Config:
                      "eden.lambda_e", "eden.acc_gain", "eden.yaw_gain", "sim.near_end_s", "sim.decision_lag_s",
                      "planner.stop_turn_margin_deg", "planner.splice_lead_margin_m", "eden.hover_speed_mps",
                      "vehicle.hover_speed_mps",
-                     "eden.local_search_slack_m", "tsp.or_opt_passes",
-                     "sim.near_end_repeat_s"):
+                     "eden.local_search_slack_m", "tsp.or_opt_passes", "falcon.sop_greedy_passes",
+                     "falcon.sop_chain_max_nodes", "sim.near_end_repeat_s"):
             sec, key = name.split(".")
             v = getattr(getattr(self, sec), key)
             if not (math.isfinite(v) and v >= 0):
@@ -626,7 +631,7 @@ class Config:
                 raise OpalInputError(f"setting tsp.{name} must be a positive number, got {v!r}")
         for name in ("tsp.lkh_runs", "tsp.lkh_max_nodes", "fuel.refined_num", "fuel.top_view_num",
                      "falcon.zone_downsample", "falcon.refined_num", "falcon.top_view_num",
-                     "falcon.sop_exact_max_frontiers", "falcon.sop_chain_max_nodes", "oracle.lkh_runs",
+                     "falcon.sop_exact_max_frontiers", "falcon.sop_greedy_segment", "oracle.lkh_runs",
                      "oracle.lkh_runs_final", "oracle.local_search_rounds", "oracle.arrival_points",
                      "oracle.partial_leg_ahead_points", "frontier.unknown_view_fan"):
             sec, key = name.split(".")

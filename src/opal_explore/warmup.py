@@ -182,8 +182,23 @@ def _tiny_mission(scene=None, fake_sensor: bool = False) -> None:
         g = scene.grid
         unknown_in_view((m.omap.state, *g.shape, g.origin_array, g.resolution), scene.starts[0][None, :].astype(float),
                         np.zeros(1), np.array([[1.0, 0.0, 0.0]]))
+        _warm_sop(cfg)
     finally:
         mission_mod.render_into_map = real
+
+
+def _warm_sop(cfg) -> None:
+    """FALCON's SOP, exact and greedy: a tiny mission's coverage path is too short to need it."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from opal_explore.planning.sop import solve_chain_sop
+
+    first, pair = np.array([1.0, 2.0]), np.array([[0.0, 1.0], [1.0, 0.0]])
+    f_chain, seg = np.array([[2.0, 3.0], [1.0, 2.0]]), np.array([1.0])
+    for exact in (2, 1):
+        solve_chain_sop(first, pair, f_chain, seg, replace(cfg.falcon, sop_exact_max_frontiers=exact))
 
 
 def _compile_part(name: str) -> None:

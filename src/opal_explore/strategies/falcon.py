@@ -56,7 +56,7 @@ from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
 from opal_explore.planning.block_search import block_path_length
 from opal_explore.planning.cost import falcon_path_cost
 from opal_explore.planning.path_shape import path_shapes
-from opal_explore.planning.sop import layered_path, solve_chain_sop, solve_fixed_end_path
+from opal_explore.planning.sop import layered_path, solve_chain_sop
 from opal_explore.planning.tsp import solve_open_tour
 from opal_explore.strategies.base import CountingStrategy, near_end_flight
 from opal_explore.strategies.common import (
@@ -664,7 +664,7 @@ class FalconStrategy(CountingStrategy):
         R, far, pen = fc.hybrid_search_radius_m, fc.far_cost_m, fc.unknown_penalty_factor
         m = len(local)
         pts = best_vp[local]
-        ch = cp[1:][: fc.sop_chain_max_nodes]
+        ch = cp[1:] if fc.sop_chain_max_nodes == 0 else cp[1:][: fc.sop_chain_max_nodes]  # 0: all (FALCON)
         ch_pos = node_pos[ch] if ch else np.zeros((0, 3))
         ch_free = np.array([nodes[j]["kind"] == ZONE_FREE for j in ch], dtype=bool)
         # a node's yaw: the coverage path's direction on from it to the next node (into it, for
@@ -717,20 +717,11 @@ class FalconStrategy(CountingStrategy):
             cost[1:, 1:] = ff
             t = solve_open_tour(cost, belief.cfg.tsp)
             return [local[a - 1] for a in t.order], [], t.solver
-        if m <= fc.sop_exact_max_frontiers:  # the SOP, exact, over the next chain nodes
-            seg = np.array([cp_cost[ch[j] + 1, ch[j + 1] + 1] for j in range(len(ch) - 1)])
-            sol = solve_chain_sop(best_cost, ff, fc_len, seg)
-        else:  # many frontiers: all before the next node, a fixed-end path (LKH)
-            n = m + 2
-            cost = np.zeros((n, n))
-            cost[0, 1:m + 1] = best_cost
-            cost[1:m + 1, 1:m + 1] = ff
-            cost[1:m + 1, n - 1] = fc_len[:, 0]
-            cost[0, n - 1] = cp_cost[0, ch[0] + 1]
-            sol = solve_fixed_end_path(cost, n - 1, belief.cfg.tsp, max_exact=0)
-            sol.order = [a - 1 for a in sol.order]
-            if sol.fallback:
-                self.counters["sop_fallbacks"] += 1
+        # the SOP over the chain: exact up to falcon.sop_exact_max_frontiers, else greedy
+        seg = np.array([cp_cost[ch[j] + 1, ch[j + 1] + 1] for j in range(len(ch) - 1)])
+        sol = solve_chain_sop(best_cost, ff, fc_len, seg, fc)
+        if sol.fallback:
+            self.counters["sop_fallbacks"] += 1
         return [local[a] for a in sol.order], [local[a] for a in sol.deferred], sol.solver
 
     @staticmethod
