@@ -236,8 +236,10 @@ class FalconConfig:
     far_cost_m: float = 1000.0  # added to costs beyond the search radius and from the drone to unknown zones (hg.cpp calculateCostMatrixSingleThread)
     z_speed_mps: float = 1.0  # a path's height change costs |dz| / this (pathfinding path_cost_evaluator.cpp computePathCost, "max z velocity")
     # local planner
-    sop_exact_max_frontiers: int = 10  # exact subset DP for the SOP up to this many frontiers, else LKH (ours)
-    sop_chain_max_nodes: int = 4  # the SOP sees this many coverage-path nodes after the first, open after (ours; FALCON: all)
+    sop_exact_max_frontiers: int = 12  # the SOP exact (subset DP, 2^m: 40 ms at 12 frontiers x 30 chain nodes) up to
+    #                                    this many frontiers, else the greedy SOP (ours; FALCON: branch and bound, 1 s)
+    sop_chain_max_nodes: int = 0  # the SOP sees this many coverage-path nodes after the first, open after; 0: all
+    #                               (FALCON's whole grid_tour2_; ours before 2026-12-21: 4)
     sop_greedy_passes: int = 8  # beyond the exact limit: nearest neighbour, then at most this many or-opt passes
     #                             (ours; FALCON: its branch and bound from nearest neighbour, 1 s)
     sop_greedy_segment: int = 3  # ... moving runs of up to this many frontiers, forwards or reversed
