@@ -228,3 +228,28 @@ def test_greedy_sop_is_a_valid_path_no_worse_than_nearest_neighbour(seed):
     assert sol.order + sol.deferred == [v for v in seq if v < m]
     if m <= 12:
         assert solve_chain_sop(first, pair, fc, seg, replace(cfg, sop_exact_max_frontiers=12)).cost <= cost + 1e-9
+
+
+def test_chain_sop_beyond_its_tables_is_greedy_with_the_reason():
+    """16 frontiers along 60 chain nodes would need 61 x 2^16 x 17 bytes of parent tables, over
+    SOP_DP_MAX_TABLE_BYTES: the greedy SOP stands in and says why."""
+    from opal_explore.config import SOP_DP_MAX_TABLE_BYTES
+    from opal_explore.planning.sop import sop_table_bytes
+
+    assert sop_table_bytes(16, 60) > SOP_DP_MAX_TABLE_BYTES >= sop_table_bytes(12, 100)
+    first, pair, fc, seg = _instance(np.random.default_rng(7), 16, 60)
+    sol = solve_chain_sop(first, pair, fc, seg, EXACT)
+    assert sol.solver == "greedy" and sol.fallback == "16 frontiers x 60 chain nodes: tables over SOP_DP_MAX_TABLE_BYTES"
+    assert sorted(sol.order + sol.deferred) == list(range(16)) and sol.order
+
+
+def test_sop_settings_are_checked():
+    """The whole chain is 0; the greedy SOP's runs hold at least one frontier."""
+    from opal_explore.config import make_config
+    from opal_explore.errors import OpalInputError
+
+    assert make_config(sets=["falcon.sop_chain_max_nodes=0"]).falcon.sop_chain_max_nodes == 0
+    with pytest.raises(OpalInputError, match="falcon.sop_greedy_segment must be at least 1"):
+        make_config(sets=["falcon.sop_greedy_segment=0"])
+    with pytest.raises(OpalInputError, match="falcon.sop_chain_max_nodes must be a non-negative number"):
+        make_config(sets=["falcon.sop_chain_max_nodes=-1"])
