@@ -7,7 +7,7 @@ the whole coverage path in the SOP, ``falcon.sop_chain_max_nodes=0``, every inst
 ``--per-mission`` evenly spaced), and random ones (points in a 10 m square). Prints, per set of
 instances, the median CPU time of each solver (best of ``--repeats``) and their ratio; the
 greedy SOP's cost over the exact one; how often the cut chain's local tour differs from the whole
-chain's. Never asserts.
+chain's. Asserts only that the two DPs agree (cost and order) where both run.
 
     python benchmarks/sop.py                     # record into a temp folder, then compare
     python benchmarks/sop.py --record DIR        # ... keep the instances in DIR
