@@ -29,9 +29,10 @@ At every decision:
    node within the radius: the block search between their positions; other pairs (and failed
    searches): the graph's shortest path; times the factor when either node is unknown.
 5. Local planner (``solveSOP``): the frontiers of the first node's zone (its cell's for an unknown
-   zone) and of the drone's cell, on a path from the drone that ends at the next node after it;
-   a frontier may instead be left for later along the coverage path at its cheapest insertion
-   cost (planning/sop.py, exact subset DP up to ``falcon.sop_exact_max_frontiers``).
+   zone) and of the drone's cell, on a path from the drone through the coverage path's later
+   nodes in their order (all of them: ``falcon.sop_chain_max_nodes`` 0); a frontier may be left
+   for later along the coverage path; those before the next node are the local tour
+   (planning/sop.py: exact subset DP up to ``falcon.sop_exact_max_frontiers``, else greedy).
 6. Refinement (``refineLocalTourHGrid``): the first ``refined_num`` frontiers of the local tour
    (stopping past ``refined_radius_m`` once two are in), each with its viewpoints covering at
    least ``max_decay`` of its best (``top_view_num`` at most), by a layered shortest path whose
