@@ -175,7 +175,7 @@ class TspConfig:
     lkh_max_nodes: int = 150  # larger instances get the recorded greedy fallback instead of the solver
     exact_max_nodes: int = 6  # up to this many nodes besides the depot: exact DP instead of the solver
     or_opt_passes: int = 4  # the greedy tours' or-opt: at most this many improving passes over the tour (ours;
-    #                         planning/tsp.py greedy_tour and the fixed-end path's fallback, planning/sop.py)
+    #                         planning/tsp.py greedy_tour; falcon's greedy SOP has falcon.sop_greedy_passes)
     cost_scale: float = 1000.0  # the solvers take integers: costs (s) are scaled by this (FUEL uses 100)
     time_limit_ms: float = 50.0  # wall-clock budget of ortools' guided search and of fast-tsp per solve
     one_off_time_limit_ms: float = 1000.0  # ... for a one-off solve with a timeout (the oracle's tour)
