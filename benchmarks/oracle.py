@@ -1,5 +1,5 @@
-"""The observable set's and the oracle's speed, and the oracle against opal-nfp@10 and nearest
-at equal coverage and in total distance.
+"""The observable set's and the oracle's speed, and the oracle against the methods at equal
+coverage and in total distance.
 
     observable_first_s   observable set of a generated 40 x 40 x 4 m building (seed 7, as
                          perf.py), first use: nothing cached (target <= 60 s)
@@ -8,24 +8,28 @@ at equal coverage and in total distance.
                          path lengths, LKH tours (target <= 120 s on 2 cores)
     per scene and start  the oracle's distance and final coverage, and each method's distance
                          when it first reached that coverage (curve.csv; "n/r": never), over the
-                         oracle's own distance to it; issue 16 asks that the oracle fly no
-                         farther than any method at equal coverage on every scene and start;
-                         and whether the whole flights rank oracle < opal-nfp@10 < nearest
+                         oracle's own distance to it (``distance_over_oracle``); issue 16 asks
+                         that the oracle fly no farther than any method at equal coverage on
+                         every scene and start; and, when opal-nfp@10 and nearest are among the
+                         methods, whether the whole flights rank oracle < opal-nfp@10 < nearest
                          (the ranking the paper's figures show; printed here, never a test)
 
 Rows: complex_office and office-small (starts 0-2), the leaky tunnel (starts 0, 1), a generated
-20 x 16 m building (seed 31) and office-medium (start 0). After the table, how many rows hold
-each comparison. Usage: ``python benchmarks/oracle.py [--quick | --scenes]
-[--workers N] [--out DIR] [--rerun oracle] [--rows S:K,...] [--fly-only M,...]
-[--against RUNS]`` (``--quick``: the 40 x 40 m building only; ``--scenes``: the per-scene rows
-only; ``--workers``: missions in parallel, 1 by default; ``--out``: keep the run folders there
-and reuse a finished one, so that the baselines fly once; ``--rerun``: methods flown again even
-when their folder holds a run; ``--rows complex_office:0,office-small:0``: some rows only;
-``--fly-only``: fly those methods, no table; ``--against RUNS``: fly the oracle only, start K
-with seed K, and print the distance over the oracle's of every method run in RUNS, the folders
-of ``benchmarks/baselines.py --out RUNS``). The observable-set cache
-is a fresh temporary folder for the building (so "first use" really is first) and the usual one
-for the rows.
+20 x 16 m building (seed 31) and office-medium (start 0); a generated building is
+``building-<seed>`` (one storey) or ``building-<seed>-2`` (two storeys). After the table, how many
+rows hold each comparison and the smallest ratio. Usage: ``python benchmarks/oracle.py [--quick |
+--scenes] [--workers N] [--out DIR] [--methods M,...] [--rerun oracle] [--rows S:K,...]
+[--fly-only M,...] [--against RUNS]`` (``--quick``: the 40 x 40 m building only; ``--scenes``: the
+per-scene rows only; ``--workers``: missions in parallel, 1 by default; ``--out``: keep the run
+folders there and reuse a finished one, so that the baselines fly once; ``--methods``: the
+methods of the rows, the oracle always among them (default oracle, opal-nfp@10, nearest; e.g.
+add fuel,falcon,eden); ``--rerun``: methods flown again even when their folder holds a run;
+``--rows complex_office:0,office-small:0``: some rows only; ``--fly-only``: fly those methods,
+no table; ``--against RUNS``: fly the oracle only, start K with seed K, and print the distance
+over the oracle's of every method run in RUNS, the folders of ``benchmarks/baselines.py --out
+RUNS``). Every mission of the rows flies with seed 0 (``--against``: start K with seed K). The
+observable-set cache is a fresh temporary folder for the building (so "first use" really is
+first) and the usual one for the rows.
 """
 
 from __future__ import annotations
@@ -43,7 +47,8 @@ from pathlib import Path
 from _common import run_mission, shared_scene
 
 METHODS = ["oracle", "opal-nfp@10", "nearest"]
-# (scene, start index): a generated building is "building-<seed>" (20 x 16 m, one storey)
+# (scene, start index): a generated building is "building-<seed>" (20 x 16 m, one storey) or
+# "building-<seed>-2" (two storeys joined by a stairwell, as ``opal scenes generate --storeys 2``)
 ROWS = [("complex_office", 0), ("complex_office", 1), ("complex_office", 2), ("office-small", 0),
         ("office-small", 1), ("office-small", 2), ("leaky-tunnel", 0), ("leaky-tunnel", 1),
         ("building-31", 0), ("office-medium", 0)]
@@ -58,7 +63,9 @@ def scene_spec(name: str, out: Path) -> str:
 
         folder = out / "scenes" / name
         if not folder.is_dir():
-            return str(write_scene(generate_building(seed=int(name.split("-")[1]), name=name), folder))
+            seed, _, storeys = name.removeprefix("building-").partition("-")
+            spec = generate_building(seed=int(seed), storeys=int(storeys or 1), name=name)
+            return str(write_scene(spec, folder))
         return str(next(folder.glob("*.yaml")))
     return name
 
@@ -115,7 +122,9 @@ def at_coverage(out: Path, key: tuple[str, str, int], coverage_pct: float) -> fl
     return distance_at_coverage(curve[:, 0], curve[:, 2], coverage_pct)
 
 
-def scene_row(out: Path, name: str, start: int, by: dict) -> dict:
+def scene_row(out: Path, name: str, start: int, by: dict, methods: list[str]) -> dict:
+    """The oracle's run from ``start`` and, per other method in ``methods``, its distance when it
+    first reached the oracle's final coverage and that over the oracle's (None: never)."""
     from opal_explore.evaluation.metrics import read_curve
 
     o = by[(name, "oracle", start)]
@@ -124,35 +133,47 @@ def scene_row(out: Path, name: str, start: int, by: dict) -> dict:
     o_at = at_coverage(out, (name, "oracle", start), cov)
     row = {"scene": name, "start": start, "oracle_m": o["distance_m"], "oracle_cov": round(cov, 3),
            "oracle_at_m": round(o_at, 2), "viewpoints": o["strategy"]["viewpoints"],
-           "oracle_plan_s": o["strategy"]["plan_s"]}
+           "oracle_plan_s": o["strategy"]["plan_s"], "methods": {}}
     beaten = True
-    for m, tag in (("opal-nfp@10", "nfp10"), ("nearest", "nearest")):
+    for m in (m for m in methods if m != "oracle"):
         d = at_coverage(out, (name, m, start), cov)
-        row[f"{tag}_m"] = by[(name, m, start)]["distance_m"]
-        row[f"{tag}_cov"] = by[(name, m, start)]["coverage_pct"]
-        row[f"{tag}_at_m"] = None if math.isnan(d) else round(d, 2)
-        row[f"{tag}_over_oracle"] = None if math.isnan(d) else round(d / o_at, 3)
+        r = by[(name, m, start)]
+        row["methods"][m] = {"distance_m": r["distance_m"], "coverage_pct": r["coverage_pct"],
+                             "collisions": r.get("collisions", 0),
+                             "at_m": None if math.isnan(d) else round(d, 2),
+                             "distance_over_oracle": None if math.isnan(d) else round(d / o_at, 3)}
         beaten = beaten and (math.isnan(d) or o_at <= d)
     row["oracle_not_longer"] = beaten
-    row["ranked"] = o["distance_m"] < row["nfp10_m"] < row["nearest_m"]  # whole flights, whatever they covered
+    if {"opal-nfp@10", "nearest"} <= set(row["methods"]):  # whole flights, whatever they covered
+        row["ranked"] = o["distance_m"] < row["methods"]["opal-nfp@10"]["distance_m"] < row["methods"]["nearest"]["distance_m"]
     return row
 
 
-def table(rows: list[dict]) -> str:
-    def f(v, spec: str) -> str:
-        return "n/r" if v is None else format(v, spec)
-
-    head = ("| scene | start | oracle m | oracle cov % | oracle m at it | viewpoints | opal-nfp@10 m at it | "
-            "nearest m at it | nfp10 / oracle | nearest / oracle | oracle not longer | "
-            "total m: oracle < nfp10 < nearest |\n" + "|---" * 12 + "|")
-    lines = [f"| {r['scene']} | {r['start']} | {r['oracle_m']:.1f} | {r['oracle_cov']:.2f} | "
-             f"{r['oracle_at_m']:.1f} | {r['viewpoints']} | {f(r['nfp10_at_m'], '.1f')} | "
-             f"{f(r['nearest_at_m'], '.1f')} | {f(r['nfp10_over_oracle'], '.3f')} | "
-             f"{f(r['nearest_over_oracle'], '.3f')} | {'yes' if r['oracle_not_longer'] else 'NO'} | "
-             f"{r['oracle_m']:.1f} / {r['nfp10_m']:.1f} / {r['nearest_m']:.1f} {'yes' if r['ranked'] else 'NO'} |"
-             for r in rows]
-    held = (f"oracle not longer at equal coverage on {sum(r['oracle_not_longer'] for r in rows)} of {len(rows)} rows; "
-            f"total distance oracle < opal-nfp@10 < nearest on {sum(r['ranked'] for r in rows)} of {len(rows)}")
+def table(rows: list[dict], methods: list[str]) -> str:
+    """Per row: the oracle's run and each method's distance over the oracle's at its final
+    coverage ("n/r": never reached; the method's own final coverage and distance in brackets)."""
+    others = [m for m in methods if m != "oracle"]
+    head = ("| scene | start | oracle m | oracle cov % | oracle m at it | viewpoints | planning s | "
+            + " | ".join(others) + " | oracle not longer |\n" + "|---" * (7 + len(others)) + "|")
+    lines = []
+    for r in rows:
+        cells = []
+        for m in others:
+            c = r["methods"][m]
+            ratio = "n/r" if c["distance_over_oracle"] is None else format(c["distance_over_oracle"], ".3f")
+            flag = f", {c['collisions']} coll." if c["collisions"] else ""
+            cells.append(f"{ratio} ({c['coverage_pct']:.2f} %, {c['distance_m']:.1f} m{flag})")
+        lines.append(f"| {r['scene']} | {r['start']} | {r['oracle_m']:.1f} | {r['oracle_cov']:.2f} | "
+                     f"{r['oracle_at_m']:.1f} | {r['viewpoints']} | {r['oracle_plan_s']:.0f} | " + " | ".join(cells)
+                     + f" | {'yes' if r['oracle_not_longer'] else 'NO'} |")
+    ratios = [(c["distance_over_oracle"], f"{m} {r['scene']} start {r['start']}")
+              for r in rows for m, c in r["methods"].items() if c["distance_over_oracle"] is not None]
+    held = f"oracle not longer at equal coverage on {sum(r['oracle_not_longer'] for r in rows)} of {len(rows)} rows"
+    if ratios:
+        held += f"; smallest ratio {min(ratios)[0]:.3f} ({min(ratios)[1]})"
+    ranked = [r["ranked"] for r in rows if "ranked" in r]
+    if ranked:
+        held += f"; total distance oracle < opal-nfp@10 < nearest on {sum(ranked)} of {len(ranked)}"
     return "\n".join([head, *lines, "", held])
 
 
@@ -195,6 +216,8 @@ def main() -> None:
     only.add_argument("--scenes", action="store_true", help="the per-scene rows only")
     ap.add_argument("--workers", type=int, default=1, help="missions in parallel (default 1)")
     ap.add_argument("--out", default="", help="keep the run folders here and reuse finished ones")
+    ap.add_argument("--methods", default=",".join(METHODS),
+                    help=f"comma-separated methods of the rows, the oracle always among them (default {','.join(METHODS)})")
     ap.add_argument("--fly-only", default="", help="comma-separated methods to fly, no table (e.g. the baselines first)")
     ap.add_argument("--rows", default="", help="comma-separated scene:start rows (default: all of ROWS)")
     ap.add_argument("--rerun", default="", help="comma-separated methods flown again (e.g. oracle)")
@@ -220,7 +243,8 @@ def main() -> None:
         rows_asked = [(r.rsplit(":", 1)[0], int(r.rsplit(":", 1)[1])) for r in args.rows.split(",") if r] or ROWS
         for name in dict.fromkeys(n for n, _ in rows_asked):
             scene_spec(name, out)  # generated scenes written before the workers fork
-        fly = [m for m in args.fly_only.split(",") if m] or (["oracle"] if args.against else METHODS)
+        methods = list(dict.fromkeys(["oracle", *(m for m in args.methods.split(",") if m)]))
+        fly = [m for m in args.fly_only.split(",") if m] or (["oracle"] if args.against else methods)
         # seed 0, or as baselines.py flies start K (seed K) when compared with its runs
         jobs = [(s, m, k, str(out), m in rerun, k if args.against else 0) for s, k in rows_asked for m in fly]
         with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -230,8 +254,8 @@ def main() -> None:
             return
         if args.fly_only:
             return
-        rows = [scene_row(out, s, k, by) for s, k in rows_asked]
-        print(table(rows), file=sys.stderr)
+        rows = [scene_row(out, s, k, by, methods) for s, k in rows_asked]
+        print(table(rows, methods), file=sys.stderr)
     print(json.dumps({"observable_first_s": b.get("observable_first_s"),
                       "observable_cached_s": b.get("observable_cached_s"),
                       "oracle_plan_s": b.get("oracle_plan_s"), "scenes": rows}))
