@@ -274,3 +274,10 @@ def test_simulated_flight_leaves_out_a_viewpoint_whose_clearance_it_has_not_seen
     plan.ball_of = lambda i: balls[i]
     counts, seen = plan.simulate([0, 1])
     assert seen == 5 and plan.blind == {1} and counts[5:7].tolist() == [0, 0]
+
+
+@pytest.mark.parametrize("name", ["stop_cost_m", "second_stop_cost_m", "third_stop_cost_m"])
+def test_a_negative_stop_cost_of_any_of_the_three_searches_is_refused(name):
+    with pytest.raises(OpalInputError, match=f"oracle.{name} must not be negative"):
+        make_config(sets=[f"oracle.{name}=-1"])
+    assert getattr(make_config(sets=[f"oracle.{name}=3"]).oracle, name) == 3.0

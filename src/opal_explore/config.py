@@ -321,6 +321,9 @@ class OracleConfig:
     second_stop_cost_m: float = 4.0  # the cover and local search once more with this stop cost, the shortest tour
     #   that sees the goal wins (greedy covers are brittle: on office-small each of 10 and 4 m gave the shorter tour on
     #   some start); equal to stop_cost_m: one search
+    third_stop_cost_m: float = 2.0  # ... and a third time with this one (leaky-tunnel start 0: 54.2 m planned against
+    #   56.7 and 58.1 m, where opal-nfp@10 came within 1 % of the oracle); the first two searches run as before, so the
+    #   plan changes only where this one's tour is shorter; equal to either of the others: no third search
     leg_frame_period_s: float = 0.3  # the simulated flight: a leg's camera frames this often along its trajectory
     #                                  (the camera's 0.1 s frames overlap; every third keeps the renders few)
     local_search_rounds: int = 8  # tour, simulate, swap, drop redundant viewpoints, top up: at most this often
@@ -629,7 +632,7 @@ class Config:
             raise OpalInputError("setting oracle.graph_joined_share must lie in [0, 1]")
         if not 0 < self.oracle.cover_fraction <= 1 or not 0 <= self.oracle.finish_fraction <= 1:
             raise OpalInputError("settings oracle.cover_fraction and oracle.finish_fraction must lie in (0, 1]")
-        for name in ("stop_cost_m", "second_stop_cost_m"):
+        for name in ("stop_cost_m", "second_stop_cost_m", "third_stop_cost_m"):
             v = getattr(self.oracle, name)
             if not (math.isfinite(v) and v >= 0):
                 raise OpalInputError(f"setting oracle.{name} must not be negative, got {v!r}")
