@@ -321,9 +321,10 @@ class OracleConfig:
     second_stop_cost_m: float = 4.0  # the cover and local search once more with this stop cost, the shortest tour
     #   that sees the goal wins (greedy covers are brittle: on office-small each of 10 and 4 m gave the shorter tour on
     #   some start); equal to stop_cost_m: one search
-    third_stop_cost_m: float = 2.0  # ... and a third time with this one (leaky-tunnel start 0: 54.2 m planned against
-    #   56.7 and 58.1 m, where opal-nfp@10 came within 1 % of the oracle); the first two searches run as before, so the
-    #   plan changes only where this one's tour is shorter; equal to either of the others: no third search
+    third_stop_cost_m: float = 10.0  # ... and a third time with this one; equal to either of the others (default): no
+    #   third search. At 2 m (2026-12-21) leaky-tunnel start 0 flew 53.3 m against 55.2 (opal-nfp@10 1.010 -> 1.039x
+    #   the oracle) but office-small start 1 a shorter tour to a lower coverage (36.1 m to 98.41 % against 36.7 m to
+    #   98.54 %), where opal-nfp@10 reached it at 0.974x: the planned tour is not the distance at equal coverage
     leg_frame_period_s: float = 0.3  # the simulated flight: a leg's camera frames this often along its trajectory
     #                                  (the camera's 0.1 s frames overlap; every third keeps the renders few)
     local_search_rounds: int = 8  # tour, simulate, swap, drop redundant viewpoints, top up: at most this often

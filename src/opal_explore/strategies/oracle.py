@@ -26,10 +26,10 @@ Before the flight (:meth:`GroundTruthOracle.read_ground_truth`, called by ``eval
    while the flight still sees the goal (:meth:`_FlightPlan.swap_viewpoints`); drop the
    viewpoints whose pan alone adds least per metre of detour while the flight still sees the
    goal (:func:`drop_redundant`); top up by the tour-aware cover where it falls short. Steps
-   3-4 run once more with ``oracle.second_stop_cost_m`` and once more with
-   ``oracle.third_stop_cost_m`` (the greedy cover's local optima are brittle: each of the three
-   gave the shortest tour on some scene); the shortest tour that saw the goal is kept and solved
-   again with ``oracle.lkh_runs_final`` LKH runs.
+   3-4 run once more with ``oracle.second_stop_cost_m`` (and, when set apart from both, once
+   more with ``oracle.third_stop_cost_m``: the greedy cover's local optima are brittle); the
+   shortest tour that saw the goal is kept and solved again with ``oracle.lkh_runs_final`` LKH
+   runs.
 
 In flight it goes through the normal mission loop: a ``go`` to the next viewpoint, a ``pan``
 there. The mission plans on the robot's belief, so each leg goes to the farthest point of the
