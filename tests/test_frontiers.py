@@ -222,7 +222,7 @@ def test_coverage_counts_cells_in_frustum_with_unblocked_rays():
     args = (grid.origin_array, grid.resolution)
 
     def cover(st, c, unknown_blocks=False):
-        yaw, cov = evaluate_viewpoints((st, nx, ny, nz, *args), c, pts, idx, (0.1, 5.0, 1.0, 0.75), -1, 10,
+        yaw, cov = evaluate_viewpoints((st, nx, ny, nz, *args), c, pts, idx, (0.1, 5.0, 1.0, 0.75, False), -1, 10,
                                        unknown_blocks)
         return float(yaw[0]), int(cov[0])
 
@@ -238,8 +238,57 @@ def test_coverage_counts_cells_in_frustum_with_unblocked_rays():
     assert cover(fog, cam)[1] == 25  # the old rule: unknown voxels do not block
     assert cover(fog, cam, unknown_blocks=True)[1] == 0  # FUEL's rule: they do
     far = np.array([[0.05, 2.05, 1.55]])  # 3.95 m: in range; limit range to 3.5 m
-    assert evaluate_viewpoints((state, nx, ny, nz, *args), far, pts, idx, (0.1, 3.5, 1.0, 0.75), -1, 10,
+    assert evaluate_viewpoints((state, nx, ny, nz, *args), far, pts, idx, (0.1, 3.5, 1.0, 0.75, False), -1, 10,
                                True)[1][0] == 0
+
+
+def test_an_all_round_sensor_counts_cells_at_every_azimuth_within_its_vertical_field():
+    """From (3.05, 2.05, 1.55): a 5 x 5 patch 2 m ahead (+x) and a 2 x 5 patch 2 m behind (-x),
+    and 3 cells 1 m above the candidate 1 m ahead (elevation 45 deg). The camera's frustum (tan_h 1,
+    tan_v 0.75, facing the patches' mean bearing, +x) counts the 25 ahead; a 360-degree sensor with
+    the same vertical field counts the 10 behind too (35), with a +-45.1-degree one also the 3 above
+    (38); through config, the LiDAR's and the spinning mount's views are all round, the camera's not."""
+    from opal_explore.config import make_config, sensor_view
+
+    cfg = Config()
+    grid, _, _, _ = make((6.0, 4.0, 3.0), cfg)
+    nx, ny, nz = grid.shape
+    state = np.full(grid.size, FREE, dtype=np.uint8)
+    ahead = [(50, j, k) for j in range(18, 23) for k in range(13, 18)]
+    behind = [(10, j, k) for j in range(20, 22) for k in range(13, 18)]
+    above = [(40, j, 25) for j in range(19, 22)]
+    idx = np.array(ahead + behind + above, dtype=np.int64)
+    pts, cand = grid.center_of(idx), np.array([[3.05, 2.05, 1.55]])
+    grid_t = (state, nx, ny, nz, grid.origin_array, grid.resolution)
+
+    def cover(cam):
+        return int(evaluate_viewpoints(grid_t, cand, pts, idx, cam, -1, 10, True)[1][0])
+
+    assert cover((0.1, 5.0, 1.0, 0.75, False)) == 25
+    assert cover((0.1, 5.0, 1.0, 0.75, True)) == 35
+    assert cover((0.1, 5.0, 1.0, math.tan(math.radians(45.1)), True)) == 38
+    assert cover((0.1, 1.9, 1.0, 0.75, True)) == 0  # the range still holds all round
+    lidar = sensor_view(make_config(sets=["sensor.kind=lidar"]))
+    assert (lidar.all_round, lidar.vfov_deg, lidar.max_range_m, lidar.kind) == (True, 90.0, 5.0, "lidar")
+    spin = sensor_view(make_config(sets=["sensor.kind=spinning"]))
+    assert (spin.all_round, spin.vfov_deg, spin.kind) == (True, 73.7, "spinning")
+    cam = sensor_view(Config())
+    assert (cam.all_round, cam.hfov_deg, cam.vfov_deg, cam.kind) == (False, 90.0, 73.7, "camera")
+    old = sensor_view(make_config(sets=["sensor.kind=lidar", "sensor.plan_for_sensor=false"]))
+    assert old == cam  # the rule before: the camera's frustum whatever the sensor
+    # through the sampler, every ring candidate: the LiDAR's view sees at least what the camera's
+    # does from each, and more from some (the cells behind the camera's yaw)
+    omap = OccupancyMap(grid, cfg.map)
+    omap.set_states(np.arange(grid.size, dtype=np.int64), FREE)
+    fcfg = replace(cfg.frontier, max_viewpoints=10_000, min_viewpoint_coverage=-1)
+    seen = {}
+    for name, view in (("camera", None), ("lidar", lidar)):
+        vps = ViewpointSampler(grid, fcfg, cfg.camera, view=view).viewpoints(omap, pts.mean(axis=0), grid.flat(idx))
+        seen[name] = {tuple(np.round(v.pos, 3)): v.coverage for v in vps}
+    assert set(seen["camera"]) <= set(seen["lidar"]) and len(seen["camera"]) > 10
+    assert all(seen["lidar"][q] >= c for q, c in seen["camera"].items())
+    assert sum(seen["lidar"].values()) > sum(seen["camera"].values())
+    assert max(seen["lidar"].values()) <= len(idx)
 
 
 def test_unknown_pocket_on_the_line_of_sight_hides_cells_with_the_fuel_rule():
@@ -254,7 +303,7 @@ def test_unknown_pocket_on_the_line_of_sight_hides_cells_with_the_fuel_rule():
     state[box_flat(grid, (38, 18, 0), (38, 19, nz - 1))] = UNKNOWN
     idx = np.array([(40, j, k) for j in range(18, 23) for k in range(13, 18)], dtype=np.int64)
     pts, cam = grid.center_of(idx), np.array([[1.05, 2.05, 1.55]])
-    call = ((state, nx, ny, nz, grid.origin_array, grid.resolution), cam, pts, idx, (0.1, 5.0, 1.0, 0.75), -1, 10)
+    call = ((state, nx, ny, nz, grid.origin_array, grid.resolution), cam, pts, idx, (0.1, 5.0, 1.0, 0.75, False), -1, 10)
     assert int(evaluate_viewpoints(*call, False)[1][0]) == 25
     assert int(evaluate_viewpoints(*call, True)[1][0]) == 15
     # through the sampler and its setting (the default is FUEL's rule): fewer cells seen, never more
@@ -281,7 +330,7 @@ def test_pruned_viewpoint_ranking_equals_full_evaluation():
     pts = grid.center_of(idx)
     phi = np.linspace(-math.pi, math.pi, 48, endpoint=False)
     cand = np.stack([3.0 + 2.0 * np.cos(phi), 3.0 + 2.0 * np.sin(phi), np.full(48, 1.5)], axis=1)
-    args = ((state, nx, ny, nz, grid.origin_array, grid.resolution), cand, pts, idx, (0.1, 5.0, 1.0, 0.75))
+    args = ((state, nx, ny, nz, grid.origin_array, grid.resolution), cand, pts, idx, (0.1, 5.0, 1.0, 0.75, False))
     _, full = evaluate_viewpoints(*args, -1, 48, True)
     _, pruned = evaluate_viewpoints(*args, 15, 5, True)
     rank = lambda cov: [c for c in np.argsort(-cov, kind="stable") if cov[c] > 15][:5]  # noqa: E731

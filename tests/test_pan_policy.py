@@ -119,6 +119,33 @@ def test_partial_skips_the_pan_when_no_frontier_cell_is_in_reach():
     assert plan_partial(belief([far, near_but_hidden]), evaluated(belief([far, near_but_hidden]))[0]).pan
 
 
+def test_the_reach_follows_the_sensor():
+    """Cells 3 m away ahead (azimuth -10..10 deg, in the current frame) and behind (90..270): the
+    body camera's turn could newly see those behind only; the spinning mount's, both (its current
+    frame has seen nothing often enough); a LiDAR's, none (every scan has seen all round). Cells
+    raised 21 deg count ahead of the camera only with the mount; at 42 deg they lie outside the
+    camera's +-36.85 deg wherever the turn goes."""
+    from opal_explore.decision.pan_policy import pan_reach
+
+    back = cells_on_arc(3.0, 90, 270)
+    ahead = cells_on_arc(3.0, -10, 10)
+    up = np.unique(GRID.flat(GRID.index_of(HERE + [[2.3, 0, 0.9], [-2.3, 0, 0.9]])))  # atan(0.9 / 2.3) = 21 deg
+    high = np.unique(GRID.flat(GRID.index_of(HERE + [[0.7, -0.7, 0.9], [-0.7, 0.7, 0.9]])))  # 42 deg
+    fr = [frontier(1, back, HERE + [-1.0, 0, 0]), frontier(2, ahead, HERE + [1.0, 0, 0]),
+          frontier(3, up, HERE + [1.0, 0, 0]), frontier(4, high, HERE + [1.0, 0, 0])]
+
+    def reach(*sets):
+        b = belief(fr, cfg=make_config(sets=list(sets)))
+        r = pan_reach(b, evaluated(b)[0])
+        return {k: round(v * r.cells[k]) for k, v in r.seen_share.items()}
+
+    camera = reach()
+    assert camera == {1: len(back), 2: 0, 3: 1, 4: 0}  # behind, and the raised cell behind
+    assert reach("sensor.kind=spinning") == {1: len(back), 2: len(ahead), 3: 2, 4: 0}
+    assert reach("sensor.kind=lidar") == {1: 0, 2: 0, 3: 0, 4: 0}
+    assert reach("sensor.kind=lidar", "sensor.plan_for_sensor=false") == camera  # the rule before
+
+
 def test_a_turn_counts_the_view_a_wall_needs_to_settle():
     from opal_explore.decision.pan_policy import half_view, settle_frames
 

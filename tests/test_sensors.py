@@ -72,7 +72,9 @@ def test_a_spinning_mission_pans_at_the_mount_s_cost_and_logs_it(office_small):
     met = r.metrics
     assert met.pans > 0 and met.time_pan_s == pytest.approx(met.pans * 1.0, abs=1e-6)
     assert met.sensor == {"kind": "spinning", "mount_rate_dps": 360.0, "pan_s_each": 1.0,
-                          "mount_pans": met.pans, "pan_body_yaw": "still"}
+                          "mount_pans": met.pans, "pans_unneeded": 0, "pan_body_yaw": "still",
+                          "rgb": "mount camera", "plans_for": "spinning", "plan_vfov_deg": 73.7,
+                          "plan_all_round": True}
     panned = [d for d in r.decisions if d["pan"]]
     assert len(panned) == met.pans and all(d["pan_sweep"]["sensor"] == "spinning" and d["pan_sweep"]["pan_s"] == 1.0
                                            and d["pan_sweep"]["body_yaw"] == "still" for d in panned)
@@ -150,6 +152,9 @@ def test_a_lidar_mission_never_pans_and_logs_the_pan_as_a_no_op(office_small):
     branch = [d for d in r.decisions if d.get("pan_sweep", {}).get("sensor") == "lidar"]
     assert len(branch) >= 1 and all(d["pan_sweep"]["pan_s"] == 0.0 and not d["pan"] for d in branch)
     assert met.sensor["kind"] == "lidar" and met.sensor["pan_s_each"] == 0.0 and met.sensor["rgb"] == "body camera"
+    # every branch point's pan was the one the LiDAR made unnecessary: OPAL skipped it itself
+    assert met.sensor["pans_unneeded"] == s["pans_skipped"] == s["branch_points"]
+    assert (met.sensor["model"], met.sensor["plans_for"], met.sensor["plan_vfov_deg"]) == ("os0-32", "lidar", 90.0)
     assert met.rays_cast == (met.frames - met.frames_unchanged) * 32 * 1024  # a scan a frame
     assert met.coverage_pct >= 95.0 and met.collisions == 0 and met.kernels_compiled_in_mission == 0
 
@@ -175,7 +180,10 @@ def test_the_sensor_kinds():
 
 
 @pytest.mark.parametrize("sets, match", [
-    (["sensor.kind=sonar"], r"unknown sensor kind 'sonar' \(choices: camera, spinning, lidar\)"),
+    (["sensor.kind=sonar"], r"unknown sensor kind 'sonar' \(choices: camera, spinning, lidar; "
+                            r"LiDAR models, sensor.lidar_model: os0-32, os0-128, vlp-16\)"),
+    (["sensor.kind=lidar", "sensor.lidar_model=os1-64"],
+     r"unknown LiDAR model 'os1-64' \(choices: os0-32, os0-128, vlp-16; sensor kinds: camera, spinning, lidar\)"),
     (["sensor.kind=lidar", "sensor.lidar_beams=0"], "sees nothing"),
     (["sensor.kind=lidar", "sensor.lidar_vfov_deg=0"], "sees nothing"),
     (["sensor.kind=lidar", "sensor.lidar_max_range_m=0"], "sees nothing"),
@@ -189,12 +197,114 @@ def test_a_sensor_that_does_not_exist_or_sees_nothing_is_refused(sets, match):
 
 
 @pytest.mark.parametrize("item", ["sensor.kind=sonar", "sensor.lidar_beams=0", "sensor.lidar_vfov_deg=0",
-                                  "sensor.lidar_max_range_m=0"])
+                                  "sensor.lidar_max_range_m=0", "sensor.lidar_model=hdl-64"])
 def test_a_bad_sensor_on_the_command_line_is_one_line_and_exit_2(tmp_path, capsys, item):
     out = tmp_path / "run"
     code = main(["explore", "--scene", "office-small", "--set", "sensor.kind=lidar", "--set", item,
                  "--out", str(out), "--quiet"])
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln]
     assert code == 2 and len(err) == 1 and err[0].startswith("opal: error:")
-    assert ("choices: camera, spinning, lidar" in err[0]) if "sonar" in item else ("sees nothing" in err[0])
+    if "sonar" in item or "model" in item:
+        assert "camera, spinning, lidar" in err[0] and "os0-32, os0-128, vlp-16" in err[0]
+    else:
+        assert "sees nothing" in err[0]
     assert not out.exists()
+
+
+def test_a_named_lidar_sets_its_numbers_beneath_the_explicit_ones(tmp_path):
+    assert Config().sensor.lidar_model == "os0-32" and cfg_of().sensor.lidar_beams == 32
+    s = cfg_of("sensor.kind=lidar", "sensor.lidar_model=os0-128").sensor
+    assert (s.lidar_beams, s.lidar_vfov_deg, s.lidar_columns, s.lidar_rate_hz, s.lidar_max_range_m) == \
+        (128, 90.0, 1024, 10.0, 5.0)
+    v = cfg_of("sensor.kind=lidar", "sensor.lidar_model=vlp-16").sensor
+    assert (v.lidar_beams, v.lidar_vfov_deg, v.lidar_columns) == (16, 30.0, 1800)
+    own = cfg_of("sensor.kind=lidar", "sensor.lidar_model=os0-128", "sensor.lidar_max_range_m=8",
+                 "sensor.lidar_beams=64").sensor  # explicit settings win over the model's
+    assert (own.lidar_beams, own.lidar_vfov_deg, own.lidar_max_range_m) == (64, 90.0, 8.0)
+    yml = tmp_path / "c.yaml"
+    yml.write_text("sensor: {kind: lidar, lidar_model: os0-128}\n")
+    assert make_config(yaml_path=yml).sensor.lidar_beams == 128
+    assert make_config(yaml_path=yml, sets=["sensor.lidar_model=os0-32"]).sensor.lidar_beams == 32
+    assert LidarModel(s).n_beams == 128
+
+
+# ---------------------------------------------------------------- RGB for the model selectors
+
+
+class FrameCountingSelector:
+    """Wants the pan frames; records the yaws it got at each branch point, chooses the lowest cost."""
+
+    name = "frame-counter"
+    wants_pan_frames = True
+    seen: list[dict] = []
+
+    def select(self, candidates, context):
+        from opal_explore.decision.selectors import Selection
+
+        FrameCountingSelector.seen.append({"yaws": [f.yaw for f in context.pan_frames],
+                                           "shapes": [f.image.shape for f in context.pan_frames],
+                                           "pose_yaw": context.belief.pose.yaw})
+        return Selection(candidates[0].id)
+
+
+def _frames_mission(scene, *sets):
+    from opal_explore.strategies.opal import OpalStrategy
+
+    FrameCountingSelector.seen = []
+    cfg = cfg_of(*sets, "sim.max_decisions=14")
+    strategy = OpalStrategy(10.0, pan=True, selector=FrameCountingSelector(), name="opal-nfp@10")
+    strategy.prepare(cfg)
+    start = scene_starts(scene, n=25, seed=0)[0]
+    m = Mission(scene=scene, cfg=cfg, strategy=strategy, start_xyz=np.asarray(start, float), seed=0,
+                start_index=0, method="opal-nfp@10")
+    return m, m.run()
+
+
+def test_the_spinning_mount_s_camera_gives_the_selectors_frames_at_its_yaws(office_small):
+    cfg = cfg_of("sensor.kind=spinning")
+    step = math.radians(cfg.opal.pan_rgb_step_deg)
+    _, r = _frames_mission(office_small, "sensor.kind=spinning", "opal.pan_policy=in-flight")
+    seen = FrameCountingSelector.seen
+    assert seen, "no branch point: not a test"
+    cam = cfg.camera
+    for s in seen:  # no pan in flight, yet a full turn of the mount's frames, 30 degrees apart
+        assert len(s["yaws"]) == round(2 * math.pi / step) == 12
+        assert all(sh == (cam.rgb_height_px, cam.rgb_width_px, 3) for sh in s["shapes"])
+        d = np.diff(s["yaws"])
+        assert d == pytest.approx(np.full(11, step), abs=1e-12)
+        # the first looks where the mount has turned the camera, not along the body's yaw
+    offs = [math.remainder(s["yaws"][0] - s["pose_yaw"], 2 * math.pi) for s in seen]
+    assert np.ptp(offs) > step  # the mount's angle varies between decisions
+    assert r.metrics.sensor["pans_unneeded"] == r.metrics.strategy["pans_skipped"] > 0
+
+
+def test_a_full_pan_with_the_mount_gives_frames_at_the_mount_s_yaws(office_small):
+    m = mission(office_small, cfg_of("sensor.kind=spinning"))
+    m.strategy.wants_rgb = True
+    yaw0 = m.pose.yaw + mount_yaw(m.clock.motion_s, 360.0)
+    m._pan()
+    step = math.radians(m.cfg.opal.pan_rgb_step_deg)
+    ys = [f.yaw for f in m._pan_frames]
+    assert len(ys) == 12 and ys[0] == pytest.approx(yaw0 + 0.0, abs=1e-9)  # a whole turn: back where it started
+    assert np.diff(ys) == pytest.approx(np.full(11, step), abs=1e-12)
+
+
+def test_a_lidar_s_body_camera_gives_the_selectors_its_forward_frame(office_small):
+    m, _ = _frames_mission(office_small, "sensor.kind=lidar")
+    seen = FrameCountingSelector.seen
+    assert seen and all(len(s["yaws"]) == 1 and s["yaws"][0] == s["pose_yaw"] for s in seen)
+    assert m.cfg.sensor.lidar_body_camera
+
+
+def test_a_selector_reading_frames_cannot_fly_a_lidar_without_a_camera(office_small, tmp_path, capsys):
+    from opal_explore.strategies.opal import OpalStrategy
+
+    cfg = cfg_of("sensor.kind=lidar", "sensor.lidar_body_camera=false")
+    with pytest.raises(OpalInputError, match="reads RGB frames, but sensor.kind=lidar with "
+                                              "sensor.lidar_body_camera=false carries no camera"):
+        OpalStrategy(10.0, pan=True, selector=FrameCountingSelector(), name="opal-nfp@10").prepare(cfg)
+    with pytest.raises(OpalInputError, match="carries no camera"):
+        start = scene_starts(office_small, n=25, seed=0)[0]
+        Mission(scene=office_small, cfg=cfg, strategy=OpalStrategy(10.0, pan=True, selector=FrameCountingSelector()),
+                start_xyz=np.asarray(start, float), seed=0, start_index=0)
+    mission(office_small, cfg)  # a method that reads no frames flies it

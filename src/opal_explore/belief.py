@@ -9,6 +9,7 @@ decision layer, the strategies and the simulator that all read or write these ty
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args
 
@@ -51,6 +52,9 @@ class Belief:
     given_up: set[int] = field(default_factory=set)  # frontier ids reached repeatedly without effect
     trace: list[np.ndarray] = field(default_factory=list)  # recent positions, oldest first
     pan_frames: list[PanFrame] = field(default_factory=list)  # frames of the last pan (wants_rgb)
+    # the frames the sensor's camera gives here without a pan, rendered when called (wants_rgb; None:
+    # none, the body camera's): the spinning mount's last turn, a LiDAR's body camera looking ahead
+    look_frames: Callable[[], list[PanFrame]] | None = None
     in_flight: bool = False  # a decision taken while flying (see Strategy.triggers)
     velocity: np.ndarray | None = None  # (3,) m/s: the drone's velocity (zeros at rest)
     trigger: str = ""  # what asked for this decision (start, near_end, covered, timer, ...)

@@ -45,6 +45,15 @@ class CameraConfig:
 
 
 SENSOR_KINDS = ("camera", "spinning", "lidar")  # sensor.kind (sim/sensor.py, docs/pan-study.md)
+# sensor.lidar_model: named LiDARs, each the SensorConfig fields it sets (beneath a config file's and
+# --set's own lidar_* settings, which win). Ouster OS0 datasheet rev. 7 (1024x10 mode, 90 deg vertical
+# field, 32 or 128 beams); Velodyne VLP-16 datasheet (16 beams over +-15 deg, 0.2 deg azimuth at 10 Hz).
+# The range is no preset's: every LiDAR keeps sensor.lidar_max_range_m (the camera's 5 m by default).
+LIDAR_MODELS: dict[str, dict[str, Any]] = {
+    "os0-32": {"lidar_beams": 32, "lidar_vfov_deg": 90.0, "lidar_columns": 1024, "lidar_rate_hz": 10.0},
+    "os0-128": {"lidar_beams": 128, "lidar_vfov_deg": 90.0, "lidar_columns": 1024, "lidar_rate_hz": 10.0},
+    "vlp-16": {"lidar_beams": 16, "lidar_vfov_deg": 30.0, "lidar_columns": 1800, "lidar_rate_hz": 10.0},
+}
 
 
 @dataclass(frozen=True)
@@ -61,9 +70,17 @@ class SensorConfig:
     Ouster OS0 datasheet, rev. 7), its range clipped to the camera's 5 m so that comparisons are
     fair (the OS0 reaches 35-50 m); a pan is unnecessary (OPAL's is a no-op of zero time). The RGB
     camera (model selectors' pan frames) is the camera's: on the spinning mount with ``spinning``,
-    on the body with ``lidar``."""
+    on the body with ``lidar`` (``lidar_body_camera``). ``lidar_model`` names a LiDAR of
+    ``LIDAR_MODELS`` (its beams, field, columns and rate; explicit ``lidar_*`` settings win).
+    ``plan_for_sensor``: the frontier viewpoints' coverage and the pan policies' reach use the
+    sensor's field (all round for the mount and the LiDAR; ``config.sensor_view``), else the body
+    camera's whatever the sensor (the rule before 2026-12-21)."""
 
     kind: str = "camera"  # camera | spinning | lidar (SENSOR_KINDS)
+    lidar_model: str = "os0-32"  # lidar: a named LiDAR (LIDAR_MODELS) whose numbers the lidar_* fields default to
+    plan_for_sensor: bool = True  # viewpoints and pan reach follow the sensor's field (False: the camera's, as before)
+    lidar_body_camera: bool = True  # lidar: an RGB camera on the body beside it (camera.rgb_*), the model
+    #                                 selectors' frames; False: no camera, a model selector cannot fly
     mount_rate_dps: float = 360.0  # spinning: the mount's turn rate (deg/s), counter-clockwise
     lidar_beams: int = 32  # lidar: beams (rows) of one scan, evenly spaced over the vertical field (OS0-32)
     lidar_vfov_deg: float = 90.0  # lidar: vertical field, centred on the horizon (OS0: +-45 deg; VLP-16: 30)
@@ -566,6 +583,7 @@ class Config:
         """The sensor's kind, the spinning mount's rate, a LiDAR field that sees something."""
         sn = self.sensor
         check_sensor_kind(sn.kind, "setting sensor.kind")
+        check_lidar_model(sn.lidar_model, "setting sensor.lidar_model")
         if not (math.isfinite(sn.mount_rate_dps) and sn.mount_rate_dps > 0):
             raise OpalInputError(f"setting sensor.mount_rate_dps must be a positive number, got {sn.mount_rate_dps!r}")
         lidar = (f"a LiDAR needs sensor.lidar_beams >= 1 (got {sn.lidar_beams!r}), sensor.lidar_vfov_deg in (0, 180) "
@@ -676,9 +694,18 @@ class Config:
 
 
 def check_sensor_kind(name: str, where: str) -> str:
-    """``name`` when it is a sensor kind, else OpalInputError (one line, listing them)."""
+    """``name`` when it is a sensor kind, else OpalInputError (one line, listing them and the LiDAR models)."""
     if name not in SENSOR_KINDS:
-        raise OpalInputError(f"{where}: unknown sensor kind {name!r} (choices: {', '.join(SENSOR_KINDS)})")
+        raise OpalInputError(f"{where}: unknown sensor kind {name!r} (choices: {', '.join(SENSOR_KINDS)}; "
+                             f"LiDAR models, sensor.lidar_model: {', '.join(LIDAR_MODELS)})")
+    return name
+
+
+def check_lidar_model(name: str, where: str) -> str:
+    """``name`` when it is a LiDAR model of ``LIDAR_MODELS``, else OpalInputError (one line, listing them)."""
+    if name not in LIDAR_MODELS:
+        raise OpalInputError(f"{where}: unknown LiDAR model {name!r} (choices: {', '.join(LIDAR_MODELS)}; "
+                             f"sensor kinds: {', '.join(SENSOR_KINDS)})")
     return name
 
 
@@ -688,6 +715,53 @@ def sensor_field(cfg: Config) -> tuple[float, float]:
     if cfg.sensor.kind == "lidar":
         return cfg.sensor.lidar_vfov_deg, cfg.sensor.lidar_max_range_m
     return cfg.camera.vfov_deg, cfg.camera.max_range_m
+
+
+@dataclass(frozen=True)
+class SensorView:
+    """The field a method plans its looks with (``config.sensor_view``): the frontier viewpoints'
+    coverage (``frontiers/viewpoints.py``) and the pan policies' reach (``decision/pan_policy.py``).
+    ``all_round``: every azimuth is seen from the pose (a LiDAR's scan, the spinning mount's turn),
+    within ``vfov_deg`` about the horizon; else a level frustum of ``hfov_deg`` x ``vfov_deg`` at the yaw."""
+
+    min_range_m: float
+    max_range_m: float
+    hfov_deg: float  # the look's horizontal field (unused when all_round)
+    vfov_deg: float
+    all_round: bool
+    kind: str  # the sensor it stands for: camera | spinning | lidar
+
+
+def sensor_view(cfg: Config) -> SensorView:
+    """What the drone's sensor sees from a pose, for planning: the body camera's frustum; the
+    spinning mount's camera all round (its field and range, every azimuth over one turn); the
+    LiDAR all round in its vertical field and range. With ``sensor.plan_for_sensor`` False, the
+    camera's frustum whatever the sensor (the rule before 2026-12-21)."""
+    c, sn = cfg.camera, cfg.sensor
+    if sn.kind == "lidar" and sn.plan_for_sensor:
+        return SensorView(sn.lidar_min_range_m, sn.lidar_max_range_m, 360.0, sn.lidar_vfov_deg, True, "lidar")
+    all_round = sn.kind == "spinning" and sn.plan_for_sensor
+    return SensorView(c.min_range_m, c.max_range_m, 360.0 if all_round else c.hfov_deg, c.vfov_deg, all_round,
+                      "spinning" if all_round else "camera")
+
+
+def rgb_camera(cfg: Config) -> str | None:
+    """Where the RGB camera the model selectors read sits (``sensor.kind``): ``"body"`` (the depth
+    camera's, or the body camera beside a LiDAR, ``sensor.lidar_body_camera``), ``"mount"`` (the
+    spinning mount's), or None (a LiDAR alone: no camera)."""
+    kind = cfg.sensor.kind
+    if kind == "spinning":
+        return "mount"
+    if kind == "lidar" and not cfg.sensor.lidar_body_camera:
+        return None
+    return "body"
+
+
+def require_rgb_camera(cfg: Config, who: str) -> None:
+    """OpalInputError (one line) when ``who`` reads RGB frames and the drone carries no camera."""
+    if rgb_camera(cfg) is None:
+        raise OpalInputError(f"{who} reads RGB frames, but sensor.kind=lidar with sensor.lidar_body_camera=false "
+                             "carries no camera: set sensor.lidar_body_camera=true, or fly sensor.kind=camera or spinning")
 
 
 def check_pan_policy(name: str, where: str) -> str:
@@ -805,10 +879,16 @@ def make_config(profile: str = "falcon-sim", yaml_path: str | Path | None = None
         profile = data.get("profile", profile)
     if profile not in PROFILES:
         raise OpalInputError(f"unknown profile {profile!r} (known: {', '.join(PROFILES)})")
-    cfg = apply_overrides(dataclasses.replace(cfg, profile=profile), PROFILES[profile], where=f"profile {profile}")
-    if data:
-        cfg = apply_overrides(cfg, data, where=f"config file {yaml_path}")
-    cfg = apply_overrides(cfg, parse_set(sets), where="--set")
+    base = apply_overrides(dataclasses.replace(cfg, profile=profile), PROFILES[profile], where=f"profile {profile}")
+    overrides = [(data, f"config file {yaml_path}"), (parse_set(sets), "--set")]
+    cfg = base
+    for values, where in overrides:
+        cfg = apply_overrides(cfg, values, where=where) if values else cfg
+    if cfg.sensor.lidar_model != base.sensor.lidar_model:  # a named LiDAR: its numbers beneath the explicit ones
+        preset = LIDAR_MODELS[check_lidar_model(cfg.sensor.lidar_model, "setting sensor.lidar_model")]
+        cfg = apply_overrides(base, {"sensor": preset}, where=f"LiDAR model {cfg.sensor.lidar_model}")
+        for values, where in overrides:
+            cfg = apply_overrides(cfg, values, where=where) if values else cfg
     cfg.validate()
     return cfg
 

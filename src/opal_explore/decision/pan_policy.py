@@ -5,10 +5,14 @@ the map alone to see what a pan could still show:
 
 * **reach** (:func:`pan_reach`): the frontier cells (of every cluster, tiny ones included;
   downsampled, as the coverage test counts them) that a turn here could newly see: nearer than
-  ``camera.max_range_m - opal.pan_reach_margin_m``, inside the camera's vertical half-field (at
+  the sensor's range less ``opal.pan_reach_margin_m``, inside its vertical half-field (at
   the image's centre column), with no OCCUPIED voxel on the segment from the camera (UNKNOWN ones
   may turn out free) and outside the part of the current frame a turn counts as seen
-  (:func:`half_view`).
+  (:func:`half_view`). The field is the sensor's (``config.sensor_view``): the body camera's; the
+  spinning mount's camera, whose current frame counts as seeing nothing yet (in flight it passes an
+  azimuth 2-3 times a turn at 360 deg/s and 10 Hz, fewer than the 3 hits a wall needs,
+  :func:`settle_frames`; its turn at a branch point shows every azimuth); a LiDAR, whose every scan
+  has seen all round: nothing is in reach (OPAL's pan is a no-op with it anyway).
   Their azimuths, binned every ``opal.pan_sector_deg`` (a bin needs ``opal.pan_sector_min_cells``),
   are the *sectors* a pan must look at; every other yaw shows only what the map already knows
   near the vicinity's frontiers.
@@ -41,6 +45,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from opal_explore.belief import Belief, YawSweep
+from opal_explore.config import sensor_view
 from opal_explore.decision.vicinity import FrontierEval
 from opal_explore.mapping.occupancy import OCCUPIED, logit
 from opal_explore.planning.cost import planner_cost
@@ -103,12 +108,14 @@ def pan_reach(belief: Belief, evals: list[FrontierEval]) -> Reach:
     """The frontier cells a turn here could newly see: of every cluster (tiny ones included:
     a cell in reach lies inside r_v whatever its cluster's average), else of ``evals``'."""
     cfg = belief.cfg
-    o, cam_cfg = cfg.opal, cfg.camera
+    o, view = cfg.opal, sensor_view(cfg)
     grid = belief.omap.grid
     cam = np.asarray(belief.pose.xyz, dtype=float)
-    reach_m = cam_cfg.max_range_m - o.pan_reach_margin_m
-    half_v = math.radians(cam_cfg.vfov_deg) / 2.0
-    half_h = half_view(cfg)  # the current frame has seen (often enough) what lies inside this
+    reach_m = view.max_range_m - o.pan_reach_margin_m
+    half_v = math.radians(view.vfov_deg) / 2.0
+    # the current frame has seen (often enough) what lies inside this: the body camera's, none of a
+    # spinning mount's (each of its frames is too brief to settle a wall), all round for a LiDAR
+    half_h = {"camera": half_view(cfg), "spinning": -1.0, "lidar": math.pi}[view.kind]
     yaw = float(belief.pose.yaw)
     azimuths: list[np.ndarray] = []
     share: dict[int, float] = {}

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from opal_explore.config import CameraConfig, FrontierConfig, MapConfig
+from opal_explore.config import CameraConfig, FrontierConfig, MapConfig, SensorView
 from opal_explore.errors import OpalInputError
 from opal_explore.frontiers import kernels
 from opal_explore.frontiers.viewpoints import Viewpoint, ViewpointSampler
@@ -75,13 +75,13 @@ class FrontierFinder:
     """The long-lived frontier set of one map; see the module docstring for the update."""
 
     def __init__(self, grid: GridSpec, frontier_cfg: FrontierConfig, camera_cfg: CameraConfig,
-                 map_cfg: MapConfig):
+                 map_cfg: MapConfig, view: SensorView | None = None):
         _validate(frontier_cfg)
         self.grid = grid
         self.cfg = frontier_cfg
         res = grid.resolution
         nudge_vox = int(math.ceil(map_cfg.clearance_m / res - 1e-9)) + 1
-        self.sampler = ViewpointSampler(grid, frontier_cfg, camera_cfg, nudge_vox)
+        self.sampler = ViewpointSampler(grid, frontier_cfg, camera_cfg, nudge_vox, view)  # view: the sensor's field
         self.margin_vox = max(1, int(math.ceil(frontier_cfg.update_margin_m / res - 1e-9)))
         # a change farther than this from a cluster's box can touch neither its ring candidates
         # (ring max + height nudge + clearance ball) nor the rays from them to its cells

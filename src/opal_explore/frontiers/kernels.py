@@ -226,11 +226,19 @@ def _ray_blocked(state, nx, ny, nz, origin, res, p, target, unknown_blocks):
 
 
 @njit(cache=True, nogil=True, no_cpython_wrapper=True)
-def _in_frustum(p, cy, sn, q, min_range, max_range, tan_h, tan_v):
-    """Whether world point ``q`` lies in the level pinhole frustum at ``p`` with yaw (cos, sin)."""
+def _in_frustum(p, cy, sn, q, min_range, max_range, tan_h, tan_v, all_round):
+    """Whether world point ``q`` lies in the level pinhole frustum at ``p`` with yaw (cos, sin);
+    ``all_round``: in the band ``|dz| <= tan_v * horizontal distance`` at every azimuth instead (a
+    360-degree sensor: a LiDAR's scan, a spinning mount's turn), the yaw unused."""
     dx = q[0] - p[0]
     dy = q[1] - p[1]
     dz = q[2] - p[2]
+    if all_round:
+        h = math.sqrt(dx * dx + dy * dy)
+        if h <= 0.0 or abs(dz) > tan_v * h:
+            return False
+        r = math.sqrt(h * h + dz * dz)
+        return min_range <= r <= max_range
     fwd = dx * cy + dy * sn
     if fwd <= 0.0:
         return False
@@ -261,10 +269,11 @@ def _order_desc(values, top):
 def evaluate_viewpoints(grid, cand, pts, pts_idx, cam, min_coverage, max_keep, unknown_blocks):
     """Yaw and coverage of each candidate position ``cand`` (M, 3) for target cells ``pts`` (N, 3)
     (world centres, voxel indices ``pts_idx``) in the map ``grid = (state, nx, ny, nz, origin,
-    resolution)``, with the camera ``cam = (min_range, max_range, tan_h, tan_v)``.
+    resolution)``, with the sensor ``cam = (min_range, max_range, tan_h, tan_v, all_round)``
+    (``config.sensor_view``; ``all_round``: every azimuth within the vertical field, :func:`_in_frustum`).
 
     The yaw is the mean bearing of the cells within range (FUEL: the camera faces the cluster);
-    the coverage is the number of cells inside the level pinhole frustum at that yaw (and within
+    the coverage is the number of cells inside the level pinhole frustum at that yaw (or the all-round band; within
     ``min_range..max_range``) whose ray from the candidate passes no OCCUPIED voxel and, when
     ``unknown_blocks``, no UNKNOWN voxel (FUEL's and FALCON's ``countVisibleCells``).
 
@@ -274,7 +283,7 @@ def evaluate_viewpoints(grid, cand, pts, pts_idx, cam, min_coverage, max_keep, u
     Skipped candidates get coverage -1; the top ``max_keep`` (by coverage, then index) are exact.
     """
     state, nx, ny, nz, origin, res = grid
-    min_range, max_range, tan_h, tan_v = cam
+    min_range, max_range, tan_h, tan_v, all_round = cam
     m = cand.shape[0]
     yaws = np.zeros(m)
     bound = np.zeros(m, dtype=np.int64)
@@ -293,13 +302,13 @@ def evaluate_viewpoints(grid, cand, pts, pts_idx, cam, min_coverage, max_keep, u
                 continue
             sx += dx / h
             sy += dy / h
-        if sx == 0.0 and sy == 0.0:
+        if sx == 0.0 and sy == 0.0 and not all_round:  # all round: bearings that cancel still count
             continue
         yaws[c] = math.atan2(sy, sx)
         cy = math.cos(yaws[c])
         sn = math.sin(yaws[c])
         for n in range(pts.shape[0]):
-            if _in_frustum(p, cy, sn, pts[n], min_range, max_range, tan_h, tan_v):
+            if _in_frustum(p, cy, sn, pts[n], min_range, max_range, tan_h, tan_v, all_round):
                 bound[c] += 1
     order = _order_desc(bound, pts.shape[0])
     best = np.zeros(max(max_keep, 1), dtype=np.int64)  # exact coverages kept, descending
@@ -315,7 +324,7 @@ def evaluate_viewpoints(grid, cand, pts, pts_idx, cam, min_coverage, max_keep, u
         sn = math.sin(yaws[c])
         count = 0
         for n in range(pts.shape[0]):
-            if _in_frustum(p, cy, sn, pts[n], min_range, max_range, tan_h, tan_v) and \
+            if _in_frustum(p, cy, sn, pts[n], min_range, max_range, tan_h, tan_v, all_round) and \
                     not _ray_blocked(state, nx, ny, nz, origin, res, p, pts_idx[n], unknown_blocks):
                 count += 1
         cover[c] = count

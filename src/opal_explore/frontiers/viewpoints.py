@@ -8,7 +8,8 @@ floor, through a table) the first traversable height within a few voxels is take
 must be inside the box and traversable in the map (FREE, no unknown or occupied voxel within the
 clearance, in the band). Its yaw is the mean bearing of the cluster's downsampled cells within
 camera range; its coverage is the number of those cells inside the level camera frustum at that
-yaw whose ray passes no occupied and no unknown voxel (FUEL's and FALCON's ``countVisibleCells``;
+yaw (with a 360-degree sensor, ``config.sensor_view``'s ``all_round``: inside its vertical field at
+every azimuth, the yaw then only the body's heading) whose ray passes no occupied and no unknown voxel (FUEL's and FALCON's ``countVisibleCells``;
 ``frontier.coverage_through_unknown`` lets rays pass unknown voxels, the rule before 2026-12-20).
 Candidates covering more than ``min_viewpoint_coverage`` cells are kept, best first, at most
 ``max_viewpoints``. With ``frontier.clear_of_occupied_m`` > 0 (falcon's finder), those with an
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from opal_explore.config import CameraConfig, FrontierConfig
+from opal_explore.config import CameraConfig, FrontierConfig, SensorView
 from opal_explore.frontiers.kernels import OCCUPIED, evaluate_viewpoints
 from opal_explore.grid import GridSpec
 
@@ -36,14 +37,16 @@ class Viewpoint:
 
 
 class ViewpointSampler:
-    """Ring candidates and their coverage test for one grid, frontier and camera setting."""
+    """Ring candidates and their coverage test for one grid, frontier and camera setting; ``view``
+    (``config.sensor_view``): the sensor's field the coverage counts in, else the camera's frustum."""
 
     def __init__(self, grid: GridSpec, frontier_cfg: FrontierConfig, camera_cfg: CameraConfig,
-                 nudge_vox: int = 0):
+                 nudge_vox: int = 0, view: SensorView | None = None):
         self.grid = grid
         self.nudge_vox = max(0, int(nudge_vox))
         self.cfg = frontier_cfg
-        self.camera = camera_cfg
+        self.view = view or SensorView(camera_cfg.min_range_m, camera_cfg.max_range_m, camera_cfg.hfov_deg,
+                                       camera_cfg.vfov_deg, False, "camera")
         n_rings = frontier_cfg.viewpoint_rings
         radii = np.linspace(frontier_cfg.viewpoint_ring_min_m, frontier_cfg.viewpoint_ring_max_m, n_rings)
         n_angles = max(1, int(round(360.0 / frontier_cfg.viewpoint_angle_step_deg)))
@@ -53,12 +56,12 @@ class ViewpointSampler:
         # (M, 3) offsets from the ring centre, ring by ring, angle from -pi counter-clockwise
         self.offsets = np.stack([rr.ravel() * np.cos(pp.ravel()), rr.ravel() * np.sin(pp.ravel()),
                                  np.zeros(rr.size)], axis=1)
-        self.tan_h = math.tan(math.radians(camera_cfg.hfov_deg) / 2.0)
+        self.tan_h = math.tan(math.radians(min(self.view.hfov_deg, 179.0)) / 2.0)  # all round: unused
         # the voxel cube of FALCON's isNearOccupied (frontier.clear_of_occupied_m; empty when 0)
         r = int(math.floor(frontier_cfg.clear_of_occupied_m / grid.resolution + 1e-9))
         d = np.arange(-r, r + 1)
         self._clear_cube = np.stack(np.meshgrid(d, d, d, indexing="ij"), axis=-1).reshape(-1, 3)
-        self.tan_v = math.tan(math.radians(camera_cfg.vfov_deg) / 2.0)
+        self.tan_v = math.tan(math.radians(self.view.vfov_deg) / 2.0)
 
     def ring_height(self, omap, z: float) -> float | None:
         """The cluster's mean height clamped into the flight band (voxel centres); None if the band is empty."""
@@ -116,7 +119,7 @@ class ViewpointSampler:
         yaws, cover = evaluate_viewpoints(
             (omap.state, nx, ny, nz, self.grid.origin_array, self.grid.resolution),
             np.ascontiguousarray(cand), t_pos, t_idx,
-            (self.camera.min_range_m, self.camera.max_range_m, self.tan_h, self.tan_v),
+            (self.view.min_range_m, self.view.max_range_m, self.tan_h, self.tan_v, self.view.all_round),
             self.cfg.min_viewpoint_coverage, self.cfg.max_viewpoints,
             not self.cfg.coverage_through_unknown)
         keep = np.flatnonzero(cover > self.cfg.min_viewpoint_coverage)

@@ -31,7 +31,7 @@ from numba.core import event as numba_event
 
 from opal_explore.belief import Belief, Decision, PanFrame, Target, YawSweep
 from opal_explore.camera import CameraModel, LidarModel
-from opal_explore.config import Config
+from opal_explore.config import Config, require_rgb_camera, rgb_camera, sensor_view
 from opal_explore.frontiers.finder import FrontierFinder
 from opal_explore.geometry import Pose, wrap_angle
 from opal_explore.mapping.occupancy import OccupancyMap
@@ -188,7 +188,7 @@ class Mission:
         grid = self.scene.grid
         self.camera = CameraModel(cfg.camera)
         self.omap = OccupancyMap(grid, cfg.map)
-        self.finder = FrontierFinder(grid, cfg.frontier, cfg.camera, cfg.map)
+        self.finder = FrontierFinder(grid, cfg.frontier, cfg.camera, cfg.map, view=sensor_view(cfg))
         self.planner = GridPlanner(grid)
         self.collision = CollisionChecker(self.scene, cfg.vehicle.body_radius_m)
         self.observable = compute_observable(self.scene, cfg, self.start_xyz)
@@ -236,7 +236,10 @@ class Mission:
                   if cfg.sim.panorama_weighted else 1.0)
         self._turn = (TurnSensor(self.camera, cfg.sim.panorama_col_oversample, cfg.sim.panorama_row_oversample,
                                  weight) if cfg.sim.pan_panorama and self.sensor_kind == "camera" else None)
-        self._free_pans = 0  # pans a 360-degree LiDAR made unnecessary (zero time)
+        self._free_pans = 0  # pans asked of a 360-degree LiDAR (zero time; OPAL's own skips are the strategy's)
+        self._look_render_s = 0.0  # wall time of look_frames rendered inside a decision: sensing, not T_compute
+        if self.strategy.wants_rgb:  # a selector reading RGB frames needs a camera on board
+            require_rgb_camera(cfg, f"method {self.method or self.strategy.name}")
         self._sensed: tuple[Pose, np.ndarray | None] | None = None  # the last pose sensed, its depth frame
         self._rays_cast = 0  # rays rendered into the map
 
@@ -556,7 +559,7 @@ class Mission:
         belief.in_flight, belief.trigger = True, trigger
         belief.velocity = state_at(traj, t_local)[1]
         d = self.strategy.decide(belief)
-        charged_s = self.strategy.take_charged_compute_s()
+        charged_s = self.strategy.take_charged_compute_s() - self._take_look_render_s()
         self.counts["decisions_in_flight"] += 1
         self._in_flight_triggers[trigger] = self._in_flight_triggers.get(trigger, 0) + 1
         act, pending, switch, note = "stop", d, None, d.action
@@ -769,9 +772,35 @@ class Mission:
     # -- the FSM ------------------------------------------------------------------------------
 
     def _belief(self) -> Belief:
+        look = self._look_frames if self.strategy.wants_rgb and self.sensor_kind != "camera" else None
         return Belief(pose=self.pose, t_s=self.clock.elapsed_s, omap=self.omap, frontiers=self.finder,
                       planner=self.planner, cfg=self.cfg, given_up=self.given_up,
-                      trace=list(self._trace), pan_frames=self._pan_frames, map_changes=self.map_changes)
+                      trace=list(self._trace), pan_frames=self._pan_frames, map_changes=self.map_changes,
+                      look_frames=look)
+
+    def _mount_yaws(self) -> list[float]:
+        """The camera's yaws over one turn of the spinning mount from now, every
+        ``opal.pan_rgb_step_deg``: the body's yaw plus the mount's angle, then a step further each."""
+        step = math.radians(self.cfg.opal.pan_rgb_step_deg)
+        yaw0 = self.pose.yaw + mount_yaw(self.clock.motion_s, self.cfg.sensor.mount_rate_dps)
+        return [yaw0 + k * step for k in range(max(1, int(round(2 * math.pi / step))))]
+
+    def _look_frames(self) -> list[PanFrame]:
+        """The frames a sensor's camera gives without a pan (``Belief.look_frames``): the spinning
+        mount's last turn (its yaws, from the pose now: in flight the turn was taken over the last
+        ``360 / sensor.mount_rate_dps`` s of the path, an approximation of a metre or less), or a
+        LiDAR's body camera looking ahead (one frame: nothing turns it). Their rendering is sensing
+        (onboard time), not the decision's compute."""
+        t0 = time.perf_counter()
+        frames = self._sample_pan_rgb(self._mount_yaws() if self.sensor_kind == "spinning" else [self.pose.yaw])
+        dt = time.perf_counter() - t0
+        self._look_render_s += dt
+        self.clock.onboard_s += dt
+        return frames
+
+    def _take_look_render_s(self) -> float:
+        dt, self._look_render_s = self._look_render_s, 0.0
+        return dt
 
     def _limit_reason(self) -> str | None:
         s = self.cfg.sim
@@ -789,8 +818,8 @@ class Mission:
         else:
             self._fly(pan_trajectory(self.pose.xyz, self.pose.yaw, self.cfg.vehicle, self.cfg.planner.traj_dt_s),
                       state)
-        if state == "pan" and self.strategy.wants_rgb:
-            self._pan_frames = self._sample_pan_rgb()
+        if state == "pan" and self.strategy.wants_rgb:  # the mount's camera: at the mount's yaws
+            self._pan_frames = self._sample_pan_rgb(self._mount_yaws() if self.sensor_kind == "spinning" else None)
 
     def _hold(self, duration_s: float, state: str) -> None:
         """Hover in place for ``duration_s`` (a spinning mount's turn: the body still), taking
@@ -893,7 +922,8 @@ class Mission:
                 belief = self._belief()
                 belief.trigger = trigger
                 decision = self.strategy.decide(belief)
-                charged_s = self.strategy.take_charged_compute_s()  # replayed model answers' latency
+                # replayed model answers' latency in, the sensor's frames rendered for it out
+                charged_s = self.strategy.take_charged_compute_s() - self._take_look_render_s()
             else:
                 decision, pending, charged_s = pending, None, 0.0
             if decision.action == "pan":
@@ -977,13 +1007,19 @@ class Mission:
         """metrics.json's ``sensor``: what the drone carried and what its pans cost (not written
         for the camera: its runs' files stay as they were)."""
         sn = self.cfg.sensor
+        # the branch points whose pan the sensor made unnecessary (the strategy's count: OPAL skips the
+        # pan itself), and pans asked of a LiDAR all the same (a no-op here)
+        unneeded = int(self.strategy.pans_unneeded) + self._free_pans
+        view = sensor_view(self.cfg)
+        planned = {"plans_for": view.kind, "plan_vfov_deg": view.vfov_deg, "plan_all_round": view.all_round}
         if self.sensor_kind == "spinning":
             return {"kind": "spinning", "mount_rate_dps": sn.mount_rate_dps,
                     "pan_s_each": round(360.0 / sn.mount_rate_dps, 4), "mount_pans": self.counts["pans"],  # every pan is one
-                    "pan_body_yaw": "still"}
-        return {"kind": "lidar", "beams": sn.lidar_beams, "vfov_deg": sn.lidar_vfov_deg,
+                    "pans_unneeded": unneeded, "pan_body_yaw": "still", "rgb": "mount camera", **planned}
+        return {"kind": "lidar", "model": sn.lidar_model, "beams": sn.lidar_beams, "vfov_deg": sn.lidar_vfov_deg,
                 "columns": sn.lidar_columns, "rate_hz": sn.lidar_rate_hz, "range_m": sn.lidar_max_range_m,
-                "pans_unneeded": self._free_pans, "pan_s_each": 0.0, "rgb": "body camera"}
+                "pans_unneeded": unneeded, "pan_s_each": 0.0,
+                "rgb": "body camera" if rgb_camera(self.cfg) == "body" else "none", **planned}
 
     def _result(self, reason: str, wall_s: float) -> MissionResult:
         c = self.clock

@@ -31,6 +31,8 @@ class Strategy(ABC):
     name: str = "strategy"
     wants_rgb: bool = False  # sample RGB frames during pans (language-model selectors)
     wants_depth: bool = False  # with wants_rgb: a depth frame with each of them (a selector's wants_pan_frames)
+    pans_unneeded: int = 0  # branch points whose pan the sensor made unnecessary (a LiDAR's scan, a spinning
+    #                         mount in flight): metrics.json's sensor.pans_unneeded
 
     @abstractmethod
     def decide(self, belief: Belief) -> Decision:

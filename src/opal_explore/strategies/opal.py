@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from opal_explore.belief import Belief, Decision, ReplanTriggers, Target
+from opal_explore.config import require_rgb_camera
 from opal_explore.decision.llm_selector import LanguageModelSelector
 from opal_explore.decision.pan_policy import gate as pan_gate
 from opal_explore.decision.pan_policy import plan_partial, plan_sweep
@@ -135,6 +136,7 @@ class OpalStrategy(Strategy):
         policy = self._policy_used = self.policy(belief.cfg)
         sensor = belief.cfg.sensor
         if sensor.kind == "lidar":  # every scan is a 360-degree look: the pan is a no-op of zero time
+            self.pans_unneeded += 1
             return self._skip_pan(v, field, belief, rec, at_node, policy, {
                 "sensor": "lidar", "pan_s": 0.0, "skipped": "the 360-degree LiDAR sees all round every scan"})
         pending = {"before": [e.id for e in v], "node": at_node, "policy": policy,
@@ -194,6 +196,7 @@ class OpalStrategy(Strategy):
         assert d.target is not None and d.record is not None
         if belief.cfg.sensor.kind == "spinning":  # the mount looks all round on the way: no body sweep
             self.pan_counts["pans_skipped"] += 1
+            self.pans_unneeded += 1
             d.record.update(pan_policy="in-flight", pan_sweep={"sensor": "spinning", "pan_s": 0.0,
                                                                "skipped": "the spinning mount looks all round in flight"})
             return d
@@ -238,8 +241,15 @@ class OpalStrategy(Strategy):
     def _branch(self, v: list[FrontierEval], field, belief: Belief, rec: dict,
                 at_node: int | None, fresh_frames: bool = True) -> Decision:
         """The local selector's choice among V; ``fresh_frames``: a pan has just taken its frames
-        (a skipped or in-flight pan has none: the frames of an earlier pan are not shown)."""
-        frames = list(belief.pan_frames) if self.wants_rgb and fresh_frames else []
+        (a skipped or in-flight pan has none: the frames of an earlier pan are not shown; a sensor
+        whose camera sees without a pan gives its own, ``Belief.look_frames``: the spinning mount's
+        last turn, a LiDAR's body camera)."""
+        frames: list = []
+        if self.wants_rgb:
+            if fresh_frames:
+                frames = list(belief.pan_frames)
+            elif belief.look_frames is not None:
+                frames = list(belief.look_frames())
         context = SelectionContext(belief=belief, r_v_m=self.r_v_m, tree=self.tree, pan_frames=frames)
         answer = self.selector.select(v, context)
         sel = answer if isinstance(answer, Selection) else Selection(  # a researcher's may answer anything
@@ -332,8 +342,11 @@ class OpalStrategy(Strategy):
 
     def prepare(self, cfg, say=None) -> None:
         """A model selector gets its client here: the key, the server and the extra are checked
-        before the mission starts (OpalInputError, one line)."""
+        before the mission starts (OpalInputError, one line), and that the drone carries a camera
+        for a selector that reads RGB frames."""
         self._policy_used = self.policy(cfg) if self.pan else None
+        if self.wants_rgb:
+            require_rgb_camera(cfg, f"{self.name}'s selector ({getattr(self.selector, 'name', type(self.selector).__name__)})")
         if isinstance(self.selector, LanguageModelSelector) and self.selector.client is None:
             from opal_explore.llm import open_client
 
