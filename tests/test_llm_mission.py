@@ -279,3 +279,53 @@ def test_answers_outside_v_fall_back_to_the_lowest_cost_and_are_counted(tmp_path
     assert m["strategy"]["selector_answers_outside_v"] == len(branch)
     assert (f"  warning    the selector answered outside V {len(branch)} times (the lowest cost was flown "
             "instead; decisions.jsonl selector_fallback)") in capsys.readouterr().out.splitlines()
+
+
+def _model_run(office_small, tmp_path, monkeypatch, *sets):
+    monkeypatch.setenv("OPAL_TEST_KEY", KEY)
+    with GeminiServer(["valid-last"]) as srv:
+        cfg = make_config(sets=["llm.provider=gemini", "llm.model=gemini-fake", f"llm.base_url={srv.base_url}",
+                                "llm.api_key_env=OPAL_TEST_KEY", "llm.backoff_s=0.01", "sim.max_decisions=12", *sets])
+        out = tmp_path / "run"
+        r = explore(office_small, "opal-v@3.5", cfg, start_index=0, out=out)
+    return r, out, [d for d in r.decisions if d.get("selector") == "llm-v"]
+
+
+def test_the_model_gets_the_spinning_mount_s_frames_with_no_pan(office_small, tmp_path, monkeypatch):
+    """In flight (no pan), the mount's last turn gives every candidate its frame (30 degrees apart,
+    matched within 45), attached to the query as images."""
+    r, out, asked = _model_run(office_small, tmp_path, monkeypatch, "sensor.kind=spinning", "opal.pan_policy=in-flight")
+    assert asked and all(not d["pan"] and d["pan_sweep"]["sensor"] == "spinning" for d in asked)
+    for d in asked:
+        info = d["selector_info"]
+        assert info["fallback"] is None and d["chosen_id"] == max(info["valid_ids"])
+        assert sorted(f["frontier"] for f in info["frames"]) == sorted(info["valid_ids"])  # a frame for each
+        assert all(f["error_deg"] <= 15.0 + 1e-6 for f in info["frames"])
+        assert len(info["images"]) == 1 + len(info["frames"])
+        names = {p.name for p in (out / info["evidence"]).iterdir()}
+        assert {f"frame-frontier-{i}.png" for i in info["valid_ids"]} <= names
+    assert r.metrics.to_dict()["sensor"]["rgb"] == "mount camera"
+
+
+def test_the_model_gets_the_lidar_s_body_camera_frame(office_small, tmp_path, monkeypatch):
+    """With the LiDAR no pan turns the body: the body camera's one frame, along the body's yaw,
+    shown for the candidates within 45 degrees of it."""
+    r, _, asked = _model_run(office_small, tmp_path, monkeypatch, "sensor.kind=lidar")
+    assert asked and all(d["pan_sweep"]["sensor"] == "lidar" for d in asked)
+    import math
+    for d in asked:
+        info = d["selector_info"]
+        assert all(abs(math.remainder(math.radians(f["yaw_deg"]) - d["pose"][3], 2 * math.pi)) < 1e-3
+                   and f["frame"] == 0 for f in info["frames"])
+        assert len(info["images"]) == 1 + len(info["frames"])
+    assert any(d["selector_info"]["frames"] for d in asked), "no candidate ahead: not a test"
+    assert r.metrics.to_dict()["sensor"]["rgb"] == "body camera"
+
+
+def test_a_model_selector_on_a_camera_less_lidar_is_one_line_and_exit_2(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["explore", "--scene", "office-small", "--method", "opal-v@3.5", "--set", "sensor.kind=lidar",
+                 "--set", "sensor.lidar_body_camera=false", "--out", str(out), "--quiet"])
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln]
+    assert code == 2 and len(err) == 1 and "reads RGB frames" in err[0] and "carries no camera" in err[0]
+    assert not out.exists()

@@ -148,7 +148,7 @@ def _replay_scene(folder: Path, spec: str | None):
 
 
 def cmd_explore(args: argparse.Namespace) -> int:
-    from opal_explore.config import make_config
+    from opal_explore.config import make_config, require_rgb_camera
     from opal_explore.evaluation.run import explore
     from opal_explore.io import check_writable
     from opal_explore.strategies.registry import canonical_method, is_model_method, make_strategy
@@ -156,7 +156,10 @@ def cmd_explore(args: argparse.Namespace) -> int:
     from opal_explore.world import check_scene_spec, load_scene
 
     cfg = make_config(args.profile, args.config, [*args.set, *llm_sets(args)])
-    method = make_strategy(args.method, selector=args.selector).name  # a typo fails at once
+    strategy = make_strategy(args.method, selector=args.selector)  # a typo fails at once
+    method = strategy.name
+    if strategy.wants_rgb:  # a selector that reads RGB frames needs a camera on board (before its model)
+        require_rgb_camera(cfg, f"{method}'s selector")
     if is_model_method(args.method):  # key, server and extra: checked before anything else
         from opal_explore.llm import open_client
 
