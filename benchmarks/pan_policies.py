@@ -10,10 +10,12 @@ AUC within 2 % of full's while elapsed is at most half of it. Prints, never asse
 
 ``--sensors camera,spinning,lidar`` flies each method with each sensor (``sensor.kind``, issue 20
 item 2; rows ``METHOD~SENSOR``, the camera's rows keep their names): the spinning mount's pan is
-one turn of the mount, the LiDAR's none.
+one turn of the mount, the LiDAR's none. ``lidar:MODEL`` names a LiDAR of ``config.LIDAR_MODELS``
+(``sensor.lidar_model``, e.g. ``lidar:os0-128``; plain ``lidar`` is the default OS0-32). Besides the
+table: per sensor row, the pans the sensor made unnecessary (``sensor.pans_unneeded``).
 
     python benchmarks/pan_policies.py [--workers 2] [--starts 0,1,2,3,4] [--scenes office-small,office-medium]
-    python benchmarks/pan_policies.py --methods opal-nfp@10+full --sensors camera,spinning,lidar --scenes office-small
+    python benchmarks/pan_policies.py --methods opal-nfp@10+full --sensors camera,spinning,lidar,lidar:os0-128 --scenes office-small
     python benchmarks/pan_policies.py --from DIR   # tabulate run folders DIR/<scene>/<method>/<start>
 """
 
@@ -26,7 +28,13 @@ import tempfile
 from pathlib import Path
 
 from _common import add_run_options, fly_jobs
-from opal_explore.config import PAN_POLICIES, SENSOR_KINDS, check_sensor_kind
+from opal_explore.config import (
+    LIDAR_MODELS,
+    PAN_POLICIES,
+    SENSOR_KINDS,
+    check_lidar_model,
+    check_sensor_kind,
+)
 
 REFERENCE = "opal-nfp@10+full"
 METHODS = [f"opal-nfp@10+{p}" for p in PAN_POLICIES] + ["eden"]
@@ -58,7 +66,8 @@ def _arguments() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_options(ap, METHODS, "0,1,2,3,4", "office-small,office-medium", "comma-separated scene names")
     ap.add_argument("--sensors", default="camera",
-                    help=f"comma-separated sensor kinds each method flies with ({', '.join(SENSOR_KINDS)}; default camera)")
+                    help=f"comma-separated sensor kinds each method flies with ({', '.join(SENSOR_KINDS)}; "
+                         f"lidar:MODEL for a LiDAR model, {', '.join(LIDAR_MODELS)}; default camera)")
     return ap.parse_args()
 
 
@@ -67,10 +76,24 @@ def _label(method: str, sensor: str) -> str:
     return method if sensor == "camera" else f"{method}~{sensor}"
 
 
+def _sensor(spec: str) -> str:
+    """``KIND`` or ``lidar:MODEL`` checked (one line and exit 2 when it names nothing)."""
+    kind, _, model = spec.partition(":")
+    check_sensor_kind(kind, "--sensors")
+    if model:
+        if kind != "lidar":
+            check_lidar_model("", f"--sensors {spec} (a model belongs to lidar)")
+        check_lidar_model(model, f"--sensors {spec}")
+    return spec
+
+
 def _sets(label: str, sets: list[str]) -> list[str]:
     """The run's settings: the script's, and the sensor of a ``METHOD~SENSOR`` row."""
     _, _, sensor = label.partition("~")
-    return [*sets, f"sensor.kind={sensor}"] if sensor else list(sets)
+    if not sensor:
+        return list(sets)
+    kind, _, model = sensor.partition(":")
+    return [*sets, f"sensor.kind={kind}", *([f"sensor.lidar_model={model}"] if model else [])]
 
 
 def _results(args, root: str, scenes: list[str], methods: list[str], starts: list[int]) -> list:
@@ -85,7 +108,7 @@ def _results(args, root: str, scenes: list[str], methods: list[str], starts: lis
 def main() -> None:
     args = _arguments()
     scenes = [s.strip() for s in args.scenes.split(",") if s.strip()]
-    sensors = [check_sensor_kind(x.strip(), "--sensors") for x in args.sensors.split(",") if x.strip()]
+    sensors = [_sensor(x.strip()) for x in args.sensors.split(",") if x.strip()]
     methods = [_label(m.strip(), x) for m in args.methods.split(",") if m.strip() for x in sensors]
     starts = [int(k) for k in args.starts.split(",") if k.strip()]
     root = args.from_dir or args.out or tempfile.mkdtemp(prefix="pan-policies-")
@@ -134,6 +157,11 @@ def main() -> None:
     print(f"\ngoal (issue 20): AUC within {100 * GOAL_AUC_LOSS:g} % of {REFERENCE}'s and elapsed at most "
           f"{GOAL_ELAPSED_RATIO:g}x of it (medians of the per-start ratios):")
     print("\n".join(verdicts) if verdicts else "  (no policy flown beside the full pan)")
+    unneeded = [(s, m, _med([by[(s, m, k)]["sensor"].get("pans_unneeded", 0) for k in starts if (s, m, k) in by]))
+                for s in scenes for m in methods if "~" in m and any((s, m, k) in by for k in starts)]
+    if unneeded:
+        print("\npans the sensor made unnecessary (sensor.pans_unneeded, median over the starts):")
+        print("\n".join(f"  {s} {m}: {u:.0f}" for s, m, u in unneeded))
 
 
 if __name__ == "__main__":
