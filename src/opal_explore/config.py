@@ -74,7 +74,8 @@ class SensorConfig:
     ``LIDAR_MODELS`` (its beams, field, columns and rate; explicit ``lidar_*`` settings win).
     ``plan_for_sensor``: the frontier viewpoints' coverage and the pan policies' reach use the
     sensor's field (all round for the mount and the LiDAR; ``config.sensor_view``), else the body
-    camera's whatever the sensor (the rule before 2026-12-21)."""
+    camera's whatever the sensor (the rule before 2026-12-21; measured that day, the mount at 360
+    deg/s keeps more AUC with it, the LiDAR less: docs/pan-study.md)."""
 
     kind: str = "camera"  # camera | spinning | lidar (SENSOR_KINDS)
     lidar_model: str = "os0-32"  # lidar: a named LiDAR (LIDAR_MODELS) whose numbers the lidar_* fields default to
