@@ -119,6 +119,13 @@ class FrontierConfig:
     clear_of_occupied_m: float = 0.0  # > 0: candidates with no occupied voxel within this (a cube) are
     #                                   preferred, the others kept only when no clear one covers enough
     #                                   (FALCON's isNearOccupied); 0: no preference (FUEL's; the shared default)
+    unknown_view_cut: bool = False  # true: of the candidates left, keep those whose camera looks into more
+    #                                unknown voxels than the mean + unknown_view_z standard deviations (all if
+    #                                none does; FALCON's z-score cut, frontier_finder.cpp sampleViewpoints;
+    #                                every candidate's coverage is then counted exactly); false: FUEL's (shared)
+    unknown_view_z: float = 0.0  # ... the cut's z-score (ff.yaml viewpoint_z_score_cutoff)
+    unknown_view_fan: int = 3  # ... its rays end on a (2n + 1)^2 grid of the far plane at max range
+    #                            (perception_utils.cpp cam_fov_voxels_: steps of y_max / 3 and z_max / 3)
     covered_fraction: float = 0.2  # a target is covered when this share of its cells left the frontier
     update_margin_m: float = 1.0  # the changed box grows by this before the rescan
 
@@ -186,7 +193,7 @@ class TspConfig:
     lkh_max_nodes: int = 150  # larger instances get the recorded greedy fallback instead of the solver
     exact_max_nodes: int = 6  # up to this many nodes besides the depot: exact DP instead of the solver
     or_opt_passes: int = 4  # the greedy tours' or-opt: at most this many improving passes over the tour (ours;
-    #                         planning/tsp.py greedy_tour and the fixed-end path's fallback, planning/sop.py)
+    #                         planning/tsp.py greedy_tour; falcon's greedy SOP has falcon.sop_greedy_passes)
     cost_scale: float = 1000.0  # the solvers take integers: costs (s) are scaled by this (FUEL uses 100)
     time_limit_ms: float = 50.0  # wall-clock budget of ortools' guided search and of fast-tsp per solve
     one_off_time_limit_ms: float = 1000.0  # ... for a one-off solve with a timeout (the oracle's tour)
@@ -247,8 +254,13 @@ class FalconConfig:
     far_cost_m: float = 1000.0  # added to costs beyond the search radius and from the drone to unknown zones (hg.cpp calculateCostMatrixSingleThread)
     z_speed_mps: float = 1.0  # a path's height change costs |dz| / this (pathfinding path_cost_evaluator.cpp computePathCost, "max z velocity")
     # local planner
-    sop_exact_max_frontiers: int = 10  # exact subset DP for the SOP up to this many frontiers, else LKH (ours)
-    sop_chain_max_nodes: int = 4  # the SOP sees this many coverage-path nodes after the first, open after (ours; FALCON: all)
+    sop_exact_max_frontiers: int = 12  # the SOP exact (subset DP, 2^m: 40 ms at 12 frontiers x 30 chain nodes) up to
+    #                                    this many frontiers, else the greedy SOP (ours; FALCON: branch and bound, 1 s)
+    sop_chain_max_nodes: int = 0  # the SOP sees this many coverage-path nodes after the first, open after; 0: all
+    #                               (FALCON's whole grid_tour2_; ours before 2026-12-21: 4)
+    sop_greedy_passes: int = 8  # beyond the exact limit: nearest neighbour, then at most this many or-opt passes
+    #                             (ours; FALCON: its branch and bound from nearest neighbour, 1 s)
+    sop_greedy_segment: int = 3  # ... moving runs of up to this many frontiers, forwards or reversed
     sop_search_factor: float = 2.0  # a frontier's SOP search is bounded at factor * its farthest target + slack (ours)
     sop_search_slack_m: float = 2.0  # ... within the hybrid search radius
     path_shape: bool = True  # costs read the paths as FALCON's computePathCost: the first segment's direction,
@@ -266,6 +278,10 @@ class FalconConfig:
     #                                 the shared frontier.split_radius_m is FUEL's 2.0)
     min_candidate_occupied_clearance_m: float = 0.5  # falcon's viewpoints this clear of obstacles are preferred
     #                                   (ff.yaml; frontier_finder.cpp sampleViewpoints, isNearOccupied)
+    viewpoint_unknown_cut: bool = True  # falcon's viewpoints cut to those looking into more unknown voxels
+    #                                     than the mean (frontier_finder.cpp sampleViewpoints; false: no cut,
+    #                                     ours before 2026-12-21, an ablation)
+    viewpoint_z_score_cutoff: float = 0.0  # ... above the mean by this many standard deviations (ff.yaml)
     # re-planning (exploration_manager/src/exploration_fsm.cpp and em.yaml fsm/)
     min_view_finish_fraction: float = 0.25  # any frontier this much covered asks for a re-plan (ff.yaml)
     watch_all_frontiers: bool = True  # the covered trigger watches every frontier, dormant ones too, as
@@ -362,6 +378,8 @@ class OracleConfig:
 
 
 SOP_DP_MAX_FRONTIERS = 16  # planning/sop.py: the exact SOP's tables hold 2^m x (m + 1) costs a stage (9 MB at 16)
+SOP_DP_MAX_TABLE_BYTES = 64_000_000  # ... and (L + 1) int8 parent tables of 2^m x (m + 1) for L chain nodes (1.1 MB
+#                                      a node at 16 frontiers, 53 kB at 12): beyond this, the greedy SOP
 LLM_PROVIDERS = ("gemini", "openai")  # llm.provider
 LLM_ON_ERROR = ("fallback", "fail")  # llm.on_error
 
@@ -609,12 +627,16 @@ class Config:
                      "eden.lambda_e", "eden.acc_gain", "eden.yaw_gain", "sim.near_end_s", "sim.decision_lag_s",
                      "planner.stop_turn_margin_deg", "planner.splice_lead_margin_m", "eden.hover_speed_mps",
                      "vehicle.hover_speed_mps",
-                     "eden.local_search_slack_m", "tsp.or_opt_passes",
-                     "sim.near_end_repeat_s"):
+                     "eden.local_search_slack_m", "tsp.or_opt_passes", "falcon.sop_greedy_passes",
+                     "falcon.sop_chain_max_nodes", "sim.near_end_repeat_s"):
             sec, key = name.split(".")
             v = getattr(getattr(self, sec), key)
             if not (math.isfinite(v) and v >= 0):
                 raise OpalInputError(f"setting {name} must be a non-negative number, got {v!r}")
+        for name in ("frontier.unknown_view_z", "falcon.viewpoint_z_score_cutoff"):  # a z-score: any sign
+            sec, key = name.split(".")
+            if not math.isfinite(getattr(getattr(self, sec), key)):
+                raise OpalInputError(f"setting {name} must be a finite number, got {getattr(getattr(self, sec), key)!r}")
         if self.falcon.sop_exact_max_frontiers > SOP_DP_MAX_FRONTIERS:
             raise OpalInputError(f"setting falcon.sop_exact_max_frontiers must be at most {SOP_DP_MAX_FRONTIERS} "
                                  f"(the exact SOP's subset tables), got {self.falcon.sop_exact_max_frontiers!r}")
@@ -630,9 +652,9 @@ class Config:
                 raise OpalInputError(f"setting tsp.{name} must be a positive number, got {v!r}")
         for name in ("tsp.lkh_runs", "tsp.lkh_max_nodes", "fuel.refined_num", "fuel.top_view_num",
                      "falcon.zone_downsample", "falcon.refined_num", "falcon.top_view_num",
-                     "falcon.sop_exact_max_frontiers", "falcon.sop_chain_max_nodes", "oracle.lkh_runs",
+                     "falcon.sop_exact_max_frontiers", "falcon.sop_greedy_segment", "oracle.lkh_runs",
                      "oracle.lkh_runs_final", "oracle.local_search_rounds", "oracle.arrival_points",
-                     "oracle.partial_leg_ahead_points"):
+                     "oracle.partial_leg_ahead_points", "frontier.unknown_view_fan"):
             sec, key = name.split(".")
             if getattr(getattr(self, sec), key) < 1:
                 raise OpalInputError(f"setting {name} must be at least 1")

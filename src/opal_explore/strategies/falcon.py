@@ -29,9 +29,10 @@ At every decision:
    node within the radius: the block search between their positions; other pairs (and failed
    searches): the graph's shortest path; times the factor when either node is unknown.
 5. Local planner (``solveSOP``): the frontiers of the first node's zone (its cell's for an unknown
-   zone) and of the drone's cell, on a path from the drone that ends at the next node after it;
-   a frontier may instead be left for later along the coverage path at its cheapest insertion
-   cost (planning/sop.py, exact subset DP up to ``falcon.sop_exact_max_frontiers``).
+   zone) and of the drone's cell, on a path from the drone through the coverage path's later
+   nodes in their order (all of them: ``falcon.sop_chain_max_nodes`` 0); a frontier may be left
+   for later along the coverage path; those before the next node are the local tour
+   (planning/sop.py: exact subset DP up to ``falcon.sop_exact_max_frontiers``, else greedy).
 6. Refinement (``refineLocalTourHGrid``): the first ``refined_num`` frontiers of the local tour
    (stopping past ``refined_radius_m`` once two are in), each with its viewpoints covering at
    least ``max_decay`` of its best (``top_view_num`` at most), by a layered shortest path whose
@@ -56,7 +57,7 @@ from opal_explore.mapping.occupancy import FREE, OCCUPIED, UNKNOWN
 from opal_explore.planning.block_search import block_path_length
 from opal_explore.planning.cost import falcon_path_cost
 from opal_explore.planning.path_shape import path_shapes
-from opal_explore.planning.sop import layered_path, solve_chain_sop, solve_fixed_end_path
+from opal_explore.planning.sop import layered_path, solve_chain_sop
 from opal_explore.planning.tsp import solve_open_tour
 from opal_explore.strategies.base import CountingStrategy, near_end_flight
 from opal_explore.strategies.common import (
@@ -465,9 +466,12 @@ class FalconStrategy(CountingStrategy):
     def frontier_settings(self, cfg: Config) -> FrontierConfig:
         """FALCON's frontier finder splits clusters at ``falcon.cluster_size_xy_m`` (2.5 m,
         frontier_finder.yaml cluster_size_xy; FUEL's 2 m is the shared one) and prefers viewpoints
-        ``falcon.min_candidate_occupied_clearance_m`` (0.5 m) clear of obstacles."""
+        ``falcon.min_candidate_occupied_clearance_m`` (0.5 m) clear of obstacles, then those looking
+        into more unknown space than the mean (``falcon.viewpoint_unknown_cut``, the z-score cut)."""
         return replace(cfg.frontier, split_radius_m=cfg.falcon.cluster_size_xy_m,
-                       clear_of_occupied_m=cfg.falcon.min_candidate_occupied_clearance_m)
+                       clear_of_occupied_m=cfg.falcon.min_candidate_occupied_clearance_m,
+                       unknown_view_cut=cfg.falcon.viewpoint_unknown_cut,
+                       unknown_view_z=cfg.falcon.viewpoint_z_score_cutoff)
 
     def decide(self, belief: Belief) -> Decision:
         cfg = belief.cfg
@@ -661,7 +665,7 @@ class FalconStrategy(CountingStrategy):
         R, far, pen = fc.hybrid_search_radius_m, fc.far_cost_m, fc.unknown_penalty_factor
         m = len(local)
         pts = best_vp[local]
-        ch = cp[1:][: fc.sop_chain_max_nodes]
+        ch = cp[1:] if fc.sop_chain_max_nodes == 0 else cp[1:][: fc.sop_chain_max_nodes]  # 0: all (FALCON)
         ch_pos = node_pos[ch] if ch else np.zeros((0, 3))
         ch_free = np.array([nodes[j]["kind"] == ZONE_FREE for j in ch], dtype=bool)
         # a node's yaw: the coverage path's direction on from it to the next node (into it, for
@@ -714,20 +718,11 @@ class FalconStrategy(CountingStrategy):
             cost[1:, 1:] = ff
             t = solve_open_tour(cost, belief.cfg.tsp)
             return [local[a - 1] for a in t.order], [], t.solver
-        if m <= fc.sop_exact_max_frontiers:  # the SOP, exact, over the next chain nodes
-            seg = np.array([cp_cost[ch[j] + 1, ch[j + 1] + 1] for j in range(len(ch) - 1)])
-            sol = solve_chain_sop(best_cost, ff, fc_len, seg)
-        else:  # many frontiers: all before the next node, a fixed-end path (LKH)
-            n = m + 2
-            cost = np.zeros((n, n))
-            cost[0, 1:m + 1] = best_cost
-            cost[1:m + 1, 1:m + 1] = ff
-            cost[1:m + 1, n - 1] = fc_len[:, 0]
-            cost[0, n - 1] = cp_cost[0, ch[0] + 1]
-            sol = solve_fixed_end_path(cost, n - 1, belief.cfg.tsp, max_exact=0)
-            sol.order = [a - 1 for a in sol.order]
-            if sol.fallback:
-                self.counters["sop_fallbacks"] += 1
+        # the SOP over the chain: exact up to falcon.sop_exact_max_frontiers, else greedy
+        seg = np.array([cp_cost[ch[j] + 1, ch[j + 1] + 1] for j in range(len(ch) - 1)])
+        sol = solve_chain_sop(best_cost, ff, fc_len, seg, fc)
+        if sol.fallback:
+            self.counters["sop_fallbacks"] += 1
         return [local[a] for a in sol.order], [local[a] for a in sol.deferred], sol.solver
 
     @staticmethod
