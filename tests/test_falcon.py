@@ -376,6 +376,12 @@ def test_falcon_flies_with_falcons_cluster_split_and_the_others_with_the_shared_
     # FALCON's viewpoints kept clear of obstacles (ff.yaml min_candidate_occupied_clearance)
     assert falcon.finder.cfg.clear_of_occupied_m == cfg.falcon.min_candidate_occupied_clearance_m > 0
     assert fuel.finder.cfg.clear_of_occupied_m == 0.0
+    # FALCON's z-score cut of its viewpoints (ff.yaml viewpoint_z_score_cutoff): falcon's finder only
+    assert falcon.finder.cfg.unknown_view_cut and falcon.finder.cfg.unknown_view_z == cfg.falcon.viewpoint_z_score_cutoff
+    assert not fuel.finder.cfg.unknown_view_cut
+    off = make_config(sets=["falcon.viewpoint_unknown_cut=false", "falcon.viewpoint_z_score_cutoff=-0.5"])
+    falcon_off = Mission(scene=scene, cfg=off, strategy=FalconStrategy(), start_xyz=start)
+    assert not falcon_off.finder.cfg.unknown_view_cut and falcon_off.finder.cfg.unknown_view_z == -0.5
 
 
 def test_refinement_skips_a_viewpoint_within_min_candidate_dist_unless_it_is_the_only_one():
