@@ -759,6 +759,11 @@ class SensorView:
     kind: str  # the sensor it stands for: camera | spinning | lidar
 
 
+def camera_view(camera: CameraConfig) -> SensorView:
+    """The body camera's level frustum as a :class:`SensorView` (the planning field of the camera)."""
+    return SensorView(camera.min_range_m, camera.max_range_m, camera.hfov_deg, camera.vfov_deg, False, "camera")
+
+
 def sensor_view(cfg: Config) -> SensorView:
     """What the drone's sensor sees from a pose, for planning: the body camera's frustum; the
     spinning mount's camera all round (its field and range, every azimuth over one turn); the
@@ -767,9 +772,9 @@ def sensor_view(cfg: Config) -> SensorView:
     c, sn = cfg.camera, cfg.sensor
     if sn.kind == "lidar" and sn.plan_for_sensor:
         return SensorView(sn.lidar_min_range_m, sn.lidar_max_range_m, 360.0, sn.lidar_vfov_deg, True, "lidar")
-    all_round = sn.kind == "spinning" and sn.plan_for_sensor
-    return SensorView(c.min_range_m, c.max_range_m, 360.0 if all_round else c.hfov_deg, c.vfov_deg, all_round,
-                      "spinning" if all_round else "camera")
+    if sn.kind == "spinning" and sn.plan_for_sensor:
+        return SensorView(c.min_range_m, c.max_range_m, 360.0, c.vfov_deg, True, "spinning")
+    return camera_view(c)
 
 
 def rgb_camera(cfg: Config) -> str | None:

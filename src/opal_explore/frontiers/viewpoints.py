@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from opal_explore.config import CameraConfig, FrontierConfig, SensorView
+from opal_explore.config import CameraConfig, FrontierConfig, SensorView, camera_view
 from opal_explore.frontiers.kernels import OCCUPIED, evaluate_viewpoints, unknown_in_view
 from opal_explore.grid import GridSpec
 
@@ -50,8 +50,7 @@ class ViewpointSampler:
         self.nudge_vox = max(0, int(nudge_vox))
         self.cfg = frontier_cfg
         self.camera = camera_cfg  # the body camera (FALCON's unknown-view fan reads its frustum)
-        self.view = view or SensorView(camera_cfg.min_range_m, camera_cfg.max_range_m, camera_cfg.hfov_deg,
-                                       camera_cfg.vfov_deg, False, "camera")
+        self.view = view or camera_view(camera_cfg)
         n_rings = frontier_cfg.viewpoint_rings
         radii = np.linspace(frontier_cfg.viewpoint_ring_min_m, frontier_cfg.viewpoint_ring_max_m, n_rings)
         n_angles = max(1, int(round(360.0 / frontier_cfg.viewpoint_angle_step_deg)))
@@ -128,11 +127,9 @@ class ViewpointSampler:
             return []
         t_idx = self.grid.unflat(targets_flat)
         t_pos = self.grid.center_of(t_idx)
-        nx, ny, nz = self.grid.shape
         exact_all = self.cfg.unknown_view_cut  # the cut's mean is over every qualified candidate
         yaws, cover = evaluate_viewpoints(
-            (omap.state, nx, ny, nz, self.grid.origin_array, self.grid.resolution),
-            np.ascontiguousarray(cand), t_pos, t_idx,
+            self._kernel_grid(omap), np.ascontiguousarray(cand), t_pos, t_idx,
             (self.view.min_range_m, self.view.max_range_m, self.tan_h, self.tan_v, self.view.all_round),
             self.cfg.min_viewpoint_coverage, len(cand) if exact_all else self.cfg.max_viewpoints,
             not self.cfg.coverage_through_unknown)
@@ -150,8 +147,12 @@ class ViewpointSampler:
         """FALCON's z-score cut: the entries of ``keep`` whose camera (at ``pos``, ``yaws``) looks
         into more unknown voxels than the mean + ``unknown_view_z`` standard deviations (the
         population's, as FALCON's); all of them when none does."""
-        nx, ny, nz = self.grid.shape
-        n = unknown_in_view((omap.state, nx, ny, nz, self.grid.origin_array, self.grid.resolution),
-                            np.ascontiguousarray(pos), np.ascontiguousarray(yaws, dtype=float), self.view_fan)
+        n = unknown_in_view(self._kernel_grid(omap), np.ascontiguousarray(pos),
+                            np.ascontiguousarray(yaws, dtype=float), self.view_fan)
         above = n > n.mean() + self.cfg.unknown_view_z * n.std()
         return keep[above] if above.any() else keep
+
+    def _kernel_grid(self, omap) -> tuple:
+        """The map as the frontier kernels take it: (state, nx, ny, nz, origin, resolution)."""
+        nx, ny, nz = self.grid.shape
+        return (omap.state, nx, ny, nz, self.grid.origin_array, self.grid.resolution)
